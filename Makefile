@@ -1,0 +1,30 @@
+# Every target builds .venv from nothing on a fresh machine (PyPI only).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv test lint demo bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[mavsdk,plot,test,dev]"
+	touch $(STAMP)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check offboard sim tests bench
+
+test: $(STAMP) lint
+	HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(PY) -m offboard.cli demo --out out/demo
+
+bench: $(STAMP)
+	$(PY) bench/run.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,1 @@
+"""MAVLink link layer: connection URLs, asyncio transports, pymavlink codec."""
