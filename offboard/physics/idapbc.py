@@ -197,7 +197,7 @@ class IdaPbcController:
         ControllerInputError
             If any input is not finite (nothing computed from it may be sent).
         """
-        x0, x1, x2 = position
+        _, _, x2 = position
         v0, v1, v2 = velocity
         phi, theta, psi = euler
         p, q, r = rates

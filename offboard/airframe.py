@@ -1,0 +1,189 @@
+"""The vehicle file: body, rotors, autopilot rate loop and controller gain of one real quadrotor.
+
+A vehicle file (``config/vehicles/*.toml``) is read by the simulator (plant, rotors, emulated autopilot) and by
+the offboard app (controller, setpoint conversion). Sections and units::
+
+    [body]        mass [kg], inertia 3x3 [kg m^2] (body FRD about the CoG), drag 3 [N s/m] (world axes),
+                  gravity [m/s^2]
+    [rotors]      positions 4x3 [m] (body FRD, PX4 quad-X order), spin 4 (+1 CCW seen from above, -1 CW),
+                  max_thrust [N] per rotor, torque_coefficient [m] (drag torque = coefficient * thrust),
+                  time_constant [s] (first-order motor lag), thrust_model_factor (PX4 THR_MDL_FAC, 0..1)
+    [rate_loop]   time_constants_px4 3 [s], time_constants_ardupilot 3 [s] (closed-loop body-rate time
+                  constants per axis roll, pitch, yaw)
+    [controller]  k_d [1/s] (precompensation gain of eq. 8)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from offboard.physics.params import ParameterError, VehicleParams, as_matrix3, as_vector3
+from offboard.physics.rotations import Mat3, Vec3
+
+__all__ = ["Airframe", "load_airframe"]
+
+
+def _pos(name: str, v: Any, unit: str, allow_zero: bool = False) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number [{unit}], got {v!r}") from None
+    if not math.isfinite(f) or f < 0.0 or (f == 0.0 and not allow_zero):
+        rule = ">= 0" if allow_zero else "> 0"
+        raise ParameterError(f"{name} must be finite and {rule} [{unit}], got {v!r}")
+    return f
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """A real quad-X vehicle: everything the plant, the emulated autopilot and the app need to know of it.
+
+    Parameters
+    ----------
+    name : str
+        Label.
+    mass : float
+        m [kg].
+    inertia : Mat3
+        J [kg m²], body FRD about the CoG, symmetric positive definite.
+    drag : Vec3
+        Linear aerodynamic drag [N s/m] per world axis (force = −drag ∘ velocity), ≥ 0.
+    gravity : float
+        g [m/s²].
+    rotor_positions : tuple of 4 Vec3
+        Rotor hub positions [m] in body FRD relative to the CoG, PX4 quad-X order (FR, RL, FL, RR).
+    rotor_spin : tuple of 4 int
+        +1 for a rotor spinning CCW seen from above (its reaction torque on the body is +z FRD), −1 for CW.
+    max_thrust : float
+        Thrust [N] of one rotor at full command.
+    torque_coefficient : float
+        Rotor drag torque [N m] per newton of its thrust [m].
+    motor_time_constant : float
+        First-order lag [s] from command to thrust (0 = instantaneous).
+    thrust_model_factor : float
+        PX4 THR_MDL_FAC f in [0, 1]: thrust fraction = f x² + (1 − f) x for command x in [0, 1].
+    rate_time_constants_px4, rate_time_constants_ardupilot : Vec3
+        Closed-loop body-rate time constants [s] (roll, pitch, yaw) of each autopilot's rate loop.
+    k_d : float
+        Precompensation gain [1/s] of eq. (8).
+    """
+
+    name: str
+    mass: float
+    inertia: Mat3
+    drag: Vec3
+    gravity: float
+    rotor_positions: tuple[Vec3, Vec3, Vec3, Vec3]
+    rotor_spin: tuple[int, int, int, int]
+    max_thrust: float
+    torque_coefficient: float
+    motor_time_constant: float
+    thrust_model_factor: float
+    rate_time_constants_px4: Vec3
+    rate_time_constants_ardupilot: Vec3
+    k_d: float = 1.0
+
+    def __post_init__(self) -> None:
+        # Reuse the controller's validation for m, J, k_d, g.
+        vp = VehicleParams(self.mass, self.inertia, self.k_d, self.gravity)
+        object.__setattr__(self, "mass", vp.mass)
+        object.__setattr__(self, "inertia", vp.inertia)
+        drag = as_vector3("body.drag", self.drag)
+        if min(drag) < 0.0:
+            raise ParameterError(f"body.drag must be >= 0 on every axis [N s/m], got {drag}")
+        object.__setattr__(self, "drag", drag)
+        try:
+            pos = np.asarray(self.rotor_positions, dtype=float)
+        except (TypeError, ValueError):
+            msg = f"rotors.positions must be 4 rows of 3 numbers [m], got {self.rotor_positions!r}"
+            raise ParameterError(msg) from None
+        if pos.shape != (4, 3) or not np.all(np.isfinite(pos)):
+            raise ParameterError(f"rotors.positions must be 4 finite rows of 3 numbers [m], got shape {pos.shape}")
+        object.__setattr__(self, "rotor_positions", tuple(tuple(float(x) for x in row) for row in pos))
+        spin = tuple(int(s) for s in self.rotor_spin)
+        if len(spin) != 4 or any(s not in (1, -1) for s in spin) or sum(spin) != 0:
+            raise ParameterError(f"rotors.spin must be four entries of +1 (CCW) or -1 (CW), two of each; got {spin}")
+        object.__setattr__(self, "rotor_spin", spin)
+        object.__setattr__(self, "max_thrust", _pos("rotors.max_thrust", self.max_thrust, "N"))
+        object.__setattr__(
+            self, "torque_coefficient", _pos("rotors.torque_coefficient", self.torque_coefficient, "m")
+        )
+        object.__setattr__(
+            self, "motor_time_constant",
+            _pos("rotors.time_constant", self.motor_time_constant, "s", allow_zero=True),
+        )
+        f = _pos("rotors.thrust_model_factor", self.thrust_model_factor, "-", allow_zero=True)
+        if f > 1.0:
+            raise ParameterError(f"rotors.thrust_model_factor must be in [0, 1], got {f}")
+        object.__setattr__(self, "thrust_model_factor", f)
+        for attr in ("rate_time_constants_px4", "rate_time_constants_ardupilot"):
+            tc = as_vector3(f"rate_loop.{attr[5:]}", getattr(self, attr))
+            if min(tc) <= 0.0:
+                raise ParameterError(f"rate_loop.{attr[5:]} must be > 0 [s] on every axis, got {tc}")
+            object.__setattr__(self, attr, tc)
+        if 4.0 * self.max_thrust <= self.mass * self.gravity:
+            raise ParameterError(
+                f"4 x rotors.max_thrust = {4 * self.max_thrust:g} N cannot lift m g = {self.mass * self.gravity:g} N: "
+                "raise max_thrust or lower the mass"
+            )
+
+    def vehicle_params(self) -> VehicleParams:
+        """The controller's model of this vehicle (m, J, k_d, g)."""
+        return VehicleParams(self.mass, self.inertia, self.k_d, self.gravity)
+
+    def rate_time_constants(self, autopilot: str) -> Vec3:
+        """Rate-loop time constants [s] for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
+        if autopilot == "px4":
+            return self.rate_time_constants_px4
+        if autopilot == "ardupilot":
+            return self.rate_time_constants_ardupilot
+        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Airframe:
+        """Build from the parsed TOML tables; a missing key raises :class:`ParameterError` naming it."""
+        try:
+            body, rotors, rate, ctrl = data["body"], data["rotors"], data["rate_loop"], data.get("controller", {})
+            return cls(
+                name=str(data.get("name", Path(source).stem)),
+                mass=body["mass"],
+                inertia=as_matrix3("body.inertia", body["inertia"]),
+                drag=body.get("drag", (0.0, 0.0, 0.0)),
+                gravity=body.get("gravity", 9.81),
+                rotor_positions=rotors["positions"],
+                rotor_spin=rotors["spin"],
+                max_thrust=rotors["max_thrust"],
+                torque_coefficient=rotors["torque_coefficient"],
+                motor_time_constant=rotors.get("time_constant", 0.0),
+                thrust_model_factor=rotors.get("thrust_model_factor", 0.0),
+                rate_time_constants_px4=rate["time_constants_px4"],
+                rate_time_constants_ardupilot=rate["time_constants_ardupilot"],
+                k_d=ctrl.get("k_d", 1.0),
+            )
+        except KeyError as exc:
+            raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None
+
+
+def load_airframe(path: str | Path) -> Airframe:
+    """Read and validate a vehicle TOML file.
+
+    Raises
+    ------
+    ParameterError
+        If the file is missing, not TOML, or a value breaks a rule (the message names it).
+    """
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"vehicle file {p} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"vehicle file {p} is not valid TOML: {exc}") from None
+    return Airframe.from_dict(data, str(p))
