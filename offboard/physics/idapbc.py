@@ -197,7 +197,28 @@ class IdaPbcController:
         ControllerInputError
             If any input is not finite (nothing computed from it may be sent).
         """
-        _, _, x2 = position
+        try:
+            out = self._law(position, velocity, euler, rates, force_ext, torque_ext, z)
+        except (ValueError, OverflowError, ZeroDivisionError):
+            out = None
+        if out is None:
+            raise ControllerInputError(
+                self._describe_bad_input(position, velocity, euler, rates, force_ext, torque_ext, z)
+            )
+        return out
+
+    def _law(
+        self,
+        position: Sequence[float],
+        velocity: Sequence[float],
+        euler: Sequence[float],
+        rates: Sequence[float],
+        force_ext: Sequence[float],
+        torque_ext: Sequence[float],
+        z: Sequence[float],
+    ) -> ControlOutput | None:
+        """The law itself; ``None`` when the result is not finite (the caller raises)."""
+        x0, x1, x2 = position
         v0, v1, v2 = velocity
         phi, theta, psi = euler
         p, q, r = rates
@@ -327,10 +348,9 @@ class IdaPbcController:
         if not (
             math.isfinite(rho)
             and math.isfinite(tq0 + tq1 + tq2)
-            and math.isfinite(hamiltonian + power_ext + power_z)
+            and math.isfinite(hamiltonian + power_ext + power_z + x0 + x1)
         ):
-            raise ControllerInputError(self._describe_bad_input(position, velocity, euler, rates, force_ext,
-                                                                torque_ext, z))
+            return None
         return ControlOutput(
             rho, (tq0, tq1, tq2), (t0, t1, t2), (ed0, ed1, ed2), hamiltonian, kinetic, potential,
             power_z, power_ext, dissipation, in_guard,
