@@ -1,0 +1,62 @@
+"""`make bench`: one line per figure, ``name: value unit``. Goals are in the README's benchmark table.
+
+Figures are medians over repeated batches so a noisy shared machine moves them little; they are measured, never
+asserted (speed goals are checked by reading these lines, not by timed tests).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def emit(name: str, value: float, unit: str) -> None:
+    print(f"{name}: {value:.4g} {unit}", flush=True)
+
+
+def median_per_call(fn: Callable[[], object], calls: int = 2000, batches: int = 25) -> float:
+    """Median over ``batches`` of the mean wall time [s] of one call in a batch of ``calls``."""
+    per = []
+    for _ in range(batches):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        per.append((time.perf_counter() - t0) / calls)
+    return statistics.median(per)
+
+
+def bench_controller() -> None:
+    from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
+
+    vp = VehicleParams(1.0, (0.025, 0.025, 0.03), k_d=1.0)
+    dp = DesiredPhysics(0.5, (1, 1, 1), (5.5, 5.5, 5.5), 10.0, (50, 50, 50), (0.0, -0.15, 0.0))
+    ctrl = IdaPbcController(vp, dp)
+    args = ((0.1, -0.2, -1.0), (0.3, 0.0, -0.1), (0.02, -0.14, 0.3), (0.1, -0.2, 0.05), (0.4, 0.0, 19.0),
+            (0.0, 3.8, 0.0), (19.62, 0.0, 0.0, 0.0))
+    step = ctrl.step
+    emit("controller_step_us", 1e6 * median_per_call(lambda: step(*args)), "us")
+
+
+def main() -> int:
+    emit("cpu_cores", os.cpu_count() or 0, "cores")
+    bench_controller()
+    for extra in ("bench.physics", "bench.emulator", "bench.loop"):
+        try:
+            module = __import__(extra, fromlist=["main"])
+        except ModuleNotFoundError as exc:
+            if exc.name == extra:
+                continue
+            raise
+        module.main(emit)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
