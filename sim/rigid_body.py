@@ -1,0 +1,381 @@
+"""Quaternion rigid body of a quadrotor: the plant of paper eqs. (6)–(7), independent of the controller.
+
+Equations (world frame NED, body frame FRD, origin at the centre of mass)::
+
+    ẋ = v                                               position x [m], velocity v [m/s], world NED
+    m v̇ = −ρ R e₃ + m g e₃ − drag ∘ v + f_e             thrust ρ [N] along −z_b, f_e [N] world NED
+    q̇ = ½ q ⊗ (0, ω)                                     unit quaternion q = (w, x, y, z), body → world
+    J ω̇ = −ω × Jω + τ̄ + τ_e                              body rates ω [rad/s], torques [N m], body FRD
+
+``drag`` is a linear aerodynamic drag per *world* axis [N s/m] (paper Sec. V: k_drag = 0.5).
+
+Integration is fixed-step classical RK4 on the 13 states; the quaternion is renormalised after every step.
+The external wrench is a callable of the state, evaluated at every RK4 stage (contact forces depend on the
+tool-tip position and velocity)::
+
+    wrench(t, position, velocity, quaternion, rates) -> (force_world, torque_body)
+
+with ``force_world`` [N] in world NED applied at the centre of mass and ``torque_body`` [N m] in body FRD about
+the centre of mass (all arguments and results are tuples of floats). A ground contact, for instance, is just
+another such callable (see :func:`sim.wrenches.sum_wrenches`).
+
+The inner loop is hand-unrolled scalar float code: numpy operations on 3-vectors cost about 1 µs each, which
+would dominate the cost of a step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from offboard.airframe import Airframe
+from offboard.physics.params import ParameterError, VehicleParams, as_vector3
+from offboard.physics.rotations import Mat3, Quat, Vec3, euler_from_quat, quat_from_euler, quat_to_rotation
+
+__all__ = [
+    "BodyState",
+    "ControlFunction",
+    "RigidBody",
+    "RigidBodyParams",
+    "Wrench",
+    "WrenchFunction",
+]
+
+Wrench = tuple[Vec3, Vec3]
+"""(force [N] world NED at the CoG, torque [N m] body FRD about the CoG)."""
+
+WrenchFunction = Callable[[float, Vec3, Vec3, Quat, Vec3], Wrench]
+"""``wrench(t, position, velocity, quaternion, rates) -> (force_world, torque_body)``."""
+
+ControlFunction = Callable[[float, Vec3, Vec3, Quat, Vec3, Vec3, Vec3], tuple[float, Vec3]]
+"""``control(t, position, velocity, quaternion, rates, force_ext, torque_ext) -> (thrust, torque_body)``.
+
+Evaluated at every RK4 stage by :meth:`RigidBody.step_controlled` (continuous control); ``force_ext`` and
+``torque_ext`` are the external wrench at that stage (what a perfect wrench sensor would report)."""
+
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RigidBodyParams:
+    """Mass properties and aerodynamic drag of the plant.
+
+    Parameters
+    ----------
+    mass : float
+        m [kg], > 0.
+    inertia : 3×3, 3 or 9 numbers
+        J [kg m²] about the CoG in body FRD; symmetric positive definite (full matrices are supported).
+    drag : 3 numbers
+        Linear aerodynamic drag per world axis [N s/m], ≥ 0; force = −drag ∘ v (world NED).
+    gravity : float
+        g [m/s²], > 0, along +z of the NED world frame.
+    """
+
+    mass: float
+    inertia: Mat3
+    drag: Vec3 = field(default=(0.0, 0.0, 0.0))
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        # Reuse the controller's validation of m, J and g (k_d is irrelevant to the plant).
+        vp = VehicleParams(self.mass, self.inertia, 1.0, self.gravity)
+        object.__setattr__(self, "mass", vp.mass)
+        object.__setattr__(self, "inertia", vp.inertia)
+        object.__setattr__(self, "gravity", vp.gravity)
+        drag = as_vector3("rigid body drag", self.drag)
+        if min(drag) < 0.0:
+            raise ParameterError(f"rigid body drag must be >= 0 on every world axis [N s/m], got {drag}")
+        object.__setattr__(self, "drag", drag)
+
+    @classmethod
+    def from_airframe(cls, airframe: Airframe, *, drag: Sequence[float] | None = None) -> RigidBodyParams:
+        """Mass, inertia, drag and gravity of a vehicle file; ``drag`` [N s/m] overrides the file's."""
+        return cls(airframe.mass, airframe.inertia, airframe.drag if drag is None else tuple(drag), airframe.gravity)
+
+    @property
+    def inertia_inverse(self) -> Mat3:
+        """J⁻¹ [1/(kg m²)], body FRD."""
+        inv = np.linalg.inv(np.array(self.inertia))
+        return tuple(tuple(float(x) for x in row) for row in inv)  # type: ignore[return-value]
+
+
+def _finite3(name: str, v: Sequence[float]) -> Vec3:
+    try:
+        t = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 numbers, got {v!r}") from None
+    if len(t) != 3 or not all(math.isfinite(x) for x in t):
+        raise ValueError(f"{name} must be 3 finite numbers, got {v!r}")
+    return t  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class BodyState:
+    """State of the rigid body.
+
+    Parameters
+    ----------
+    position : 3 floats
+        CoG position [m], world NED.
+    velocity : 3 floats
+        CoG velocity [m/s], world NED.
+    quaternion : 4 floats
+        Attitude (w, x, y, z), body → world; normalised at construction (must not be zero).
+    rates : 3 floats
+        Angular velocity ω [rad/s] of the body w.r.t. the world, in body FRD.
+    """
+
+    position: Vec3 = _ZERO3
+    velocity: Vec3 = _ZERO3
+    quaternion: Quat = (1.0, 0.0, 0.0, 0.0)
+    rates: Vec3 = _ZERO3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _finite3("position", self.position))
+        object.__setattr__(self, "velocity", _finite3("velocity", self.velocity))
+        object.__setattr__(self, "rates", _finite3("rates", self.rates))
+        try:
+            q = tuple(float(x) for x in self.quaternion)
+        except (TypeError, ValueError):
+            raise ValueError(f"quaternion must be 4 numbers (w, x, y, z), got {self.quaternion!r}") from None
+        n = math.sqrt(sum(x * x for x in q)) if len(q) == 4 else float("nan")
+        if not (math.isfinite(n) and n > 1e-12):
+            raise ValueError(f"quaternion must be 4 finite numbers (w, x, y, z) with a non-zero norm, got {q!r}")
+        object.__setattr__(self, "quaternion", (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+
+    @classmethod
+    def from_euler(
+        cls,
+        position: Sequence[float] = _ZERO3,
+        velocity: Sequence[float] = _ZERO3,
+        euler: Sequence[float] = _ZERO3,
+        rates: Sequence[float] = _ZERO3,
+    ) -> BodyState:
+        """State with the attitude given as ZYX Euler angles η = (φ, θ, ψ) [rad]."""
+        return cls(tuple(position), tuple(velocity), quat_from_euler(euler), tuple(rates))  # type: ignore[arg-type]
+
+    def euler(self) -> Vec3:
+        """ZYX Euler angles η = (φ, θ, ψ) [rad] of the attitude."""
+        return euler_from_quat(self.quaternion)
+
+    def rotation(self) -> Mat3:
+        """Body → world rotation matrix R."""
+        return quat_to_rotation(self.quaternion)
+
+    def as_flat(self) -> tuple[float, ...]:
+        """The 13 states (position, velocity, quaternion, rates) as one tuple."""
+        return (*self.position, *self.velocity, *self.quaternion, *self.rates)
+
+
+def _deriv(
+    c: tuple[float, ...],
+    px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+    qw: float, qx: float, qy: float, qz: float, wp: float, wq: float, wr: float,
+    rho: float, u0: float, u1: float, u2: float,
+    f0: float, f1: float, f2: float, e0: float, e1: float, e2: float,
+) -> tuple[float, ...]:
+    """Right-hand side of the 13 state equations (all scalar arithmetic).
+
+    ``c`` = (1/m, g, drag_x, drag_y, drag_z, J (9, row-major), J⁻¹ (9, row-major)).
+    """
+    (im, g, dx, dy, dz, j00, j01, j02, j10, j11, j12, j20, j21, j22,
+     i00, i01, i02, i10, i11, i12, i20, i21, i22) = c
+    # R e3 (third column of R(q)): the body z axis in world coordinates.
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    ax = im * (-rho * b0 - dx * vx + f0)
+    ay = im * (-rho * b1 - dy * vy + f1)
+    az = im * (-rho * b2 - dz * vz + f2) + g
+    # q̇ = ½ q ⊗ (0, ω)
+    dqw = -0.5 * (qx * wp + qy * wq + qz * wr)
+    dqx = 0.5 * (qw * wp + qy * wr - qz * wq)
+    dqy = 0.5 * (qw * wq + qz * wp - qx * wr)
+    dqz = 0.5 * (qw * wr + qx * wq - qy * wp)
+    # J ω̇ = τ̄ + τ_e − ω × Jω
+    h0 = j00 * wp + j01 * wq + j02 * wr
+    h1 = j10 * wp + j11 * wq + j12 * wr
+    h2 = j20 * wp + j21 * wq + j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    return (
+        vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz,
+        i00 * m0 + i01 * m1 + i02 * m2,
+        i10 * m0 + i11 * m1 + i12 * m2,
+        i20 * m0 + i21 * m1 + i22 * m2,
+    )
+
+
+class RigidBody:
+    """The quadrotor's rigid body, integrated with fixed-step RK4.
+
+    Parameters
+    ----------
+    params : RigidBodyParams
+        Mass, inertia, drag and gravity.
+    state : BodyState, optional
+        Initial state (default: at the origin, level, at rest).
+    time : float
+        Initial simulation time [s] (passed to wrench and control callables).
+
+    Notes
+    -----
+    :attr:`state` builds a validated :class:`BodyState`; inner loops may read the raw 13-tuple :attr:`flat`.
+    """
+
+    def __init__(self, params: RigidBodyParams, state: BodyState | None = None, time: float = 0.0) -> None:
+        self.params = params
+        J = params.inertia
+        Ji = params.inertia_inverse
+        self._c = (
+            1.0 / params.mass, params.gravity, *params.drag,
+            *J[0], *J[1], *J[2], *Ji[0], *Ji[1], *Ji[2],
+        )
+        self.time = float(time)
+        self._s: tuple[float, ...] = (state or BodyState()).as_flat()
+
+    # ------------------------------------------------------------------ state access
+    @property
+    def state(self) -> BodyState:
+        """Current state (a new validated :class:`BodyState`)."""
+        s = self._s
+        return BodyState(s[0:3], s[3:6], s[6:10], s[10:13])  # type: ignore[arg-type]
+
+    @state.setter
+    def state(self, value: BodyState) -> None:
+        self._s = value.as_flat()
+
+    @property
+    def flat(self) -> tuple[float, ...]:
+        """Current state as 13 floats: position (3), velocity (3), quaternion (4), rates (3)."""
+        return self._s
+
+    # ------------------------------------------------------------------ dynamics
+    def acceleration(
+        self,
+        thrust: float,
+        torque_body: Sequence[float],
+        force_ext: Sequence[float] = _ZERO3,
+        torque_ext: Sequence[float] = _ZERO3,
+    ) -> tuple[Vec3, Vec3]:
+        """Linear acceleration [m/s²] (world NED) and angular acceleration ω̇ [rad/s²] (body FRD) now.
+
+        The accelerometer's specific force is ``Rᵀ (a − g e₃)`` (body FRD).
+        """
+        d = _deriv(self._c, *self._s, float(thrust), *torque_body, *force_ext, *torque_ext)
+        return (d[3], d[4], d[5]), (d[10], d[11], d[12])
+
+    def step(
+        self,
+        dt: float,
+        thrust: float,
+        torque_body: Sequence[float],
+        wrench: WrenchFunction | None = None,
+    ) -> None:
+        """Advance by ``dt`` [s] with thrust ρ [N] (along −z_b) and body torque τ̄ [N m] (FRD) held constant.
+
+        ``wrench(t, position, velocity, quaternion, rates) -> (force_world, torque_body)`` is evaluated at
+        each of the four RK4 stages; ``None`` means no external wrench.
+        """
+        u0, u1, u2 = torque_body
+        rho = float(thrust)
+        if wrench is None:
+            def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
+                return (rho, u0, u1, u2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        else:
+            def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
+                (f0, f1, f2), (e0, e1, e2) = wrench(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]),
+                                                    (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
+                return (rho, u0, u1, u2, f0, f1, f2, e0, e1, e2)
+        self._rk4(float(dt), inputs)
+
+    def step_controlled(
+        self,
+        dt: float,
+        control: ControlFunction,
+        wrench: WrenchFunction | None = None,
+    ) -> None:
+        """Advance by ``dt`` [s] with the control evaluated at every RK4 stage (continuous control).
+
+        ``control(t, position, velocity, quaternion, rates, force_ext, torque_ext) -> (thrust, torque_body)``
+        receives the external wrench of the same stage (``(0,0,0)`` twice when ``wrench`` is ``None``).
+        """
+        def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
+            pos, vel, quat, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (
+                s[10], s[11], s[12])
+            fe, te = (_ZERO3, _ZERO3) if wrench is None else wrench(t, pos, vel, quat, rates)
+            rho, (u0, u1, u2) = control(t, pos, vel, quat, rates, fe, te)
+            return (rho, u0, u1, u2, fe[0], fe[1], fe[2], te[0], te[1], te[2])
+        self._rk4(float(dt), inputs)
+
+    def _rk4(self, h: float, inputs: Callable[[float, Sequence[float]], tuple[float, ...]]) -> None:
+        c = self._c
+        t = self.time
+        s = self._s
+        (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
+        hh = 0.5 * h
+        k1 = _deriv(c, *s, *inputs(t, s))
+        (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12) = k1
+        s2 = (x0 + hh * a0, x1 + hh * a1, x2 + hh * a2, x3 + hh * a3, x4 + hh * a4, x5 + hh * a5,
+              x6 + hh * a6, x7 + hh * a7, x8 + hh * a8, x9 + hh * a9, x10 + hh * a10, x11 + hh * a11,
+              x12 + hh * a12)
+        k2 = _deriv(c, *s2, *inputs(t + hh, s2))
+        (b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12) = k2
+        s3 = (x0 + hh * b0, x1 + hh * b1, x2 + hh * b2, x3 + hh * b3, x4 + hh * b4, x5 + hh * b5,
+              x6 + hh * b6, x7 + hh * b7, x8 + hh * b8, x9 + hh * b9, x10 + hh * b10, x11 + hh * b11,
+              x12 + hh * b12)
+        k3 = _deriv(c, *s3, *inputs(t + hh, s3))
+        (c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12) = k3
+        s4 = (x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, x4 + h * c4, x5 + h * c5,
+              x6 + h * c6, x7 + h * c7, x8 + h * c8, x9 + h * c9, x10 + h * c10, x11 + h * c11,
+              x12 + h * c12)
+        (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12) = _deriv(c, *s4, *inputs(t + h, s4))
+        h6 = h / 6.0
+        qw = x6 + h6 * (a6 + 2.0 * (b6 + c6) + d6)
+        qx = x7 + h6 * (a7 + 2.0 * (b7 + c7) + d7)
+        qy = x8 + h6 * (a8 + 2.0 * (b8 + c8) + d8)
+        qz = x9 + h6 * (a9 + 2.0 * (b9 + c9) + d9)
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        new = (
+            x0 + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+            x1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+            x2 + h6 * (a2 + 2.0 * (b2 + c2) + d2),
+            x3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+            x4 + h6 * (a4 + 2.0 * (b4 + c4) + d4),
+            x5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
+            qw * n, qx * n, qy * n, qz * n,
+            x10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
+            x11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
+            x12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
+        )
+        if not all(map(math.isfinite, new)):
+            raise FloatingPointError(
+                f"rigid body state became non-finite at t = {t + h:.6g} s (inputs or step size too large)"
+            )
+        self._s = new
+        self.time = t + h
+
+    # ------------------------------------------------------------------ energies (tests, monitoring)
+    def kinetic_energy(self) -> float:
+        """½ m |v|² + ½ ωᵀ J ω [J]."""
+        s = self._s
+        J = self.params.inertia
+        w = s[10:13]
+        jw = [sum(J[i][k] * w[k] for k in range(3)) for i in range(3)]
+        return 0.5 * self.params.mass * (s[3] ** 2 + s[4] ** 2 + s[5] ** 2) + 0.5 * sum(
+            w[i] * jw[i] for i in range(3)
+        )
+
+    def angular_momentum_world(self) -> Vec3:
+        """Angular momentum R J ω [kg m²/s] about the CoG in world NED axes."""
+        s = self._s
+        J = self.params.inertia
+        w = s[10:13]
+        jw = [sum(J[i][k] * w[k] for k in range(3)) for i in range(3)]
+        R = quat_to_rotation(s[6:10])
+        return tuple(sum(R[i][k] * jw[k] for k in range(3)) for i in range(3))  # type: ignore[return-value]

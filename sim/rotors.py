@@ -1,0 +1,220 @@
+"""Quad-X rotors: motor lag, thrust curve and the physical wrench they apply to the body.
+
+Per rotor i (body FRD, hub position r_i relative to the CoG):
+
+* command x_i is saturated to [0, 1] (a non-finite command raises :class:`ValueError`);
+* the commanded thrust is ``T_max (f x² + (1 − f) x)`` with f the thrust model factor (PX4 ``THR_MDL_FAC``);
+* the actual thrust follows it through a first-order lag of time constant τ_m, discretised exactly for a
+  command held over the step: ``T ← T_cmd + (T − T_cmd) exp(−dt/τ_m)`` (τ_m = 0: instantaneous);
+* the rotor force is ``F_i = (0, 0, −T_i)`` (body FRD, along −z_b) at r_i, so the body torque is
+  ``Σ r_i × F_i + Σ s_i k_Q T_i e₃`` where s_i = +1 for a CCW rotor seen from above (its reaction torque on the
+  body is +z FRD) and k_Q [m] the torque coefficient.
+
+The wrench is computed from the rotor positions, not from a mixer matrix: an asymmetric rotor layout or a
+displaced CoG produces the torques it physically would.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard.airframe import Airframe
+from offboard.physics.params import ParameterError
+from offboard.physics.rotations import Vec3
+
+__all__ = ["QuadRotors", "RotorParams"]
+
+
+@dataclass(frozen=True)
+class RotorParams:
+    """Geometry and characteristics of the four rotors.
+
+    Parameters
+    ----------
+    positions : 4 × 3 floats
+        Hub positions r_i [m] in body FRD relative to the CoG (PX4 quad-X order FR, RL, FL, RR).
+    spin : 4 ints
+        +1 CCW seen from above (reaction torque +z FRD), −1 CW.
+    max_thrust : float
+        Thrust [N] of one rotor at full command, > 0.
+    torque_coefficient : float
+        k_Q [m]: rotor drag torque [N m] per newton of thrust, ≥ 0.
+    time_constant : float
+        Motor lag τ_m [s], ≥ 0 (0 = instantaneous).
+    thrust_model_factor : float
+        f in [0, 1]: thrust fraction = f x² + (1 − f) x for command x.
+    """
+
+    positions: tuple[Vec3, Vec3, Vec3, Vec3]
+    spin: tuple[int, int, int, int]
+    max_thrust: float
+    torque_coefficient: float
+    time_constant: float = 0.0
+    thrust_model_factor: float = 0.0
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.positions, dtype=float)
+        if pos.shape != (4, 3) or not np.all(np.isfinite(pos)):
+            raise ParameterError(f"rotor positions must be 4 finite rows of 3 numbers [m], got {self.positions!r}")
+        object.__setattr__(self, "positions", tuple(tuple(float(x) for x in row) for row in pos))
+        spin = tuple(int(s) for s in self.spin)
+        if len(spin) != 4 or any(s not in (1, -1) for s in spin):
+            raise ParameterError(f"rotor spin must be four entries of +1 (CCW) or -1 (CW), got {self.spin!r}")
+        object.__setattr__(self, "spin", spin)
+        for name, lo in (("max_thrust", None), ("torque_coefficient", 0.0), ("time_constant", 0.0)):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or (v <= 0.0 if lo is None else v < lo):
+                rule = "> 0" if lo is None else ">= 0"
+                raise ParameterError(f"rotor {name} must be finite and {rule}, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        f = float(self.thrust_model_factor)
+        if not 0.0 <= f <= 1.0:
+            raise ParameterError(f"rotor thrust_model_factor must be in [0, 1], got {self.thrust_model_factor!r}")
+        object.__setattr__(self, "thrust_model_factor", f)
+
+    @classmethod
+    def from_airframe(cls, airframe: Airframe) -> RotorParams:
+        """The rotors of a vehicle file."""
+        return cls(
+            airframe.rotor_positions,
+            airframe.rotor_spin,
+            airframe.max_thrust,
+            airframe.torque_coefficient,
+            airframe.motor_time_constant,
+            airframe.thrust_model_factor,
+        )
+
+    def thrust_fraction(self, command: float) -> float:
+        """Thrust fraction f x² + (1 − f) x of full thrust for a command x (saturated to [0, 1])."""
+        x = 0.0 if command < 0.0 else (1.0 if command > 1.0 else float(command))
+        f = self.thrust_model_factor
+        return f * x * x + (1.0 - f) * x
+
+    def command_for_thrust(self, thrust: float) -> float:
+        """Command x in [0, 1] whose steady thrust is ``thrust`` [N] (inverse of the thrust curve).
+
+        Raises
+        ------
+        ValueError
+            If ``thrust`` is outside [0, max_thrust].
+        """
+        y = float(thrust) / self.max_thrust
+        if not (0.0 <= y <= 1.0 + 1e-12):
+            raise ValueError(f"rotor thrust {thrust!r} N is outside [0, {self.max_thrust:g}] N")
+        y = min(y, 1.0)
+        f = self.thrust_model_factor
+        if f < 1e-12 or y <= 0.0:
+            return y
+        # f x² + (1 − f) x − y = 0, positive root, written to avoid cancellation.
+        b = 1.0 - f
+        return 2.0 * y / (b + math.sqrt(b * b + 4.0 * f * y))
+
+    def allocation_matrix(self) -> np.ndarray:
+        """4×4 matrix A with (ρ, τ̄_x, τ̄_y, τ̄_z) = A T for rotor thrusts T [N] (physics, for inverse use).
+
+        Rows: total thrust along −z_b [N], then the body torque [N m] (FRD) of ``Σ r_i × F_i + s_i k_Q T_i e₃``.
+        """
+        A = np.zeros((4, 4))
+        for i, ((rx, ry, _rz), s) in enumerate(zip(self.positions, self.spin, strict=True)):
+            A[:, i] = (1.0, -ry, rx, s * self.torque_coefficient)
+        return A
+
+    def thrusts_for_wrench(self, thrust: float, torque_body: Sequence[float]) -> tuple[float, float, float, float]:
+        """Rotor thrusts [N] producing total thrust ρ [N] and body torque τ̄ [N m] (no saturation applied)."""
+        sol = np.linalg.solve(self.allocation_matrix(), np.array([thrust, *torque_body], dtype=float))
+        return tuple(float(x) for x in sol)  # type: ignore[return-value]
+
+
+class QuadRotors:
+    """Four rotors with first-order lag and saturation.
+
+    Parameters
+    ----------
+    params : RotorParams
+        Geometry and characteristics.
+    commands : 4 floats, optional
+        Initial commands in [0, 1]; the rotor thrusts start at their steady values (default 0: stopped).
+    """
+
+    def __init__(self, params: RotorParams, commands: Sequence[float] | None = None) -> None:
+        self.params = params
+        self._pos = params.positions
+        self._kq = tuple(s * params.torque_coefficient for s in params.spin)
+        cmds = (0.0, 0.0, 0.0, 0.0) if commands is None else self._saturate(commands)
+        self._commands = cmds
+        self._thrusts = tuple(params.max_thrust * params.thrust_fraction(x) for x in cmds)
+
+    @classmethod
+    def from_airframe(cls, airframe: Airframe, commands: Sequence[float] | None = None) -> QuadRotors:
+        """Rotors of a vehicle file."""
+        return cls(RotorParams.from_airframe(airframe), commands)
+
+    @staticmethod
+    def _saturate(commands: Sequence[float]) -> tuple[float, float, float, float]:
+        if len(commands) != 4:
+            raise ValueError(f"expected 4 motor commands, got {len(commands)}")
+        out = []
+        for c in commands:
+            x = float(c)
+            if not math.isfinite(x):
+                raise ValueError(f"motor command must be finite, got {tuple(commands)!r}")
+            out.append(0.0 if x < 0.0 else (1.0 if x > 1.0 else x))
+        return tuple(out)  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ state
+    @property
+    def commands(self) -> tuple[float, float, float, float]:
+        """Last commands after saturation to [0, 1]."""
+        return self._commands
+
+    @property
+    def thrusts(self) -> tuple[float, float, float, float]:
+        """Actual per-rotor thrusts [N] (after the motor lag)."""
+        return self._thrusts  # type: ignore[return-value]
+
+    def hover_commands(self, mass: float, gravity: float = 9.81) -> tuple[float, float, float, float]:
+        """Exact per-motor commands whose steady thrusts give ρ = m g and zero body torque.
+
+        Solves the physical allocation (rotor positions and spins) and inverts the thrust curve.
+
+        Raises
+        ------
+        ValueError
+            If the layout cannot hover that mass (a rotor would need a thrust outside [0, max_thrust]).
+        """
+        t = self.params.thrusts_for_wrench(float(mass) * float(gravity), (0.0, 0.0, 0.0))
+        try:
+            return tuple(self.params.command_for_thrust(x) for x in t)  # type: ignore[return-value]
+        except ValueError as exc:
+            raise ValueError(f"cannot hover {mass} kg with these rotors: {exc}") from None
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, dt: float, commands: Sequence[float]) -> None:
+        """Advance the motor lag by ``dt`` [s] with ``commands`` (saturated to [0, 1]) held over the step."""
+        p = self.params
+        cmds = self._saturate(commands)
+        self._commands = cmds
+        f = p.thrust_model_factor
+        tmax = p.max_thrust
+        target = [tmax * (f * x * x + (1.0 - f) * x) for x in cmds]
+        if p.time_constant <= 0.0:
+            self._thrusts = tuple(target)
+            return
+        a = math.exp(-float(dt) / p.time_constant)
+        self._thrusts = tuple(tc + (t - tc) * a for t, tc in zip(self._thrusts, target, strict=True))
+
+    def wrench(self) -> tuple[float, Vec3]:
+        """Total thrust ρ [N] along −z_b and body torque τ̄ [N m] (FRD, about the CoG) of the actual thrusts."""
+        rho = tx = ty = tz = 0.0
+        for (rx, ry, _rz), kq, T in zip(self._pos, self._kq, self._thrusts, strict=True):
+            # r × (0, 0, −T) = (−r_y T, r_x T, 0) (the hub height r_z does not matter for a force along z_b);
+            # reaction torque s k_Q T about +z_b.
+            rho += T
+            tx -= ry * T
+            ty += rx * T
+            tz += kq * T
+        return rho, (tx, ty, tz)

@@ -1,0 +1,167 @@
+"""Scripted external wrenches (disturbances) and helpers to combine wrench callables.
+
+Every wrench here is a callable ``wrench(t, position, velocity, quaternion, rates) -> (force_world,
+torque_body)`` as :class:`sim.rigid_body.RigidBody` expects: force [N] in world NED at the CoG, torque [N m]
+in body FRD about the CoG.
+
+Scenario files describe scripted wrenches as a list of tables (see :func:`wrench_from_table`)::
+
+    [[wrench]]
+    kind = "pulse"          # constant force/torque over [start, start + duration)
+    start = 1.0             # s
+    duration = 1.0          # s
+    torque_body = [1.0, 0.0, 0.0]   # N m, body FRD (paper Fig. 4: 1 N m about b_x for 1 s)
+    force_world = [0.0, 0.0, 0.0]   # N, world NED
+
+    [[wrench]]
+    kind = "sine"           # amplitude * sin(2 pi frequency t + phase) on every component
+    frequency = 0.5         # Hz
+    phase = 0.0             # rad
+    force_world = [0.5, 0.0, 0.0]
+    torque_body = [0.0, 0.02, 0.0]
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from offboard.physics.params import ParameterError, as_vector3
+from offboard.physics.rotations import Quat, Vec3
+from sim.rigid_body import WrenchFunction
+
+__all__ = ["SineWrench", "WrenchPulse", "sum_wrenches", "wrench_from_table", "wrenches_from_tables", "zero_wrench"]
+
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+def zero_wrench(t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+    """No external wrench."""
+    return _ZERO3, _ZERO3
+
+
+@dataclass(frozen=True)
+class WrenchPulse:
+    """A constant wrench applied over ``[start, start + duration)`` [s], zero otherwise.
+
+    Parameters
+    ----------
+    start, duration : float
+        Start time and length [s]; duration > 0.
+    force_world : 3 floats
+        Force [N], world NED, at the CoG.
+    torque_body : 3 floats
+        Torque [N m], body FRD, about the CoG.
+    """
+
+    start: float
+    duration: float
+    force_world: Vec3 = field(default=_ZERO3)
+    torque_body: Vec3 = field(default=_ZERO3)
+
+    def __post_init__(self) -> None:
+        _check_times(self.start, self.duration)
+        object.__setattr__(self, "force_world", as_vector3("pulse force_world", self.force_world))
+        object.__setattr__(self, "torque_body", as_vector3("pulse torque_body", self.torque_body))
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        """The wrench at time ``t`` [s]."""
+        if self.start <= t < self.start + self.duration:
+            return self.force_world, self.torque_body
+        return _ZERO3, _ZERO3
+
+
+@dataclass(frozen=True)
+class SineWrench:
+    """``(force_world, torque_body) · sin(2π frequency t + phase)`` (smooth, for tests and disturbances)."""
+
+    frequency: float
+    force_world: Vec3 = field(default=_ZERO3)
+    torque_body: Vec3 = field(default=_ZERO3)
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        f = float(self.frequency)
+        if not (math.isfinite(f) and f >= 0.0):
+            raise ParameterError(f"sine wrench frequency must be finite and >= 0 [Hz], got {self.frequency!r}")
+        object.__setattr__(self, "frequency", f)
+        object.__setattr__(self, "force_world", as_vector3("sine force_world", self.force_world))
+        object.__setattr__(self, "torque_body", as_vector3("sine torque_body", self.torque_body))
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        """The wrench at time ``t`` [s]."""
+        s = math.sin(2.0 * math.pi * self.frequency * t + self.phase)
+        f, e = self.force_world, self.torque_body
+        return (s * f[0], s * f[1], s * f[2]), (s * e[0], s * e[1], s * e[2])
+
+
+def _check_times(start: float, duration: float) -> None:
+    if not (math.isfinite(start) and math.isfinite(duration) and duration > 0.0):
+        raise ParameterError(f"wrench pulse needs a finite start and a duration > 0 [s], got {start!r}, {duration!r}")
+
+
+def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:
+    """One wrench callable that adds several (``None`` entries are skipped; no entries gives ``None``)."""
+    fns = [w for w in wrenches if w is not None]
+    if not fns:
+        return None
+    if len(fns) == 1:
+        return fns[0]
+
+    def total(t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        for fn in fns:
+            (a, b, c), (d, e, g) = fn(t, position, velocity, quaternion, rates)
+            f0 += a
+            f1 += b
+            f2 += c
+            e0 += d
+            e1 += e
+            e2 += g
+        return (f0, f1, f2), (e0, e1, e2)
+
+    return total
+
+
+_KINDS = {"pulse", "sine", "constant"}
+
+
+def wrench_from_table(table: Mapping[str, Any]) -> WrenchFunction:
+    """Build one scripted wrench from a scenario-file table (keys: see the module docstring).
+
+    ``kind = "constant"`` applies ``force_world`` and ``torque_body`` at all times.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown kind or key, or a bad value.
+    """
+    kind = table.get("kind")
+    if kind not in _KINDS:
+        raise ParameterError(f"wrench kind must be one of {sorted(_KINDS)}, got {kind!r}")
+    allowed = {"kind", "force_world", "torque_body"} | (
+        {"start", "duration"} if kind == "pulse" else ({"frequency", "phase"} if kind == "sine" else set())
+    )
+    unknown = set(table) - allowed
+    if unknown:
+        raise ParameterError(f"wrench of kind {kind!r}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    f = table.get("force_world", _ZERO3)
+    e = table.get("torque_body", _ZERO3)
+    try:
+        if kind == "pulse":
+            return WrenchPulse(float(table["start"]), float(table["duration"]), f, e)
+        if kind == "sine":
+            return SineWrench(float(table["frequency"]), f, e, float(table.get("phase", 0.0)))
+    except KeyError as exc:
+        raise ParameterError(f"wrench of kind {kind!r} needs the key {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"wrench of kind {kind!r}: {exc}") from None
+    force, torque = as_vector3("wrench force_world", f), as_vector3("wrench torque_body", e)
+    return lambda t, x, v, q, w: (force, torque)
+
+
+def wrenches_from_tables(tables: Sequence[Mapping[str, Any]]) -> WrenchFunction | None:
+    """The sum of the scripted wrenches of a scenario file's ``[[wrench]]`` list (``None`` if empty)."""
+    return sum_wrenches(*(wrench_from_table(t) for t in tables))
