@@ -44,9 +44,24 @@ def bench_controller() -> None:
     emit("controller_step_us", 1e6 * median_per_call(lambda: step(*args)), "us")
 
 
+def bench_observer() -> None:
+    from offboard.physics import VehicleParams
+    from offboard.physics.observer import ObserverParams, WrenchObserver
+
+    obs = WrenchObserver(VehicleParams(1.0, (0.025, 0.025, 0.03)), ObserverParams(10.0, 10.0, (0.5, 0.5, 0.5)))
+    clock = [0.0]
+
+    def one() -> None:
+        clock[0] += 0.004
+        obs.update(clock[0], (0.3, 0.0, -0.1), (0.1, -0.2, 0.05), (0.1, -0.14, 0.98), 19.0, (0.01, -0.02, 0.0))
+
+    emit("observer_step_us", 1e6 * median_per_call(one), "us")
+
+
 def main() -> int:
     emit("cpu_cores", os.cpu_count() or 0, "cores")
     bench_controller()
+    bench_observer()
     for extra in ("bench.physics", "bench.emulator", "bench.loop"):
         try:
             module = __import__(extra, fromlist=["main"])
