@@ -1,0 +1,244 @@
+"""The latest telemetry the app has seen, stamped on the vehicle's clock, with staleness per source.
+
+Every sample carries the vehicle time [s] it was taken at (``time_boot_ms`` / ``time_usec`` of its message, or
+the vehicle clock at arrival for messages without a stamp). :class:`VehicleClock` maps the local monotonic clock
+onto the vehicle's clock (offset and rate, so a vehicle emulated at ``--speedup K`` is handled like a real one at
+1×): between messages it extrapolates, so a link that goes silent makes the samples age and go stale.
+
+A source is stale when its newest sample is older than ``max(50 ms, 3 × requested period)`` on the vehicle clock.
+Non-finite telemetry is never stored: the update is refused and recorded in :attr:`TelemetryState.fault`, so the
+app can stop commanding and say why.
+
+Frames: position/velocity world NED [m, m/s]; Euler angles ZYX [rad]; body rates FRD [rad/s]; the tool's
+force/torque sensor reads the wrench of the environment on the tool, at the tool tip, in body FRD [N, N m].
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+from offboard.physics.rotations import Mat3, Vec3
+
+__all__ = [
+    "ATTITUDE",
+    "POSITION",
+    "WRENCH",
+    "Attitude",
+    "LocalPosition",
+    "TelemetryState",
+    "ToolWrench",
+    "VehicleClock",
+    "staleness_limit",
+    "tool_wrench_to_cog",
+]
+
+ATTITUDE = "attitude"
+POSITION = "position"
+WRENCH = "wrench"
+
+
+def staleness_limit(period: float) -> float:
+    """Age [s] beyond which a source requested every ``period`` [s] is stale: ``max(0.05, 3 period)``."""
+    return max(0.05, 3.0 * float(period))
+
+
+class VehicleClock:
+    """Estimate of the vehicle's clock [s] from stamped messages and the local monotonic clock.
+
+    The rate (vehicle seconds per local second) is the slope over a sliding window of samples; it is 1 until
+    0.2 s of local time has been seen. A vehicle clock that jumps back by more than 1 s (a reboot) restarts the
+    estimate.
+
+    Parameters
+    ----------
+    window : float
+        Local time span [s] of the samples the rate is estimated from.
+    """
+
+    def __init__(self, window: float = 3.0) -> None:
+        self._window = float(window)
+        self._samples: deque[tuple[float, float]] = deque()
+        self._last: tuple[float, float] | None = None  # (local, vehicle) of the newest sample
+        self.rate = 1.0
+
+    @property
+    def started(self) -> bool:
+        """True once a stamped message has been seen."""
+        return self._last is not None
+
+    def observe(self, vehicle_time: float, local_time: float) -> None:
+        """Record that a message stamped ``vehicle_time`` [s] arrived at ``local_time`` [s] (monotonic)."""
+        if not (math.isfinite(vehicle_time) and math.isfinite(local_time)):
+            return
+        if self._last is not None and vehicle_time < self._last[1] - 1.0:
+            self._samples.clear()  # the vehicle rebooted
+            self._last = None
+            self.rate = 1.0
+        if self._last is not None and vehicle_time < self._last[1]:
+            return  # reordered datagram: keep the newest
+        self._last = (local_time, vehicle_time)
+        s = self._samples
+        if not s or local_time - s[-1][0] >= 0.01:
+            s.append((local_time, vehicle_time))
+        while len(s) > 2 and local_time - s[0][0] > self._window:
+            s.popleft()
+        if len(s) >= 2 and s[-1][0] - s[0][0] >= 0.2:
+            r = (s[-1][1] - s[0][1]) / (s[-1][0] - s[0][0])
+            if math.isfinite(r) and r > 0.0:
+                self.rate = r
+
+    def now(self, local_time: float) -> float:
+        """Vehicle time [s] now (``nan`` before the first stamped message)."""
+        if self._last is None:
+            return math.nan
+        lt, vt = self._last
+        return vt + self.rate * max(0.0, local_time - lt)
+
+    def to_local(self, vehicle_time: float) -> float:
+        """Local monotonic time [s] at which the vehicle clock reads ``vehicle_time`` (extrapolated)."""
+        if self._last is None:
+            return math.nan
+        lt, vt = self._last
+        return lt + (vehicle_time - vt) / self.rate
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """ATTITUDE: t [s] vehicle time, euler (φ, θ, ψ) ZYX [rad], rates ω body FRD [rad/s]."""
+
+    t: float
+    euler: Vec3
+    rates: Vec3
+
+
+@dataclass(frozen=True)
+class LocalPosition:
+    """LOCAL_POSITION_NED: t [s] vehicle time, position and velocity in the local NED frame [m, m/s]."""
+
+    t: float
+    position: Vec3
+    velocity: Vec3
+
+
+@dataclass(frozen=True)
+class ToolWrench:
+    """Force/torque sensor at the tool tip: t [s], force [N] and torque [N m] on the tool, body FRD."""
+
+    t: float
+    force: Vec3
+    torque: Vec3
+
+
+def tool_wrench_to_cog(
+    force_tip_body: Sequence[float], torque_tip_body: Sequence[float], tool_offset: Sequence[float], R: Mat3
+) -> tuple[Vec3, Vec3]:
+    """External wrench at the CoG from the sensor reading at the tool tip (paper eq. 46).
+
+    Parameters
+    ----------
+    force_tip_body, torque_tip_body : 3 floats
+        Force [N] and torque [N m] of the environment on the tool, at the tip, body FRD.
+    tool_offset : 3 floats
+        d [m], the tool tip relative to the CoG, body FRD.
+    R : 3×3
+        Body-to-world rotation R(η).
+
+    Returns
+    -------
+    (f_e, τ_e)
+        f_e [N] in world NED (= R f), τ_e [N m] about the CoG in body FRD (= τ_tip + d × f).
+    """
+    f = force_tip_body
+    d = tool_offset
+    fw = tuple(R[i][0] * f[0] + R[i][1] * f[1] + R[i][2] * f[2] for i in range(3))
+    te = (
+        torque_tip_body[0] + d[1] * f[2] - d[2] * f[1],
+        torque_tip_body[1] + d[2] * f[0] - d[0] * f[2],
+        torque_tip_body[2] + d[0] * f[1] - d[1] * f[0],
+    )
+    return fw, te  # type: ignore[return-value]
+
+
+def _all_finite(*groups: Iterable[float]) -> bool:
+    return all(math.isfinite(float(x)) for g in groups for x in g)
+
+
+@dataclass
+class TelemetryState:
+    """Latest samples per source and their staleness on the vehicle clock.
+
+    Parameters
+    ----------
+    periods : dict
+        Requested period [s] per source name (``"attitude"``, ``"position"``, ``"wrench"``, …).
+    """
+
+    periods: dict[str, float]
+    attitude: Attitude | None = None
+    position: LocalPosition | None = None
+    wrench: ToolWrench | None = None
+    clock: VehicleClock = field(default_factory=VehicleClock)
+    fault: str | None = None
+    fault_count: int = 0
+    _stamp: dict[str, float] = field(default_factory=dict)
+
+    def limit(self, source: str) -> float:
+        """Staleness limit [s] of ``source`` (max(50 ms, 3 × its requested period))."""
+        return staleness_limit(self.periods.get(source, 0.0))
+
+    def _refuse(self, what: str) -> bool:
+        self.fault = what
+        self.fault_count += 1
+        return False
+
+    def update_attitude(self, sample: Attitude, local_time: float) -> bool:
+        """Store an ATTITUDE sample; refuse (False, :attr:`fault` set) if any value is not finite."""
+        if not _all_finite((sample.t,), sample.euler, sample.rates):
+            return self._refuse(f"non-finite ATTITUDE (euler {sample.euler}, rates {sample.rates})")
+        self.clock.observe(sample.t, local_time)
+        self.attitude = sample
+        self._stamp[ATTITUDE] = sample.t
+        return True
+
+    def update_position(self, sample: LocalPosition, local_time: float) -> bool:
+        """Store a LOCAL_POSITION_NED sample; refuse (False, :attr:`fault` set) if any value is not finite."""
+        if not _all_finite((sample.t,), sample.position, sample.velocity):
+            return self._refuse(
+                f"non-finite LOCAL_POSITION_NED (position {sample.position}, velocity {sample.velocity})"
+            )
+        self.clock.observe(sample.t, local_time)
+        self.position = sample
+        self._stamp[POSITION] = sample.t
+        return True
+
+    def update_wrench(self, sample: ToolWrench, local_time: float) -> bool:
+        """Store a force/torque sensor sample; refuse (False, :attr:`fault` set) if any value is not finite."""
+        if not _all_finite((sample.t,), sample.force, sample.torque):
+            return self._refuse(f"non-finite force/torque sensor reading ({sample.force}, {sample.torque})")
+        self.clock.observe(sample.t, local_time)
+        self.wrench = sample
+        self._stamp[WRENCH] = sample.t
+        return True
+
+    def stamp(self, source: str, vehicle_time: float) -> None:
+        """Mark a source without its own sample type (e.g. ``"heartbeat"``) as seen at ``vehicle_time`` [s]."""
+        if math.isfinite(vehicle_time):
+            self._stamp[source] = vehicle_time
+
+    def age(self, source: str, now: float) -> float:
+        """Age [s] of the newest sample of ``source`` at vehicle time ``now`` (inf if never seen)."""
+        t = self._stamp.get(source)
+        if t is None or not math.isfinite(now):
+            return math.inf
+        return max(0.0, now - t)
+
+    def is_stale(self, source: str, now: float) -> bool:
+        """True when ``source`` was never seen or its newest sample is older than :meth:`limit`."""
+        return self.age(source, now) > self.limit(source)
+
+    def stale_sources(self, now: float, sources: Iterable[str]) -> list[str]:
+        """The subset of ``sources`` that is stale at vehicle time ``now`` [s]."""
+        return [s for s in sources if self.is_stale(s, now)]
