@@ -17,7 +17,9 @@ tool-tip position and velocity)::
 
 with ``force_world`` [N] in world NED applied at the centre of mass and ``torque_body`` [N m] in body FRD about
 the centre of mass (all arguments and results are tuples of floats). A ground contact, for instance, is just
-another such callable (see :func:`sim.wrenches.sum_wrenches`).
+another such callable (see :func:`sim.wrenches.sum_wrenches`). Optional fast path: if the callable also has a
+method ``wrench_flat(t, s)`` taking the 13 flat states (position, velocity, quaternion, rates), :meth:`RigidBody.step`
+calls that instead (it must return the same values; :class:`sim.contact.ToolContact` has one).
 
 The inner loop is hand-unrolled scalar float code: numpy operations on 3-vectors cost about 1 µs each, which
 would dominate the cost of a step.
@@ -173,29 +175,24 @@ class BodyState:
 
 def _deriv(
     c: tuple[float, ...],
-    px: float, py: float, pz: float, vx: float, vy: float, vz: float,
-    qw: float, qx: float, qy: float, qz: float, wp: float, wq: float, wr: float,
+    s: Sequence[float],
     rho: float, u0: float, u1: float, u2: float,
-    f0: float, f1: float, f2: float, e0: float, e1: float, e2: float,
+    f: Sequence[float], e: Sequence[float],
 ) -> tuple[float, ...]:
     """Right-hand side of the 13 state equations (all scalar arithmetic).
 
-    ``c`` = (1/m, g, drag_x, drag_y, drag_z, J (9, row-major), J⁻¹ (9, row-major)).
+    ``c`` = (1/m, g, drag_x, drag_y, drag_z, J (9, row-major), J⁻¹ (9, row-major)); ``s`` the 13 states;
+    ρ [N]; τ̄ = (u0, u1, u2) [N m] body; ``f`` [N] world and ``e`` [N m] body the external wrench.
     """
     (im, g, dx, dy, dz, j00, j01, j02, j10, j11, j12, j20, j21, j22,
      i00, i01, i02, i10, i11, i12, i20, i21, i22) = c
+    _, _, _, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
+    f0, f1, f2 = f
+    e0, e1, e2 = e
     # R e3 (third column of R(q)): the body z axis in world coordinates.
     b0 = 2.0 * (qx * qz + qw * qy)
     b1 = 2.0 * (qy * qz - qw * qx)
     b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    ax = im * (-rho * b0 - dx * vx + f0)
-    ay = im * (-rho * b1 - dy * vy + f1)
-    az = im * (-rho * b2 - dz * vz + f2) + g
-    # q̇ = ½ q ⊗ (0, ω)
-    dqw = -0.5 * (qx * wp + qy * wq + qz * wr)
-    dqx = 0.5 * (qw * wp + qy * wr - qz * wq)
-    dqy = 0.5 * (qw * wq + qz * wp - qx * wr)
-    dqz = 0.5 * (qw * wr + qx * wq - qy * wp)
     # J ω̇ = τ̄ + τ_e − ω × Jω
     h0 = j00 * wp + j01 * wq + j02 * wr
     h1 = j10 * wp + j11 * wq + j12 * wr
@@ -204,10 +201,54 @@ def _deriv(
     m1 = u1 + e1 - (wr * h0 - wp * h2)
     m2 = u2 + e2 - (wp * h1 - wq * h0)
     return (
-        vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz,
+        vx, vy, vz,
+        im * (-rho * b0 - dx * vx + f0),
+        im * (-rho * b1 - dy * vy + f1),
+        im * (-rho * b2 - dz * vz + f2) + g,
+        # q̇ = ½ q ⊗ (0, ω)
+        -0.5 * (qx * wp + qy * wq + qz * wr),
+        0.5 * (qw * wp + qy * wr - qz * wq),
+        0.5 * (qw * wq + qz * wp - qx * wr),
+        0.5 * (qw * wr + qx * wq - qy * wp),
         i00 * m0 + i01 * m1 + i02 * m2,
         i10 * m0 + i11 * m1 + i12 * m2,
         i20 * m0 + i21 * m1 + i22 * m2,
+    )
+
+
+def _axpy(s: Sequence[float], h: float, k: Sequence[float]) -> tuple[float, ...]:
+    """s + h k for 13-tuples, unrolled."""
+    (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
+    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12) = k
+    return (x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5, x6 + h * a6,
+            x7 + h * a7, x8 + h * a8, x9 + h * a9, x10 + h * a10, x11 + h * a11, x12 + h * a12)
+
+
+def _finish(s: Sequence[float], h: float, k1: Sequence[float], k2: Sequence[float], k3: Sequence[float],
+            k4: Sequence[float]) -> tuple[float, ...]:
+    """The RK4 combination s + h/6 (k1 + 2 k2 + 2 k3 + k4), quaternion renormalised."""
+    (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
+    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12) = k1
+    (b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12) = k2
+    (c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12) = k3
+    (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12) = k4
+    h6 = h / 6.0
+    qw = x6 + h6 * (a6 + 2.0 * (b6 + c6) + d6)
+    qx = x7 + h6 * (a7 + 2.0 * (b7 + c7) + d7)
+    qy = x8 + h6 * (a8 + 2.0 * (b8 + c8) + d8)
+    qz = x9 + h6 * (a9 + 2.0 * (b9 + c9) + d9)
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return (
+        x0 + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+        x1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+        x2 + h6 * (a2 + 2.0 * (b2 + c2) + d2),
+        x3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+        x4 + h6 * (a4 + 2.0 * (b4 + c4) + d4),
+        x5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
+        qw * n, qx * n, qy * n, qz * n,
+        x10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
+        x11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
+        x12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
     )
 
 
@@ -267,7 +308,8 @@ class RigidBody:
 
         The accelerometer's specific force is ``Rᵀ (a − g e₃)`` (body FRD).
         """
-        d = _deriv(self._c, *self._s, float(thrust), *torque_body, *force_ext, *torque_ext)
+        u0, u1, u2 = torque_body
+        d = _deriv(self._c, self._s, float(thrust), u0, u1, u2, tuple(force_ext), tuple(torque_ext))
         return (d[3], d[4], d[5]), (d[10], d[11], d[12])
 
     def step(
@@ -276,23 +318,44 @@ class RigidBody:
         thrust: float,
         torque_body: Sequence[float],
         wrench: WrenchFunction | None = None,
+        wrench_now: Wrench | None = None,
     ) -> None:
         """Advance by ``dt`` [s] with thrust ρ [N] (along −z_b) and body torque τ̄ [N m] (FRD) held constant.
 
         ``wrench(t, position, velocity, quaternion, rates) -> (force_world, torque_body)`` is evaluated at
-        each of the four RK4 stages; ``None`` means no external wrench.
+        each of the four RK4 stages; ``None`` means no external wrench. ``wrench_now``, if given, must be
+        ``wrench`` at the current time and state (a caller that already evaluated it saves one evaluation).
         """
         u0, u1, u2 = torque_body
         rho = float(thrust)
+        h = float(dt)
+        hh = 0.5 * h
+        c = self._c
+        t = self.time
+        s = self._s
         if wrench is None:
-            def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
-                return (rho, u0, u1, u2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            k1 = _deriv(c, s, rho, u0, u1, u2, _ZERO3, _ZERO3)
+            k2 = _deriv(c, _axpy(s, hh, k1), rho, u0, u1, u2, _ZERO3, _ZERO3)
+            k3 = _deriv(c, _axpy(s, hh, k2), rho, u0, u1, u2, _ZERO3, _ZERO3)
+            k4 = _deriv(c, _axpy(s, h, k3), rho, u0, u1, u2, _ZERO3, _ZERO3)
         else:
-            def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
-                (f0, f1, f2), (e0, e1, e2) = wrench(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]),
-                                                    (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
-                return (rho, u0, u1, u2, f0, f1, f2, e0, e1, e2)
-        self._rk4(float(dt), inputs)
+            flat = getattr(wrench, "wrench_flat", None)
+            if flat is None:
+                def flat(ts: float, y: Sequence[float]) -> Wrench:
+                    return wrench(ts, (y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7], y[8], y[9]),
+                                  (y[10], y[11], y[12]))
+            f, e = flat(t, s) if wrench_now is None else wrench_now
+            k1 = _deriv(c, s, rho, u0, u1, u2, f, e)
+            y = _axpy(s, hh, k1)
+            f, e = flat(t + hh, y)
+            k2 = _deriv(c, y, rho, u0, u1, u2, f, e)
+            y = _axpy(s, hh, k2)
+            f, e = flat(t + hh, y)
+            k3 = _deriv(c, y, rho, u0, u1, u2, f, e)
+            y = _axpy(s, h, k3)
+            f, e = flat(t + h, y)
+            k4 = _deriv(c, y, rho, u0, u1, u2, f, e)
+        self._commit(_finish(s, h, k1, k2, k3, k4), t + h)
 
     def step_controlled(
         self,
@@ -305,60 +368,29 @@ class RigidBody:
         ``control(t, position, velocity, quaternion, rates, force_ext, torque_ext) -> (thrust, torque_body)``
         receives the external wrench of the same stage (``(0,0,0)`` twice when ``wrench`` is ``None``).
         """
-        def inputs(t: float, s: Sequence[float]) -> tuple[float, ...]:
-            pos, vel, quat, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (
-                s[10], s[11], s[12])
-            fe, te = (_ZERO3, _ZERO3) if wrench is None else wrench(t, pos, vel, quat, rates)
-            rho, (u0, u1, u2) = control(t, pos, vel, quat, rates, fe, te)
-            return (rho, u0, u1, u2, fe[0], fe[1], fe[2], te[0], te[1], te[2])
-        self._rk4(float(dt), inputs)
-
-    def _rk4(self, h: float, inputs: Callable[[float, Sequence[float]], tuple[float, ...]]) -> None:
+        h = float(dt)
+        hh = 0.5 * h
         c = self._c
         t = self.time
         s = self._s
-        (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
-        hh = 0.5 * h
-        k1 = _deriv(c, *s, *inputs(t, s))
-        (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12) = k1
-        s2 = (x0 + hh * a0, x1 + hh * a1, x2 + hh * a2, x3 + hh * a3, x4 + hh * a4, x5 + hh * a5,
-              x6 + hh * a6, x7 + hh * a7, x8 + hh * a8, x9 + hh * a9, x10 + hh * a10, x11 + hh * a11,
-              x12 + hh * a12)
-        k2 = _deriv(c, *s2, *inputs(t + hh, s2))
-        (b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12) = k2
-        s3 = (x0 + hh * b0, x1 + hh * b1, x2 + hh * b2, x3 + hh * b3, x4 + hh * b4, x5 + hh * b5,
-              x6 + hh * b6, x7 + hh * b7, x8 + hh * b8, x9 + hh * b9, x10 + hh * b10, x11 + hh * b11,
-              x12 + hh * b12)
-        k3 = _deriv(c, *s3, *inputs(t + hh, s3))
-        (c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12) = k3
-        s4 = (x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, x4 + h * c4, x5 + h * c5,
-              x6 + h * c6, x7 + h * c7, x8 + h * c8, x9 + h * c9, x10 + h * c10, x11 + h * c11,
-              x12 + h * c12)
-        (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12) = _deriv(c, *s4, *inputs(t + h, s4))
-        h6 = h / 6.0
-        qw = x6 + h6 * (a6 + 2.0 * (b6 + c6) + d6)
-        qx = x7 + h6 * (a7 + 2.0 * (b7 + c7) + d7)
-        qy = x8 + h6 * (a8 + 2.0 * (b8 + c8) + d8)
-        qz = x9 + h6 * (a9 + 2.0 * (b9 + c9) + d9)
-        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        new = (
-            x0 + h6 * (a0 + 2.0 * (b0 + c0) + d0),
-            x1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
-            x2 + h6 * (a2 + 2.0 * (b2 + c2) + d2),
-            x3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
-            x4 + h6 * (a4 + 2.0 * (b4 + c4) + d4),
-            x5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
-            qw * n, qx * n, qy * n, qz * n,
-            x10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
-            x11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
-            x12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
-        )
+        ks = []
+        for ts, y in ((t, s), (t + hh, None), (t + hh, None), (t + h, None)):
+            if y is None:
+                y = _axpy(s, h if len(ks) == 3 else hh, ks[-1])
+            pos, vel, quat, rates = (y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7], y[8], y[9]), (
+                y[10], y[11], y[12])
+            f, e = (_ZERO3, _ZERO3) if wrench is None else wrench(ts, pos, vel, quat, rates)
+            rho, (u0, u1, u2) = control(ts, pos, vel, quat, rates, f, e)
+            ks.append(_deriv(c, y, float(rho), u0, u1, u2, f, e))
+        self._commit(_finish(s, h, *ks), t + h)
+
+    def _commit(self, new: tuple[float, ...], t: float) -> None:
         if not all(map(math.isfinite, new)):
             raise FloatingPointError(
-                f"rigid body state became non-finite at t = {t + h:.6g} s (inputs or step size too large)"
+                f"rigid body state became non-finite at t = {t:.6g} s (inputs or step size too large)"
             )
         self._s = new
-        self.time = t + h
+        self.time = t
 
     # ------------------------------------------------------------------ energies (tests, monitoring)
     def kinetic_energy(self) -> float:

@@ -1,0 +1,49 @@
+"""Tests of the scripted external wrenches (sim.wrenches)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from offboard.physics.params import ParameterError
+from sim.wrenches import SineWrench, WrenchPulse, sum_wrenches, wrench_from_table, wrenches_from_tables
+
+ARGS = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def test_pulse_window():
+    p = WrenchPulse(1.0, 1.0, torque_body=(1.0, 0.0, 0.0))
+    assert p(0.999, *ARGS) == ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert p(1.0, *ARGS) == ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+    assert p(1.999, *ARGS)[1] == (1.0, 0.0, 0.0)
+    assert p(2.0, *ARGS)[1] == (0.0, 0.0, 0.0)
+    with pytest.raises(ParameterError, match="duration"):
+        WrenchPulse(0.0, 0.0)
+
+
+def test_sine_and_sum():
+    s = SineWrench(0.25, force_world=(2.0, 0.0, 0.0))
+    assert s(1.0, *ARGS)[0] == pytest.approx((2.0, 0.0, 0.0))
+    total = sum_wrenches(s, None, WrenchPulse(0.0, 5.0, force_world=(1.0, 1.0, 0.0), torque_body=(0.0, 0.0, 3.0)))
+    f, e = total(1.0, *ARGS)
+    assert f == pytest.approx((3.0, 1.0, 0.0)) and e == pytest.approx((0.0, 0.0, 3.0))
+    assert sum_wrenches(None) is None
+
+
+def test_tables():
+    w = wrenches_from_tables([
+        {"kind": "pulse", "start": 1.0, "duration": 1.0, "torque_body": [1.0, 0.0, 0.0]},
+        {"kind": "constant", "force_world": [0.0, 0.0, 0.5]},
+        {"kind": "sine", "frequency": 1.0, "phase": math.pi / 2, "torque_body": [0.0, 0.1, 0.0]},
+    ])
+    f, e = w(1.5, *ARGS)
+    assert f == pytest.approx((0.0, 0.0, 0.5))
+    assert e == pytest.approx((1.0, -0.1, 0.0))
+    assert wrenches_from_tables([]) is None
+    with pytest.raises(ParameterError, match="kind"):
+        wrench_from_table({"kind": "kick"})
+    with pytest.raises(ParameterError, match="unknown key"):
+        wrench_from_table({"kind": "pulse", "start": 0.0, "duration": 1.0, "torqe_body": [1, 0, 0]})
+    with pytest.raises(ParameterError, match="needs the key 'duration'"):
+        wrench_from_table({"kind": "pulse", "start": 0.0})
