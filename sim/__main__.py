@@ -1,0 +1,7 @@
+"""``python -m sim``: the MAVLink PX4 / ArduPilot emulator (same as ``offboard emulate``)."""
+
+import sys
+
+from sim.emulator import main
+
+sys.exit(main())

@@ -1,0 +1,339 @@
+"""The emulated autopilot's inner loops: PX4-normalised mixer, body-rate PID, attitude and position loops.
+
+Frames: world NED, body FRD, quaternions (w, x, y, z) body → world. Torques [N m] body FRD, thrust [N] along −z_b.
+
+Mixer
+-----
+PX4 builds an effectiveness matrix from the rotor geometry, inverts it and normalises it. :class:`Mixer` does the
+same from the vehicle file: the physical inverse ``A⁻¹`` (rotor thrust per unit (ρ, τ_x, τ_y, τ_z)) expressed in
+relative rotor thrust (fraction of ``max_thrust``), with the roll and pitch columns scaled together so that the
+larger column norm is √(n/2), the yaw column so that its largest entry is 1 and the thrust column so that its
+entries average 1. For the 1 kg quad X of ``quad_x.toml`` this gives exactly PX4's 4001 mix
+``u1 = −0.707 r + 0.707 p + y + T`` … (see ``mavlink-facts.md``), and one normalised unit is 2.0 N m of roll or
+pitch, 0.32 N m of yaw and 20 N of thrust. The relative thrust u_i is turned into the motor command x_i through
+the inverse of the thrust curve f x² + (1 − f) x (PX4's THR_MDL_FAC). Saturation: roll/pitch are kept (scaled
+down only if their spread exceeds the range), the collective is shifted to fit them, and yaw gets what is left.
+
+Rate loop
+---------
+PID per axis on the body rates, run at ``rate_hz`` (default 500 Hz) with the torque held between runs. The
+proportional gain is *calibrated* at construction (bisection on a one-axis model with the vehicle's inertia,
+its motor lag and the same sample rates) so that the 63 % rise time of a small rate step equals the
+personality's time constant (vehicle file ``[rate_loop]``); the integral gain is ``Kp / (10 T_c)``. Measured on
+the full emulator (rigid body + rotors + mixer, hovering, 0.2 rad/s steps; ``tests/sim/test_autopilot_rate_loop``
+asserts ±15 %), for ``quad_x.toml``:
+
+=========  ==========  ==========  ==========
+personality  roll [s]    pitch [s]   yaw [s]
+=========  ==========  ==========  ==========
+px4          0.075       0.075       0.40
+ardupilot    0.030       0.030       0.15
+=========  ==========  ==========  ==========
+
+(the table is the calibration target; the test prints the measured values).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from offboard.airframe import Airframe
+from offboard.physics.rotations import Quat, Vec3, quat_from_euler
+
+__all__ = ["AttitudeController", "Mixer", "PositionController", "RateController", "calibrate_rate_gain"]
+
+
+class Mixer:
+    """PX4-style normalised quad mixer built from the vehicle geometry (see the module docstring).
+
+    Parameters
+    ----------
+    airframe : Airframe
+        Rotor positions, spins, max thrust, torque coefficient and thrust model factor.
+    """
+
+    def __init__(self, airframe: Airframe) -> None:
+        n = 4
+        tmax = airframe.max_thrust
+        A = np.zeros((4, 4))  # rows: rho, tau_x, tau_y, tau_z; columns: rotor thrust [N]
+        for i, ((rx, ry, _rz), s) in enumerate(zip(airframe.rotor_positions, airframe.rotor_spin, strict=True)):
+            A[:, i] = (1.0, -ry, rx, s * airframe.torque_coefficient)
+        M = np.linalg.inv(A * tmax)  # relative thrust per unit (rho [N], tau [N m]); rows rotors
+        roll, pitch, yaw, thr = M[:, 1], M[:, 2], M[:, 3], M[:, 0]
+        rp_scale = math.sqrt(n / 2.0) / max(np.linalg.norm(roll), np.linalg.norm(pitch))
+        yaw_scale = 1.0 / float(np.max(np.abs(yaw)))
+        thr_scale = 1.0 / float(np.mean(thr))
+        self.columns = np.column_stack([roll * rp_scale, pitch * rp_scale, yaw * yaw_scale, thr * thr_scale])
+        # physical value of one normalised unit: torque [N m] per unit r, p, y; thrust [N] per unit T
+        self.unit_roll = rp_scale
+        self.unit_pitch = rp_scale
+        self.unit_yaw = yaw_scale
+        self.unit_thrust = thr_scale
+        self._c = tuple(tuple(float(v) for v in row) for row in self.columns)
+        self._f = airframe.thrust_model_factor
+        self.max_thrust = tmax
+
+    def hover_thrust(self, mass: float, gravity: float) -> float:
+        """Normalised collective [0..1] that balances ``m g`` (PX4 SIH: 0.4905 for the 1 kg quad)."""
+        return mass * gravity / self.unit_thrust
+
+    def wrench_to_normalized(self, thrust: float, torque: Vec3) -> tuple[float, float, float, float]:
+        """(r, p, y, T) normalised from thrust ρ [N] and body torque [N m]."""
+        return (torque[0] / self.unit_roll, torque[1] / self.unit_pitch, torque[2] / self.unit_yaw,
+                thrust / self.unit_thrust)
+
+    def mix(self, r: float, p: float, y: float, T: float) -> tuple[list[float], list[float]]:
+        """Motor commands x_i [0..1] and relative thrusts u_i [0..1] for normalised r, p, y, T (saturated)."""
+        c = self._c
+        rp = [c[i][0] * r + c[i][1] * p for i in range(4)]
+        lo, hi = min(rp), max(rp)
+        span = hi - lo
+        if span > 1.0:
+            k = 1.0 / span
+            rp = [v * k for v in rp]
+            lo, hi = lo * k, hi * k
+        # collective shift so that roll/pitch fit in [0, 1]
+        if -lo > T:
+            T = -lo
+        elif 1.0 - hi < T:
+            T = 1.0 - hi
+        base = [v + c[i][3] * T for i, v in enumerate(rp)]
+        # yaw gets the largest fraction that keeps every motor in range
+        k = 1.0
+        for i in range(4):
+            d = c[i][2] * y
+            if d > 0.0 and base[i] + d > 1.0:
+                k = min(k, (1.0 - base[i]) / d)
+            elif d < 0.0 and base[i] + d < 0.0:
+                k = min(k, -base[i] / d)
+        k = max(k, 0.0)
+        u = [min(1.0, max(0.0, base[i] + c[i][2] * y * k)) for i in range(4)]
+        f = self._f
+        if f <= 1e-9:
+            return u, u
+        b = 1.0 - f
+        x = [2.0 * v / (b + math.sqrt(b * b + 4.0 * f * v)) if v > 0.0 else 0.0 for v in u]
+        return x, u
+
+
+def _rise_time(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: int, step: float = 0.2) -> float:
+    """63 % rise time [s] of a one-axis rate loop (PI at dt*n_ctrl, motor lag tau_m, inertia J)."""
+    a = math.exp(-dt / tau_m) if tau_m > 0.0 else 0.0
+    w = 0.0
+    tau = 0.0  # actual torque after the motor lag
+    cmd = 0.0
+    integ = 0.0
+    target = 0.632 * step
+    prev_t, prev_w = 0.0, 0.0
+    hc = dt * n_ctrl
+    for k in range(int(3.0 / dt)):
+        if k % n_ctrl == 0:
+            e = step - w
+            integ += ki * e * hc
+            cmd = kp * e + integ
+        tau = cmd + (tau - cmd) * a
+        w += tau / J * dt
+        t = (k + 1) * dt
+        if w >= target:
+            return prev_t + (target - prev_w) / (w - prev_w) * (t - prev_t)
+        prev_t, prev_w = t, w
+    return math.inf
+
+
+@lru_cache(maxsize=64)
+def calibrate_rate_gain(J: float, tau_m: float, time_constant: float, dt: float, n_ctrl: int) -> float:
+    """Proportional rate gain Kp [N m s/rad] whose 63 % rise time equals ``time_constant`` [s].
+
+    The plant is one body axis of inertia ``J`` [kg m²] behind a first-order motor lag ``tau_m`` [s], physics
+    step ``dt`` [s], controller every ``n_ctrl`` steps, Ki = Kp / (10 T_c).
+    """
+    lo, hi = 1e-4 * J / time_constant, 1e3 * J / time_constant
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        tr = _rise_time(mid, mid / (10.0 * time_constant), J, tau_m, dt, n_ctrl)
+        if tr > time_constant:
+            lo = mid
+        else:
+            hi = mid
+    return math.sqrt(lo * hi)
+
+
+@dataclass
+class _Axis:
+    kp: float
+    ki: float
+    integ: float = 0.0
+    limit: float = 1.0  # integrator limit [N m]
+
+
+class RateController:
+    """Body-rate PI loop per axis, gains calibrated to the personality's closed-loop time constants.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        Inertia (diagonal used), motor lag.
+    time_constants : Vec3
+        Target 63 % rise times [s] (roll, pitch, yaw).
+    dt : float
+        Physics step [s].
+    n_ctrl : int
+        The loop runs every ``n_ctrl`` physics steps.
+    """
+
+    def __init__(self, airframe: Airframe, time_constants: Vec3, dt: float, n_ctrl: int) -> None:
+        J = airframe.inertia
+        self.axes = [
+            _Axis(kp, kp / (10.0 * tc), limit=0.3)
+            for kp, tc in (
+                (calibrate_rate_gain(J[i][i], airframe.motor_time_constant, tc, dt, n_ctrl), tc)
+                for i, tc in enumerate(time_constants)
+            )
+        ]
+        self.time_constants = tuple(time_constants)
+        self.hc = dt * n_ctrl
+
+    def reset(self) -> None:
+        """Zero the integrators (on the ground, at arming)."""
+        for a in self.axes:
+            a.integ = 0.0
+
+    def update(self, sp: Vec3, rates: Vec3, integrate: bool = True) -> Vec3:
+        """Body torque [N m] (FRD) for rate setpoint ``sp`` and measured ``rates`` [rad/s]."""
+        out = []
+        h = self.hc
+        for a, s, w in zip(self.axes, sp, rates, strict=True):
+            e = s - w
+            if integrate:
+                a.integ += a.ki * e * h
+                if a.integ > a.limit:
+                    a.integ = a.limit
+                elif a.integ < -a.limit:
+                    a.integ = -a.limit
+            out.append(a.kp * e + a.integ)
+        return (out[0], out[1], out[2])
+
+
+class AttitudeController:
+    """Quaternion attitude P loop → body-rate setpoint (PX4's MC_*_P, ArduPilot's ATC_ANG_*_P).
+
+    Parameters
+    ----------
+    gains : Vec3
+        P gains [1/s] roll, pitch, yaw.
+    rate_limits : Vec3
+        Rate setpoint limits [rad/s].
+    """
+
+    def __init__(self, gains: Vec3, rate_limits: Vec3) -> None:
+        self.gains = gains
+        self.limits = rate_limits
+
+    def update(self, q: Quat, q_sp: Quat, feedforward: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
+        """Rate setpoint [rad/s] (body FRD) that turns ``q`` towards ``q_sp`` (both body → world)."""
+        w, x, y, z = q
+        a, b, c, d = q_sp
+        # q_err = q⁻¹ ⊗ q_sp (body-frame error)
+        ew = w * a + x * b + y * c + z * d
+        ex = w * b - x * a - y * d + z * c
+        ey = w * c + x * d - y * a - z * b
+        ez = w * d - x * c + y * b - z * a
+        if ew < 0.0:
+            ex, ey, ez = -ex, -ey, -ez
+        out = []
+        for g, lim, e, ff in zip(self.gains, self.limits, (ex, ey, ez), feedforward, strict=True):
+            v = 2.0 * g * e + ff
+            out.append(lim if v > lim else (-lim if v < -lim else v))
+        return (out[0], out[1], out[2])
+
+
+@dataclass
+class PositionGains:
+    """Position / velocity loop gains (PX4 MPC_* style)."""
+
+    pos_xy: float = 0.95  # 1/s
+    pos_z: float = 1.0  # 1/s
+    vel_xy_p: float = 1.8  # 1/s
+    vel_xy_i: float = 0.4  # 1/s²
+    vel_z_p: float = 4.0  # 1/s
+    vel_z_i: float = 2.0  # 1/s²
+    vel_xy_max: float = 5.0  # m/s
+    vel_up_max: float = 3.0  # m/s
+    vel_down_max: float = 1.5  # m/s
+    acc_xy_max: float = 5.0  # m/s²
+    tilt_max: float = math.radians(35.0)
+
+
+class PositionController:
+    """Position → velocity → acceleration → (attitude, collective) for hold, brake, land and loiter.
+
+    Parameters
+    ----------
+    mass, gravity : float
+        [kg], [m/s²].
+    hover_thrust : float
+        Normalised collective the autopilot *believes* hovers (its parameter, e.g. MPC_THR_HOVER); the vertical
+        integrator corrects the error.
+    unit_thrust : float
+        Physical thrust [N] of one normalised unit (from the mixer).
+    gains : PositionGains
+    """
+
+    def __init__(self, mass: float, gravity: float, hover_thrust: float, gains: PositionGains | None = None) -> None:
+        self.m = mass
+        self.g = gravity
+        self.hover_thrust = hover_thrust
+        self.gains = gains or PositionGains()
+        self.ix = self.iy = self.iz = 0.0
+
+    def reset(self) -> None:
+        self.ix = self.iy = self.iz = 0.0
+
+    def velocity_setpoint(self, pos: Vec3, pos_sp: Vec3) -> Vec3:
+        """Velocity setpoint [m/s] NED from the position error, limited."""
+        g = self.gains
+        vx = g.pos_xy * (pos_sp[0] - pos[0])
+        vy = g.pos_xy * (pos_sp[1] - pos[1])
+        vz = g.pos_z * (pos_sp[2] - pos[2])
+        n = math.hypot(vx, vy)
+        if n > g.vel_xy_max:
+            vx, vy = vx * g.vel_xy_max / n, vy * g.vel_xy_max / n
+        vz = max(-g.vel_up_max, min(g.vel_down_max, vz))
+        return (vx, vy, vz)
+
+    def attitude_thrust(self, vel: Vec3, vel_sp: Vec3, yaw_sp: float, h: float,
+                        acc_ff: Vec3 = (0.0, 0.0, 0.0)) -> tuple[Quat, float]:
+        """Attitude setpoint (quaternion) and normalised collective for a velocity setpoint, loop period ``h``."""
+        g = self.gains
+        ex, ey, ez = vel_sp[0] - vel[0], vel_sp[1] - vel[1], vel_sp[2] - vel[2]
+        self.ix = max(-2.0, min(2.0, self.ix + g.vel_xy_i * ex * h))
+        self.iy = max(-2.0, min(2.0, self.iy + g.vel_xy_i * ey * h))
+        self.iz = max(-4.0, min(4.0, self.iz + g.vel_z_i * ez * h))
+        ax = g.vel_xy_p * ex + self.ix + acc_ff[0]
+        ay = g.vel_xy_p * ey + self.iy + acc_ff[1]
+        az = g.vel_z_p * ez + self.iz + acc_ff[2]
+        n = math.hypot(ax, ay)
+        if n > g.acc_xy_max:
+            ax, ay = ax * g.acc_xy_max / n, ay * g.acc_xy_max / n
+        # specific thrust per unit mass, NED: f = a − g e3 (points up, i.e. negative z)
+        fx, fy, fz = ax, ay, min(az - self.g, -0.1 * self.g)
+        # tilt limit
+        horiz = math.hypot(fx, fy)
+        max_h = -fz * math.tan(g.tilt_max)
+        if horiz > max_h:
+            fx, fy = fx * max_h / horiz, fy * max_h / horiz
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        # body z axis (down) in world = −f/|f|, expressed in the heading frame
+        cpsi, spsi = math.cos(yaw_sp), math.sin(yaw_sp)
+        ux, uy, uz = -fx / norm, -fy / norm, -fz / norm
+        hx = cpsi * ux + spsi * uy
+        hy = -spsi * ux + cpsi * uy
+        phi = math.asin(max(-1.0, min(1.0, -hy)))
+        theta = math.atan2(hx, uz)
+        q_sp = quat_from_euler((phi, theta, yaw_sp))
+        collective = self.hover_thrust * norm / self.g
+        return q_sp, max(0.0, min(1.0, collective))

@@ -1,0 +1,59 @@
+"""Ground contact of the vehicle: a stiff, damped floor at z = 0 (home level, world NED) under the CoG.
+
+A wrench callable for :class:`sim.rigid_body.RigidBody` (force [N] world NED at the CoG, torque [N m] body FRD):
+while the CoG is below the floor (z > 0 in NED) the floor pushes up with ``k z + c ż`` (never pulls), damps the
+horizontal velocity (``c_xy``, the legs' friction) and levels the body (``k_tilt``, ``c_rot``), as landing gear
+standing on the ground would. Out of contact it is exactly zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from offboard.physics.rotations import Quat, Vec3
+
+__all__ = ["Ground"]
+
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Ground:
+    """Floor at ``height`` [m] (world NED z) with stiffness [N/m], damping [N s/m] and levelling gains."""
+
+    height: float = 0.0
+    stiffness: float = 3000.0
+    damping: float = 120.0
+    friction: float = 8.0
+    tilt_stiffness: float = 4.0
+    rot_damping: float = 0.3
+
+    def __post_init__(self) -> None:
+        for k in ("height", "stiffness", "damping", "friction", "tilt_stiffness", "rot_damping"):
+            v = getattr(self, k)
+            if not math.isfinite(v) or (k != "height" and v < 0.0):
+                raise ValueError(f"ground {k} must be finite (and >= 0), got {v!r}")
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        pen = position[2] - self.height
+        if pen <= 0.0:
+            return _ZERO, _ZERO
+        fz = -(self.stiffness * pen + self.damping * velocity[2])
+        if fz > 0.0:
+            fz = 0.0  # the floor pushes, never pulls
+        w, x, y, z = quaternion
+        # body z axis in world (third column of R): its horizontal part is the tilt; torque levels it
+        zx = 2.0 * (x * z + w * y)
+        zy = 2.0 * (y * z - w * x)
+        k = self.tilt_stiffness
+        c = self.rot_damping
+        # small-angle: roll ≈ −zy, pitch ≈ zx (NED / FRD)
+        return (
+            (-self.friction * velocity[0], -self.friction * velocity[1], fz),
+            (k * zy - c * rates[0], -k * zx - c * rates[1], -c * rates[2]),
+        )
+
+    def in_contact(self, position: Vec3) -> bool:
+        """True while the CoG is at or below the floor (within 1 cm)."""
+        return position[2] > self.height - 0.01
