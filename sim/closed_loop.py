@@ -145,6 +145,7 @@ def simulate(
     else:
         sensor = known_wrench
 
+    t_start = body.time
     states: list[tuple[float, ...]] = []
     times: list[float] = []
     outs: list[ControlOutput] = []
@@ -170,7 +171,7 @@ def simulate(
             out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, zk)
             return out.thrust, out.torque
 
-        for _ in range(n):
+        for k in range(n):
             t = body.time
             s = body.flat
             out, fe, te = evaluate(t, s)
@@ -180,6 +181,7 @@ def simulate(
             fes.append(fe)
             tes.append(te)
             body.step_controlled(control_dt, control, wrench)
+            body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
     else:
         h = control_dt / physics_substeps
         nsub = int(physics_substeps)
@@ -190,7 +192,7 @@ def simulate(
         fe = te = _ZERO3
         zk = z_const
         asin, atan2 = math.asin, math.atan2
-        for _ in range(n):
+        for k in range(n):
             t = body.time
             s = body.flat
             pos, vel, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[10], s[11], s[12])
@@ -217,6 +219,7 @@ def simulate(
             else:
                 for _ in range(nsub):
                     step(h, rho, tq, wrench)
+            body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
     out, fe, te = evaluate(body.time, body.flat)
     times.append(body.time)
     states.append(body.flat)
