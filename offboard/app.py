@@ -1,0 +1,684 @@
+"""The asyncio supervisor of ``offboard fly``: link, vehicle protocol, one control cycle per ATTITUDE, safety.
+
+Flow of :meth:`FlyApp.run`::
+
+    open link, heartbeat 1 Hz ─► wait for the autopilot's heartbeat ─► PX4 or ArduPilot
+    ─► request ATTITUDE at the loop rate, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION, the FT sensor
+    ─► parameters (hover thrust, ArduPilot GUID_OPTIONS bit 3), AUTOPILOT_VERSION (actuator output: PX4 ≤ 1.13)
+    ─► wait for a local position (ArduPilot has none until its EKF has an origin)
+    ─► pre-flight warnings (desired body faster than the rate loop)
+    ─► stream setpoints, enter OFFBOARD / GUIDED_NOGPS (confirmed from the heartbeat, resent), arm if --arm
+    ─► fly the task ─► leave: PX4 Hold; ArduPilot BRAKE then LAND (or --exit-mode), confirmed from the heartbeat
+
+The control cycle runs inside the receive callback of each ATTITUDE (no scheduling between the sample and the
+setpoint): state → task (z, η*) → IDA-PBC → setpoint conversion → NaN/Inf guard → send. Latency is measured from
+the arrival of the datagram's ATTITUDE to the setpoint leaving.
+
+Safety: a non-finite sample, stale telemetry (ATTITUDE: a deadline timer re-armed at every sample; the other
+sources checked every cycle; limits max(50 ms, 3 periods) on the vehicle clock), the Euler guard band, a tilt
+beyond 1.5 × --max-tilt, or a controller/conversion refusal stop the commanding at once and hand the vehicle
+to the autopilot's hold. A mode change by the pilot or a GCS makes the app yield at once (no more setpoints, no
+mode command). ``--dry-run`` runs everything without sending setpoints, mode changes or arming.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from offboard.config import FlyConfig
+from offboard.link.mavlink import MavlinkConnection, open_mavlink
+from offboard.log import RunStats, StepLog, TlogWriter, status_line
+from offboard.physics.idapbc import ControllerInputError, IdaPbcController
+from offboard.physics.params import ParameterError
+from offboard.physics.rotations import rotation_matrix, wrap_angle
+from offboard.setpoints import ActuatorMixer, RateSetpointModel, SetpointError, ThrustModel, rate_loop_warnings
+from offboard.state import (
+    ATTITUDE,
+    POSITION,
+    WRENCH,
+    Attitude,
+    LocalPosition,
+    TelemetryState,
+    ToolWrench,
+    tool_wrench_to_cog,
+)
+from offboard.tasks import HoverTask, LandTask, PositionLoop, SlideTask, TaskInput, TaskOutput, retarget
+from offboard.vehicle import (
+    MAV_PARAM_TYPE_INT32,
+    Personality,
+    VehicleError,
+    VehicleLink,
+    personality_from_heartbeat,
+)
+
+__all__ = ["EXIT_CODES", "FlyApp", "Phase"]
+
+MSG_ATTITUDE = 30
+MSG_LOCAL_POSITION_NED = 32
+MSG_EXTENDED_SYS_STATE = 245
+MSG_HOME_POSITION = 242
+MSG_DEBUG_FLOAT_ARRAY = 350
+MSG_AUTOPILOT_VERSION = 148
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+MAV_LANDED_STATE_ON_GROUND = 1
+ATTITUDE_IGNORE = 128
+FT_SENSOR_NAME = "FT_SENSOR"
+
+EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
+
+
+class Phase:
+    """Phases of a run (strings, logged)."""
+
+    CONNECTING = "connecting"
+    PREPARING = "preparing"
+    STREAMING = "streaming"
+    ACTIVE = "active"
+    LEAVING = "leaving"
+    STOPPED = "stopped"
+
+
+@dataclass
+class _Cycle:
+    """The last control step, for the status line and the summary."""
+
+    out: TaskOutput | None = None
+    hamiltonian: float = math.nan
+    latency_ms: float = math.nan
+    err: float = math.nan
+
+
+class FlyApp:
+    """One flight of the reshaped quadrotor (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : FlyConfig
+        The validated configuration.
+    out : text stream
+        Where messages and the live status go (stderr by default).
+    local_clock : callable
+        Local monotonic clock [s].
+    """
+
+    def __init__(self, cfg: FlyConfig, out: IO[str] | None = None,
+                 local_clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.opts = cfg.options
+        self.out = out or sys.stderr
+        self._local = local_clock
+        af = cfg.airframe
+        self.vehicle_params = af.vehicle_params()
+        self.controller = IdaPbcController(self.vehicle_params, cfg.desired)
+        self.thrust_model = ThrustModel.from_airframe(af)
+        self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
+        self.rate_model: RateSetpointModel | None = None
+        periods = {ATTITUDE: 1.0 / self.opts.rate_hz, POSITION: 1.0 / self.opts.position_hz}
+        if self.opts.wrench == "sensor":
+            periods[WRENCH] = 1.0 / self._sensor_hz
+        self.state = TelemetryState(periods)
+        self.stats = RunStats()
+        self.phase = Phase.CONNECTING
+        self.personality: Personality | None = None
+        self.link: VehicleLink | None = None
+        self.conn: MavlinkConnection | None = None
+        self.task: HoverTask | SlideTask | LandTask | None = None
+        self.task_started = False
+        self.sending = False  # setpoints leave the app only while True
+        self.landed: bool | None = None
+        self.home_z: float | None = None
+        self.expected_mode: int | None = None
+        self.truth: tuple[float, float, float] | None = None
+        self.exit_kind = "ok"
+        self._done = asyncio.Event()
+        self._stop_reason: str | None = None
+        self._att_deadline: asyncio.TimerHandle | None = None
+        self._last = _Cycle()
+        self._pending_setpoint = False
+        self._status_t = 0.0
+        self._last_att_t = math.nan
+        self.tlog: TlogWriter | None = None
+        self.csv: StepLog | None = None
+        self._ts_sent: list[int] = []
+        self.max_thrust = self.opts.max_thrust_fraction * self.thrust_model.total_max
+
+    @property
+    def _sensor_hz(self) -> float:
+        return min(self.opts.rate_hz, 250.0)
+
+    # ------------------------------------------------------------------ messages
+    def say(self, text: str) -> None:
+        """A message for the user (and the summary)."""
+        self.stats.messages.append(text)
+        print(f"\roffboard: {text}", file=self.out, flush=True)
+
+    def request_stop(self, reason: str = "interrupted (Ctrl-C)") -> None:
+        """Ask the app to end the flight cleanly (Ctrl-C, end of task)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+            if reason.startswith("interrupted"):
+                self.exit_kind = "interrupted"
+        self._done.set()
+
+    def _failsafe(self, reason: str) -> None:
+        """Stop commanding at once; the supervisor then hands the vehicle to the autopilot's hold."""
+        if not self.sending and self.phase not in (Phase.STREAMING, Phase.ACTIVE):
+            return
+        self.sending = False
+        if self._stop_reason is None:
+            self._stop_reason = f"failsafe: {reason}"
+            self.exit_kind = "failsafe"
+            self.say(f"FAILSAFE: {reason}; stopped commanding, handing back to the autopilot's hold")
+        self._done.set()
+
+    def _yield(self, mode_name: str) -> None:
+        self.sending = False
+        if self._stop_reason is None:
+            self._stop_reason = f"yielded: mode changed to {mode_name} (pilot, GCS or autopilot failsafe)"
+            self.exit_kind = "yielded"
+            self.say(f"mode changed to {mode_name} by the pilot, a GCS or an autopilot failsafe: yielding at once, "
+                     "no more setpoints")
+        self.phase = Phase.STOPPED
+        self._done.set()
+
+    # ------------------------------------------------------------------ receive path
+    def _on_message(self, msg: Any, peer: Any) -> None:
+        local = self._local()
+        if self.tlog is not None:
+            buf = msg.get_msgbuf()
+            if buf:
+                self.tlog.write(bytes(buf))
+        t = msg.get_type()
+        link = self.link
+        if link is None:
+            return
+        if t == "ATTITUDE":
+            if link.target_system and msg.get_srcSystem() != link.target_system:
+                return
+            self._on_attitude(msg, local)
+        elif t == "LOCAL_POSITION_NED":
+            s = LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
+            if not self.state.update_position(s, local):
+                self._failsafe(self.state.fault or "bad position")
+        elif t == "DEBUG_FLOAT_ARRAY":
+            name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+            if name.rstrip("\x00") == FT_SENSOR_NAME:
+                d = list(msg.data)
+                s2 = ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]))
+                if not self.state.update_wrench(s2, local) and self.opts.wrench == "sensor":
+                    self._failsafe(self.state.fault or "bad sensor reading")
+        elif t == "EXTENDED_SYS_STATE":
+            self.landed = msg.landed_state == MAV_LANDED_STATE_ON_GROUND
+        elif t == "HOME_POSITION":
+            if math.isfinite(msg.z) and self.task is None:  # home is frozen once the task exists
+                self.home_z = float(msg.z)
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0 and self.conn is not None:  # the vehicle asks: answer with our clock
+                link.send(self.conn.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+            elif msg.ts1 in self._ts_sent:
+                rtt = (time.monotonic_ns() - msg.ts1) * 1e-6
+                self.stats.extra.setdefault("timesync_rtt_ms", []).append(round(rtt, 3))
+                del self.stats.extra["timesync_rtt_ms"][:-20]
+        link.handle(msg)
+
+    def _on_heartbeat(self, hb: Any) -> None:
+        if self.link is not None:
+            self.state.stamp("heartbeat", self.link.now())
+        if self.expected_mode is None or self.phase not in (Phase.ACTIVE, Phase.STREAMING):
+            return
+        if hb.custom_mode != self.expected_mode and self.phase == Phase.ACTIVE:
+            assert self.personality is not None
+            self._yield(self.personality.mode_name(hb.custom_mode))
+
+    def _arm_attitude_deadline(self, local_limit: float) -> None:
+        if self._att_deadline is not None:
+            self._att_deadline.cancel()
+        loop = asyncio.get_running_loop()
+        self._att_deadline = loop.call_later(local_limit, self._attitude_timeout)
+
+    def _attitude_timeout(self) -> None:
+        if self.sending:
+            lim = self.state.limit(ATTITUDE)
+            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time (link lost?)")
+
+    # ------------------------------------------------------------------ the control cycle
+    def _on_attitude(self, msg: Any, local: float) -> None:
+        t_arrival = time.perf_counter()
+        s = Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
+                     (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+        if not self.state.update_attitude(s, local):
+            self._failsafe(self.state.fault or "bad attitude")
+            return
+        if s.t == self._last_att_t:
+            return  # duplicate
+        self._last_att_t = s.t
+        # The vehicle clock cannot be observed while the link is silent: the deadline extrapolates it at the
+        # measured rate, but never fires sooner than the same span of local time (an emulator running faster
+        # than real time also stops its clock when its process stalls).
+        lim = self.state.limit(ATTITUDE)
+        self._arm_attitude_deadline(max(lim / max(self.state.clock.rate, 1e-3), lim))
+        if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.rate_model is None:
+            return
+        if not self.sending and not self.opts.dry_run:
+            return
+        if self._pending_setpoint:
+            self.stats.missed += 1
+        self._pending_setpoint = True
+        self.stats.cycle(s.t, local)
+        try:
+            self._control(s, t_arrival)
+        except (ControllerInputError, SetpointError, ParameterError) as exc:
+            self._failsafe(f"refused to compute a setpoint: {exc}")
+
+    def _control(self, att: Attitude, t_arrival: float) -> None:
+        o = self.opts
+        now = att.t
+        pos = self.state.position
+        if pos is None or self.state.is_stale(POSITION, now):
+            age = self.state.age(POSITION, now)
+            self._failsafe(f"stale LOCAL_POSITION_NED ({age * 1e3:.0f} ms old, limit "
+                           f"{self.state.limit(POSITION) * 1e3:.0f} ms)")
+            return
+        euler, rates = att.euler, att.rates
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
+        self.stats.max_tilt = max(self.stats.max_tilt, tilt)
+        if tilt > 1.5 * o.max_tilt and self.task_started:
+            self._failsafe(f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(o.max_tilt):.0f}")
+            return
+        fe = te = (0.0, 0.0, 0.0)
+        contact_force = None
+        w = self.state.wrench
+        if o.wrench == "sensor" and (w is None or self.state.is_stale(WRENCH, now)):
+            self._failsafe(f"stale force/torque sensor ({self.state.age(WRENCH, now) * 1e3:.0f} ms old)")
+            return
+        if w is not None and not self.state.is_stale(WRENCH, now):
+            R = rotation_matrix(euler)
+            d = self.cfg.task.slide.tool_offset
+            fw, tq = tool_wrench_to_cog(w.force, w.torque, d, R)
+            contact_force = fw[2]
+            if o.wrench == "sensor":
+                fe, te = fw, tq
+
+        if self.task_started and self.task is not None:
+            out = self.task.update(TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed))
+        else:
+            out = None
+        if out is None:
+            # Pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust).
+            self._send_neutral(att, t_arrival)
+            return
+        eta = out.attitude
+        self.controller.desired = retarget(self.controller.desired, eta)
+        u = self.controller.step(pos.position, pos.velocity, euler, rates, fe, te, out.z)
+        if u.in_guard:
+            self._failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
+            return
+        rho = min(max(u.thrust, 0.0), self.max_thrust)
+        sat = rho != u.thrust
+        if self.mixer is not None:
+            a = self.mixer.normalize(rho, u.torque)
+            sp = a.controls
+            sat = sat or a.saturated
+            msg = self.conn.mav.set_actuator_control_target_encode(  # type: ignore[union-attr]
+                int(now * 1e6), 0, self.link.target_system, self.link.target_component,  # type: ignore[union-attr]
+                [sp[0], sp[1], sp[2], sp[3], 0.0, 0.0, 0.0, 0.0])
+        else:
+            assert self.rate_model is not None
+            r = self.rate_model.rate_setpoint(u.torque, rates)
+            th = self.thrust_model.normalize(rho)
+            sat = sat or r.saturated or th.saturated
+            sp = (*r.rates, th.normalized)
+            msg = self.conn.mav.set_attitude_target_encode(  # type: ignore[union-attr]
+                int(now * 1e3) & 0xFFFFFFFF, self.link.target_system,  # type: ignore[union-attr]
+                self.link.target_component, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0],  # type: ignore[union-attr]
+                sp[0], sp[1], sp[2], sp[3])
+        if not all(math.isfinite(v) for v in sp):
+            self._failsafe(f"non-finite setpoint {sp} refused")
+            return
+        self._send_setpoint(msg, t_arrival)
+        if sat:
+            self.stats.saturated += 1
+        # figures
+        err = math.dist(pos.position, out.target)
+        if out.hover_reached and self.task is not None and isinstance(self.task, HoverTask):
+            truth_err = math.dist(self.truth, out.target) if self.truth is not None else None
+            self.stats.hover_error(err, wrap_angle(euler[2] - eta[2]), truth_err)
+        if out.in_contact:
+            self.stats.contact_time += 1.0 / o.rate_hz
+        if contact_force is not None:
+            self.stats.max_contact_force = max(self.stats.max_contact_force, contact_force)
+        self._last = _Cycle(out, u.hamiltonian, self._last.latency_ms, err)
+        if self.csv is not None:
+            p, v = pos.position, pos.velocity
+            self.csv.write((
+                now, out.phase, *p, *v, *euler, *rates, *out.target, *eta, *out.z, *fe, *te, u.thrust, *u.torque,
+                *sp, int(sat), u.hamiltonian, u.kinetic, u.potential, u.power_z, u.power_ext, u.dissipation,
+                self._last.latency_ms, int(out.in_contact),
+            ))
+        if out.done and self._stop_reason is None:
+            self.request_stop(f"task {self.task.name if self.task else ''}: {out.reason}")
+            if out.reason.startswith("abort"):
+                self.say(f"task {out.reason}")
+        self._status(now)
+
+    def _send_neutral(self, att: Attitude, t_arrival: float) -> None:
+        assert self.conn is not None and self.link is not None
+        if self.mixer is not None:
+            msg = self.conn.mav.set_actuator_control_target_encode(
+                int(att.t * 1e6), 0, self.link.target_system, self.link.target_component, [0.0] * 8)
+        else:
+            msg = self.conn.mav.set_attitude_target_encode(
+                int(att.t * 1e3) & 0xFFFFFFFF, self.link.target_system, self.link.target_component,
+                ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+        if self.sending:
+            self.stats.neutral += 1
+        self._send_setpoint(msg, t_arrival)
+
+    def _send_setpoint(self, msg: Any, t_arrival: float) -> None:
+        if self.sending and not self.opts.dry_run:
+            assert self.link is not None
+            self.link.send(msg)
+            self.stats.sent += 1
+        self._pending_setpoint = False
+        lat = (time.perf_counter() - t_arrival) * 1e3
+        self._last.latency_ms = lat
+        self.stats.latencies_ms.append(lat)
+
+    def _status(self, now: float) -> None:
+        if not self.opts.status or now - self._status_t < 0.5:
+            return
+        self._status_t = now
+        s = self.stats
+        rate = None
+        if s.t_first is not None and s.t_last is not None and s.t_last > s.t_first:
+            rate = (s.cycles - 1) / (s.t_last - s.t_first)
+        mode = "-"
+        if self.link is not None and self.link.heartbeat is not None and self.personality is not None:
+            mode = self.personality.mode_name(self.link.heartbeat.custom_mode)
+        phase = self._last.out.phase if self._last.out is not None else self.phase
+        line = status_line(rate, self._last.latency_ms, mode, phase, self._last.hamiltonian, self._last.err)
+        print(f"\r{line}", end="", file=self.out, flush=True)
+
+    # ------------------------------------------------------------------ supervisor
+    async def _heartbeats(self) -> None:
+        assert self.conn is not None
+        while True:
+            msg = self.conn.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 MAV_STATE_ACTIVE)
+            if self.link is not None:
+                self.link.send(msg)
+                self._ts_sent.append(time.monotonic_ns())
+                del self._ts_sent[:-10]
+                self.link.send(self.conn.mav.timesync_encode(0, self._ts_sent[-1]))
+                await self.link.sleep(1.0)
+            else:
+                await asyncio.sleep(1.0)
+
+    def _send_frame_hook(self, frame: bytes) -> None:
+        if self.tlog is not None:
+            self.tlog.write(frame)
+
+    async def run(self) -> int:
+        """Fly; returns the process exit code (0 ok / interrupted, 2 refused, 3 failsafe, 4 yielded, 1 error)."""
+        o = self.opts
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        logdir = Path(o.log_dir)
+        self.tlog = TlogWriter(logdir / f"flight-{stamp}.tlog")
+        self.csv = StepLog(logdir / f"flight-{stamp}.csv")
+        hb_task: asyncio.Task[None] | None = None
+        try:
+            self.conn = await open_mavlink(self.cfg.link.url, self.cfg.link.sysid, self.cfg.link.compid,
+                                           self._on_message)
+            self.link = VehicleLink(self.conn, self.state.clock, self.cfg.link.target_system,
+                                    self.cfg.link.target_component, self._send_frame_hook, self._local)
+            self.link.on_heartbeat = self._on_heartbeat
+            hb_task = asyncio.create_task(self._heartbeats())
+            await self._fly()
+        except VehicleError as exc:
+            self.say(f"refused: {exc}")
+            self._stop_reason = self._stop_reason or f"refused: {exc}"
+            self.exit_kind = "refused" if self.exit_kind == "ok" else self.exit_kind
+        except OSError as exc:
+            self.say(f"link error: {exc}")
+            self._stop_reason = f"error: {exc}"
+            self.exit_kind = "error"
+        finally:
+            self.sending = False
+            if self._att_deadline is not None:
+                self._att_deadline.cancel()
+            if hb_task is not None:
+                hb_task.cancel()
+            self.stats.exit_reason = self._stop_reason or "ended"
+            if o.status:
+                print("", file=self.out)
+            self.say(f"exit: {self.stats.exit_reason}")
+            self.stats.extra["tlog"] = str(self.tlog.path)
+            self.stats.extra["csv"] = str(self.csv.path)
+            self.stats.extra["autopilot"] = self.personality.name if self.personality else None
+            self.stats.extra["clock_rate"] = self.state.clock.rate
+            self.tlog.close()
+            self.csv.close()
+            if self.conn is not None:
+                self.conn.close()
+            if o.summary_json:
+                self.stats.write_json(o.summary_json)
+        return EXIT_CODES[self.exit_kind]
+
+    async def _fly(self) -> None:
+        o = self.opts
+        link = self.link
+        assert link is not None and self.conn is not None
+        # 1. the autopilot
+        self.phase = Phase.CONNECTING
+        if not await self._wait_local(lambda: link.heartbeat is not None, 15.0):
+            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within 15 s")
+        hb = link.heartbeat
+        assert hb is not None
+        self.personality = pers = personality_from_heartbeat(hb.autopilot, o.autopilot)
+        self.rate_model = RateSetpointModel(self.cfg.airframe.inertia, self.cfg.airframe.rate_time_constants(pers.name))
+        self.say(f"connected to {pers.name} (system {hb.sysid}, component {hb.compid}) in "
+                 f"{pers.mode_name(hb.custom_mode)}, {'armed' if hb.armed else 'disarmed'}")
+        # 2. streams
+        self.phase = Phase.PREPARING
+        wanted = [(MSG_ATTITUDE, o.rate_hz), (MSG_LOCAL_POSITION_NED, o.position_hz), (MSG_EXTENDED_SYS_STATE, 5.0),
+                  (MSG_HOME_POSITION, 1.0)]
+        if o.wrench == "sensor" or self.cfg.task.kind == "slide":
+            wanted.append((MSG_DEBUG_FLOAT_ARRAY, self._sensor_hz))
+        for msg_id, hz in wanted:
+            if not await link.set_message_interval(msg_id, hz):
+                self.say(f"warning: the vehicle did not accept message {msg_id} at {hz:g} Hz")
+        # 3. output path and parameters
+        if o.output == "actuator":
+            await self._check_actuator_output(pers)
+        if pers.name == "ardupilot":
+            await self._check_guid_options()
+        if o.thrust_source == "autopilot":
+            hover = await link.get_param(pers.hover_param)
+            if hover is None:
+                raise VehicleError(f"{pers.hover_param} could not be read; use --thrust-source vehicle")
+            af = self.cfg.airframe
+            self.thrust_model = ThrustModel.from_hover(af.mass, af.gravity, hover, af.thrust_model_factor)
+            self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
+            self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
+        for wng in rate_loop_warnings(self.cfg.desired, self.cfg.airframe.rate_time_constants(pers.name)):
+            self.say(f"warning: {wng.message}")
+        # 4. the estimate
+        ok = await link.wait_for(lambda: self.state.position is not None and self.state.attitude is not None
+                                 and not self.state.is_stale(POSITION, link.now()), 90.0)
+        if not ok:
+            raise VehicleError("no local position from the vehicle within 90 s (ArduPilot: no EKF origin yet? "
+                               "PX4: no estimate?)")
+        if o.wrench == "sensor" and not await link.wait_for(lambda: self.state.wrench is not None, 5.0):
+            raise VehicleError("--wrench sensor: no DEBUG_FLOAT_ARRAY named FT_SENSOR from the vehicle")
+        await link.wait_for(lambda: self.landed is not None, 2.0)
+        pos = self.state.position
+        assert pos is not None
+        on_ground = bool(self.landed) if self.landed is not None else not link.armed
+        if self.home_z is None:
+            self.home_z = pos.position[2] if on_ground else 0.0
+        self.task = self._make_task(self.home_z)
+        # 5. dry run: compute only
+        if o.dry_run:
+            self.say("dry run: computing setpoints without sending anything")
+            self.phase = Phase.ACTIVE
+            self.task_started = True
+            self.expected_mode = None
+            await self._wait_end(o_duration := (self.cfg.task.duration or 10.0))
+            self._stop_reason = self._stop_reason or f"dry run ended after {o_duration:g} s"
+            return
+        if not link.armed and not o.arm:
+            raise VehicleError("the vehicle is disarmed: pass --arm to let the app arm it")
+        # 6. stream, enter the mode, arm
+        self.phase = Phase.STREAMING
+        self.sending = True
+        self.task_started = not on_ground  # in the air: hold from the first setpoint
+        await link.sleep(1.2)
+        if not self.sending:
+            return
+        self.say(f"entering {pers.mode_name(pers.offboard_mode)}")
+        entered = False
+        try:
+            if not await link.set_mode(pers, pers.offboard_mode):
+                texts = "; ".join(link.statustexts[-3:])
+                raise VehicleError(f"{pers.mode_name(pers.offboard_mode)} was not applied within 6 s" +
+                                   (f" ({texts})" if texts else ""))
+            entered = True
+            self.expected_mode = pers.offboard_mode
+            if not link.armed:
+                self.say("arming")
+                ok_arm, why = await link.arm(True)
+                if not ok_arm:
+                    raise VehicleError(f"arming refused: {why}")
+            if self._stop_reason is None:
+                self.task_started = True
+                self.phase = Phase.ACTIVE
+                self.say(f"flying task {self.cfg.task.kind}")
+                await self._wait_end(None)
+        finally:
+            if entered:
+                await self._leave()
+
+    async def _wait_local(self, pred: Callable[[], bool], timeout: float) -> bool:
+        """Wait on the local clock (before the vehicle clock exists), woken by every message."""
+        assert self.link is not None
+        deadline = self._local() + timeout
+        loop = asyncio.get_running_loop()
+        while not pred():
+            rem = deadline - self._local()
+            if rem <= 0:
+                return False
+            fut: asyncio.Future[None] = loop.create_future()
+            self.link._waiters.append(fut)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fut, rem)
+        return True
+
+    async def _wait_end(self, dry_duration: float | None) -> None:
+        """Until the task ends, a failsafe, Ctrl-C, a yield, or ``--duration`` after the hover point."""
+        assert self.link is not None
+        link = self.link
+        dur = self.cfg.task.duration
+        t_dry = link.now()
+        while not self._done.is_set():
+            waiter = asyncio.ensure_future(self._done.wait())
+            await asyncio.wait({waiter}, timeout=0.25 / max(self.state.clock.rate, 1e-3))
+            waiter.cancel()
+            if dry_duration is not None and link.now() - t_dry >= dry_duration:
+                break
+            reached = self._reached_at()
+            if dur is not None and reached is not None and link.now() - reached >= dur:
+                self.request_stop(f"duration {dur:g} s reached")
+
+    def _reached_at(self) -> float | None:
+        t = self.task
+        if isinstance(t, HoverTask):
+            return t.reach.reached_at
+        if isinstance(t, SlideTask) and t.hover is not None:
+            return t.hover.reach.reached_at if t.phase == "goto" else None
+        return None
+
+    async def _leave(self) -> None:
+        """Hand the vehicle back: PX4 Hold; ArduPilot BRAKE then LAND (or --exit-mode); never LOITER."""
+        link, pers = self.link, self.personality
+        assert link is not None and pers is not None
+        if self.exit_kind == "yielded":
+            return
+        self.phase = Phase.LEAVING
+        for name in pers.exit_modes(self.opts.exit_mode):
+            value = pers.mode_value(name)
+            self.expected_mode = value
+            ok = await link.set_mode(pers, value, timeout=8.0)
+            if ok:
+                self.say(f"vehicle in {name}")
+            else:
+                self.say(f"warning: {name} not confirmed by the heartbeat within 8 s")
+            self.sending = False  # the autopilot flies now
+            if name == "BRAKE" and len(pers.exit_modes(self.opts.exit_mode)) > 1:
+                await link.sleep(2.0)
+        self.phase = Phase.STOPPED
+
+    async def _check_actuator_output(self, pers: Personality) -> None:
+        link = self.link
+        assert link is not None
+        if pers.name == "ardupilot":
+            raise VehicleError("--output actuator: ArduPilot has no torque/actuator setpoint over MAVLink; "
+                               "use --output rates")
+        await link.request_message(MSG_AUTOPILOT_VERSION)
+        await link.wait_for(lambda: link.autopilot_version is not None, 2.0)
+        v = link.autopilot_version
+        if v is None:
+            raise VehicleError("--output actuator needs PX4 <= 1.13, but the vehicle did not report its version "
+                               "(AUTOPILOT_VERSION); use --output rates")
+        sw = int(v.flight_sw_version)
+        major, minor = (sw >> 24) & 0xFF, (sw >> 16) & 0xFF
+        if (major, minor) >= (1, 14):
+            raise VehicleError(f"--output actuator: PX4 {major}.{minor} silently drops SET_ACTUATOR_CONTROL_TARGET "
+                               "(removed before v1.14; torque setpoints exist there only over ROS 2); "
+                               "use --output rates")
+        self.say(f"PX4 {major}.{minor}: actuator output accepted")
+
+    async def _check_guid_options(self) -> None:
+        link = self.link
+        assert link is not None
+        v = await link.get_param("GUID_OPTIONS")
+        if v is None:
+            raise VehicleError("GUID_OPTIONS could not be read from ArduPilot")
+        iv = int(v)
+        if iv & 8:
+            return
+        want = iv | 8
+        if not self.opts.set_guid_options:
+            raise VehicleError(
+                f"ArduPilot GUID_OPTIONS = {iv}: bit 3 is clear, so SET_ATTITUDE_TARGET.thrust would be a climb "
+                f"rate, not a thrust. Set it first: PARAM_SET GUID_OPTIONS {want} (MAVProxy: 'param set "
+                f"GUID_OPTIONS {want}'), or pass --set-guid-options to let the app do it")
+        if self.opts.dry_run:
+            self.say(f"dry run: would set GUID_OPTIONS to {want}")
+            return
+        got = await link.set_param("GUID_OPTIONS", want, MAV_PARAM_TYPE_INT32)
+        if got is None or int(got) != want:
+            raise VehicleError(f"setting GUID_OPTIONS to {want} was not confirmed (vehicle says {got})")
+        self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
+
+    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask:
+        tc = self.cfg.task
+        af = self.cfg.airframe
+        d = self.cfg.desired
+        gains = tc.gains if tc.gains.max_tilt <= self.opts.max_tilt else \
+            type(tc.gains)(**{**tc.gains.__dict__, "max_tilt": self.opts.max_tilt})
+        loop = PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        if tc.kind == "hover":
+            return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
+        if tc.kind == "slide":
+            return SlideTask(loop, tc.slide, home_z, tc.yaw)
+        return LandTask(loop, home_z, tc.land_speed, tc.yaw)

@@ -1,0 +1,198 @@
+"""Flight records: the .tlog of all MAVLink traffic, the CSV of the controller per step, the run summary.
+
+* :class:`TlogWriter` writes the format of MAVProxy / QGroundControl telemetry logs that pymavlink's
+  ``mavutil.mavlink_connection(path)`` and its tools (mavlogdump.py …) read: for every frame, an 8-byte big-endian
+  timestamp in µs (Unix time) followed by the raw MAVLink frame; frames sent and received alike.
+* :class:`StepLog` writes one CSV row per control step (:data:`CSV_COLUMNS`): state, z, η*, ρ, τ̄, setpoints,
+  H_d and port powers, saturation, loop latency.
+* :class:`RunStats` accumulates the run's figures; :meth:`RunStats.summary` is what ``--summary-json`` writes.
+* :func:`status_line` is the one-line live status (rate, latency, mode, energy).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import struct
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["CSV_COLUMNS", "RunStats", "StepLog", "TlogWriter", "status_line"]
+
+_TS = struct.Struct(">Q")
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "t", "phase", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r",
+    "target_x", "target_y", "target_z", "att_roll", "att_pitch", "att_yaw",
+    "z_rho", "z_tau_r", "z_tau_p", "z_tau_y", "f_ex", "f_ey", "f_ez", "t_ex", "t_ey", "t_ez",
+    "rho", "tau_bar_x", "tau_bar_y", "tau_bar_z",
+    "sp_0", "sp_1", "sp_2", "sp_3", "saturated",
+    "hamiltonian", "kinetic", "potential", "power_z", "power_ext", "dissipation",
+    "latency_ms", "in_contact",
+)
+
+
+class TlogWriter:
+    """Append MAVLink frames with µs timestamps to a .tlog file.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to create (parent directories are made).
+    wall_clock : callable
+        Unix time [s] for the timestamps.
+    """
+
+    def __init__(self, path: str | Path, wall_clock: Any = time.time) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh: IO[bytes] | None = self.path.open("wb")
+        self._clock = wall_clock
+        self.frames = 0
+
+    def write(self, frame: bytes) -> None:
+        """Record one frame (sent or received)."""
+        if self._fh is None or not frame:
+            return
+        self._fh.write(_TS.pack(int(self._clock() * 1e6)) + bytes(frame))
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+class StepLog:
+    """CSV of the controller's internals, one row per control step (columns: :data:`CSV_COLUMNS`)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh: IO[str] | None = self.path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(CSV_COLUMNS)
+        self.rows = 0
+
+    def write(self, row: Sequence[Any]) -> None:
+        if self._fh is None:
+            return
+        self._w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
+        self.rows += 1
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def _pct(values: Sequence[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+@dataclass
+class RunStats:
+    """Figures of one run, accumulated per control step.
+
+    Position errors are taken only while the task holds its hover point (``hover_reached``), against the
+    estimate the app sees and, when the emulator reports it, against the truth.
+    """
+
+    cycles: int = 0
+    sent: int = 0
+    neutral: int = 0
+    missed: int = 0
+    latencies_ms: list[float] = field(default_factory=list)
+    pos_err: list[float] = field(default_factory=list)
+    truth_err: list[float] = field(default_factory=list)
+    yaw_err: list[float] = field(default_factory=list)
+    t_first: float | None = None
+    t_last: float | None = None
+    local_first: float | None = None
+    local_last: float | None = None
+    saturated: int = 0
+    contact_time: float = 0.0
+    max_contact_force: float = 0.0
+    slide_length: float = 0.0
+    max_slide_speed: float = 0.0
+    max_tilt: float = 0.0
+    exit_reason: str = ""
+    messages: list[str] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+    cpu_first: float | None = None
+    cpu_last: float | None = None
+
+    def cycle(self, t: float, local: float) -> None:
+        """Count one ATTITUDE-triggered cycle at vehicle time ``t`` and local time ``local`` [s]."""
+        self.cycles += 1
+        if self.t_first is None:
+            self.t_first, self.local_first, self.cpu_first = t, local, time.process_time()
+        self.t_last, self.local_last, self.cpu_last = t, local, time.process_time()
+
+    def hover_error(self, err: float, yaw_err: float, truth_err: float | None = None) -> None:
+        self.pos_err.append(err)
+        self.yaw_err.append(abs(yaw_err))
+        if truth_err is not None:
+            self.truth_err.append(truth_err)
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--summary-json`` document."""
+        span_v = (self.t_last - self.t_first) if self.t_first is not None and self.t_last is not None else 0.0
+        span_l = (self.local_last - self.local_first) if self.local_first is not None else 0.0
+        cpu = (self.cpu_last - self.cpu_first) if self.cpu_first is not None and self.cpu_last is not None else 0.0
+
+        def mx(v: list[float]) -> float | None:
+            return max(v) if v else None
+
+        def rms(v: list[float]) -> float | None:
+            return math.sqrt(sum(x * x for x in v) / len(v)) if v else None
+
+        return {
+            "exit_reason": self.exit_reason,
+            "cycles": self.cycles,
+            "setpoints_sent": self.sent,
+        "neutral_setpoints": self.neutral,
+            "missed_cycles": self.missed,
+            "loop_rate_hz_vehicle": (self.cycles - 1) / span_v if span_v > 0 else None,
+            "loop_rate_hz_wall": (self.cycles - 1) / span_l if span_l > 0 else None,
+            "cpu_share": cpu / span_l if span_l > 0 else None,
+            "latency_ms_p50": _pct(self.latencies_ms, 50),
+            "latency_ms_p90": _pct(self.latencies_ms, 90),
+            "latency_ms_p99": _pct(self.latencies_ms, 99),
+            "latency_ms_max": mx(self.latencies_ms),
+            "hover_samples": len(self.pos_err),
+            "position_error_max_m": mx(self.pos_err),
+            "position_error_rms_m": rms(self.pos_err),
+            "truth_error_max_m": mx(self.truth_err),
+            "truth_error_rms_m": rms(self.truth_err),
+            "yaw_error_max_deg": math.degrees(mx(self.yaw_err)) if self.yaw_err else None,
+            "saturated_cycles": self.saturated,
+            "max_tilt_deg": math.degrees(self.max_tilt),
+            "contact_time_s": self.contact_time,
+            "max_contact_force_n": self.max_contact_force,
+            "slide_length_m": self.slide_length,
+            "max_slide_speed_mps": self.max_slide_speed,
+            "messages": self.messages[-20:],
+            **self.extra,
+        }
+
+    def write_json(self, path: str | Path) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(self.summary(), indent=2, default=float) + "\n")
+
+
+def status_line(rate_hz: float | None, latency_ms: float | None, mode: str, phase: str, energy: float | None,
+                err: float | None) -> str:
+    """One line: loop rate, latency, autopilot mode, task phase, H_d, position error."""
+    def f(v: float | None, fmt: str) -> str:
+        return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+    return (f"rate {f(rate_hz, '6.1f')} Hz | lat {f(latency_ms, '5.2f')} ms | {mode:<12s} | {phase:<9s} | "
+            f"H_d {f(energy, '8.2f')} J | err {f(err, '5.2f')} m")

@@ -1,0 +1,132 @@
+"""Run the real emulator (``python -m sim``) as a subprocess on loopback, and the app against it.
+
+* :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), returns its ports.
+* :class:`Truth` listens to the emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH") and records the true state.
+* :func:`fly` builds the app's configuration from ``offboard fly`` arguments and runs it in-process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import sys
+from collections.abc import AsyncIterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from offboard.app import FlyApp
+from offboard.config import add_config_arguments, build_config
+from offboard.link.mavlink import MavlinkConnection, open_mavlink
+
+ROOT = Path(__file__).resolve().parents[2]
+EMU_CMD_CUT_LINK = 31010
+
+
+@dataclass
+class Emulator:
+    proc: asyncio.subprocess.Process
+    ready: dict[str, Any]
+    stderr: list[str] = field(default_factory=list)
+
+    @property
+    def api_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.ready['api_local_port']}"
+
+    @property
+    def truth_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.ready['truth_local_port']}"
+
+
+@contextlib.asynccontextmanager
+async def start_emulator(*args: str, timeout: float = 30.0) -> AsyncIterator[Emulator]:
+    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit."""
+    cmd = [sys.executable, "-m", "sim", "--api", "udpin://127.0.0.1:0", "--gcs", "none",
+           "--truth", "udpin://127.0.0.1:0", *args]
+    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
+                                                stderr=asyncio.subprocess.PIPE)
+    emu: Emulator | None = None
+    try:
+        assert proc.stdout is not None
+        while True:
+            line = (await asyncio.wait_for(proc.stdout.readline(), timeout)).decode()
+            if not line:
+                err = (await proc.stderr.read()).decode() if proc.stderr else ""  # type: ignore[union-attr]
+                raise RuntimeError(f"emulator exited before it was ready: {err[-2000:]}")
+            if line.startswith("EMULATOR READY "):
+                emu = Emulator(proc, json.loads(line[len("EMULATOR READY "):]))
+                break
+        yield emu
+    finally:
+        if proc.returncode is None:
+            proc.terminate()
+            try:
+                await asyncio.wait_for(proc.wait(), 10.0)
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+
+
+@dataclass
+class TruthSample:
+    t: float
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    rates: tuple[float, float, float]
+    armed: bool
+    landed: bool
+    custom_mode: int
+    contact_force_body: tuple[float, float, float]
+
+
+class Truth:
+    """Records the emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH", array_id 2) from its truth link."""
+
+    def __init__(self) -> None:
+        self.samples: list[TruthSample] = []
+        self.conn: MavlinkConnection | None = None
+
+    async def open(self, url: str) -> None:
+        self.conn = await open_mavlink(url, 1, 250, self._on)
+        # the truth link is udpin on the emulator side: say hello so that it knows us
+        self.conn.send(self.conn.mav.heartbeat_encode(6, 8, 0, 0, 4))
+
+    def _on(self, msg: Any, peer: Any) -> None:
+        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
+            return
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode()
+        if name.rstrip("\x00") != "TRUTH":
+            return
+        d = list(msg.data)
+        self.samples.append(TruthSample(
+            msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), (d[6], d[7], d[8], d[9]),
+            (d[10], d[11], d[12]), d[13] > 0.5, d[14] > 0.5, int(d[15]), (d[18], d[19], d[20])))
+
+    def cut_link(self, link_index: int, seconds: float) -> None:
+        """Ask the emulator to cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time."""
+        assert self.conn is not None
+        self.conn.send(self.conn.mav.command_long_encode(1, 1, EMU_CMD_CUT_LINK, 0, link_index, seconds,
+                                                         0, 0, 0, 0, 0))
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+
+    def euler(self, s: TruthSample) -> tuple[float, float, float]:
+        w, x, y, z = s.quaternion
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return roll, pitch, yaw
+
+
+def app_for(argv: Sequence[str], log_dir: Path) -> FlyApp:
+    """An app configured exactly as ``offboard fly ARGV --log-dir LOG_DIR --no-status`` would be."""
+    p = argparse.ArgumentParser()
+    add_config_arguments(p)
+    ns = p.parse_args([*argv, "--log-dir", str(log_dir), "--no-status"])
+    return FlyApp(build_config(ns), out=sys.stderr)
