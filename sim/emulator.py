@@ -37,6 +37,7 @@ import contextlib
 import heapq
 import json
 import math
+import os
 import random
 import signal
 import sys
@@ -114,6 +115,7 @@ ID_STREAMS = {v: k for k, v in STREAM_IDS.items()}
 HOMES = {"px4": (47.397742, 8.545594, 488.0), "ardupilot": (-35.363262, 149.165237, 584.0)}
 _NEEDS_POSITION = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "HOME_POSITION"}
 _NAN = float("nan")
+_DEBUG = bool(os.environ.get("EMULATOR_DEBUG"))
 
 
 # ------------------------------------------------------------------------------------------------ the world
@@ -771,6 +773,8 @@ class Emulator:
     def _command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> None:
         self.counters.commands += 1
         result, text = self._do_command(link, peer, msg, cmd, p)
+        if _DEBUG:
+            print(f"emulator: t={self.t:.3f} command {cmd} {p} -> {result} {text}", file=sys.stderr)
         self._ack(link, peer, msg, cmd, result)
         if text:
             sev = Severity.CRITICAL if result not in (Result.ACCEPTED, Result.IN_PROGRESS) else Severity.INFO
@@ -780,10 +784,15 @@ class Emulator:
 
     def _do_command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> tuple[int, str | None]:
         ap, t = self.ap, self.t
-        needs = {400: 2, 176: 3, 511: 2, 512: 1, 520: 1, 22: 0, 21: 0, 20: 0, 410: 0}
+        # parameters that must be finite; NaN in the others means "unused / default" (MAVLink), read as 0
+        needs = {400: 1, 176: 2, 511: 2, 512: 1, 520: 1, 22: 0, 21: 0, 20: 0, 410: 0}
         if cmd in needs and not all(math.isfinite(v) for v in p[: needs[cmd]]):
             self.counters.bad_command_params += 1
             return Result.DENIED, f"Command {cmd} refused: NaN/Inf parameter"
+        if any(math.isinf(v) for v in p):
+            self.counters.bad_command_params += 1
+            return Result.DENIED, f"Command {cmd} refused: infinite parameter"
+        p = [v if math.isfinite(v) or i == 6 else 0.0 for i, v in enumerate(p)]
         if cmd == 400:  # COMPONENT_ARM_DISARM
             if p[0] not in (0.0, 1.0):
                 self.counters.bad_command_params += 1
