@@ -446,7 +446,7 @@ class Emulator:
         rho, tau = self.rotors.wrench()
         body.step(self.dt, rho, tau, self.wrench)
         self.t = body.time
-        if self.t >= self._next_event:
+        if self.t >= self._next_event or self.ap.texts:
             self._events()
 
     def _events(self) -> None:
