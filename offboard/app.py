@@ -39,7 +39,14 @@ from offboard.log import RunStats, StepLog, TlogWriter, status_line
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import rotation_matrix, wrap_angle
-from offboard.setpoints import ActuatorMixer, RateSetpointModel, SetpointError, ThrustModel, rate_loop_warnings
+from offboard.setpoints import (
+    ActuatorMixer,
+    PiRateSetpoint,
+    RateSetpointModel,
+    SetpointError,
+    ThrustModel,
+    rate_loop_warnings,
+)
 from offboard.state import (
     ATTITUDE,
     POSITION,
@@ -50,7 +57,16 @@ from offboard.state import (
     ToolWrench,
     tool_wrench_to_cog,
 )
-from offboard.tasks import HoverTask, LandTask, PositionLoop, SlideTask, TaskInput, TaskOutput, retarget
+from offboard.tasks import (
+    HoverTask,
+    LandTask,
+    PositionLoop,
+    SlideTask,
+    StepTask,
+    TaskInput,
+    TaskOutput,
+    retarget,
+)
 from offboard.vehicle import (
     MAV_PARAM_TYPE_INT32,
     Personality,
@@ -122,7 +138,7 @@ class FlyApp:
         self.controller = IdaPbcController(self.vehicle_params, cfg.desired)
         self.thrust_model = ThrustModel.from_airframe(af)
         self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
-        self.rate_model: RateSetpointModel | None = None
+        self.rate_model: PiRateSetpoint | None = None
         periods = {ATTITUDE: 1.0 / self.opts.rate_hz, POSITION: 1.0 / self.opts.position_hz}
         if self.opts.wrench == "sensor":
             periods[WRENCH] = 1.0 / self._sensor_hz
@@ -132,7 +148,7 @@ class FlyApp:
         self.personality: Personality | None = None
         self.link: VehicleLink | None = None
         self.conn: MavlinkConnection | None = None
-        self.task: HoverTask | SlideTask | LandTask | None = None
+        self.task: HoverTask | SlideTask | LandTask | StepTask | None = None
         self.task_started = False
         self.sending = False  # setpoints leave the app only while True
         self.landed: bool | None = None
@@ -315,6 +331,8 @@ class FlyApp:
             out = None
         if out is None:
             # Pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust).
+            if self.rate_model is not None:
+                self.rate_model.reset()
             self._send_neutral(att, t_arrival)
             return
         eta = out.attitude
@@ -334,7 +352,7 @@ class FlyApp:
                 [sp[0], sp[1], sp[2], sp[3], 0.0, 0.0, 0.0, 0.0])
         else:
             assert self.rate_model is not None
-            r = self.rate_model.rate_setpoint(u.torque, rates)
+            r = self.rate_model.rate_setpoint(u.torque, rates, now)
             th = self.thrust_model.normalize(rho)
             sat = sat or r.saturated or th.saturated
             sp = (*r.rates, th.normalized)
@@ -357,6 +375,8 @@ class FlyApp:
             self.stats.contact_time += 1.0 / o.rate_hz
         if contact_force is not None:
             self.stats.max_contact_force = max(self.stats.max_contact_force, contact_force)
+        if self._last.out is None or self._last.out.phase != out.phase:
+            self.stats.extra.setdefault("phases", []).append([round(now, 4), out.phase])
         self._last = _Cycle(out, u.hamiltonian, self._last.latency_ms, err)
         if self.csv is not None:
             p, v = pos.position, pos.velocity
@@ -469,6 +489,12 @@ class FlyApp:
             self.tlog.close()
             self.csv.close()
             if self.conn is not None:
+                cs = self.conn.codec.stats
+                self.stats.extra["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,
+                                             "unknown_id": cs.unknown_id, "sent": cs.sent}
+                link_stats = getattr(self.conn.link, "stats", None)
+                if link_stats is not None:
+                    self.stats.extra["link"] = {k: v for k, v in vars(link_stats).items() if isinstance(v, int)}
                 self.conn.close()
             if o.summary_json:
                 self.stats.write_json(o.summary_json)
@@ -485,7 +511,10 @@ class FlyApp:
         hb = link.heartbeat
         assert hb is not None
         self.personality = pers = personality_from_heartbeat(hb.autopilot, o.autopilot)
-        self.rate_model = RateSetpointModel(self.cfg.airframe.inertia, self.cfg.airframe.rate_time_constants(pers.name))
+        tr = self.cfg.airframe.rate_time_constants(pers.name)
+        k = o.rate_integral_factor
+        self.rate_model = PiRateSetpoint(RateSetpointModel(self.cfg.airframe.inertia, tr),
+                                         tuple(k * x for x in tr) if k > 0 else None, 1.0 / o.rate_hz)
         self.say(f"connected to {pers.name} (system {hb.sysid}, component {hb.compid}) in "
                  f"{pers.mode_name(hb.custom_mode)}, {'armed' if hb.armed else 'disarmed'}")
         # 2. streams
@@ -603,6 +632,8 @@ class FlyApp:
         t = self.task
         if isinstance(t, HoverTask):
             return t.reach.reached_at
+        if isinstance(t, StepTask):
+            return None
         if isinstance(t, SlideTask) and t.hover is not None:
             return t.hover.reach.reached_at if t.phase == "goto" else None
         return None
@@ -670,7 +701,7 @@ class FlyApp:
             raise VehicleError(f"setting GUID_OPTIONS to {want} was not confirmed (vehicle says {got})")
         self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
 
-    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask:
+    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask | StepTask:
         tc = self.cfg.task
         af = self.cfg.airframe
         d = self.cfg.desired
@@ -681,4 +712,7 @@ class FlyApp:
             return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
         if tc.kind == "slide":
             return SlideTask(loop, tc.slide, home_z, tc.yaw)
+        if tc.kind == "step":
+            return StepTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
+                            tc.steps, tc.step_hold)
         return LandTask(loop, home_z, tc.land_speed, tc.yaw)

@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
-TASKS = ("hover", "slide", "land")
+TASKS = ("hover", "slide", "land", "step")
 OUTPUTS = ("rates", "actuator")
 WRENCHES = ("none", "sensor")
 EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
@@ -93,7 +93,7 @@ class TaskConfig:
     Parameters
     ----------
     kind : str
-        "hover", "slide" or "land".
+        "hover", "slide", "land" or "step" (η* steps while holding altitude: the desired body's step response).
     altitude : float
         Take-off / hover height [m] above home when started on the ground.
     target : Vec3 or None
@@ -107,6 +107,10 @@ class TaskConfig:
         Reference speeds [m/s].
     slide : SlideParams
     gains : PositionGains
+    steps : sequence of (t [s], (Δφ, Δθ, Δψ) [rad])
+        Step task: attitude offsets from the hover attitude, at times after the hover point.
+    step_hold : float
+        Step task: seconds after the last step before hovering again.
     """
 
     kind: str = "hover"
@@ -118,6 +122,9 @@ class TaskConfig:
     land_speed: float = 0.5
     slide: SlideParams = field(default_factory=SlideParams)
     gains: PositionGains = field(default_factory=PositionGains)
+    steps: tuple[tuple[float, Vec3], ...] = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)),
+                                             (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
+    step_hold: float = 5.0
 
     def __post_init__(self) -> None:
         if self.kind not in TASKS:
@@ -137,6 +144,11 @@ class TaskConfig:
             object.__setattr__(self, "target", t)
         if self.yaw is not None and not math.isfinite(self.yaw):
             raise ParameterError(f"task yaw must be finite [rad], got {self.yaw!r}")
+        try:
+            steps = tuple((float(t), tuple(float(x) for x in o)) for t, o in self.steps)
+        except (TypeError, ValueError):
+            raise ParameterError(f"task steps must be [[t, [roll, pitch, yaw]], ...], got {self.steps!r}") from None
+        object.__setattr__(self, "steps", steps)
 
 
 @dataclass(frozen=True)
@@ -168,6 +180,10 @@ class FlyOptions:
         Tilt limit [rad] of η* and of the measured attitude (beyond 1.5 × it the app hands back to hold).
     max_thrust_fraction : float
         Largest collective thrust as a fraction of the vehicle's maximum.
+    rate_integral_factor : float
+        Integral time T_i of the autopilot's PI rate loop as a multiple of T_r (PX4 defaults MC_ROLLRATE_P 0.15,
+        MC_ROLLRATE_I 0.2: T_i = 0.75 s = 10 T_r); its integrator is replicated and cancelled so that it does not
+        take damping out of the desired body. 0: pure first-order rate-loop model.
     autopilot : str
         "auto" (from the heartbeat), "px4" or "ardupilot".
     log_dir : str
@@ -189,6 +205,7 @@ class FlyOptions:
     set_guid_options: bool = False
     max_tilt: float = 0.45
     max_thrust_fraction: float = 0.9
+    rate_integral_factor: float = 10.0
     autopilot: str = "auto"
     log_dir: str = "logs"
     summary_json: str | None = None
@@ -207,6 +224,8 @@ class FlyOptions:
             raise ParameterError(f"position_hz must be in [5, 500] Hz, got {self.position_hz!r}")
         if not (math.isfinite(self.max_tilt) and 0.05 <= self.max_tilt <= 1.0):
             raise ParameterError(f"max_tilt must be in [0.05, 1.0] rad, got {self.max_tilt!r}")
+        if not (math.isfinite(self.rate_integral_factor) and 0.0 <= self.rate_integral_factor <= 1000.0):
+            raise ParameterError(f"rate_integral_factor must be in [0, 1000] (0: off), got {self.rate_integral_factor}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
 
@@ -300,7 +319,7 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--damping-rot", default=None, help="K_R_bar [N m s/rad]: k, a,b,c or nine values")
     o.add_argument("--attitude", default=None, help="eta* [rad]: roll,pitch,yaw of the rotational potential")
     t = p.add_argument_group("task")
-    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide or land (default hover)")
+    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide, land or step (default hover)")
     t.add_argument("--altitude", type=float, default=None, help="take-off height above home [m] (default 2)")
     t.add_argument("--duration", type=float, default=None, help="seconds from reaching the hover point")
     t.add_argument("--target", default=None, help="hover position x,y,z [m] NED (default: where it starts)")
@@ -320,6 +339,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                    help="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is clear")
     f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default=None)
     f.add_argument("--max-tilt", type=float, default=None, help="tilt limit [rad]")
+    f.add_argument("--rate-integral-factor", type=float, default=None,
+                   help="autopilot rate-loop integral time / T_r (default 10; 0: first-order model only)")
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")

@@ -8,7 +8,11 @@ Two outputs, both documented and tested with round trips:
 
         ω_sp = ω + T_r ∘ J⁻¹ (τ̄ − ω × Jω)          (:class:`RateSetpointModel`)
 
-    with T_r the per-axis closed-loop time constants of the vehicle file (roll, pitch, yaw). The collective thrust
+    with T_r the per-axis closed-loop time constants of the vehicle file (roll, pitch, yaw). Real rate loops are
+    PI (PX4: MC_ROLLRATE_I / MC_ROLLRATE_P = 1/0.75 s): a persistent ω_sp − ω winds their integrator up, which adds a
+    torque ∝ the rate change, i.e. *negative damping* N/T_i in the desired body. :class:`PiRateSetpoint` keeps a
+    replica E of that integrator and sends ``ω_sp = ω + T_r ∘ J⁻¹(τ̄ − ω × Jω) − E / T_i`` so that the PI loop's
+    total torque is the one asked for (T_i → ∞ gives the first-order formula back). The collective thrust
     goes through :class:`ThrustModel`: 4 rotors of ``max_thrust`` [N] each, per-rotor thrust fraction
     ``F = f x² + (1 − f) x`` for the normalised command x ∈ [0, 1] (PX4 THR_MDL_FAC f), so
     ``x = F⁻¹(ρ / (4 max_thrust))``. The model may be calibrated from the autopilot's hover-thrust parameter
@@ -49,6 +53,7 @@ from offboard.physics.rotations import Mat3, Vec3
 __all__ = [
     "ActuatorMixer",
     "ActuatorSetpoint",
+    "PiRateSetpoint",
     "RateLoopWarning",
     "RateSetpoint",
     "RateSetpointModel",
@@ -288,6 +293,71 @@ class RateSetpointModel:
         h = self._jw(w)
         c = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
         return (ja[0] + c[0], ja[1] + c[1], ja[2] + c[2])
+
+
+class PiRateSetpoint:
+    """τ̄ → ω_sp for a PI rate loop: the first-order model plus a replica of the loop's integrator.
+
+    Model per axis: torque = k_p (e + E / T_i) with e = ω_sp − ω, E = ∫ e dt and k_p T_r = J (the loop's 63 % rise
+    time is T_r). Asking for torque τ gives ``e = T_r J⁻¹(τ̄ − ω × Jω) − E / T_i``.
+
+    Parameters
+    ----------
+    model : RateSetpointModel
+        J, T_r and the rate limits.
+    integral_times : 3 floats or None
+        T_i [s] per axis (k_p / k_i of the autopilot's rate loop); None: no integrator (pure first order).
+    sample_period : float
+        h [s] over which each setpoint is held (the loop period). The first-order term is corrected for the
+        zero-order hold: a held ω_sp changes ω by ``(ω_sp − ω)(1 − e^(−h/T_r))`` over h, so the error that gives
+        the acceleration a on average is ``a h / (1 − e^(−h/T_r))`` (→ a T_r as h → 0). 0: no correction.
+    """
+
+    def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
+                 sample_period: float = 0.0) -> None:
+        self.model = model
+        h = float(sample_period)
+        if not (math.isfinite(h) and 0.0 <= h <= 0.1):
+            raise ParameterError(f"sample_period must be in [0, 0.1] s, got {sample_period!r}")
+        tr = model.time_constants
+        self.zoh: Vec3 = tuple(  # type: ignore[assignment]
+            1.0 if h == 0.0 else (h / tr[i]) / (1.0 - math.exp(-h / tr[i])) for i in range(3))
+        if integral_times is not None:
+            ti = as_vector3("rate-loop integral times T_i", integral_times)
+            if min(ti) <= 0.0:
+                raise ParameterError(f"rate-loop integral times T_i must be > 0 [s], got {ti}")
+            self.inv_ti: Vec3 = (1.0 / ti[0], 1.0 / ti[1], 1.0 / ti[2])
+        else:
+            self.inv_ti = (0.0, 0.0, 0.0)
+        self.integral = [0.0, 0.0, 0.0]  # E [rad], replica of ∫(ω_sp − ω) dt
+        self._t: float | None = None
+        self._last_e = (0.0, 0.0, 0.0)
+
+    def reset(self) -> None:
+        """Forget the integrator replica (call when the autopilot resets its own: arming, mode entry)."""
+        self.integral = [0.0, 0.0, 0.0]
+        self._t = None
+        self._last_e = (0.0, 0.0, 0.0)
+
+    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
+        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
+        if self._t is not None:
+            dt = min(max(t - self._t, 0.0), 0.1)
+            for i in range(3):
+                self.integral[i] += self._last_e[i] * dt  # the error the loop has seen since the last setpoint
+        self._t = t
+        base = self.model.rate_setpoint(torque, rates)
+        w = tuple(float(x) for x in rates)
+        mr = self.model.max_rate
+        z = self.zoh
+        req = [w[i] + z[i] * (base.rates[i] + base.clipped[i] - w[i]) - self.integral[i] * self.inv_ti[i]
+               for i in range(3)]
+        out = [min(max(req[i], -mr[i]), mr[i]) for i in range(3)]
+        if not all(math.isfinite(v) for v in req):
+            raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
+        self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
+        clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
+        return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
 
 
 # ---------------------------------------------------------------------------------------------------- actuator

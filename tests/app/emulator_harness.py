@@ -124,6 +124,23 @@ class Truth:
         return roll, pitch, yaw
 
 
+async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0) -> tuple[int, dict, str]:
+    """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr)."""
+    summary = log_dir / "summary.json"
+    cmd = [sys.executable, "-m", "offboard.cli", "fly", *argv, "--log-dir", str(log_dir), "--no-status",
+           "--summary-json", str(summary)]
+    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
+                                                stderr=asyncio.subprocess.PIPE)
+    try:
+        _, err = await asyncio.wait_for(proc.communicate(), timeout)
+    except TimeoutError:
+        proc.kill()
+        await proc.wait()
+        raise
+    doc = json.loads(summary.read_text()) if summary.exists() else {}
+    return int(proc.returncode or 0), doc, err.decode()
+
+
 def app_for(argv: Sequence[str], log_dir: Path) -> FlyApp:
     """An app configured exactly as ``offboard fly ARGV --log-dir LOG_DIR --no-status`` would be."""
     p = argparse.ArgumentParser()

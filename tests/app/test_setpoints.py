@@ -14,6 +14,7 @@ from offboard.airframe import load_airframe
 from offboard.physics.params import DesiredPhysics, ParameterError
 from offboard.setpoints import (
     ActuatorMixer,
+    PiRateSetpoint,
     RateSetpointModel,
     SetpointError,
     ThrustModel,
@@ -222,3 +223,52 @@ def test_rate_loop_warning_when_desired_body_too_fast():
     axes = {x.axis for x in w}
     assert {"roll", "pitch"} <= axes
     assert "faster than the autopilot's rate loop" in w[0].message
+
+
+def _pi_loop_response(conv, torque_fn, seconds=2.0, h=0.004, T=0.075, Ti=0.75, J=0.025, sub=20):
+    """A PI rate loop (k_p = J/T, k_i = k_p/T_i) on one axis of a rigid body, fed by ``conv`` every h."""
+    kp, ki = J / T, J / T / Ti
+    w, integ, t = 0.0, 0.0, 0.0
+    achieved, wanted = [], []
+    for _ in range(round(seconds / h)):
+        tq = torque_fn(t)
+        sp = conv.rate_setpoint((tq, 0.0, 0.0), (w, 0.0, 0.0), t).rates[0]
+        w0 = w
+        for _ in range(sub):
+            e = sp - w
+            integ += ki * e * h / sub
+            w += (kp * e + integ) / J * h / sub
+        achieved.append(J * (w - w0) / h)
+        wanted.append(tq)
+        t += h
+    return np.array(achieved), np.array(wanted)
+
+
+def test_pi_rate_setpoint_cancels_the_autopilot_integrator():
+    """Against a PI rate loop, the replica integrator + ZOH correction realise the asked torque; without them the
+    integrator adds torque (the body would lose damping)."""
+    model = RateSetpointModel((0.025, 0.025, 0.03), (0.075, 0.075, 0.4), max_rate=(50.0, 50.0, 50.0))
+    def torque(t):
+        return 0.02 * math.sin(2.0 * t) + (0.01 if t > 0.5 else 0.0)
+    good = PiRateSetpoint(model, (0.75, 0.75, 4.0), sample_period=0.004)
+    ach, want = _pi_loop_response(good, torque)
+    err_good = np.max(np.abs(ach[50:] - want[50:]))
+    naive = PiRateSetpoint(model, None)
+    ach2, _ = _pi_loop_response(naive, torque)
+    err_naive = np.max(np.abs(ach2[50:] - want[50:]))
+    assert err_good < 0.1 * 0.03  # within 10 % of the torque amplitude
+    assert err_naive > 3 * err_good
+
+
+def test_pi_rate_setpoint_reset_and_refusal():
+    model = RateSetpointModel((0.025, 0.025, 0.03), (0.075, 0.075, 0.4))
+    c = PiRateSetpoint(model, (0.75, 0.75, 4.0))
+    c.rate_setpoint((0.01, 0, 0), (0, 0, 0), 0.0)
+    c.rate_setpoint((0.01, 0, 0), (0, 0, 0), 0.1)
+    assert c.integral[0] > 0
+    c.reset()
+    assert c.integral == [0.0, 0.0, 0.0]
+    with pytest.raises(SetpointError):
+        c.rate_setpoint((math.nan, 0, 0), (0, 0, 0), 0.2)
+    with pytest.raises(ParameterError):
+        PiRateSetpoint(model, (0.75, 0.0, 4.0))
