@@ -201,6 +201,7 @@ class EmulatorConfig:
     physics_hz: float = 1000.0
     rate_loop_hz: float = 500.0
     real_boot: bool = False
+    boot: dict[str, float] = field(default_factory=dict)  # overrides of the boot stage times [s]
     rates: dict[str, dict[str, float]] = field(default_factory=dict)  # role -> msg -> Hz
     faults: dict[str, FaultSpec] = field(default_factory=dict)
     sensors: SensorParams = field(default_factory=SensorParams)
@@ -288,6 +289,11 @@ class Emulator:
         self.dt = 1.0 / cfg.physics_hz
         self.n_ctrl = max(1, round(cfg.physics_hz / cfg.rate_loop_hz))
         boot = BOOT_PROFILES[(cfg.autopilot, cfg.real_boot)]
+        if cfg.boot:
+            unknown = set(cfg.boot) - set(boot.__dict__)
+            if unknown:
+                raise ValueError(f"--boot: unknown stage(s) {sorted(unknown)}; stages: {sorted(boot.__dict__)}")
+            boot = BootProfile(**{**boot.__dict__, **cfg.boot})
         if cfg.autopilot == "px4":
             self.ap: Autopilot = PX4(self.airframe, boot, self.dt, self.n_ctrl, version=cfg.px4_version)
         else:
@@ -838,10 +844,10 @@ class Emulator:
         if mid == 148:
             ap = self.ap
             caps = 1 | 2 | 4 | 8 | 128 | 256 | 8192 | (16 if ap.name == "ardupilot" else 0) | 0x8000
-            self._send(link, m.autopilot_version_encode(
+            av = m.autopilot_version_encode(
                 caps, ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
-                0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18),
-                peer)
+                0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18)
+            self.schedule(self.t, lambda: self._send(link, av, peer))  # after the COMMAND_ACK, as the real ones
             return Result.ACCEPTED, None
         name = ID_STREAMS.get(mid)
         if name is None:
@@ -850,7 +856,7 @@ class Emulator:
         msg = self.build(link, name)
         if msg is None:
             return Result.TEMPORARILY_REJECTED if mid == 242 else Result.FAILED, None
-        self._send(link, msg, peer)
+        self.schedule(self.t, lambda: self._send(link, msg, peer))
         return Result.ACCEPTED, None
 
     def _h_set_mode(self, link: EmuLink, msg: Any, peer: Peer) -> None:
@@ -972,6 +978,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics-hz", type=float, default=1000.0)
     p.add_argument("--rate-loop-hz", type=float, default=500.0, help="autopilot loops (>= 400 recommended)")
     p.add_argument("--real-boot", action="store_true", help="the boot delays measured on SITL (slow)")
+    p.add_argument("--boot", default="", metavar="STAGE=S,...",
+                   help="override boot stage times [s]: telemetry, position, armable, mode_ignore, spool")
     p.add_argument("--rate", action="append", default=[], metavar="ROLE:MSG=HZ",
                    help="stream rate override, e.g. api:ATTITUDE=250 (0 disables)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",
@@ -1012,6 +1020,13 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
             params[name.strip()] = float(v)
         except ValueError:
             raise ValueError(f"--param {item!r}: expected NAME=NUMBER") from None
+    boot: dict[str, float] = {}
+    for item in filter(None, (x.strip() for x in a.boot.split(","))):
+        k, _, v = item.partition("=")
+        try:
+            boot[k.strip()] = float(v)
+        except ValueError:
+            raise ValueError(f"--boot {item!r}: expected STAGE=SECONDS") from None
     speed = math.inf if a.speedup == "max" else float(a.speedup)
     sensors = SensorParams.noisy() if a.noise else SensorParams()
     sensors = SensorParams(**{**sensors.__dict__, "wander": a.wander, "latency": a.latency})
@@ -1019,13 +1034,13 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         autopilot=a.autopilot, px4_version=a.px4_version, api=a.api,
         gcs=None if a.gcs.lower() == "none" else a.gcs, truth=a.truth, vehicle=a.vehicle, world=a.world,
         speedup=speed, seed=a.seed, physics_hz=a.physics_hz, rate_loop_hz=a.rate_loop_hz, real_boot=a.real_boot,
+        boot=boot,
         rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
         duration=a.duration,
     )
 
 
-async def _serve(cfg: EmulatorConfig) -> int:
-    emu = Emulator(cfg)
+async def _serve(emu: Emulator) -> int:
     try:
         info = await emu.start()
     except OSError as exc:
@@ -1049,13 +1064,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m sim`` and ``offboard emulate``; returns the exit code."""
     try:
         cfg = config_from_args(list(sys.argv[1:] if argv is None else argv))
-        # validate the files before opening sockets
-        load_airframe(cfg.vehicle)
-        load_world(cfg.world)
+        emu = Emulator(cfg)  # validates the vehicle and world files and the parameters; opens no socket
     except (ValueError, ParameterError) as exc:
         print(f"emulator: {exc}", file=sys.stderr)
         return 2
     try:
-        return asyncio.run(_serve(cfg))
+        return asyncio.run(_serve(emu))
     except KeyboardInterrupt:
         return 0

@@ -62,7 +62,11 @@ async def emulator(*args: str) -> AsyncIterator[Emu]:
             if text.startswith("EMULATOR READY "):
                 info = json.loads(text[len("EMULATOR READY "):])
                 break
-        yield Emu(proc, info, errs)
+        try:
+            yield Emu(proc, info, errs)
+        except BaseException:
+            print("emulator stderr:\n" + "".join(errs[-40:]))
+            raise
     finally:
         if proc.returncode is None:
             proc.terminate()
@@ -104,17 +108,26 @@ class Client:
                 fut.set_result(msg)
                 self._waiters.remove((pred, fut))
 
-    async def wait(self, pred: Callable[[Any], bool] | str, timeout: float = WALL_TIMEOUT) -> Any:
+    def expect(self, pred: Callable[[Any], bool] | str, timeout: float = WALL_TIMEOUT) -> asyncio.Task:
+        """Register a waiter now (before sending what triggers it); await the returned task later."""
         if isinstance(pred, str):
             name = pred
             pred = lambda m: m.get_type() == name  # noqa: E731
         fut: asyncio.Future = asyncio.get_running_loop().create_future()
-        self._waiters.append((pred, fut))
-        try:
-            return await asyncio.wait_for(fut, timeout)
-        finally:
-            if (pred, fut) in self._waiters:
-                self._waiters.remove((pred, fut))
+        entry = (pred, fut)
+        self._waiters.append(entry)
+
+        async def waiting() -> Any:
+            try:
+                return await asyncio.wait_for(fut, timeout)
+            finally:
+                if entry in self._waiters:
+                    self._waiters.remove(entry)
+
+        return asyncio.ensure_future(waiting())
+
+    async def wait(self, pred: Callable[[Any], bool] | str, timeout: float = WALL_TIMEOUT) -> Any:
+        return await self.expect(pred, timeout)
 
     @property
     def mav(self) -> Any:
@@ -126,12 +139,15 @@ class Client:
     async def command(self, cmd: int, *params: float, timeout: float = WALL_TIMEOUT) -> int:
         """COMMAND_LONG to sysid 1 / compid 1; returns the ACK result."""
         p = list(params) + [0.0] * (7 - len(params))
-        fut = self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout)
-        task = asyncio.ensure_future(fut)
-        await asyncio.sleep(0)  # register the waiter before sending (not a readiness wait)
-        self.send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
-        ack = await task
-        return int(ack.result)
+        # Like MAVSDK: resend (confirmation counter +1) when no ACK came within a second (UDP may drop).
+        for confirmation in range(int(timeout)):
+            task = self.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0)
+            self.send(self.mav.command_long_encode(1, 1, cmd, min(confirmation, 255), *p))
+            try:
+                return int((await task).result)
+            except TimeoutError:
+                continue
+        raise TimeoutError(f"no COMMAND_ACK for command {cmd}")
 
     def sim_time(self) -> float:
         """Latest simulated time seen [s] (from ATTITUDE / truth)."""
