@@ -170,7 +170,7 @@ class FlyApp:
 
     @property
     def _sensor_hz(self) -> float:
-        return min(self.opts.rate_hz, 250.0)
+        return min(self.opts.rate_hz, 100.0)
 
     # ------------------------------------------------------------------ messages
     def say(self, text: str) -> None:
@@ -514,7 +514,8 @@ class FlyApp:
         tr = self.cfg.airframe.rate_time_constants(pers.name)
         k = o.rate_integral_factor
         self.rate_model = PiRateSetpoint(RateSetpointModel(self.cfg.airframe.inertia, tr),
-                                         tuple(k * x for x in tr) if k > 0 else None, 1.0 / o.rate_hz)
+                                         tuple(k * x for x in tr) if k > 0 else None, 1.0 / o.rate_hz,
+                                         o.rate_integral_limit)
         self.say(f"connected to {pers.name} (system {hb.sysid}, component {hb.compid}) in "
                  f"{pers.mode_name(hb.custom_mode)}, {'armed' if hb.armed else 'disarmed'}")
         # 2. streams
@@ -711,7 +712,7 @@ class FlyApp:
         if tc.kind == "hover":
             return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
         if tc.kind == "slide":
-            return SlideTask(loop, tc.slide, home_z, tc.yaw)
+            return SlideTask(loop, tc.slide, home_z, tc.yaw, drag=af.drag[0])
         if tc.kind == "step":
             return StepTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
                             tc.steps, tc.step_hold)

@@ -184,6 +184,9 @@ class FlyOptions:
         Integral time T_i of the autopilot's PI rate loop as a multiple of T_r (PX4 defaults MC_ROLLRATE_P 0.15,
         MC_ROLLRATE_I 0.2: T_i = 0.75 s = 10 T_r); its integrator is replicated and cancelled so that it does not
         take damping out of the desired body. 0: pure first-order rate-loop model.
+    rate_integral_limit : float
+        Torque [N m] the autopilot's rate integrator is clamped to (PX4 MC_RR_INT_LIM, in normalised units, times
+        the vehicle's torque per unit); the replica is clamped the same way.
     autopilot : str
         "auto" (from the heartbeat), "px4" or "ardupilot".
     log_dir : str
@@ -206,6 +209,7 @@ class FlyOptions:
     max_tilt: float = 0.45
     max_thrust_fraction: float = 0.9
     rate_integral_factor: float = 10.0
+    rate_integral_limit: float = 0.3
     autopilot: str = "auto"
     log_dir: str = "logs"
     summary_json: str | None = None
@@ -226,6 +230,8 @@ class FlyOptions:
             raise ParameterError(f"max_tilt must be in [0.05, 1.0] rad, got {self.max_tilt!r}")
         if not (math.isfinite(self.rate_integral_factor) and 0.0 <= self.rate_integral_factor <= 1000.0):
             raise ParameterError(f"rate_integral_factor must be in [0, 1000] (0: off), got {self.rate_integral_factor}")
+        if not (math.isfinite(self.rate_integral_limit) and self.rate_integral_limit > 0.0):
+            raise ParameterError(f"rate_integral_limit must be > 0 N m, got {self.rate_integral_limit}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
 
@@ -341,6 +347,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--max-tilt", type=float, default=None, help="tilt limit [rad]")
     f.add_argument("--rate-integral-factor", type=float, default=None,
                    help="autopilot rate-loop integral time / T_r (default 10; 0: first-order model only)")
+    f.add_argument("--rate-integral-limit", type=float, default=None,
+                   help="torque [N m] the autopilot's rate integrator is clamped to (default 0.3)")
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")

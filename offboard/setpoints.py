@@ -311,10 +311,13 @@ class PiRateSetpoint:
         h [s] over which each setpoint is held (the loop period). The first-order term is corrected for the
         zero-order hold: a held ω_sp changes ω by ``(ω_sp − ω)(1 − e^(−h/T_r))`` over h, so the error that gives
         the acceleration a on average is ``a h / (1 − e^(−h/T_r))`` (→ a T_r as h → 0). 0: no correction.
+    integral_limit : float or None
+        Largest torque [N m] the autopilot's integrator may hold (its anti-windup clamp); the replica is clamped
+        the same way (|E| ≤ limit T_i T_r / J), so a steady torque beyond it is asked from the proportional part.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
-                 sample_period: float = 0.0) -> None:
+                 sample_period: float = 0.0, integral_limit: float | None = None) -> None:
         self.model = model
         h = float(sample_period)
         if not (math.isfinite(h) and 0.0 <= h <= 0.1):
@@ -329,6 +332,14 @@ class PiRateSetpoint:
             self.inv_ti: Vec3 = (1.0 / ti[0], 1.0 / ti[1], 1.0 / ti[2])
         else:
             self.inv_ti = (0.0, 0.0, 0.0)
+        J = model.inertia
+        if integral_limit is None or integral_times is None:
+            self.e_limit: Vec3 = (math.inf, math.inf, math.inf)
+        else:
+            lim = float(integral_limit)
+            if not (math.isfinite(lim) and lim > 0.0):
+                raise ParameterError(f"rate-loop integral limit must be > 0 [N m], got {integral_limit!r}")
+            self.e_limit = tuple(lim * tr[i] / (J[i][i] * self.inv_ti[i]) for i in range(3))  # type: ignore[assignment]
         self.integral = [0.0, 0.0, 0.0]  # E [rad], replica of ∫(ω_sp − ω) dt
         self._t: float | None = None
         self._last_e = (0.0, 0.0, 0.0)
@@ -344,7 +355,9 @@ class PiRateSetpoint:
         if self._t is not None:
             dt = min(max(t - self._t, 0.0), 0.1)
             for i in range(3):
-                self.integral[i] += self._last_e[i] * dt  # the error the loop has seen since the last setpoint
+                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator
+                lim = self.e_limit[i]
+                self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
         self._t = t
         base = self.model.rate_setpoint(torque, rates)
         w = tuple(float(x) for x in rates)

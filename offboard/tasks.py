@@ -539,9 +539,9 @@ class SlideParams:
     contact_loss_timeout: float = 0.5
     settle_time: float = 1.0
     max_pitch: float = 0.3
-    speed_gain: float = 1.5
-    speed_integral: float = 0.8
-    pitch_integral: float = 1.5
+    speed_gain: float = 0.6
+    speed_integral: float = 0.2
+    pitch_integral: float = 0.5
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -587,6 +587,8 @@ def tip_position(position: Sequence[float], euler: Sequence[float], offset: Sequ
 class SlideTask:
     """Paper Sec. V: contact the ceiling with the tool tip, push and slide in +x, bounded (see module docstring).
 
+    ``drag`` [N s/m] is the vehicle's known linear drag along x (vehicle file), used as speed feed-forward.
+
     Phases: ``takeoff``/``goto`` (hover task to the approach point) → ``approach`` → ``push`` → ``slide`` →
     ``stop`` → ``release`` → done ("complete"); or done with "abort: …".
     """
@@ -595,8 +597,11 @@ class SlideTask:
 
     def __init__(
         self, loop: PositionLoop, params: SlideParams, home_z: float = 0.0, yaw: float | None = None,
-        duration: float | None = None,
+        duration: float | None = None, drag: float = 0.0,
     ) -> None:
+        if not (math.isfinite(drag) and drag >= 0.0):
+            raise ParameterError(f"slide task drag feed-forward must be >= 0 N s/m, got {drag}")
+        self.drag = float(drag)
         self.loop = loop
         self.p = params
         self.home_z = float(home_z)
@@ -730,7 +735,8 @@ class SlideTask:
         if p.speed_integral > 0.0:
             lim = 0.5 * g / p.speed_integral
             self._v_int = min(max(self._v_int + ev * dt, -lim), lim)
-        ax = p.speed_gain * ev + p.speed_integral * self._v_int
+        # feed-forward: the vehicle's known aerodynamic drag at the reference speed (friction is left to the PI)
+        ax = p.speed_gain * ev + p.speed_integral * self._v_int + self.drag * v_ref / m
         gl = self.loop.gains
         ay = gl.kp_xy * (self._y_hold - inp.position[1]) - gl.kd_xy * inp.velocity[1]
         # the horizontal force is the thrust's horizontal part: ρ sin(tilt)
