@@ -186,11 +186,16 @@ class FlyApp:
                 self.exit_kind = "interrupted"
         self._done.set()
 
+    def _stop_sending(self) -> None:
+        if self.sending:
+            self.stats.extra["stopped_sending_wall"] = time.time()
+        self.sending = False
+
     def _failsafe(self, reason: str) -> None:
         """Stop commanding at once; the supervisor then hands the vehicle to the autopilot's hold."""
         if not self.sending and self.phase not in (Phase.STREAMING, Phase.ACTIVE):
             return
-        self.sending = False
+        self._stop_sending()
         if self._stop_reason is None:
             self._stop_reason = f"failsafe: {reason}"
             self.exit_kind = "failsafe"
@@ -198,7 +203,7 @@ class FlyApp:
         self._done.set()
 
     def _yield(self, mode_name: str) -> None:
-        self.sending = False
+        self._stop_sending()
         if self._stop_reason is None:
             self._stop_reason = f"yielded: mode changed to {mode_name} (pilot, GCS or autopilot failsafe)"
             self.exit_kind = "yielded"
@@ -654,7 +659,7 @@ class FlyApp:
                 self.say(f"vehicle in {name}")
             else:
                 self.say(f"warning: {name} not confirmed by the heartbeat within 8 s")
-            self.sending = False  # the autopilot flies now
+            self._stop_sending()  # the autopilot flies now
             if name == "BRAKE" and len(pers.exit_modes(self.opts.exit_mode)) > 1:
                 await link.sleep(2.0)
         self.phase = Phase.STOPPED
