@@ -198,26 +198,23 @@ class ToolContact:
         self.ceiling = ceiling
         self._flat = ceiling.height if isinstance(ceiling, FlatCeiling) else None
         self._tip_friction = params.friction_velocity == "tip"
+        self._d = params.tool_offset
+        self._k = params.stiffness
+        self._mu = params.friction
 
     def __call__(
         self, t: float, position: Sequence[float], velocity: Sequence[float], quaternion: Quat, rates: Sequence[float]
     ) -> tuple[Vec3, Vec3]:
         """Contact wrench (f_e [N] world NED, τ_e [N m] body FRD) at the CoG; zeros out of contact."""
-        w, x, y, z = quaternion
-        wp, wq, wr = rates
-        return self._wrench(position[0], position[2], velocity[0], w, x, y, z, wp, wq, wr)
+        return self.wrench_flat(t, (position[0], 0.0, position[2], velocity[0], 0.0, 0.0, *quaternion, *rates))
 
     def wrench_flat(self, t: float, s: Sequence[float]) -> tuple[Vec3, Vec3]:
         """:meth:`__call__` on the 13 flat states (position, velocity, quaternion, rates) of the rigid body.
 
         :class:`sim.rigid_body.RigidBody` uses this when present: it saves building four tuples per RK4 stage.
         """
-        return self._wrench(s[0], s[2], s[3], s[6], s[7], s[8], s[9], s[10], s[11], s[12])
-
-    def _wrench(
-        self, px: float, pz: float, vx: float, w: float, x: float, y: float, z: float, wp: float, wq: float, wr: float
-    ) -> tuple[Vec3, Vec3]:
-        d0, d1, d2 = self.params.tool_offset
+        px, _, pz, vx, _, _, w, x, y, z, wp, wq, wr = s
+        d0, d1, d2 = self._d
         # Rows 0 and 2 of R(q).
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
@@ -229,12 +226,11 @@ class ToolContact:
         surf = self.ceiling(px + r00 * d0 + r01 * d1 + r02 * d2) if self._flat is None else self._flat
         if tz > surf:
             return _ZERO3, _ZERO3
-        p = self.params
-        fz = p.stiffness * (surf - tz)
+        fz = self._k * (surf - tz)
         if self._tip_friction:
             # ω × d (body), then its world x component.
             vx += r00 * (wq * d2 - wr * d1) + r01 * (wr * d0 - wp * d2) + r02 * (wp * d1 - wq * d0)
-        fx = -p.friction * vx
+        fx = -self._mu * vx
         # Rᵀ f with f = (fx, 0, fz): needs columns of R, i.e. rows 0 and 2 (row 1 multiplies f_y = 0).
         b0 = r00 * fx + r20 * fz
         b1 = r01 * fx + r21 * fz

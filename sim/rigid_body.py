@@ -252,6 +252,97 @@ def _finish(s: Sequence[float], h: float, k1: Sequence[float], k2: Sequence[floa
     )
 
 
+def _rk4_held(
+    c: tuple[float, ...],
+    s: Sequence[float],
+    t: float,
+    h: float,
+    rho: float, u0: float, u1: float, u2: float,
+    flat: Callable[[float, Sequence[float]], Wrench] | None,
+    now: Wrench | None,
+) -> tuple[float, ...]:
+    """One RK4 step with the inputs held and the derivative written out once in a loop over the 4 stages.
+
+    Same equations as :func:`_deriv` (the fast path of :meth:`RigidBody.step`)
+    ``flat(t, s13)`` is the wrench
+    on flat states, ``now`` its value at (t, s) if already known.
+    """
+    (im, g, dx, dy, dz, j00, j01, j02, j10, j11, j12, j20, j21, j22,
+     i00, i01, i02, i10, i11, i12, i20, i21, i22) = c
+    (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
+    hh = 0.5 * h
+    # The state of the current stage.
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
+    S0 = S1 = S2 = S3 = S4 = S5 = S6 = S7 = S8 = S9 = S10 = S11 = S12 = 0.0
+    for stage in (0, 1, 2, 3):
+        if flat is None:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            if stage == 0 and now is not None:
+                (f0, f1, f2), (e0, e1, e2) = now
+            else:
+                (f0, f1, f2), (e0, e1, e2) = flat(
+                    t + (0.0, hh, hh, h)[stage], (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr)
+                )
+        b0 = 2.0 * (qx * qz + qw * qy)
+        b1 = 2.0 * (qy * qz - qw * qx)
+        b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        h0 = j00 * wp + j01 * wq + j02 * wr
+        h1 = j10 * wp + j11 * wq + j12 * wr
+        h2 = j20 * wp + j21 * wq + j22 * wr
+        m0 = u0 + e0 - (wq * h2 - wr * h1)
+        m1 = u1 + e1 - (wr * h0 - wp * h2)
+        m2 = u2 + e2 - (wp * h1 - wq * h0)
+        k0, k1, k2 = vx, vy, vz
+        k3 = im * (-rho * b0 - dx * vx + f0)
+        k4 = im * (-rho * b1 - dy * vy + f1)
+        k5 = im * (-rho * b2 - dz * vz + f2) + g
+        k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+        k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+        k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+        k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+        k10 = i00 * m0 + i01 * m1 + i02 * m2
+        k11 = i10 * m0 + i11 * m1 + i12 * m2
+        k12 = i20 * m0 + i21 * m1 + i22 * m2
+        wgt = 1.0 if stage in (0, 3) else 2.0
+        S0 += wgt * k0
+        S1 += wgt * k1
+        S2 += wgt * k2
+        S3 += wgt * k3
+        S4 += wgt * k4
+        S5 += wgt * k5
+        S6 += wgt * k6
+        S7 += wgt * k7
+        S8 += wgt * k8
+        S9 += wgt * k9
+        S10 += wgt * k10
+        S11 += wgt * k11
+        S12 += wgt * k12
+        if stage < 3:
+            a = hh if stage < 2 else h
+            px = x0 + a * k0
+            py = x1 + a * k1
+            pz = x2 + a * k2
+            vx = x3 + a * k3
+            vy = x4 + a * k4
+            vz = x5 + a * k5
+            qw = x6 + a * k6
+            qx = x7 + a * k7
+            qy = x8 + a * k8
+            qz = x9 + a * k9
+            wp = x10 + a * k10
+            wq = x11 + a * k11
+            wr = x12 + a * k12
+    h6 = h / 6.0
+    qw = x6 + h6 * S6
+    qx = x7 + h6 * S7
+    qy = x8 + h6 * S8
+    qz = x9 + h6 * S9
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return (x0 + h6 * S0, x1 + h6 * S1, x2 + h6 * S2, x3 + h6 * S3, x4 + h6 * S4, x5 + h6 * S5,
+            qw * n, qx * n, qy * n, qz * n, x10 + h6 * S10, x11 + h6 * S11, x12 + h6 * S12)
+
+
 class RigidBody:
     """The quadrotor's rigid body, integrated with fixed-step RK4.
 
@@ -327,35 +418,16 @@ class RigidBody:
         ``wrench`` at the current time and state (a caller that already evaluated it saves one evaluation).
         """
         u0, u1, u2 = torque_body
-        rho = float(thrust)
-        h = float(dt)
-        hh = 0.5 * h
-        c = self._c
-        t = self.time
-        s = self._s
-        if wrench is None:
-            k1 = _deriv(c, s, rho, u0, u1, u2, _ZERO3, _ZERO3)
-            k2 = _deriv(c, _axpy(s, hh, k1), rho, u0, u1, u2, _ZERO3, _ZERO3)
-            k3 = _deriv(c, _axpy(s, hh, k2), rho, u0, u1, u2, _ZERO3, _ZERO3)
-            k4 = _deriv(c, _axpy(s, h, k3), rho, u0, u1, u2, _ZERO3, _ZERO3)
-        else:
+        flat = None
+        if wrench is not None:
             flat = getattr(wrench, "wrench_flat", None)
             if flat is None:
                 def flat(ts: float, y: Sequence[float]) -> Wrench:
                     return wrench(ts, (y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7], y[8], y[9]),
                                   (y[10], y[11], y[12]))
-            f, e = flat(t, s) if wrench_now is None else wrench_now
-            k1 = _deriv(c, s, rho, u0, u1, u2, f, e)
-            y = _axpy(s, hh, k1)
-            f, e = flat(t + hh, y)
-            k2 = _deriv(c, y, rho, u0, u1, u2, f, e)
-            y = _axpy(s, hh, k2)
-            f, e = flat(t + hh, y)
-            k3 = _deriv(c, y, rho, u0, u1, u2, f, e)
-            y = _axpy(s, h, k3)
-            f, e = flat(t + h, y)
-            k4 = _deriv(c, y, rho, u0, u1, u2, f, e)
-        self._commit(_finish(s, h, k1, k2, k3, k4), t + h)
+        h = float(dt)
+        t = self.time
+        self._commit(_rk4_held(self._c, self._s, t, h, float(thrust), u0, u1, u2, flat, wrench_now), t + h)
 
     def step_controlled(
         self,

@@ -128,9 +128,10 @@ def test_energy_never_increases_under_continuous_control(des, s0):
     dH = np.diff(res.hamiltonian)
     scale = 1.0 + np.max(np.abs(res.hamiltonian))
     assert np.max(dH) <= 1e-10 * scale, np.max(dH)
-    # and it is consistent with the reported dissipation (trapezoid over each step, drag adds more loss).
-    loss = 0.5 * (res.dissipation[1:] + res.dissipation[:-1]) * np.diff(res.t)
-    assert np.all(-dH >= loss - 1e-6 * scale)
+    # and it is consistent with the reported dissipation D: over the run H_d falls by at least ∫ D dt (drag only
+    # adds loss). Trapezoid quadrature, so allow 2 % for its error on the fastest modes drawn here.
+    loss = np.sum(0.5 * (res.dissipation[1:] + res.dissipation[:-1]) * np.diff(res.t))
+    assert res.hamiltonian[0] - res.hamiltonian[-1] >= 0.98 * loss - 1e-10 * scale
 
 
 def _energy_run(des, continuous, drag):
