@@ -32,7 +32,15 @@ from offboard.physics.params import ParameterError, as_vector3
 from offboard.physics.rotations import Quat, Vec3
 from sim.rigid_body import WrenchFunction
 
-__all__ = ["SineWrench", "WrenchPulse", "sum_wrenches", "wrench_from_table", "wrenches_from_tables", "zero_wrench"]
+__all__ = [
+    "SineWrench",
+    "WrenchPulse",
+    "WrenchSum",
+    "sum_wrenches",
+    "wrench_from_table",
+    "wrenches_from_tables",
+    "zero_wrench",
+]
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
@@ -102,17 +110,20 @@ def _check_times(start: float, duration: float) -> None:
         raise ParameterError(f"wrench pulse needs a finite start and a duration > 0 [s], got {start!r}, {duration!r}")
 
 
-def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:
-    """One wrench callable that adds several (``None`` entries are skipped; no entries gives ``None``)."""
-    fns = [w for w in wrenches if w is not None]
-    if not fns:
-        return None
-    if len(fns) == 1:
-        return fns[0]
+class WrenchSum:
+    """The sum of several wrench callables; also offers the flat-state fast path ``wrench_flat(t, s)``.
 
-    def total(t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+    Parts with their own ``wrench_flat`` (e.g. :class:`sim.contact.ToolContact`) are called through it.
+    """
+
+    def __init__(self, parts: Sequence[WrenchFunction]) -> None:
+        self.parts = tuple(parts)
+        self._flat = tuple(getattr(p, "wrench_flat", None) for p in self.parts)
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        """Summed (force [N] world NED, torque [N m] body FRD)."""
         f0 = f1 = f2 = e0 = e1 = e2 = 0.0
-        for fn in fns:
+        for fn in self.parts:
             (a, b, c), (d, e, g) = fn(t, position, velocity, quaternion, rates)
             f0 += a
             f1 += b
@@ -122,7 +133,37 @@ def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:
             e2 += g
         return (f0, f1, f2), (e0, e1, e2)
 
-    return total
+    def wrench_flat(self, t: float, s: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """:meth:`__call__` on the 13 flat rigid-body states (position, velocity, quaternion, rates)."""
+        f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        args = None
+        for fn, flat in zip(self.parts, self._flat, strict=True):
+            if flat is not None:
+                (a, b, c), (d, e, g) = flat(t, s)
+            else:
+                if args is None:
+                    args = ((s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
+                (a, b, c), (d, e, g) = fn(t, *args)
+            f0 += a
+            f1 += b
+            f2 += c
+            e0 += d
+            e1 += e
+            e2 += g
+        return (f0, f1, f2), (e0, e1, e2)
+
+
+def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:
+    """One wrench callable that adds several (``None`` entries are skipped; no entries gives ``None``).
+
+    A single entry is returned as is; several give a :class:`WrenchSum`.
+    """
+    fns = [w for w in wrenches if w is not None]
+    if not fns:
+        return None
+    if len(fns) == 1:
+        return fns[0]
+    return WrenchSum(fns)
 
 
 _KINDS = {"pulse", "sine", "constant"}

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from offboard.physics.params import ParameterError
+from sim.contact import ContactParams, FlatCeiling, ToolContact
 from sim.wrenches import SineWrench, WrenchPulse, sum_wrenches, wrench_from_table, wrenches_from_tables
 
 ARGS = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -29,6 +30,16 @@ def test_sine_and_sum():
     f, e = total(1.0, *ARGS)
     assert f == pytest.approx((3.0, 1.0, 0.0)) and e == pytest.approx((0.0, 0.0, 3.0))
     assert sum_wrenches(None) is None
+
+
+def test_sum_fast_path_equals_plain_call():
+    contact = ToolContact(ContactParams(), FlatCeiling(-0.2))
+    total = sum_wrenches(contact, WrenchPulse(0.0, 5.0, force_world=(1.0, 0.0, 0.0), torque_body=(0.0, 0.5, 0.0)))
+    pos, vel, quat, rates = (0.1, 0.0, -0.03), (1.0, 0.2, 0.0), (0.999, 0.0, -0.0447, 0.0), (0.1, 0.2, 0.3)
+    slow = total(1.0, pos, vel, quat, rates)
+    fast = total.wrench_flat(1.0, (*pos, *vel, *quat, *rates))
+    assert slow == fast and slow[0][2] > 0.0  # in contact, plus the pulse
+    assert slow[0][0] == pytest.approx(1.0 + contact(1.0, pos, vel, quat, rates)[0][0])
 
 
 def test_tables():
