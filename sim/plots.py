@@ -44,7 +44,8 @@ def plot_fall(scn: Scenario, results: Sequence[CaseResult], path: Path) -> Path:
     fig, (ax_z, ax_f) = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax in (ax_z, ax_f):
         ax.grid(alpha=0.3)
-    ins_z = inset_axes(ax_z, width="40%", height="35%", loc="upper left", borderpad=2.2)
+    ins_z = inset_axes(ax_z, width="40%", height="35%", loc="upper left", borderpad=1.5,
+                       bbox_to_anchor=(0.08, 0.0, 1.0, 1.0), bbox_transform=ax_z.transAxes)
     ins_f = inset_axes(ax_f, width="40%", height="35%", loc="lower right", borderpad=2.2)
     for r, c in zip(results, _COLORS, strict=False):
         s = r.series
@@ -60,7 +61,7 @@ def plot_fall(scn: Scenario, results: Sequence[CaseResult], path: Path) -> Path:
     for ins in (ins_z, ins_f):
         ins.set_title("first 0.08 s", fontsize=8)
         ins.tick_params(labelsize=7)
-    ax_f.legend(loc="center", fontsize=8)
+    ax_f.legend(loc="center left", bbox_to_anchor=(0.08, 0.5), fontsize=8)
     fig.suptitle(scn.title)
     _layout(fig)
     fig.savefig(path, dpi=110)
