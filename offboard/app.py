@@ -150,6 +150,7 @@ class FlyApp:
         self.conn: MavlinkConnection | None = None
         self.task: HoverTask | SlideTask | LandTask | StepTask | None = None
         self.task_started = False
+        self.pre_task: HoverTask | None = None
         self.sending = False  # setpoints leave the app only while True
         self.landed: bool | None = None
         self.home_z: float | None = None
@@ -330,8 +331,11 @@ class FlyApp:
             if o.wrench == "sensor":
                 fe, te = fw, tq
 
+        inp = TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed)
         if self.task_started and self.task is not None:
-            out = self.task.update(TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed))
+            out = self.task.update(inp)
+        elif self.pre_task is not None:
+            out = self.pre_task.update(inp)  # in the air before the mode is ours: hold where we are
         else:
             out = None
         if out is None:
@@ -576,7 +580,10 @@ class FlyApp:
         # 6. stream, enter the mode, arm
         self.phase = Phase.STREAMING
         self.sending = True
-        self.task_started = not on_ground  # in the air: hold from the first setpoint
+        if not on_ground:  # in the air: stream "hold here" until the mode is ours, then start the task fresh
+            p0 = pos.position
+            self.pre_task = HoverTask(self._position_loop(), self.home_z, self.cfg.task.altitude, p0,
+                                      self.state.attitude.euler[2] if self.state.attitude else None)
         await link.sleep(1.2)
         if not self.sending:
             return
@@ -707,13 +714,18 @@ class FlyApp:
             raise VehicleError(f"setting GUID_OPTIONS to {want} was not confirmed (vehicle says {got})")
         self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
 
-    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask | StepTask:
+    def _position_loop(self) -> PositionLoop:
         tc = self.cfg.task
         af = self.cfg.airframe
         d = self.cfg.desired
         gains = tc.gains if tc.gains.max_tilt <= self.opts.max_tilt else \
             type(tc.gains)(**{**tc.gains.__dict__, "max_tilt": self.opts.max_tilt})
-        loop = PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        return PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+
+    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask | StepTask:
+        tc = self.cfg.task
+        af = self.cfg.airframe
+        loop = self._position_loop()
         if tc.kind == "hover":
             return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
         if tc.kind == "slide":

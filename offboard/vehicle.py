@@ -336,8 +336,10 @@ class VehicleLink:
                 return True
         return True
 
-    async def arm(self, arm: bool = True, timeout: float = 5.0) -> tuple[bool, str]:
-        """Arm (or disarm) and confirm from the heartbeat; (ok, explanation)."""
+    async def arm(self, arm: bool = True, timeout: float = 30.0, retry: float = 1.0) -> tuple[bool, str]:
+        """Arm (or disarm) and confirm from the heartbeat, retrying every ``retry`` s while refused (a real
+        autopilot is armable only some seconds after its estimate is ready); (ok, explanation of the last refusal).
+        """
         deadline = self.now() + timeout
         last = "no answer"
         while self.armed != arm:
@@ -346,7 +348,10 @@ class VehicleLink:
             r = await self.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 0.0), timeout=0.5, retries=1)
             if r is not None and r != MAV_RESULT_ACCEPTED:
                 texts = "; ".join(self.statustexts[-3:])
-                return False, f"{MAV_RESULT_NAMES.get(r, r)}" + (f" ({texts})" if texts else "")
-            last = "accepted but the heartbeat does not show it" if r == MAV_RESULT_ACCEPTED else "no answer"
-            await self.wait_for(lambda: self.armed == arm, min(1.0, max(deadline - self.now(), 0.0)))
+                last = f"{MAV_RESULT_NAMES.get(r, r)}" + (f" ({texts})" if texts else "")
+                await self.sleep(min(retry, max(deadline - self.now(), 0.0)))
+                continue
+            if r == MAV_RESULT_ACCEPTED:
+                last = "accepted but the heartbeat does not show it"
+            await self.wait_for(lambda: self.armed == arm, min(retry, max(deadline - self.now(), 0.0)))
         return True, ""

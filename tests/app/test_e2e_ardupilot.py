@@ -54,3 +54,18 @@ async def test_hover_guided_nogps_with_hover_thrust_parameter(tmp_path):
     assert LOITER not in modes
     assert BRAKE in modes and modes[-1] == LAND
     assert modes.index(BRAKE) < modes.index(LAND)
+
+
+async def test_waits_for_ekf_origin_and_armability_of_a_real_boot(tmp_path):
+    """--real-boot: position from 18 s, armable from 22 s, mode changes ignored in the first second."""
+    async with start_emulator("--speedup", "8", "--autopilot", "ardupilot", "--real-boot") as emu:
+        truth = Truth()
+        await truth.open(emu.truth_url)
+        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "5",
+                       "--set-guid-options"], tmp_path)
+        code = await app.run()
+        truth.close()
+    assert code == 0, app.stats.exit_reason
+    t_armed = next(s.t for s in truth.samples if s.armed)
+    assert t_armed >= 22.0
+    assert any(s.custom_mode == GUIDED_NOGPS and s.position[2] < -1.5 for s in truth.samples)
