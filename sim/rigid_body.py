@@ -457,7 +457,8 @@ class RigidBody:
         self._commit(_finish(s, h, *ks), t + h)
 
     def _commit(self, new: tuple[float, ...], t: float) -> None:
-        if not all(map(math.isfinite, new)):
+        # One sum is cheaper than 13 checks: it is NaN or infinite if any state is (or on a ~1e308 overflow).
+        if not math.isfinite(sum(new)):
             raise FloatingPointError(
                 f"rigid body state became non-finite at t = {t:.6g} s (inputs or step size too large)"
             )
