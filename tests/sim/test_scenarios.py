@@ -182,3 +182,11 @@ def test_contact_series_matches_the_contact_model():
     assert reading.force_world[0] == pytest.approx(c["force_x"][i], rel=1e-9)
     # The controller was told exactly this wrench at the sample (known_wrench = true).
     assert s.force_ext[i] == pytest.approx(reading.force_world, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["fig4", "fig6", "fig7"])
+def test_every_figure_kind_is_written(name, tmp_path, capsys):
+    assert main([name, "--out", str(tmp_path), "--duration", "0.5", "--desired-mass", "1.0"]) == 0
+    png = tmp_path / f"{name}.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert f"figure: {png}" in capsys.readouterr().out
