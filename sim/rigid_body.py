@@ -263,9 +263,8 @@ def _rk4_held(
 ) -> tuple[float, ...]:
     """One RK4 step with the inputs held and the derivative written out once in a loop over the 4 stages.
 
-    Same equations as :func:`_deriv` (the fast path of :meth:`RigidBody.step`)
-    ``flat(t, s13)`` is the wrench
-    on flat states, ``now`` its value at (t, s) if already known.
+    Same equations as :func:`_deriv` (this is the fast path of :meth:`RigidBody.step`). ``flat(t, s13)`` is the
+    external wrench on the 13 flat states (``None``: no wrench); ``now`` its value at (t, s) if already known.
     """
     (im, g, dx, dy, dz, j00, j01, j02, j10, j11, j12, j20, j21, j22,
      i00, i01, i02, i10, i11, i12, i20, i21, i22) = c
@@ -274,16 +273,15 @@ def _rk4_held(
     # The state of the current stage.
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
     S0 = S1 = S2 = S3 = S4 = S5 = S6 = S7 = S8 = S9 = S10 = S11 = S12 = 0.0
-    for stage in (0, 1, 2, 3):
-        if flat is None:
-            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
-        else:
-            if stage == 0 and now is not None:
+    f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+    # (stage time, RK4 weight, step to the next stage's state; 0 after the last stage)
+    for ts, wgt, a in ((t, 1.0, hh), (t + hh, 2.0, hh), (t + hh, 2.0, h), (t + h, 1.0, 0.0)):
+        if flat is not None:
+            if now is not None:
                 (f0, f1, f2), (e0, e1, e2) = now
+                now = None
             else:
-                (f0, f1, f2), (e0, e1, e2) = flat(
-                    t + (0.0, hh, hh, h)[stage], (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr)
-                )
+                (f0, f1, f2), (e0, e1, e2) = flat(ts, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
         b0 = 2.0 * (qx * qz + qw * qy)
         b1 = 2.0 * (qy * qz - qw * qx)
         b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
@@ -293,7 +291,6 @@ def _rk4_held(
         m0 = u0 + e0 - (wq * h2 - wr * h1)
         m1 = u1 + e1 - (wr * h0 - wp * h2)
         m2 = u2 + e2 - (wp * h1 - wq * h0)
-        k0, k1, k2 = vx, vy, vz
         k3 = im * (-rho * b0 - dx * vx + f0)
         k4 = im * (-rho * b1 - dy * vy + f1)
         k5 = im * (-rho * b2 - dz * vz + f2) + g
@@ -304,10 +301,9 @@ def _rk4_held(
         k10 = i00 * m0 + i01 * m1 + i02 * m2
         k11 = i10 * m0 + i11 * m1 + i12 * m2
         k12 = i20 * m0 + i21 * m1 + i22 * m2
-        wgt = 1.0 if stage in (0, 3) else 2.0
-        S0 += wgt * k0
-        S1 += wgt * k1
-        S2 += wgt * k2
+        S0 += wgt * vx
+        S1 += wgt * vy
+        S2 += wgt * vz
         S3 += wgt * k3
         S4 += wgt * k4
         S5 += wgt * k5
@@ -318,11 +314,10 @@ def _rk4_held(
         S10 += wgt * k10
         S11 += wgt * k11
         S12 += wgt * k12
-        if stage < 3:
-            a = hh if stage < 2 else h
-            px = x0 + a * k0
-            py = x1 + a * k1
-            pz = x2 + a * k2
+        if a:
+            px = x0 + a * vx
+            py = x1 + a * vy
+            pz = x2 + a * vz
             vx = x3 + a * k3
             vy = x4 + a * k4
             vz = x5 + a * k5
