@@ -364,6 +364,8 @@ def _fall_metrics(scn: Scenario, case: Case, res: ClosedLoopResult) -> dict[str,
         "steady_thrust": _opt(res.thrust[-1]),
         "fall_distance": _opt(res.position[-1, 2] - res.position[0, 2]),
         "thrust_at_0.08s": _opt(np.interp(0.08, res.t - res.t[0], res.thrust)),
+        # z = 0, w_e = 0: H_d must not rise (Prop. 2); under the 1 kHz zero-order hold this is the departure [J].
+        "max_Hd_increase_per_step": float(np.max(np.diff(res.hamiltonian))),
     }
 
 

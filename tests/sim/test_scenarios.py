@@ -61,6 +61,7 @@ def test_fig3_bigger_desired_mass_falls_faster():
         assert m["terminal_speed"] == pytest.approx(m["terminal_speed_predicted"], rel=1e-3)
         # The thrust carries almost all the weight (drag takes the rest): 9.81 - 0.5 v.
         assert m["steady_thrust"] == pytest.approx(9.81 - 0.5 * m["terminal_speed"], rel=1e-3)
+        assert m["max_Hd_increase_per_step"] < 0.0  # free fall with z = w_e = 0 only loses energy
 
 
 def test_fig4_smaller_inertia_rolls_further():
