@@ -224,6 +224,13 @@ class EmulatorConfig:
             raise ValueError(f"--rate-loop-hz must be in [100, physics-hz], got {self.rate_loop_hz}")
         if not (0.0 < self.ft_rate <= 1000.0 and 0.0 < self.truth_rate <= 1000.0):
             raise ValueError("--ft-rate and --truth-rate must be in (0, 1000] Hz")
+        for role in ("api", "gcs", "truth"):
+            url = getattr(self, role)
+            if url is not None:
+                try:
+                    parse_url(url)
+                except ValueError as exc:
+                    raise ValueError(f"--{role}: {exc}") from None
 
 
 @dataclass
@@ -1056,7 +1063,10 @@ async def _serve(emu: Emulator) -> int:
         await emu.run()
     finally:
         emu.close()
-        print("emulator: stats " + json.dumps({"t": round(emu.t, 3), **emu.stats()}), file=sys.stderr, flush=True)
+        wall = time.perf_counter() - emu.wall_start
+        cpu = time.process_time() - emu.cpu_start
+        print("emulator: stats " + json.dumps({"t": round(emu.t, 3), "wall_s": round(wall, 4), "cpu_s": round(cpu, 4),
+                                               **emu.stats()}), file=sys.stderr, flush=True)
     return 0
 
 

@@ -26,8 +26,8 @@ class Ground:
     stiffness: float = 3000.0
     damping: float = 120.0
     friction: float = 8.0
-    tilt_stiffness: float = 4.0
-    rot_damping: float = 0.3
+    tilt_stiffness: float = 60.0  # N m/rad: legs ~0.15 m apart on a 3000 N/m floor
+    rot_damping: float = 2.0
 
     def __post_init__(self) -> None:
         for k in ("height", "stiffness", "damping", "friction", "tilt_stiffness", "rot_damping"):

@@ -1,0 +1,101 @@
+"""The command line and the links: ready line, clear refusals, TCP and several clients, GCS <-> API forwarding,
+--duration with the final stats (the benchmark path), world files with the ceiling, F/T sensor and wrenches."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from sim.emulator import load_world
+from sim.emulator_bench import ROOT, run_emulator_for_stats
+from tests.sim.emu_harness import Client, Truth, emulator
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--api", "udp://:14540"], "udpin://0.0.0.0:14540"),
+    (["--param", "COM_OF_LOSS_T=nan"], "COM_OF_LOSS_T"),
+    (["--param", "NOPE=1"], "unknown parameter"),
+    (["--vehicle", "/nonexistent.toml"], "does not exist"),
+    (["--fault", "api:loss=7"], "probability"),
+    (["--rate", "api:ATTITUDE"], "ROLE:MSG=HZ"),
+    (["--boot", "warp=1"], "unknown stage"),
+    (["--speedup", "-3"], "speedup"),
+])
+def test_bad_command_lines_exit_2_with_a_clear_message(args: list[str], needle: str) -> None:
+    p = subprocess.run([sys.executable, "-m", "sim", "--gcs", "none", *args], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60, check=False)
+    assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr
+
+
+def test_duration_exits_with_stats() -> None:
+    st = run_emulator_for_stats("--speedup", "max", "--duration", "1")
+    assert st["t"] == pytest.approx(1.0, abs=0.002) and st["wall_s"] > 0 and st["cpu_s"] > 0
+
+
+async def test_tcp_server_link_with_two_clients_and_gcs_forwarding() -> None:
+    gcs = await Client.open("udpin://127.0.0.1:0", sysid=255, compid=190)
+    async with emulator("--api", "tcpin://127.0.0.1:0", "--gcs", f"udpout://127.0.0.1:{gcs.conn.link.local_port}",
+                        "--speedup", "4") as emu:
+        port = emu.info["api_local_port"]
+        assert emu.info["api"] == "tcpin://127.0.0.1:0" and port > 0
+        a = await Client.open(f"tcpout://127.0.0.1:{port}", sysid=200, compid=191)
+        b = await Client.open(f"tcpout://127.0.0.1:{port}", sysid=201, compid=191)
+        try:
+            for c in (a, b):
+                hb = await c.wait("HEARTBEAT")
+                assert hb.get_srcSystem() == 1
+            assert await a.command(512, 148) == 0
+            assert await b.command(512, 148) == 0
+            # the GCS reaches the companion app through the vehicle, and back
+            await gcs.wait("HEARTBEAT")
+            got = a.expect(lambda m: m.get_type() == "STATUSTEXT" and m.get_srcSystem() == 255)
+            gcs.send(gcs.mav.statustext_encode(6, b"hello from the ground"))
+            assert (await got).text == "hello from the ground"
+            back = gcs.expect(lambda m: m.get_type() == "NAMED_VALUE_FLOAT" and m.get_srcSystem() == 200)
+            a.send(a.mav.named_value_float_encode(0, b"app", 1.5))
+            assert (await back).value == pytest.approx(1.5)
+        finally:
+            a.close()
+            b.close()
+            gcs.close()
+
+
+def test_world_file_is_validated(tmp_path) -> None:
+    w = tmp_path / "w.toml"
+    w.write_text('[ceiling]\nheight = -1.5\nprofile = "rough"\n[tool]\noffset = [0.2, 0.0, -0.2]\n'
+                 '[[wrench]]\nkind = "pulse"\nstart = 1.0\nduration = 1.0\ntorque_body = [1.0, 0.0, 0.0]\n')
+    world = load_world(w)
+    assert world.ceiling is not None and world.ceiling.height == -1.5 and len(world.wrench_tables) == 1
+    w.write_text('[ceiling]\nprofile = "wavy"\n')
+    with pytest.raises(ValueError, match="flat"):
+        load_world(w)
+    w.write_text("[cieling]\nheight = 1\n")
+    with pytest.raises(ValueError, match="unknown section"):
+        load_world(w)
+
+
+async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
+    """A ceiling 1 cm below the resting tool tip (0.2 m above the CoG): FT_SENSOR (#350, body FRD, the wrench of the
+    environment on the tool) shows the push down (+z) the ceiling applies, consistent with k_wall and the truth."""
+    w = tmp_path / "ceiling.toml"
+    w.write_text('[ceiling]\nheight = -0.19\nk_wall = 2000\nmu = 0.1\n[tool]\noffset = [0.2, 0.0, -0.2]\n')
+    c = await Client.open("udpin://127.0.0.1:0")
+    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none", "--world", str(w),
+                        "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--ft-rate", "50") as emu:
+        tr = await Truth.open(emu.info["truth_local_port"])
+        try:
+            s = await tr.wait(lambda s: s["t"] > 1.0)
+            ft = await c.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "FT_SENSOR"
+                              and m.time_usec > 1.0e6)
+            assert ft.array_id == 1
+            _fx, fy, fz, tx, ty, tz = ft.data[:6]
+            assert 2.0 < fz < 25.0  # about k_wall x (1 cm less what the tilt and the floor give)
+            assert abs(fy) < 1e-6 and (tx, ty, tz) == (0.0, 0.0, 0.0)
+            assert s["ftz"] == pytest.approx(fz, rel=0.2)
+        finally:
+            tr.close()
+            c.close()
