@@ -26,6 +26,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -89,6 +90,8 @@ MAV_STATE_ACTIVE = 4
 MAV_LANDED_STATE_ON_GROUND = 1
 ATTITUDE_IGNORE = 128
 FT_SENSOR_NAME = "FT_SENSOR"
+HEARTBEAT = "heartbeat"
+TRUTH_NAME = "TRUTH"
 
 EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
 
@@ -112,6 +115,16 @@ class _Cycle:
     hamiltonian: float = math.nan
     latency_ms: float = math.nan
     err: float = math.nan
+
+
+def _enlarge_receive_buffer(conn: MavlinkConnection, size: int = 1 << 20) -> None:
+    """Ask for a 1 MiB UDP receive buffer: a burst of telemetry while the app is descheduled must not be dropped
+    by the kernel (the default ~200 kB holds ~200 small datagrams). Best effort: the OS caps it (rmem_max)."""
+    tr = getattr(conn.link, "_transport", None)
+    sock = tr.get_extra_info("socket") if tr is not None else None
+    if sock is not None and sock.type == socket.SOCK_DGRAM:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
 
 
 class FlyApp:
@@ -139,7 +152,7 @@ class FlyApp:
         self.thrust_model = ThrustModel.from_airframe(af)
         self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
         self.rate_model: PiRateSetpoint | None = None
-        periods = {ATTITUDE: 1.0 / self.opts.rate_hz, POSITION: 1.0 / self.opts.position_hz}
+        periods = {ATTITUDE: 1.0 / self.opts.rate_hz, POSITION: 1.0 / self.opts.position_hz, HEARTBEAT: 1.0}
         if self.opts.wrench == "sensor":
             periods[WRENCH] = 1.0 / self._sensor_hz
         self.state = TelemetryState(periods)
@@ -156,6 +169,7 @@ class FlyApp:
         self.home_z: float | None = None
         self.expected_mode: int | None = None
         self.truth: tuple[float, float, float] | None = None
+        self.truth_conn: MavlinkConnection | None = None
         self.exit_kind = "ok"
         self._done = asyncio.Event()
         self._stop_reason: str | None = None
@@ -255,7 +269,7 @@ class FlyApp:
 
     def _on_heartbeat(self, hb: Any) -> None:
         if self.link is not None:
-            self.state.stamp("heartbeat", self.link.now())
+            self.state.stamp(HEARTBEAT, self.link.now())
         if self.expected_mode is None or self.phase not in (Phase.ACTIVE, Phase.STREAMING):
             return
         if hb.custom_mode != self.expected_mode and self.phase == Phase.ACTIVE:
@@ -310,6 +324,9 @@ class FlyApp:
             age = self.state.age(POSITION, now)
             self._failsafe(f"stale LOCAL_POSITION_NED ({age * 1e3:.0f} ms old, limit "
                            f"{self.state.limit(POSITION) * 1e3:.0f} ms)")
+            return
+        if self.state.is_stale(HEARTBEAT, now):
+            self._failsafe(f"no autopilot HEARTBEAT for {self.state.age(HEARTBEAT, now):.1f} s (limit 3 s)")
             return
         euler, rates = att.euler, att.rates
         tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
@@ -439,6 +456,15 @@ class FlyApp:
         print(f"\r{line}", end="", file=self.out, flush=True)
 
     # ------------------------------------------------------------------ supervisor
+    def _on_truth(self, msg: Any, peer: Any) -> None:
+        """The emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z NED first), for the summary only."""
+        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
+            return
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+        if name.rstrip("\x00") == TRUTH_NAME:
+            d = msg.data
+            self.truth = (float(d[0]), float(d[1]), float(d[2]))
+
     async def _heartbeats(self) -> None:
         assert self.conn is not None
         while True:
@@ -468,9 +494,16 @@ class FlyApp:
         try:
             self.conn = await open_mavlink(self.cfg.link.url, self.cfg.link.sysid, self.cfg.link.compid,
                                            self._on_message)
+            _enlarge_receive_buffer(self.conn)
             self.link = VehicleLink(self.conn, self.state.clock, self.cfg.link.target_system,
                                     self.cfg.link.target_component, self._send_frame_hook, self._local)
             self.link.on_heartbeat = self._on_heartbeat
+            if o.truth:
+                self.truth_conn = await open_mavlink(o.truth, self.cfg.link.sysid, self.cfg.link.compid,
+                                                     self._on_truth)
+                hello = self.truth_conn.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                             MAV_STATE_ACTIVE)
+                self.truth_conn.send(hello)
             hb_task = asyncio.create_task(self._heartbeats())
             await self._fly()
         except VehicleError as exc:
@@ -497,6 +530,11 @@ class FlyApp:
             self.stats.extra["clock_rate"] = self.state.clock.rate
             self.tlog.close()
             self.csv.close()
+            if self.truth_conn is not None:
+                self.truth_conn.close()
+            if isinstance(self.task, SlideTask):
+                self.stats.slide_length = self.task.slid
+                self.stats.max_slide_speed = self.task.max_slide_speed_seen
             if self.conn is not None:
                 cs = self.conn.codec.stats
                 self.stats.extra["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,

@@ -195,6 +195,8 @@ class FlyOptions:
         Where to write the run's figures.
     status : bool
         Print the one-line live status.
+    truth : str or None
+        URL of the emulator's ground-truth link (DEBUG_FLOAT_ARRAY "TRUTH"); only for the summary's truth errors.
     """
 
     output: str = "rates"
@@ -214,6 +216,7 @@ class FlyOptions:
     log_dir: str = "logs"
     summary_json: str | None = None
     status: bool = True
+    truth: str | None = None
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -234,6 +237,11 @@ class FlyOptions:
             raise ParameterError(f"rate_integral_limit must be > 0 N m, got {self.rate_integral_limit}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
+        if self.truth is not None:
+            try:
+                parse_url(self.truth)
+            except ValueError as exc:
+                raise ParameterError(f"--truth: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -352,6 +360,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")
+    f.add_argument("--truth", default=None,
+                   help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT")
 
 
 def build_config(ns: argparse.Namespace) -> FlyConfig:

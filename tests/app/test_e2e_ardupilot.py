@@ -10,7 +10,7 @@ import pytest
 from tests.app.emulator_harness import Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "4"
+SPEEDUP = "3"
 LOITER, BRAKE, LAND, GUIDED_NOGPS = 5, 17, 9, 20
 
 
@@ -58,7 +58,7 @@ async def test_hover_guided_nogps_with_hover_thrust_parameter(tmp_path):
 
 async def test_waits_for_ekf_origin_and_armability_of_a_real_boot(tmp_path):
     """--real-boot: position from 18 s, armable from 22 s, mode changes ignored in the first second."""
-    async with start_emulator("--speedup", "8", "--autopilot", "ardupilot", "--real-boot") as emu:
+    async with start_emulator("--speedup", "6", "--autopilot", "ardupilot", "--real-boot") as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "5",

@@ -11,7 +11,7 @@ HOLD = (4 << 16) | (3 << 24)
 
 
 async def test_dry_run_computes_without_sending(tmp_path):
-    async with start_emulator("--speedup", "4") as emu:
+    async with start_emulator("--speedup", "3") as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--dry-run", "--duration", "3"],
@@ -26,7 +26,7 @@ async def test_dry_run_computes_without_sending(tmp_path):
 
 
 async def test_land_task_lands_a_hovering_vehicle(tmp_path):
-    async with start_emulator("--speedup", "4") as emu:
+    async with start_emulator("--speedup", "3") as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         hover = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "2"], tmp_path / "a")
