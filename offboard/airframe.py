@@ -106,9 +106,12 @@ class Airframe:
         if pos.shape != (4, 3) or not np.all(np.isfinite(pos)):
             raise ParameterError(f"rotors.positions must be 4 finite rows of 3 numbers [m], got shape {pos.shape}")
         object.__setattr__(self, "rotor_positions", tuple(tuple(float(x) for x in row) for row in pos))
-        spin = tuple(int(s) for s in self.rotor_spin)
-        if len(spin) != 4 or any(s not in (1, -1) for s in spin) or sum(spin) != 0:
-            raise ParameterError(f"rotors.spin must be four entries of +1 (CCW) or -1 (CW), two of each; got {spin}")
+        raw = tuple(self.rotor_spin) if isinstance(self.rotor_spin, list | tuple) else ()
+        spin = tuple(int(s) for s in raw if isinstance(s, int | float) and s in (1, -1))
+        if len(raw) != 4 or len(spin) != 4 or sum(spin) != 0:
+            raise ParameterError(
+                f"rotors.spin must be four entries of +1 (CCW) or -1 (CW), two of each; got {self.rotor_spin!r}"
+            )
         object.__setattr__(self, "rotor_spin", spin)
         object.__setattr__(self, "max_thrust", _pos("rotors.max_thrust", self.max_thrust, "N"))
         object.__setattr__(

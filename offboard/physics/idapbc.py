@@ -125,7 +125,6 @@ class IdaPbcController:
         J = np.array(vehicle.inertia)
         self._J = _mat(J)
         self._J_diag = bool(np.count_nonzero(J - np.diag(np.diag(J))) == 0)
-        self.desired = desired
         self.set_desired(desired)
 
     # ------------------------------------------------------------------ configuration
@@ -145,6 +144,7 @@ class IdaPbcController:
         KRb = np.array(desired.damping_rot)
         # Precomputed products, all 3x3 tuples (see the module docstring for the reduction).
         consts = (
+            desired,
             v.mass / desired.mass,  # m/m_d
             desired.damping_thrust * v.mass / desired.mass,  # k_T_bar m/m_d
             _mat(Ninv @ KP),
@@ -154,9 +154,13 @@ class IdaPbcController:
             _mat(KP),
             _mat(KRb),
         )
-        # Swap all at once so a concurrent reader never sees a half-updated law.
-        self.desired = desired
+        # One assignment swaps the whole law, so a step never mixes old gains with a new body.
         self._c = consts
+
+    @property
+    def desired(self) -> DesiredPhysics:
+        """The desired body in force."""
+        return self._c[0]
 
     # ------------------------------------------------------------------ the law
     def step(
@@ -199,7 +203,7 @@ class IdaPbcController:
         """
         try:
             out = self._law(position, velocity, euler, rates, force_ext, torque_ext, z)
-        except (ValueError, OverflowError, ZeroDivisionError):
+        except (ValueError, TypeError, OverflowError, ZeroDivisionError):
             out = None
         if out is None:
             raise ControllerInputError(
@@ -225,8 +229,8 @@ class IdaPbcController:
         fe0, fe1, fe2 = force_ext
         te0, te1, te2 = torque_ext
         zr, z0, z1, z2 = z
-        (rm, kT, NK, ND, NI, Nm, KP, KR) = self._c
-        des = self.desired.attitude
+        (dp, rm, kT, NK, ND, NI, Nm, KP, KR) = self._c
+        des = dp.attitude
         g = self.vehicle.gravity
 
         in_guard = False
@@ -327,7 +331,7 @@ class IdaPbcController:
         Ned1 = n10 * ed0 + n11 * ed1 + n12 * ed2
         Ned2 = n20 * ed0 + n21 * ed1 + n22 * ed2
         (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = KP
-        md = self.desired.mass
+        md = dp.mass
         kinetic = 0.5 * (md * (v0 * v0 + v1 * v1 + v2 * v2) + ed0 * Ned0 + ed1 * Ned1 + ed2 * Ned2)
         potential = -md * g * x2 + 0.5 * (
             e0 * (k00 * e0 + k01 * e1 + k02 * e2)
@@ -338,7 +342,7 @@ class IdaPbcController:
         fv = fe0 * v0 + fe1 * v1 + fe2 * v2
         power_ext = bf * bv + (fv - bf * bv) / rm + te0 * ed0 + te1 * ed1 + te2 * ed2
         (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = KR
-        dissipation = self.desired.damping_thrust * bv * bv + (
+        dissipation = dp.damping_thrust * bv * bv + (
             ed0 * (c00 * ed0 + c01 * ed1 + c02 * ed2)
             + ed1 * (c10 * ed0 + c11 * ed1 + c12 * ed2)
             + ed2 * (c20 * ed0 + c21 * ed1 + c22 * ed2)
@@ -359,6 +363,14 @@ class IdaPbcController:
     @staticmethod
     def _describe_bad_input(*groups: Sequence[float]) -> str:
         names = ("position", "velocity", "euler", "rates", "force_ext", "torque_ext", "z")
+        sizes = (3, 3, 3, 3, 3, 3, 4)
+        for name, size, g in zip(names, sizes, groups, strict=True):
+            try:
+                values = [float(x) for x in g]
+            except (TypeError, ValueError):
+                return f"controller input {name} must be {size} numbers, got {g!r}; refusing to compute a setpoint"
+            if len(values) != size:
+                return f"controller input {name} must be {size} numbers, got {len(values)}; refusing to compute"
         bad = [n for n, g in zip(names, groups, strict=True) if not all(math.isfinite(float(x)) for x in g)]
         if bad:
             return f"non-finite controller input in {', '.join(bad)}; refusing to compute a setpoint"

@@ -58,10 +58,12 @@ def test_fast_law_equals_literal_equations(data):
 
 @given(st.data())
 def test_damping_matrix_is_eq35_with_eq36(data):
-    """R_d of (34) with the gains (36) is blockdiag(k̄_T G₁G₁ᵀ, K̄_R) (eq. 35 as corrected in notes.md)."""
+    """R_d of (34) with the gains (36) is blockdiag(k̄_T G₁G₁ᵀ, K̄_R) (eq. 35 as corrected in notes.md), and the
+    controller's reported dissipation is q̇ᵀ R_d q̇ with that literal R_d."""
     vp = data.draw(vehicles())
     dp = data.draw(desired_bodies(vp))
-    eta = data.draw(states())["euler"]
+    s = data.draw(states())
+    eta = s["euler"]
     Rd = reference_damping_matrix(vp, dp, eta)
     G1 = -np.array(rotation_matrix(eta))[:, 2]
     expected = np.zeros((6, 6))
@@ -69,6 +71,10 @@ def test_damping_matrix_is_eq35_with_eq36(data):
     expected[3:6, 3:6] = np.array(dp.damping_rot)
     assert np.allclose(Rd, expected, atol=1e-9 * (1 + np.abs(expected).max()))
     assert np.linalg.eigvalsh(0.5 * (Rd + Rd.T)).min() >= -1e-9
+    out = IdaPbcController(vp, dp).step(**s)
+    q_dot = np.concatenate([s["velocity"], out.euler_rates])
+    literal = float(q_dot @ Rd @ q_dot)
+    assert out.dissipation == pytest.approx(literal, rel=1e-9, abs=1e-9)
 
 
 def _closed_loop_rhs(vp: VehicleParams, ctrl: IdaPbcController, s: dict) -> dict:
@@ -185,6 +191,15 @@ def test_numpy_inputs_accepted():
     a = ctrl.step(np.zeros(3), np.array([0.1, 0.0, 0.0]), np.array([0.0, -0.1, 0.0]), np.zeros(3))
     b = ctrl.step((0, 0, 0), (0.1, 0, 0), (0, -0.1, 0), (0, 0, 0))
     assert a.thrust == pytest.approx(b.thrust) and np.allclose(a.torque, b.torque)
+
+
+@pytest.mark.parametrize(("field", "value", "size"), [("position", (0.0, 0.0), 3), ("z", (1.0, 0.0, 0.0), 4),
+                                                    ("rates", "abc", 3), ("euler", None, 3)])
+def test_wrong_shape_input_is_refused_with_its_name(field, value, size):
+    args = {"position": (0, 0, 0), "velocity": (0, 0, 0), "euler": (0, 0, 0), "rates": (0, 0, 0)}
+    args[field] = value
+    with pytest.raises(ControllerInputError, match=f"{field} must be {size} numbers"):
+        IdaPbcController(VEHICLE, SLIDE).step(**args)
 
 
 @pytest.mark.parametrize("guard", [0.0, -0.1, 0.6, math.nan])
