@@ -315,6 +315,8 @@ class FlyApp:
             self._control(s, t_arrival)
         except (ControllerInputError, SetpointError, ParameterError) as exc:
             self._failsafe(f"refused to compute a setpoint: {exc}")
+        except Exception as exc:  # a bug must not leave the vehicle with a stale setpoint and no word
+            self._failsafe(f"internal error in the control cycle: {exc!r}")
 
     def _control(self, att: Attitude, t_arrival: float) -> None:
         o = self.opts
@@ -362,7 +364,9 @@ class FlyApp:
             self._send_neutral(att, t_arrival)
             return
         eta = out.attitude
-        self.controller.desired = retarget(self.controller.desired, eta)
+        # η* changes every cycle; set_desired re-derives the gains (~50 µs). A cheap η*-only setter on the
+        # controller would avoid that (requested from the physics core).
+        self.controller.set_desired(retarget(self.controller.desired, eta))
         u = self.controller.step(pos.position, pos.velocity, euler, rates, fe, te, out.z)
         if u.in_guard:
             self._failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
@@ -615,6 +619,8 @@ class FlyApp:
             return
         if not link.armed and not o.arm:
             raise VehicleError("the vehicle is disarmed: pass --arm to let the app arm it")
+        if self._stop_reason is not None:  # Ctrl-C while preparing: nothing was commanded yet
+            return
         # 6. stream, enter the mode, arm
         self.phase = Phase.STREAMING
         self.sending = True
@@ -623,7 +629,8 @@ class FlyApp:
             self.pre_task = HoverTask(self._position_loop(), self.home_z, self.cfg.task.altitude, p0,
                                       self.state.attitude.euler[2] if self.state.attitude else None)
         await link.sleep(1.2)
-        if not self.sending:
+        if not self.sending or self._stop_reason is not None:
+            self._stop_sending()
             return
         self.say(f"entering {pers.mode_name(pers.offboard_mode)}")
         entered = False
@@ -634,7 +641,7 @@ class FlyApp:
                                    (f" ({texts})" if texts else ""))
             entered = True
             self.expected_mode = pers.offboard_mode
-            if not link.armed:
+            if not link.armed and self._stop_reason is None:
                 self.say("arming")
                 ok_arm, why = await link.arm(True)
                 if not ok_arm:

@@ -157,8 +157,8 @@ def attitude_for_force(force: Sequence[float], yaw: float, max_tilt: float) -> t
 def retarget(desired: DesiredPhysics, attitude: Sequence[float]) -> DesiredPhysics:
     """The same desired body with a new η* [rad] (ZYX), without re-validating its matrices (about 1 µs).
 
-    Only η* changes, and the controller's precomputed gains do not depend on it, so the result may be assigned
-    to ``IdaPbcController.desired`` between two steps. η* itself is checked as DesiredPhysics would.
+    Only η* changes; pass the result to ``IdaPbcController.set_desired`` between two steps. η* itself is
+    checked as DesiredPhysics would.
 
     Raises
     ------
