@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -46,6 +47,7 @@ _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _ZERO3 = (0.0, 0.0, 0.0)
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_ATT_LIMIT = 1.2  # rad, as DesiredPhysics
 
 
 class ControllerInputError(ValueError):
@@ -145,6 +147,7 @@ class IdaPbcController:
         # Precomputed products, all 3x3 tuples (see the module docstring for the reduction).
         consts = (
             desired,
+            desired.attitude,
             v.mass / desired.mass,  # m/m_d
             desired.damping_thrust * v.mass / desired.mass,  # k_T_bar m/m_d
             _mat(Ninv @ KP),
@@ -157,10 +160,40 @@ class IdaPbcController:
         # One assignment swaps the whole law, so a step never mixes old gains with a new body.
         self._c = consts
 
+    def set_attitude(self, attitude: Sequence[float]) -> None:
+        """Move only the desired attitude η* [rad] (ZYX) between two steps, in about a microsecond.
+
+        Outer loops choose η* every cycle; this keeps the precomputed gains and validates η* by the rules of
+        :class:`DesiredPhysics` (finite, |φ*| and |θ*| < 1.2 rad).
+
+        Raises
+        ------
+        ParameterError
+            If η* is not three finite numbers within those bounds; the old η* stays in force.
+        """
+        try:
+            a0, a1, a2 = (float(v) for v in attitude)
+        except (TypeError, ValueError):
+            raise ParameterError(f"desired attitude eta* must be 3 numbers, got {attitude!r}") from None
+        if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)):
+            raise ParameterError(f"desired attitude eta* must be finite, got {tuple(attitude)}")
+        if abs(a0) >= _ATT_LIMIT or abs(a1) >= _ATT_LIMIT:
+            raise ParameterError(
+                f"desired attitude eta* = ({a0:.3f}, {a1:.3f}, {a2:.3f}) rad: keep |phi*| and |theta*| < "
+                f"{_ATT_LIMIT} rad (Euler singularity, Remark 2)"
+            )
+        c = self._c
+        self._c = (c[0], (a0, a1, a2), *c[2:])
+
     @property
     def desired(self) -> DesiredPhysics:
-        """The desired body in force."""
-        return self._c[0]
+        """The desired body in force (with the η* of the last :meth:`set_attitude`)."""
+        c = self._c
+        dp = c[0]
+        if dp.attitude != c[1]:
+            dp = replace(dp, attitude=c[1])
+            self._c = (dp, *c[1:])
+        return dp
 
     # ------------------------------------------------------------------ the law
     def step(
@@ -229,8 +262,7 @@ class IdaPbcController:
         fe0, fe1, fe2 = force_ext
         te0, te1, te2 = torque_ext
         zr, z0, z1, z2 = z
-        (dp, rm, kT, NK, ND, NI, Nm, KP, KR) = self._c
-        des = dp.attitude
+        (dp, des, rm, kT, NK, ND, NI, Nm, KP, KR) = self._c
         g = self.vehicle.gravity
 
         in_guard = False

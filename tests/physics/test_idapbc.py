@@ -186,6 +186,20 @@ def test_set_desired_swaps_law_and_refuses_incompatible():
     assert ctrl.step(*s) != before
 
 
+def test_set_attitude_equals_a_new_body_with_that_attitude():
+    ctrl = IdaPbcController(VEHICLE, SLIDE)
+    s = ((0, 0, 0), (0.1, 0, 0.1), (0.05, -0.1, 0.2), (0.1, 0.2, 0.0))
+    ctrl.set_attitude((0.1, -0.2, 3.0))
+    fresh = IdaPbcController(VEHICLE, DesiredPhysics(0.5, (1, 1, 1), (5.5, 5.5, 5.5), 10.0, (50, 50, 50),
+                                                     (0.1, -0.2, 3.0)))
+    assert ctrl.step(*s) == fresh.step(*s)
+    assert ctrl.desired.attitude == (0.1, -0.2, 3.0) and ctrl.desired.mass == 0.5
+    for bad in ((0.0, 1.3, 0.0), (math.nan, 0, 0), (0, 0), "abc"):
+        with pytest.raises(ParameterError, match="desired attitude"):
+            ctrl.set_attitude(bad)
+    assert ctrl.desired.attitude == (0.1, -0.2, 3.0)
+
+
 def test_numpy_inputs_accepted():
     ctrl = IdaPbcController(VEHICLE, SLIDE)
     a = ctrl.step(np.zeros(3), np.array([0.1, 0.0, 0.0]), np.array([0.0, -0.1, 0.0]), np.zeros(3))
