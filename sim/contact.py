@@ -32,8 +32,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numpy as np
+
 from offboard.physics.params import ParameterError, as_vector3
 from offboard.physics.rotations import Quat, Vec3
+from sim.quat_series import rotations_from_quats
 
 __all__ = [
     "ContactParams",
@@ -272,6 +275,60 @@ class ToolContact:
             force_world=f,
             torque_body=tau,
         )
+
+    def readings(
+        self,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        quaternion: np.ndarray,
+        rates: np.ndarray,
+    ) -> dict[str, np.ndarray]:
+        """:meth:`reading` vectorised over n samples of a run (the same law as :meth:`wrench_flat`).
+
+        Parameters
+        ----------
+        position, velocity : (n, 3) arrays
+            CoG position [m] and velocity [m/s], world NED.
+        quaternion : (n, 4) array
+            Attitude (w, x, y, z), body FRD → world NED.
+        rates : (n, 3) array
+            Body rates ω [rad/s], body FRD.
+
+        Returns
+        -------
+        dict of (n,) arrays
+            ``tip_x``, ``tip_z`` [m] and ``tip_vx``, ``tip_vz`` [m/s] (tool tip, world NED); ``surface_z`` p_z(t_x)
+            [m]; ``gap`` t_z − p_z [m]; ``penetration`` max(0, p_z − t_z) [m]; ``in_contact`` (bool, t_z ≤ p_z);
+            ``force_x``, ``force_z`` [N], the contact force on the tip (= f_e at the CoG), world NED.
+        """
+        p = self.params
+        d = np.array(p.tool_offset)
+        R = rotations_from_quats(quaternion)
+        pos = np.asarray(position, dtype=float)
+        vel = np.asarray(velocity, dtype=float)
+        tip = pos + R @ d
+        tip_v = vel + np.einsum("nij,nj->ni", R, np.cross(np.asarray(rates, dtype=float), d))
+        n = len(tip)
+        if self._flat is not None:
+            surf = np.full(n, self._flat)
+        else:
+            surf = np.fromiter((self.ceiling(float(v)) for v in tip[:, 0]), float, n)
+        gap = tip[:, 2] - surf
+        inside = gap <= 0.0
+        pen = np.where(inside, -gap, 0.0)
+        vx = tip_v[:, 0] if self._tip_friction else vel[:, 0]
+        return {
+            "tip_x": tip[:, 0],
+            "tip_z": tip[:, 2],
+            "tip_vx": tip_v[:, 0],
+            "tip_vz": tip_v[:, 2],
+            "surface_z": surf,
+            "gap": gap,
+            "penetration": pen,
+            "in_contact": inside,
+            "force_x": np.where(inside, -self._mu * vx, 0.0),
+            "force_z": self._k * pen,
+        }
 
     def tip_z(self, position: Sequence[float], quaternion: Quat) -> float:
         """Tool-tip z [m], world NED."""

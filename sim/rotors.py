@@ -38,7 +38,7 @@ class RotorParams:
     positions : 4 × 3 floats
         Hub positions r_i [m] in body FRD relative to the CoG (PX4 quad-X order FR, RL, FL, RR).
     spin : 4 ints
-        +1 CCW seen from above (reaction torque +z FRD), −1 CW.
+        +1 CCW seen from above (reaction torque +z FRD), −1 CW; two of each (as :mod:`offboard.airframe`).
     max_thrust : float
         Thrust [N] of one rotor at full command, > 0.
     torque_coefficient : float
@@ -61,9 +61,15 @@ class RotorParams:
         if pos.shape != (4, 3) or not np.all(np.isfinite(pos)):
             raise ParameterError(f"rotor positions must be 4 finite rows of 3 numbers [m], got {self.positions!r}")
         object.__setattr__(self, "positions", tuple(tuple(float(x) for x in row) for row in pos))
-        spin = tuple(int(s) for s in self.spin)
-        if len(spin) != 4 or any(s not in (1, -1) for s in spin):
-            raise ParameterError(f"rotor spin must be four entries of +1 (CCW) or -1 (CW), got {self.spin!r}")
+        try:
+            spin = tuple(int(s) for s in self.spin)
+        except (TypeError, ValueError):
+            raise ParameterError(f"rotor spin must be four entries of +1 (CCW) or -1 (CW), got {self.spin!r}") from None
+        if len(spin) != 4 or any(s not in (1, -1) for s in spin) or sum(spin) != 0:
+            # Two of each, as offboard.airframe requires: otherwise the rotors cannot make a zero yaw torque.
+            raise ParameterError(
+                f"rotor spin must be four entries of +1 (CCW) or -1 (CW), two of each; got {self.spin!r}"
+            )
         object.__setattr__(self, "spin", spin)
         for name, lo in (("max_thrust", None), ("torque_coefficient", 0.0), ("time_constant", 0.0)):
             v = float(getattr(self, name))
@@ -194,7 +200,19 @@ class QuadRotors:
 
     # ------------------------------------------------------------------ dynamics
     def step(self, dt: float, commands: Sequence[float]) -> None:
-        """Advance the motor lag by ``dt`` [s] with ``commands`` (saturated to [0, 1]) held over the step."""
+        """Advance the motor lag by ``dt`` [s] with ``commands`` (saturated to [0, 1]) held over the step.
+
+        Raises
+        ------
+        ValueError
+            If ``dt`` is not finite and > 0, or a command is not finite.
+        """
+        try:
+            h = float(dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"rotor step dt must be a number [s], got {dt!r}") from None
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"rotor step dt must be finite and > 0 [s], got {dt!r}")
         p = self.params
         cmds = self._saturate(commands)
         self._commands = cmds
@@ -204,7 +222,7 @@ class QuadRotors:
         if p.time_constant <= 0.0:
             self._thrusts = tuple(target)
             return
-        a = math.exp(-float(dt) / p.time_constant)
+        a = math.exp(-h / p.time_constant)
         self._thrusts = tuple(tc + (t - tc) * a for t, tc in zip(self._thrusts, target, strict=True))
 
     def wrench(self) -> tuple[float, Vec3]:

@@ -30,6 +30,7 @@ from typing import Any
 
 from offboard.physics.params import ParameterError, as_vector3
 from offboard.physics.rotations import Quat, Vec3
+from sim import tomlcheck
 from sim.rigid_body import WrenchFunction
 
 __all__ = [
@@ -70,7 +71,14 @@ class WrenchPulse:
     torque_body: Vec3 = field(default=_ZERO3)
 
     def __post_init__(self) -> None:
-        _check_times(self.start, self.duration)
+        try:
+            start, duration = float(self.start), float(self.duration)
+        except (TypeError, ValueError):
+            raise ParameterError(f"wrench pulse start and duration must be numbers [s], got {self.start!r}, "
+                                 f"{self.duration!r}") from None
+        _check_times(start, duration)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "duration", duration)
         object.__setattr__(self, "force_world", as_vector3("pulse force_world", self.force_world))
         object.__setattr__(self, "torque_body", as_vector3("pulse torque_body", self.torque_body))
 
@@ -91,10 +99,20 @@ class SineWrench:
     phase: float = 0.0
 
     def __post_init__(self) -> None:
-        f = float(self.frequency)
+        try:
+            f = float(self.frequency)
+        except (TypeError, ValueError):
+            raise ParameterError(f"sine wrench frequency must be a number [Hz], got {self.frequency!r}") from None
         if not (math.isfinite(f) and f >= 0.0):
             raise ParameterError(f"sine wrench frequency must be finite and >= 0 [Hz], got {self.frequency!r}")
         object.__setattr__(self, "frequency", f)
+        try:
+            ph = float(self.phase)
+        except (TypeError, ValueError):
+            raise ParameterError(f"sine wrench phase must be a number [rad], got {self.phase!r}") from None
+        if not math.isfinite(ph):
+            raise ParameterError(f"sine wrench phase must be finite [rad], got {self.phase!r}")
+        object.__setattr__(self, "phase", ph)
         object.__setattr__(self, "force_world", as_vector3("sine force_world", self.force_world))
         object.__setattr__(self, "torque_body", as_vector3("sine torque_body", self.torque_body))
 
@@ -166,43 +184,57 @@ def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:
     return WrenchSum(fns)
 
 
-_KINDS = {"pulse", "sine", "constant"}
+_KINDS = ("constant", "pulse", "sine")
 
 
-def wrench_from_table(table: Mapping[str, Any]) -> WrenchFunction:
+def wrench_from_table(table: Mapping[str, Any], where: str = "[[wrench]]") -> WrenchFunction:
     """Build one scripted wrench from a scenario-file table (keys: see the module docstring).
 
-    ``kind = "constant"`` applies ``force_world`` and ``torque_body`` at all times.
+    ``kind = "constant"`` applies ``force_world`` and ``torque_body`` at all times. Values must have their TOML
+    types (numbers are numbers, not strings or booleans).
+
+    Parameters
+    ----------
+    table : mapping
+        The parsed ``[[wrench]]`` table.
+    where : str
+        File and table for the messages, e.g. ``"fig4.toml [[wrench]] #1"``.
 
     Raises
     ------
     ParameterError
-        For an unknown kind or key, or a bad value.
+        For an unknown kind or key, a missing key, or a value of the wrong type or range (the message names
+        ``where`` and the key).
     """
-    kind = table.get("kind")
-    if kind not in _KINDS:
-        raise ParameterError(f"wrench kind must be one of {sorted(_KINDS)}, got {kind!r}")
+    tomlcheck.table(where, "the wrench table", table)
+    kind = tomlcheck.string(where, "kind", table.get("kind"), choices=_KINDS)
     allowed = {"kind", "force_world", "torque_body"} | (
         {"start", "duration"} if kind == "pulse" else ({"frequency", "phase"} if kind == "sine" else set())
     )
     unknown = set(table) - allowed
     if unknown:
-        raise ParameterError(f"wrench of kind {kind!r}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-    f = table.get("force_world", _ZERO3)
-    e = table.get("torque_body", _ZERO3)
-    try:
-        if kind == "pulse":
-            return WrenchPulse(float(table["start"]), float(table["duration"]), f, e)
-        if kind == "sine":
-            return SineWrench(float(table["frequency"]), f, e, float(table.get("phase", 0.0)))
-    except KeyError as exc:
-        raise ParameterError(f"wrench of kind {kind!r} needs the key {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"wrench of kind {kind!r}: {exc}") from None
+        raise ParameterError(
+            f"{where}: wrench of kind {kind!r}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}"
+        )
+    f = tomlcheck.vector(where, "force_world", table.get("force_world", _ZERO3), unit="N, world NED")
+    e = tomlcheck.vector(where, "torque_body", table.get("torque_body", _ZERO3), unit="N m, body FRD")
+    for key in (("start", "duration") if kind == "pulse" else (("frequency",) if kind == "sine" else ())):
+        if key not in table:
+            raise ParameterError(f"{where}: wrench of kind {kind!r} needs the key {key!r}")
+    if kind == "pulse":
+        return WrenchPulse(tomlcheck.number(where, "start", table["start"], unit="s"),
+                           tomlcheck.number(where, "duration", table["duration"], positive=True, unit="s"), f, e)
+    if kind == "sine":
+        return SineWrench(tomlcheck.number(where, "frequency", table["frequency"], nonneg=True, unit="Hz"), f, e,
+                          tomlcheck.number(where, "phase", table.get("phase", 0.0), unit="rad"))
     force, torque = as_vector3("wrench force_world", f), as_vector3("wrench torque_body", e)
     return lambda t, x, v, q, w: (force, torque)
 
 
-def wrenches_from_tables(tables: Sequence[Mapping[str, Any]]) -> WrenchFunction | None:
-    """The sum of the scripted wrenches of a scenario file's ``[[wrench]]`` list (``None`` if empty)."""
-    return sum_wrenches(*(wrench_from_table(t) for t in tables))
+def wrenches_from_tables(tables: Sequence[Mapping[str, Any]], where: str = "") -> WrenchFunction | None:
+    """The sum of the scripted wrenches of a scenario file's ``[[wrench]]`` list (``None`` if empty).
+
+    ``where`` (the file) prefixes the messages, with the table's number: ``"fig4.toml [[wrench]] #1"``.
+    """
+    return sum_wrenches(*(wrench_from_table(t, f"{where} [[wrench]] #{i + 1}".strip())
+                          for i, t in enumerate(tables)))

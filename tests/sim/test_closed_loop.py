@@ -12,8 +12,15 @@ from scipy.integrate import solve_ivp
 
 from offboard.physics.idapbc import IdaPbcController
 from offboard.physics.params import DesiredPhysics, VehicleParams
-from offboard.physics.rotations import euler_rate_matrix, rotation_matrix
-from sim.closed_loop import simulate
+from offboard.physics.rotations import (
+    euler_from_quat,
+    euler_rate_matrix,
+    quat_from_euler,
+    quat_to_rotation,
+    rotation_matrix,
+)
+from sim.closed_loop import ClosedLoopDivergedError, simulate
+from sim.quat_series import euler_from_quats, rotations_from_quats
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.wrenches import SineWrench, sum_wrenches
 
@@ -68,23 +75,48 @@ def target_rhs(des: DesiredPhysics):
 S0 = BodyState.from_euler(position=(0.3, -0.2, -1.0), velocity=(0.5, -0.3, 0.2), euler=(0.2, -0.1, 0.3),
                           rates=(0.4, -0.3, 0.2))
 
+# Large attitudes: pitch up to ~0.8 rad, and a desired heading ψ* = −3.0 rad across ±π from a start at ψ = ±3 rad,
+# so the yaw crosses ±π (the plant's ψ wraps, the target's does not).
+TILTED = DesiredPhysics(1.0, (0.6, 0.8, 0.5), (3.0, 3.0, 2.0), 15.0, (5.0, 5.0, 4.0), (0.0, 0.55, -3.0))
+S_TILTED_UP = BodyState.from_euler(position=(0.0, 0.0, -1.0), velocity=(0.3, 0.2, -0.1), euler=(0.3, 0.78, 3.0),
+                                   rates=(0.2, 0.3, 1.2))
+S_TILTED_DOWN = BodyState.from_euler(position=(0.0, 0.0, -1.0), velocity=(0.3, 0.2, -0.1),
+                                     euler=(-0.2, -0.7, -3.05), rates=(0.1, -0.4, -1.0))
 
-@pytest.mark.parametrize("des", BODIES, ids=["light-anisotropic", "heavy-full-N", "fig3-like"])
-def test_continuous_closed_loop_equals_target_dynamics_41(des):
+
+def _wrapped(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@pytest.mark.parametrize(
+    "des, s0, large",
+    [(BODIES[0], S0, False), (BODIES[1], S0, False), (BODIES[2], S0, False),
+     (TILTED, S_TILTED_UP, True), (TILTED, S_TILTED_DOWN, True)],
+    ids=["light-anisotropic", "heavy-full-N", "fig3-like", "pitch-0.78-yaw-across-pi", "pitch-minus-0.7-yaw-across-pi"],
+)
+def test_continuous_closed_loop_equals_target_dynamics_41(des, s0, large):
+    """Test 5b: plant (6)-(7) + the law inside RK4 agrees with (41) integrated on its own, to 1e-6 over 5 s.
+    ψ is compared wrapped to (−π, π] (the plant's Euler angles come from its quaternion)."""
     ctrl = IdaPbcController(VEHICLE, des)
-    body = RigidBody(RigidBodyParams(M, J, drag=(0.0, 0.0, 0.0), gravity=G), S0)
+    body = RigidBody(RigidBodyParams(M, J, drag=(0.0, 0.0, 0.0), gravity=G), s0)
     res = simulate(body, ctrl, 5.0, control_dt=1e-3, wrench=WRENCH, known_wrench=True, z=z_of_t, continuous=True)
-    eta0 = np.array(S0.euler())
-    deta0 = np.array(euler_rate_matrix(eta0)) @ np.array(S0.rates)
-    y0 = np.concatenate((S0.position, S0.velocity, eta0, deta0))
+    eta0 = np.array(s0.euler())
+    deta0 = np.array(euler_rate_matrix(eta0)) @ np.array(s0.rates)
+    y0 = np.concatenate((s0.position, s0.velocity, eta0, deta0))
     sol = solve_ivp(target_rhs(des), (0.0, 5.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
     ref = sol.sol(res.t)
     pos_err = np.max(np.abs(res.position - ref[0:3].T))
-    ang_err = np.max(np.abs(res.euler - ref[6:9].T))
+    d_eta = res.euler - ref[6:9].T
+    d_eta[:, 2] = _wrapped(d_eta[:, 2])
+    ang_err = np.max(np.abs(d_eta))
     assert pos_err <= 1e-6, pos_err
     assert ang_err <= 1e-6, ang_err
     # The run is not trivial: the body moved and turned.
     assert np.ptp(res.position, axis=0).max() > 0.5 and np.ptp(res.euler, axis=0).max() > 0.1
+    if large:
+        assert np.max(np.abs(res.euler[:, 1])) >= 0.7
+        assert ref[8].max() > np.pi or ref[8].min() < -np.pi  # the target's yaw crossed ±π ...
+        assert np.max(np.abs(np.diff(res.euler[:, 2]))) > np.pi  # ... and the plant's wrapped yaw jumped
 
 
 def test_unknown_wrench_breaks_the_match():
@@ -118,20 +150,26 @@ STATES = st.builds(
 )
 
 
-@settings(max_examples=25)
+@pytest.mark.parametrize("drag", [0.0, 0.5])
+@settings(max_examples=20, deadline=None)
 @given(des=DESIRED, s0=STATES)
-def test_energy_never_increases_under_continuous_control(des, s0):
-    """z = 0, w_e = 0 (drag on: it dissipates): H_d of (19) is non-increasing, Prop. 2."""
+def test_energy_never_increases_under_continuous_control(drag, des, s0):
+    """Test 5c: z = 0, w_e = 0: H_d of (19) is non-increasing (Prop. 2), without drag (R_d of (35) alone
+    dissipates) and with the plant's drag (it only adds loss)."""
     ctrl = IdaPbcController(VEHICLE, des)
-    body = RigidBody(RigidBodyParams(M, J, drag=(0.5, 0.5, 0.5), gravity=G), s0)
+    body = RigidBody(RigidBodyParams(M, J, drag=(drag, drag, drag), gravity=G), s0)
     res = simulate(body, ctrl, 1.0, control_dt=2e-3, continuous=True)
     dH = np.diff(res.hamiltonian)
     scale = 1.0 + np.max(np.abs(res.hamiltonian))
     assert np.max(dH) <= 1e-10 * scale, np.max(dH)
     # and it is consistent with the reported dissipation D: over the run H_d falls by at least ∫ D dt (drag only
-    # adds loss). Trapezoid quadrature, so allow 2 % for its error on the fastest modes drawn here.
+    # adds loss; without drag by exactly ∫ D dt). Trapezoid quadrature, so allow 2 % for its error on the fastest
+    # modes drawn here.
     loss = np.sum(0.5 * (res.dissipation[1:] + res.dissipation[:-1]) * np.diff(res.t))
-    assert res.hamiltonian[0] - res.hamiltonian[-1] >= 0.98 * loss - 1e-10 * scale
+    drop = res.hamiltonian[0] - res.hamiltonian[-1]
+    assert drop >= 0.98 * loss - 1e-10 * scale
+    if drag == 0.0:
+        assert drop <= 1.02 * loss + 1e-10 * scale
 
 
 def _energy_run(des, continuous, drag):
@@ -190,3 +228,56 @@ def test_substeps_and_input_validation():
         simulate(RigidBody(RigidBodyParams(M, J)), IdaPbcController(VEHICLE, des), 0.1, physics_substeps=0)
     with pytest.raises(ValueError, match="z must be"):
         simulate(RigidBody(RigidBodyParams(M, J)), IdaPbcController(VEHICLE, des), 0.1, z=(1.0, 2.0))
+    with pytest.raises(ValueError, match="shorter than one control period"):
+        simulate(RigidBody(RigidBodyParams(M, J)), IdaPbcController(VEHICLE, des), 5e-4, control_dt=1e-3)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="duration"):
+            simulate(RigidBody(RigidBodyParams(M, J)), IdaPbcController(VEHICLE, des), bad)
+
+
+def test_a_plant_the_controller_does_not_model_is_refused_unless_allowed():
+    des = DesiredPhysics(1.0, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), 50.0, (5.0, 5.0, 5.0))  # level
+    ctrl = IdaPbcController(VEHICLE, des)
+    for params, what in ((RigidBodyParams(1.2, J, gravity=G), "mass"),
+                         (RigidBodyParams(M, (0.03, 0.03, 0.04), gravity=G), "inertia"),
+                         (RigidBodyParams(M, J, gravity=9.7), "gravity")):
+        with pytest.raises(ValueError, match=rf"{what} .*allow_model_mismatch=True"):
+            simulate(RigidBody(params, S0), ctrl, 0.1)
+    # Robustness test: allowed, and the 20 % heavier plant then sinks where the nominal one hovers.
+    hover = (M * G, 0.0, 0.0, 0.0)
+    heavy = simulate(RigidBody(RigidBodyParams(1.2, J, gravity=G)), ctrl, 1.0, z=hover, allow_model_mismatch=True)
+    nominal = simulate(RigidBody(RigidBodyParams(M, J, gravity=G)), ctrl, 1.0, z=hover)
+    assert abs(nominal.position[-1, 2]) < 1e-9 and heavy.position[-1, 2] > 0.01
+
+
+def test_divergence_raises_with_the_time_it_happened():
+    """A desired body far too fast for the 1 kHz hold (k̄_T/m_d = 5e10 1/s) blows up; the error says when."""
+    fast = DesiredPhysics(1e-9, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), 50.0, (5.0, 5.0, 5.0))
+    body = RigidBody(RigidBodyParams(M, J, gravity=G))
+    with pytest.raises(ClosedLoopDivergedError, match="diverged at t = ") as info:
+        simulate(body, IdaPbcController(VEHICLE, fast), 1.0)
+    assert 0.0 < info.value.t < 1.0 and isinstance(info.value, FloatingPointError)
+    assert info.value.cause is not None
+
+
+def test_generalised_input_is_recorded():
+    res = simulate(RigidBody(RigidBodyParams(M, J, gravity=G), S0), IdaPbcController(VEHICLE, BODIES[0]), 0.05)
+    ctrl = IdaPbcController(VEHICLE, BODIES[0])
+    i = 17
+    out = ctrl.step(res.position[i], res.velocity[i], res.euler[i], res.rates[i], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                    (0.0, 0.0, 0.0, 0.0))
+    assert res.tau[i] == pytest.approx(out.tau, rel=1e-12, abs=1e-12)
+    assert res.torque[i] == pytest.approx(out.torque, rel=1e-12, abs=1e-12)
+
+
+@settings(max_examples=30)
+@given(st.tuples(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1)))
+def test_vectorised_rotations_equal_the_scalar_ones(euler):
+    q = np.array([quat_from_euler(euler), quat_from_euler((euler[0], -euler[1], euler[2]))])
+    e = euler_from_quats(q)
+    R = rotations_from_quats(q)
+    for k in range(2):
+        assert e[k] == pytest.approx(euler_from_quat(q[k]), abs=1e-12)
+        assert R[k] == pytest.approx(np.array(quat_to_rotation(q[k])), abs=1e-15)
+    with pytest.raises(ValueError, match=r"\(n, 4\)"):
+        euler_from_quats(np.zeros((3, 3)))

@@ -125,5 +125,20 @@ def test_parameter_validation():
         RotorParams(AF.rotor_positions, AF.rotor_spin, 0.0, 0.016)
     with pytest.raises(ParameterError, match="spin"):
         RotorParams(AF.rotor_positions, (1, 1, 0, -1), 5.0, 0.016)
+    # Two of each spin, as offboard.airframe requires (three CCW rotors cannot cancel their yaw torque).
+    for spin in ((1, 1, 1, -1), (-1, -1, -1, -1), (1, 1, 1, 1)):
+        with pytest.raises(ParameterError, match="two of each"):
+            RotorParams(AF.rotor_positions, spin, 5.0, 0.016)
+    with pytest.raises(ParameterError, match="spin"):
+        RotorParams(AF.rotor_positions, ("a", 1, -1, -1), 5.0, 0.016)
     with pytest.raises(ValueError, match="cannot hover"):
         QuadRotors.from_airframe(AF).hover_commands(3.0)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, float("nan"), float("inf"), "soon", None])
+def test_step_refuses_a_bad_time_step(dt):
+    rotors = QuadRotors.from_airframe(AF)
+    before = rotors.thrusts
+    with pytest.raises(ValueError, match="dt"):
+        rotors.step(dt, (0.5, 0.5, 0.5, 0.5))
+    assert rotors.thrusts == before  # nothing changed

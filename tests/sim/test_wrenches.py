@@ -58,3 +58,38 @@ def test_tables():
         wrench_from_table({"kind": "pulse", "start": 0.0, "duration": 1.0, "torqe_body": [1, 0, 0]})
     with pytest.raises(ParameterError, match="needs the key 'duration'"):
         wrench_from_table({"kind": "pulse", "start": 0.0})
+
+
+def test_sine_phase_and_frequency_are_validated():
+    assert SineWrench(1.0, force_world=(1.0, 0.0, 0.0), phase=math.pi / 2)(0.0, *ARGS)[0][0] == pytest.approx(1.0)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ParameterError, match="phase"):
+            SineWrench(1.0, phase=bad)
+    with pytest.raises(ParameterError, match="phase"):
+        SineWrench(1.0, phase="half")
+    with pytest.raises(ParameterError, match="frequency"):
+        SineWrench("fast")
+    with pytest.raises(ParameterError, match="frequency"):
+        SineWrench(-1.0)
+
+
+@pytest.mark.parametrize(
+    "table, key",
+    [
+        ({"kind": "pulse", "start": "1", "duration": 1.0}, "start"),
+        ({"kind": "pulse", "start": 1.0, "duration": True}, "duration"),
+        ({"kind": "pulse", "start": 1.0, "duration": -1.0}, "duration"),
+        ({"kind": "sine", "frequency": 1.0, "phase": "0"}, "phase"),
+        ({"kind": "sine", "frequency": 1.0, "torque_body": [0.0, 0.1]}, "torque_body"),
+        ({"kind": "constant", "force_world": [0.0, "1", 0.0]}, "force_world"),
+        ({"kind": 3}, "kind"),
+    ],
+)
+def test_table_values_must_have_their_toml_types(table, key):
+    with pytest.raises(ParameterError, match=rf"fig9\.toml \[\[wrench\]\] #2: {key} must be"):
+        wrench_from_table(table, "fig9.toml [[wrench]] #2")
+
+
+def test_tables_name_their_position():
+    with pytest.raises(ParameterError, match=r"x\.toml \[\[wrench\]\] #2: .*needs the key 'frequency'"):
+        wrenches_from_tables([{"kind": "constant"}, {"kind": "sine"}], "x.toml")
