@@ -1,0 +1,64 @@
+"""MAVProxy (from PyPI, headless: commands on a stdin pipe) connects and shows mode and arming.
+
+Install for this test: ``pip install --no-deps mavproxy pynmeagps defusedxml`` (MAVProxy's wheel otherwise pulls
+in vtk, opencv and matplotlib). Skipped when MAVProxy is not importable.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import sys
+
+import pytest
+
+from tests.sim.emu_harness import emulator
+
+pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps defusedxml")
+pytestmark = pytest.mark.e2e
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+async def _lines_until(
+    proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes], timeout: float = 60.0
+) -> None:
+    async def scan() -> None:
+        assert proc.stdout is not None
+        while True:
+            line = await proc.stdout.readline()
+            if not line:
+                raise RuntimeError("MAVProxy exited: " + b"".join(seen).decode(errors="replace"))
+            seen.append(line)
+            if needle in line:
+                return
+    await asyncio.wait_for(scan(), timeout)
+
+
+@pytest.mark.parametrize(("autopilot", "mode"), [("px4", b"Mode LOITER"), ("ardupilot", b"STABILIZE")])
+async def test_mavproxy_shows_mode_and_arming(autopilot: str, mode: bytes, tmp_path) -> None:
+    port = _free_udp_port()
+    async with emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
+                        "--speedup", "1"):
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--nowait",
+            cwd=str(tmp_path), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.STDOUT)
+        seen: list[bytes] = []
+        try:
+            await _lines_until(proc, b"online system 1", seen)
+            await _lines_until(proc, mode, seen)
+            proc.stdin.write(b"arm throttle\n")  # type: ignore[union-attr]
+            await proc.stdin.drain()  # type: ignore[union-attr]
+            await _lines_until(proc, b"ARMED", seen)
+            assert any(b"ARM_DISARM: ACCEPTED" in line for line in seen)
+        finally:
+            if proc.returncode is None:
+                proc.kill()  # MAVProxy's SIGTERM handler waits for its threads; nothing to flush here
+                await proc.wait()
