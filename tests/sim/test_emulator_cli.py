@@ -99,3 +99,9 @@ async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
         finally:
             tr.close()
             c.close()
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "config" / "emulator").glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_world_files_load(path) -> None:
+    world = load_world(path)
+    assert world.ceiling is not None or world.wrench_tables or world.faults
