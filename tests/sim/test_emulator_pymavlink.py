@@ -81,6 +81,12 @@ async def test_px4_end_to_end() -> None:
             sp.thrust = 0.6
             s = await tr.wait(lambda s: s["z"] < -3.0)
             assert s["vz"] < -1.0 and tilt_deg(s) < 2.0
+            # what the motors really got: PX4 mix of the commanded collective
+            aos = await c.wait("ACTUATOR_OUTPUT_STATUS")
+            assert aos.active == 0xF and all(0.5 < u < 0.7 for u in aos.actuator[:4])
+            sor = await c.wait("SERVO_OUTPUT_RAW")
+            assert all(1500 < pwm < 1700 for pwm in (sor.servo1_raw, sor.servo2_raw, sor.servo3_raw, sor.servo4_raw))
+            assert (await c.wait("EXTENDED_SYS_STATE")).landed_state == 2  # in air
             # Hold: stop streaming and switch, as MAVSDK's offboard.stop() does
             sp.on = False
             assert await c.command(176, 1, 4, 3) == 0
