@@ -75,7 +75,8 @@ BOOT_PROFILES: dict[tuple[str, bool], BootProfile] = {
     ("px4", False): BootProfile(telemetry=0.2, position=0.3, armable=0.5),
     ("px4", True): BootProfile(telemetry=1.0, position=1.0, armable=5.0),
     ("ardupilot", False): BootProfile(telemetry=0.2, position=0.6, armable=1.0, mode_ignore=0.5, spool=0.5),
-    ("ardupilot", True): BootProfile(telemetry=1.0, position=18.0, armable=22.0, mode_ignore=1.0, spool=2.5),
+    ("ardupilot", True): BootProfile(telemetry=1.0, position=18.0, armable=22.0, mode_ignore=1.0, spool=2.5,
+                                     local_position=37.0),
 }
 
 # Default stream rates [Hz] per link role: PX4 SITL's "onboard" set on the API link, lower ones for the GCS.
@@ -472,14 +473,14 @@ class Emulator:
 
     # ------------------------------------------------------------------ messages out
     def _emit(self, link: EmuLink, name: str) -> None:
-        msg = self.build(link, name)
+        msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
         if msg is not None:
             self._send(link, msg)
 
-    def build(self, link: EmuLink, name: str) -> Any | None:
-        """The message ``name`` now (None when the boot stage or personality does not provide it)."""
+    def build(self, m: Any, name: str) -> Any | None:
+        """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
+        or the personality does not provide it)."""
         ap, t = self.ap, self.t
-        m = link.conn.mav  # type: ignore[union-attr]
         if name == "HEARTBEAT":
             base, custom, status = ap.heartbeat(t)
             return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
@@ -488,6 +489,8 @@ class Emulator:
         if t < ap.boot.telemetry:
             return None
         if name in _NEEDS_POSITION and not ap.position_valid(t):
+            return None
+        if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
             return None
         if name == "ODOMETRY" and ap.name != "px4":
             return None
@@ -793,7 +796,7 @@ class Emulator:
         if name is None:
             self.counters.commands_unsupported += 1
             return Result.UNSUPPORTED, None
-        msg = self.build(link, name)
+        msg = self.build(m, name)
         if msg is None:
             return Result.TEMPORARILY_REJECTED if mid == 242 else Result.FAILED, None
         self.schedule(self.t, lambda: self._send(link, msg, peer))
@@ -919,7 +922,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-loop-hz", type=float, default=500.0, help="autopilot loops (>= 400 recommended)")
     p.add_argument("--real-boot", action="store_true", help="the boot delays measured on SITL (slow)")
     p.add_argument("--boot", default="", metavar="STAGE=S,...",
-                   help="override boot stage times [s]: telemetry, position, armable, mode_ignore, spool")
+                   help="override boot stage times [s]: telemetry, position, armable, mode_ignore, spool, "
+                   "local_position")
     p.add_argument("--rate", action="append", default=[], metavar="ROLE:MSG=HZ",
                    help="stream rate override, e.g. api:ATTITUDE=250 (0 disables)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",

@@ -61,6 +61,9 @@ class BootProfile:
         Mode changes before this time are acknowledged but not applied (ArduPilot's first second).
     spool : float
         ArduPilot motor spool-up time [s] after the first positive thrust (0 for PX4).
+    local_position : float
+        LOCAL_POSITION_NED / GLOBAL_POSITION_INT / ODOMETRY start (ArduPilot SITL: 35–40 s, well after its EKF
+        origin); 0 means "with ``position``".
     """
 
     telemetry: float
@@ -68,9 +71,10 @@ class BootProfile:
     armable: float
     mode_ignore: float = 0.0
     spool: float = 0.0
+    local_position: float = 0.0
 
     def __post_init__(self) -> None:
-        for k in ("telemetry", "position", "armable", "mode_ignore", "spool"):
+        for k in ("telemetry", "position", "armable", "mode_ignore", "spool", "local_position"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"boot stage {k} must be a finite time >= 0 [s], got {v!r}")

@@ -8,6 +8,7 @@ import statistics
 
 import pytest
 
+from offboard.link.mavlink import MavlinkCodec
 from sim.autopilot.core import Result
 from sim.emulator import World
 from sim.sensors import Estimator, ForceTorqueSensor, SensorParams
@@ -88,3 +89,5 @@ def test_real_boot_stages(autopilot: str, armable: float) -> None:
     if autopilot == "ardupilot":
         assert emu.ap.switch_number(1 + 19, emu.t)[0] == Result.ACCEPTED  # GUIDED_NOGPS
     assert emu.ap.arm(True, False, emu.t)[0] == Result.ACCEPTED
+    lpos = emu.build(MavlinkCodec(1, 1).mav, "LOCAL_POSITION_NED")
+    assert (lpos is None) == (autopilot == "ardupilot")  # ArduPilot SITL: local position only from ~37 s
