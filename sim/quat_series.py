@@ -43,18 +43,8 @@ def euler_from_quats(quaternions: np.ndarray) -> np.ndarray:
 
 
 def rotations_from_quats(quaternions: np.ndarray) -> np.ndarray:
-    """Body-to-world rotation matrices, vectorised :func:`offboard.physics.rotations.quat_to_rotation`.
-
-    Parameters
-    ----------
-    quaternions : (n, 4) array
-        Unit quaternions (w, x, y, z), body FRD → world NED.
-
-    Returns
-    -------
-    (n, 3, 3) array
-        R with ``v_world = R @ v_body``.
-    """
+    """Body-to-world rotation matrices R, ``v_world = R @ v_body``, of an (n, 4) array of unit quaternions
+    (w, x, y, z): the vectorised :func:`offboard.physics.rotations.quat_to_rotation`; returns (n, 3, 3)."""
     w, x, y, z = _components(quaternions)
     R = np.empty((len(w), 3, 3))
     R[:, 0, 0] = 1.0 - 2.0 * (y * y + z * z)

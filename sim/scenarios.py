@@ -568,10 +568,15 @@ def _with_overrides(
     kw: dict[str, Any] = {}
     if desired_mass is not None:
         kw["mass"] = desired_mass
-    if desired_inertia is not None:
-        kw["inertia"] = as_matrix3("desired inertia N", desired_inertia)
-    des = replace(case.desired, **kw)
-    check_compatible(scn.vehicle, des)
+    try:
+        if desired_inertia is not None:
+            kw["inertia"] = as_matrix3("desired inertia N", desired_inertia)
+        des = replace(case.desired, **kw)
+        check_compatible(scn.vehicle, des)
+    except ParameterError as exc:
+        given = " and ".join(k for k, v in (("desired mass", desired_mass), ("desired inertia", desired_inertia))
+                             if v is not None)
+        raise ParameterError(f"scenario {scn.name} with the {given} given: {exc}") from None
     parts = []
     if desired_mass is not None:
         parts.append(f"m_d = {des.mass:g} kg")
