@@ -37,26 +37,39 @@ import contextlib
 import heapq
 import json
 import math
-import os
 import random
 import signal
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
 from offboard.airframe import Airframe, load_airframe
-from offboard.link.mavlink import MavlinkConnection, attitude_target_thrust_body, dialect, open_mavlink
+from offboard.link.mavlink import open_mavlink
 from offboard.link.transport import Peer
-from offboard.link.urls import LinkUrl, parse_url
+from offboard.link.urls import parse_url
 from offboard.physics.params import ParameterError
-from offboard.physics.rotations import euler_from_quat
 from sim.autopilot.ardupilot import ArduCopter
-from sim.autopilot.core import Autopilot, BootProfile, Estimate, Result, Severity
-from sim.autopilot.params import from_wire, to_wire
+from sim.autopilot.core import Autopilot, BootProfile, Estimate
 from sim.autopilot.px4 import PX4
 from sim.contact import ToolContact
+from sim.emulator_defs import (  # noqa: F401  (re-exported)
+    BOOT_PROFILES,
+    COMPID,
+    DATA_STREAM_GROUPS,
+    DEFAULT_RATES,
+    EMU_CMD_CUT_LINK,
+    HOMES,
+    ID_STREAMS,
+    STREAM_IDS,
+    SYSID,
+    Counters,
+    EmuLink,
+    Stream,
+)
+from sim.emulator_protocol import ProtocolMixin
+from sim.emulator_telemetry import TelemetryMixin
 from sim.emulator_world import World, load_world
 from sim.faults import FaultInjector, FaultSpec, parse_fault_spec
 from sim.ground import Ground
@@ -67,55 +80,6 @@ from sim.wrenches import sum_wrenches, wrenches_from_tables
 
 __all__ = ["BOOT_PROFILES", "DEFAULT_RATES", "Emulator", "EmulatorConfig", "World", "load_world", "main"]
 
-mav = dialect("common")
-SYSID, COMPID = 1, 1
-EMU_CMD_CUT_LINK = 31010  # MAV_CMD_USER_1 on the truth link
-
-BOOT_PROFILES: dict[tuple[str, bool], BootProfile] = {
-    ("px4", False): BootProfile(telemetry=0.2, position=0.3, armable=0.5),
-    ("px4", True): BootProfile(telemetry=1.0, position=1.0, armable=5.0),
-    ("ardupilot", False): BootProfile(telemetry=0.2, position=0.6, armable=1.0, mode_ignore=0.5, spool=0.5),
-    ("ardupilot", True): BootProfile(telemetry=1.0, position=18.0, armable=22.0, mode_ignore=1.0, spool=2.5,
-                                     local_position=37.0),
-}
-
-# Default stream rates [Hz] per link role: PX4 SITL's "onboard" set on the API link, lower ones for the GCS.
-DEFAULT_RATES: dict[tuple[str, str], dict[str, float]] = {
-    ("px4", "api"): {
-        "HEARTBEAT": 1.0, "ATTITUDE": 100.0, "HIGHRES_IMU": 50.0, "ATTITUDE_QUATERNION": 50.0,
-        "LOCAL_POSITION_NED": 30.0, "ODOMETRY": 30.0, "TIMESYNC": 10.0, "SYS_STATUS": 5.0,
-        "EXTENDED_SYS_STATE": 5.0, "GLOBAL_POSITION_INT": 10.0, "SERVO_OUTPUT_RAW": 10.0,
-        "ACTUATOR_OUTPUT_STATUS": 10.0, "HOME_POSITION": 0.5, "FT_SENSOR": 100.0,
-    },
-    ("px4", "gcs"): {
-        "HEARTBEAT": 1.0, "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 5.0,
-        "GLOBAL_POSITION_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "SERVO_OUTPUT_RAW": 1.0,
-        "HOME_POSITION": 0.5,
-    },
-    ("ardupilot", "api"): {"HEARTBEAT": 1.0},
-    ("ardupilot", "gcs"): {"HEARTBEAT": 1.0},
-}
-# REQUEST_DATA_STREAM groups (ArduPilot) -> messages
-DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
-    1: ("HIGHRES_IMU",),
-    2: ("SYS_STATUS", "EXTENDED_SYS_STATE"),
-    3: ("SERVO_OUTPUT_RAW",),
-    6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),
-    10: ("ATTITUDE",),
-    11: (),
-    12: (),
-}
-STREAM_IDS: dict[str, int] = {
-    "HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
-    "GLOBAL_POSITION_INT": 33, "SERVO_OUTPUT_RAW": 36, "HIGHRES_IMU": 105, "TIMESYNC": 111,
-    "EXTENDED_SYS_STATE": 245, "HOME_POSITION": 242, "ODOMETRY": 331, "ACTUATOR_OUTPUT_STATUS": 375,
-    "FT_SENSOR": 350,
-}
-ID_STREAMS = {v: k for k, v in STREAM_IDS.items()}
-HOMES = {"px4": (47.397742, 8.545594, 488.0), "ardupilot": (-35.363262, 149.165237, 584.0)}
-_NEEDS_POSITION = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "HOME_POSITION"}
-_NAN = float("nan")
-_DEBUG = bool(os.environ.get("EMULATOR_DEBUG"))
 
 
 # ------------------------------------------------------------------------------------------------ config
@@ -167,50 +131,9 @@ class EmulatorConfig:
                     raise ValueError(f"--{role}: {exc}") from None
 
 
-@dataclass
-class Stream:
-    interval: float
-    next_t: float
-
-
-class EmuLink:
-    """One MAVLink link of the emulator: its connection, stream table and fault injectors."""
-
-    def __init__(self, role: str, index: int, url: LinkUrl) -> None:
-        self.role = role
-        self.index = index
-        self.url = url
-        self.conn: MavlinkConnection | None = None
-        self.streams: dict[str, Stream] = {}
-        self.fault_out: FaultInjector | None = None
-        self.fault_in: FaultInjector | None = None
-
-    def set_rate(self, name: str, hz: float, now: float) -> None:
-        if hz <= 0.0:
-            self.streams.pop(name, None)
-        else:
-            old = self.streams.get(name)
-            iv = 1.0 / hz
-            self.streams[name] = Stream(iv, now + (0.0 if old is None else min(iv, max(0.0, old.next_t - now))))
-
-
-@dataclass
-class Counters:
-    """Emulator-level counters (the codec's and the autopilot's are added by :meth:`Emulator.stats`)."""
-
-    other_target: int = 0
-    other_component: int = 0
-    ignored_messages: int = 0
-    bad_command_params: int = 0
-    commands: int = 0
-    commands_unsupported: int = 0
-    forwarded: int = 0
-    statustexts: int = 0
-    params_refused: int = 0
-
 
 # ------------------------------------------------------------------------------------------------ emulator
-class Emulator:
+class Emulator(ProtocolMixin, TelemetryMixin):
     """The emulator (see the module docstring). Create, ``await start()``, then ``await run()``.
 
     Parameters
@@ -470,435 +393,6 @@ class Emulator:
         while self.ap.texts:
             sev, txt = self.ap.texts.popleft()
             self.text(sev, txt, key=f"ap:{txt}")
-
-    # ------------------------------------------------------------------ messages out
-    def _emit(self, link: EmuLink, name: str) -> None:
-        msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
-        if msg is not None:
-            self._send(link, msg)
-
-    def build(self, m: Any, name: str) -> Any | None:
-        """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
-        or the personality does not provide it)."""
-        ap, t = self.ap, self.t
-        if name == "HEARTBEAT":
-            base, custom, status = ap.heartbeat(t)
-            return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
-        if name in ("TRUTH", "EMUSTATS"):
-            return self._truth_msg(m, name)
-        if t < ap.boot.telemetry:
-            return None
-        if name in _NEEDS_POSITION and not ap.position_valid(t):
-            return None
-        if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
-            return None
-        if name == "ODOMETRY" and ap.name != "px4":
-            return None
-        tb = int(t * 1000.0) & 0xFFFFFFFF
-        tu = int(t * 1e6)
-        e = self.est
-        if name == "ATTITUDE":
-            r, p, y = euler_from_quat(e.quaternion)
-            return m.attitude_encode(tb, r, p, y, *e.rates)
-        if name == "ATTITUDE_QUATERNION":
-            return m.attitude_quaternion_encode(tb, *e.quaternion, *e.rates, [0.0, 0.0, 0.0, 0.0])
-        if name == "LOCAL_POSITION_NED":
-            return m.local_position_ned_encode(tb, *e.position, *e.velocity)
-        if name == "GLOBAL_POSITION_INT":
-            lat, lon, alt = self._global(e.position)
-            yaw = euler_from_quat(e.quaternion)[2]
-            hdg = round(math.degrees(yaw) * 100.0) % 36000
-            v = e.velocity
-            return m.global_position_int_encode(tb, lat, lon, int(alt * 1000), int(-e.position[2] * 1000),
-                                                _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
-        if name == "ODOMETRY":
-            cov = [_NAN] + [0.0] * 20
-            return m.odometry_encode(tu, 1, 1, *e.position, list(e.quaternion), *e.velocity, *e.rates,
-                                     cov, cov, 0, 6, 100)
-        if name == "HIGHRES_IMU":
-            return self._imu(m, tu)
-        if name == "SYS_STATUS":
-            sensors = 1 | 2 | 4 | 8 | 32 | 0x8000 | 0x10000000
-            armable, _ = ap.is_armable(t)
-            health = sensors if armable else sensors & ~0x10000000
-            return m.sys_status_encode(sensors, sensors, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
-        if name == "EXTENDED_SYS_STATE":
-            return m.extended_sys_state_encode(0, ap.landed_state())
-        if name == "SERVO_OUTPUT_RAW":
-            pwm = [int(1000 + 1000 * c) if ap.armed else 1000 for c in ap.motor_commands] + [0] * 4
-            return m.servo_output_raw_encode(tu & 0xFFFFFFFF, 0, *pwm)
-        if name == "ACTUATOR_OUTPUT_STATUS":
-            return m.actuator_output_status_encode(tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
-        if name == "HOME_POSITION":
-            lat, lon, alt = self.home
-            return m.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
-                                          [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
-        if name == "TIMESYNC":
-            return m.timesync_encode(0, int(t * 1e9))
-        if name == "FT_SENSOR":
-            return self._ft_msg(m, tu)
-        return None
-
-    def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
-        lat0, lon0, alt0 = self.home
-        R = 6378137.0
-        lat = lat0 + math.degrees(pos[0] / R)
-        lon = lon0 + math.degrees(pos[1] / (R * math.cos(math.radians(lat0))))
-        return int(lat * 1e7), int(lon * 1e7), alt0 - pos[2]
-
-    def _imu(self, m: Any, tu: int) -> Any:
-        s = self.body.flat
-        w, x, y, z = s[6], s[7], s[8], s[9]
-        ax, ay, az = self.accel_world
-        az -= self.airframe.gravity
-        # R^T a: specific force in body FRD
-        fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
-        fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
-        fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
-        e = self.est
-        alt = self.home[2] - e.position[2]
-        p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
-
-    def _ft_reading(self) -> tuple[float, float, float, float, float, float]:
-        if self.contact is None:
-            return self.ft.measure((0.0, 0.0, 0.0))
-        s = self.body.flat
-        rd = self.contact.reading((s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]),
-                                  (s[10], s[11], s[12]))
-        return self.ft.measure(rd.force_tip_body)
-
-    def _ft_msg(self, m: Any, tu: int) -> Any:
-        data = list(self._ft_reading()) + [0.0] * 52
-        return m.debug_float_array_encode(tu, b"FT_SENSOR", 1, data)
-
-    def truth(self) -> dict[str, Any]:
-        """The true state and the autopilot's status now (in-process API)."""
-        s = self.body.flat
-        ap = self.ap
-        return {
-            "t": self.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
-            "armed": ap.armed, "landed": ap.landed, "mode": ap.mode, "custom_mode": ap.mode_number(ap.mode),
-            "last_setpoint_time": ap.setpoint.t if ap.setpoint is not None else None,
-            "failsafe_time": ap.failsafe_time, "estimate_position": self.est.position,
-            "motor_commands": list(ap.motor_commands),
-        }
-
-    def stats(self) -> dict[str, int]:
-        """All counters: codec (summed over links), emulator, autopilot, faults."""
-        out: dict[str, int] = {}
-        for link in self._all_links():
-            cs = link.conn.codec.stats  # type: ignore[union-attr]
-            for k in ("received", "bad_crc", "garbage", "unknown_id"):
-                out[k] = out.get(k, 0) + getattr(cs, k)
-            for fi, d in ((link.fault_out, "out"), (link.fault_in, "in")):
-                if fi is not None:
-                    for k, v in fi.stats.__dict__.items():
-                        out[f"fault_{d}_{k}"] = out.get(f"fault_{d}_{k}", 0) + v
-        out.update(self.counters.__dict__)
-        out.update(self.ap.counters.__dict__)
-        return out
-
-    STATS_ORDER: ClassVar[tuple[str, ...]] = (
-        "received", "bad_crc", "garbage", "unknown_id", "other_target", "other_component", "ignored_messages",
-        "bad_command_params", "commands", "commands_unsupported", "forwarded", "statustexts", "params_refused",
-        "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
-        "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
-        "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
-    )
-
-    def stats_vector(self) -> list[float]:
-        """The counters in :attr:`STATS_ORDER` (the EMUSTATS DEBUG_FLOAT_ARRAY)."""
-        st = self.stats()
-        return [float(st.get(k, 0)) for k in self.STATS_ORDER]
-
-    def _truth_msg(self, m: Any, name: str) -> Any:
-        tu = int(self.t * 1e6)
-        if name == "EMUSTATS":
-            v = self.stats_vector()
-            return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
-        s = self.body.flat
-        ap = self.ap
-        ft = self._ft_reading()
-        data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
-                ap.setpoint.t if ap.setpoint is not None else _NAN,
-                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.t]
-        return m.debug_float_array_encode(tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
-
-    # ------------------------------------------------------------------ messages in
-    def _on_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        fi = link.fault_in
-        if fi is None or (not fi.spec.active and not fi.extra_cuts):
-            self._dispatch(link, msg, peer)
-            return
-        for rt in fi.process(self.t):
-            if rt <= self.t:
-                self._dispatch(link, msg, peer)
-            else:
-                self.schedule(rt, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
-
-    def _dispatch(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        try:
-            self._handle_message(link, msg, peer)
-        except Exception as exc:  # bad input must never crash the emulator
-            self.counters.ignored_messages += 1
-            print(f"emulator: refused {msg.get_type()} from {peer}: {exc!r}", file=sys.stderr)
-
-    def _handle_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        mtype = msg.get_type()
-        if link.role == "truth":
-            if mtype == "COMMAND_LONG" and msg.command == EMU_CMD_CUT_LINK:
-                self._truth_command(link, msg, peer)
-            return
-        if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
-            return  # our own frames looped back
-        ts = getattr(msg, "target_system", None)
-        if ts is None or ts != SYSID:
-            self._forward(link, msg)
-        if ts is not None and ts not in (0, SYSID):
-            self.counters.other_target += 1
-            return
-        tc = getattr(msg, "target_component", None)
-        if tc is not None and tc not in (0, COMPID) and mtype != "PARAM_REQUEST_LIST":
-            self.counters.other_component += 1
-            return
-        handler = self._HANDLERS.get(mtype)
-        if handler is None:
-            if mtype not in ("HEARTBEAT", "SYSTEM_TIME", "RADIO_STATUS", "STATUSTEXT", "COMMAND_ACK"):
-                self.counters.ignored_messages += 1
-            return
-        handler(self, link, msg, peer)
-
-    def _forward(self, link: EmuLink, msg: Any) -> None:
-        frame = bytes(msg.get_msgbuf())
-        for other in self.links:
-            if other is not link:
-                self._send_frame(other, frame)
-                self.counters.forwarded += 1
-
-    def _truth_command(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        idx, dur = msg.param1, msg.param2
-        target = next((lk for lk in self.links if lk.index == int(idx)), None) if math.isfinite(idx) else None
-        ok = target is not None and math.isfinite(dur) and dur > 0
-        if ok:
-            for fi in (target.fault_out, target.fault_in):  # type: ignore[union-attr]
-                if fi is not None:
-                    fi.cut(self.t, self.t + dur)
-        self._send(link, link.conn.mav.command_ack_encode(  # type: ignore[union-attr]
-            msg.command, Result.ACCEPTED if ok else Result.DENIED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
-            peer)
-
-    # --- handlers
-    def _h_attitude_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        tb = attitude_target_thrust_body(msg)
-        why = self.ap.attitude_target(
-            int(msg.type_mask), tuple(msg.q), (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
-            msg.thrust, tb, self.t)
-        if why:
-            self.text(Severity.WARNING, why, link, key=f"sp:{why[:20]}")
-        self._recompute_next()
-
-    def _h_actuator_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        why = self.ap.actuator_target(int(msg.group_mlx), list(msg.controls), self.t)
-        if why:
-            self.text(Severity.WARNING, why, link, key=f"act:{why[:20]}")
-
-    def _h_command_long(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
-        self._command(link, peer, msg, int(msg.command), params)
-
-    def _h_command_int(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z]
-        self._command(link, peer, msg, int(msg.command), params)
-
-    def _ack(self, link: EmuLink, peer: Peer, msg: Any, command: int, result: int) -> None:
-        m = link.conn.mav  # type: ignore[union-attr]
-        ack = m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send(link, ack, peer)
-        if self.ap.name == "px4":  # PX4 sends each COMMAND_ACK twice
-            self._send(link, m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
-                                                  msg.get_srcComponent()), peer)
-
-    def _command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> None:
-        self.counters.commands += 1
-        result, text = self._do_command(link, peer, msg, cmd, p)
-        if _DEBUG:
-            print(f"emulator: t={self.t:.3f} command {cmd} {p} -> {result} {text}", file=sys.stderr)
-        self._ack(link, peer, msg, cmd, result)
-        if text:
-            sev = Severity.CRITICAL if result not in (Result.ACCEPTED, Result.IN_PROGRESS) else Severity.INFO
-            self.text(sev, text, link, key=f"cmd:{cmd}:{text[:20]}")
-        self._drain_texts()
-        self._recompute_next()
-
-    def _do_command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> tuple[int, str | None]:
-        ap, t = self.ap, self.t
-        # parameters that must be finite; NaN in the others means "unused / default" (MAVLink), read as 0
-        needs = {400: 1, 176: 2, 511: 2, 512: 1, 520: 1, 22: 0, 21: 0, 20: 0, 410: 0}
-        if cmd in needs and not all(math.isfinite(v) for v in p[: needs[cmd]]):
-            self.counters.bad_command_params += 1
-            return Result.DENIED, f"Command {cmd} refused: NaN/Inf parameter"
-        if any(math.isinf(v) for v in p):
-            self.counters.bad_command_params += 1
-            return Result.DENIED, f"Command {cmd} refused: infinite parameter"
-        p = [v if math.isfinite(v) or i == 6 else 0.0 for i, v in enumerate(p)]
-        if cmd == 400:  # COMPONENT_ARM_DISARM
-            if p[0] not in (0.0, 1.0):
-                self.counters.bad_command_params += 1
-                return Result.DENIED, "Arm command refused: param1 must be 0 or 1"
-            return ap.arm(p[0] == 1.0, int(p[1]) == 21196, t)
-        if cmd == 176:  # DO_SET_MODE
-            return ap.set_mode_request(p[0], p[1], p[2], t)
-        if cmd == 511:  # SET_MESSAGE_INTERVAL
-            return self._set_interval(link, int(p[0]), p[1])
-        if cmd in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION
-            mid = int(p[0]) if cmd == 512 else (148 if cmd == 520 else 242)
-            return self._request_message(link, peer, mid)
-        if cmd == 22:  # NAV_TAKEOFF
-            if not hasattr(ap, "takeoff"):
-                return Result.UNSUPPORTED, None
-            return ap.takeoff(p[6], self.home[2], t)  # type: ignore[attr-defined]
-        if cmd == 21:  # NAV_LAND
-            return (ap.switch("AUTO.LAND", t) if ap.name == "px4"  # type: ignore[attr-defined]
-                    else ap.switch_number(9, t))  # type: ignore[attr-defined]
-        if cmd == 20:  # NAV_RETURN_TO_LAUNCH
-            return (ap.switch("AUTO.RTL", t) if ap.name == "px4"  # type: ignore[attr-defined]
-                    else ap.switch_number(6, t))  # type: ignore[attr-defined]
-        self.counters.commands_unsupported += 1
-        return Result.UNSUPPORTED, None
-
-    def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
-        name = ID_STREAMS.get(mid)
-        odometry_missing = name == "ODOMETRY" and self.ap.name != "px4"
-        if name is None or odometry_missing or (name == "FT_SENSOR" and link.role != "api"):
-            self.counters.commands_unsupported += 1
-            return Result.UNSUPPORTED, None
-        if interval_us < 0:
-            link.set_rate(name, 0.0, self.t)
-        elif interval_us == 0:
-            default = DEFAULT_RATES[(self.ap.name, link.role)].get(name, DEFAULT_RATES[("px4", "api")].get(name, 1))
-            link.set_rate(name, default, self.t)
-        else:
-            link.set_rate(name, min(1e6 / interval_us, self.cfg.physics_hz / self.n_ctrl), self.t)
-        return Result.ACCEPTED, None
-
-    def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
-        m = link.conn.mav  # type: ignore[union-attr]
-        if mid == 148:
-            ap = self.ap
-            caps = 1 | 2 | 4 | 8 | 128 | 256 | 8192 | (16 if ap.name == "ardupilot" else 0) | 0x8000
-            av = m.autopilot_version_encode(
-                caps, ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
-                0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18)
-            self.schedule(self.t, lambda: self._send(link, av, peer))  # after the COMMAND_ACK, as the real ones
-            return Result.ACCEPTED, None
-        name = ID_STREAMS.get(mid)
-        if name is None:
-            self.counters.commands_unsupported += 1
-            return Result.UNSUPPORTED, None
-        msg = self.build(m, name)
-        if msg is None:
-            return Result.TEMPORARILY_REJECTED if mid == 242 else Result.FAILED, None
-        self.schedule(self.t, lambda: self._send(link, msg, peer))
-        return Result.ACCEPTED, None
-
-    def _h_set_mode(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        cm = int(msg.custom_mode)
-        ap = self.ap
-        if ap.name == "px4":
-            res, text = ap.set_mode_request(msg.base_mode | 1, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, self.t)
-        else:
-            res, text = ap.set_mode_request(msg.base_mode | 1, cm, 0, self.t)
-            self._ack(link, peer, msg, 11, res)  # ArduPilot acknowledges SET_MODE as command 11
-        if text:
-            self.text(Severity.CRITICAL, text, link)
-
-    def _h_request_data_stream(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        if self.ap.name != "ardupilot":
-            self.counters.ignored_messages += 1
-            return
-        sid = int(msg.req_stream_id)
-        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
-        groups = list(DATA_STREAM_GROUPS) if sid == 0 else [sid]
-        for g in groups:
-            for name in DATA_STREAM_GROUPS.get(g, ()):
-                link.set_rate(name, hz, self.t)
-        self._recompute_next()
-
-    def _param_value(self, link: EmuLink, peer: Peer | None, name: str) -> None:
-        pt = self.ap.params
-        spec = pt.specs[name]
-        value = to_wire(pt[name], spec.ptype, bytewise=self.ap.name == "px4")
-        self._send(link, link.conn.mav.param_value_encode(  # type: ignore[union-attr]
-            name.encode(), value, spec.ptype, len(pt), pt.index(name)), peer)
-
-    def _h_param_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        for name in self.ap.params.names:
-            self._param_value(link, peer, name)
-
-    def _h_param_request_read(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        pt = self.ap.params
-        idx = int(msg.param_index)
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        if idx >= 0:
-            if idx >= len(pt):
-                self.counters.params_refused += 1
-                return
-            name = pt.names[idx]
-        if name not in pt:
-            self.counters.params_refused += 1
-            self.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
-            return
-        self._param_value(link, peer, name)
-
-    def _h_param_set(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        pt = self.ap.params
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        if name not in pt:
-            self.counters.params_refused += 1
-            self.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
-            return
-        value = from_wire(msg.param_value, int(msg.param_type), bytewise=self.ap.name == "px4")
-        why = pt.set(name, value)
-        if why:
-            self.counters.params_refused += 1
-            self.text(Severity.WARNING, f"Param refused: {why}"[:50], link)
-        if name in ("MPC_THR_HOVER", "MOT_THST_HOVER"):
-            self.ap.pos_ctrl.hover_thrust = self.ap.hover_param()
-        self._param_value(link, None, name)  # echo the (new or unchanged) value to every peer of the link
-
-    def _h_mission_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        mt = int(getattr(msg, "mission_type", 0))
-        self._send(link, link.conn.mav.mission_count_encode(  # type: ignore[union-attr]
-            msg.get_srcSystem(), msg.get_srcComponent(), 0, mt), peer)
-
-    def _h_timesync(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        if msg.tc1 == 0:
-            self._send(link, link.conn.mav.timesync_encode(int(self.t * 1e9), msg.ts1), peer)  # type: ignore[union-attr]
-
-    def _h_ping(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        if msg.target_system == 0 and msg.target_component == 0:
-            self._send(link, link.conn.mav.ping_encode(  # type: ignore[union-attr]
-                msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()), peer)
-
-    _HANDLERS: ClassVar[dict[str, Callable[..., None]]] = {
-        "SET_ATTITUDE_TARGET": _h_attitude_target,
-        "SET_ACTUATOR_CONTROL_TARGET": _h_actuator_target,
-        "COMMAND_LONG": _h_command_long,
-        "COMMAND_INT": _h_command_int,
-        "SET_MODE": _h_set_mode,
-        "REQUEST_DATA_STREAM": _h_request_data_stream,
-        "PARAM_REQUEST_LIST": _h_param_request_list,
-        "PARAM_REQUEST_READ": _h_param_request_read,
-        "PARAM_SET": _h_param_set,
-        "MISSION_REQUEST_LIST": _h_mission_request_list,
-        "TIMESYNC": _h_timesync,
-        "PING": _h_ping,
-    }
-
-
-def _i16(v: float) -> int:
-    return max(-32768, min(32767, round(v)))
 
 
 # ------------------------------------------------------------------------------------------------ CLI

@@ -224,10 +224,9 @@ class ArduCopter(Autopilot):
                 value = -(0.5 - t) * 2.0 * self.params["WPNAV_SPEED_DN"] / 100.0
             kind_thrust = False
         self._note_stream(now)
-        sp = Setpoint("rates" if attitude_ignore else "attitude", now, tuple(rates) if rates_given else (0.0, 0.0, 0.0),
-                      qn, value, rates_given=rates_given, attitude_given=not attitude_ignore)
-        sp.controls = (1.0 if kind_thrust else 0.0, 0.0, 0.0, 0.0)  # marks "raw thrust" vs "climb rate"
-        self.setpoint = sp
+        self.setpoint = Setpoint("rates" if attitude_ignore else "attitude", now,
+                                 tuple(rates) if rates_given else (0.0, 0.0, 0.0), qn, value,
+                                 rates_given=rates_given, attitude_given=not attitude_ignore, raw_thrust=kind_thrust)
         self.fs.extra.pop("timeout_logged", None)
         self.counters.setpoints_accepted += 1
         return None
@@ -251,7 +250,7 @@ class ArduCopter(Autopilot):
                 return self._position_hold(est, hp, fs.hold_yaw)
             return self._level_climb(est, 0.0)
         timeout = self.params["GUID_TIMEOUT"]
-        raw_thrust = sp.controls[0] > 0.5
+        raw_thrust = sp.raw_thrust
         if now - sp.t > timeout:
             if not fs.extra.get("timeout_logged"):
                 fs.extra["timeout_logged"] = True

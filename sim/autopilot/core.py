@@ -101,6 +101,7 @@ class Setpoint:
     controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # actuator: r, p, y, T
     rates_given: bool = True
     attitude_given: bool = False
+    raw_thrust: bool = True  # ArduPilot: False when ``thrust`` holds a climb rate [m/s, up] (GUID_OPTIONS bit 3 off)
 
 
 @dataclass

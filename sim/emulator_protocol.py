@@ -1,0 +1,303 @@
+"""Inbound MAVLink of the emulator: addressing and forwarding, commands (arm, modes, message intervals and
+requests, takeoff, land, RTL) with COMMAND_ACK, setpoints, data-stream requests, the parameter and mission
+protocols, TIMESYNC and PING, and the truth link's link-cut command.
+
+Mixed into :class:`sim.emulator.Emulator` (it uses its ``ap``, ``t``, ``links``, ``counters``, ``_send`` ...)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+from offboard.link.mavlink import attitude_target_thrust_body
+from offboard.link.transport import Peer
+from sim.autopilot.core import Result, Severity
+from sim.autopilot.params import from_wire, to_wire
+from sim.emulator_defs import (
+    _DEBUG,
+    COMPID,
+    DATA_STREAM_GROUPS,
+    DEFAULT_RATES,
+    EMU_CMD_CUT_LINK,
+    ID_STREAMS,
+    SYSID,
+    EmuLink,
+)
+
+
+class ProtocolMixin:
+    """Handlers of :class:`sim.emulator.Emulator` for what the clients send."""
+
+    def _on_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        fi = link.fault_in
+        if fi is None or (not fi.spec.active and not fi.extra_cuts):
+            self._dispatch(link, msg, peer)
+            return
+        for rt in fi.process(self.t):
+            if rt <= self.t:
+                self._dispatch(link, msg, peer)
+            else:
+                self.schedule(rt, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
+
+    def _dispatch(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        try:
+            self._handle_message(link, msg, peer)
+        except Exception as exc:  # bad input must never crash the emulator
+            self.counters.ignored_messages += 1
+            print(f"emulator: refused {msg.get_type()} from {peer}: {exc!r}", file=sys.stderr)
+
+    def _handle_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        mtype = msg.get_type()
+        if link.role == "truth":
+            if mtype == "COMMAND_LONG" and msg.command == EMU_CMD_CUT_LINK:
+                self._truth_command(link, msg, peer)
+            return
+        if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
+            return  # our own frames looped back
+        ts = getattr(msg, "target_system", None)
+        if ts is None or ts != SYSID:
+            self._forward(link, msg)
+        if ts is not None and ts not in (0, SYSID):
+            self.counters.other_target += 1
+            return
+        tc = getattr(msg, "target_component", None)
+        if tc is not None and tc not in (0, COMPID) and mtype != "PARAM_REQUEST_LIST":
+            self.counters.other_component += 1
+            return
+        handler = self._HANDLERS.get(mtype)
+        if handler is None:
+            if mtype not in ("HEARTBEAT", "SYSTEM_TIME", "RADIO_STATUS", "STATUSTEXT", "COMMAND_ACK"):
+                self.counters.ignored_messages += 1
+            return
+        handler(self, link, msg, peer)
+
+    def _forward(self, link: EmuLink, msg: Any) -> None:
+        frame = bytes(msg.get_msgbuf())
+        for other in self.links:
+            if other is not link:
+                self._send_frame(other, frame)
+                self.counters.forwarded += 1
+
+    def _truth_command(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        idx, dur = msg.param1, msg.param2
+        target = next((lk for lk in self.links if lk.index == int(idx)), None) if math.isfinite(idx) else None
+        ok = target is not None and math.isfinite(dur) and dur > 0
+        if ok:
+            for fi in (target.fault_out, target.fault_in):  # type: ignore[union-attr]
+                if fi is not None:
+                    fi.cut(self.t, self.t + dur)
+        self._send(link, link.conn.mav.command_ack_encode(  # type: ignore[union-attr]
+            msg.command, Result.ACCEPTED if ok else Result.DENIED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
+            peer)
+
+    # --- handlers
+    def _h_attitude_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        tb = attitude_target_thrust_body(msg)
+        why = self.ap.attitude_target(
+            int(msg.type_mask), tuple(msg.q), (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            msg.thrust, tb, self.t)
+        if why:
+            self.text(Severity.WARNING, why, link, key=f"sp:{why[:20]}")
+        self._recompute_next()
+
+    def _h_actuator_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        why = self.ap.actuator_target(int(msg.group_mlx), list(msg.controls), self.t)
+        if why:
+            self.text(Severity.WARNING, why, link, key=f"act:{why[:20]}")
+
+    def _h_command_long(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        self._command(link, peer, msg, int(msg.command), params)
+
+    def _h_command_int(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z]
+        self._command(link, peer, msg, int(msg.command), params)
+
+    def _ack(self, link: EmuLink, peer: Peer, msg: Any, command: int, result: int) -> None:
+        m = link.conn.mav  # type: ignore[union-attr]
+        ack = m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self._send(link, ack, peer)
+        if self.ap.name == "px4":  # PX4 sends each COMMAND_ACK twice
+            self._send(link, m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+                                                  msg.get_srcComponent()), peer)
+
+    def _command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> None:
+        self.counters.commands += 1
+        result, text = self._do_command(link, peer, msg, cmd, p)
+        if _DEBUG:
+            print(f"emulator: t={self.t:.3f} command {cmd} {p} -> {result} {text}", file=sys.stderr)
+        self._ack(link, peer, msg, cmd, result)
+        if text:
+            sev = Severity.CRITICAL if result not in (Result.ACCEPTED, Result.IN_PROGRESS) else Severity.INFO
+            self.text(sev, text, link, key=f"cmd:{cmd}:{text[:20]}")
+        self._drain_texts()
+        self._recompute_next()
+
+    def _do_command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> tuple[int, str | None]:
+        ap, t = self.ap, self.t
+        # parameters that must be finite; NaN in the others means "unused / default" (MAVLink), read as 0
+        needs = {400: 1, 176: 2, 511: 2, 512: 1, 520: 1, 22: 0, 21: 0, 20: 0, 410: 0}
+        if cmd in needs and not all(math.isfinite(v) for v in p[: needs[cmd]]):
+            self.counters.bad_command_params += 1
+            return Result.DENIED, f"Command {cmd} refused: NaN/Inf parameter"
+        if any(math.isinf(v) for v in p):
+            self.counters.bad_command_params += 1
+            return Result.DENIED, f"Command {cmd} refused: infinite parameter"
+        p = [v if math.isfinite(v) or i == 6 else 0.0 for i, v in enumerate(p)]
+        if cmd == 400:  # COMPONENT_ARM_DISARM
+            if p[0] not in (0.0, 1.0):
+                self.counters.bad_command_params += 1
+                return Result.DENIED, "Arm command refused: param1 must be 0 or 1"
+            return ap.arm(p[0] == 1.0, int(p[1]) == 21196, t)
+        if cmd == 176:  # DO_SET_MODE
+            return ap.set_mode_request(p[0], p[1], p[2], t)
+        if cmd == 511:  # SET_MESSAGE_INTERVAL
+            return self._set_interval(link, int(p[0]), p[1])
+        if cmd in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION
+            mid = int(p[0]) if cmd == 512 else (148 if cmd == 520 else 242)
+            return self._request_message(link, peer, mid)
+        if cmd == 22:  # NAV_TAKEOFF
+            if not hasattr(ap, "takeoff"):
+                return Result.UNSUPPORTED, None
+            return ap.takeoff(p[6], self.home[2], t)  # type: ignore[attr-defined]
+        if cmd == 21:  # NAV_LAND
+            return (ap.switch("AUTO.LAND", t) if ap.name == "px4"  # type: ignore[attr-defined]
+                    else ap.switch_number(9, t))  # type: ignore[attr-defined]
+        if cmd == 20:  # NAV_RETURN_TO_LAUNCH
+            return (ap.switch("AUTO.RTL", t) if ap.name == "px4"  # type: ignore[attr-defined]
+                    else ap.switch_number(6, t))  # type: ignore[attr-defined]
+        self.counters.commands_unsupported += 1
+        return Result.UNSUPPORTED, None
+
+    def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
+        name = ID_STREAMS.get(mid)
+        odometry_missing = name == "ODOMETRY" and self.ap.name != "px4"
+        if name is None or odometry_missing or (name == "FT_SENSOR" and link.role != "api"):
+            self.counters.commands_unsupported += 1
+            return Result.UNSUPPORTED, None
+        if interval_us < 0:
+            link.set_rate(name, 0.0, self.t)
+        elif interval_us == 0:
+            default = DEFAULT_RATES[(self.ap.name, link.role)].get(name, DEFAULT_RATES[("px4", "api")].get(name, 1))
+            link.set_rate(name, default, self.t)
+        else:
+            link.set_rate(name, min(1e6 / interval_us, self.cfg.physics_hz / self.n_ctrl), self.t)
+        return Result.ACCEPTED, None
+
+    def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
+        m = link.conn.mav  # type: ignore[union-attr]
+        if mid == 148:
+            ap = self.ap
+            caps = 1 | 2 | 4 | 8 | 128 | 256 | 8192 | (16 if ap.name == "ardupilot" else 0) | 0x8000
+            av = m.autopilot_version_encode(
+                caps, ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
+                0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18)
+            self.schedule(self.t, lambda: self._send(link, av, peer))  # after the COMMAND_ACK, as the real ones
+            return Result.ACCEPTED, None
+        name = ID_STREAMS.get(mid)
+        if name is None:
+            self.counters.commands_unsupported += 1
+            return Result.UNSUPPORTED, None
+        msg = self.build(m, name)
+        if msg is None:
+            return Result.TEMPORARILY_REJECTED if mid == 242 else Result.FAILED, None
+        self.schedule(self.t, lambda: self._send(link, msg, peer))
+        return Result.ACCEPTED, None
+
+    def _h_set_mode(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        cm = int(msg.custom_mode)
+        ap = self.ap
+        if ap.name == "px4":
+            res, text = ap.set_mode_request(msg.base_mode | 1, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, self.t)
+        else:
+            res, text = ap.set_mode_request(msg.base_mode | 1, cm, 0, self.t)
+            self._ack(link, peer, msg, 11, res)  # ArduPilot acknowledges SET_MODE as command 11
+        if text:
+            self.text(Severity.CRITICAL, text, link)
+
+    def _h_request_data_stream(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        if self.ap.name != "ardupilot":
+            self.counters.ignored_messages += 1
+            return
+        sid = int(msg.req_stream_id)
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        groups = list(DATA_STREAM_GROUPS) if sid == 0 else [sid]
+        for g in groups:
+            for name in DATA_STREAM_GROUPS.get(g, ()):
+                link.set_rate(name, hz, self.t)
+        self._recompute_next()
+
+    def _param_value(self, link: EmuLink, peer: Peer | None, name: str) -> None:
+        pt = self.ap.params
+        spec = pt.specs[name]
+        value = to_wire(pt[name], spec.ptype, bytewise=self.ap.name == "px4")
+        self._send(link, link.conn.mav.param_value_encode(  # type: ignore[union-attr]
+            name.encode(), value, spec.ptype, len(pt), pt.index(name)), peer)
+
+    def _h_param_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        for name in self.ap.params.names:
+            self._param_value(link, peer, name)
+
+    def _h_param_request_read(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        pt = self.ap.params
+        idx = int(msg.param_index)
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        if idx >= 0:
+            if idx >= len(pt):
+                self.counters.params_refused += 1
+                return
+            name = pt.names[idx]
+        if name not in pt:
+            self.counters.params_refused += 1
+            self.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
+            return
+        self._param_value(link, peer, name)
+
+    def _h_param_set(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        pt = self.ap.params
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        if name not in pt:
+            self.counters.params_refused += 1
+            self.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
+            return
+        value = from_wire(msg.param_value, int(msg.param_type), bytewise=self.ap.name == "px4")
+        why = pt.set(name, value)
+        if why:
+            self.counters.params_refused += 1
+            self.text(Severity.WARNING, f"Param refused: {why}"[:50], link)
+        if name in ("MPC_THR_HOVER", "MOT_THST_HOVER"):
+            self.ap.pos_ctrl.hover_thrust = self.ap.hover_param()
+        self._param_value(link, None, name)  # echo the (new or unchanged) value to every peer of the link
+
+    def _h_mission_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        mt = int(getattr(msg, "mission_type", 0))
+        self._send(link, link.conn.mav.mission_count_encode(  # type: ignore[union-attr]
+            msg.get_srcSystem(), msg.get_srcComponent(), 0, mt), peer)
+
+    def _h_timesync(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        if msg.tc1 == 0:
+            self._send(link, link.conn.mav.timesync_encode(int(self.t * 1e9), msg.ts1), peer)  # type: ignore[union-attr]
+
+    def _h_ping(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:
+            self._send(link, link.conn.mav.ping_encode(  # type: ignore[union-attr]
+                msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()), peer)
+
+    _HANDLERS: ClassVar[dict[str, Callable[..., None]]] = {
+        "SET_ATTITUDE_TARGET": _h_attitude_target,
+        "SET_ACTUATOR_CONTROL_TARGET": _h_actuator_target,
+        "COMMAND_LONG": _h_command_long,
+        "COMMAND_INT": _h_command_int,
+        "SET_MODE": _h_set_mode,
+        "REQUEST_DATA_STREAM": _h_request_data_stream,
+        "PARAM_REQUEST_LIST": _h_param_request_list,
+        "PARAM_REQUEST_READ": _h_param_request_read,
+        "PARAM_SET": _h_param_set,
+        "MISSION_REQUEST_LIST": _h_mission_request_list,
+        "TIMESYNC": _h_timesync,
+        "PING": _h_ping,
+    }
+
+

@@ -1,0 +1,174 @@
+"""Outbound MAVLink of the emulator: every streamed or requested message built from the estimate and the
+autopilot state (simulated-clock timestamps), the truth link's TRUTH / EMUSTATS arrays and the counters.
+
+Mixed into :class:`sim.emulator.Emulator` (it uses its ``ap``, ``t``, ``est``, ``body``, ``contact``, ``ft``,
+``links`` ... attributes)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+from offboard.physics.rotations import euler_from_quat
+from sim.emulator_defs import _NAN, _NEEDS_POSITION, EmuLink
+
+
+class TelemetryMixin:
+    """Message builders and state reports of :class:`sim.emulator.Emulator`."""
+
+    def _emit(self, link: EmuLink, name: str) -> None:
+        msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
+        if msg is not None:
+            self._send(link, msg)
+
+    def build(self, m: Any, name: str) -> Any | None:
+        """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
+        or the personality does not provide it)."""
+        ap, t = self.ap, self.t
+        if name == "HEARTBEAT":
+            base, custom, status = ap.heartbeat(t)
+            return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
+        if name in ("TRUTH", "EMUSTATS"):
+            return self._truth_msg(m, name)
+        if t < ap.boot.telemetry:
+            return None
+        if name in _NEEDS_POSITION and not ap.position_valid(t):
+            return None
+        if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
+            return None
+        if name == "ODOMETRY" and ap.name != "px4":
+            return None
+        tb = int(t * 1000.0) & 0xFFFFFFFF
+        tu = int(t * 1e6)
+        e = self.est
+        if name == "ATTITUDE":
+            r, p, y = euler_from_quat(e.quaternion)
+            return m.attitude_encode(tb, r, p, y, *e.rates)
+        if name == "ATTITUDE_QUATERNION":
+            return m.attitude_quaternion_encode(tb, *e.quaternion, *e.rates, [0.0, 0.0, 0.0, 0.0])
+        if name == "LOCAL_POSITION_NED":
+            return m.local_position_ned_encode(tb, *e.position, *e.velocity)
+        if name == "GLOBAL_POSITION_INT":
+            lat, lon, alt = self._global(e.position)
+            yaw = euler_from_quat(e.quaternion)[2]
+            hdg = round(math.degrees(yaw) * 100.0) % 36000
+            v = e.velocity
+            return m.global_position_int_encode(tb, lat, lon, int(alt * 1000), int(-e.position[2] * 1000),
+                                                _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
+        if name == "ODOMETRY":
+            cov = [_NAN] + [0.0] * 20
+            return m.odometry_encode(tu, 1, 1, *e.position, list(e.quaternion), *e.velocity, *e.rates,
+                                     cov, cov, 0, 6, 100)
+        if name == "HIGHRES_IMU":
+            return self._imu(m, tu)
+        if name == "SYS_STATUS":
+            sensors = 1 | 2 | 4 | 8 | 32 | 0x8000 | 0x10000000
+            armable, _ = ap.is_armable(t)
+            health = sensors if armable else sensors & ~0x10000000
+            return m.sys_status_encode(sensors, sensors, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
+        if name == "EXTENDED_SYS_STATE":
+            return m.extended_sys_state_encode(0, ap.landed_state())
+        if name == "SERVO_OUTPUT_RAW":
+            pwm = [int(1000 + 1000 * c) if ap.armed else 1000 for c in ap.motor_commands] + [0] * 4
+            return m.servo_output_raw_encode(tu & 0xFFFFFFFF, 0, *pwm)
+        if name == "ACTUATOR_OUTPUT_STATUS":
+            return m.actuator_output_status_encode(tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
+        if name == "HOME_POSITION":
+            lat, lon, alt = self.home
+            return m.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
+                                          [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
+        if name == "TIMESYNC":
+            return m.timesync_encode(0, int(t * 1e9))
+        if name == "FT_SENSOR":
+            return self._ft_msg(m, tu)
+        return None
+
+    def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
+        lat0, lon0, alt0 = self.home
+        R = 6378137.0
+        lat = lat0 + math.degrees(pos[0] / R)
+        lon = lon0 + math.degrees(pos[1] / (R * math.cos(math.radians(lat0))))
+        return int(lat * 1e7), int(lon * 1e7), alt0 - pos[2]
+
+    def _imu(self, m: Any, tu: int) -> Any:
+        s = self.body.flat
+        w, x, y, z = s[6], s[7], s[8], s[9]
+        ax, ay, az = self.accel_world
+        az -= self.airframe.gravity
+        # R^T a: specific force in body FRD
+        fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
+        fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
+        fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
+        e = self.est
+        alt = self.home[2] - e.position[2]
+        p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
+
+    def _ft_reading(self) -> tuple[float, float, float, float, float, float]:
+        if self.contact is None:
+            return self.ft.measure((0.0, 0.0, 0.0))
+        s = self.body.flat
+        rd = self.contact.reading((s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]),
+                                  (s[10], s[11], s[12]))
+        return self.ft.measure(rd.force_tip_body)
+
+    def _ft_msg(self, m: Any, tu: int) -> Any:
+        data = list(self._ft_reading()) + [0.0] * 52
+        return m.debug_float_array_encode(tu, b"FT_SENSOR", 1, data)
+
+    def truth(self) -> dict[str, Any]:
+        """The true state and the autopilot's status now (in-process API)."""
+        s = self.body.flat
+        ap = self.ap
+        return {
+            "t": self.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
+            "armed": ap.armed, "landed": ap.landed, "mode": ap.mode, "custom_mode": ap.mode_number(ap.mode),
+            "last_setpoint_time": ap.setpoint.t if ap.setpoint is not None else None,
+            "failsafe_time": ap.failsafe_time, "estimate_position": self.est.position,
+            "motor_commands": list(ap.motor_commands),
+        }
+
+    def stats(self) -> dict[str, int]:
+        """All counters: codec (summed over links), emulator, autopilot, faults."""
+        out: dict[str, int] = {}
+        for link in self._all_links():
+            cs = link.conn.codec.stats  # type: ignore[union-attr]
+            for k in ("received", "bad_crc", "garbage", "unknown_id"):
+                out[k] = out.get(k, 0) + getattr(cs, k)
+            for fi, d in ((link.fault_out, "out"), (link.fault_in, "in")):
+                if fi is not None:
+                    for k, v in fi.stats.__dict__.items():
+                        out[f"fault_{d}_{k}"] = out.get(f"fault_{d}_{k}", 0) + v
+        out.update(self.counters.__dict__)
+        out.update(self.ap.counters.__dict__)
+        return out
+
+    STATS_ORDER: ClassVar[tuple[str, ...]] = (
+        "received", "bad_crc", "garbage", "unknown_id", "other_target", "other_component", "ignored_messages",
+        "bad_command_params", "commands", "commands_unsupported", "forwarded", "statustexts", "params_refused",
+        "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
+        "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
+        "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
+    )
+
+    def stats_vector(self) -> list[float]:
+        """The counters in :attr:`STATS_ORDER` (the EMUSTATS DEBUG_FLOAT_ARRAY)."""
+        st = self.stats()
+        return [float(st.get(k, 0)) for k in self.STATS_ORDER]
+
+    def _truth_msg(self, m: Any, name: str) -> Any:
+        tu = int(self.t * 1e6)
+        if name == "EMUSTATS":
+            v = self.stats_vector()
+            return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
+        s = self.body.flat
+        ap = self.ap
+        ft = self._ft_reading()
+        data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
+                ap.setpoint.t if ap.setpoint is not None else _NAN,
+                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.t]
+        return m.debug_float_array_encode(tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, round(v)))
