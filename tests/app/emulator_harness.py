@@ -106,6 +106,14 @@ class Truth:
             msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), (d[6], d[7], d[8], d[9]),
             (d[10], d[11], d[12]), d[13] > 0.5, d[14] > 0.5, int(d[15]), (d[18], d[19], d[20])))
 
+    async def until_time(self, t: float, timeout: float = 30.0) -> None:
+        """Wait until a truth sample at simulated time >= ``t`` [s] has arrived (at most ``timeout`` wall s)."""
+        async def wait() -> None:
+            while not self.samples or self.samples[-1].t < t:
+                await asyncio.sleep(0.02)
+
+        await asyncio.wait_for(wait(), timeout)
+
     def cut_link(self, link_index: int, seconds: float) -> None:
         """Ask the emulator to cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time."""
         assert self.conn is not None

@@ -69,3 +69,10 @@ async def test_waits_for_ekf_origin_and_armability_of_a_real_boot(tmp_path):
     t_armed = next(s.t for s in truth.samples if s.armed)
     assert t_armed >= 22.0
     assert any(s.custom_mode == GUIDED_NOGPS and s.position[2] < -1.5 for s in truth.samples)
+
+
+async def test_actuator_output_is_refused_on_ardupilot(tmp_path):
+    app, code, truth = await _run(tmp_path, "--output", "actuator", "--set-guid-options")
+    assert code == 2
+    assert "ArduPilot has no torque/actuator setpoint over MAVLink" in app.stats.exit_reason
+    assert app.stats.sent == 0 and not any(s.armed for s in truth.samples)

@@ -35,8 +35,7 @@ async def test_land_task_lands_a_hovering_vehicle(tmp_path):
         land = app_for(["--connect", emu.api_url, "--task", "land"], tmp_path / "b")
         code = await land.run()
         t_end = truth.samples[-1].t
-        while truth.samples[-1].t < t_end + 3.0:  # PX4 disarms 2 s after landing (COM_DISARM_LAND)
-            await truth_wait()
+        await truth.until_time(t_end + 3.0)  # PX4 disarms 2 s after landing (COM_DISARM_LAND)
         truth.close()
     assert code == 0, land.stats.exit_reason
     assert land.stats.exit_reason == "task land: landed"
@@ -45,8 +44,3 @@ async def test_land_task_lands_a_hovering_vehicle(tmp_path):
     descent = [s.velocity[2] for s in truth.samples if s.t > t_end - 30.0]
     assert max(descent) < 1.0  # touched down gently
 
-
-async def truth_wait():
-    import asyncio
-
-    await asyncio.sleep(0.05)

@@ -22,9 +22,12 @@ OFFBOARD = 6 << 16
 
 async def _until(app, predicate, timeout=60.0):
     """Wait (woken by every MAVLink message the app receives) until ``predicate()``; fail after ``timeout`` s."""
-    while app.link is None:
-        await asyncio.sleep(0)  # the app opens its link on its first await
-    ok = await app.link.wait_for(predicate, timeout)
+    async def linked() -> None:
+        while app.link is None:
+            await asyncio.sleep(0.01)  # the app opens its link on its first await
+
+    await asyncio.wait_for(linked(), 10.0)
+    ok = await asyncio.wait_for(app.link.wait_for(predicate, timeout), 2 * timeout)
     assert ok, "condition not reached"
 
 
@@ -44,9 +47,7 @@ async def _fly_and(tmp_path, action, *emu_args):
         await action(app, truth, emu)
         code = await asyncio.wait_for(run, 120.0)
         # let the truth show where the vehicle ends (2 s of simulated time after the app has gone)
-        t_end = truth.samples[-1].t
-        while truth.samples[-1].t < t_end + 2.0:
-            await asyncio.sleep(0.05)
+        await truth.until_time(truth.samples[-1].t + 2.0)
         truth.close()
     return app, code, truth, t_action
 
@@ -146,14 +147,15 @@ async def test_ctrl_c_leaves_cleanly_to_hold(tmp_path):
             lines.append(line)
             if "flying task hover" in line:
                 break
-        while not truth.samples or truth.samples[-1].position[2] > -1.5:
-            await asyncio.sleep(0.05)
+        async def airborne() -> None:
+            while not truth.samples or truth.samples[-1].position[2] > -1.5:
+                await asyncio.sleep(0.02)
+
+        await asyncio.wait_for(airborne(), 60.0)
         proc.send_signal(signal.SIGINT)
         rest = (await asyncio.wait_for(proc.stderr.read(), 60.0)).decode()
         code = await proc.wait()
-        t_end = truth.samples[-1].t
-        while truth.samples[-1].t < t_end + 2.0:
-            await asyncio.sleep(0.05)
+        await truth.until_time(truth.samples[-1].t + 2.0)
         truth.close()
     assert code == 0, rest
     assert "exit: interrupted (SIGINT)" in rest
