@@ -20,6 +20,10 @@ Links (each a MAVSDK-style URL, :mod:`offboard.link.urls`):
   (31010) on the truth link with param1 = link index (0 api, 1 gcs) and param2 = seconds cuts that link from now
   on (both ways) - a scheduled-at-run-time link loss. In-process users call :meth:`Emulator.truth`.
 
+Force/torque sensor: DEBUG_FLOAT_ARRAY ``name="FT_SENSOR"``, ``array_id=1`` on the API link at ``--ft-rate``
+(default 100 Hz, either personality; see :mod:`sim.sensors` for the frames). For ArduPilot, ``failsafe_time`` in
+TRUTH is the moment GUID_TIMEOUT expired (it levels and holds altitude, staying in GUIDED).
+
 Clock: the physics runs at ``--physics-hz`` (default 1000) and the autopilot loops every ``n_ctrl`` steps
 (``--rate-loop-hz``, default 500); simulated time runs ``--speedup`` times faster than wall time (``max``: as
 fast as the CPU allows). Every timestamp on the wire (time_boot_ms, time_usec, TIMESYNC) is simulated time.
@@ -234,9 +238,8 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         if link.role in ("api", "gcs"):
             rates = dict(DEFAULT_RATES[(cfg.autopilot, link.role)])
             rates.update(cfg.rates.get(link.role, {}))
-            if link.role != "api":
-                rates.pop("FT_SENSOR", None)
-            if "FT_SENSOR" in rates and link.role == "api" and cfg.autopilot == "px4":
+            rates.pop("FT_SENSOR", None)
+            if link.role == "api":  # the tool's sensor streams on the API link with either personality
                 rates["FT_SENSOR"] = cfg.rates.get("api", {}).get("FT_SENSOR", cfg.ft_rate)
             for name, hz in rates.items():
                 link.set_rate(name, hz, 0.0)
