@@ -15,7 +15,9 @@ setpoint): state → task (z, η*) → IDA-PBC → setpoint conversion → NaN/I
 the arrival of the datagram's ATTITUDE to the setpoint leaving.
 
 Safety: a non-finite sample, stale telemetry (ATTITUDE: a deadline timer re-armed at every sample; the other
-sources checked every cycle; limits max(50 ms, 3 periods) on the vehicle clock), the Euler guard band, a tilt
+sources checked every cycle; limits max(50 ms, 3 periods) on the vehicle clock; while the link is silent the
+vehicle clock is extrapolated, with a floor of 150 ms local time only for a vehicle emulated faster than real
+time), no autopilot heartbeat for 3 s, the Euler guard band, a tilt
 beyond 1.5 × --max-tilt, or a controller/conversion refusal stop the commanding at once and hand the vehicle
 to the autopilot's hold. A mode change by the pilot or a GCS makes the app yield at once (no more setpoints, no
 mode command). ``--dry-run`` runs everything without sending setpoints, mode changes or arming.
@@ -91,6 +93,7 @@ MAV_LANDED_STATE_ON_GROUND = 1
 ATTITUDE_IGNORE = 128
 FT_SENSOR_NAME = "FT_SENSOR"
 HEARTBEAT = "heartbeat"
+EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
 TRUTH_NAME = "TRUTH"
 
 EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
@@ -299,10 +302,13 @@ class FlyApp:
             return  # duplicate
         self._last_att_t = s.t
         # The vehicle clock cannot be observed while the link is silent: the deadline extrapolates it at the
-        # measured rate, but never fires sooner than the same span of local time (an emulator running faster
-        # than real time also stops its clock when its process stalls).
+        # measured rate, but never fires sooner than the same span of local time. A vehicle emulated faster than
+        # real time (clock rate > 1.5) shares the CPU and its clock stops when its process is descheduled, so
+        # there the deadline gets a floor of EMULATED_SILENCE_FLOOR of local time; at 1x it is exactly the limit.
         lim = self.state.limit(ATTITUDE)
-        self._arm_attitude_deadline(max(lim / max(self.state.clock.rate, 1e-3), lim))
+        rate = max(self.state.clock.rate, 1e-3)
+        floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
+        self._arm_attitude_deadline(max(lim / rate, lim, floor))
         if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.rate_model is None:
             return
         if not self.sending and not self.opts.dry_run:
