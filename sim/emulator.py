@@ -21,7 +21,10 @@ Links (each a MAVSDK-style URL, :mod:`offboard.link.urls`):
   on (both ways) - a scheduled-at-run-time link loss. In-process users call :meth:`Emulator.truth`.
 
 Force/torque sensor: DEBUG_FLOAT_ARRAY ``name="FT_SENSOR"``, ``array_id=1`` on the API link at ``--ft-rate``
-(default 100 Hz, either personality; see :mod:`sim.sensors` for the frames). For ArduPilot, ``failsafe_time`` in
+(default 100 Hz, either personality), sent as its own component (sysid 1, compid 158 = MAV_COMP_ID_PERIPHERAL:
+a device on the vehicle, not the autopilot, so ArduPilot's autopilot still sends only HEARTBEAT until asked).
+It measures the ceiling contact and the world file's ``[[tool_wrench]]`` loads; see :mod:`sim.sensors` for the
+frames. For ArduPilot, ``failsafe_time`` in
 TRUTH is the moment GUID_TIMEOUT expired (it levels and holds altitude, staying in GUIDED).
 
 Clock: the physics runs at ``--physics-hz`` (default 1000) and the autopilot loops every ``n_ctrl`` steps
@@ -50,7 +53,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from offboard.airframe import Airframe, load_airframe
-from offboard.link.mavlink import open_mavlink
+from offboard.link.mavlink import MavlinkCodec, open_mavlink
 from offboard.link.transport import Peer
 from offboard.link.urls import parse_url
 from offboard.physics.params import ParameterError
@@ -64,6 +67,7 @@ from sim.emulator_defs import (  # noqa: F401  (re-exported)
     DATA_STREAM_GROUPS,
     DEFAULT_RATES,
     EMU_CMD_CUT_LINK,
+    FT_COMPID,
     HOMES,
     ID_STREAMS,
     STREAM_IDS,
@@ -74,7 +78,7 @@ from sim.emulator_defs import (  # noqa: F401  (re-exported)
 )
 from sim.emulator_protocol import ProtocolMixin
 from sim.emulator_telemetry import TelemetryMixin
-from sim.emulator_world import World, load_world
+from sim.emulator_world import ToolLoad, World, load_world
 from sim.faults import FaultInjector, FaultSpec, parse_fault_spec
 from sim.ground import Ground
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
@@ -178,7 +182,9 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         self.ground = Ground()
         self.contact = ToolContact(w.contact, w.ceiling) if w.ceiling is not None else None
         self.scripted = wrenches_from_tables(w.wrench_tables)
-        self.wrench = sum_wrenches(self.ground, self.contact, self.scripted)
+        tool_scripted = wrenches_from_tables(w.tool_wrench_tables)
+        self.tool_load = ToolLoad(tool_scripted, w.contact.tool_offset) if tool_scripted is not None else None
+        self.wrench = sum_wrenches(self.ground, self.contact, self.scripted, self.tool_load)
         self.estimator = Estimator(cfg.sensors, random.Random(cfg.seed + 1))
         self.ft = ForceTorqueSensor(cfg.sensors.ft_noise, random.Random(cfg.seed + 2))
         self.t = 0.0
@@ -215,6 +221,7 @@ class Emulator(ProtocolMixin, TelemetryMixin):
                 continue
             link = EmuLink(role, index, parse_url(url))
             await self._open(link)
+            link.sensor_codec = MavlinkCodec(SYSID, FT_COMPID)
             self.links.append(link)
             info[role] = str(link.url)
             info[f"{role}_local_port"] = link.conn.link.local_port  # type: ignore[union-attr]

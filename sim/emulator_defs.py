@@ -6,13 +6,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from offboard.link.mavlink import MavlinkConnection, dialect
+from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, dialect
 from offboard.link.urls import LinkUrl
 from sim.autopilot.core import BootProfile
 from sim.faults import FaultInjector
 
 mav = dialect("common")
 SYSID, COMPID = 1, 1
+FT_COMPID = 158  # MAV_COMP_ID_PERIPHERAL: the force/torque sensor at the tool
 EMU_CMD_CUT_LINK = 31010  # MAV_CMD_USER_1 on the truth link
 
 BOOT_PROFILES: dict[tuple[str, bool], BootProfile] = {
@@ -79,6 +80,7 @@ class EmuLink:
         self.streams: dict[str, Stream] = {}
         self.fault_out: FaultInjector | None = None
         self.fault_in: FaultInjector | None = None
+        self.sensor_codec: MavlinkCodec | None = None  # the F/T sensor's own component id
 
     def set_rate(self, name: str, hz: float, now: float) -> None:
         if hz <= 0.0:

@@ -18,7 +18,11 @@ class TelemetryMixin:
 
     def _emit(self, link: EmuLink, name: str) -> None:
         msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
-        if msg is not None:
+        if msg is None:
+            return
+        if name == "FT_SENSOR" and link.sensor_codec is not None:
+            self._send_frame(link, link.sensor_codec.encode(msg))
+        else:
             self._send(link, msg)
 
     def build(self, m: Any, name: str) -> Any | None:
@@ -105,12 +109,17 @@ class TelemetryMixin:
         return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
 
     def _ft_reading(self) -> tuple[float, float, float, float, float, float]:
-        if self.contact is None:
-            return self.ft.measure((0.0, 0.0, 0.0))
+        """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool)."""
         s = self.body.flat
-        rd = self.contact.reading((s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]),
-                                  (s[10], s[11], s[12]))
-        return self.ft.measure(rd.force_tip_body)
+        pos, vel, q, w = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12])
+        f = (0.0, 0.0, 0.0)
+        c = (0.0, 0.0, 0.0)
+        if self.contact is not None:
+            f = self.contact.reading(pos, vel, q, w).force_tip_body
+        if self.tool_load is not None:
+            ft, c = self.tool_load.at_tip(self.t, pos, vel, q, w)
+            f = (f[0] + ft[0], f[1] + ft[1], f[2] + ft[2])
+        return self.ft.measure(f, c)
 
     def _ft_msg(self, m: Any, tu: int) -> Any:
         data = list(self._ft_reading()) + [0.0] * 52

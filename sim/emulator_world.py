@@ -1,5 +1,6 @@
-"""Emulator world files: the tool-tip ceiling (height relative to home), the tool, scripted wrenches, the start
-pose and per-link faults, read from TOML (see :func:`load_world`)."""
+"""Emulator world files: the tool-tip ceiling (height relative to home), the tool, scripted wrenches (at the CoG,
+or through the tool where the force/torque sensor measures them), the start pose and per-link faults, read from
+TOML (see :func:`load_world`)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from offboard.physics.params import ParameterError
+from offboard.physics.rotations import Quat, Vec3
 from sim.contact import ContactParams, FlatCeiling, RoughCeiling
 from sim.faults import FaultSpec, parse_fault_spec
+from sim.rigid_body import WrenchFunction
 from sim.wrenches import wrenches_from_tables
 
-__all__ = ["World", "load_world"]
+__all__ = ["ToolLoad", "World", "load_world"]
 
 
 @dataclass(frozen=True)
@@ -22,6 +25,7 @@ class World:
     ceiling: FlatCeiling | RoughCeiling | None = None
     contact: ContactParams = field(default_factory=ContactParams)
     wrench_tables: tuple[dict, ...] = ()
+    tool_wrench_tables: tuple[dict, ...] = ()
     start_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     start_yaw: float = 0.0
     faults: dict[str, FaultSpec] = field(default_factory=dict)
@@ -37,7 +41,9 @@ def load_world(path: str | Path | None) -> World:
                    friction_velocity = "tip"
         [tool]     offset = [0.2, 0.0, -0.2] (m, body FRD)
         [start]    position = [0, 0, 0] (m, NED), yaw = 0 (rad)
-        [[wrench]] see sim.wrenches (pulse / sine / constant)
+        [[wrench]] see sim.wrenches (pulse / sine / constant): applied at the CoG, not seen by the F/T sensor
+        [[tool_wrench]] same keys, applied to the tool at its tip (force_world [N] world NED at the tip,
+                   torque_body [N m] a couple in body FRD): the F/T sensor measures it
         [faults.api], [faults.gcs]  see sim.faults
     """
     if path is None:
@@ -49,7 +55,7 @@ def load_world(path: str | Path | None) -> World:
         raise ParameterError(f"world file {p} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"world file {p} is not valid TOML: {exc}") from None
-    known = {"ceiling", "tool", "start", "wrench", "faults", "name", "description"}
+    known = {"ceiling", "tool", "start", "wrench", "tool_wrench", "faults", "name", "description"}
     unknown = set(data) - known
     if unknown:
         raise ParameterError(f"world file {p}: unknown section(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -75,6 +81,35 @@ def load_world(path: str | Path | None) -> World:
         if role not in ("api", "gcs"):
             raise ParameterError(f"world file {p}: faults for unknown link {role!r} (api or gcs)")
     wrench_tables = tuple(data.get("wrench", ()))
+    tool_tables = tuple(data.get("tool_wrench", ()))
     wrenches_from_tables(wrench_tables)  # validate now
-    return World(ceiling, cp, wrench_tables, tuple(start.get("position", (0.0, 0.0, 0.0))),
+    wrenches_from_tables(tool_tables)
+    return World(ceiling, cp, wrench_tables, tool_tables, tuple(start.get("position", (0.0, 0.0, 0.0))),
                  float(start.get("yaw", 0.0)), faults)
+
+
+class ToolLoad:
+    """Scripted wrenches applied to the tool at its tip, as a CoG wrench callable for the rigid body.
+
+    ``scripted(t, ...) -> (f [N] world NED at the tip, c [N m] couple in body FRD)``; at the CoG (eq. 46) this is
+    f_e = f and τ_e = c + d × (Rᵀ f). :meth:`at_tip` gives what the F/T sensor measures: (Rᵀ f, c), body FRD.
+    """
+
+    def __init__(self, scripted: WrenchFunction, tool_offset: Vec3) -> None:
+        self.scripted = scripted
+        self.d = tool_offset
+
+    def at_tip(self, t: float, position: Vec3, velocity: Vec3, q: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        (f0, f1, f2), c = self.scripted(t, position, velocity, q, rates)
+        w, x, y, z = q
+        # Rᵀ f
+        b0 = (1 - 2 * (y * y + z * z)) * f0 + 2 * (x * y + w * z) * f1 + 2 * (x * z - w * y) * f2
+        b1 = 2 * (x * y - w * z) * f0 + (1 - 2 * (x * x + z * z)) * f1 + 2 * (y * z + w * x) * f2
+        b2 = 2 * (x * z + w * y) * f0 + 2 * (y * z - w * x) * f1 + (1 - 2 * (x * x + y * y)) * f2
+        return (b0, b1, b2), (c[0], c[1], c[2])
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, q: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        (f0, f1, f2), c = self.scripted(t, position, velocity, q, rates)
+        (b0, b1, b2), _ = self.at_tip(t, position, velocity, q, rates)
+        d0, d1, d2 = self.d
+        return (f0, f1, f2), (c[0] + d1 * b2 - d2 * b1, c[1] + d2 * b0 - d0 * b2, c[2] + d0 * b1 - d1 * b0)

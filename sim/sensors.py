@@ -8,9 +8,10 @@
 * :class:`ForceTorqueSensor`: the simulated force/torque sensor at the tool. It publishes MAVLink
   DEBUG_FLOAT_ARRAY (#350) with ``name = "FT_SENSOR"``, ``array_id = 1``, ``time_usec`` = simulated time [µs],
   ``data[0:3]`` = force [N] and ``data[3:6]`` = torque [N m]: the wrench applied BY the environment ON the tool,
-  measured at the tool tip, in body FRD axes (the contact of eqs. 44–45 has no tip torque, so data[3:6] is the
-  sensor noise only). To get the wrench at the CoG in the paper's form (46): f_e = R f (world NED) and
-  τ_e = d × f (body FRD) with d the tool offset. Default rate 100 Hz.
+  measured at the tool tip, in body FRD axes: the ceiling contact of eqs. 44–45 (no tip torque) plus any scripted
+  ``[[tool_wrench]]`` of the world file (a force at the tip and a couple). To get the wrench at the CoG in the
+  paper's form (46): f_e = R f (world NED) and τ_e = c + d × f (body FRD) with d the tool offset and c the
+  measured couple data[3:6]. Default rate 100 Hz; sent as component 158 (MAV_COMP_ID_PERIPHERAL) of system 1.
 """
 
 from __future__ import annotations
@@ -115,11 +116,12 @@ class ForceTorqueSensor:
         self.noise = noise
         self.rng = rng
 
-    def measure(self, force_tip_body: Vec3) -> tuple[float, float, float, float, float, float]:
+    def measure(self, force_tip_body: Vec3, torque_tip_body: Vec3 = (0.0, 0.0, 0.0)
+                ) -> tuple[float, float, float, float, float, float]:
         """(fx, fy, fz [N], tx, ty, tz [N m]) at the tip, body FRD, applied by the environment on the tool."""
+        f, c = force_tip_body, torque_tip_body
         n = self.noise
         if not n:
-            return (force_tip_body[0], force_tip_body[1], force_tip_body[2], 0.0, 0.0, 0.0)
+            return (f[0], f[1], f[2], c[0], c[1], c[2])
         g = self.rng.gauss
-        return (force_tip_body[0] + g(0, n), force_tip_body[1] + g(0, n), force_tip_body[2] + g(0, n),
-                g(0, n), g(0, n), g(0, n))
+        return (f[0] + g(0, n), f[1] + g(0, n), f[2] + g(0, n), c[0] + g(0, n), c[1] + g(0, n), c[2] + g(0, n))

@@ -91,7 +91,7 @@ async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
             s = await tr.wait(lambda s: s["t"] > 1.0)
             ft = await c.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "FT_SENSOR"
                               and m.time_usec > 1.0e6)
-            assert ft.array_id == 1
+            assert ft.array_id == 1 and ft.get_srcSystem() == 1 and ft.get_srcComponent() == 158
             _fx, fy, fz, tx, ty, tz = ft.data[:6]
             assert 2.0 < fz < 25.0  # about k_wall x (1 cm less what the tilt and the floor give)
             assert abs(fy) < 1e-6 and (tx, ty, tz) == (0.0, 0.0, 0.0)
@@ -105,3 +105,23 @@ async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
 def test_shipped_world_files_load(path) -> None:
     world = load_world(path)
     assert world.ceiling is not None or world.wrench_tables or world.faults
+
+
+async def test_tool_wrench_is_applied_at_the_tip_and_measured(tmp_path) -> None:
+    """A scripted [[tool_wrench]] (a 1 N m roll couple for 1 s): the F/T sensor reports it during the pulse and not
+    outside, and the vehicle feels it (it is on the ground: the legs react, the truth tilts a little)."""
+    w = tmp_path / "tool.toml"
+    w.write_text('[[tool_wrench]]\nkind = "pulse"\nstart = 1.0\nduration = 1.0\ntorque_body = [1.0, 0.0, 0.0]\n')
+    c = await Client.open("udpin://127.0.0.1:0")
+    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none", "--world", str(w),
+                        "--speedup", "4", "--ft-rate", "50"):
+        try:
+            def ft(pred):
+                return c.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "FT_SENSOR" and pred(m))
+            before = await ft(lambda m: 0.5e6 < m.time_usec < 0.9e6)
+            during = await ft(lambda m: 1.2e6 < m.time_usec < 1.8e6)
+            after = await ft(lambda m: m.time_usec > 2.2e6)
+            assert before.data[3] == 0.0 and after.data[3] == 0.0
+            assert during.data[3] == pytest.approx(1.0) and during.data[:3] == [0.0, 0.0, 0.0]
+        finally:
+            c.close()

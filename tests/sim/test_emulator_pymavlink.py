@@ -137,8 +137,10 @@ async def test_ardupilot_end_to_end() -> None:
             # a mode change in the first window is acknowledged but not applied
             assert await c.command(176, 1, 20) == 0
             await tr.wait(lambda s: s["t"] > 1.4)
-            types = {m.get_type() for m in c.messages}
-            assert types <= {"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT"}  # nothing streamed until asked
+            types = {m.get_type() for m in c.messages if m.get_srcComponent() == 1}
+            assert types <= {"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT"}  # the autopilot streams nothing until asked
+            ft = [m for m in c.messages if m.get_type() == "DEBUG_FLOAT_ARRAY"]
+            assert ft and all(m.get_srcComponent() == 158 and m.name == "FT_SENSOR" for m in ft)  # the tool's sensor
             assert tr.now()["custom_mode"] == 0.0
             # ask: SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM; no ODOMETRY on ArduPilot
             assert await c.command(511, 331, 20000) == 3

@@ -91,3 +91,18 @@ def test_real_boot_stages(autopilot: str, armable: float) -> None:
     assert emu.ap.arm(True, False, emu.t)[0] == Result.ACCEPTED
     lpos = emu.build(MavlinkCodec(1, 1).mav, "LOCAL_POSITION_NED")
     assert (lpos is None) == (autopilot == "ardupilot")  # ArduPilot SITL: local position only from ~37 s
+
+
+def test_tool_load_maps_a_tip_force_to_the_cog_by_eq_46() -> None:
+    from offboard.physics.rotations import quat_from_euler
+    from sim.emulator_world import ToolLoad
+
+    load = ToolLoad(lambda t, x, v, q, w: ((0.0, 0.0, 2.0), (0.1, 0.0, 0.0)), (0.2, 0.0, -0.2))
+    level = (1.0, 0.0, 0.0, 0.0)
+    f, tau = load(0.0, (0, 0, 0), (0, 0, 0), level, (0, 0, 0))
+    assert f == (0.0, 0.0, 2.0)
+    assert tau == pytest.approx((0.1, -0.4, 0.0))  # c + d x f = (0.1, 0, 0) + (0.2, 0, -0.2) x (0, 0, 2)
+    q = quat_from_euler((0.0, 0.0, math.pi / 2))  # yawed 90 deg: a world force along x is body -y
+    tip_f, tip_c = ToolLoad(lambda *a: ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0)), (0.2, 0.0, -0.2)).at_tip(
+        0.0, (0, 0, 0), (0, 0, 0), q, (0, 0, 0))
+    assert tip_f == pytest.approx((0.0, -1.0, 0.0), abs=1e-12) and tip_c == (0.0, 0.0, 0.0)
