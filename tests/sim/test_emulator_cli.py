@@ -125,3 +125,27 @@ async def test_tool_wrench_is_applied_at_the_tip_and_measured(tmp_path) -> None:
             assert during.data[3] == pytest.approx(1.0) and during.data[:3] == [0.0, 0.0, 0.0]
         finally:
             c.close()
+
+
+def test_offboard_emulate_is_the_same_entry_point() -> None:
+    cmd = [sys.executable, "-m", "offboard.cli", "emulate", "--api", "udpin://127.0.0.1:0", "--gcs", "none",
+           "--speedup", "max", "--duration", "0.5"]
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60, check=False)
+    assert p.returncode == 0
+    ready = [line for line in p.stdout.splitlines() if line.startswith("EMULATOR READY ")]
+    assert len(ready) == 1 and '"api_local_port"' in ready[0]
+
+
+async def test_udpin_api_serves_several_clients_at_once() -> None:
+    async with emulator("--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup", "4") as emu:
+        port = emu.info["api_local_port"]
+        clients = [await Client.open(f"udpout://127.0.0.1:{port}", sysid=210 + i) for i in range(3)]
+        try:
+            for c in clients:  # a udpin link answers whoever spoke to it
+                c.send(c.mav.heartbeat_encode(18, 8, 0, 0, 4))
+            for c in clients:
+                assert (await c.wait("HEARTBEAT")).get_srcSystem() == 1
+                assert await c.command(512, 148) == 0
+        finally:
+            for c in clients:
+                c.close()
