@@ -21,16 +21,18 @@ proportional gain is *calibrated* at construction (bisection on a one-axis model
 its motor lag and the same sample rates) so that the 63 % rise time of a small rate step equals the
 personality's time constant (vehicle file ``[rate_loop]``); the integral gain is ``Kp / (10 T_c)``. Measured on
 the full emulator (rigid body + rotors + mixer, hovering, 0.2 rad/s steps; ``tests/sim/test_autopilot_rate_loop``
-asserts ±15 %), for ``quad_x.toml``:
+asserts ±15 % and prints them), for ``quad_x.toml``:
 
-=========  ==========  ==========  ==========
-personality  roll [s]    pitch [s]   yaw [s]
-=========  ==========  ==========  ==========
-px4          0.075       0.075       0.40
-ardupilot    0.030       0.030       0.15
-=========  ==========  ==========  ==========
+===========  ==============  ==============  ==============
+personality  roll [s]        pitch [s]       yaw [s]
+===========  ==============  ==============  ==============
+px4          0.076 (0.075)   0.076 (0.075)   0.401 (0.40)
+ardupilot    0.031 (0.030)   0.031 (0.030)   0.151 (0.15)
+===========  ==============  ==============  ==============
 
-(the table is the calibration target; the test prints the measured values).
+(targets in brackets; the extra ~1 ms is the step arriving within the 2 ms control period). ArduPilot's real loop
+integrates body-rate inputs into an attitude target; the emulator feeds them to the rate loop directly, with the
+time constants measured on ArduPilot SITL.
 """
 
 from __future__ import annotations
