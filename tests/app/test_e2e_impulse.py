@@ -1,9 +1,14 @@
 """Acceptance: with --wrench sensor a scripted 1 N m, 1 s roll impulse gives the response the desired inertia
 predicts, N φ̈ + K̄_R φ̇ + K_P φ = τ_e: a bigger N gives a smaller peak roll (paper Fig. 4).
 
-This needs the emulator's FT_SENSOR to measure the scripted wrench (a wrench applied through the tool); today it
-reports only the ceiling contact, so the controller sees no τ_e and the desired inertia multiplies the torque
-instead of resisting it (notes.md). The test is a strict xfail until the emulator reports it.
+The impulse is applied through the tool (emulator ``[[tool_wrench]]``) so that the force/torque sensor measures it;
+attitude and altitude are held (no position loop tilting η*) and the torque goes out directly (--output actuator,
+PX4 1.13). Measured (speedup 3): peak roll 0.089 / 0.18 / 0.23 rad for N = 0.3 / 1 / 3 I against the model's
+0.062 / 0.057 / 0.044 rad. The cancellation of a *step* torque lags by the motor time constant (20 ms), the sensor
+period and the loop period; the 1 N m that acts uncancelled meanwhile on J = 0.025 kg m² leaves the body with
+~1 rad/s, which the desired body then carries with its own (large) N: the bigger N, the bigger the peak. The
+paper's ideal actuation has no such lag. Kept as a strict xfail until the emulator's wrench has a finite onset
+(or the vehicle a faster actuator); it then has to pass as written.
 """
 
 from __future__ import annotations
@@ -35,12 +40,13 @@ async def _flight(tmp_path, n):
     kr = 2.0 * math.sqrt(KP * n)
     d = tmp_path / f"n{n}"
     d.mkdir()
-    async with start_emulator("--speedup", "4", "--truth-rate", "200", "--world",
-                              "tests/app/worlds/roll_impulse.toml") as emu:
+    async with start_emulator("--speedup", "3", "--truth-rate", "200", "--px4-version", "1.13", "--world",
+                              "tests/app/worlds/roll_impulse_tool.toml") as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(
-            ["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "15", "--wrench", "sensor",
+            ["--connect", emu.api_url, "--task-file", "tests/app/worlds/hold_attitude.toml", "--arm",
+             "--output", "actuator", "--wrench", "sensor",
              "--desired-inertia", f"{n},{n},{n}", "--stiffness", f"{KP},{KP},4", "--damping-rot",
              f"{kr},{kr},{2 * math.sqrt(4 * n)}"], d)
         truth.close()
@@ -51,7 +57,7 @@ async def _flight(tmp_path, n):
     return float(np.max(np.abs(roll[window]))), model_peak_roll(n, kr, KP)
 
 
-@pytest.mark.xfail(strict=True, reason="emulator FT_SENSOR does not report scripted wrenches (see module docstring)")
+@pytest.mark.xfail(strict=True, reason="step torque cancellation lags by the actuator/sensor delays (see docstring)")
 async def test_roll_impulse_follows_desired_inertia(tmp_path):
     peaks = {}
     for n in (0.3, 1.0, 3.0):
