@@ -68,7 +68,6 @@ from offboard.tasks import (
     StepTask,
     TaskInput,
     TaskOutput,
-    retarget,
 )
 from offboard.vehicle import (
     MAV_PARAM_TYPE_INT32,
@@ -370,9 +369,7 @@ class FlyApp:
             self._send_neutral(att, t_arrival)
             return
         eta = out.attitude
-        # η* changes every cycle; set_desired re-derives the gains (~50 µs). A cheap η*-only setter on the
-        # controller would avoid that (requested from the physics core).
-        self.controller.set_desired(retarget(self.controller.desired, eta))
+        self.controller.set_attitude(eta)  # η* changes every cycle (~1 µs, gains kept)
         u = self.controller.step(pos.position, pos.velocity, euler, rates, fe, te, out.z)
         if u.in_guard:
             self._failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")

@@ -93,7 +93,7 @@ class Harness:
                                                 rotation_matrix(eta))
             landed = s.position[2] >= -1e-3 and abs(s.velocity[2]) < 0.05
             out = self.task.update(TaskInput(self.t, s.position, s.velocity, eta, fz, landed))
-            self.ctrl.set_desired(retarget(self.ctrl.desired, out.attitude))
+            self.ctrl.set_attitude(out.attitude)
             u = self.ctrl.step(s.position, s.velocity, eta, s.rates, fe, te, out.z)
             self.log.append((self.t, s.position, s.velocity, eta, out))
             self.body.step(dt, max(0.0, u.thrust * self.thrust_error), u.torque, self.contact)
