@@ -8,10 +8,12 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[mavsdk,plot,test,dev]"
+	# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
+	$(PY) -m pip install --quiet --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
 	touch $(STAMP)
 
 lint: $(STAMP)

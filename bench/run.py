@@ -18,7 +18,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def emit(name: str, value: float, unit: str) -> None:
-    print(f"{name}: {value:.4g} {unit}", flush=True)
+    text = str(int(value)) if float(value).is_integer() and abs(value) < 1e12 else f"{value:.4g}"
+    print(f"{name}: {text} {unit}".rstrip(), flush=True)
 
 
 def median_per_call(fn: Callable[[], object], calls: int = 2000, batches: int = 25) -> float:

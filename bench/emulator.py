@@ -1,0 +1,13 @@
+"""Emulator figures for `make bench` (issue 3): CPU share at real time, maximum speed-up."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+
+def main(emit: Callable[[str, float, str], None]) -> None:
+    from sim.emulator_bench import emulator_benchmarks
+
+    figs = emulator_benchmarks()
+    emit("emulator_cpu_share", figs["emulator_cpu_share"], "of one core")
+    emit("emulator_max_speedup", figs["emulator_max_speedup"], "x real time")
