@@ -29,6 +29,7 @@ import tomli_w
 
 from offboard.airframe import Airframe, load_airframe
 from offboard.link.urls import parse_url
+from offboard.paths import config_dir
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, check_compatible
 from offboard.physics.rotations import Vec3
 from offboard.tasks import PositionGains, SlideParams
@@ -46,7 +47,7 @@ __all__ = [
     "to_toml",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
+CONFIG_DIR = config_dir()
 TASKS = ("hover", "slide", "land", "step")
 OUTPUTS = ("rates", "actuator")
 WRENCHES = ("none", "sensor")

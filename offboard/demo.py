@@ -21,9 +21,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from offboard.paths import config_dir
+
 SCENARIOS = ("fig3", "fig4", "fig6", "fig7")
 ROOT = Path(__file__).resolve().parents[1]
-WORLD = ROOT / "config" / "emulator" / "ceiling_flat.toml"
+WORLD = config_dir() / "emulator" / "ceiling_flat.toml"
 READY = "EMULATOR READY "
 
 
@@ -75,7 +77,8 @@ def _flights(out: Path, speedup: float) -> list[str]:
     try:
         flights = (
             ("hover", ["--task", "hover", "--altitude", "1.0", "--duration", "10"]),
-            ("slide", ["--task", "slide", "--wrench", "sensor", "--desired", str(ROOT / "config/desired/slide.toml")]),
+            ("slide", ["--task", "slide", "--wrench", "sensor",
+                       "--desired", str(config_dir() / "desired" / "slide.toml")]),
         )
         for name, extra in flights:
             t0 = time.monotonic()

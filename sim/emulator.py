@@ -56,6 +56,7 @@ from offboard.airframe import Airframe, load_airframe
 from offboard.link.mavlink import MavlinkCodec, open_mavlink
 from offboard.link.transport import Peer
 from offboard.link.urls import parse_url
+from offboard.paths import config_dir
 from offboard.physics.params import ParameterError
 from sim.autopilot.ardupilot import ArduCopter
 from sim.autopilot.core import Autopilot, BootProfile, Estimate
@@ -100,7 +101,7 @@ class EmulatorConfig:
     api: str = "udpout://127.0.0.1:14540"
     gcs: str | None = "udpout://127.0.0.1:14550"
     truth: str | None = None
-    vehicle: str = "config/vehicles/quad_x.toml"
+    vehicle: str = str(config_dir() / "vehicles" / "quad_x.toml")
     world: str | None = None
     speedup: float = 1.0
     seed: int = 0
@@ -418,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--api", default="udpout://127.0.0.1:14540", help="API (companion) link URL")
     p.add_argument("--gcs", default="udpout://127.0.0.1:14550", help="GCS link URL, or 'none'")
     p.add_argument("--truth", default=None, help="truth link URL for tests (e.g. udpin://127.0.0.1:0)")
-    p.add_argument("--vehicle", default="config/vehicles/quad_x.toml", help="vehicle file (TOML)")
+    p.add_argument("--vehicle", default=str(config_dir() / "vehicles" / "quad_x.toml"), help="vehicle file (TOML)")
     p.add_argument("--world", default=None, help="scenario/world file (TOML): ceiling, tool, wrenches, faults")
     p.add_argument("--speedup", default="1", help="simulated time / wall time, or 'max'")
     p.add_argument("--seed", type=int, default=0)

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from offboard.airframe import load_airframe
+from offboard.paths import config_dir
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, as_matrix3, check_compatible
 from sim import tomlcheck
@@ -71,7 +72,7 @@ __all__ = [
     "run_scenario",
 ]
 
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+SCENARIO_DIR = config_dir() / "scenarios"
 SCENARIO_NAMES = ("fig3", "fig4", "fig6", "fig7")
 KINDS = ("fall", "impulse", "contact")
 MAX_DURATION = 600.0
