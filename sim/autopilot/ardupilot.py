@@ -228,6 +228,7 @@ class ArduCopter(Autopilot):
                                  tuple(rates) if rates_given else (0.0, 0.0, 0.0), qn, value,
                                  rates_given=rates_given, attitude_given=not attitude_ignore, raw_thrust=kind_thrust)
         self.fs.extra.pop("timeout_logged", None)
+        self.fs.extra.pop("takeoff", None)  # GUIDED switches to angle control on the first attitude target
         self.counters.setpoints_accepted += 1
         return None
 

@@ -129,3 +129,15 @@ def test_auto_disarm_without_positive_thrust() -> None:
     assert emu.ap.armed
     run(emu, 1.0, rates_sp(0.5))
     assert not emu.ap.armed
+
+
+def test_attitude_targets_after_takeoff_take_over() -> None:
+    """GUIDED switches from the takeoff to angle control on the first SET_ATTITUDE_TARGET."""
+    emu = make("ardupilot")
+    _armed_guided(emu, 4)
+    assert emu.ap.takeoff(3.0, emu.home[2], emu.t)[0] == Result.ACCEPTED
+    run(emu, 8.0)
+    assert z(emu) == pytest.approx(-3.0, abs=0.3)
+    run(emu, 4.0, rates_sp(0.8))  # climb 1.5 m/s
+    assert -vz(emu) == pytest.approx(1.5, abs=0.15)
+    assert z(emu) < -6.0
