@@ -26,6 +26,29 @@ from sim.emulator_defs import (
     EmuLink,
 )
 
+# MAV_PROTOCOL_CAPABILITY bits (common.xml)
+CAP_MISSION_FLOAT = 1
+CAP_PARAM_FLOAT = 2
+CAP_MISSION_INT = 4
+CAP_COMMAND_INT = 8
+CAP_PARAM_ENCODE_BYTEWISE = 16
+CAP_SET_ATTITUDE_TARGET = 64
+CAP_SET_POSITION_TARGET_LOCAL_NED = 128
+CAP_SET_POSITION_TARGET_GLOBAL_INT = 256
+CAP_MAVLINK2 = 8192
+CAP_MISSION_RALLY = 32768
+CAP_PARAM_ENCODE_C_CAST = 131072
+
+
+def autopilot_capabilities(autopilot: str) -> int:
+    """AUTOPILOT_VERSION.capabilities of the personality: the bits both real ones set, and the parameter
+    encoding each really uses (PX4 bytewise, ArduPilot C cast, as :func:`sim.autopilot.params.to_wire`)."""
+    caps = (CAP_MISSION_FLOAT | CAP_PARAM_FLOAT | CAP_MISSION_INT | CAP_COMMAND_INT | CAP_SET_ATTITUDE_TARGET
+            | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_MAVLINK2 | CAP_MISSION_RALLY)
+    if autopilot == "px4":
+        return caps | CAP_PARAM_ENCODE_BYTEWISE
+    return caps | CAP_SET_POSITION_TARGET_GLOBAL_INT | CAP_PARAM_ENCODE_C_CAST
+
 
 class ProtocolMixin:
     """Handlers of :class:`sim.emulator.Emulator` for what the clients send."""
@@ -190,9 +213,8 @@ class ProtocolMixin:
         m = link.conn.mav  # type: ignore[union-attr]
         if mid == 148:
             ap = self.ap
-            caps = 1 | 2 | 4 | 8 | 128 | 256 | 8192 | (16 if ap.name == "ardupilot" else 0) | 0x8000
             av = m.autopilot_version_encode(
-                caps, ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
+                autopilot_capabilities(ap.name), ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
                 0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18)
             self.schedule(self.t, lambda: self._send(link, av, peer))  # after the COMMAND_ACK, as the real ones
             return Result.ACCEPTED, None

@@ -54,6 +54,7 @@ async def test_px4_end_to_end() -> None:
             assert await c.command(512, 148) == 0
             av = await av_task
             assert av.flight_sw_version == (1 << 24) | (15 << 16) | 255
+            assert av.capabilities & 16 and av.capabilities & 64 and not av.capabilities & 131072  # bytewise
             # requested rates, judged on the simulated clock
             assert await c.command(511, 30, 4000) == 0  # ATTITUDE 250 Hz
             assert await c.command(511, 331, 20000) == 0  # ODOMETRY 50 Hz
