@@ -80,12 +80,14 @@ class ProtocolMixin:
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
             return  # our own frames looped back
         ts = getattr(msg, "target_system", None)
-        if ts is None or ts != SYSID:
+        tc = getattr(msg, "target_component", None)
+        if not (ts == SYSID and tc == COMPID):
+            # routing as ArduPilot's / PX4's: all but what is addressed to the autopilot itself goes on to the
+            # other links (other systems, companion components of this one, broadcasts)
             self._forward(link, msg)
         if ts is not None and ts not in (0, SYSID):
             self.counters.other_target += 1
             return
-        tc = getattr(msg, "target_component", None)
         if tc is not None and tc not in (0, COMPID) and mtype != "PARAM_REQUEST_LIST":
             self.counters.other_component += 1
             return
