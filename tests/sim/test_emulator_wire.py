@@ -1,0 +1,69 @@
+"""On the wire, end to end: COMMAND_INT (DO_SET_MODE) on both personalities, and a world file's link faults
+(config/emulator/lossy_link.toml) measured on the received stream."""
+
+from __future__ import annotations
+
+import pytest
+
+from offboard.link.mavlink import px4_custom_mode
+from sim.emulator import config_dir
+from tests.sim.emu_harness import Client, Truth, emulator
+
+pytestmark = pytest.mark.e2e
+
+
+async def _command_int(c: Client, cmd: int, p1: float, p2: float, p3: float = 0.0) -> int:
+    for _ in range(20):  # resend when no ACK came (UDP)
+        task = c.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0)
+        c.send(c.mav.command_int_encode(1, 1, 0, cmd, 0, 0, p1, p2, p3, 0.0, 0, 0, 0.0))
+        try:
+            return int((await task).result)
+        except TimeoutError:
+            continue
+    raise TimeoutError(f"no COMMAND_ACK for COMMAND_INT {cmd}")
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_command_int_do_set_mode(autopilot: str) -> None:
+    c = await Client.open("udpin://127.0.0.1:0")
+    async with emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
+                        "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
+        tr = await Truth.open(emu.info["truth_local_port"])
+        try:
+            await c.wait("HEARTBEAT")
+            await tr.wait(lambda s: s["t"] > 1.2)  # past the boot windows
+            if autopilot == "px4":
+                assert await _command_int(c, 176, 1, 4, 6) == 0  # AUTO.LAND
+                want = px4_custom_mode("AUTO.LAND")
+                assert await _command_int(c, 176, 1, 1, 0) == 1  # MANUAL without RC: TEMPORARILY_REJECTED
+                assert await _command_int(c, 176, 0, 4, 3) == 2  # no custom-mode flag: DENIED
+            else:
+                assert await _command_int(c, 176, 1, 20) == 0  # GUIDED_NOGPS
+                want = 20
+                assert await _command_int(c, 176, 1, 99) == 4  # unknown mode: FAILED
+            hb = await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == want)
+            assert hb.get_srcSystem() == 1
+            assert (await tr.wait(lambda s: True))["custom_mode"] == float(want)
+        finally:
+            tr.close()
+            c.close()
+
+
+async def test_lossy_link_world_loses_packets_on_the_api_stream() -> None:
+    world = config_dir() / "emulator" / "lossy_link.toml"
+    c = await Client.open("udpin://127.0.0.1:0", keep=True)
+    async with emulator("--world", str(world), "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
+                        "--gcs", "none", "--rate", "api:ATTITUDE=100", "--speedup", "5"):
+        try:
+            await c.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 1000)
+            t0 = c.sim_time()
+            await c.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms / 1e3 > t0 + 8.0)
+            stamps = [m.time_boot_ms for m in c.messages if m.get_type() == "ATTITUDE" and m.time_boot_ms > 1000]
+        finally:
+            c.close()
+    assert len(set(stamps)) == len(stamps)  # no duplication configured
+    span = (max(stamps) - min(stamps)) / 1000.0
+    expected = span * 100.0 + 1
+    loss = 1.0 - len(stamps) / expected
+    assert 0.02 < loss < 0.10, (len(stamps), expected)  # loss = 0.05 in the world file
+    assert stamps != sorted(stamps)  # jitter 10 ms at a 10 ms period: some overtake others
