@@ -6,6 +6,7 @@ rates and timings are judged on the simulated clock. Truth comes from the emulat
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -30,6 +31,19 @@ class SetpointStream:
         if self.on and m.get_type() == "ATTITUDE":
             self.client.send(self.client.mav.set_attitude_target_encode(
                 m.time_boot_ms, 1, 1, 128, [1, 0, 0, 0], *self.rates, self.thrust))
+
+
+def _rate(stamps: list[float]) -> tuple[float, float]:
+    """Rate [Hz] of a stream from its messages' own timestamps [s], and the fraction received.
+
+    The period is the median gap (a lost datagram leaves a gap of two periods); the rate is the number of
+    periods in the span over the span, so lost datagrams and a loaded host (late delivery) do not change it."""
+    ts = sorted(set(stamps))
+    gaps = sorted(b - a for a, b in itertools.pairwise(ts))
+    period = gaps[len(gaps) // 2]
+    span = ts[-1] - ts[0]
+    k = round(span / period)
+    return k / span, len(ts) / (k + 1)
 
 
 async def _sim_wait(c: Client, seconds: float) -> float:
@@ -62,7 +76,10 @@ async def test_px4_end_to_end() -> None:
             await _sim_wait(c, 1.2)
             att = [m for m in c.messages if m.get_type() == "ATTITUDE" and t1 <= m.time_boot_ms / 1e3 < t1 + 1.0]
             odo = [m for m in c.messages if m.get_type() == "ODOMETRY" and t1 <= m.time_usec / 1e6 < t1 + 1.0]
-            assert abs(len(att) - 250) <= 3 and abs(len(odo) - 50) <= 2
+            rate, got = _rate([m.time_boot_ms / 1e3 for m in att])
+            assert rate == pytest.approx(250, rel=0.02) and got > 0.9
+            rate, got = _rate([m.time_usec / 1e6 for m in odo])
+            assert rate == pytest.approx(50, rel=0.02) and got > 0.9
             assert odo[-1].frame_id == 1 and len(odo[-1].q) == 4
             assert any(m.get_type() == "LOCAL_POSITION_NED" for m in c.messages)
             c.keep = False
@@ -152,7 +169,8 @@ async def test_ardupilot_end_to_end() -> None:
             t1 = await _sim_wait(c, 0.1)
             await _sim_wait(c, 1.1)
             att = [m for m in c.messages if m.get_type() == "ATTITUDE" and t1 <= m.time_boot_ms / 1e3 < t1 + 1.0]
-            assert abs(len(att) - 50) <= 2
+            rate, got = _rate([m.time_boot_ms / 1e3 for m in att])
+            assert rate == pytest.approx(50, rel=0.02) and got > 0.9
             assert not any(m.get_type() == "ODOMETRY" for m in c.messages)
             c.keep = False
             # GUIDED_NOGPS now applies; arm; climb-rate thrust 0.7 -> 1 m/s
