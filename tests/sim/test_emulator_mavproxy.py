@@ -7,7 +7,6 @@ in vtk, opencv and matplotlib). Skipped when MAVProxy is not importable.
 from __future__ import annotations
 
 import asyncio
-import socket
 import sys
 
 import pytest
@@ -16,14 +15,6 @@ from tests.sim.emu_harness import emulator
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps defusedxml")
 pytestmark = pytest.mark.e2e
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _lines_until(
@@ -43,11 +34,12 @@ async def _lines_until(
 
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", b"Mode LOITER"), ("ardupilot", b"STABILIZE")])
 async def test_mavproxy_shows_mode_and_arming(autopilot: str, mode: bytes, tmp_path) -> None:
-    port = _free_udp_port()
-    async with emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
-                        "--speedup", "1"):
+    # the emulator binds port 0 (no free-port race) and reports it; MAVProxy connects to it
+    async with emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
+                        "--speedup", "1") as emu:
+        port = emu.info["api_local_port"]
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}", "--nowait",
+            sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{port}", "--nowait",
             cwd=str(tmp_path), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.STDOUT)
         seen: list[bytes] = []

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 
 import pytest
 
@@ -23,14 +22,6 @@ from mavsdk.asyncio.plugins.telemetry.telemetry import FlightMode, TelemetryAsyn
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "2"
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _rate(gen, n: int, stamp) -> float:
@@ -53,14 +44,15 @@ async def _first(gen, pred=lambda x: True, timeout: float = 30.0):
 
 
 async def _fly(autopilot: str, thrust: float) -> None:
-    port = _free_udp_port()
-    async with emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
+    # the emulator binds port 0 (no free-port race) and reports it; MAVSDK connects to it
+    async with emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
                         "--truth", "udpin://127.0.0.1:0", "--speedup", SPEEDUP) as emu:
+        port = emu.info["api_local_port"]
         tr = await Truth.open(emu.info["truth_local_port"])
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         try:
             async with Mavsdk(cfg) as m:
-                await m.add_any_connection(f"udpin://127.0.0.1:{port}")
+                await m.add_any_connection(f"udpout://127.0.0.1:{port}")
                 system = await m.first_autopilot(20.0)
                 assert system is not None
                 expected = Autopilot.PX4 if autopilot == "px4" else Autopilot.ARDUPILOT
