@@ -190,21 +190,27 @@ class PX4(Autopilot):
     def attitude_target(
         self, type_mask: int, q: Quat, rates: Vec3, thrust: float, thrust_body: Vec3, now: float
     ) -> str | None:
-        if not all(math.isfinite(v) for v in (*q, *rates, thrust, *thrust_body)):
-            self.counters.setpoints_rejected += 1
-            return "SET_ATTITUDE_TARGET with NaN/Inf refused"
         attitude = not type_mask & 128
         body_rates = not type_mask & 1 and not type_mask & 2
+        thrust_used = not type_mask & 64
+        body_thrust = thrust_used and attitude and bool(type_mask & 32)
+        # only the fields the mask uses must be finite (PX4 never reads the others)
+        rates_used = [*(() if attitude else rates[:2]), *(() if type_mask & 4 else rates[2:])]
+        used = [*(q if attitude else ()), *rates_used,
+                *(thrust_body if body_thrust else ((thrust,) if thrust_used else ()))]
+        if not all(math.isfinite(v) for v in used):
+            self.counters.setpoints_rejected += 1
+            return "SET_ATTITUDE_TARGET with NaN/Inf refused"
         if not attitude and not body_rates:
             self.counters.setpoints_rejected += 1
             return "SET_ATTITUDE_TARGET ignores both attitude and rates"
-        if any(abs(r) > self.max_setpoint_rate for r in rates) or not -1.0 <= thrust <= 1.0:
+        if (any(abs(r) > self.max_setpoint_rate for r in rates_used)
+                or (thrust_used and not body_thrust and not -1.0 <= thrust <= 1.0)):
             self.counters.setpoints_rejected += 1
             return "SET_ATTITUDE_TARGET out of range (|rate| > 2000 deg/s or |thrust| > 1)"
-        prev = self.setpoint
-        if type_mask & 64:  # THROTTLE_IGNORE: keep the last collective
-            T = prev.thrust if prev is not None and prev.kind != "actuator" else 0.0
-        elif attitude and type_mask & 32:
+        if not thrust_used:  # THROTTLE_IGNORE: PX4's setpoint struct is zero-initialised: thrust 0
+            T = 0.0
+        elif body_thrust:
             T = max(0.0, min(1.0, -thrust_body[2]))
         else:
             T = max(0.0, thrust)

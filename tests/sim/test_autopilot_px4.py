@@ -119,3 +119,35 @@ def test_bad_setpoints_refused_and_counted(bad: tuple, why: str) -> None:
     res = emu.ap.attitude_target(128, (1, 0, 0, 0), (r, p, y), thr, (0, 0, 0), 1.0)
     assert res is not None and why.split()[0] in res
     assert emu.ap.setpoint is None and emu.ap.counters.setpoints_rejected == 1
+
+
+def test_throttle_ignore_is_thrust_zero() -> None:
+    """PX4 zero-initialises its setpoint: THROTTLE_IGNORE (64) means collective 0, not the previous one."""
+    emu = make("px4")
+    run(emu, 0.6)
+    ap = emu.ap
+    assert ap.attitude_target(128, (1, 0, 0, 0), (0, 0, 0), 0.7, (0, 0, 0), emu.t) is None
+    assert ap.setpoint.thrust == pytest.approx(0.7)
+    assert ap.attitude_target(128 | 64, (1, 0, 0, 0), (0, 0, 0), 0.7, (0, 0, 0), emu.t) is None
+    assert ap.setpoint.thrust == 0.0
+
+
+def test_nan_only_refused_in_the_fields_the_mask_uses() -> None:
+    emu = make("px4")
+    run(emu, 0.6)
+    ap, nan = emu.ap, math.nan
+    # rates only (ATTITUDE_IGNORE): a NaN quaternion is not read
+    assert ap.attitude_target(128, (nan, nan, nan, nan), (0.1, 0, 0), 0.5, (0, 0, 0), emu.t) is None
+    assert ap.setpoint.kind == "rates" and ap.setpoint.rates[0] == pytest.approx(0.1)
+    # yaw rate ignored (4): a NaN yaw rate is not read; THROTTLE_IGNORE: a NaN thrust is not read
+    assert ap.attitude_target(128 | 4 | 64, (1, 0, 0, 0), (0, 0, nan), nan, (nan, nan, nan), emu.t) is None
+    assert ap.setpoint.rates[2] == 0.0 and ap.setpoint.thrust == 0.0
+    # attitude mode: body rates 1 and 2 are not read
+    assert ap.attitude_target(1 | 2 | 4, (1, 0, 0, 0), (nan, nan, nan), 0.5, (0, 0, 0), emu.t) is None
+    assert ap.counters.setpoints_rejected == 0
+    # NaN in a used field is still refused
+    assert "NaN" in ap.attitude_target(128, (1, 0, 0, 0), (nan, 0, 0), 0.5, (0, 0, 0), emu.t)
+    assert "NaN" in ap.attitude_target(0, (nan, 0, 0, 0), (0, 0, 0), 0.5, (0, 0, 0), emu.t)
+    assert "NaN" in ap.attitude_target(128, (1, 0, 0, 0), (0, 0, 0), nan, (0, 0, 0), emu.t)
+    assert "NaN" in ap.attitude_target(32, (1, 0, 0, 0), (0, 0, 0), 0.5, (0, 0, nan), emu.t)
+    assert ap.counters.setpoints_rejected == 4
