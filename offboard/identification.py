@@ -20,7 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-__all__ = ["FirstOrderFit", "HoverThrustFit", "fit_first_order", "fit_hover_thrust", "rise_time_63"]
+__all__ = [
+    "FirstOrderFit",
+    "HoverThrustFit",
+    "fit_first_order",
+    "fit_first_order_delay",
+    "fit_hover_thrust",
+    "rise_time_63",
+]
 
 
 @dataclass(frozen=True)
@@ -37,12 +44,20 @@ class FirstOrderFit:
         RMS of measurement − model [rad/s].
     samples : int
         Number of samples used.
+    delay : float
+        Dead time [s] of the model (0 for :func:`fit_first_order`).
     """
 
     time_constant: float
     r_squared: float
     rms_error: float
     samples: int
+    delay: float = 0.0
+
+    @property
+    def rise_time_63(self) -> float:
+        """63.2 % rise time [s] of the fitted model for a step: delay + time constant."""
+        return self.delay + self.time_constant
 
 
 def _as_arrays(t: Sequence[float], *series: Sequence[float]) -> tuple[np.ndarray, ...]:
@@ -111,6 +126,68 @@ def fit_first_order(
     ss = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - float(e @ e) / ss if ss > 0 else 0.0
     return FirstOrderFit(tau, r2, float(np.sqrt(np.mean(e * e))), int(y.size))
+
+
+def _simulate_delayed(tau: float, t: np.ndarray, u: np.ndarray, y0: float, delay: float) -> np.ndarray:
+    """Exact response at the sample times ``t`` to the setpoint ``u`` held from ``t[k] + delay`` onward."""
+    switch = t + delay
+    y = np.empty(t.size)
+    y[0] = y0
+    acc = y0
+    j = int(np.searchsorted(switch, t[0], side="right")) - 1  # setpoint in force at t[0]
+    cur = u[j] if j >= 0 else y0
+    for k in range(1, t.size):
+        now = t[k - 1]
+        while j + 1 < t.size and switch[j + 1] <= t[k]:
+            j += 1
+            acc = cur + (acc - cur) * math.exp(-(switch[j] - now) / tau)
+            now = switch[j]
+            cur = u[j]
+        acc = cur + (acc - cur) * math.exp(-(t[k] - now) / tau)
+        y[k] = acc
+    return y
+
+
+def fit_first_order_delay(
+    t: Sequence[float],
+    setpoint: Sequence[float],
+    measured: Sequence[float],
+    max_delay: float = 0.03,
+    delay_step: float = 0.002,
+    bounds: tuple[float, float] = (0.005, 3.0),
+) -> FirstOrderFit:
+    """Least-squares first order plus dead time ``T_r ω̇(t) = ω_sp(t − d) − ω(t)`` for one axis.
+
+    The autopilot's rate loop is not exactly first order (PID, motor lag, its own sampling); the dead time d
+    takes up what a first-order model cannot, and :attr:`FirstOrderFit.rise_time_63` (d + T_r) is the model's
+    63 % rise time — the figure the rate conversion's T_r should be. d is searched on a grid of ``delay_step``
+    [s] up to ``max_delay`` [s]; for each, T_r is fitted within ``bounds`` [s].
+
+    Raises
+    ------
+    ValueError
+        As :func:`fit_first_order`.
+    """
+    tt, u, y = _as_arrays(t, setpoint, measured)
+    if np.ptp(u) <= 1e-9:
+        raise ValueError("the setpoint never changes: fly a step to identify the rate loop")
+    lo, hi = bounds
+    best: tuple[float, float, float] | None = None
+    for delay in np.arange(0.0, max_delay + 1e-12, delay_step):
+
+        def cost(lt: float, d: float = float(delay)) -> float:
+            e = _simulate_delayed(math.exp(lt), tt, u, y[0], d) - y
+            return float(e @ e)
+
+        res = minimize_scalar(cost, bounds=(math.log(lo), math.log(hi)), method="bounded", options={"xatol": 1e-3})
+        if best is None or float(res.fun) < best[0]:
+            best = (float(res.fun), math.exp(float(res.x)), float(delay))
+    assert best is not None
+    _, tau, delay = best
+    ss = float(np.sum((y - y.mean()) ** 2))
+    e = _simulate_delayed(tau, tt, u, y[0], delay) - y
+    r2 = 1.0 - float(e @ e) / ss if ss > 0 else 0.0
+    return FirstOrderFit(tau, r2, float(np.sqrt(np.mean(e * e))), int(y.size), delay)
 
 
 def rise_time_63(t: Sequence[float], setpoint: Sequence[float], measured: Sequence[float]) -> float:

@@ -1,0 +1,120 @@
+"""Tests of `offboard identify --from-tlog` (offboard/identify.py) and the dead-time fit it uses.
+
+The record is a real .tlog (offboard.log.TlogWriter, pymavlink-encoded frames from the autopilot and from the app)
+of a vehicle whose rate loop is a known first order plus dead time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.cli import main as cli
+from offboard.identification import fit_first_order_delay
+from offboard.log import TlogWriter
+
+ROOT = Path(__file__).resolve().parents[2]
+TRUE = {"roll": (0.05, 0.012), "pitch": (0.05, 0.012), "yaw": (0.3, 0.02)}  # (time constant, delay) [s]
+
+
+def _response(t, u, tau, delay):
+    """Exact first order plus dead time response (fine Euler-free integration on a 0.1 ms grid)."""
+    fine = np.arange(t[0], t[-1] + 1e-9, 1e-4)
+    idx = np.searchsorted(t, fine - delay, side="right") - 1
+    uf = np.where(idx >= 0, u[np.clip(idx, 0, None)], 0.0)
+    y = np.zeros_like(fine)
+    a = math.exp(-1e-4 / tau)
+    for k in range(1, fine.size):
+        y[k] = a * y[k - 1] + (1 - a) * uf[k - 1]
+    return np.interp(t, fine, y)
+
+
+def _write_tlog(path: Path, seconds=6.0, rate=250.0) -> None:
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    sp = {
+        "roll": np.where((t > 1.0) & (t < 2.0), 0.3, 0.0) - np.where((t > 3.0) & (t < 3.5), 0.2, 0.0),
+        "pitch": np.where((t > 2.2) & (t < 3.0), -0.25, 0.0),
+        "yaw": np.where((t > 1.5) & (t < 4.5), 0.5, 0.0),
+    }
+    meas = {a: _response(t, sp[a], *TRUE[a]) for a in sp}
+    fc = _Frames()
+    w = TlogWriter(path)
+    w.write(fc.ap.heartbeat_encode(2, 12, 1, 0, 3).pack(fc.ap))
+    for k, tk in enumerate(t):
+        ms = round(tk * 1e3)
+        w.write(fc.ap.attitude_encode(ms, 0.0, 0.0, 0.0, meas["roll"][k], meas["pitch"][k],
+                                      meas["yaw"][k]).pack(fc.ap))
+        if k % 25 == 0:
+            w.write(fc.ap.local_position_ned_encode(ms, 0, 0, -2, 0, 0, 0).pack(fc.ap))
+        if tk >= 0.2:  # the app streams from 0.2 s on, answering each ATTITUDE with the setpoint for its interval
+            w.write(fc.app.set_attitude_target_encode(ms, 1, 1, 128, [1, 0, 0, 0], sp["roll"][k], sp["pitch"][k],
+                                                      sp["yaw"][k], 0.49).pack(fc.app))
+    w.close()
+
+
+class _Frames:
+    def __init__(self) -> None:
+        self.ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.app = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+        for m in (self.ap, self.app):
+            m.robust_parsing = True
+
+
+def test_dead_time_fit_recovers_tau_and_delay():
+    t = np.arange(0.0, 2.0, 1 / 250)
+    u = np.where(t > 0.5, 0.4, 0.0)
+    y = _response(t, u, 0.05, 0.012)
+    f = fit_first_order_delay(t, u, y, max_delay=0.03, delay_step=0.002)
+    assert f.delay == pytest.approx(0.012, abs=0.0021)
+    assert f.rise_time_63 == pytest.approx(0.062, rel=0.03)
+    assert f.r_squared > 0.999
+
+
+def test_identify_from_a_tlog_and_write_the_vehicle_file(tmp_path, capsys):
+    tlog = tmp_path / "flight.tlog"
+    _write_tlog(tlog)
+    vehicle = tmp_path / "vehicle.toml"
+    shutil.copy(ROOT / "config" / "vehicles" / "quad_x.toml", vehicle)
+    assert cli(["identify", "--from-tlog", str(tlog), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["autopilot"] == "px4"
+    for axis, (tau, delay) in TRUE.items():
+        got = doc["rate_loop"][axis]["rise_time_63_s"]
+        assert got == pytest.approx(tau + delay, rel=0.05), axis
+    assert cli(["identify", "--from-tlog", str(tlog), "--vehicle", str(vehicle), "--write"]) == 0
+    from offboard.airframe import load_airframe
+
+    af = load_airframe(vehicle)
+    assert af.rate_time_constants_px4 == pytest.approx([0.062, 0.062, 0.32], rel=0.05)
+    assert af.rate_time_constants_ardupilot == (0.03, 0.03, 0.15)  # the other autopilot's values are kept
+    assert af.max_thrust == 5.0
+
+
+def test_low_fit_quality_is_not_written(tmp_path, capsys):
+    tlog = tmp_path / "flight.tlog"
+    _write_tlog(tlog)
+    vehicle = tmp_path / "vehicle.toml"
+    shutil.copy(ROOT / "config" / "vehicles" / "quad_x.toml", vehicle)
+    before = vehicle.read_text()
+    assert cli(["identify", "--from-tlog", str(tlog), "--vehicle", str(vehicle), "--write", "--min-r2", "1.01"]) == 1
+    assert "not written" in capsys.readouterr().err
+    assert vehicle.read_text() == before
+
+
+def test_bad_records_refused(tmp_path, capsys):
+    assert cli(["identify", "--from-tlog", str(tmp_path / "none.tlog")]) == 2
+    assert "no such .tlog" in capsys.readouterr().err
+    empty = tmp_path / "empty.tlog"
+    w = TlogWriter(empty)
+    fc = _Frames()
+    for k in range(50):
+        w.write(fc.ap.attitude_encode(k * 4, 0, 0, 0, 0, 0, 0).pack(fc.ap))
+    w.close()
+    assert cli(["identify", "--from-tlog", str(empty)]) == 2
+    assert "no body-rate setpoints" in capsys.readouterr().err
