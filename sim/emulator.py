@@ -322,7 +322,11 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             self.accel_world = ((vel[0] - vp[0]) / h, (vel[1] - vp[1]) / h, (vel[2] - vp[2]) / h)
             self._v_prev = vel
             self.est = self.estimator.update(self.t, pos, vel, q, w)
-            self.commands = self.ap.control(self.t, self.est, self.ground.in_contact(pos))
+            cmds = self.ap.control(self.t, self.est, self.ground.in_contact(pos))
+            if not all(math.isfinite(u) for u in cmds):  # last guard before the motors: zero thrust, counted
+                self.counters.nonfinite_motor_commands += 1
+                cmds = [0.0] * len(cmds)
+            self.commands = cmds
         self.rotors.step(self.dt, self.commands)
         rho, tau = self.rotors.wrench()
         body.step(self.dt, rho, tau, self.wrench)

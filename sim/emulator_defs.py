@@ -104,3 +104,4 @@ class Counters:
     forwarded: int = 0
     statustexts: int = 0
     params_refused: int = 0
+    nonfinite_motor_commands: int = 0

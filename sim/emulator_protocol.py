@@ -196,6 +196,11 @@ class ProtocolMixin:
         self.counters.commands_unsupported += 1
         return Result.UNSUPPORTED, None
 
+    @property
+    def max_stream_hz(self) -> float:
+        """Fastest a stream can run [Hz]: once per control loop."""
+        return self.cfg.physics_hz / self.n_ctrl
+
     def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
         name = ID_STREAMS.get(mid)
         odometry_missing = name == "ODOMETRY" and self.ap.name != "px4"
@@ -208,7 +213,7 @@ class ProtocolMixin:
             default = DEFAULT_RATES[(self.ap.name, link.role)].get(name, DEFAULT_RATES[("px4", "api")].get(name, 1))
             link.set_rate(name, default, self.t)
         else:
-            link.set_rate(name, min(1e6 / interval_us, self.cfg.physics_hz / self.n_ctrl), self.t)
+            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz), self.t)
         return Result.ACCEPTED, None
 
     def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
@@ -246,7 +251,7 @@ class ProtocolMixin:
             self.counters.ignored_messages += 1
             return
         sid = int(msg.req_stream_id)
-        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        hz = min(float(msg.req_message_rate), self.max_stream_hz) if msg.start_stop else 0.0
         groups = list(DATA_STREAM_GROUPS) if sid == 0 else [sid]
         for g in groups:
             for name in DATA_STREAM_GROUPS.get(g, ()):

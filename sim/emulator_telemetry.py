@@ -158,6 +158,7 @@ class TelemetryMixin:
         "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
         "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
         "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
+        "nonfinite_motor_commands",
     )
 
     def stats_vector(self) -> list[float]:
