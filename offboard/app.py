@@ -3,7 +3,9 @@
 Flow of :meth:`FlyApp.run`::
 
     open link, heartbeat 1 Hz ─► wait for the autopilot's heartbeat ─► PX4 or ArduPilot
-    ─► request ATTITUDE at the loop rate, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION, the FT sensor
+    ─► request ATTITUDE at the loop rate, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION, the FT sensor,
+       with --wrench observer in rates mode the motor outputs at the loop rate (PX4 ACTUATOR_OUTPUT_STATUS,
+       ArduPilot SERVO_OUTPUT_RAW)
     ─► parameters (hover thrust, ArduPilot GUID_OPTIONS bit 3), AUTOPILOT_VERSION (actuator output: PX4 ≤ 1.13)
     ─► wait for a local position (ArduPilot has none until its EKF has an origin)
     ─► pre-flight warnings (desired body faster than the rate loop)
@@ -21,6 +23,16 @@ time), no autopilot heartbeat for 3 s, the Euler guard band, a tilt
 beyond 1.5 × --max-tilt, or a controller/conversion refusal stop the commanding at once and hand the vehicle
 to the autopilot's hold. A mode change by the pilot or a GCS makes the app yield at once (no more setpoints, no
 mode command). ``--dry-run`` runs everything without sending setpoints, mode changes or arming.
+
+``--wrench observer``: two :class:`~offboard.physics.observer.WrenchObserver` run on the vehicle clock, one for
+the force, updated at every new LOCAL_POSITION_NED (its velocity's own time), one for the torque, updated at every
+ATTITUDE. The applied thrust and torque are, with ``--output actuator``, the commands sent (the previous cycle's,
+held until this sample, through :meth:`ActuatorMixer.wrench`), otherwise the motor outputs the autopilot reports
+(:class:`~offboard.motors.MotorModel`); both through the rotors' first-order lag (:class:`~offboard.motors.WrenchLag`).
+Stale motor reports (older than max(50 ms, 3 periods)) reset the observers. The bias is calibrated for
+``observer_calibration`` s from the first cycle the task holds its hover point (slide: the start of the approach,
+free of contact) and the estimate feeds (38)/(8) only once calibrated and while valid; otherwise zeros. Contact
+detection keeps the FT sensor when it reports; without one it uses the estimate's normal force.
 """
 
 from __future__ import annotations
@@ -39,7 +51,9 @@ from typing import IO, Any
 from offboard.config import FlyConfig
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import RunStats, StepLog, TlogWriter, status_line
+from offboard.motors import MotorModel, WrenchLag
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
+from offboard.physics.observer import ObserverParams, WrenchEstimate, WrenchObserver
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import rotation_matrix, wrap_angle
 from offboard.setpoints import (
@@ -85,6 +99,8 @@ MSG_EXTENDED_SYS_STATE = 245
 MSG_HOME_POSITION = 242
 MSG_DEBUG_FLOAT_ARRAY = 350
 MSG_AUTOPILOT_VERSION = 148
+MSG_SERVO_OUTPUT_RAW = 36
+MSG_ACTUATOR_OUTPUT_STATUS = 375
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
@@ -158,6 +174,28 @@ class FlyApp:
         if self.opts.wrench == "sensor":
             periods[WRENCH] = 1.0 / self._sensor_hz
         self.state = TelemetryState(periods)
+        # --wrench observer
+        self.observer_f: WrenchObserver | None = None
+        self.observer_t: WrenchObserver | None = None
+        self.motor_model: MotorModel | None = None
+        self._lag_f = self._lag_t = WrenchLag(0.0)
+        self._applied: tuple[float, tuple[float, float, float]] | None = None  # commanded (ρ, τ̄) held now
+        self._motor_t: float | None = None  # vehicle time [s] of the newest motor report
+        self._motor_limit = 0.05
+        self._obs_pos_t = math.nan
+        self._est_f = self._est_t = WrenchEstimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
+        self._cal = "pending"  # pending -> running -> done | failed
+        self._cal_t0 = math.nan
+        self._obs_err_f: list[float] = []
+        self._obs_err_t: list[float] = []
+        if self.opts.wrench == "observer":
+            op = ObserverParams(self.opts.observer_bandwidth, self.opts.observer_bandwidth, drag=af.drag)
+            self.observer_f = WrenchObserver(self.vehicle_params, op)
+            self.observer_t = WrenchObserver(self.vehicle_params, op)
+            self.motor_model = MotorModel(af)
+            self._lag_f = WrenchLag(af.motor_time_constant)
+            self._lag_t = WrenchLag(af.motor_time_constant)
+            self._motor_limit = max(0.05, 3.0 / self.opts.rate_hz)
         self.stats = RunStats()
         self.phase = Phase.CONNECTING
         self.personality: Personality | None = None
@@ -255,6 +293,14 @@ class FlyApp:
                 s2 = ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]))
                 if not self.state.update_wrench(s2, local) and self.opts.wrench == "sensor":
                     self._failsafe(self.state.fault or "bad sensor reading")
+        elif t == "ACTUATOR_OUTPUT_STATUS" and self.motor_model is not None and self.mixer is None:
+            n = self.motor_model.rotors
+            if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
+                self._motor_report(msg.time_usec * 1e-6, self.motor_model.wrench(list(msg.actuator[:n])))
+        elif t == "SERVO_OUTPUT_RAW" and self.motor_model is not None and self.mixer is None and \
+                (self.personality is None or self.personality.name != "px4"):
+            pwm = [msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw]
+            self._motor_report(msg.time_usec * 1e-6, self.motor_model.wrench_from_pwm(pwm))
         elif t == "EXTENDED_SYS_STATE":
             self.landed = msg.landed_state == MAV_LANDED_STATE_ON_GROUND
         elif t == "HOME_POSITION":
@@ -268,6 +314,58 @@ class FlyApp:
                 self.stats.extra.setdefault("timesync_rtt_ms", []).append(round(rtt, 3))
                 del self.stats.extra["timesync_rtt_ms"][:-20]
         link.handle(msg)
+
+    def _motor_report(self, t: float, wrench: tuple[float, tuple[float, float, float]]) -> None:
+        """A motor-output report at vehicle time ``t`` [s]: the applied (ρ [N], τ̄ [N m] body FRD) it implies."""
+        rho, tq = wrench
+        if math.isfinite(t) and math.isfinite(rho) and all(math.isfinite(v) for v in tq):
+            self._applied = wrench
+            self._motor_t = t
+
+    def _observe(self, now: float, pos: LocalPosition, euler: tuple[float, float, float],
+                 rates: tuple[float, float, float]) -> None:
+        """Feed both observers this cycle's sample (see the module docstring)."""
+        assert self.observer_f is not None and self.observer_t is not None
+        nan = math.nan
+        held = self._applied
+        if self.mixer is None and (self._motor_t is None or abs(now - self._motor_t) > self._motor_limit):
+            held = None  # stale motor reports: the observers reset (invalid until they re-converge)
+        if held is None:
+            thrust, torque = nan, (nan, nan, nan)
+            self._lag_f.reset()
+            self._lag_t.reset()
+        else:
+            thrust, torque = held
+        R = rotation_matrix(euler)
+        bz = (R[0][2], R[1][2], R[2][2])
+        if pos.t != self._obs_pos_t:
+            self._obs_pos_t = pos.t
+            th, tq = (thrust, torque) if held is None else self._lag_f.update(pos.t, thrust, torque)
+            self._est_f = self.observer_f.update(pos.t, pos.velocity, rates, bz, th, tq)
+        th, tq = (thrust, torque) if held is None else self._lag_t.update(now, thrust, torque)
+        self._est_t = self.observer_t.update(now, pos.velocity, rates, bz, th, tq)
+
+    def _calibration(self, now: float, out: TaskOutput) -> None:
+        """Bias calibration: from the first cycle holding the hover point (slide: the approach) for the set time."""
+        assert self.observer_f is not None and self.observer_t is not None
+        if self._cal == "pending" and out.hover_reached and not out.in_contact:
+            self.observer_f.start_bias_calibration()
+            self.observer_t.start_bias_calibration()
+            self._cal, self._cal_t0 = "running", now
+            self.say(f"observer: bias calibration for {self.opts.observer_calibration:g} s (phase {out.phase})")
+        elif self._cal == "running" and (now - self._cal_t0 >= self.opts.observer_calibration or out.in_contact):
+            try:
+                bf, _ = self.observer_f.finish_bias_calibration()
+                _, bt = self.observer_t.finish_bias_calibration()
+            except RuntimeError as exc:
+                self._cal = "failed"
+                self.say(f"warning: observer {exc}; the estimate will not be used (zeros fed to (38)/(8))")
+                return
+            self._cal = "done"
+            self.stats.extra["observer_bias"] = {"force_world_n": list(bf), "torque_body_nm": list(bt),
+                                                 "seconds": round(now - self._cal_t0, 3)}
+            self.say(f"observer: bias f {tuple(round(v, 3) for v in bf)} N (world), "
+                     f"tau {tuple(round(v, 4) for v in bt)} N m (body); estimate in use")
 
     def _on_heartbeat(self, hb: Any) -> None:
         if self.link is not None:
@@ -343,6 +441,13 @@ class FlyApp:
             return
         fe = te = (0.0, 0.0, 0.0)
         contact_force = None
+        obs_used = False
+        if self.observer_f is not None:
+            self._observe(now, pos, euler, rates)
+            obs_used = self._cal == "done" and self._est_f.valid and self._est_t.valid
+            if obs_used:
+                fe, te = self._est_f.force, self._est_t.torque
+        ft: tuple[Any, Any] | None = None
         w = self.state.wrench
         if o.wrench == "sensor" and (w is None or self.state.is_stale(WRENCH, now)):
             self._failsafe(f"stale force/torque sensor ({self.state.age(WRENCH, now) * 1e3:.0f} ms old)")
@@ -351,9 +456,12 @@ class FlyApp:
             R = rotation_matrix(euler)
             d = self.cfg.task.slide.tool_offset
             fw, tq = tool_wrench_to_cog(w.force, w.torque, d, R)
+            ft = (fw, tq)
             contact_force = fw[2]
             if o.wrench == "sensor":
                 fe, te = fw, tq
+        elif obs_used:
+            contact_force = fe[2]  # no sensor: the estimate's normal force (world z, ceiling pushes down)
 
         inp = TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed)
         if self.task_started and self.task is not None:
@@ -362,6 +470,9 @@ class FlyApp:
             out = self.pre_task.update(inp)  # in the air before the mode is ours: hold where we are
         else:
             out = None
+        if out is not None and self.observer_f is not None and self.task_started and self._cal in ("pending",
+                                                                                                 "running"):
+            self._calibration(now, out)
         if out is None:
             # Pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust).
             if self.rate_model is not None:
@@ -383,6 +494,8 @@ class FlyApp:
             msg = self.conn.mav.set_actuator_control_target_encode(  # type: ignore[union-attr]
                 int(now * 1e6), 0, self.link.target_system, self.link.target_component,  # type: ignore[union-attr]
                 [sp[0], sp[1], sp[2], sp[3], 0.0, 0.0, 0.0, 0.0])
+            if self.observer_f is not None and all(math.isfinite(v) for v in sp):
+                self._applied = self.mixer.wrench(sp)  # held from now until the next sample
         else:
             assert self.rate_model is not None
             r = self.rate_model.rate_setpoint(u.torque, rates, now)
@@ -406,6 +519,9 @@ class FlyApp:
             self.stats.hover_error(err, wrap_angle(euler[2] - eta[2]), truth_err)
         if out.in_contact:
             self.stats.contact_time += 1.0 / o.rate_hz
+            if obs_used and ft is not None:
+                self._obs_err_f.append(math.dist(self._est_f.force, ft[0]))
+                self._obs_err_t.append(math.dist(self._est_t.torque, ft[1]))
         if contact_force is not None:
             self.stats.max_contact_force = max(self.stats.max_contact_force, contact_force)
         if self._last.out is None or self._last.out.phase != out.phase:
@@ -416,13 +532,21 @@ class FlyApp:
             self.csv.write((
                 now, out.phase, *p, *v, *euler, *rates, *out.target, *eta, *out.z, *fe, *te, u.thrust, *u.torque,
                 *sp, int(sat), u.hamiltonian, u.kinetic, u.potential, u.power_z, u.power_ext, u.dissipation,
-                self._last.latency_ms, int(out.in_contact),
+                self._last.latency_ms, int(out.in_contact), *self._obs_cells(obs_used),
+                *(ft[0] if ft is not None else ("",) * 3), *(ft[1] if ft is not None else ("",) * 3),
             ))
         if out.done and self._stop_reason is None:
             self.request_stop(f"task {self.task.name if self.task else ''}: {out.reason}")
             if out.reason.startswith("abort"):
                 self.say(f"task {out.reason}")
         self._status(now)
+
+    def _obs_cells(self, used: bool) -> tuple[Any, ...]:
+        """The observer's CSV cells (obs_fx … obs_used); empty without an observer."""
+        if self.observer_f is None:
+            return ("",) * 8
+        f, t = self._est_f.force, self._est_t.torque
+        return (*f, *t, int(self._est_f.valid and self._est_t.valid), int(used))
 
     def _send_neutral(self, att: Attitude, t_arrival: float) -> None:
         assert self.conn is not None and self.link is not None
@@ -435,6 +559,8 @@ class FlyApp:
                 ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
         if self.sending:
             self.stats.neutral += 1
+        if self.mixer is not None and self.observer_f is not None:
+            self._applied = (0.0, (0.0, 0.0, 0.0))  # zero controls: motors at zero thrust
         self._send_setpoint(msg, t_arrival)
 
     def _send_setpoint(self, msg: Any, t_arrival: float) -> None:
@@ -539,6 +665,16 @@ class FlyApp:
             self.csv.close()
             if self.truth_conn is not None:
                 self.truth_conn.close()
+            if self.observer_f is not None:
+                ef, et = self._obs_err_f, self._obs_err_t
+                self.stats.extra["observer"] = {
+                    "bandwidth_rad_s": o.observer_bandwidth, "calibration": self._cal,
+                    "contact_samples_vs_sensor": len(ef),
+                    "force_error_n_rms": math.sqrt(sum(v * v for v in ef) / len(ef)) if ef else None,
+                    "force_error_n_max": max(ef) if ef else None,
+                    "torque_error_nm_rms": math.sqrt(sum(v * v for v in et) / len(et)) if et else None,
+                    "torque_error_nm_max": max(et) if et else None,
+                }
             if isinstance(self.task, SlideTask):
                 self.stats.slide_length = self.task.slid
                 self.stats.max_slide_speed = self.task.max_slide_speed_seen
@@ -578,6 +714,9 @@ class FlyApp:
                   (MSG_HOME_POSITION, 1.0)]
         if o.wrench == "sensor" or self.cfg.task.kind == "slide":
             wanted.append((MSG_DEBUG_FLOAT_ARRAY, self._sensor_hz))
+        if o.wrench == "observer" and o.output == "rates":
+            motor_msg = MSG_ACTUATOR_OUTPUT_STATUS if pers.name == "px4" else MSG_SERVO_OUTPUT_RAW
+            wanted.append((motor_msg, o.rate_hz))
         for msg_id, hz in wanted:
             if not await link.set_message_interval(msg_id, hz):
                 self.say(f"warning: the vehicle did not accept message {msg_id} at {hz:g} Hz")
@@ -604,6 +743,10 @@ class FlyApp:
                                "PX4: no estimate?)")
         if o.wrench == "sensor" and not await link.wait_for(lambda: self.state.wrench is not None, 5.0):
             raise VehicleError("--wrench sensor: no DEBUG_FLOAT_ARRAY named FT_SENSOR from the vehicle")
+        if o.wrench == "observer" and o.output == "rates" and \
+                not await link.wait_for(lambda: self._motor_t is not None, 5.0):
+            raise VehicleError("--wrench observer: the vehicle reports no motor outputs (PX4 ACTUATOR_OUTPUT_STATUS, "
+                               "ArduPilot SERVO_OUTPUT_RAW); use --output actuator or --wrench sensor/none")
         await link.wait_for(lambda: self.landed is not None, 2.0)
         pos = self.state.position
         assert pos is not None

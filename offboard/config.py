@@ -50,7 +50,7 @@ __all__ = [
 CONFIG_DIR = config_dir()
 TASKS = ("hover", "slide", "land", "step")
 OUTPUTS = ("rates", "actuator")
-WRENCHES = ("none", "sensor")
+WRENCHES = ("none", "sensor", "observer")
 EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
 
 
@@ -161,7 +161,14 @@ class FlyOptions:
     output : str
         "rates" (SET_ATTITUDE_TARGET type_mask 128) or "actuator" (SET_ACTUATOR_CONTROL_TARGET).
     wrench : str
-        "none" or "sensor" (the tool's force/torque sensor, DEBUG_FLOAT_ARRAY "FT_SENSOR").
+        "none", "sensor" (the tool's force/torque sensor, DEBUG_FLOAT_ARRAY "FT_SENSOR") or "observer" (the
+        momentum-based estimate of :mod:`offboard.physics.observer`, from the reported motor outputs or, with
+        ``--output actuator``, the commands sent).
+    observer_bandwidth : float
+        Bandwidth K [rad/s] of the wrench observer's force and torque residuals (time constant 1/K), in [0.5, 100].
+    observer_calibration : float
+        Length [s] of the observer's bias calibration in free hover (slide: from the start of the approach;
+        other tasks: from reaching the hover point), in [0.2, 10].
     arm : bool
         Arm the vehicle (never done without it).
     dry_run : bool
@@ -202,6 +209,8 @@ class FlyOptions:
 
     output: str = "rates"
     wrench: str = "none"
+    observer_bandwidth: float = 10.0
+    observer_calibration: float = 1.0
     arm: bool = False
     dry_run: bool = False
     rate_hz: float = 250.0
@@ -236,6 +245,12 @@ class FlyOptions:
             raise ParameterError(f"rate_integral_factor must be in [0, 1000] (0: off), got {self.rate_integral_factor}")
         if not (math.isfinite(self.rate_integral_limit) and self.rate_integral_limit > 0.0):
             raise ParameterError(f"rate_integral_limit must be > 0 N m, got {self.rate_integral_limit}")
+        if not (isinstance(self.observer_bandwidth, int | float) and math.isfinite(self.observer_bandwidth)
+                and 0.5 <= self.observer_bandwidth <= 100.0):
+            raise ParameterError(f"observer_bandwidth must be in [0.5, 100] rad/s, got {self.observer_bandwidth!r}")
+        if not (isinstance(self.observer_calibration, int | float) and math.isfinite(self.observer_calibration)
+                and 0.2 <= self.observer_calibration <= 10.0):
+            raise ParameterError(f"observer_calibration must be in [0.2, 10] s, got {self.observer_calibration!r}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
         if self.truth is not None:
@@ -343,6 +358,10 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--connect", default=None, help="MAVSDK-style URL, e.g. udpin://0.0.0.0:14540")
     f.add_argument("--output", choices=OUTPUTS, default=None, help="rates (default) or actuator")
     f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
+    f.add_argument("--observer-bandwidth", type=float, default=None,
+                   help="--wrench observer: bandwidth K [rad/s] (default 10)")
+    f.add_argument("--observer-calibration", type=float, default=None,
+                   help="--wrench observer: bias calibration time [s] in free hover (default 1)")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
     f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
     f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")

@@ -4,7 +4,7 @@
   ``mavutil.mavlink_connection(path)`` and its tools (mavlogdump.py …) read: for every frame, an 8-byte big-endian
   timestamp in µs (Unix time) followed by the raw MAVLink frame; frames sent and received alike.
 * :class:`StepLog` writes one CSV row per control step (:data:`CSV_COLUMNS`): state, z, η*, ρ, τ̄, setpoints,
-  H_d and port powers, saturation, loop latency.
+  H_d and port powers, saturation, loop latency, and (last) the wrench observer's estimate beside the FT sensor.
 * :class:`RunStats` accumulates the run's figures; :meth:`RunStats.summary` is what ``--summary-json`` writes.
 * :func:`status_line` is the one-line live status (rate, latency, mode, energy).
 """
@@ -35,6 +35,11 @@ CSV_COLUMNS: tuple[str, ...] = (
     "sp_0", "sp_1", "sp_2", "sp_3", "saturated",
     "hamiltonian", "kinetic", "potential", "power_z", "power_ext", "dissipation",
     "latency_ms", "in_contact",
+    # --wrench observer: the estimate (f̂_e world [N], τ̂_e body [N m], raw, bias removed), its validity and whether it
+    # was fed to (38)/(8); beside it the tool's FT sensor reading moved to the CoG (same frames), when there is one.
+    # Empty cells where a value does not exist (no observer, no sensor reading).
+    "obs_fx", "obs_fy", "obs_fz", "obs_tx", "obs_ty", "obs_tz", "obs_valid", "obs_used",
+    "ft_fx", "ft_fy", "ft_fz", "ft_tx", "ft_ty", "ft_tz",
 )
 
 
