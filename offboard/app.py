@@ -32,7 +32,8 @@ held until this sample, through :meth:`ActuatorMixer.wrench`), otherwise the mot
 Stale motor reports (older than max(50 ms, 3 periods)) reset the observers. The bias is calibrated for
 ``observer_calibration`` s from the first cycle the task holds its hover point (slide: the start of the approach,
 free of contact) and the estimate feeds (38)/(8) only once calibrated and while valid; otherwise zeros. Contact
-detection keeps the FT sensor when it reports; without one it uses the estimate's normal force.
+detection keeps the FT sensor when it reports; without one it uses the estimate's normal force. In the slide,
+the torque bandwidth decides whether the impact of the contact is absorbed (``--observer-bandwidth-torque``).
 """
 
 from __future__ import annotations
@@ -189,7 +190,9 @@ class FlyApp:
         self._obs_err_f: list[float] = []
         self._obs_err_t: list[float] = []
         if self.opts.wrench == "observer":
-            op = ObserverParams(self.opts.observer_bandwidth, self.opts.observer_bandwidth, drag=af.drag)
+            kf = self.opts.observer_bandwidth
+            kt = self.opts.observer_bandwidth_torque or kf
+            op = ObserverParams(kf, kt, drag=af.drag)
             self.observer_f = WrenchObserver(self.vehicle_params, op)
             self.observer_t = WrenchObserver(self.vehicle_params, op)
             self.motor_model = MotorModel(af)
@@ -668,7 +671,9 @@ class FlyApp:
             if self.observer_f is not None:
                 ef, et = self._obs_err_f, self._obs_err_t
                 self.stats.extra["observer"] = {
-                    "bandwidth_rad_s": o.observer_bandwidth, "calibration": self._cal,
+                    "bandwidth_rad_s": o.observer_bandwidth,
+                    "bandwidth_torque_rad_s": o.observer_bandwidth_torque or o.observer_bandwidth,
+                    "calibration": self._cal,
                     "contact_samples_vs_sensor": len(ef),
                     "force_error_n_rms": math.sqrt(sum(v * v for v in ef) / len(ef)) if ef else None,
                     "force_error_n_max": max(ef) if ef else None,

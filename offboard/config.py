@@ -166,6 +166,10 @@ class FlyOptions:
         ``--output actuator``, the commands sent).
     observer_bandwidth : float
         Bandwidth K [rad/s] of the wrench observer's force and torque residuals (time constant 1/K), in [0.5, 100].
+    observer_bandwidth_torque : float or None
+        Bandwidth [rad/s] of the torque residual alone, in [0.5, 100] (None: ``observer_bandwidth``). The torque
+        residual runs on the ATTITUDE rates (the loop rate) and its noise spread J K σ is small, so it may be faster
+        than the force residual, which runs on the slower LOCAL_POSITION_NED velocity.
     observer_calibration : float
         Length [s] of the observer's bias calibration in free hover (slide: from the start of the approach;
         other tasks: from reaching the hover point), in [0.2, 10].
@@ -210,6 +214,7 @@ class FlyOptions:
     output: str = "rates"
     wrench: str = "none"
     observer_bandwidth: float = 10.0
+    observer_bandwidth_torque: float | None = None
     observer_calibration: float = 1.0
     arm: bool = False
     dry_run: bool = False
@@ -248,6 +253,9 @@ class FlyOptions:
         if not (isinstance(self.observer_bandwidth, int | float) and math.isfinite(self.observer_bandwidth)
                 and 0.5 <= self.observer_bandwidth <= 100.0):
             raise ParameterError(f"observer_bandwidth must be in [0.5, 100] rad/s, got {self.observer_bandwidth!r}")
+        kt = self.observer_bandwidth_torque
+        if kt is not None and not (isinstance(kt, int | float) and math.isfinite(kt) and 0.5 <= kt <= 100.0):
+            raise ParameterError(f"observer_bandwidth_torque must be in [0.5, 100] rad/s, got {kt!r}")
         if not (isinstance(self.observer_calibration, int | float) and math.isfinite(self.observer_calibration)
                 and 0.2 <= self.observer_calibration <= 10.0):
             raise ParameterError(f"observer_calibration must be in [0.2, 10] s, got {self.observer_calibration!r}")
@@ -360,6 +368,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
     f.add_argument("--observer-bandwidth", type=float, default=None,
                    help="--wrench observer: bandwidth K [rad/s] (default 10)")
+    f.add_argument("--observer-bandwidth-torque", type=float, default=None,
+                   help="--wrench observer: bandwidth [rad/s] of the torque estimate (default: --observer-bandwidth)")
     f.add_argument("--observer-calibration", type=float, default=None,
                    help="--wrench observer: bias calibration time [s] in free hover (default 1)")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")

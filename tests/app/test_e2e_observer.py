@@ -16,10 +16,11 @@ from tests.app.emulator_harness import Truth, app_for, start_emulator
 pytestmark = pytest.mark.e2e
 SPEEDUP = "2"
 SEED = "7"
-# The emulator's state is noise-free here, so the observer may be fast: at the default 10 rad/s (and at 20) the
-# estimate lags the impact of the contact by 1/K, the contact torque pitches the vehicle and the push phase runs
-# past the slide-speed bound (measured: 0.95 m/s at 10 rad/s, 0.59 m/s at 20); at 30–60 rad/s the slide completes.
-BANDWIDTH = "50"
+# Force residual at the default 10 rad/s, torque residual at 50 rad/s. With the torque at 10 rad/s too the estimate
+# lags the impact of the contact by 1/K = 0.1 s, the contact torque (d x f, ~1 N m) pitches the vehicle nose down
+# and the push phase runs past the slide-speed bound (measured: 0.95 m/s at 10 rad/s, 0.59 m/s at 20, bound 0.5);
+# the force bandwidth does not matter for that (force 50 / torque 10: 0.95 m/s; force 10 / torque 50: completes).
+TORQUE_BANDWIDTH = "50"
 HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
 
 
@@ -46,7 +47,7 @@ async def _slide(tmp_path, wrench, *extra):
 
 async def test_slide_with_observer_keeps_contact_like_the_sensor(tmp_path):
     _, _, sensor = await _slide(tmp_path, "sensor")
-    app_o, truth_o, obs = await _slide(tmp_path, "observer", "--observer-bandwidth", BANDWIDTH)
+    app_o, truth_o, obs = await _slide(tmp_path, "observer", "--observer-bandwidth-torque", TORQUE_BANDWIDTH)
     summary = app_o.stats.summary()
     ob = summary["observer"]
     print(f"sensor:   {sensor}")
