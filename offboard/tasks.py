@@ -34,7 +34,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from offboard.physics.params import DesiredPhysics, ParameterError
+from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3, rotation_matrix, wrap_angle
 
 __all__ = [
@@ -48,7 +48,6 @@ __all__ = [
     "TaskInput",
     "TaskOutput",
     "attitude_for_force",
-    "retarget",
     "tip_position",
 ]
 
@@ -152,28 +151,6 @@ def attitude_for_force(force: Sequence[float], yaw: float, max_tilt: float) -> t
     phi = math.asin(max(-1.0, min(1.0, -by)))
     theta = math.atan2(bx, bz)
     return (phi, theta, wrap_angle(yaw)), tilt
-
-
-def retarget(desired: DesiredPhysics, attitude: Sequence[float]) -> DesiredPhysics:
-    """The same desired body with a new η* [rad] (ZYX), without re-validating its matrices (about 1 µs).
-
-    Only η* changes; pass the result to ``IdaPbcController.set_desired`` between two steps. η* itself is
-    checked as DesiredPhysics would.
-
-    Raises
-    ------
-    ParameterError
-        If η* is not three finite numbers or |φ*| or |θ*| ≥ 1.2 rad.
-    """
-    a0, a1, a2 = (float(v) for v in attitude)
-    if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)):
-        raise ParameterError(f"desired attitude eta* must be finite, got {tuple(attitude)}")
-    if abs(a0) >= 1.2 or abs(a1) >= 1.2:
-        raise ParameterError(f"desired attitude eta* = {tuple(attitude)}: keep |phi*| and |theta*| < 1.2 rad")
-    new = object.__new__(DesiredPhysics)
-    new.__dict__.update(desired.__dict__)
-    new.__dict__["attitude"] = (a0, a1, a2)
-    return new
 
 
 def _thrust_axis(euler: Sequence[float]) -> Vec3:
