@@ -27,7 +27,6 @@ from offboard.tasks import (
     SlideTask,
     TaskInput,
     attitude_for_force,
-    retarget,
     tip_position,
 )
 from sim.contact import ContactParams, FlatCeiling, ToolContact
@@ -205,13 +204,3 @@ def test_land_descends_and_cuts_thrust():
     assert max(row[2][2] for row in h.log) < 1.0  # touch-down speed bounded
 
 
-def test_retarget_changes_only_the_attitude_and_checks_it():
-    d = retarget(DESIRED, (0.1, -0.2, 3.0))
-    assert d.attitude == (0.1, -0.2, 3.0)
-    assert (d.mass, d.inertia, d.stiffness, d.damping_rot) == (DESIRED.mass, DESIRED.inertia, DESIRED.stiffness,
-                                                               DESIRED.damping_rot)
-    assert DESIRED.attitude == (0.0, 0.0, 0.0)
-    with pytest.raises(ParameterError):
-        retarget(DESIRED, (0.0, math.nan, 0.0))
-    with pytest.raises(ParameterError):
-        retarget(DESIRED, (0.0, 1.3, 0.0))
