@@ -88,6 +88,7 @@ class Client:
         self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future]] = []
         self.on_message: Callable[[Any], None] | None = None
         self.keep = False
+        self.autopilot: int | None = None  # MAV_AUTOPILOT of the vehicle's HEARTBEAT (12 PX4, 3 ArduPilot)
 
     @classmethod
     async def open(cls, url: str, sysid: int = 245, compid: int = 190, keep: bool = False) -> Client:
@@ -99,6 +100,8 @@ class Client:
     def _on(self, msg: Any, peer: Any) -> None:
         t = msg.get_type()
         self.latest[t] = msg
+        if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            self.autopilot = msg.autopilot
         if self.keep:
             self.messages.append(msg)
         if self.on_message is not None:
@@ -140,12 +143,23 @@ class Client:
         """COMMAND_LONG to sysid 1 / compid 1; returns the ACK result."""
         p = list(params) + [0.0] * (7 - len(params))
         # Like MAVSDK: resend (confirmation counter +1) when no ACK came within a second (UDP may drop).
+        # PX4 sends each COMMAND_ACK twice: take both, so that the duplicate is not read as the next command's answer.
+        acks = 2 if self.autopilot == 12 else 1
         for confirmation in range(int(timeout)):
-            task = self.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0)
+            seen: list[Any] = []
+
+            def pred(m: Any, seen: list[Any] = seen) -> bool:
+                if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                    seen.append(m)
+                return len(seen) >= acks
+
+            task = self.expect(pred, 1.0)
             self.send(self.mav.command_long_encode(1, 1, cmd, min(confirmation, 255), *p))
             try:
                 return int((await task).result)
             except TimeoutError:
+                if seen:  # the duplicate was lost: the first ACK is the answer
+                    return int(seen[0].result)
                 continue
         raise TimeoutError(f"no COMMAND_ACK for command {cmd}")
 

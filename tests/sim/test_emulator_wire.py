@@ -12,9 +12,18 @@ from tests.sim.emu_harness import Client, Truth, emulator
 pytestmark = pytest.mark.e2e
 
 
-async def _command_int(c: Client, cmd: int, p1: float, p2: float, p3: float = 0.0) -> int:
+async def _command_int(c: Client, cmd: int, p1: float, p2: float, p3: float = 0.0, acks: int = 1) -> int:
+    """Send COMMAND_INT until acknowledged; wait for ``acks`` ACKs (PX4 sends each twice) so that a late duplicate
+    is not taken for the answer to the next command."""
     for _ in range(20):  # resend when no ACK came (UDP)
-        task = c.expect(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0)
+        seen: list = []
+
+        def pred(m, seen=seen) -> bool:
+            if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                seen.append(m)
+            return len(seen) >= acks
+
+        task = c.expect(pred, 1.0)
         c.send(c.mav.command_int_encode(1, 1, 0, cmd, 0, 0, p1, p2, p3, 0.0, 0, 0, 0.0))
         try:
             return int((await task).result)
@@ -33,10 +42,10 @@ async def test_command_int_do_set_mode(autopilot: str) -> None:
             await c.wait("HEARTBEAT")
             await tr.wait(lambda s: s["t"] > 1.2)  # past the boot windows
             if autopilot == "px4":
-                assert await _command_int(c, 176, 1, 4, 6) == 0  # AUTO.LAND
+                assert await _command_int(c, 176, 1, 4, 6, acks=2) == 0  # AUTO.LAND
                 want = px4_custom_mode("AUTO.LAND")
-                assert await _command_int(c, 176, 1, 1, 0) == 1  # MANUAL without RC: TEMPORARILY_REJECTED
-                assert await _command_int(c, 176, 0, 4, 3) == 2  # no custom-mode flag: DENIED
+                assert await _command_int(c, 176, 1, 1, 0, acks=2) == 1  # MANUAL without RC: TEMPORARILY_REJECTED
+                assert await _command_int(c, 176, 0, 4, 3, acks=2) == 2  # no custom-mode flag: DENIED
             else:
                 assert await _command_int(c, 176, 1, 20) == 0  # GUIDED_NOGPS
                 want = 20
