@@ -92,6 +92,9 @@ __all__ = ["BOOT_PROFILES", "DEFAULT_RATES", "Emulator", "EmulatorConfig", "Worl
 
 
 # ------------------------------------------------------------------------------------------------ config
+_MAX_CHUNK_S = 0.02  # s of simulated time advanced between two looks at the links
+
+
 @dataclass
 class EmulatorConfig:
     """Everything the command line sets (see :func:`build_parser` for the meaning of each)."""
@@ -294,8 +297,11 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             if target - self.t > 0.25 * max(1.0, sp):  # fell behind (CPU starved): slow down, don't burst
                 self._t0_sim, self._t0_wall = self.t, now_w
                 target = self.t + self.cfg.tick_s * sp
+        # Advance at most one chunk of simulated time before letting the loop read the links again: a catch-up
+        # after a stall must not run past a setpoint or command that is already waiting in a socket.
+        end = min(target, self.t + _MAX_CHUNK_S)
         try:
-            while self.t + 0.5 * self.dt <= target:
+            while self.t + 0.5 * self.dt <= end:
                 self.step()
                 if self.cfg.duration is not None and self.t >= self.cfg.duration:
                     self.stop()
@@ -305,8 +311,8 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             if self._done is not None and not self._done.done():
                 self._done.set_exception(exc)
             return
-        if math.isinf(sp):
-            self._handle = loop.call_soon(self._tick)
+        if math.isinf(sp) or self.t + 0.5 * self.dt <= target:
+            self._handle = loop.call_soon(self._tick)  # more to do: after the pending I/O
         else:
             self._handle = loop.call_at(now_w + self.cfg.tick_s, self._tick)
 
