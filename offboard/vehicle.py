@@ -172,6 +172,7 @@ class VehicleLink:
         self._local = local_clock
         self._waiters: list[asyncio.Future[None]] = []
         self._acks: dict[int, asyncio.Future[int]] = {}
+        self._ack_duplicates: dict[int, int] = {}  # PX4: the second copy of an ACK still to come, per command
         self._params: dict[str, asyncio.Future[float]] = {}
         self.on_heartbeat: Callable[[Heartbeat], None] | None = None
 
@@ -222,8 +223,13 @@ class VehicleLink:
                     self.on_heartbeat(hb)
         elif t == "COMMAND_ACK":
             fut = self._acks.get(msg.command)
-            if fut is not None and not fut.done() and msg.result != 5:  # IN_PROGRESS: keep waiting
+            if self._ack_duplicates.get(msg.command, 0) > 0:
+                # PX4 sends each ACK twice: the copy must not answer the next command with the same id.
+                self._ack_duplicates[msg.command] -= 1
+            elif fut is not None and not fut.done() and msg.result != 5:  # IN_PROGRESS: keep waiting
                 fut.set_result(int(msg.result))
+                if self.heartbeat is not None and self.heartbeat.autopilot == MAV_AUTOPILOT_PX4:
+                    self._ack_duplicates[msg.command] = 1
         elif t == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
             name = name.rstrip("\x00")
