@@ -491,6 +491,9 @@ class FlyApp:
         rho = min(max(u.thrust, 0.0), self.max_thrust)
         sat = rho != u.thrust
         if self.mixer is not None:
+            if out.body_rates is not None:
+                self._failsafe(f"task {out.phase} asks for body rates, which --output actuator cannot send")
+                return
             a = self.mixer.normalize(rho, u.torque)
             sp = a.controls
             sat = sat or a.saturated
@@ -501,10 +504,18 @@ class FlyApp:
                 self._applied = self.mixer.wrench(sp)  # held from now until the next sample
         else:
             assert self.rate_model is not None
-            r = self.rate_model.rate_setpoint(u.torque, rates, now)
             th = self.thrust_model.normalize(rho)
-            sat = sat or r.saturated or th.saturated
-            sp = (*r.rates, th.normalized)
+            if out.body_rates is not None:
+                # A task's own rate setpoint (identification steps): sent as it is; the rate-loop replica starts
+                # afresh when the IDA-PBC torque takes over again.
+                self.rate_model.reset()
+                body = out.body_rates
+                sat = sat or th.saturated
+            else:
+                r = self.rate_model.rate_setpoint(u.torque, rates, now)
+                body = r.rates
+                sat = sat or r.saturated or th.saturated
+            sp = (*body, th.normalized)
             msg = self.conn.mav.set_attitude_target_encode(  # type: ignore[union-attr]
                 int(now * 1e3) & 0xFFFFFFFF, self.link.target_system,  # type: ignore[union-attr]
                 self.link.target_component, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0],  # type: ignore[union-attr]
@@ -929,4 +940,9 @@ class FlyApp:
         if tc.kind == "step":
             return StepTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
                             tc.steps, tc.step_hold)
+        if tc.kind == "identify":  # rate steps in a hover (offboard identify)
+            from offboard.identify_task import IdentifyTask
+
+            return IdentifyTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
+                                tc.identify)  # type: ignore[attr-defined,return-value]
         return LandTask(loop, home_z, tc.land_speed, tc.yaw)

@@ -52,6 +52,7 @@ TASKS = ("hover", "slide", "land", "step")
 OUTPUTS = ("rates", "actuator")
 WRENCHES = ("none", "sensor", "observer")
 EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
+BACKENDS = ("mavlink", "mavsdk")
 
 
 # ---------------------------------------------------------------------------------------------------- dataclasses
@@ -209,6 +210,9 @@ class FlyOptions:
         Print the one-line live status.
     truth : str or None
         URL of the emulator's ground-truth link (DEBUG_FLOAT_ARRAY "TRUTH"); only for the summary's truth errors.
+    backend : str
+        "mavlink" (the app's own pymavlink link, default) or "mavsdk" (MAVSDK-Python's telemetry and offboard
+        plugins; the ``mavsdk`` extra).
     """
 
     output: str = "rates"
@@ -232,11 +236,12 @@ class FlyOptions:
     summary_json: str | None = None
     status: bool = True
     truth: str | None = None
+    backend: str = "mavlink"
 
     def __post_init__(self) -> None:
         for name, allowed in (
             ("output", OUTPUTS), ("wrench", WRENCHES), ("thrust_source", ("vehicle", "autopilot")),
-            ("exit_mode", EXIT_MODES), ("autopilot", ("auto", "px4", "ardupilot")),
+            ("exit_mode", EXIT_MODES), ("autopilot", ("auto", "px4", "ardupilot")), ("backend", BACKENDS),
         ):
             if getattr(self, name) not in allowed:
                 raise ParameterError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
@@ -382,6 +387,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--set-guid-options", action="store_true", default=None,
                    help="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is clear")
     f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default=None)
+    f.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="mavlink (the app's own link, default) or mavsdk (MAVSDK-Python; the mavsdk extra)")
     f.add_argument("--max-tilt", type=float, default=None, help="tilt limit [rad]")
     f.add_argument("--rate-integral-factor", type=float, default=None,
                    help="autopilot rate-loop integral time / T_r (default 10; 0: first-order model only)")

@@ -102,6 +102,10 @@ class TaskOutput:
         "" while running; e.g. "complete", "landed", "abort: no contact …".
     in_contact : bool
         The tool is in contact with the ceiling (slide task).
+    body_rates : Vec3 or None
+        A body-rate setpoint (p, q, r) [rad/s] body FRD sent *instead of* the one the IDA-PBC torque would give
+        (``--output rates`` only; the thrust still comes from the controller). For the identification task's rate
+        steps; None (the default) in every other task.
     """
 
     z: tuple[float, float, float, float]
@@ -112,6 +116,7 @@ class TaskOutput:
     done: bool = False
     reason: str = ""
     in_contact: bool = False
+    body_rates: Vec3 | None = None
 
 
 # ---------------------------------------------------------------------------------------------------- helpers

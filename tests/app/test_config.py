@@ -36,6 +36,13 @@ def test_overrides_win_over_files():
     assert c.link.url == "udpout://127.0.0.1:14580"
 
 
+def test_backend_flag():
+    assert cfgmod.build_config(_ns()).options.backend == "mavlink"
+    assert cfgmod.build_config(_ns("--backend", "mavsdk")).options.backend == "mavsdk"
+    with pytest.raises(ParameterError, match="backend must be one of mavlink, mavsdk"):
+        cfgmod.FlyOptions(backend="ros")
+
+
 def test_nine_value_inertia():
     c = cfgmod.build_config(_ns("--desired-inertia", "1,0.1,0,0.1,1,0,0,0,1"))
     assert c.desired.inertia[0][1] == 0.1
