@@ -5,11 +5,16 @@ Examples::
     offboard fly --connect udpin://0.0.0.0:14540 --task hover --arm              # PX4 SITL / the emulator
     offboard fly --connect serial:///dev/ttyAMA0:921600 --task hover --dry-run   # companion computer, no sending
     offboard fly --task slide --wrench sensor --arm --summary-json out/slide.json
+    offboard fly --backend mavsdk --connect udpin://0.0.0.0:14540 --task hover --arm   # through MAVSDK-Python
 
 The configuration (files + flags) is validated before anything is sent: an invalid one exits with code 2 and a
 message that says what to change. Exit codes: 0 done (or Ctrl-C, handled cleanly), 1 link error, 2 refused
 (configuration or vehicle precondition), 3 failsafe (stale/NaN telemetry, guard band, tilt), 4 yielded to a
 mode change by the pilot or a GCS.
+
+``--backend mavsdk`` flies the same loop through MAVSDK-Python's telemetry and offboard plugins
+(:mod:`offboard.mavsdk_backend`); without MAVSDK installed, or with an option it cannot serve, it exits with code 2
+before connecting.
 """
 
 from __future__ import annotations
@@ -52,6 +57,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"offboard fly: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
         return 2
+    if cfg.options.backend == "mavsdk":
+        from offboard.mavsdk_backend import MAVSDK_INSTALL_HINT, MavsdkFlyApp, mavsdk_available, refusals
+
+        if not mavsdk_available():
+            print(f"offboard fly: --backend mavsdk needs MAVSDK-Python 4.x, which is not installed: "
+                  f"{MAVSDK_INSTALL_HINT}; nothing was sent", file=sys.stderr)
+            return 2
+        for why in refusals(cfg):
+            print(f"offboard fly: refused, nothing was sent: {why}", file=sys.stderr)
+        if refusals(cfg):
+            return 2
+        return asyncio.run(_run(MavsdkFlyApp(cfg)))
     from offboard.app import FlyApp
 
     app = FlyApp(cfg)
