@@ -20,17 +20,30 @@ IDA_ATT_R/P/Y  desired attitude η* (roll, pitch, yaw)  rad
 =============  ======================================  ==========
 
 Off-diagonal terms of N, K_P and K̄_R, when the configuration has them, are kept as they are.
+
+:class:`FlightParams` is the same table as a running flight sees it. Every task's outer loop chooses η* at
+every control cycle (the position loop tilts the thrust axis to hold the position; the step task adds its
+offsets), so a fixed η* from the table would be overwritten one cycle later. Hence, in flight:
+
+* ``IDA_ATT_R`` / ``IDA_ATT_P`` are read-only: they read the roll / pitch of the η* in force at the last control
+  cycle; a PARAM_SET is refused with that reason (move the position target instead).
+* ``IDA_ATT_Y`` is the task's heading target ψ* [rad, world NED, wrapped to (−π, π]]: reading gives the heading
+  the task holds (the step task's yaw offsets are added on top of it), setting it turns the vehicle to the new
+  heading through the desired body's own yaw dynamics. The app decides which tasks may be turned (not the slide,
+  whose tool is in contact along +x).
+* Every other parameter changes the desired body; the app applies an accepted body before its next control step.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, check_compatible
-from offboard.physics.rotations import Mat3
+from offboard.physics.rotations import Mat3, Vec3, wrap_angle
 
-__all__ = ["PARAM_NAMES", "DesiredParamTable", "SetResult"]
+__all__ = ["ATTITUDE_PARAMS", "PARAM_NAMES", "DesiredParamTable", "FlightParams", "SetResult"]
 
 _MATRIX_PARAMS = {
     "IDA_N_XX": ("inertia", 0), "IDA_N_YY": ("inertia", 1), "IDA_N_ZZ": ("inertia", 2),
@@ -39,6 +52,7 @@ _MATRIX_PARAMS = {
 }
 _ATTITUDE_PARAMS = {"IDA_ATT_R": 0, "IDA_ATT_P": 1, "IDA_ATT_Y": 2}
 PARAM_NAMES: tuple[str, ...] = ("IDA_MASS", *_MATRIX_PARAMS, "IDA_KT", *_ATTITUDE_PARAMS)
+ATTITUDE_PARAMS: tuple[str, ...] = tuple(_ATTITUDE_PARAMS)
 
 
 @dataclass(frozen=True)
@@ -145,3 +159,99 @@ class DesiredParamTable:
             return SetResult(False, name, old, self.desired, f"{name} refused: {exc}")
         self.desired = new
         return SetResult(True, name, self.value(name), new)
+
+
+class FlightParams:
+    """The parameter table of a running flight: the desired body plus the in-flight meaning of ``IDA_ATT_*``.
+
+    Parameters
+    ----------
+    table : DesiredParamTable
+        The desired body (validation of every physical parameter).
+    apply : callable
+        Called with the new :class:`DesiredPhysics` of an accepted physical set, before :meth:`set` returns; it
+        may raise :class:`ParameterError`, and then the set is refused with that reason and the table keeps the
+        old body.
+    live_attitude : callable
+        η* [rad] (ZYX) in force at the last control cycle, or None before the first one.
+    heading : callable
+        The heading target ψ* [rad] the task holds, or None (no task yet, or one without a heading).
+    set_heading : callable
+        Turn the task to a new heading [rad, wrapped]; returns "" when done, otherwise why it was refused.
+    """
+
+    def __init__(
+        self, table: DesiredParamTable, apply: Callable[[DesiredPhysics], None],
+        live_attitude: Callable[[], Vec3 | None] = lambda: None,
+        heading: Callable[[], float | None] = lambda: None,
+        set_heading: Callable[[float], str] = lambda _yaw: "IDA_ATT_Y: no task holds a heading",
+    ) -> None:
+        self.table = table
+        self._apply = apply
+        self._live = live_attitude
+        self._heading = heading
+        self._set_heading = set_heading
+
+    names = PARAM_NAMES
+
+    @property
+    def count(self) -> int:
+        """Number of parameters (param_count)."""
+        return len(PARAM_NAMES)
+
+    @property
+    def desired(self) -> DesiredPhysics:
+        """The desired body in force (its η* is the configuration's; the tasks set the live one)."""
+        return self.table.desired
+
+    @staticmethod
+    def index(name: str) -> int:
+        """param_index of ``name``; raises KeyError for an unknown name."""
+        try:
+            return PARAM_NAMES.index(name)
+        except ValueError:
+            raise KeyError(name) from None
+
+    def value(self, name: str) -> float:
+        """Value now in force [SI]; raises KeyError for an unknown name (see the module docstring for IDA_ATT_*)."""
+        if name in _ATTITUDE_PARAMS:
+            i = _ATTITUDE_PARAMS[name]
+            if i == 2:
+                h = self._heading()
+                if h is not None:
+                    return float(h)
+            live = self._live()
+            if live is not None:
+                return float(live[i])
+        return self.table.value(name)
+
+    def set(self, name: str, value: float) -> SetResult:
+        """Validate and apply one PARAM_SET; never raises for a bad value (it is refused with a reason)."""
+        d = self.table.desired
+        if name not in PARAM_NAMES:
+            return SetResult(False, name, math.nan, d, f"unknown parameter {name!r}")
+        old = self.value(name)
+        if name in ("IDA_ATT_R", "IDA_ATT_P"):
+            return SetResult(False, name, old, d, f"{name} is read-only in flight: the position loop sets roll/pitch "
+                                                  "of eta* every cycle (move the target instead)")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            return SetResult(False, name, old, d, f"{name}: not a number")
+        if not math.isfinite(v):
+            return SetResult(False, name, old, d, f"{name}: value must be finite")
+        if name == "IDA_ATT_Y":
+            yaw = wrap_angle(v)
+            why = self._set_heading(yaw)
+            if why:
+                return SetResult(False, name, old, d, why)
+            return SetResult(True, name, self.value(name), d)
+        res = self.table.set(name, v)
+        if not res.accepted:
+            return res
+        try:
+            self._apply(res.desired)
+        except ParameterError as exc:
+            self.table.desired = d
+            return SetResult(False, name, old, d, f"{name} refused: {exc}")
+        return res
