@@ -31,7 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["EnergyError", "PortEnergy", "WindowFigure", "check_tolerance", "port_energy", "port_energy_csv"]
+__all__ = [
+    "COLUMNS", "EnergyError", "PortEnergy", "WindowFigure", "WindowSeries", "check_tolerance", "port_energy",
+    "port_energy_csv", "read_columns", "window_series",
+]
 
 #: Columns read from the flight CSV (offboard.log.CSV_COLUMNS).
 COLUMNS: tuple[str, ...] = ("t", "power_ext", "power_z", "dissipation", "hamiltonian", "in_contact")
@@ -134,17 +137,97 @@ def _window_integrals(t: np.ndarray, p: np.ndarray, window: float) -> tuple[np.n
     return t[starts], trap_w, rect_w
 
 
-def _figure(starts: list[np.ndarray], trap: list[np.ndarray], rect: list[np.ndarray]) -> WindowFigure:
-    s, a, b = (np.concatenate(x) if x else np.zeros(0) for x in (starts, trap, rect))
+def _figure(s: np.ndarray, a: np.ndarray, b: np.ndarray) -> WindowFigure:
     if a.size == 0:
         return WindowFigure(math.nan, math.nan, math.nan)
     i = int(np.argmax(a))
     return WindowFigure(float(a[i]), float(s[i]), float(np.max(np.abs(a - b))))
 
 
+@dataclass(frozen=True)
+class WindowSeries:
+    """Every window fully in contact, in time order of its start.
+
+    Attributes
+    ----------
+    t_start : ndarray
+        Window start [s] (the CSV's vehicle time).
+    ext, z : ndarray
+        ∫P_ext dt and ∫P_z dt [J] over each window (trapezoid).
+    ext_rect : ndarray
+        ∫P_ext dt [J] by the left rectangle (zero-order hold), for the quadrature uncertainty.
+    z_rect : ndarray
+        The same for P_z.
+    balance : ndarray
+        |ΔH_d − ∫(P_z + P_ext − dissipation) dt| [J] over each window.
+    contact_s : float
+        Total time [s] in contact runs.
+    """
+
+    t_start: np.ndarray
+    ext: np.ndarray
+    z: np.ndarray
+    ext_rect: np.ndarray
+    z_rect: np.ndarray
+    balance: np.ndarray
+    contact_s: float
+
+
+def _validated(columns: Mapping[str, Sequence[float] | np.ndarray], window: float,
+               max_gap: float) -> dict[str, np.ndarray]:
+    if not (math.isfinite(window) and window > 0.0):
+        raise EnergyError(f"window must be a finite number of seconds > 0, got {window!r}")
+    if not (math.isfinite(max_gap) and max_gap > 0.0):
+        raise EnergyError(f"max_gap must be a finite number of seconds > 0, got {max_gap!r}")
+    missing = [c for c in COLUMNS if c not in columns]
+    if missing:
+        raise EnergyError(f"missing column(s) {', '.join(missing)}: give the flight CSV's {', '.join(COLUMNS)}")
+    cols = {c: np.asarray(columns[c], dtype=float) for c in COLUMNS}
+    n = {len(v) for v in cols.values()}
+    if len(n) != 1:
+        raise EnergyError(f"columns of different lengths {sorted(n)}: give one value per control step in each")
+    good = np.all(np.isfinite(np.column_stack(list(cols.values()))), axis=1) if n != {0} else np.zeros(0, bool)
+    cols = {c: v[good] for c, v in cols.items()}
+    t = cols["t"]
+    if t.size > 1 and np.any(np.diff(t) <= 0.0):
+        i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
+        raise EnergyError(f"t must be strictly increasing: t[{i + 1}] = {t[i + 1]} after {t[i]} (one flight per CSV)")
+    return cols
+
+
+def window_series(columns: Mapping[str, Sequence[float] | np.ndarray], window: float = 2.0,
+                  max_gap: float = 0.1) -> WindowSeries:
+    """The integrated port powers of every ``window`` s stretch fully in contact (arguments as :func:`port_energy`).
+
+    Raises
+    ------
+    EnergyError
+        As :func:`port_energy`.
+    """
+    cols = _validated(columns, window, max_gap)
+    t = cols["t"]
+    contact = cols["in_contact"] > 0.5
+    pe, pz, d, h = cols["power_ext"], cols["power_z"], cols["dissipation"], cols["hamiltonian"]
+    parts: list[tuple[np.ndarray, ...]] = []
+    contact_s = 0.0
+    for a, b in _runs(t, contact, max_gap):
+        tr = t[a:b]
+        contact_s += float(tr[-1] - tr[0]) if b - a > 1 else 0.0
+        s, e, er = _window_integrals(tr, pe[a:b], window)
+        _, z, zr = _window_integrals(tr, pz[a:b], window)
+        _, net, _ = _window_integrals(tr, pz[a:b] + pe[a:b] - d[a:b], window)
+        dh = np.interp(s + window, tr, h[a:b]) - h[a:b][np.searchsorted(tr, s)] if s.size else np.zeros(0)
+        parts.append((s, e, z, er, zr, np.abs(dh - net)))
+    if not parts:
+        empty = np.zeros(0)
+        return WindowSeries(empty, empty, empty, empty, empty, empty, contact_s)
+    s, e, z, er, zr, bal = (np.concatenate(x) for x in zip(*parts, strict=True))
+    return WindowSeries(s, e, z, er, zr, bal, contact_s)
+
+
 def port_energy(columns: Mapping[str, Sequence[float] | np.ndarray], window: float = 2.0,
                 max_gap: float = 0.1) -> PortEnergy:
-    """Integrated port powers over every ``window`` s stretch fully in contact.
+    """Integrated port powers over every ``window`` s stretch fully in contact, max over the windows.
 
     Parameters
     ----------
@@ -166,43 +249,10 @@ def port_energy(columns: Mapping[str, Sequence[float] | np.ndarray], window: flo
     EnergyError
         A column is missing or of the wrong length, ``t`` is not increasing, or window / max_gap is not > 0.
     """
-    if not (math.isfinite(window) and window > 0.0):
-        raise EnergyError(f"window must be a finite number of seconds > 0, got {window!r}")
-    if not (math.isfinite(max_gap) and max_gap > 0.0):
-        raise EnergyError(f"max_gap must be a finite number of seconds > 0, got {max_gap!r}")
-    missing = [c for c in COLUMNS if c not in columns]
-    if missing:
-        raise EnergyError(f"missing column(s) {', '.join(missing)}: give the flight CSV's {', '.join(COLUMNS)}")
-    cols = {c: np.asarray(columns[c], dtype=float) for c in COLUMNS}
-    n = {len(v) for v in cols.values()}
-    if len(n) != 1:
-        raise EnergyError(f"columns of different lengths {sorted(n)}: give one value per control step in each")
-    good = np.all(np.isfinite(np.column_stack(list(cols.values()))), axis=1) if n != {0} else np.zeros(0, bool)
-    cols = {c: v[good] for c, v in cols.items()}
-    t = cols["t"]
-    if t.size > 1 and np.any(np.diff(t) <= 0.0):
-        i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
-        raise EnergyError(f"t must be strictly increasing: t[{i + 1}] = {t[i + 1]} after {t[i]} (one flight per CSV)")
-    contact = cols["in_contact"] > 0.5
-    pe, pz, d, h = cols["power_ext"], cols["power_z"], cols["dissipation"], cols["hamiltonian"]
-    acc: dict[str, list[list[np.ndarray]]] = {"ext": [[], [], []], "z": [[], [], []]}
-    balance: list[np.ndarray] = []
-    contact_s = 0.0
-    for a, b in _runs(t, contact, max_gap):
-        tr = t[a:b]
-        contact_s += float(tr[-1] - tr[0]) if b - a > 1 else 0.0
-        for key, p in (("ext", pe[a:b]), ("z", pz[a:b])):
-            s, w, r = _window_integrals(tr, p, window)
-            acc[key][0].append(s)
-            acc[key][1].append(w)
-            acc[key][2].append(r)
-        s, w, _ = _window_integrals(tr, pz[a:b] + pe[a:b] - d[a:b], window)
-        if s.size:
-            dh = np.interp(s + window, tr, h[a:b]) - h[a:b][np.searchsorted(tr, s)]
-            balance.append(np.abs(dh - w))
-    windows = sum(x.size for x in acc["ext"][0])
-    bal = float(np.max(np.concatenate(balance))) if balance and windows else math.nan
-    return PortEnergy(window, windows, contact_s, _figure(*acc["ext"]), _figure(*acc["z"]), bal)
+    w = window_series(columns, window, max_gap)
+    bal = float(np.max(w.balance)) if w.balance.size else math.nan
+    return PortEnergy(window, int(w.t_start.size), w.contact_s, _figure(w.t_start, w.ext, w.ext_rect),
+                      _figure(w.t_start, w.z, w.z_rect), bal)
 
 
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:

@@ -16,6 +16,11 @@ named by ``--tlog``. The figure shows, against the vehicle time [s] of the CSV's
   saturated steps shaded, and the loop latency;
 * when there was contact (``in_contact`` or a non-zero external wrench): f_e [N] (world NED) and τ_e [N m]
   (body FRD), contact shaded;
+* with ``--wrench observer`` (the ``obs_*`` columns filled): the observer's estimate f̂_e [N] (world NED) and
+  τ̂_e [N m] (body FRD) beside the tool's FT sensor reading moved to the CoG (``ft_*``, when there is one), the
+  steps where the estimate was not valid shaded;
+* when some 2 s window lies fully in contact: the port energies ∫P_ext dt and ∫P_z dt [J] over the 2 s window
+  ending at each step (:mod:`offboard.energy`), with the largest ∫P_ext marked;
 * from the .tlog: the motor outputs the autopilot reported (SERVO_OUTPUT_RAW [µs], else ACTUATOR_OUTPUT_STATUS).
 
 Mode changes and arming are drawn as dashed vertical lines on every panel, task phase changes as dotted ones.
@@ -39,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from offboard.energy import EnergyError, window_series
 from offboard.log import CSV_COLUMNS
 
 if TYPE_CHECKING:
@@ -115,6 +121,16 @@ class FlightLog:
         """True when a step was flagged ``in_contact`` or had a non-zero external wrench f_e / τ_e."""
         wrench = np.column_stack([self[c] for c in ("f_ex", "f_ey", "f_ez", "t_ex", "t_ey", "t_ez")])
         return bool(np.nansum(self["in_contact"]) > 0 or np.any(np.nan_to_num(wrench) != 0.0))
+
+    @property
+    def has_observer(self) -> bool:
+        """True when the observer's estimate was logged (``obs_*`` cells filled: ``--wrench observer``)."""
+        return bool(np.any(np.isfinite(self["obs_fx"])))
+
+    @property
+    def has_sensor(self) -> bool:
+        """True when the FT sensor's reading was logged (``ft_*`` cells filled)."""
+        return bool(np.any(np.isfinite(self["ft_fx"])))
 
     def phase_changes(self) -> list[tuple[float, str]]:
         """(vehicle time [s], phase) of the first step and of every step whose phase differs from the last."""
@@ -438,6 +454,16 @@ def _timeline(ax: Axes, flight: FlightLog, tlog: TlogData | None, t_end: float) 
                  fontsize=10, loc="left")
 
 
+def _port_windows(flight: FlightLog) -> Any:
+    """The 2 s windows fully in contact (:func:`offboard.energy.window_series`), or None when there is none."""
+    try:
+        w = window_series({c: flight[c] for c in ("t", "power_ext", "power_z", "dissipation", "hamiltonian",
+                                                   "in_contact")})
+    except EnergyError:
+        return None
+    return w if w.t_start.size else None
+
+
 def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | None = None) -> Figure:
     """Draw a flight on one matplotlib Figure (Agg canvas attached; nothing is shown).
 
@@ -470,6 +496,11 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
     panels: list[str] = ["position", "attitude", "thrust", "torque", "energy", "power", "setpoints", "latency"]
     if contact:
         panels += ["force", "ext_torque"]
+    if f.has_observer:
+        panels += ["obs_force", "obs_torque"]
+    windows = _port_windows(f) if contact else None
+    if windows is not None:
+        panels.append("port_energy")
     if motors:
         panels.append("motors")
     n_rows = (len(panels) + 1) // 2
@@ -563,6 +594,37 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
             _shade(ax, t, in_contact, "C2", "in contact")
             _panel(ax, f"contact: {label}", unit, span)
             _legend(ax, 4)
+
+    if f.has_observer:
+        invalid = ~(f["obs_valid"] > 0)
+        sensor = f.has_sensor
+        for key, obs, ft, label, unit, span in (
+                ("obs_force", ("obs_fx", "obs_fy", "obs_fz"), ("ft_fx", "ft_fy", "ft_fz"),
+                 "f̂_e estimate (world NED)", "[N]", 1.0),
+                ("obs_torque", ("obs_tx", "obs_ty", "obs_tz"), ("ft_tx", "ft_ty", "ft_tz"),
+                 "τ̂_e estimate (body FRD)", "[N m]", 0.1)):
+            ax = axes[key]
+            sym = label.split()[0]
+            for i in range(3):
+                ax.plot(t, f[obs[i]], color=f"C{i}", lw=1.0, label=f"{sym}_{'xyz'[i]}")
+                if sensor:
+                    ax.plot(t, f[ft[i]], color=f"C{i}", lw=1.0, ls="--", label=f"FT {'xyz'[i]}")
+            _shade(ax, t, invalid, "C7", "estimate not valid")
+            vs = " vs FT sensor at the CoG (dashed)" if sensor else ""
+            _panel(ax, f"observer: {label}{vs}", unit, span)
+            _legend(ax, 4)
+
+    if windows is not None:
+        ax = axes["port_energy"]
+        ends = windows.t_start + 2.0
+        ax.plot(ends, windows.ext, ".", ms=2.0, color="C4", label="∫P_ext (interaction port)")
+        ax.plot(ends, windows.z, ".", ms=2.0, color="C2", label="∫P_z (input port)")
+        k = int(np.argmax(windows.ext))
+        ax.plot([ends[k]], [windows.ext[k]], "v", color="C3", ms=7.0,
+                label=f"max ∫P_ext = {windows.ext[k]:.4f} J")
+        ax.axhline(0.0, color="0.3", lw=0.7)
+        _panel(ax, "port energy over the 2 s in contact ending at t", "[J]", 0.05)
+        _legend(ax, 3)
 
     if motors and tl is not None:
         ax = axes["motors"]

@@ -48,9 +48,13 @@ def check_png(path: Path) -> tuple[int, int]:
     return w, h
 
 
+OBS_COLUMNS = CSV_COLUMNS[CSV_COLUMNS.index("obs_fx"):]  # obs_fx … obs_used, ft_fx … ft_tz
+
+
 def step_row(t: float, phase: str, contact: bool = False) -> dict[str, float | str | int]:
-    """One CSV row of a plausible hover (or contact) step at vehicle time ``t`` [s]."""
-    row: dict[str, float | str | int] = {c: 0.0 for c in CSV_COLUMNS}
+    """One CSV row of a plausible hover (or contact) step at vehicle time ``t`` [s]; no observer, no FT sensor
+    (their cells empty, as the app writes them)."""
+    row: dict[str, float | str | int] = {c: ("" if c in OBS_COLUMNS else 0.0) for c in CSV_COLUMNS}
     row.update(t=t, phase=phase, z=-1.0 - 0.1 * math.sin(t), vz=-0.1 * math.cos(t), target_z=-1.0,
                pitch=-0.05 * math.sin(2 * t), att_pitch=-0.05, yaw=0.1, att_yaw=0.1, z_rho=9.81,
                rho=9.8 + 0.1 * math.sin(t),
@@ -139,7 +143,7 @@ def test_plot_cli_writes_a_png_beside_a_real_flight(slide_logs, capsys):
     png = csv_path.with_suffix(".png")
     assert capsys.readouterr().out.strip() == str(png)
     w, h = check_png(png)
-    assert w >= 1200 and h >= 1200  # 12 panels in a 2-column grid
+    assert w >= 1200 and h >= 1200  # 13 panels in a 2-column grid
 
 
 @pytest.mark.e2e
@@ -159,6 +163,7 @@ def test_real_flight_has_every_panel_and_the_autopilot_record(slide_logs, tmp_pa
         "loop latency",
         "contact: f_e external force (world NED)",
         "contact: τ_e external torque (body FRD)",
+        "port energy over the 2 s in contact ending at t",
         "motor outputs reported by the autopilot (SERVO_OUTPUT_RAW)",
     ]
     check_png(png)
@@ -227,10 +232,76 @@ def test_contact_without_tlog(tmp_path, capsys):
     titles = plot.panel_titles(fig)
     assert titles[0] == "timeline: task phases (CSV)"  # no autopilot row without a .tlog
     assert "setpoints sent" in titles  # names unknown without the .tlog
-    assert titles[-2:] == ["contact: f_e external force (world NED)", "contact: τ_e external torque (body FRD)"]
-    assert not [s for s in titles if s.startswith("motor outputs")]
+    assert titles[-3:] == ["contact: f_e external force (world NED)", "contact: τ_e external torque (body FRD)",
+                           "port energy over the 2 s in contact ending at t"]  # 3 s of contact: 2 s windows fit
+    assert not [s for s in titles if s.startswith("motor outputs") or s.startswith("observer")]
     flight = plot.read_flight_csv(csv_path)
     assert flight.phase_changes() == [(0.0, "hold"), (pytest.approx(3.0), "push")]
+
+
+def write_observer_csv(path: Path, sensor: bool) -> Path:
+    """A hover then 4 s of contact from 3 s (0.01 s steps): the estimate f̂_z = 3 (1 − e^{−10 (t − 3)}) N lags the
+    sensor's 3 N step; invalid for the first 0.4 s; P_ext = 0.05 W in contact except a 0.2 W burst over 5–5.5 s."""
+    log = StepLog(path)
+    for ti in np.arange(0.0, 7.0, 0.01):
+        t = float(ti)
+        contact = t >= 3.0
+        row = step_row(t, "push" if contact else "hold", contact)
+        est = 3.0 * (1.0 - math.exp(-10.0 * (t - 3.0))) if contact else 0.0
+        row.update(obs_fx=0.0, obs_fy=0.0, obs_fz=est, obs_tx=0.0, obs_ty=-0.2 * est, obs_tz=0.0,
+                   obs_valid=int(t >= 0.4), obs_used=int(t >= 0.4))
+        if sensor:
+            row.update(ft_fx=0.0, ft_fy=0.0, ft_fz=3.0 if contact else 0.0, ft_tx=0.0,
+                       ft_ty=-0.6 if contact else 0.0, ft_tz=0.0)
+        if contact:
+            row["power_ext"] = 0.2 if 5.0 <= t < 5.5 else 0.05
+        log.write([row[c] for c in CSV_COLUMNS])
+    log.close()
+    return path
+
+
+@pytest.mark.parametrize("sensor", [True, False])
+def test_observer_estimate_beside_the_sensor_and_port_energy(tmp_path, sensor):
+    csv_path = write_observer_csv(tmp_path / "o.csv", sensor)
+    png, fig = plot.plot_flight(csv_path)
+    check_png(png)
+    titles = plot.panel_titles(fig)
+    vs = " vs FT sensor at the CoG (dashed)" if sensor else ""
+    assert titles[-5:] == [
+        "contact: f_e external force (world NED)",
+        "contact: τ_e external torque (body FRD)",
+        f"observer: f̂_e estimate (world NED){vs}",
+        f"observer: τ̂_e estimate (body FRD){vs}",
+        "port energy over the 2 s in contact ending at t",
+    ]
+    axes = {ax.get_title(loc="left"): ax for ax in fig.axes}
+    force = axes[f"observer: f̂_e estimate (world NED){vs}"]
+    labels = [ln.get_label() for ln in force.get_lines()]
+    assert labels[:6 if sensor else 3] == (["f̂_e_x", "FT x", "f̂_e_y", "FT y", "f̂_e_z", "FT z"] if sensor
+                                          else ["f̂_e_x", "f̂_e_y", "f̂_e_z"])
+    z = force.get_lines()[labels.index("f̂_e_z")]
+    assert float(np.max(z.get_ydata())) == pytest.approx(3.0, abs=1e-3)
+    # the largest window holds the burst: 0.5 s at 0.2 W + 1.5 s at 0.05 W = 0.175 J
+    energy = axes["port energy over the 2 s in contact ending at t"]
+    marker = [ln for ln in energy.get_lines() if ln.get_label().startswith("max ∫P_ext")]
+    assert len(marker) == 1 and marker[0].get_label() == "max ∫P_ext = 0.1750 J"
+    assert 5.5 - 1e-6 <= float(marker[0].get_xdata()[0]) <= 7.0 + 1e-6  # at the window's end
+
+
+def test_no_observer_panels_without_the_estimate(tmp_path):
+    csv_path = write_csv(tmp_path / "s.csv", np.arange(0.0, 6.0, 0.01), contact_from=3.0)
+    flight = plot.read_flight_csv(csv_path)
+    assert not flight.has_observer and not flight.has_sensor
+    _, fig = plot.plot_flight(csv_path)
+    assert not [s for s in plot.panel_titles(fig) if s.startswith("observer")]
+
+
+def test_no_port_energy_panel_when_no_window_fits_in_contact(tmp_path):
+    csv_path = write_csv(tmp_path / "b.csv", np.arange(0.0, 6.0, 0.01), contact_from=4.5)  # 1.5 s of contact
+    _, fig = plot.plot_flight(csv_path)
+    titles = plot.panel_titles(fig)
+    assert titles[-1] == "contact: τ_e external torque (body FRD)"
+    assert "port energy over the 2 s in contact ending at t" not in titles
 
 
 def test_default_title_says_duration_steps_and_contact(tmp_path):
