@@ -97,3 +97,73 @@ def test_config_show_prints_effective_toml_that_reads_back(capsys, tmp_path):
 def test_config_show_refuses_invalid(capsys):
     assert cli_main(["config", "show", "--desired-mass", "0"]) == 2
     assert "invalid configuration" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ --wrench observer and its flags
+def test_observer_defaults():
+    o = cfgmod.build_config(_ns()).options
+    assert o.wrench == "none"
+    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque is None and o.observer_calibration == 1.0
+    o = cfgmod.build_config(_ns("--wrench", "observer")).options
+    assert o.wrench == "observer"
+    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque is None  # torque: the force bandwidth
+
+
+def test_observer_flags_are_taken():
+    o = cfgmod.build_config(_ns("--wrench", "observer", "--observer-bandwidth", "20", "--observer-bandwidth-torque",
+                                "50", "--observer-calibration", "2.5")).options
+    assert (o.observer_bandwidth, o.observer_bandwidth_torque, o.observer_calibration) == (20.0, 50.0, 2.5)
+
+
+@pytest.mark.parametrize("value", ["0.5", "100"])
+def test_observer_bandwidth_bounds_are_inclusive(value):
+    o = cfgmod.build_config(_ns("--wrench", "observer", "--observer-bandwidth", value,
+                                "--observer-bandwidth-torque", value)).options
+    assert o.observer_bandwidth == float(value) == o.observer_bandwidth_torque
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (("--observer-bandwidth", "0.4"), r"observer_bandwidth must be in \[0.5, 100\] rad/s, got 0.4"),
+        (("--observer-bandwidth", "101"), r"observer_bandwidth must be in \[0.5, 100\] rad/s, got 101"),
+        (("--observer-bandwidth", "nan"), r"observer_bandwidth must be in \[0.5, 100\] rad/s, got nan"),
+        (("--observer-bandwidth", "-10"), r"observer_bandwidth must be in \[0.5, 100\] rad/s"),
+        (("--observer-bandwidth-torque", "0"), r"observer_bandwidth_torque must be in \[0.5, 100\] rad/s, got 0"),
+        (("--observer-bandwidth-torque", "inf"), r"observer_bandwidth_torque must be in \[0.5, 100\] rad/s, got inf"),
+        (("--observer-bandwidth-torque", "250"), r"observer_bandwidth_torque must be in \[0.5, 100\] rad/s"),
+        (("--observer-calibration", "0.1"), r"observer_calibration must be in \[0.2, 10\] s, got 0.1"),
+        (("--observer-calibration", "11"), r"observer_calibration must be in \[0.2, 10\] s, got 11"),
+        (("--observer-calibration", "nan"), r"observer_calibration must be in \[0.2, 10\] s, got nan"),
+    ],
+)
+def test_observer_flags_out_of_bounds_are_refused_with_the_range(argv, message):
+    with pytest.raises(ParameterError, match=message):
+        cfgmod.build_config(_ns("--wrench", "observer", *argv))
+
+
+def test_observer_options_refused_at_construction_too():
+    with pytest.raises(ParameterError, match="observer_bandwidth must be in"):
+        cfgmod.FlyOptions(wrench="observer", observer_bandwidth="10")  # type: ignore[arg-type]
+    with pytest.raises(ParameterError, match="wrench must be one of none, sensor, observer, got 'estimate'"):
+        cfgmod.FlyOptions(wrench="estimate")
+
+
+def test_observer_flag_values_that_are_not_numbers_stop_the_parser(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _ns("--observer-bandwidth", "fast")
+    assert exc.value.code == 2
+    assert "--observer-bandwidth: invalid float value: 'fast'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _ns("--wrench", "estimate")
+    assert "invalid choice: 'estimate'" in capsys.readouterr().err
+
+
+def test_config_show_prints_the_observer_options(capsys):
+    assert cli_main(["config", "show", "--wrench", "observer", "--observer-bandwidth", "20",
+                     "--observer-bandwidth-torque", "50", "--observer-calibration", "2"]) == 0
+    o = tomllib.loads(capsys.readouterr().out)["options"]
+    assert o["wrench"] == "observer"
+    assert (o["observer_bandwidth"], o["observer_bandwidth_torque"], o["observer_calibration"]) == (20.0, 50.0, 2.0)
+    assert cli_main(["config", "show", "--wrench", "observer", "--observer-bandwidth", "200"]) == 2
+    assert "observer_bandwidth must be in [0.5, 100] rad/s, got 200" in capsys.readouterr().err
