@@ -4,7 +4,8 @@ Sources, later ones win::
 
     config/vehicles/<name>.toml   the vehicle (offboard.airframe)          --vehicle FILE
     config/desired/<name>.toml    the desired physics [desired]            --desired FILE
-    config/tasks/<task>.toml      the task [task], [slide], [position_loop] --task-file FILE (default: by --task)
+    config/tasks/<task>.toml      the task [task], [slide], [position_loop], [identify]
+                                                                           --task-file FILE (default: by --task)
     config/links/<name>.toml      the link [link]                          --link FILE
     flags                         --connect URL, --desired-mass, --desired-inertia a,b,c (or 9 values),
                                   --stiffness a,b,c, --damping-thrust k, --damping-rot a,b,c, --altitude, ...
@@ -28,6 +29,7 @@ from typing import Any
 import tomli_w
 
 from offboard.airframe import Airframe, load_airframe
+from offboard.identify_task import IdentifyParams
 from offboard.link.urls import parse_url
 from offboard.paths import config_dir
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, check_compatible
@@ -48,7 +50,7 @@ __all__ = [
 ]
 
 CONFIG_DIR = config_dir()
-TASKS = ("hover", "slide", "land", "step")
+TASKS = ("hover", "slide", "land", "step", "identify")
 OUTPUTS = ("rates", "actuator")
 WRENCHES = ("none", "sensor", "observer")
 EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
@@ -95,7 +97,8 @@ class TaskConfig:
     Parameters
     ----------
     kind : str
-        "hover", "slide", "land" or "step" (η* steps while holding altitude: the desired body's step response).
+        "hover", "slide", "land", "step" (η* steps while holding altitude: the desired body's step response) or
+        "identify" (body-rate steps per axis in a steady hover: the autopilot's rate loop; needs --output rates).
     altitude : float
         Take-off / hover height [m] above home when started on the ground.
     target : Vec3 or None
@@ -113,6 +116,8 @@ class TaskConfig:
         Step task: attitude offsets from the hover attitude, at times after the hover point.
     step_hold : float
         Step task: seconds after the last step before hovering again.
+    identify : IdentifyParams
+        Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
     """
 
     kind: str = "hover"
@@ -127,6 +132,7 @@ class TaskConfig:
     steps: tuple[tuple[float, Vec3], ...] = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)),
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
     step_hold: float = 5.0
+    identify: IdentifyParams = field(default_factory=IdentifyParams)
 
     def __post_init__(self) -> None:
         if self.kind not in TASKS:
@@ -362,7 +368,7 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--damping-rot", default=None, help="K_R_bar [N m s/rad]: k, a,b,c or nine values")
     o.add_argument("--attitude", default=None, help="eta* [rad]: roll,pitch,yaw of the rotational potential")
     t = p.add_argument_group("task")
-    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide, land or step (default hover)")
+    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide, land, step or identify (default hover)")
     t.add_argument("--altitude", type=float, default=None, help="take-off height above home [m] (default 2)")
     t.add_argument("--duration", type=float, default=None, help="seconds from reaching the hover point")
     t.add_argument("--target", default=None, help="hover position x,y,z [m] NED (default: where it starts)")
@@ -435,12 +441,14 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
     ttable: dict[str, Any] = {}
     slide_t: dict[str, Any] = {}
     gains_t: dict[str, Any] = {}
+    ident_t: dict[str, Any] = {}
     if ns.task_file or tpath.exists():
         tdata = _load_toml(tpath, "task")
         sources.append(str(tpath))
         ttable = dict(_table(tdata, "task", tpath))
         slide_t = dict(_table(tdata, "slide", tpath))
         gains_t = dict(_table(tdata, "position_loop", tpath))
+        ident_t = dict(_table(tdata, "identify", tpath))
         if ns.task and ttable.get("kind", ns.task) != ns.task:
             raise ParameterError(f"{tpath} is a {ttable['kind']!r} task but --task {ns.task} was given")
     ttable.setdefault("kind", kind)
@@ -455,6 +463,7 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
         ttable["target"] = tv
     ttable["slide"] = _dataclass_from(SlideParams, slide_t, f"{tpath} [slide]")
     ttable["gains"] = _dataclass_from(PositionGains, gains_t, f"{tpath} [position_loop]")
+    ttable["identify"] = _dataclass_from(IdentifyParams, ident_t, f"{tpath} [identify]")
     task = _dataclass_from(TaskConfig, ttable, f"{tpath} [task]")
 
     ltable: dict[str, Any] = {}
@@ -468,6 +477,9 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
 
     opts = {f.name: getattr(ns, f.name, None) for f in fields(FlyOptions)}
     options = FlyOptions(**{k: v for k, v in opts.items() if v is not None})
+    if task.kind == "identify" and options.output != "rates":
+        raise ParameterError(f"--task identify flies body-rate steps and needs --output rates (got --output "
+                             f"{options.output}): pass --output rates")
     return FlyConfig(str(vehicle_path), airframe, desired, task, link, options, tuple(sources))
 
 
@@ -491,10 +503,13 @@ def _plain(v: Any) -> Any:
 
 
 def to_toml(cfg: FlyConfig) -> str:
-    """The effective configuration as TOML (tables: vehicle, desired, task, slide, position_loop, link, options)."""
+    """The effective configuration as TOML.
+
+    Tables: vehicle, desired, task, slide, position_loop, identify, link, options.
+    """
     a = cfg.airframe
     task = asdict(cfg.task)
-    slide, gains = task.pop("slide"), task.pop("gains")
+    slide, gains, ident = task.pop("slide"), task.pop("gains"), task.pop("identify")
     doc = {
         "sources": list(cfg.sources),
         "vehicle": {
@@ -507,6 +522,7 @@ def to_toml(cfg: FlyConfig) -> str:
         "task": task,
         "slide": slide,
         "position_loop": gains,
+        "identify": ident,
         "link": asdict(cfg.link),
         "options": asdict(cfg.options),
     }

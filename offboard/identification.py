@@ -1,9 +1,10 @@
 """Fitting the autopilot's closed-loop body-rate response and the real hover thrust from flight data.
 
 Pure math on logged arrays (no I/O): the ``offboard identify`` flight (small body-rate steps per axis in a
-safe hover) records, per axis, the body-rate setpoint it sent and the body rate the vehicle reported, and
-these functions turn them into the per-axis time constant T_r [s] that :mod:`offboard.setpoints` uses to
-turn a body torque into a rate setpoint, with a fit quality.
+safe hover, :mod:`offboard.identify_task`) records, per axis, the body-rate setpoint it sent and the body rate
+the vehicle reported, and these functions turn them into the per-axis time constant T_r [s] that
+:mod:`offboard.setpoints` uses to turn a body torque into a rate setpoint, with a fit quality.
+:func:`fit_first_order_delay_segments` fits one axis over several step windows at once.
 
 Model of one axis of the autopilot's closed rate loop: a first-order lag ``T_r ω̇ = ω_sp − ω``, the model
 the rate conversion inverts. The fit simulates that model on the sent setpoint (held between samples, as
@@ -25,6 +26,7 @@ __all__ = [
     "HoverThrustFit",
     "fit_first_order",
     "fit_first_order_delay",
+    "fit_first_order_delay_segments",
     "fit_hover_thrust",
     "rise_time_63",
 ]
@@ -168,26 +170,54 @@ def fit_first_order_delay(
     ValueError
         As :func:`fit_first_order`.
     """
-    tt, u, y = _as_arrays(t, setpoint, measured)
-    if np.ptp(u) <= 1e-9:
+    return fit_first_order_delay_segments([(t, setpoint, measured)], max_delay, delay_step, bounds)
+
+
+def fit_first_order_delay_segments(
+    segments: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
+    max_delay: float = 0.03,
+    delay_step: float = 0.002,
+    bounds: tuple[float, float] = (0.005, 3.0),
+) -> FirstOrderFit:
+    """One first order plus dead time fitted jointly to several records of the same axis (e.g. its step windows).
+
+    Each segment ``(t [s], setpoint [rad/s], measured [rad/s])`` is simulated from its own first measured rate,
+    so the gaps between segments (the hover in between, flown on another controller) do not enter the fit. The
+    cost is the sum of squared errors over all segments; R² and the RMS error are over all their samples.
+
+    Raises
+    ------
+    ValueError
+        On no segment, or a segment that :func:`fit_first_order` would refuse (too few, non-finite or unordered
+        samples); when the setpoint is flat in every segment.
+    """
+    if not segments:
+        raise ValueError("no segment to fit: fly a step to identify the rate loop")
+    segs = [_as_arrays(t, u, y) for t, u, y in segments]
+    if all(np.ptp(u) <= 1e-9 for _, u, _ in segs):
         raise ValueError("the setpoint never changes: fly a step to identify the rate loop")
     lo, hi = bounds
+
+    def sse(tau: float, d: float) -> float:
+        total = 0.0
+        for tt, u, y in segs:
+            e = _simulate_delayed(tau, tt, u, y[0], d) - y
+            total += float(e @ e)
+        return total
+
     best: tuple[float, float, float] | None = None
     for delay in np.arange(0.0, max_delay + 1e-12, delay_step):
-
-        def cost(lt: float, d: float = float(delay)) -> float:
-            e = _simulate_delayed(math.exp(lt), tt, u, y[0], d) - y
-            return float(e @ e)
-
-        res = minimize_scalar(cost, bounds=(math.log(lo), math.log(hi)), method="bounded", options={"xatol": 1e-3})
+        res = minimize_scalar(lambda lt, d=float(delay): sse(math.exp(lt), d), bounds=(math.log(lo), math.log(hi)),
+                              method="bounded", options={"xatol": 1e-3})
         if best is None or float(res.fun) < best[0]:
             best = (float(res.fun), math.exp(float(res.x)), float(delay))
     assert best is not None
     _, tau, delay = best
-    ss = float(np.sum((y - y.mean()) ** 2))
-    e = _simulate_delayed(tau, tt, u, y[0], delay) - y
-    r2 = 1.0 - float(e @ e) / ss if ss > 0 else 0.0
-    return FirstOrderFit(tau, r2, float(np.sqrt(np.mean(e * e))), int(y.size), delay)
+    y_all = np.concatenate([y for _, _, y in segs])
+    ss = float(np.sum((y_all - y_all.mean()) ** 2))
+    e2 = sse(tau, delay)
+    r2 = 1.0 - e2 / ss if ss > 0 else 0.0
+    return FirstOrderFit(tau, r2, math.sqrt(e2 / y_all.size), int(y_all.size), delay)
 
 
 def rise_time_63(t: Sequence[float], setpoint: Sequence[float], measured: Sequence[float]) -> float:
