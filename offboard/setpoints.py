@@ -480,7 +480,7 @@ class ActuatorMixer:
             return lo <= hi + 1e-12
 
         # 1) roll/pitch first (attitude authority), shifting the collective thrust if it must; 2) then yaw.
-        k_rp = 1.0 if rp_fits(1.0) else _largest_scale(rp_fits)
+        k_rp = 1.0 if rp_fits(1.0) else _rp_scale(b, rp, tmax)
         lo, hi = thrust_interval(k_rp * rp)
         rho_a = min(max(rho, lo), hi)
         base = b * rho_a
@@ -489,7 +489,7 @@ class ActuatorMixer:
             f = base + k_rp * rp + k * yw
             return bool(np.all(f >= -1e-12) and np.all(f <= 1.0 + 1e-12))
 
-        k_y = 1.0 if yaw_fits(1.0) else _largest_scale(yaw_fits)
+        k_y = 1.0 if yaw_fits(1.0) else _yaw_scale(base + k_rp * rp, yw)
         frac = np.clip(base + k_rp * rp + k_y * yw, 0.0, 1.0)
         t_achieved = frac * self.max_thrust
         w = self.effectiveness @ t_achieved
@@ -526,16 +526,38 @@ class ActuatorMixer:
         return float(w[0]), (float(w[1]), float(w[2]), float(w[3]))
 
 
-def _largest_scale(ok: object, iters: int = 40) -> float:
-    """Largest k in [0, 1] with ok(k) (ok(0) true, ok(1) false), by bisection."""
-    lo, hi = 0.0, 1.0
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):  # type: ignore[operator]
-            lo = mid
-        else:
-            hi = mid
-    return lo
+def _rp_scale(b: np.ndarray, rp: np.ndarray, tmax: float) -> float:
+    """Largest k in [0, 1] for which some collective ρ in [0, tmax] [N] puts every motor's b ρ + k rp in [0, 1].
+
+    Closed form (a bisection over the fit test gives the same k to rounding, ~10× slower,
+    which matters when the motor-lag lead saturates the mixer at every step of a 1 kHz loop). With lo(k) =
+    max_i(−k rp_i / b_i) and hi(k) = min_j((1 − k rp_j) / b_j), the conditions lo ≤ hi, hi ≥ 0 and lo ≤ tmax are
+    each linear in k: k a ≤ c with c > 0.
+    """
+    k = 1.0
+    r = rp / b
+    inv = 1.0 / b
+    for j in range(len(b)):
+        if rp[j] > 0.0:
+            k = min(k, 1.0 / float(rp[j]))  # hi >= 0
+        if rp[j] < 0.0:
+            k = min(k, tmax * float(b[j]) / -float(rp[j]))  # lo <= tmax
+        for i in range(len(b)):
+            a = float(r[j] - r[i])
+            if a > 0.0:
+                k = min(k, float(inv[j]) / a)  # lo <= hi
+    return max(0.0, k)
+
+
+def _yaw_scale(g: np.ndarray, yw: np.ndarray) -> float:
+    """Largest k in [0, 1] that keeps every motor's g_i + k yw_i in [0, 1] (g: thrust and roll/pitch, in range)."""
+    k = 1.0
+    for gi, yi in zip(g.tolist(), yw.tolist(), strict=True):
+        if yi > 0.0:
+            k = min(k, (1.0 - gi) / yi)
+        elif yi < 0.0:
+            k = min(k, gi / -yi)
+    return max(0.0, k)
 
 
 # ---------------------------------------------------------------------------------------------------- warnings

@@ -272,3 +272,45 @@ def test_pi_rate_setpoint_reset_and_refusal():
         c.rate_setpoint((math.nan, 0, 0), (0, 0, 0), 0.2)
     with pytest.raises(ParameterError):
         PiRateSetpoint(model, (0.75, 0.0, 4.0))
+
+
+# ---------------------------------------------------------------- closed-form saturation scales of the mixer
+def _bisect(ok, iters: int = 60) -> float:
+    lo, hi = 0.0, 1.0
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@given(st.floats(-6.0, 6.0), st.floats(-6.0, 6.0), st.floats(-1.0, 1.0), st.floats(0.0, 25.0))
+def test_mixer_saturation_scales_equal_the_bisection_of_their_definition(tx, ty, tz, rho):
+    from offboard.setpoints import _rp_scale, _yaw_scale
+
+    mixer = ActuatorMixer(AIRFRAME)
+    tmax = mixer.thrust_model.total_max
+    b = mixer._motors_for(1.0, (0.0, 0.0, 0.0))
+    rp = mixer._motors_for(0.0, (tx, ty, 0.0))
+    yw = mixer._motors_for(0.0, (0.0, 0.0, tz))
+
+    def rp_fits(k):
+        v = k * rp
+        return max(0.0, float(np.max(-v / b))) <= min(tmax, float(np.min((1.0 - v) / b))) + 1e-12
+
+    k_rp = 1.0 if rp_fits(1.0) else _rp_scale(b, rp, tmax)  # as ActuatorMixer.normalize calls it
+    assert rp_fits(k_rp)
+    # the same motor fractions to 1e-9 (the bisection's fit test has a 1e-12 slack, the closed form none)
+    assert abs(k_rp - (_bisect(rp_fits) if k_rp < 1.0 else 1.0)) * float(np.max(np.abs(rp))) <= 1e-9
+    lo = max(0.0, float(np.max(-k_rp * rp / b)))
+    g = b * min(max(rho, lo), min(tmax, float(np.min((1.0 - k_rp * rp) / b)))) + k_rp * rp
+
+    def yaw_fits(k):
+        f = g + k * yw
+        return bool(np.all(f >= -1e-12) and np.all(f <= 1.0 + 1e-12))
+
+    k_y = 1.0 if yaw_fits(1.0) else _yaw_scale(g, yw)
+    assert yaw_fits(k_y)
+    assert abs(k_y - (_bisect(yaw_fits) if k_y < 1.0 else 1.0)) * float(np.max(np.abs(yw))) <= 1e-9
