@@ -147,3 +147,38 @@ def test_noise_behaviour_matches_prediction():
 def test_bad_parameters_refused(kw):
     with pytest.raises(ParameterError):
         ObserverParams(**kw)
+
+
+def test_force_and_torque_residuals_follow_their_own_bandwidths():
+    """The app's setting (force 10 rad/s, torque 50 rad/s): each step recovered at its own bandwidth, within 5 %
+    after four of its time constants; valid from 4 / min(K) on."""
+    kf, kt, t_step = 10.0, 50.0, 1.0
+
+    def step(t):
+        on = 1.0 if t >= t_step else 0.0
+        return np.array([0.0, 0.0, 3.0 * on]), np.array([0.0, -0.6 * on, 0.0])
+
+    obs = WrenchObserver(VP, ObserverParams(kf, kt, drag=tuple(DRAG)))
+    rows = fly(step, t_step + 4.0 / kf + 0.05, obs)
+    assert not [r for r in rows if r[0] < 4.0 / kf - 0.01 and r[3]]  # invalid before 4/min(K)
+    torque_done = [r for r in rows if r[0] >= t_step + 4.0 / kt]
+    assert abs(torque_done[0][2][4] + 0.6) <= 0.05 * 0.6  # torque: 4 x 20 ms after the step
+    # the force residual is 5 x slower: at that time it is on its own first-order response, far from 3 N
+    t_then = torque_done[0][0]
+    assert torque_done[0][2][2] == pytest.approx(3.0 * (1.0 - math.exp(-kf * (t_then - t_step))), abs=0.05 * 3.0)
+    assert torque_done[0][2][2] < 0.7 * 3.0
+    force_done = [r for r in rows if r[0] >= t_step + 4.0 / kf]
+    assert abs(force_done[0][2][2] - 3.0) <= 0.05 * 3.0
+
+
+@pytest.mark.parametrize("sample_hz", [50.0, 250.0])
+def test_noise_spread_does_not_depend_on_the_sample_rate(sample_hz):
+    """m K σ and J K σ hold at the position rate (50 Hz) as at the attitude rate (250 Hz), torque at 50 rad/s."""
+    kf, kt, sigma = 10.0, 50.0, 0.005
+    obs = WrenchObserver(VP, ObserverParams(kf, kt, drag=tuple(DRAG)))
+    rows = fly(_const, 4.0, obs, noise=sigma, seed=3, sample_hz=sample_hz, sub=max(1, int(1000 / sample_hz)))
+    err = np.array([e - tr for t, tr, e, v in rows if t > 1.0])
+    std = err.std(axis=0)
+    assert np.all(np.abs(std[:3] / (VP.mass * kf * sigma) - 1.0) < 0.3)
+    jdiag = np.diag(np.array(VP.inertia))
+    assert np.all(np.abs(std[3:] / (jdiag * kt * sigma) - 1.0) < 0.3)
