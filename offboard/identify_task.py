@@ -8,7 +8,8 @@ Sequence (phase names as logged in the CSV ``phase`` column and the summary's ``
                                within ``settle_timeout`` → done, "abort: refused: not in a steady hover …"
     step_<axis>_<k>            the excitation on one axis (k = 1 … repeats): ``body_rates`` sent directly,
                                doublet (+A for L, −A for L, then 0 for L) or step-and-return (+A for L, 0 for L);
-                               the sign alternates between repeats so that the drifts cancel
+                               the sign alternates between repeats so that the drifts cancel; the other two
+                               axes get the rate of an attitude hold towards the hover's η* (below)
     return_<axis>_<k>          back to the hover attitude and point (IDA-PBC attitude hold of the HoverTask) for
                                at least ``settle_time`` and until steady again
     ... roll, pitch, yaw ...   then done, "complete"
@@ -17,14 +18,16 @@ On any excursion beyond the abort limits once the hover point has been reached (
 distance or height from the hover point) the task ends at once: done, reason "abort: …", and the app leaves to the
 autopilot's hold (PX4 Hold, ArduPilot BRAKE → LAND).
 
-Why zero rate on the other axes during a step (and not the IDA-PBC-derived rates): the fit of one axis needs
-that axis's setpoint and response only, and a zero setpoint makes the autopilot's own rate loop hold the other
-two axes still against the coupling, so what is recorded is the autopilot's loop alone. The IDA-PBC-derived
-rate would go through the rate-loop model that is being identified (its T_r and integrator replica) and feed
-back the attitude errors the step itself creates, correlating the input with the output. The app's hook sends
-all three rates of the task (it resets its rate-loop replica while it does), so mixing is not offered either.
-A doublet returns the attitude close to where it started (tilt ≈ A·L at its peak), so holding the other axes
-for ≤ 3 L seconds at zero rate leaves them within the drift of the hover.
+What the other two axes get during a step: neither a plain zero rate nor the IDA-PBC-derived rate, but the
+rate of a proportional attitude hold towards the hover task's η* (``hold_gain`` [1/s] per axis, the autopilot's
+own attitude-loop structure, ω_j = k_j (η*_j − η_j)). The fit of one axis needs only that axis's setpoint and
+response, and the autopilot's rate loops are per axis, so what the other axes get does not enter it — but it
+decides whether the vehicle stays put. Measured against the emulator: with zero rate on roll and pitch the
+3.6 s yaw doublet drifted 1 m off the hover point (a residual tilt of 0.02 rad is 0.2 m/s² with nothing to
+correct it) and tripped the excursion limit, at 2× real time on both personalities. The IDA-PBC-derived rate
+would go through the rate-loop model that is being identified (its T_r and integrator replica), and the app's
+hook takes all three rates from the task anyway (it resets its replica while it does). ``hold_gain = 0`` on an
+axis sends it a zero rate.
 
 Frames: positions world NED [m] in the autopilot's local frame, Euler ZYX [rad], body rates body FRD [rad/s],
 times on the vehicle clock [s].
@@ -37,7 +40,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from offboard.physics.params import ParameterError
-from offboard.physics.rotations import Vec3, wrap_angle
+from offboard.physics.rotations import Vec3, euler_rate_matrix_inverse, wrap_angle
 from offboard.tasks import HoverTask, TaskInput, TaskOutput
 
 __all__ = ["AXES", "IdentifyParams", "IdentifyTask", "body_rates_from_euler", "step_phases"]
@@ -100,6 +103,11 @@ class IdentifyParams:
         Abort limit [m] on the horizontal distance from the hover point.
     max_vertical : float
         Abort limit [m] on the height difference from the hover point.
+    hold_gain : Vec3
+        Gain k [1/s] per axis, in [0, 10], of the attitude hold the axes *not* being stepped get
+        (ω_j = k_j (η*_j − η_j), clamped to ``hold_rate``); 0 sends that axis a zero rate.
+    hold_rate : float
+        Largest rate [rad/s] of that hold, in (0, 2].
     """
 
     amplitude: Vec3 = (0.5, 0.5, 0.4)
@@ -118,6 +126,8 @@ class IdentifyParams:
     max_rate: float = 2.0
     max_excursion: float = 1.0
     max_vertical: float = 0.5
+    hold_gain: Vec3 = (4.0, 4.0, 1.5)
+    hold_rate: float = 0.5
 
     def __post_init__(self) -> None:
         amp = _vec3("amplitude", self.amplitude, 0.0, 2.0, "rad/s")
@@ -126,6 +136,7 @@ class IdentifyParams:
         object.__setattr__(self, "amplitude", amp)
         length = _vec3("step_length", self.step_length, 0.05, 5.0, "s")
         object.__setattr__(self, "step_length", length)
+        object.__setattr__(self, "hold_gain", _vec3("hold_gain", self.hold_gain, 0.0, 10.0, "1/s"))
         if self.shape not in SHAPES:
             raise ParameterError(f"identify shape must be one of {', '.join(SHAPES)}, got {self.shape!r}")
         if isinstance(self.repeats, bool) or not isinstance(self.repeats, int) or not 1 <= self.repeats <= 10:
@@ -154,6 +165,7 @@ class IdentifyParams:
         max_rate = chk("max_rate", 0.01, 6.0, "rad/s")
         max_exc = chk("max_excursion", 0.01, 20.0, "m")
         chk("max_vertical", 0.01, 10.0, "m")
+        chk("hold_rate", 0.01, 2.0, "rad/s")
         if tilt >= max_tilt:
             raise ParameterError(f"identify settle_tilt {tilt:g} rad must be below max_tilt {max_tilt:g} rad "
                                  "(a steady hover must be inside the abort limits)")
@@ -184,14 +196,14 @@ def step_phases(params: IdentifyParams) -> list[tuple[str, int, int]]:
 
 
 def body_rates_from_euler(euler: Vec3, euler_prev: Vec3, dt: float) -> Vec3:
-    """Body rates ω [rad/s] (FRD) from two ZYX Euler samples ``dt`` [s] apart: ω = W(η) η̇ at the midpoint."""
-    dphi = (euler[0] - euler_prev[0]) / dt
-    dth = (euler[1] - euler_prev[1]) / dt
-    dpsi = wrap_angle(euler[2] - euler_prev[2]) / dt
-    phi = 0.5 * (euler[0] + euler_prev[0])
-    th = 0.5 * (euler[1] + euler_prev[1])
-    sp, cp, st, ct = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
-    return (dphi - st * dpsi, cp * dth + sp * ct * dpsi, -sp * dth + cp * ct * dpsi)
+    """Body rates ω [rad/s] (FRD) from two ZYX Euler samples ``dt`` [s] apart: ω = T(η)⁻¹ η̇ at the midpoint."""
+    rate = ((euler[0] - euler_prev[0]) / dt, (euler[1] - euler_prev[1]) / dt,
+            wrap_angle(euler[2] - euler_prev[2]) / dt)
+    mid = (0.5 * (euler[0] + euler_prev[0]), 0.5 * (euler[1] + euler_prev[1]), 0.0)
+    W = euler_rate_matrix_inverse(mid)
+    return (W[0][0] * rate[0] + W[0][1] * rate[1] + W[0][2] * rate[2],
+            W[1][0] * rate[0] + W[1][1] * rate[1] + W[1][2] * rate[2],
+            W[2][0] * rate[0] + W[2][1] * rate[1] + W[2][2] * rate[2])
 
 
 class IdentifyTask:
@@ -335,5 +347,12 @@ class IdentifyTask:
             self._set(f"return_{AXES[axis]}_{k}", inp.t)
             return replace(out, phase=self.phase)
         sp = [0.0, 0.0, 0.0]
-        sp[axis] = u
+        for j in range(3):
+            if j == axis:
+                sp[j] = u
+            else:  # attitude hold towards the hover's η* on the axes not being stepped
+                err = out.attitude[j] - inp.euler[j]
+                if j == 2:
+                    err = wrap_angle(err)
+                sp[j] = max(-p.hold_rate, min(p.hold_rate, p.hold_gain[j] * err))
         return replace(out, phase=name, body_rates=(sp[0], sp[1], sp[2]))
