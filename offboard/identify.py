@@ -244,16 +244,16 @@ def _axis_segments(record: RateRecord, windows: Sequence[tuple[str, float, float
 
 def _first_edge_rise(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> float | None:
     """Model-free 63 % rise time [s] of the first step of a window (until the setpoint next changes)."""
-    big = np.flatnonzero(np.abs(u) > 0.5 * float(np.max(np.abs(u))))
-    if big.size == 0 or big[0] == 0:
+    jumps = np.flatnonzero(np.abs(np.diff(u)) > 0.5 * float(np.max(np.abs(u))))
+    if jumps.size == 0:
         return None
-    k = int(big[0])
+    k = int(jumps[0]) + 1  # first sample of the step
     change = np.flatnonzero(np.abs(u[k:] - u[k]) > 1e-9)
     end = k + int(change[0]) if change.size else u.size
-    if end < 5:
+    if end - (k - 1) < 5:
         return None
     try:
-        return rise_time_63(t[:end], u[:end], y[:end])
+        return rise_time_63(t[k - 1:end], u[k - 1:end], y[k - 1:end])
     except ValueError:
         return None
 
