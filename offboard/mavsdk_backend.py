@@ -208,6 +208,9 @@ class MavsdkFlyApp:
         self._euler: tuple[float, tuple[float, float, float], float] | None = None  # (t [s], rad, perf_counter)
         self._last_att_t = math.nan
         self._hb_local = math.nan  # local time [s] of the newest autopilot heartbeat
+        self._last_att_local = self._last_att_perf = math.nan
+        self._cb_gap = 0.0  # largest gap [s] between two attitude_euler callbacks on MAVSDK's thread
+        self._gap = (0.0, 0.0)  # largest local gap [s] between two ATTITUDE deliveries, and its vehicle-time gap
         self._att_deadline: asyncio.TimerHandle | None = None
         self._status_t = 0.0
         self._last_out: TaskOutput | None = None
@@ -354,6 +357,12 @@ class MavsdkFlyApp:
         if not self.state.update_attitude(s, local):
             self._failsafe(self.state.fault or "bad attitude")
             return
+        if math.isfinite(self._last_att_local):
+            gap = local - self._last_att_local
+            if gap > self._gap[0]:
+                self._gap = (gap, t - self._last_att_t)
+            self._cb_gap = max(self._cb_gap, perf - self._last_att_perf)
+        self._last_att_local, self._last_att_perf = local, perf
         self._last_att_t = t
         if math.isinf(self.state.age(HEARTBEAT, t)) and math.isfinite(self._hb_local):
             # heartbeats seen before the first ATTITUDE (ArduPilot streams nothing until asked): date the last one
@@ -583,6 +592,9 @@ class MavsdkFlyApp:
         self.stats.extra["csv"] = str(self.csv.path) if self.csv is not None else None
         self.stats.extra["autopilot"] = self.personality.name if self.personality else None
         self.stats.extra["clock_rate"] = self.state.clock.rate
+        self.stats.extra["attitude_gap_ms_max"] = {"local": round(self._gap[0] * 1e3, 2),
+                                                   "vehicle": round(self._gap[1] * 1e3, 2),
+                                                   "mavsdk_callbacks": round(self._cb_gap * 1e3, 2)}
         self.stats.extra["latency_measured_from"] = "MAVSDK's attitude_euler callback to set_attitude_rate's return"
         if self.csv is not None:
             self.csv.close()

@@ -18,7 +18,7 @@ import pytest
 
 from offboard.config import add_config_arguments, build_config
 from offboard.mavsdk_backend import MavsdkFlyApp
-from tests.app.emulator_harness import Truth, start_emulator
+from tests.app.emulator_harness import Truth, fly_subprocess, start_emulator
 
 pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
 
@@ -158,3 +158,38 @@ async def test_guid_options_clear_is_refused_before_arming(tmp_path):
     assert app.stats.sent == 0
     assert not any(s.armed for s in truth.samples)
     assert all(s.custom_mode != GUIDED for s in truth.samples)
+
+
+async def test_ctrl_c_leaves_to_hold(tmp_path):
+    async def ctrl_c(app, truth, emu):
+        app.request_stop("interrupted (SIGINT)")
+
+    app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
+                                  ctrl_c)
+    assert code == 0 and app.stats.exit_reason == "interrupted (SIGINT)"
+    last = truth.samples[-1]
+    assert last.custom_mode == HOLD and last.armed and abs(last.position[2] - app.task.target[2]) < 1.0
+
+
+async def test_dry_run_computes_without_sending(tmp_path):
+    app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"),
+                                  ["--task", "hover", "--arm", "--dry-run", "--duration", "3"])
+    assert code == 0, app.stats.exit_reason
+    assert app.stats.cycles > 500 and app.stats.sent == 0  # 3 s of the loop at 250 Hz, not one setpoint
+    assert not any(s.armed for s in truth.samples)
+    assert all(s.custom_mode == HOLD for s in truth.samples)
+
+
+async def test_cli_dispatches_to_mavsdk(tmp_path):
+    """``offboard fly --backend mavsdk`` as its own process (as on a companion computer)."""
+    async with start_emulator("--speedup", SPEEDUP) as emu:
+        truth = Truth()
+        await truth.open(emu.truth_url)
+        code, doc, err = await fly_subprocess(["--backend", "mavsdk", "--connect", emu.api_url, "--truth",
+                                               emu.truth_url, "--task", "hover", "--arm", "--duration", "3"],
+                                              tmp_path)
+        truth.close()
+    assert code == 0, err[-2000:]
+    assert doc["backend"] == "mavsdk" and doc["exit_reason"] == "duration 3 s reached"
+    assert doc["truth_error_max_m"] < BOUND
+    assert truth.samples[-1].custom_mode == HOLD
