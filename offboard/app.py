@@ -34,6 +34,17 @@ Stale motor reports (older than max(50 ms, 3 periods)) reset the observers. The 
 free of contact) and the estimate feeds (38)/(8) only once calibrated and while valid; otherwise zeros. Contact
 detection keeps the FT sensor when it reports; without one it uses the estimate's normal force. In the slide,
 the torque bandwidth decides whether the impact of the contact is absorbed (``--observer-bandwidth-torque``).
+
+In-flight reconfiguration: the app answers the MAVLink parameter protocol for its own component (system id of
+the link, component 191 by default; :mod:`offboard.param_server`) with the desired body as parameters
+(:mod:`offboard.reconfigure`: IDA_MASS, IDA_N_*, IDA_KP_*, IDA_KT, IDA_KR_*, IDA_ATT_*). A request is handled in
+its receive callback, i.e. between two control steps; an accepted PARAM_SET is in force from the next step on
+(the controller's ``set_desired``; the position loops' feed-forward m k̄_T / m_d follows a new IDA_MASS / IDA_KT),
+with no reset of the rate-loop replica, the position-loop integrals, the observers or any filter. IDA_ATT_R/P are
+read-only in flight (the outer loops set them every cycle), IDA_ATT_Y is the task's heading target (hover, step,
+land; refused in the slide). Each set is said, and listed in the summary's ``param_sets`` (name, asked and
+echoed value, accepted, reason, vehicle time at receipt ``t`` (clock estimate), ``last_step_t`` and
+``first_step_t``: the CSV rows just before and just after it); ``params_final`` holds the values at exit.
 """
 
 from __future__ import annotations
@@ -53,10 +64,12 @@ from offboard.config import FlyConfig
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import RunStats, StepLog, TlogWriter, status_line
 from offboard.motors import MotorModel, WrenchLag
+from offboard.param_server import ParamServer, param_id_text
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.observer import ObserverParams, WrenchEstimate, WrenchObserver
-from offboard.physics.params import ParameterError
+from offboard.physics.params import DesiredPhysics, ParameterError
 from offboard.physics.rotations import rotation_matrix, wrap_angle
+from offboard.reconfigure import DesiredParamTable, FlightParams
 from offboard.setpoints import (
     ActuatorMixer,
     PiRateSetpoint,
@@ -168,6 +181,13 @@ class FlyApp:
         af = cfg.airframe
         self.vehicle_params = af.vehicle_params()
         self.controller = IdaPbcController(self.vehicle_params, cfg.desired)
+        # In-flight reconfiguration (parameter protocol): see _on_param and offboard/reconfigure.py
+        self.params = FlightParams(DesiredParamTable(self.vehicle_params, cfg.desired), self._apply_desired,
+                                   self._live_attitude, self._heading, self._set_heading)
+        self.param_server: ParamServer | None = None
+        self._loops: list[PositionLoop] = []  # every position loop made, to follow a new m_d / k_T_bar
+        self._param_pending: list[dict[str, Any]] = []  # accepted sets waiting for their first control step
+        self._last_step_t = math.nan  # vehicle time [s] of the last control step (CSV row)
         self.thrust_model = ThrustModel.from_airframe(af)
         self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
         self.rate_model: PiRateSetpoint | None = None
@@ -309,6 +329,8 @@ class FlyApp:
         elif t == "HOME_POSITION":
             if math.isfinite(msg.z) and self.task is None:  # home is frozen once the task exists
                 self.home_z = float(msg.z)
+        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg)
         elif t == "TIMESYNC":
             if msg.tc1 == 0 and self.conn is not None:  # the vehicle asks: answer with our clock
                 link.send(self.conn.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
@@ -317,6 +339,94 @@ class FlyApp:
                 self.stats.extra.setdefault("timesync_rtt_ms", []).append(round(rtt, 3))
                 del self.stats.extra["timesync_rtt_ms"][:-20]
         link.handle(msg)
+
+    # ------------------------------------------------------------------ parameters (in-flight reconfiguration)
+    def _on_param(self, msg: Any) -> None:
+        """A parameter request: answered at once, between two control steps (this callback never runs inside one).
+
+        An accepted PARAM_SET is in force from the next control step on (the controller's :meth:`set_desired` and
+        the position loops' feed-forward, nothing reset); the summary's ``param_sets`` records each set with the
+        vehicle times of the last step before it and the first step after it. Answered in ``--dry-run`` too.
+        """
+        srv, link = self.param_server, self.link
+        if srv is None or link is None:
+            return
+        try:
+            reply = srv.handle(msg)
+        except Exception as exc:  # a malformed request must never stop the app
+            self.say(f"warning: {msg.get_type()} refused: {exc!r}")
+            return
+        if reply is None:
+            return
+        for m in reply.messages:
+            link.send(m)
+        if reply.kind != "set":
+            counts = self.stats.extra.setdefault("param_requests", {})
+            counts[reply.kind] = counts.get(reply.kind, 0) + 1
+            return
+        self.say(reply.text)
+        res = reply.result
+        asked = float(msg.param_value)
+        entry: dict[str, Any] = {
+            "t": link.now(), "name": res.name if res else param_id_text(msg.param_id),
+            "requested": asked if math.isfinite(asked) else repr(asked), "type": int(msg.param_type),
+            "accepted": bool(res and res.accepted), "value": res.value if res else None,
+            "reason": res.reason if res else reply.text,
+            "last_step_t": None if math.isnan(self._last_step_t) else round(self._last_step_t, 6),
+            "first_step_t": None,
+        }
+        self.stats.extra.setdefault("param_sets", []).append(entry)
+        if entry["accepted"]:
+            self._param_pending.append(entry)
+
+    def _apply_desired(self, desired: DesiredPhysics) -> None:
+        """Put an accepted desired body in force for the next control step (raises ParameterError: refused).
+
+        The position loops follow m_d and k̄_T: their feed-forward m k̄_T / m_d is the desired body's thrust-axis
+        damping, which they cancel on the reference velocity and subtract from their own vertical damping, so the
+        commanded vertical response stays the one configured. Their integrals, the rate-loop replica's integrator
+        and the observers are untouched.
+        """
+        self.controller.set_desired(desired)
+        m = self.cfg.airframe.mass
+        for loop in self._loops:
+            loop.ff = m * desired.damping_thrust / desired.mass
+        if self.personality is not None:
+            for wng in rate_loop_warnings(desired, self.cfg.airframe.rate_time_constants(self.personality.name)):
+                self.say(f"warning: {wng.message}")
+
+    def _live_attitude(self) -> tuple[float, float, float] | None:
+        """η* [rad] of the last control step (what IDA_ATT_R/P read)."""
+        return self._last.out.attitude if self._last.out is not None else None
+
+    def _flying_task(self) -> Any:
+        return self.task if self.task_started else self.pre_task
+
+    def _heading(self) -> float | None:
+        """The heading target ψ* [rad] of the task flying now (what IDA_ATT_Y reads), None without one."""
+        task = self._flying_task()
+        if isinstance(task, StepTask):
+            return task.base[2] if task.base is not None else task.hover.yaw
+        if isinstance(task, HoverTask | LandTask | SlideTask):
+            return task.yaw
+        return None
+
+    def _set_heading(self, yaw: float) -> str:
+        """Turn the flying task to heading ``yaw`` [rad] (IDA_ATT_Y); "" when done, else why not."""
+        task = self._flying_task()
+        if task is None:
+            return "IDA_ATT_Y: no task is flying yet; set it once the task runs"
+        if isinstance(task, SlideTask):
+            return "IDA_ATT_Y refused: the slide task keeps its heading (the tool slides along +x)"
+        if isinstance(task, StepTask):
+            task.hover.yaw = yaw
+            if task.base is not None:
+                task.base = (task.base[0], task.base[1], yaw)
+            return ""
+        if isinstance(task, HoverTask | LandTask):
+            task.yaw = yaw
+            return ""
+        return f"IDA_ATT_Y refused: task {getattr(task, 'name', '?')} has no heading target"
 
     def _motor_report(self, t: float, wrench: tuple[float, tuple[float, float, float]]) -> None:
         """A motor-output report at vehicle time ``t`` [s]: the applied (ρ [N], τ̄ [N m] body FRD) it implies."""
@@ -549,6 +659,11 @@ class FlyApp:
                 self._last.latency_ms, int(out.in_contact), *self._obs_cells(obs_used),
                 *(ft[0] if ft is not None else ("",) * 3), *(ft[1] if ft is not None else ("",) * 3),
             ))
+        if self._param_pending:  # this step is the first one with the new law
+            for e in self._param_pending:
+                e["first_step_t"] = round(now, 6)
+            self._param_pending.clear()
+        self._last_step_t = now
         if out.done and self._stop_reason is None:
             self.request_stop(f"task {self.task.name if self.task else ''}: {out.reason}")
             if out.reason.startswith("abort"):
@@ -642,6 +757,7 @@ class FlyApp:
             self.conn = await open_mavlink(self.cfg.link.url, self.cfg.link.sysid, self.cfg.link.compid,
                                            self._on_message)
             _enlarge_receive_buffer(self.conn)
+            self.param_server = ParamServer(self.params, self.conn.mav, self.cfg.link.sysid, self.cfg.link.compid)
             self.link = VehicleLink(self.conn, self.state.clock, self.cfg.link.target_system,
                                     self.cfg.link.target_component, self._send_frame_hook, self._local)
             self.link.on_heartbeat = self._on_heartbeat
@@ -675,6 +791,7 @@ class FlyApp:
             self.stats.extra["csv"] = str(self.csv.path)
             self.stats.extra["autopilot"] = self.personality.name if self.personality else None
             self.stats.extra["clock_rate"] = self.state.clock.rate
+            self.stats.extra["params_final"] = {n: self.params.value(n) for n in self.params.names}
             self.tlog.close()
             self.csv.close()
             if self.truth_conn is not None:
@@ -749,7 +866,7 @@ class FlyApp:
             self.thrust_model = ThrustModel.from_hover(af.mass, af.gravity, hover, af.thrust_model_factor)
             self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
             self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
-        for wng in rate_loop_warnings(self.cfg.desired, self.cfg.airframe.rate_time_constants(pers.name)):
+        for wng in rate_loop_warnings(self.params.desired, self.cfg.airframe.rate_time_constants(pers.name)):
             self.say(f"warning: {wng.message}")
         # 4. the estimate
         ok = await link.wait_for(lambda: self.state.position is not None and self.state.attitude is not None
@@ -924,10 +1041,12 @@ class FlyApp:
     def _position_loop(self) -> PositionLoop:
         tc = self.cfg.task
         af = self.cfg.airframe
-        d = self.cfg.desired
+        d = self.params.desired  # the body in force (a PARAM_SET may have come before the task)
         gains = tc.gains if tc.gains.max_tilt <= self.opts.max_tilt else \
             type(tc.gains)(**{**tc.gains.__dict__, "max_tilt": self.opts.max_tilt})
-        return PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        loop = PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        self._loops.append(loop)
+        return loop
 
     def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask | StepTask:
         tc = self.cfg.task
