@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "COLUMNS", "EnergyError", "PortEnergy", "WindowFigure", "WindowSeries", "check_tolerance", "port_energy",
-    "port_energy_csv", "read_columns", "window_series",
+    "COLUMNS", "ESTIMATE_COLUMNS", "EnergyError", "EstimateEnergy", "PortEnergy", "WindowFigure", "WindowSeries",
+    "check_tolerance", "estimate_error_energy", "port_energy", "port_energy_csv", "read_columns", "window_series",
 ]
 
 #: Columns read from the flight CSV (offboard.log.CSV_COLUMNS).
@@ -173,16 +173,17 @@ class WindowSeries:
     contact_s: float
 
 
-def _validated(columns: Mapping[str, Sequence[float] | np.ndarray], window: float,
-               max_gap: float) -> dict[str, np.ndarray]:
+def _validated(columns: Mapping[str, Sequence[float] | np.ndarray], window: float, max_gap: float,
+               names: Sequence[str] = COLUMNS, what: str = "the flight CSV's") -> dict[str, np.ndarray]:
+    """The columns ``names`` as float arrays, rows with a non-finite value dropped; EnergyError when unusable."""
     if not (math.isfinite(window) and window > 0.0):
         raise EnergyError(f"window must be a finite number of seconds > 0, got {window!r}")
     if not (math.isfinite(max_gap) and max_gap > 0.0):
         raise EnergyError(f"max_gap must be a finite number of seconds > 0, got {max_gap!r}")
-    missing = [c for c in COLUMNS if c not in columns]
+    missing = [c for c in names if c not in columns]
     if missing:
-        raise EnergyError(f"missing column(s) {', '.join(missing)}: give the flight CSV's {', '.join(COLUMNS)}")
-    cols = {c: np.asarray(columns[c], dtype=float) for c in COLUMNS}
+        raise EnergyError(f"missing column(s) {', '.join(missing)}: give {what} {', '.join(names)}")
+    cols = {c: np.asarray(columns[c], dtype=float) for c in names}
     n = {len(v) for v in cols.values()}
     if len(n) != 1:
         raise EnergyError(f"columns of different lengths {sorted(n)}: give one value per control step in each")
@@ -255,8 +256,9 @@ def port_energy(columns: Mapping[str, Sequence[float] | np.ndarray], window: flo
                       _figure(w.t_start, w.z, w.z_rect), bal)
 
 
-def read_columns(path: str | Path) -> dict[str, np.ndarray]:
-    """The :data:`COLUMNS` of a flight CSV (offboard fly ``--log-dir``) as float arrays (empty cells NaN).
+def read_columns(path: str | Path, names: Sequence[str] = COLUMNS) -> dict[str, np.ndarray]:
+    """The columns ``names`` (default :data:`COLUMNS`) of a flight CSV (offboard fly ``--log-dir``) as float
+    arrays (empty cells NaN).
 
     Raises
     ------
@@ -269,12 +271,12 @@ def read_columns(path: str | Path) -> dict[str, np.ndarray]:
     with p.open(newline="") as fh:
         reader = csv.DictReader(fh)
         header = reader.fieldnames or []
-        missing = [c for c in COLUMNS if c not in header]
+        missing = [c for c in names if c not in header]
         if missing:
             raise EnergyError(f"{p}: not a flight CSV of offboard fly: missing column(s) {', '.join(missing)}")
-        out: dict[str, list[float]] = {c: [] for c in COLUMNS}
+        out: dict[str, list[float]] = {c: [] for c in names}
         for row in reader:
-            for c in COLUMNS:
+            for c in names:
                 cell = (row.get(c) or "").strip()
                 try:
                     out[c].append(float(cell) if cell else math.nan)
@@ -298,3 +300,72 @@ def check_tolerance(result: PortEnergy, tolerance_j: float) -> str | None:
         return (f"energy generated at the interaction port: ∫P_ext = {result.ext.max_j:.4f} J over the "
                 f"{result.window:g} s from t = {result.ext.t_start:.3f} s, above the tolerance {tolerance_j:g} J")
     return None
+
+
+#: The estimate, the FT sensor reading at the CoG and the generalised velocities, for :func:`estimate_error_energy`.
+ESTIMATE_COLUMNS: tuple[str, ...] = (
+    "obs_fx", "obs_fy", "obs_fz", "obs_tx", "obs_ty", "obs_tz", "ft_fx", "ft_fy", "ft_fz", "ft_tx", "ft_ty", "ft_tz",
+    "vx", "vy", "vz", "p", "q", "r",
+)
+
+
+@dataclass(frozen=True)
+class EstimateEnergy:
+    """What the wrench estimate's error does to ∫P_ext over the windows fully in contact (observer flights).
+
+    Attributes
+    ----------
+    windows : int
+        Windows with the estimate and the sensor reading at every step.
+    bound_j : float
+        max over windows of Σ_i (∫e_i² dt)^½ (∫q̇_i² dt)^½ [J], e = ŵ − w_FT (force world, torque body), q̇ = (ẋ, ω):
+        the Cauchy–Schwarz bound of |∫(ŵ − w)·q̇ dt| over the window (for m_d = m, where P_ext = f·ẋ + τ·ω).
+    actual_j : float
+        max over windows of ∫(ŵ − w_FT)·q̇ dt [J]: the part of ∫P_ext the estimate added.
+    """
+
+    windows: int
+    bound_j: float
+    actual_j: float
+
+
+def estimate_error_energy(columns: Mapping[str, Sequence[float] | np.ndarray], window: float = 2.0,
+                          max_gap: float = 0.1) -> EstimateEnergy:
+    """Bound and value of the estimate error's share of ∫P_ext over every ``window`` s fully in contact.
+
+    Parameters
+    ----------
+    columns : mapping
+        ``t``, ``in_contact`` and :data:`ESTIMATE_COLUMNS` (N, N m, m/s, rad/s); steps lacking the estimate or
+        the sensor reading (NaN) are left out, and so end a run where they leave a gap above ``max_gap``.
+    window, max_gap : float
+        As :func:`port_energy`.
+
+    Raises
+    ------
+    EnergyError
+        A column is missing or of the wrong length, ``t`` is not increasing, or window / max_gap is not > 0.
+    """
+    cols = _validated(columns, window, max_gap, ("t", "in_contact", *ESTIMATE_COLUMNS),
+                      "an offboard fly --wrench observer CSV's")
+    t = cols["t"]
+    err = [cols[f"obs_{a}"] - cols[f"ft_{a}"] for a in ("fx", "fy", "fz", "tx", "ty", "tz")]
+    vel = [cols[c] for c in ("vx", "vy", "vz", "p", "q", "r")]
+    bounds: list[np.ndarray] = []
+    actual: list[np.ndarray] = []
+    for a, b in _runs(t, cols["in_contact"] > 0.5, max_gap):
+        tr = t[a:b]
+        total = np.zeros(0)
+        for e, v in zip(err, vel, strict=True):
+            _, ee, _ = _window_integrals(tr, e[a:b] ** 2, window)
+            _, vv, _ = _window_integrals(tr, v[a:b] ** 2, window)
+            term = np.sqrt(np.maximum(ee, 0.0) * np.maximum(vv, 0.0))
+            total = term if total.size == 0 else total + term
+        _, act, _ = _window_integrals(tr, sum(e[a:b] * v[a:b] for e, v in zip(err, vel, strict=True)), window)
+        if total.size:
+            bounds.append(total)
+            actual.append(act)
+    if not bounds:
+        return EstimateEnergy(0, math.nan, math.nan)
+    bd, ac = np.concatenate(bounds), np.concatenate(actual)
+    return EstimateEnergy(int(bd.size), float(np.max(bd)), float(np.max(ac)))

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from offboard.energy import EnergyError, check_tolerance, port_energy, port_energy_csv
+from offboard.energy import (
+    ESTIMATE_COLUMNS,
+    EnergyError,
+    check_tolerance,
+    estimate_error_energy,
+    port_energy,
+    port_energy_csv,
+)
 from offboard.log import CSV_COLUMNS, StepLog
 
 DT = 0.004  # s: the 250 Hz control loop
@@ -143,3 +150,45 @@ def test_reads_the_flight_csv_the_app_writes(tmp_path):
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
     with pytest.raises(EnergyError, match="missing column"):
         port_energy_csv(tmp_path / "other.csv")
+
+
+def estimate_record(t, err_fz, vz, contact, err_ty=None, q=None):
+    n = len(t)
+    zero = np.zeros(n)
+    c = {name: zero for name in ESTIMATE_COLUMNS}
+    c = dict(c, t=np.asarray(t, float), in_contact=np.asarray(contact, float), obs_fz=3.0 + np.asarray(err_fz),
+             ft_fz=np.full(n, 3.0), vz=np.asarray(vz, float))
+    if err_ty is not None:
+        c.update(obs_ty=-0.6 + np.asarray(err_ty), ft_ty=np.full(n, -0.6), q=np.asarray(q, float))
+    return c
+
+
+def test_estimate_error_energy_constant_error_meets_its_bound():
+    # 0.5 N of normal-force error while the tip moves at 0.1 m/s: 0.1 J over 2 s, and Cauchy-Schwarz is tight
+    t = np.arange(0.0, 5.0, DT)
+    r = estimate_error_energy(estimate_record(t, np.full(t.size, 0.5), np.full(t.size, 0.1), np.ones(t.size)))
+    assert r.actual_j == pytest.approx(0.1, abs=1e-6)
+    assert r.bound_j == pytest.approx(0.1, abs=1e-6)
+
+
+def test_estimate_error_energy_bound_covers_an_oscillation_and_the_torque_part():
+    t = np.arange(0.0, 6.0, DT)
+    w = 2 * math.pi * 1.0
+    # force error in phase with the velocity (does work), torque error in quadrature with the rate (does none)
+    c = estimate_record(t, 0.3 * np.sin(w * t), 0.05 * np.sin(w * t), np.ones(t.size),
+                        err_ty=0.05 * np.cos(w * t), q=0.2 * np.sin(w * t))
+    r = estimate_error_energy(c)
+    assert r.actual_j == pytest.approx(0.3 * 0.05 * 0.5 * 2.0, rel=1e-2)  # mean of sin² = 1/2
+    assert r.bound_j == pytest.approx(r.actual_j + 0.05 * 0.2 * 0.5 * 2.0, rel=1e-2)  # + the torque term's bound
+    assert r.bound_j >= r.actual_j
+
+
+def test_estimate_error_energy_needs_the_estimate_and_the_sensor():
+    t = np.arange(0.0, 3.0, DT)
+    c = estimate_record(t, np.zeros(t.size), np.zeros(t.size), np.ones(t.size))
+    c["ft_fz"] = np.full(t.size, math.nan)  # a flight without the FT sensor: nothing to compare with
+    r = estimate_error_energy(c)
+    assert r.windows == 0 and math.isnan(r.bound_j)
+    del c["obs_fx"]
+    with pytest.raises(EnergyError, match=r"missing column.*obs_fx"):
+        estimate_error_energy(c)
