@@ -30,7 +30,7 @@ import pytest
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.reconfigure import PARAM_NAMES, DesiredParamTable
-from tests.app.emulator_harness import fly_subprocess, start_emulator
+from tests.app.emulator_harness import app_for, fly_subprocess, start_emulator
 from tests.app.test_e2e_steps import measured_rise_time, model_rise_time
 from tests.sim.emu_harness import Client
 
@@ -267,3 +267,27 @@ async def test_ground_station_reshapes_the_body_in_flight(tmp_path):
     last = rows[-1]
     assert last["att_yaw"] == pytest.approx(rec["yaw_target"], abs=1e-5)
     assert abs(wrap_angle(last["yaw"] - rec["yaw_target"])) < 0.15
+
+
+def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
+    """In process, no link: a set reaches the controller and every position loop, integrals kept; IDA_ATT_Y
+    turns only a flying task that has a heading."""
+    app = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "step", "--damping-thrust", "2"], tmp_path)
+    app.task = app._make_task(0.0)
+    loop = app.task.loop
+    loop.integral = [0.1, -0.2, 0.3]
+    assert loop.ff == pytest.approx(2.0)  # m k_T / m_d = 1 * 2 / 1
+    assert app.params.set("IDA_MASS", 0.5).accepted and app.params.set("IDA_KT", 3.0).accepted
+    assert app.controller.desired.mass == 0.5 and app.controller.desired.damping_thrust == 3.0
+    assert loop.ff == pytest.approx(6.0) and loop.integral == [0.1, -0.2, 0.3]
+    assert app._position_loop().ff == pytest.approx(6.0)  # a loop made later starts from the body in force
+    assert not app.params.set("IDA_N_XX", 50.0).accepted and app.controller.desired.inertia[0][0] == 1.0
+    res = app.params.set("IDA_ATT_Y", 1.0)
+    assert not res.accepted and "no task is flying yet" in res.reason
+    app.task_started = True
+    assert app.params.set("IDA_ATT_Y", 1.0).accepted and app.task.hover.yaw == 1.0
+    assert app.params.value("IDA_ATT_Y") == 1.0
+    slide = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "slide"], tmp_path)
+    slide.task, slide.task_started = slide._make_task(0.0), True
+    res = slide.params.set("IDA_ATT_Y", 1.0)
+    assert not res.accepted and "slide" in res.reason
