@@ -62,9 +62,9 @@ from typing import IO, Any
 
 from offboard.config import FlyConfig
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
-from offboard.log import RunStats, StepLog, TlogWriter, status_line
+from offboard.log import CSV_COLUMNS, RunStats, StepLog, TlogWriter, status_line
 from offboard.motors import MotorModel, WrenchLag
-from offboard.param_server import ParamServer, param_id_text
+from offboard.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.observer import ObserverParams, WrenchEstimate, WrenchObserver
 from offboard.physics.params import DesiredPhysics, ParameterError
@@ -124,6 +124,7 @@ FT_SENSOR_NAME = "FT_SENSOR"
 HEARTBEAT = "heartbeat"
 EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
 TRUTH_NAME = "TRUTH"
+MAX_PARAM_LOG = 1000  # PARAM_SETs kept in the summary's param_sets (the newest)
 
 EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
 
@@ -188,6 +189,8 @@ class FlyApp:
         self._loops: list[PositionLoop] = []  # every position loop made, to follow a new m_d / k_T_bar
         self._param_pending: list[dict[str, Any]] = []  # accepted sets waiting for their first control step
         self._last_step_t = math.nan  # vehicle time [s] of the last control step (CSV row)
+        self._apply_warnings: list[str] = []  # rate-loop warnings of the body just applied, for the GCS
+        self._csv_marker = "param_set" in CSV_COLUMNS  # a last CSV column naming the sets in force from that row
         self.thrust_model = ThrustModel.from_airframe(af)
         self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
         self.rate_model: PiRateSetpoint | None = None
@@ -360,6 +363,10 @@ class FlyApp:
             return
         for m in reply.messages:
             link.send(m)
+        for text in self._apply_warnings:  # the accepted body is faster than the rate loop: tell the GCS too
+            for m in srv.statustext(MAV_SEVERITY_WARNING, text):
+                link.send(m)
+        self._apply_warnings.clear()
         if reply.kind != "set":
             counts = self.stats.extra.setdefault("param_requests", {})
             counts[reply.kind] = counts.get(reply.kind, 0) + 1
@@ -375,7 +382,9 @@ class FlyApp:
             "last_step_t": None if math.isnan(self._last_step_t) else round(self._last_step_t, 6),
             "first_step_t": None,
         }
-        self.stats.extra.setdefault("param_sets", []).append(entry)
+        sets = self.stats.extra.setdefault("param_sets", [])
+        sets.append(entry)
+        del sets[:-MAX_PARAM_LOG]  # a flood of PARAM_SETs must not grow the summary without bound
         if entry["accepted"]:
             self._param_pending.append(entry)
 
@@ -394,6 +403,7 @@ class FlyApp:
         if self.personality is not None:
             for wng in rate_loop_warnings(desired, self.cfg.airframe.rate_time_constants(self.personality.name)):
                 self.say(f"warning: {wng.message}")
+                self._apply_warnings.append(wng.message)
 
     def _live_attitude(self) -> tuple[float, float, float] | None:
         """η* [rad] of the last control step (what IDA_ATT_R/P read)."""
@@ -658,6 +668,7 @@ class FlyApp:
                 *sp, int(sat), u.hamiltonian, u.kinetic, u.potential, u.power_z, u.power_ext, u.dissipation,
                 self._last.latency_ms, int(out.in_contact), *self._obs_cells(obs_used),
                 *(ft[0] if ft is not None else ("",) * 3), *(ft[1] if ft is not None else ("",) * 3),
+                *((";".join(e["name"] for e in self._param_pending),) if self._csv_marker else ()),
             ))
         if self._param_pending:  # this step is the first one with the new law
             for e in self._param_pending:

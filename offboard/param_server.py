@@ -167,7 +167,8 @@ class ParamServer:
         return self.mav.param_value_encode(name.encode("ascii"), wire, MAV_PARAM_TYPE_REAL32, self.table.count,
                                            self.table.names.index(name))
 
-    def _statustext(self, severity: int, text: str) -> list[Any]:
+    def statustext(self, severity: int, text: str) -> list[Any]:
+        """STATUSTEXT message(s) for ``text`` with the next chunk-sequence id (see :func:`statustext_messages`)."""
         self._text_id = self._text_id % 65535 + 1
         return statustext_messages(self.mav, severity, text, self._text_id)
 
@@ -191,19 +192,19 @@ class ParamServer:
         if index >= 0:
             if index >= len(names):
                 why = f"unknown param index {index} (0..{len(names) - 1})"
-                return ParamReply("read", self._statustext(MAV_SEVERITY_INFO, why), text=why)
+                return ParamReply("read", self.statustext(MAV_SEVERITY_INFO, why), text=why)
             return ParamReply("read", [self._value_msg(names[index])])
         name = param_id_text(msg.param_id)
         if name not in names:
             why = f"unknown param: {name}"
-            return ParamReply("read", self._statustext(MAV_SEVERITY_INFO, why), text=why)
+            return ParamReply("read", self.statustext(MAV_SEVERITY_INFO, why), text=why)
         return ParamReply("read", [self._value_msg(name)])
 
     def _set(self, msg: Any) -> ParamReply:
         name = param_id_text(msg.param_id)
         if name not in self.table.names:
             why = f"unknown param: {name}"
-            return ParamReply("set", self._statustext(MAV_SEVERITY_INFO, why), text=f"PARAM_SET refused: {why}")
+            return ParamReply("set", self.statustext(MAV_SEVERITY_INFO, why), text=f"PARAM_SET refused: {why}")
         ptype = int(msg.param_type)
         if ptype != MAV_PARAM_TYPE_REAL32:
             res = SetResult(False, name, self.table.value(name), self.table.desired,
@@ -213,5 +214,5 @@ class ParamServer:
         out = [self._value_msg(name)]
         if res.accepted:
             return ParamReply("set", out, res, f"PARAM_SET {name} = {res.value:.6g} accepted")
-        out += self._statustext(MAV_SEVERITY_WARNING, res.reason)
+        out += self.statustext(MAV_SEVERITY_WARNING, res.reason)
         return ParamReply("set", out, res, f"PARAM_SET {name} refused: {res.reason} (kept {res.value:.6g})")

@@ -30,6 +30,7 @@ import pytest
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.reconfigure import PARAM_NAMES, DesiredParamTable
+from offboard.vehicle import personality_from_heartbeat
 from tests.app.emulator_harness import app_for, fly_subprocess, start_emulator
 from tests.app.test_e2e_steps import measured_rise_time, model_rise_time
 from tests.sim.emu_harness import Client
@@ -287,6 +288,10 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     app.task_started = True
     assert app.params.set("IDA_ATT_Y", 1.0).accepted and app.task.hover.yaw == 1.0
     assert app.params.value("IDA_ATT_Y") == 1.0
+    app.personality = personality_from_heartbeat(12)  # PX4: rate-loop time constants 0.076 / 0.4 s
+    assert app.params.set("IDA_N_XX", 0.05).accepted  # a pole at ~158 1/s: faster than the rate loop
+    assert len(app._apply_warnings) == 1 and "roll" in app._apply_warnings[0]
+    assert any("faster than the autopilot's rate loop" in m for m in app.stats.messages)
     slide = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "slide"], tmp_path)
     slide.task, slide.task_started = slide._make_task(0.0), True
     res = slide.params.set("IDA_ATT_Y", 1.0)
