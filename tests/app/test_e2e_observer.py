@@ -2,10 +2,11 @@
 same slide flown with --wrench sensor (same seed, initial state and output mode), and the energy at the ports.
 
 Penetration is the tool tip's depth [m] past the ceiling surface under it (flat: the plane; rough: the profile of
-the world file at the tip's x), from the emulator's truth, over the slide and the stop (from the start of the
-slide to the release; the impact of the first contact, in the push phase, is reported beside it). The observer's
-estimate is compared with the FT sensor moved to the CoG during contact (the app's summary: force error [N]
-world, torque error [N m] body).
+the world file at the tip's x), from the emulator's truth, in the emulator's own frame (the world file's heights
+as they are, not shifted by the app's home, which sits 3.3 mm lower where the CoG rests on the ground), over the
+slide and the stop (from the start of the slide to the release; the impact of the first contact, in the push
+phase, is reported beside it). The observer's estimate is compared with the FT sensor moved to the CoG during
+contact (the app's summary: force error [N] world, torque error [N m] body).
 
 Energy (docs/observer.md): ∫P_ext dt over every 2 s window fully in contact, from the flight's CSV
 (:mod:`offboard.energy`), must stay at or below the tolerance E_wall + E_profile + E_q + E_w derived there.
@@ -17,13 +18,23 @@ import csv
 
 import pytest
 
-from offboard.energy import PortEnergy, check_tolerance, port_energy_csv
+from offboard.energy import (
+    ESTIMATE_COLUMNS,
+    PortEnergy,
+    check_tolerance,
+    estimate_error_energy,
+    port_energy_csv,
+    read_columns,
+)
 from offboard.tasks import tip_position
 from sim.emulator_world import load_world
 from tests.app.emulator_harness import Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "2"
+# Real time: the slide's first contact is an impact whose absorption depends on the loop's timing; at 2x on this
+# shared 2-core machine under other work (load 4) the push phase ran past the slide-speed bound (0.88 m/s, observer,
+# rough) or the app missed ATTITUDE for 50 ms of vehicle time, where at 1x the same load passed.
+SPEEDUP = "1"
 SEED = "7"
 # Force residual at the default 10 rad/s, torque residual at 50 rad/s. With the torque at 10 rad/s too the estimate
 # lags the impact of the contact by 1/K = 0.1 s, the contact torque (d x f, ~1 N m) pitches the vehicle nose down
@@ -36,7 +47,7 @@ ROUGH = ("tests/app/worlds/ceiling_rough.toml", "tests/app/worlds/slide_rough_ta
 # docs/observer.md, "Energy at the ports": the tolerance on ∫P_ext over 2 s in contact.
 K_WALL = 2000.0  # N/m, both world files
 E_QUADRATURE = 0.001  # J: measured |trapezoid - rectangle| <= 0.0006 J per window
-E_ESTIMATE = 0.03  # J: force error 0.4 N rms x normal speed 0.036 m/s rms x 2 s (Cauchy-Schwarz), observer only
+E_ESTIMATE = 0.03  # J: normal-force error 0.4 N rms x normal speed 0.036 m/s rms x 2 s, observer only
 
 
 def _max_ft_force(csv_path: str) -> float:
@@ -76,7 +87,7 @@ async def _slide(tmp_path, world_task, wrench, *extra):
         out = []
         for s in during:
             tip = tip_position(s.position, truth.euler(s), p.tool_offset)
-            out.append(-(tip[2] - (app.task.home_z + ceiling(tip[0]))))
+            out.append(-(tip[2] - ceiling(tip[0])))  # the emulator's frame: its world file's heights, as is
         return out, during
 
     slide, during = pens("slide", "release")  # the slid length counts from the first contact, as the task's
@@ -126,6 +137,11 @@ async def _compare(tmp_path, world_task, profile_height: float) -> None:
     # issue 6: no energy generated at the interaction port during contact, with either wrench source
     _check_energy(app_s, sensor, profile_height, observer=False)
     _check_energy(app_o, obs, profile_height, observer=True)
+    # the estimate's own share of ∫P_ext, (ŵ - w_FT)·q̇ over 2 s, stays within the allowance E_w made for it
+    share = estimate_error_energy(read_columns(app_o.stats.extra["csv"], ("t", "in_contact", *ESTIMATE_COLUMNS)))
+    print(f"  estimate's share of the port energy: {share}")
+    assert share.windows > 100
+    assert share.actual_j <= E_ESTIMATE, share
 
 
 async def test_slide_with_observer_keeps_contact_like_the_sensor(tmp_path):
