@@ -259,7 +259,7 @@ def _first_edge_rise(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> float | Non
 
 
 def identify(record: RateRecord, gravity: float = 9.81,
-             windows: Sequence[tuple[str, float, float]] | None = None,
+             windows: Sequence[tuple[str, float, float]] | None = None, drag_per_mass: float = 0.0,
              ) -> tuple[dict[str, AxisResult], HoverThrustFit | None]:
     """Fit each axis's rate loop and, when the record allows, the hover thrust.
 
@@ -272,6 +272,12 @@ def identify(record: RateRecord, gravity: float = 9.81,
         The identification task's step windows (:func:`load_step_windows`); each axis is then fitted within
         its own windows only, and an axis without a window is left out. None or empty: every axis over the
         whole record.
+    drag_per_mass : float
+        The vehicle's known vertical drag over its mass D/m [1/s] (vehicle file ``body.drag`` z / mass), used by
+        the hover-thrust fit.
+
+    The hover thrust is fitted from the first climb on (vertical speed above 0.1 m/s up): on the ground the
+    thrust does not lift the vehicle, and those samples would only say so.
 
     Raises
     ------
@@ -293,13 +299,16 @@ def identify(record: RateRecord, gravity: float = 9.81,
             fits[axis] = AxisResult(fit, 0, None)
     hover = None
     if record.t_vz.size >= 20:
+        climb = np.flatnonzero(record.vz < -0.1)
+        t_air = record.t_vz[climb[0]] if climb.size else record.t_vz[0]
         # Vertical velocity at the ATTITUDE sample times, where the thrust and tilt are known.
-        inside = (record.t >= record.t_vz[0]) & (record.t <= record.t_vz[-1])
+        inside = (record.t >= max(record.t_vz[0], t_air)) & (record.t <= record.t_vz[-1])
         if np.count_nonzero(inside) >= 20:
             t = record.t[inside]
             vz = np.interp(t, record.t_vz, record.vz)
             try:
-                hover = fit_hover_thrust(t, record.thrust[inside], record.tilt_cos[inside], vz, gravity)
+                hover = fit_hover_thrust(t, record.thrust[inside], record.tilt_cos[inside], vz, gravity,
+                                         drag_per_mass)
             except ValueError:
                 hover = None
     return fits, hover
@@ -471,10 +480,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         csv_path = Path(ns.csv) if ns.csv else tlog.with_suffix(".csv")
         vehicle = Path(ns.vehicle) if ns.vehicle else None
     try:
+        gravity, drag = 9.81, 0.0
+        if vehicle is not None:
+            from offboard.airframe import load_airframe
+
+            af = load_airframe(vehicle)
+            gravity, drag = af.gravity, af.drag[2] / af.mass
         record = load_rate_record(tlog)
         windows = load_step_windows(csv_path) if csv_path is not None and (csv_path.is_file() or ns.csv) else []
-        fits, hover = identify(record, windows=windows)
-    except (OSError, ValueError) as exc:
+        fits, hover = identify(record, gravity, windows, drag)
+    except (OSError, ValueError, ParameterError) as exc:
         print(f"offboard identify: {exc}", file=sys.stderr)
         return flight_code or 2
     result = _result(record, fits, hover)

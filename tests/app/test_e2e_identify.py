@@ -3,8 +3,8 @@
 * The identification flight (take off, steady hover, body-rate doublets per axis, back to hover between them)
   recovers the emulator's own 63 % rise times (measured in process by ``tests/sim/test_autopilot_rate_loop``,
   documented as PX4 0.076 / 0.076 / 0.401 s, ArduPilot 0.031 / 0.031 / 0.151 s) within 15 %, writes them into a
-  copy of the vehicle file, and the η* step flight of ``test_e2e_steps`` flown with that file meets the 10 %
-  rise-time bound of the desired body (N = I).
+  copy of the vehicle file, and the η* step flight of ``test_e2e_steps`` flown with the PX4 file meets the 10 %
+  rise-time bound of the desired body (N = I; ``STEP_INERTIAS``).
 * Limits so tight that the first step trips them: the task aborts, the app leaves to the autopilot's hold and
   nothing is written.
 
@@ -35,6 +35,10 @@ from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
 pytestmark = pytest.mark.e2e
 AXES = ("roll", "pitch", "yaw")
 PX4_HOLD = (4 << 16) | (3 << 24)  # AUTO.LOITER (PX4 Hold)
+# N / I of the step flights. N = 1 only: test_e2e_steps flies 0.3, 1 and 3 with the shipped constants, which the
+# identified ones are within 7 % of; three more 1x flights at once would raise the load that makes 1x flights
+# on a shared 2-core machine fail safe on a stalled ATTITUDE stream. (0.3, 1.0, 3.0) runs them all.
+STEP_INERTIAS = (1.0,)
 
 
 async def _identify(tmp_path: Path, autopilot: str, *extra: str, speedup: str = "1"):
@@ -58,22 +62,22 @@ async def _identify(tmp_path: Path, autopilot: str, *extra: str, speedup: str = 
     return proc.returncode, doc, err.decode(), vehicle, truth
 
 
-async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path):
-    """The η* step flight of test_e2e_steps (N = I, K_P = diag(16, 16, 4), K̄_R = 2√K_P) with ``vehicle``."""
+async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
+    """The η* step flight of test_e2e_steps (N = n I, K_P = diag(16, 16, 4), K̄_R = 2√K_P) with ``vehicle``."""
     kp = (16.0, 16.0, 4.0)
     kr = tuple(2.0 * math.sqrt(k) for k in kp)
-    args = ["--task", "step", "--arm", "--output", "rates", "--vehicle", str(vehicle), "--desired-inertia", "1,1,1",
-            "--stiffness", ",".join(map(str, kp)), "--damping-rot", ",".join(map(str, kr))]
+    args = ["--task", "step", "--arm", "--output", "rates", "--vehicle", str(vehicle), "--desired-inertia",
+            f"{n},{n},{n}", "--stiffness", ",".join(map(str, kp)), "--damping-rot", ",".join(map(str, kr))]
     if autopilot == "ardupilot":
         args.append("--set-guid-options")
-    d = tmp_path / f"steps-{autopilot}"
+    d = tmp_path / f"steps-{autopilot}-{n}"
     d.mkdir()
     async with start_emulator("--speedup", "1", "--autopilot", autopilot, "--truth-rate", "250") as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
         truth.close()
-    return code, summary, err, truth, kp, kr
+    return n, code, summary, err, truth, kp, kr
 
 
 def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicle: Path, truth: Truth) -> None:
@@ -96,9 +100,10 @@ def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicl
     assert tuple(af.rate_time_constants(autopilot)) == pytest.approx(written)
     text = vehicle.read_text()
     assert "# kg  (paper Sec. V: m = 1 kg)" in text and "# Closed-loop time constants [s]" in text  # comments kept
-    hover = doc["hover_thrust"]["value"]
-    print(f"{autopilot}: hover thrust {hover:.4f} (true 0.4905)")
-    assert hover == pytest.approx(0.4905, rel=0.03)  # Mixer.hover_thrust of quad_x.toml
+    hover, r2 = doc["hover_thrust"]["value"], doc["hover_thrust"]["r_squared"]
+    print(f"{autopilot}: hover thrust {hover:.4f} (true 0.4905), R^2 {r2:.3f}")
+    assert hover == pytest.approx(0.4905, rel=0.01)  # Mixer.hover_thrust of quad_x.toml
+    assert r2 > 0.5
     # the vehicle stayed inside the task's abort limits while it flew (truth, from the hover point on)
     flying = [s for s in truth.samples if s.position[2] < -1.9]
     assert flying
@@ -109,26 +114,29 @@ def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicl
 
 
 async def test_identify_both_personalities_then_fly_steps_with_the_written_file(tmp_path):
-    (c1, d1, e1, v1, t1), (c2, d2, e2, v2, t2) = await asyncio.gather(
-        _identify(tmp_path, "px4"), _identify(tmp_path, "ardupilot"))
-    _check_identification("px4", c1, d1, e1, v1, t1)
+    # one after the other: two 1x flights at once on a loaded 2-core machine can stall an ATTITUDE stream past
+    # the app's 50 ms staleness limit (it then fails safe, as it should)
+    c2, d2, e2, v2, t2 = await _identify(tmp_path, "ardupilot")
     _check_identification("ardupilot", c2, d2, e2, v2, t2)
-    # the desired body's step response, flown with the identified time constants
-    code, summary, err, truth, kp, kr = await _step_flight(tmp_path, "px4", v1)
-    assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
-    t0 = next(t for t, phase in summary["phases"] if phase == "step")
-    t = np.array([s.t for s in truth.samples])
-    eul = np.array([truth.euler(s) for s in truth.samples])
-    yaw = np.unwrap(eul[:, 2])
-    (t_roll, d_roll), _, (t_yaw, d_yaw), _ = STEPS
-    roll_rise = measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0])
-    yaw_rise = measured_rise_time(t, yaw, t0 + t_yaw, d_yaw[2])
-    roll_m, yaw_m = model_rise_time(1.0, kr[0], kp[0]), model_rise_time(1.0, kr[2], kp[2])
-    print(f"px4 with identified T_r: roll rise {roll_rise:.3f} s (model {roll_m:.3f}, "
-          f"{100 * (roll_rise / roll_m - 1):+.1f} %), yaw rise {yaw_rise:.3f} s (model {yaw_m:.3f}, "
-          f"{100 * (yaw_rise / yaw_m - 1):+.1f} %)")
-    assert roll_rise == pytest.approx(roll_m, rel=0.10)
-    assert yaw_rise == pytest.approx(yaw_m, rel=0.10)
+    c1, d1, e1, v1, t1 = await _identify(tmp_path, "px4")
+    _check_identification("px4", c1, d1, e1, v1, t1)
+    # the desired body's step response, flown with the identified PX4 time constants
+    flights = await asyncio.gather(*(_step_flight(tmp_path, "px4", v1, n) for n in STEP_INERTIAS))
+    for n, code, summary, err, truth, kp, kr in flights:
+        assert code == 0, f"N = {n}: {summary.get('exit_reason')} {err[-2000:]}"
+        t0 = next(t for t, phase in summary["phases"] if phase == "step")
+        t = np.array([s.t for s in truth.samples])
+        eul = np.array([truth.euler(s) for s in truth.samples])
+        yaw = np.unwrap(eul[:, 2])
+        (t_roll, d_roll), _, (t_yaw, d_yaw), _ = STEPS
+        roll_rise = measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0])
+        yaw_rise = measured_rise_time(t, yaw, t0 + t_yaw, d_yaw[2])
+        roll_m, yaw_m = model_rise_time(n, kr[0], kp[0]), model_rise_time(n, kr[2], kp[2])
+        print(f"px4 with identified T_r, N = {n}: roll rise {roll_rise:.3f} s (model {roll_m:.3f}, "
+              f"{100 * (roll_rise / roll_m - 1):+.1f} %), yaw rise {yaw_rise:.3f} s (model {yaw_m:.3f}, "
+              f"{100 * (yaw_rise / yaw_m - 1):+.1f} %)")
+        assert roll_rise == pytest.approx(roll_m, rel=0.10), f"N = {n}: roll"
+        assert yaw_rise == pytest.approx(yaw_m, rel=0.10), f"N = {n}: yaw"
 
 
 async def test_limits_tripped_by_the_first_step_abort_to_hold_and_write_nothing(tmp_path):
