@@ -205,14 +205,22 @@ def fit_first_order_delay_segments(
             total += float(e @ e)
         return total
 
-    best: tuple[float, float, float] | None = None
-    for delay in np.arange(0.0, max_delay + 1e-12, delay_step):
-        res = minimize_scalar(lambda lt, d=float(delay): sse(math.exp(lt), d), bounds=(math.log(lo), math.log(hi)),
-                              method="bounded", options={"xatol": 1e-3})
-        if best is None or float(res.fun) < best[0]:
-            best = (float(res.fun), math.exp(float(res.x)), float(delay))
-    assert best is not None
-    _, tau, delay = best
+    memo: dict[int, tuple[float, float]] = {}
+
+    def at(k: int) -> tuple[float, float]:
+        """(cost, T_r) of the best T_r for the dead time k · delay_step."""
+        if k not in memo:
+            d = k * delay_step
+            res = minimize_scalar(lambda lt: sse(math.exp(lt), d), bounds=(math.log(lo), math.log(hi)),
+                                  method="bounded", options={"xatol": 1e-3})
+            memo[k] = (float(res.fun), math.exp(float(res.x)))
+        return memo[k]
+
+    # the cost is smooth in d: a grid of 4 delay_step, then every delay_step around its best point
+    n = math.floor(max_delay / delay_step + 1e-9)
+    coarse = min(range(0, n + 1, 4), key=lambda k: at(k)[0])
+    k_best = min(range(max(coarse - 4, 0), min(coarse + 4, n) + 1), key=lambda k: at(k)[0])
+    tau, delay = at(k_best)[1], k_best * delay_step
     y_all = np.concatenate([y for _, _, y in segs])
     ss = float(np.sum((y_all - y_all.mean()) ** 2))
     e2 = sse(tau, delay)

@@ -238,3 +238,25 @@ def test_flight_mode_refusals_before_anything_is_sent(tmp_path, capsys):
     assert code == 2
     assert "needs --output rates" in capsys.readouterr().err
     assert not (tmp_path / "logs").exists()
+
+
+def test_hover_thrust_from_the_first_climb_on_with_the_known_drag():
+    """On the ground the thrust lifts nothing: those samples are left out, and the vehicle's drag is used."""
+    from offboard.identification import fit_hover_thrust
+    from offboard.identify import RateRecord, identify
+
+    dt, g, hover_true, drag = 0.01, 9.81, 0.4905, 0.5
+    t = np.arange(0.0, 12.0, dt)
+    thrust = np.where(t < 2.0, 0.2 * t / 2.0, hover_true * (1 + 0.15 * np.exp(-(t - 2.0)) * np.cos(2.0 * t)))
+    vz = np.zeros_like(t)
+    for k in range(1, t.size):
+        acc = g - g / hover_true * thrust[k - 1] - drag * vz[k - 1]
+        vz[k] = vz[k - 1] + acc * dt if t[k] >= 2.0 else 0.0  # sitting on the ground until 2 s
+    sp = np.zeros((t.size, 3))
+    sp[t > 5.0, :] = 0.1  # a step on every rate axis, followed at once (not what this test is about)
+    rec = RateRecord(t, sp.copy(), sp, thrust, np.ones_like(t), t[::2], vz[::2], "px4")
+    _, hover = identify(rec, g, drag_per_mass=drag)
+    assert hover is not None
+    assert hover.hover_thrust == pytest.approx(hover_true, rel=0.005) and hover.r_squared > 0.95
+    whole = fit_hover_thrust(t, thrust, np.ones_like(t), vz, g, drag)  # the ground included
+    assert whole.r_squared < hover.r_squared
