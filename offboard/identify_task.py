@@ -2,7 +2,7 @@
 
 Sequence (phase names as logged in the CSV ``phase`` column and the summary's ``phases``)::
 
-    takeoff / goto / hold      HoverTask climbs to (or flies to) the hover point
+    takeoff / goto             HoverTask climbs to (or flies to) the hover point
     settle                     hover attitude hold until the hover is *steady* for ``settle_hold`` seconds
                                (speed, tilt, body rate and position error below the settle limits); not steady
                                within ``settle_timeout`` → done, "abort: refused: not in a steady hover …"
@@ -28,6 +28,10 @@ correct it) and tripped the excursion limit, at 2× real time on both personalit
 would go through the rate-loop model that is being identified (its T_r and integrator replica), and the app's
 hook takes all three rates from the task anyway (it resets its replica while it does). ``hold_gain = 0`` on an
 axis sends it a zero rate.
+
+The body rates for the settle and abort checks are the input's ``rates`` when :class:`~offboard.tasks.TaskInput`
+carries them, else ω = T(η)⁻¹ η̇ from the Euler angles of two successive cycles. A doublet's peak attitude
+change is about A · L (:meth:`IdentifyParams.peak_tilt`): keep it well below ``max_tilt``.
 
 Frames: positions world NED [m] in the autopilot's local frame, Euler ZYX [rad], body rates body FRD [rad/s],
 times on the vehicle clock [s].
