@@ -215,4 +215,5 @@ class ParamServer:
         if res.accepted:
             return ParamReply("set", out, res, f"PARAM_SET {name} = {res.value:.6g} accepted")
         out += self.statustext(MAV_SEVERITY_WARNING, res.reason)
-        return ParamReply("set", out, res, f"PARAM_SET {name} refused: {res.reason} (kept {res.value:.6g})")
+        return ParamReply("set", out, res, f"PARAM_SET {name} = {float(msg.param_value):.6g} refused, kept "
+                                           f"{res.value:.6g}: {res.reason}")

@@ -296,3 +296,47 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     slide.task, slide.task_started = slide._make_task(0.0), True
     res = slide.params.set("IDA_ATT_Y", 1.0)
     assert not res.accepted and "slide" in res.reason
+
+
+async def test_ardupilot_routes_the_parameter_protocol_to_the_app(tmp_path):
+    """ArduPilot personality, app in process: the list to (1, 0) (every component) gets the app's 14 parameters
+    from 191 beside the autopilot's own; in flight, IDA_MASS is in force in the controller and the position loop,
+    IDA_ATT_Y turns the hover's heading, a set violating eq. 36 is refused."""
+    async with start_emulator("--speedup", "3", "--autopilot", "ardupilot", "--gcs", "udpin://127.0.0.1:0") as emu:
+        client = await Client.open(f"udpout://127.0.0.1:{emu.ready['gcs_local_port']}", sysid=255, compid=190,
+                                   keep=True)
+        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "3",
+                       "--set-guid-options"], tmp_path)
+        flight = asyncio.create_task(app.run())
+        try:
+            gs = GroundStation(client)
+            client.send(client.mav.heartbeat_encode(6, 8, 0, 0, 4))
+            await client.wait(lambda m: m.get_type() == "HEARTBEAT" and _from_app(m), 60)
+            got: dict[str, Any] = {}
+
+            def collect(m: Any) -> bool:
+                if m.get_type() == "PARAM_VALUE" and _from_app(m):
+                    got[m.param_id] = m
+                return len(got) == len(PARAM_NAMES)
+
+            done = client.expect(collect, 30)
+            client.send(client.mav.param_request_list_encode(1, 0))
+            await done
+            # in flight (checked at each of the app's heartbeats, 1 Hz of vehicle time)
+            await client.wait(lambda m: m.get_type() == "HEARTBEAT" and _from_app(m) and app.phase == "active"
+                              and app._last.out is not None, 60)
+            echo, _ = await gs.set("IDA_MASS", 0.8)
+            heading = wrap_angle(app.task.yaw + 0.2)
+            turned, _ = await gs.set("IDA_ATT_Y", heading)
+            refused = await gs.refused("IDA_KR_Y", 0.5, 4.0, "eq. 36")  # K_R_bar - k_d N: 0.5 - 1 < 0
+        finally:
+            code = await flight
+            client.close()
+    assert code == 0, app.stats.exit_reason
+    assert sorted(m.param_index for m in got.values()) == list(range(len(PARAM_NAMES)))
+    assert echo.param_value == pytest.approx(0.8) and app.controller.desired.mass == pytest.approx(0.8)
+    assert "IDA_KR_Y refused" in refused and app.controller.desired.damping_rot[2][2] == 4.0
+    assert turned.param_value == pytest.approx(heading, abs=1e-6) and app.task.yaw == pytest.approx(heading)
+    entry = next(s for s in app.stats.extra["param_sets"] if s["accepted"])
+    assert entry["name"] == "IDA_MASS" and entry["first_step_t"] is not None
+    assert app.task.loop.ff == pytest.approx(1.0 * 2.0 / 0.8)  # the position loop follows m_d
