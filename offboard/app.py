@@ -803,6 +803,8 @@ class FlyApp:
             self.stats.extra["autopilot"] = self.personality.name if self.personality else None
             self.stats.extra["clock_rate"] = self.state.clock.rate
             self.stats.extra["params_final"] = {n: self.params.value(n) for n in self.params.names}
+            if self.param_server is not None:
+                self.stats.extra["param_requests_for_others"] = self.param_server.ignored
             self.tlog.close()
             self.csv.close()
             if self.truth_conn is not None:

@@ -163,7 +163,7 @@ class ParamServer:
     # ------------------------------------------------------------------ replies
     def _value_msg(self, name: str) -> Any:
         v = self.table.value(name)
-        wire = float(v) if math.isfinite(v) else 0.0  # never on the wire: the table's values are validated
+        wire = float(v) if math.isfinite(v) else 0.0  # no NaN on the wire (the table's values are validated)
         return self.mav.param_value_encode(name.encode("ascii"), wire, MAV_PARAM_TYPE_REAL32, self.table.count,
                                            self.table.names.index(name))
 
