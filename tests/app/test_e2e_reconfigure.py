@@ -153,7 +153,8 @@ def _rows(path: Path) -> list[dict[str, float]]:
     out = []
     with path.open() as fh:
         for r in csv.DictReader(fh):
-            out.append({k: (float(v) if v not in ("", None) and k != "phase" else v) for k, v in r.items()})
+            out.append({k: (float(v) if v not in ("", None) and k not in ("phase", "param_set") else v)
+                        for k, v in r.items()})
     return out
 
 
@@ -233,6 +234,8 @@ async def test_ground_station_reshapes_the_body_in_flight(tmp_path):
             before = next(d for start, d in reversed(bodies) if start < s["first_step_t"] - 5e-5)
             assert _matches(after, rows[i]), f"{s['name']}: first step after the set {_error(after, rows[i])}"
             assert _matches(before, rows[i - 1]), f"{s['name']}: step before the set {_error(before, rows[i - 1])}"
+            if "param_set" in rows[i]:  # the CSV marker column, once offboard/log.py has it
+                assert s["name"] in rows[i]["param_set"].split(";") and not rows[i - 1]["param_set"]
     starts = np.array([b[0] for b in bodies]) - 5e-5  # the CSV's times have 6 significant digits
     old_law_differs = {1: 0, len(bodies) - 1: 0}  # mass segment vs the start body; final body vs N = I
     for r in rows:
