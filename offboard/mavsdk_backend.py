@@ -37,7 +37,10 @@ conversion, the logs and the summary are the app's (:mod:`offboard.tasks`, :mod:
   raw traffic on it (raw bytes only with a ``raw://`` connection fed by the caller); the summary says so.
 * **Latency** is measured from MAVSDK's euler callback (on its callback thread, after MAVSDK has decoded the
   ATTITUDE) to the return of ``set_attitude_rate`` (the message queued for sending); the time MAVSDK takes from
-  the datagram to the callback is not visible from Python.
+  the datagram to the callback is not visible from Python. The summary adds ``attitude_gap_ms_max`` (the largest
+  gap between two ATTITUDE deliveries: in the loop, in vehicle time, and between MAVSDK's own callbacks) and
+  ``attitude_gaps_over_1_5_periods`` (samples that never arrived), since a delivery stall of MAVSDK's threads
+  longer than the staleness limit ends the flight in the failsafe exactly as a link stall would.
 """
 
 from __future__ import annotations
@@ -209,6 +212,7 @@ class MavsdkFlyApp:
         self._last_att_t = math.nan
         self._hb_local = math.nan  # local time [s] of the newest autopilot heartbeat
         self._last_att_local = self._last_att_perf = math.nan
+        self._skipped = 0  # ATTITUDE samples that never reached the app (vehicle-time gaps > 1.5 periods)
         self._cb_gap = 0.0  # largest gap [s] between two attitude_euler callbacks on MAVSDK's thread
         self._gap = (0.0, 0.0)  # largest local gap [s] between two ATTITUDE deliveries, and its vehicle-time gap
         self._att_deadline: asyncio.TimerHandle | None = None
@@ -287,10 +291,11 @@ class MavsdkFlyApp:
         l0 = self._local()
         while not pred():
             now = self.now()
+            if math.isfinite(now) and not math.isfinite(t0):  # the clock started meanwhile: count what has passed
+                t0 = now - (self._local() - l0) * self.state.clock.rate
             if math.isfinite(t0) and math.isfinite(now):
                 rem = (t0 + timeout - now) / max(self.state.clock.rate, 1e-3)
             else:
-                t0 = now
                 rem = l0 + timeout - self._local()
             if rem <= 0:
                 return False
@@ -362,6 +367,8 @@ class MavsdkFlyApp:
             if gap > self._gap[0]:
                 self._gap = (gap, t - self._last_att_t)
             self._cb_gap = max(self._cb_gap, perf - self._last_att_perf)
+            if t - self._last_att_t > 1.5 / self.opts.rate_hz and self.phase in ("streaming", "active"):
+                self._skipped += 1
         self._last_att_local, self._last_att_perf = local, perf
         self._last_att_t = t
         if math.isinf(self.state.age(HEARTBEAT, t)) and math.isfinite(self._hb_local):
@@ -595,6 +602,10 @@ class MavsdkFlyApp:
         self.stats.extra["attitude_gap_ms_max"] = {"local": round(self._gap[0] * 1e3, 2),
                                                    "vehicle": round(self._gap[1] * 1e3, 2),
                                                    "mavsdk_callbacks": round(self._cb_gap * 1e3, 2)}
+        self.stats.extra["attitude_gaps_over_1_5_periods"] = self._skipped
+        self.stats.extra["missed_cycles_note"] = ("one setpoint is handed to MAVSDK inside every cycle, so no cycle "
+                                                 "is missed in the main backend's sense; samples MAVSDK never "
+                                                 "delivered count in attitude_gaps_over_1_5_periods")
         self.stats.extra["latency_measured_from"] = "MAVSDK's attitude_euler callback to set_attitude_rate's return"
         if self.csv is not None:
             self.csv.close()
@@ -692,8 +703,11 @@ class MavsdkFlyApp:
             self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
         for wng in rate_loop_warnings(self.cfg.desired, tr):
             self.say(f"warning: {wng.message}")
-        ok = await self.wait_for(lambda: self.state.position is not None and self.state.attitude is not None
-                                 and not self.state.is_stale(POSITION, self.now()), 90.0)
+        ok = await self.wait_for(lambda: self._stop_reason is not None or (
+            self.state.position is not None and self.state.attitude is not None
+            and not self.state.is_stale(POSITION, self.now())), 90.0)
+        if self._stop_reason is not None:  # Ctrl-C while preparing: nothing was commanded
+            return
         if not ok:
             raise VehicleError("no local position from the vehicle within 90 s (ArduPilot: no EKF origin yet? "
                                "PX4: no estimate?)")

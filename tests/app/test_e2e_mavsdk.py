@@ -85,6 +85,8 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
     duration = 15.0
     app, code, truth = await _fly(tmp_path, ("--autopilot", autopilot),
                                   ["--task", "hover", "--arm", "--duration", str(duration), *extra])
+    print(f"mavsdk {autopilot}: ATTITUDE delivery gaps {app.stats.summary().get('attitude_gap_ms_max')} ms, "
+          f"samples missing {app.stats.summary().get('attitude_gaps_over_1_5_periods')}")
     assert code == 0, app.stats.exit_reason
     assert app.stats.exit_reason == f"duration {duration:g} s reached"
     target = app.task.target
