@@ -46,7 +46,7 @@ FLAT = ("tests/app/worlds/ceiling.toml", None)
 ROUGH = ("tests/app/worlds/ceiling_rough.toml", "tests/app/worlds/slide_rough_task.toml")
 # docs/observer.md, "Energy at the ports": the tolerance on ∫P_ext over 2 s in contact.
 K_WALL = 2000.0  # N/m, both world files
-E_QUADRATURE = 0.001  # J: measured |trapezoid - rectangle| <= 0.0006 J per window
+E_QUADRATURE = 0.002  # J: measured |trapezoid - rectangle| <= 0.0007 J per window (0.0012 J, contact from the estimate)
 E_ESTIMATE = 0.03  # J: normal-force error 0.4 N rms x normal speed 0.036 m/s rms x 2 s, observer only
 
 
