@@ -47,7 +47,10 @@ ROUGH = ("tests/app/worlds/ceiling_rough.toml", "tests/app/worlds/slide_rough_ta
 # docs/observer.md, "Energy at the ports": the tolerance on ∫P_ext over 2 s in contact.
 K_WALL = 2000.0  # N/m, both world files
 E_QUADRATURE = 0.002  # J: measured |trapezoid - rectangle| <= 0.0007 J per window (0.0012 J, contact from the estimate)
-E_ESTIMATE = 0.03  # J: normal-force error 0.4 N rms x normal speed 0.036 m/s rms x 2 s, observer only
+# J, observer only: steady, normal-force error 0.4 N rms x normal speed 0.036 m/s rms x 2 s = 0.029 J; at the impact
+# the lagging estimate misses the whole contact force, so its share there is the wall's energy exchange, at most
+# F_max^2 / (2 k_wall) per compression and per rebound: 2 x 0.0076 J
+E_ESTIMATE = 0.045
 
 
 def _max_ft_force(csv_path: str) -> float:
