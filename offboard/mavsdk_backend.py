@@ -41,7 +41,8 @@ conversion, the logs and the summary are the app's (:mod:`offboard.tasks`, :mod:
   gap between two ATTITUDE deliveries: in the loop, in vehicle time, and between MAVSDK's own callbacks) and
   ``attitude_gaps_over_1_5_periods`` (samples that never arrived), since a delivery stall of MAVSDK's threads
   longer than the staleness limit ends the flight in the failsafe exactly as a link stall would. MAVSDK does not
-  queue what arrives while its callback thread is held up: measured against the emulator at 2x, a 100 ms stall of
+  queue what arrives while its callback thread is held up (it logs "Dropping subscription callbacks …: a
+  subscriber is not keeping up"): measured against the emulator at 2x, a 100 ms stall of
   that thread lost 44 ms of ATTITUDE samples, 250 ms lost 344 ms (stale-ATTITUDE failsafe, Hold). The main
   backend reads the socket itself (1 MiB receive buffer) and loses nothing to a stall of the app.
 """

@@ -195,3 +195,32 @@ async def test_cli_dispatches_to_mavsdk(tmp_path):
     assert doc["backend"] == "mavsdk" and doc["exit_reason"] == "duration 3 s reached"
     assert doc["truth_error_max_m"] < BOUND
     assert truth.samples[-1].custom_mode == HOLD
+
+
+async def test_stall_of_mavsdks_callback_thread_fails_safe_to_hold(tmp_path):
+    """MAVSDK drops what arrives while its (single) callback thread is held up: 250 ms of wall time at 2x is
+    500 ms of telemetry the app never sees. It must stop commanding and hand over to Hold, not fly on blind."""
+    import threading
+    import time
+
+    async def stall(app, truth, emu):
+        once = threading.Event()
+
+        def hold_up_mavsdk(msg, _ud):  # runs on MAVSDK's callback thread, as every telemetry callback
+            if not once.is_set():
+                once.set()
+                time.sleep(0.25)
+
+        app._direct.subscribe_message("HEARTBEAT", hold_up_mavsdk)
+        assert await app.wait_for(lambda: app._stop_reason is not None, 20.0)
+
+    app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
+                                  stall)
+    gaps = app.stats.summary()["attitude_gap_ms_max"]
+    print(f"stall: ATTITUDE delivery gaps {gaps} ms")
+    assert code == 3 and app.stats.exit_reason.startswith("failsafe: stale")
+    assert gaps["mavsdk_callbacks"] >= 240.0
+    last = truth.samples[-1]
+    assert last.custom_mode == HOLD and last.armed
+    after = [s for s in truth.samples if s.t > app.task.reach.reached_at]
+    assert max(abs(s.position[2] - app.task.target[2]) for s in after) < 1.0
