@@ -585,6 +585,10 @@ class MavsdkFlyApp:
             self.say(f"link error: {exc}")
             self._stop_reason = f"error: {exc}"
             self.exit_kind = "error"
+        except Exception as exc:  # a MAVSDK error we did not foresee: a clean exit with its words, never a crash
+            self.say(f"error: {exc!r}")
+            self._stop_reason = self._stop_reason or f"error: {exc!r}"
+            self.exit_kind = "error"
         finally:
             self.sending = False
             if self._att_deadline is not None:
