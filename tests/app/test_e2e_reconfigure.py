@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -343,3 +344,63 @@ async def test_ardupilot_routes_the_parameter_protocol_to_the_app(tmp_path):
     entry = next(s for s in app.stats.extra["param_sets"] if s["accepted"])
     assert entry["name"] == "IDA_MASS" and entry["first_step_t"] is not None
     assert app.task.loop.ff == pytest.approx(1.0 * 2.0 / 0.8)  # the position loop follows m_d
+
+
+async def _mavproxy_lines(proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes],
+                          timeout: float = 60.0) -> bytes:
+    async def scan() -> bytes:
+        assert proc.stdout is not None
+        while True:
+            line = await proc.stdout.readline()
+            if not line:
+                raise RuntimeError("MAVProxy exited: " + b"".join(seen).decode(errors="replace"))
+            seen.append(line)
+            if needle in line:
+                return line
+    return await asyncio.wait_for(scan(), timeout)
+
+
+async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
+    """MAVProxy (headless, commands on stdin) on the GCS link with ``--target-component 191``: ``param fetch``
+    gets the 14 parameters, ``param set IDA_MASS 0.6`` is applied in flight, a refused value stays unchanged."""
+    pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps "
+                                           "defusedxml")
+    async with start_emulator("--speedup", "2", "--gcs", "udpin://127.0.0.1:0") as emu:
+        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
+        flight = asyncio.create_task(app.run())
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{emu.ready['gcs_local_port']}",
+            "--nowait", "--target-system", "1", "--target-component", "191", cwd=str(tmp_path),
+            stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+        seen: list[bytes] = []
+
+        async def cmd(text: str) -> None:
+            proc.stdin.write(text.encode() + b"\n")  # type: ignore[union-attr]
+            await proc.stdin.drain()  # type: ignore[union-attr]
+
+        try:
+            await cmd("param fetch")
+            await _mavproxy_lines(proc, b"Received 14 parameters", seen)
+            while app.phase != "active" or app._last.out is None:  # in flight: woken by each MAVProxy line
+                await _mavproxy_lines(proc, b"", seen)
+            await cmd("param set IDA_MASS 0.6")  # queued by MAVProxy, sent from its idle loop
+            for _ in range(10):  # read it back until the set has gone through
+                await cmd("param fetch IDA_MASS")
+                if b"IDA_MASS = 0.6" in await _mavproxy_lines(proc, b"IDA_MASS = ", seen):
+                    break
+            assert b"IDA_MASS = 0.6000000\n" in seen
+            await cmd("param set IDA_N_XX 100")  # eq. 36: K_R_bar (8) - k_d N (100) < 0
+            await _mavproxy_lines(proc, b"eq. 36", seen)
+        except BaseException:
+            print("MAVProxy said:\n" + b"".join(seen).decode(errors="replace"))
+            raise
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+            app.request_stop("test done")
+            code = await flight
+    assert code == 0, app.stats.exit_reason
+    assert app.controller.desired.mass == pytest.approx(0.6) and app.controller.desired.inertia[0][0] == 1.0
+    names = [(s["name"], s["accepted"]) for s in app.stats.extra["param_sets"]]
+    assert ("IDA_MASS", True) in names and ("IDA_N_XX", False) in names
