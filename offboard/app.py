@@ -32,8 +32,8 @@ held until this sample, through :meth:`ActuatorMixer.wrench`), otherwise the mot
 Stale motor reports (older than max(50 ms, 3 periods)) reset the observers. The bias is calibrated for
 ``observer_calibration`` s from the first cycle the task holds its hover point (slide: the start of the approach,
 free of contact) and the estimate feeds (38)/(8) only once calibrated and while valid; otherwise zeros. Contact
-detection keeps the FT sensor when it reports; without one it uses the estimate's normal force. In the slide,
-the torque bandwidth decides whether the impact of the contact is absorbed (``--observer-bandwidth-torque``).
+is detected from the estimate's normal force (the FT sensor, when there is one, is only logged beside it). In
+the slide, the torque bandwidth decides whether the impact of the contact is absorbed (``--observer-bandwidth-torque``).
 
 In-flight reconfiguration: the app answers the MAVLink parameter protocol for its own component (system id of
 the link, component 191 by default; :mod:`offboard.param_server`) with the desired body as parameters
@@ -61,6 +61,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
+from offboard.energy import EnergyError, port_energy_csv
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import CSV_COLUMNS, RunStats, StepLog, TlogWriter, status_line
 from offboard.motors import MotorModel, WrenchLag
@@ -580,13 +581,14 @@ class FlyApp:
             d = self.cfg.task.slide.tool_offset
             fw, tq = tool_wrench_to_cog(w.force, w.torque, d, R)
             ft = (fw, tq)
-            contact_force = fw[2]
+            if o.wrench != "observer":  # --wrench observer: the sensor, when there is one, is only logged
+                contact_force = fw[2]
             if o.wrench == "sensor":
                 fe, te = fw, tq
-        elif obs_used:
-            contact_force = fe[2]  # no sensor: the estimate's normal force (world z, ceiling pushes down)
+        if obs_used and contact_force is None:
+            contact_force = fe[2]  # the estimate's normal force (world z, ceiling pushes down)
 
-        inp = TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed)
+        inp = TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed, rates)
         if self.task_started and self.task is not None:
             out = self.task.update(inp)
         elif self.pre_task is not None:
@@ -807,6 +809,11 @@ class FlyApp:
                 self.stats.extra["param_requests_for_others"] = self.param_server.ignored
             self.tlog.close()
             self.csv.close()
+            if self.stats.contact_time > 0.0:
+                try:  # issue 6: max over the 2 s windows fully in contact of ∫P_ext dt [J] (docs/observer.md)
+                    self.stats.extra["port_energy"] = port_energy_csv(self.csv.path).as_dict()
+                except (EnergyError, OSError) as exc:
+                    self.say(f"warning: port energy not computed: {exc}")
             if self.truth_conn is not None:
                 self.truth_conn.close()
             if self.observer_f is not None:
@@ -1076,5 +1083,5 @@ class FlyApp:
             from offboard.identify_task import IdentifyTask
 
             return IdentifyTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
-                                tc.identify)  # type: ignore[attr-defined,return-value]
+                                tc.identify)  # type: ignore[return-value]
         return LandTask(loop, home_z, tc.land_speed, tc.yaw)

@@ -5,7 +5,8 @@ Subcommands and the modules that implement them (each has ``main(argv) -> int``)
 * ``fly``        — :mod:`offboard.fly_cli`: fly the reshaped quadrotor over MAVLink.
 * ``config``     — :mod:`offboard.config`: ``offboard config show`` prints the effective configuration.
 * ``plot``       — :mod:`offboard.plot`: a flight's CSV (and .tlog) as a PNG.
-* ``identify``   — :mod:`offboard.identify`: rate-loop time constants and hover thrust from a flight's .tlog.
+* ``identify``   — :mod:`offboard.identify`: rate-loop time constants and hover thrust from rate steps flown in a
+  steady hover, or from a flight's .tlog.
 * ``scenario``   — :mod:`sim.scenarios`: the paper's experiments (simulator; not needed on a companion computer).
 * ``emulate``    — :mod:`sim.emulator`: the MAVLink PX4 / ArduPilot emulator.
 * ``demo``       — the README's ``make demo`` job.
@@ -25,7 +26,8 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("offboard.fly_cli", "fly the reshaped quadrotor over MAVLink (PX4 OFFBOARD / ArduPilot GUIDED_NOGPS)"),
     "config": ("offboard.config", "show the effective configuration (offboard config show ...)"),
     "plot": ("offboard.plot", "turn a flight's CSV (and .tlog) into a PNG"),
-    "identify": ("offboard.identify", "fit the autopilot's rate-loop time constants and hover thrust from a .tlog"),
+    "identify": ("offboard.identify", "fly rate steps in a steady hover (or read a .tlog) and fit the autopilot's "
+                 "rate-loop time constants and hover thrust"),
     "scenario": ("sim.scenarios", "run one of the paper's experiments (fig3, fig4, fig6, fig7) in the simulator"),
     "emulate": ("sim.emulator", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
     "demo": ("offboard.demo", "the README's demo: simulator / emulator runs that write figures"),

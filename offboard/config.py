@@ -174,7 +174,8 @@ class FlyOptions:
     observer_bandwidth : float
         Bandwidth K [rad/s] of the wrench observer's force and torque residuals (time constant 1/K), in [0.5, 100].
     observer_bandwidth_torque : float or None
-        Bandwidth [rad/s] of the torque residual alone, in [0.5, 100] (None: ``observer_bandwidth``). The torque
+        Bandwidth [rad/s] of the torque residual alone, in [0.5, 100], default 50 (None: ``observer_bandwidth``;
+        docs/observer.md: 10 rad/s lets the contact impact pitch the slide past its speed bound). The torque
         residual runs on the ATTITUDE rates (the loop rate) and its noise spread J K σ is small, so it may be faster
         than the force residual, which runs on the slower LOCAL_POSITION_NED velocity.
     observer_calibration : float
@@ -224,7 +225,7 @@ class FlyOptions:
     output: str = "rates"
     wrench: str = "none"
     observer_bandwidth: float = 10.0
-    observer_bandwidth_torque: float | None = None
+    observer_bandwidth_torque: float | None = 50.0
     observer_calibration: float = 1.0
     arm: bool = False
     dry_run: bool = False
@@ -380,7 +381,7 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--observer-bandwidth", type=float, default=None,
                    help="--wrench observer: bandwidth K [rad/s] (default 10)")
     f.add_argument("--observer-bandwidth-torque", type=float, default=None,
-                   help="--wrench observer: bandwidth [rad/s] of the torque estimate (default: --observer-bandwidth)")
+                   help="--wrench observer: bandwidth [rad/s] of the torque estimate (default 50)")
     f.add_argument("--observer-calibration", type=float, default=None,
                    help="--wrench observer: bias calibration time [s] in free hover (default 1)")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")

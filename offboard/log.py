@@ -40,6 +40,8 @@ CSV_COLUMNS: tuple[str, ...] = (
     # Empty cells where a value does not exist (no observer, no sensor reading).
     "obs_fx", "obs_fy", "obs_fz", "obs_tx", "obs_ty", "obs_tz", "obs_valid", "obs_used",
     "ft_fx", "ft_fy", "ft_fz", "ft_tx", "ft_ty", "ft_tz",
+    # in-flight reconfiguration: the ids (";"-joined) of the PARAM_SETs first in force at this row; empty otherwise
+    "param_set",
 )
 
 

@@ -470,7 +470,7 @@ class MavsdkFlyApp:
         if tilt > 1.5 * o.max_tilt and self.task_started:
             self._failsafe(f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(o.max_tilt):.0f}")
             return
-        inp = TaskInput(now, pos.position, pos.velocity, euler, None, self.landed)
+        inp = TaskInput(now, pos.position, pos.velocity, euler, None, self.landed, rates)
         if self.task_started and self.task is not None:
             out = self.task.update(inp)
         elif self.pre_task is not None:

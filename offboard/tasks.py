@@ -70,6 +70,8 @@ class TaskInput:
         force/torque sensor; None when no sensor is available.
     landed : bool or None
         The autopilot's landed state (EXTENDED_SYS_STATE), None when unknown.
+    rates : Vec3 or None
+        Body rates ω = (p, q, r) [rad/s], body FRD, from ATTITUDE; None when unknown.
     """
 
     t: float
@@ -78,6 +80,7 @@ class TaskInput:
     euler: Vec3
     contact_force: float | None = None
     landed: bool | None = None
+    rates: Vec3 | None = None
 
 
 @dataclass(frozen=True)

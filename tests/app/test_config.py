@@ -103,10 +103,10 @@ def test_config_show_refuses_invalid(capsys):
 def test_observer_defaults():
     o = cfgmod.build_config(_ns()).options
     assert o.wrench == "none"
-    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque is None and o.observer_calibration == 1.0
+    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque == 50.0 and o.observer_calibration == 1.0
     o = cfgmod.build_config(_ns("--wrench", "observer")).options
     assert o.wrench == "observer"
-    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque is None  # torque: the force bandwidth
+    assert o.observer_bandwidth == 10.0 and o.observer_bandwidth_torque == 50.0  # docs/observer.md: impact
 
 
 def test_observer_flags_are_taken():
