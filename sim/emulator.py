@@ -30,6 +30,9 @@ TRUTH is the moment GUID_TIMEOUT expired (it levels and holds altitude, staying 
 Clock: the physics runs at ``--physics-hz`` (default 1000) and the autopilot loops every ``n_ctrl`` steps
 (``--rate-loop-hz``, default 500); simulated time runs ``--speedup`` times faster than wall time (``max``: as
 fast as the CPU allows). Every timestamp on the wire (time_boot_ms, time_usec, TIMESYNC) is simulated time.
+In real-time mode the scheduler wakes every ``--tick`` seconds of wall time (default 0.004) and then steps the
+elapsed time in one go: a message that arrives meanwhile waits up to ``tick × speedup`` of simulated time, a
+latency a latency-sensitive test must count (or lower with ``--tick``).
 
 Bad input (garbage, bad CRC, unknown ids: counted by the codec; another target system or component; NaN/Inf or
 out-of-range setpoints and command parameters) is ignored or refused with COMMAND_ACK / STATUSTEXT and counted;
@@ -135,6 +138,8 @@ class EmulatorConfig:
             raise ValueError(f"--rate-loop-hz must be in [100, physics-hz], got {self.rate_loop_hz}")
         if not (0.0 < self.ft_rate <= 1000.0 and 0.0 < self.truth_rate <= 1000.0):
             raise ValueError("--ft-rate and --truth-rate must be in (0, 1000] Hz")
+        if not (math.isfinite(self.tick_s) and 0.0005 <= self.tick_s <= 0.05):
+            raise ValueError(f"--tick must be in [0.0005, 0.05] s, got {self.tick_s}")
         for role in ("api", "gcs", "truth"):
             url = getattr(self, role)
             if url is not None:
@@ -485,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency", type=float, default=0.0, help="estimate latency [s]")
     p.add_argument("--ft-rate", type=float, default=100.0, help="FT_SENSOR rate on the API link [Hz]")
     p.add_argument("--truth-rate", type=float, default=50.0, help="TRUTH rate on the truth link [Hz]")
+    p.add_argument("--tick", type=float, default=0.004,
+                   help="wall period [s] of the real-time scheduler (default 0.004): the links are read between two "
+                   "ticks, so a setpoint waits up to tick x speedup of simulated time")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
@@ -532,7 +540,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         speedup=speed, seed=a.seed, physics_hz=a.physics_hz, rate_loop_hz=a.rate_loop_hz, real_boot=a.real_boot,
         boot=boot,
         rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
-        duration=a.duration,
+        duration=a.duration, tick_s=a.tick,
     )
 
 

@@ -1,4 +1,5 @@
-"""The emulator reads every datagram waiting on a UDP link before it steps (sim/emulator.py ``_drain_links``).
+"""The emulator reads every datagram waiting on a UDP link before it steps (sim/emulator.py ``_drain_links``), and its
+scheduler period (``--tick``), which bounds how long a message waits, is an option.
 
 asyncio's datagram transport reads one datagram per event-loop iteration; an emulator catching up after a stall
 would otherwise apply ever older setpoints of a client that sends one per control cycle.
@@ -34,3 +35,13 @@ async def test_every_waiting_setpoint_is_read_before_the_next_step():
     finally:
         client.close()
         emu.close()
+
+
+def test_tick_option_sets_the_scheduler_period_and_is_validated():
+    from sim.emulator import config_from_args
+
+    assert config_from_args([]).tick_s == 0.004  # the default is unchanged
+    assert config_from_args(["--tick", "0.001"]).tick_s == 0.001
+    for bad in ("0", "0.1", "nan"):
+        with pytest.raises(ValueError, match="--tick"):
+            config_from_args(["--tick", bad])
