@@ -235,20 +235,21 @@ def fit_link_delay(n: float, sensor_times: Sequence[float], loop_times: Sequence
     return (d1, d2), (r1, r2)
 
 
-async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad_x.toml"):
+async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad_x.toml", speedup: float = SPEEDUP,
+                  emulator_args: Sequence[str] = (), app_args: Sequence[str] = ()):
     """Fly the pulse; (peak |roll| [rad] of the truth in WINDOW, the flight's .tlog, its CSV)."""
     desired = desired_body(n)
     kr, kry = desired.damping_rot[0][0], desired.damping_rot[2][2]
     d = tmp_path / f"n{n}"
     d.mkdir()
-    async with start_emulator("--speedup", str(SPEEDUP), "--truth-rate", "200", "--px4-version", "1.13",
-                              "--vehicle", vehicle, "--world", WORLD) as emu:
+    async with start_emulator("--speedup", str(speedup), "--truth-rate", "200", "--px4-version", "1.13",
+                              "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
         truth = Truth()
         await truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/app/worlds/hold_attitude.toml",
              "--arm", "--output", "actuator", "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
-             "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}"], d)
+             "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}", *app_args], d)
         truth.close()
     assert code == 0, summary.get("exit_reason", err[-2000:])
     step_start = min((t for t, phase in summary.get("phases", []) if phase == "step"), default=math.inf)
@@ -313,6 +314,25 @@ async def test_fast_motors_fall_in_the_lag_inclusive_band(tmp_path):
     assert (1.0 - TOLERANCE) * lo <= peak <= (1.0 + TOLERANCE) * hi
     assert ideal < (1.0 - TOLERANCE) * lo  # the remaining delays still keep it off the paper's model
     assert peak < 0.6 * slow  # and the motors were the larger part of the 20 ms vehicle's excess
+
+
+@pytest.mark.e2e
+@pytest.mark.xfail(strict=True, reason="needs the app's --sensor-rate and --motor-lead (patch in docs/impulse.md)")
+async def test_roll_impulse_follows_desired_inertia(tmp_path):
+    # The issue's acceptance as written: peaks within 25 % of N φ̈ + K̄_R φ̇ + K_P φ = τ_e and bigger N → smaller
+    # peak, with the 20 ms motors. It needs every delay small (docs/impulse.md): sensor and loop at 1 kHz, the
+    # impulse-conserving motor lead, and the emulator reading its links every 1 ms of wall time at speedup 1
+    # (at speedup K its I/O waits K times longer in simulated time). Measured with the patch applied
+    # (local): 0.0620 / 0.0562 / 0.0493 rad against 0.0622 / 0.0569 / 0.0436.
+    peaks = {}
+    for n in (0.3, 1.0, 3.0):
+        got, _, _ = await _flight(tmp_path, n, speedup=1, emulator_args=("--rate-loop-hz", "1000", "--tick", "0.001"),
+                                  app_args=("--rate", "1000", "--sensor-rate", "1000", "--motor-lead", "200"))
+        want = model_peak_roll(n, desired_body(n).damping_rot[0][0], KP)
+        print(f"N = {n}: peak roll {got:.4f} rad (model {want:.4f})")
+        peaks[n] = got
+        assert got == pytest.approx(want, rel=0.25)
+    assert peaks[0.3] > peaks[1.0] > peaks[3.0]
 
 
 # ------------------------------------------------------------------ the prediction itself, without the emulator
