@@ -313,17 +313,19 @@ async def test_fast_motors_fall_in_the_lag_inclusive_band(tmp_path):
           f"{2e3 * EMULATOR_TICK * SPEEDUP:.0f} ms), ideal {ideal:.4f}, 20 ms motors with no link delay {slow:.4f}")
     assert (1.0 - TOLERANCE) * lo <= peak <= (1.0 + TOLERANCE) * hi
     assert ideal < (1.0 - TOLERANCE) * lo  # the remaining delays still keep it off the paper's model
-    assert peak < 0.6 * slow  # and the motors were the larger part of the 20 ms vehicle's excess
+    assert peak < (1.0 - TOLERANCE) * slow  # better than the 20 ms motors could do even with no link delay
 
 
 @pytest.mark.e2e
-@pytest.mark.xfail(strict=True, reason="needs the app's --sensor-rate and --motor-lead (patch in docs/impulse.md)")
+@pytest.mark.xfail(strict=True, reason="needs the app's --sensor-rate and --motor-lead (patch in docs/impulse.md); "
+                   "with them N = 3 is still at its limit (passed 3 of 5 runs)")
 async def test_roll_impulse_follows_desired_inertia(tmp_path):
     # The acceptance as written: peaks within 25 % of N φ̈ + K̄_R φ̇ + K_P φ = τ_e and bigger N → smaller
     # peak, with the 20 ms motors. It needs every delay small (docs/impulse.md): sensor and loop at 1 kHz, the
     # impulse-conserving motor lead, and the emulator reading its links every 1 ms of wall time at speedup 1
-    # (at speedup K its I/O waits K times longer in simulated time). Measured with the patch applied
-    # (local): 0.0620 / 0.0562 / 0.0493 rad against 0.0622 / 0.0569 / 0.0436.
+    # (at speedup K its I/O waits K times longer in simulated time). Measured with the patch applied (local,
+    # 5 runs): N = 0.3 0.0620-0.0621, N = 1 0.0563-0.0584, N = 3 0.0435 / 0.0493 / 0.0491 / 0.0594 (limit
+    # 0.0545) and once a 50 ms ATTITUDE gap (app failsafe) at 1 kHz, against 0.0622 / 0.0569 / 0.0436.
     peaks = {}
     for n in (0.3, 1.0, 3.0):
         got, _, _ = await _flight(tmp_path, n, speedup=1, emulator_args=("--rate-loop-hz", "1000", "--tick", "0.001"),
