@@ -64,6 +64,7 @@ from offboard.config import FlyConfig
 from offboard.energy import EnergyError, port_energy_csv
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import CSV_COLUMNS, RunStats, StepLog, TlogWriter, status_line
+from offboard.motor_lead import MotorLagCompensator, MotorLeadParams
 from offboard.motors import MotorModel, WrenchLag
 from offboard.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
@@ -194,6 +195,8 @@ class FlyApp:
         self._csv_marker = "param_set" in CSV_COLUMNS  # a last CSV column naming the sets in force from that row
         self.thrust_model = ThrustModel.from_airframe(af)
         self.mixer = ActuatorMixer(af) if self.opts.output == "actuator" else None
+        self.lead = (MotorLagCompensator(MotorLeadParams(af.motor_time_constant, self.opts.motor_lead))
+                     if self.mixer is not None and self.opts.motor_lead is not None else None)
         self.rate_model: PiRateSetpoint | None = None
         periods = {ATTITUDE: 1.0 / self.opts.rate_hz, POSITION: 1.0 / self.opts.position_hz, HEARTBEAT: 1.0}
         if self.opts.wrench == "sensor":
@@ -245,6 +248,8 @@ class FlyApp:
         self._pending_setpoint = False
         self._status_t = 0.0
         self._last_att_t = math.nan
+        self._armed_in_task = False  # armed seen in a heartbeat while the task flies (see _on_disarmed)
+        self._vehicle_disarmed = False
         self.tlog: TlogWriter | None = None
         self.csv: StepLog | None = None
         self._ts_sent: list[int] = []
@@ -252,7 +257,7 @@ class FlyApp:
 
     @property
     def _sensor_hz(self) -> float:
-        return min(self.opts.rate_hz, 100.0)
+        return self.opts.sensor_hz if self.opts.sensor_hz is not None else min(self.opts.rate_hz, 100.0)
 
     # ------------------------------------------------------------------ messages
     def say(self, text: str) -> None:
@@ -291,6 +296,26 @@ class FlyApp:
             self.exit_kind = "yielded"
             self.say(f"mode changed to {mode_name} by the pilot, a GCS or an autopilot failsafe: yielding at once, "
                      "no more setpoints")
+        self.phase = Phase.STOPPED
+        self._done.set()
+
+    def _on_disarmed(self) -> None:
+        """The vehicle was disarmed during the task (PX4/ArduPilot auto-disarm, the pilot, a GCS): stop at once.
+
+        Setpoints to a disarmed vehicle are pointless and, were it re-armed by someone else, dangerous; no mode
+        command is sent either (as for a mode change by the pilot). Exit code 4 (yielded), except at the end of
+        ``--task land``, where the autopilot's disarm after touch-down is the normal end.
+        """
+        self._stop_sending()
+        if self._stop_reason is None:
+            if self.task is not None and self.task.name == "land":
+                self._stop_reason = "task land: landed (the autopilot disarmed)"
+            else:
+                self._stop_reason = "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)"
+                self.exit_kind = "yielded"
+                self.say("the vehicle was disarmed by the autopilot, the pilot or a GCS during the task: "
+                         "no more setpoints")
+        self._vehicle_disarmed = True  # _leave sends no mode command
         self.phase = Phase.STOPPED
         self._done.set()
 
@@ -494,6 +519,12 @@ class FlyApp:
     def _on_heartbeat(self, hb: Any) -> None:
         if self.link is not None:
             self.state.stamp(HEARTBEAT, self.link.now())
+        if self.phase == Phase.ACTIVE and self.task_started:
+            if hb.armed:
+                self._armed_in_task = True
+            elif self._armed_in_task:
+                self._on_disarmed()
+                return
         if self.expected_mode is None or self.phase not in (Phase.ACTIVE, Phase.STREAMING):
             return
         if hb.custom_mode != self.expected_mode and self.phase == Phase.ACTIVE:
@@ -616,7 +647,14 @@ class FlyApp:
             if out.body_rates is not None:
                 self._failsafe(f"task {out.phase} asks for body rates, which --output actuator cannot send")
                 return
-            a = self.mixer.normalize(rho, u.torque)
+            if self.lead is not None:
+                lead = self.lead.step(now, u.torque)
+                a = self.mixer.normalize(rho, lead.torque)
+                self.lead.commit(a.torque)
+                if lead.clamped:
+                    self.stats.extra["motor_lead_clamped"] = self.stats.extra.get("motor_lead_clamped", 0) + 1
+            else:
+                a = self.mixer.normalize(rho, u.torque)
             sp = a.controls
             sat = sat or a.saturated
             msg = self.conn.mav.set_actuator_control_target_encode(  # type: ignore[union-attr]
@@ -999,7 +1037,7 @@ class FlyApp:
         """Hand the vehicle back: PX4 Hold; ArduPilot BRAKE then LAND (or --exit-mode); never LOITER."""
         link, pers = self.link, self.personality
         assert link is not None and pers is not None
-        if self.exit_kind == "yielded":
+        if self.exit_kind == "yielded" or self._vehicle_disarmed:
             return
         self.phase = Phase.LEAVING
         for name in pers.exit_modes(self.opts.exit_mode):

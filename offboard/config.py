@@ -181,6 +181,13 @@ class FlyOptions:
     observer_calibration : float
         Length [s] of the observer's bias calibration in free hover (slide: from the start of the approach;
         other tasks: from reaching the hover point), in [0.2, 10].
+    sensor_hz : float or None
+        FT_SENSOR rate requested [Hz], in [1, min(1000, rate_hz)]; None: min(rate_hz, 100) (a serial link at
+        921600 baud cannot carry the sensor and ATTITUDE at 1 kHz). docs/impulse.md: a step torque is cancelled
+        late by the sensor period among others.
+    motor_lead : float or None
+        ``--output actuator``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
+        (offboard/motor_lead.py) between the law and the mixer; None: off. At least 1 / (2 T_m).
     arm : bool
         Arm the vehicle (never done without it).
     dry_run : bool
@@ -227,6 +234,8 @@ class FlyOptions:
     observer_bandwidth: float = 10.0
     observer_bandwidth_torque: float | None = 50.0
     observer_calibration: float = 1.0
+    sensor_hz: float | None = None
+    motor_lead: float | None = None
     arm: bool = False
     dry_run: bool = False
     rate_hz: float = 250.0
@@ -271,6 +280,16 @@ class FlyOptions:
         if not (isinstance(self.observer_calibration, int | float) and math.isfinite(self.observer_calibration)
                 and 0.2 <= self.observer_calibration <= 10.0):
             raise ParameterError(f"observer_calibration must be in [0.2, 10] s, got {self.observer_calibration!r}")
+        sh = self.sensor_hz
+        if sh is not None and not (isinstance(sh, int | float) and math.isfinite(sh)
+                                   and 1.0 <= sh <= min(1000.0, self.rate_hz)):
+            raise ParameterError(f"sensor_hz must be in [1, min(1000, rate_hz = {self.rate_hz})] Hz, got {sh!r}")
+        ml = self.motor_lead
+        if ml is not None:
+            if self.output != "actuator":
+                raise ParameterError("--motor-lead needs --output actuator (it shapes the torque the app mixes)")
+            if not (isinstance(ml, int | float) and math.isfinite(ml) and 1.0 <= ml <= 2000.0):
+                raise ParameterError(f"motor_lead must be in [1, 2000] rad/s, got {ml!r}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
         if self.truth is not None:
@@ -384,6 +403,10 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                    help="--wrench observer: bandwidth [rad/s] of the torque estimate (default 50)")
     f.add_argument("--observer-calibration", type=float, default=None,
                    help="--wrench observer: bias calibration time [s] in free hover (default 1)")
+    f.add_argument("--sensor-rate", dest="sensor_hz", type=float, default=None,
+                   help="FT_SENSOR rate to request [Hz] (default: min(loop rate, 100))")
+    f.add_argument("--motor-lead", dest="motor_lead", type=float, default=None, metavar="RAD_S",
+                   help="--output actuator: impulse-conserving motor-lag lead of this bandwidth [rad/s]")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
     f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
     f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")

@@ -43,6 +43,20 @@ def test_backend_flag():
         cfgmod.FlyOptions(backend="ros")
 
 
+def test_sensor_rate_and_motor_lead():
+    o = cfgmod.build_config(_ns()).options
+    assert o.sensor_hz is None and o.motor_lead is None
+    o = cfgmod.build_config(_ns("--output", "actuator", "--rate", "1000", "--sensor-rate", "1000",
+                                "--motor-lead", "200")).options
+    assert (o.sensor_hz, o.motor_lead, o.rate_hz) == (1000.0, 200.0, 1000.0)
+    with pytest.raises(ParameterError, match=r"sensor_hz must be in \[1, min\(1000, rate_hz = 250.0\)\] Hz"):
+        cfgmod.build_config(_ns("--sensor-rate", "500"))  # faster than the loop that reads it
+    with pytest.raises(ParameterError, match="--motor-lead needs --output actuator"):
+        cfgmod.build_config(_ns("--motor-lead", "200"))
+    with pytest.raises(ParameterError, match=r"motor_lead must be in \[1, 2000\] rad/s, got nan"):
+        cfgmod.build_config(_ns("--output", "actuator", "--motor-lead", "nan"))
+
+
 def test_nine_value_inertia():
     c = cfgmod.build_config(_ns("--desired-inertia", "1,0.1,0,0.1,1,0,0,0,1"))
     assert c.desired.inertia[0][1] == 0.1

@@ -92,6 +92,26 @@ async def test_pilot_mode_change_makes_the_app_yield(tmp_path):
     _assert_held_safely(truth, t_action, app.task.target[2])
 
 
+async def test_disarm_in_flight_makes_the_app_stop_at_once(tmp_path):
+    async def gcs_force_disarms(app, truth, emu):
+        # A ground station force-disarms the hovering vehicle (MAV_CMD_COMPONENT_ARM_DISARM, param2 21196).
+        from offboard.link.mavlink import open_mavlink
+
+        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
+        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
+        gcs.send(gcs.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0))
+        await _until(app, lambda: app.phase == Phase.STOPPED, 20.0)
+        gcs.close()
+
+    app, code, truth, _ = await _fly_and(tmp_path, gcs_force_disarms)
+    assert code == 4, app.stats.exit_reason
+    assert app.stats.exit_reason == "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)"
+    assert any("was disarmed" in m for m in app.stats.messages)
+    assert _setpoints_after_stop(app) == 0  # nothing more sent to the disarmed vehicle ...
+    assert not any(m.startswith("vehicle in") for m in app.stats.messages)  # ... not even a mode command
+    assert not truth.samples[-1].armed
+
+
 async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         truth.cut_link(0, 2.0)
