@@ -422,6 +422,7 @@ class FlyApp:
         commanded vertical response stays the one configured. Their integrals, the rate-loop replica's integrator
         and the observers are untouched.
         """
+        self._check_in_flight(desired)
         self.controller.set_desired(desired)
         m = self.cfg.airframe.mass
         for loop in self._loops:
@@ -430,6 +431,29 @@ class FlyApp:
             for wng in rate_loop_warnings(desired, self.cfg.airframe.rate_time_constants(self.personality.name)):
                 self.say(f"warning: {wng.message}")
                 self._apply_warnings.append(wng.message)
+
+    def _check_in_flight(self, desired: DesiredPhysics) -> None:
+        """Extra rules for a body changed while the app commands the vehicle (raises ParameterError: refused).
+
+        On the ground a body the vehicle cannot realise is only warned about (the user reads it before arming);
+        in flight a mistyped value must not take effect: refused are a rotational body faster than the autopilot's
+        rate loop (``--output rates``), a desired mass outside 0.2–5 × the vehicle's, and a thrust-axis pole
+        k̄_T / m_d faster than 1 / (2 T_m) of the rotors.
+        """
+        if self.phase not in (Phase.STREAMING, Phase.ACTIVE):
+            return
+        af = self.cfg.airframe
+        if not 0.2 * af.mass <= desired.mass <= 5.0 * af.mass:
+            raise ParameterError(f"in flight m_d must stay within 0.2..5 x the vehicle's {af.mass:g} kg, got "
+                                 f"{desired.mass:g} kg (change it on the ground in the desired-physics file)")
+        tm = af.motor_time_constant
+        if tm > 0.0 and desired.damping_thrust / desired.mass > 0.5 / tm:
+            raise ParameterError(f"in flight k_T_bar / m_d = {desired.damping_thrust / desired.mass:g} 1/s is "
+                                 f"faster than the rotors (limit 1/(2 T_m) = {0.5 / tm:g} 1/s)")
+        if self.opts.output == "rates" and self.personality is not None:
+            w = rate_loop_warnings(desired, af.rate_time_constants(self.personality.name))
+            if w:
+                raise ParameterError(f"in flight: {w[0].message}")
 
     def _live_attitude(self) -> tuple[float, float, float] | None:
         """η* [rad] of the last control step (what IDA_ATT_R/P read)."""
@@ -648,9 +672,10 @@ class FlyApp:
                 self._failsafe(f"task {out.phase} asks for body rates, which --output actuator cannot send")
                 return
             if self.lead is not None:
+                beyond = self.mixer.normalize(rho, u.torque).saturated  # the request itself beyond authority?
                 lead = self.lead.step(now, u.torque)
                 a = self.mixer.normalize(rho, lead.torque)
-                self.lead.commit(a.torque)
+                self.lead.commit(a.torque, beyond)
                 if lead.clamped:
                     self.stats.extra["motor_lead_clamped"] = self.stats.extra.get("motor_lead_clamped", 0) + 1
             else:
@@ -984,6 +1009,7 @@ class FlyApp:
                 if not ok_arm:
                     raise VehicleError(f"arming refused: {why}")
             if self._stop_reason is None:
+                self._armed_in_task = link.armed  # a disarm before the task's first heartbeat is seen too
                 self.task_started = True
                 self.phase = Phase.ACTIVE
                 self.say(f"flying task {self.cfg.task.kind}")

@@ -71,7 +71,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return asyncio.run(_run(MavsdkFlyApp(cfg)))
     from offboard.app import FlyApp
 
-    app = FlyApp(cfg)
+    try:
+        app = FlyApp(cfg)  # builds the controller, mixer, motor lead: their own checks may still refuse
+    except ParameterError as exc:
+        print(f"offboard fly: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
+        return 2
     return asyncio.run(_run(app))
 
 

@@ -235,6 +235,8 @@ class MavsdkFlyApp:
         self._param: Any = None
         self._direct: Any = None
         self._AttitudeRate: Any = None
+        self._last_thrust = 0.0  # normalised thrust of the last setpoint handed to MAVSDK
+        self._disarmed_in_task = False
         self._MavlinkMessage: Any = None
 
     # ------------------------------------------------------------------ messages and ending
@@ -252,10 +254,21 @@ class MavsdkFlyApp:
         self._done.set()
         self._wake()
 
+    def _neutralise(self, thrust: float | None = None) -> None:
+        """Replace the setpoint MAVSDK keeps resending at 20 Hz by zero body rates and ``thrust`` (default: the
+        last one sent), so that until the mode has changed the vehicle is not flown on a stale command."""
+        if self._offboard is None or self._AttitudeRate is None or self.opts.dry_run or self.stats.sent == 0:
+            return
+        th = self._last_thrust if thrust is None else thrust
+        with contextlib.suppress(Exception):  # best effort: the mode change follows in any case
+            self._offboard.set_attitude_rate(self._AttitudeRate(0.0, 0.0, 0.0, th))
+
     def _failsafe(self, reason: str) -> None:
         """Stop commanding at once; the supervisor then leaves the offboard mode (MAVSDK would resend otherwise)."""
         if not self.sending and self.phase not in ("streaming", "active"):
             return
+        if self.sending:
+            self._neutralise()
         self.sending = False
         if self._stop_reason is None:
             self._stop_reason = f"failsafe: {reason}"
@@ -264,7 +277,26 @@ class MavsdkFlyApp:
         self._done.set()
         self._wake()
 
+    def _on_armed(self, armed: bool) -> None:
+        """The armed flag; a disarm during the task (auto-disarm, pilot, GCS) stops the app at once (exit 4)."""
+        was, self.armed = self.armed, armed
+        if was and not armed and self.phase == "active" and self.task_started:
+            if self.sending:
+                self._neutralise(0.0)
+            self.sending = False
+            if self._stop_reason is None:
+                self._stop_reason = "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)"
+                self.exit_kind = "yielded"
+                self.say("the vehicle was disarmed by the autopilot, the pilot or a GCS during the task: "
+                         "no more setpoints")
+            self._disarmed_in_task = True
+            self.phase = "stopped"
+            self._done.set()
+            self._wake()
+
     def _yield(self, mode_name: str) -> None:
+        if self.sending:
+            self._neutralise()
         self.sending = False
         if self._stop_reason is None:
             self._stop_reason = f"yielded: mode changed to {mode_name} (pilot, GCS or autopilot failsafe)"
@@ -339,7 +371,7 @@ class MavsdkFlyApp:
         self._post(self._on_heartbeat, m.system_id, m.component_id, m.fields_json)
 
     def _cb_armed(self, armed: bool, _ud: Any) -> None:
-        self._post(setattr, self, "armed", bool(armed))
+        self._post(self._on_armed, bool(armed))
 
     def _cb_landed(self, state: Any, _ud: Any) -> None:
         self._post(self._on_landed, int(state))
@@ -532,6 +564,7 @@ class MavsdkFlyApp:
         if self.sending and not self.opts.dry_run:
             self._offboard.set_attitude_rate(self._AttitudeRate(*fields))
             self.stats.sent += 1
+            self._last_thrust = fields[3]
         lat = (time.perf_counter() - perf) * 1e3
         self._last_latency = lat
         self.stats.latencies_ms.append(lat)
@@ -803,6 +836,10 @@ class MavsdkFlyApp:
         assert pers is not None
         self.sending = False
         if self.exit_kind == "yielded":
+            if self._disarmed_in_task and self._offboard is not None:
+                # disarmed: stop MAVSDK's 20 Hz resend (a re-arm must not meet a live offboard stream)
+                with contextlib.suppress(Exception):
+                    await self._call(self._offboard.stop)
             return
         self.phase = "leaving"
         names = pers.exit_modes(self.opts.exit_mode)

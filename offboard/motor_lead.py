@@ -122,6 +122,7 @@ class MotorLagCompensator:
         self._c = [0.0, 0.0, 0.0]  # last achieved command [N m]
         self._t: float | None = None
         self._committed = True
+        self._saturated = False  # the last request was beyond the rotors' authority (anti-wind-up)
 
     def reset(self) -> None:
         """Forget the replica: the next step starts from motors at the requested torque, nothing owed."""
@@ -161,6 +162,8 @@ class MotorLagCompensator:
                 c, m0 = self._c[i], self._m[i]
                 delivered = c * h + (m0 - c) * tm * (1.0 - a)  # ∫ m dt over the hold, exact for first order
                 d = self._d[i] + self._u[i] * h - delivered
+                if self._saturated and abs(d) > abs(self._d[i]):
+                    d = self._d[i]  # no wind-up: what the rotors could never give is not owed later
                 if abs(d) > p.max_deficit:
                     d = math.copysign(p.max_deficit, d)
                     clamped = True
@@ -175,8 +178,13 @@ class MotorLagCompensator:
         self._committed = False
         return LeadOutput((out[0], out[1], out[2]), self.deficit, clamped)
 
-    def commit(self, achieved: Sequence[float]) -> None:
+    def commit(self, achieved: Sequence[float], beyond_authority: bool = False) -> None:
         """The torque [N m] (body FRD) the mixer actually commanded after :meth:`step` (its saturation included).
+
+        ``beyond_authority``: the controller's request *itself* (not the lead's output) is more than the rotors can
+        give. The undelivered impulse then does not grow until the next step (anti-wind-up): torque the rotors could
+        never give is not owed, and so not repaid after the request has ended. A lead output that saturates while
+        the request is within authority (a step near authority) keeps its deficit, repaid as soon as it can be.
 
         Raises
         ------
@@ -188,4 +196,5 @@ class MotorLagCompensator:
             self._committed = False
             raise ValueError(f"motor lead: the achieved torque must be 3 finite numbers [N m], got {achieved!r}")
         self._c = c
+        self._saturated = bool(beyond_authority)
         self._committed = True

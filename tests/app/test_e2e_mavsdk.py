@@ -137,6 +137,25 @@ async def test_gcs_mode_change_makes_it_yield(tmp_path):
     assert max(abs(s.position[2] - app.task.target[2]) for s in after) < 1.0 and after[-1].armed
 
 
+async def test_disarm_in_flight_stops_it_at_once(tmp_path):
+    async def gcs_force_disarms(app, truth, emu):
+        from offboard.link.mavlink import open_mavlink
+
+        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
+        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
+        gcs.send(gcs.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0))
+        assert await app.wait_for(lambda: app.phase == "stopped", 20.0)
+        gcs.close()
+
+    app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
+                                  gcs_force_disarms)
+    assert code == 4, app.stats.exit_reason
+    assert app.stats.exit_reason == "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)"
+    assert not truth.samples[-1].armed
+    t_disarm = next(s.t for s in truth.samples if s.t > app.task.reach.reached_at and not s.armed)
+    assert all(not s.armed for s in truth.samples if s.t >= t_disarm)  # nothing re-armed or flew it
+
+
 async def test_link_cut_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         truth.cut_link(0, 2.0)

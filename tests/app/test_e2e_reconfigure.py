@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from offboard.app import Phase
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.reconfigure import PARAM_NAMES, DesiredParamTable
@@ -296,6 +297,15 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     assert app.params.set("IDA_N_XX", 0.05).accepted  # a pole at ~158 1/s: faster than the rate loop
     assert len(app._apply_warnings) == 1 and "roll" in app._apply_warnings[0]
     assert any("faster than the autopilot's rate loop" in m for m in app.stats.messages)
+    app.phase = Phase.ACTIVE  # while commanding the vehicle the same body is refused, as are extreme m_d, k_T_bar
+    res = app.params.set("IDA_N_YY", 0.05)
+    assert not res.accepted and "in flight" in res.reason and "rate loop" in res.reason
+    assert app.controller.desired.inertia[1][1] == 1.0
+    res = app.params.set("IDA_MASS", 1e-6)
+    assert not res.accepted and "0.2..5 x" in res.reason and app.controller.desired.mass == 0.5
+    res = app.params.set("IDA_KT", 1e9)
+    assert not res.accepted and "faster than the rotors" in res.reason and app.controller.desired.damping_thrust == 3
+    app.phase = Phase.CONNECTING
     slide = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "slide"], tmp_path)
     slide.task, slide.task_started = slide._make_task(0.0), True
     res = slide.params.set("IDA_ATT_Y", 1.0)

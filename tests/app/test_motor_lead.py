@@ -112,6 +112,41 @@ def test_a_request_beyond_authority_clamps_the_owed_impulse():
     assert abs(led[-1]) < 0.02
 
 
+def test_a_request_beyond_authority_is_not_repaid_after_it_ends():
+    # 3 N m for 50 ms (over twice the 1.41 N m the rotors can give), then nothing: flagged beyond authority, the
+    # lead owes only the lag's toll on what was given, so the torque after the request is not the authority's.
+    mixer = ActuatorMixer(AF)
+    rotors = QuadRotors.from_airframe(AF)
+    rotors = QuadRotors(rotors.params, rotors.hover_commands(AF.mass, AF.gravity))
+    lead = _lead()
+    after = []
+    for k in range(300):
+        t = k * DT
+        u = (3.0 if 0.01 <= t < 0.06 else 0.0, 0.0, 0.0)
+        beyond = mixer.normalize(HOVER, u).saturated
+        a = mixer.normalize(HOVER, lead.step(t, u).torque)
+        lead.commit(a.torque, beyond)
+        rotors.step(DT, a.motors)
+        if t >= 0.06:
+            after.append(rotors.wrench()[1][0])
+    impulse_after = float(np.sum(after) * DT)
+    # measured: -0.0006 N m s with the flag (the lead even takes out the motors' own decay from 1.41 N m), 0.029
+    # without it (the undeliverable excess repaid: ~1 rad/s of roll rate on J = 0.025 kg m² after the request)
+    assert abs(impulse_after) < 0.005
+    lead_plain = _lead()
+    rotors = QuadRotors(rotors.params, QuadRotors.from_airframe(AF).hover_commands(AF.mass, AF.gravity))
+    after_plain = []
+    for k in range(300):
+        t = k * DT
+        u = (3.0 if 0.01 <= t < 0.06 else 0.0, 0.0, 0.0)
+        a = mixer.normalize(HOVER, lead_plain.step(t, u).torque)
+        lead_plain.commit(a.torque)
+        rotors.step(DT, a.motors)
+        if t >= 0.06:
+            after_plain.append(rotors.wrench()[1][0])
+    assert float(np.sum(after_plain) * DT) > impulse_after + 0.01  # the flag is what makes the difference
+
+
 def test_clamped_flag_reports_the_anti_windup():
     lead = _lead(max_deficit=0.001)
     lead.step(0.0, (0.0, 0.0, 0.0))
