@@ -90,6 +90,7 @@ from offboard.state import (
     ToolWrench,
     tool_wrench_to_cog,
 )
+from offboard.task_factory import make_task, position_loop
 from offboard.tasks import (
     HoverTask,
     LandTask,
@@ -1123,29 +1124,11 @@ class FlyApp:
         self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
 
     def _position_loop(self) -> PositionLoop:
-        tc = self.cfg.task
-        af = self.cfg.airframe
-        d = self.params.desired  # the body in force (a PARAM_SET may have come before the task)
-        gains = tc.gains if tc.gains.max_tilt <= self.opts.max_tilt else \
-            type(tc.gains)(**{**tc.gains.__dict__, "max_tilt": self.opts.max_tilt})
-        loop = PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        # the body in force (a PARAM_SET may have come before the task); registered so later sets reach it
+        loop = position_loop(self.cfg.task, self.cfg.airframe, self.params.desired, self.max_thrust,
+                             self.opts.max_tilt)
         self._loops.append(loop)
         return loop
 
-    def _make_task(self, home_z: float) -> HoverTask | SlideTask | LandTask | StepTask:
-        tc = self.cfg.task
-        af = self.cfg.airframe
-        loop = self._position_loop()
-        if tc.kind == "hover":
-            return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
-        if tc.kind == "slide":
-            return SlideTask(loop, tc.slide, home_z, tc.yaw, drag=af.drag[0])
-        if tc.kind == "step":
-            return StepTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
-                            tc.steps, tc.step_hold)
-        if tc.kind == "identify":  # rate steps in a hover (offboard identify)
-            from offboard.identify_task import IdentifyTask
-
-            return IdentifyTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
-                                tc.identify)  # type: ignore[return-value]
-        return LandTask(loop, home_z, tc.land_speed, tc.yaw)
+    def _make_task(self, home_z: float) -> Any:
+        return make_task(self.cfg.task, self.cfg.airframe, self._position_loop(), home_z)

@@ -67,6 +67,7 @@ from offboard.physics.params import ParameterError
 from offboard.physics.rotations import wrap_angle
 from offboard.setpoints import PiRateSetpoint, RateSetpointModel, SetpointError, ThrustModel, rate_loop_warnings
 from offboard.state import ATTITUDE, POSITION, Attitude, LocalPosition, TelemetryState
+from offboard.task_factory import make_task, position_loop
 from offboard.tasks import HoverTask, LandTask, PositionLoop, StepTask, TaskInput, TaskOutput
 from offboard.vehicle import (
     MAV_CMD_DO_SET_MODE,
@@ -912,17 +913,7 @@ class MavsdkFlyApp:
         self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
 
     def _position_loop(self) -> PositionLoop:
-        tc, af, d = self.cfg.task, self.cfg.airframe, self.cfg.desired
-        gains = tc.gains if tc.gains.max_tilt <= self.opts.max_tilt else \
-            type(tc.gains)(**{**tc.gains.__dict__, "max_tilt": self.opts.max_tilt})
-        return PositionLoop(af.mass, af.gravity, af.mass * d.damping_thrust / d.mass, self.max_thrust, gains)
+        return position_loop(self.cfg.task, self.cfg.airframe, self.cfg.desired, self.max_thrust, self.opts.max_tilt)
 
-    def _make_task(self, home_z: float) -> HoverTask | LandTask | StepTask:
-        tc = self.cfg.task
-        loop = self._position_loop()
-        if tc.kind == "hover":
-            return HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed)
-        if tc.kind == "step":
-            return StepTask(HoverTask(loop, home_z, tc.altitude, tc.target, tc.yaw, None, tc.climb_speed),
-                            tc.steps, tc.step_hold)
-        return LandTask(loop, home_z, tc.land_speed, tc.yaw)
+    def _make_task(self, home_z: float) -> Any:
+        return make_task(self.cfg.task, self.cfg.airframe, self._position_loop(), home_z)
