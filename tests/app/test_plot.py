@@ -182,7 +182,10 @@ def test_real_flight_has_every_panel_and_the_autopilot_record(slide_logs, tmp_pa
     before = tlog.motor[tlog.motor_t < armed - 0.2]
     during = tlog.motor[(tlog.motor_t > flight.t[0] + 0.5) & (tlog.motor_t < flight.t[-1])]
     assert before.size and np.all(before == 1000.0)
-    assert during.size and np.all(during > 1100.0)
+    # spinning (above the disarmed 1000 µs) at every sample, near hover (~1500 µs) on the whole; the contact's
+    # impact and release dip briefly to ~1120 µs in some runs, so no tighter floor than "spinning"
+    assert during.size and np.all(during > 1000.0)
+    assert 1400.0 < float(np.median(during)) < 1600.0
     assert tlog.span is not None and tlog.span[0] < flight.t[0] and abs(tlog.span[1] - flight.t[-1]) < 1.0
 
 
