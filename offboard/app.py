@@ -19,7 +19,10 @@ the arrival of the datagram's ATTITUDE to the setpoint leaving.
 Safety: a non-finite sample, stale telemetry (ATTITUDE: a deadline timer re-armed at every sample; the other
 sources checked every cycle; limits max(50 ms, 3 periods) on the vehicle clock; while the link is silent the
 vehicle clock is extrapolated, with a floor of 150 ms local time only for a vehicle emulated faster than real
-time), no autopilot heartbeat for 3 s, the Euler guard band, a tilt
+time; before it declares ATTITUDE stale the deadline reads whatever waits in the socket, and if the app itself
+was held up past the deadline — descheduled, paused — it waits one more limit of its own running time, once,
+so a pause of the companion computer is not taken for a silent link; see :meth:`FlyApp._attitude_timeout`),
+no autopilot heartbeat for 3 s, the Euler guard band, a tilt
 beyond 1.5 × --max-tilt, or a controller/conversion refusal stop the commanding at once and hand the vehicle
 to the autopilot's hold. A mode change by the pilot or a GCS makes the app yield at once (no more setpoints, no
 mode command). ``--dry-run`` runs everything without sending setpoints, mode changes or arming.
@@ -52,7 +55,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -61,6 +63,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
+from offboard.deadline import StalenessDeadline
 from offboard.energy import EnergyError, port_energy_csv
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import CSV_COLUMNS, RunStats, StepLog, TlogWriter, status_line
@@ -153,16 +156,6 @@ class _Cycle:
     err: float = math.nan
 
 
-def _enlarge_receive_buffer(conn: MavlinkConnection, size: int = 1 << 20) -> None:
-    """Ask for a 1 MiB UDP receive buffer: a burst of telemetry while the app is descheduled must not be dropped
-    by the kernel (the default ~200 kB holds ~200 small datagrams). Best effort: the OS caps it (rmem_max)."""
-    tr = getattr(conn.link, "_transport", None)
-    sock = tr.get_extra_info("socket") if tr is not None else None
-    if sock is not None and sock.type == socket.SOCK_DGRAM:
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
-
-
 class FlyApp:
     """One flight of the reshaped quadrotor (see the module docstring).
 
@@ -244,7 +237,8 @@ class FlyApp:
         self.exit_kind = "ok"
         self._done = asyncio.Event()
         self._stop_reason: str | None = None
-        self._att_deadline: asyncio.TimerHandle | None = None
+        self._att_deadline = StalenessDeadline(self._attitude_silent, drain=self._drain_link,
+                                               on_held_up=self.stats.app_held_up, on_pause=self._paused)
         self._last = _Cycle()
         self._pending_setpoint = False
         self._status_t = 0.0
@@ -556,16 +550,22 @@ class FlyApp:
             assert self.personality is not None
             self._yield(self.personality.mode_name(hb.custom_mode))
 
-    def _arm_attitude_deadline(self, local_limit: float) -> None:
-        if self._att_deadline is not None:
-            self._att_deadline.cancel()
-        loop = asyncio.get_running_loop()
-        self._att_deadline = loop.call_later(local_limit, self._attitude_timeout)
+    def _drain_link(self) -> int:
+        return self.conn.drain() if self.conn is not None else 0
 
-    def _attitude_timeout(self) -> None:
+    def _paused(self, late: float) -> None:
+        lim = self.state.limit(ATTITUDE)
+        self.say(f"the app was held up {late * 1e3:.0f} ms past its ATTITUDE deadline: waiting one more "
+                 f"{lim * 1e3:.0f} ms before declaring the link silent")
+
+    def _attitude_silent(self, after_pause: bool) -> None:
+        """No ATTITUDE for a staleness limit, the backlog read and the app's own pause allowed for
+        (:mod:`offboard.deadline`)."""
         if self.sending:
             lim = self.state.limit(ATTITUDE)
-            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time (link lost?)")
+            why = " (after the app itself was held up)" if after_pause else ""
+            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time "
+                           f"(link lost?){why}")
 
     # ------------------------------------------------------------------ the control cycle
     def _on_attitude(self, msg: Any, local: float) -> None:
@@ -585,7 +585,7 @@ class FlyApp:
         lim = self.state.limit(ATTITUDE)
         rate = max(self.state.clock.rate, 1e-3)
         floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
-        self._arm_attitude_deadline(max(lim / rate, lim, floor))
+        self._att_deadline.arm(max(lim / rate, lim, floor))
         if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.rate_model is None:
             return
         if not self.sending and not self.opts.dry_run:
@@ -833,7 +833,10 @@ class FlyApp:
         try:
             self.conn = await open_mavlink(self.cfg.link.url, self.cfg.link.sysid, self.cfg.link.compid,
                                            self._on_message)
-            _enlarge_receive_buffer(self.conn)
+            if self.conn.link is not None:
+                # 1 MiB: a burst of telemetry while the app is held up must not be dropped by the kernel (the
+                # default ~200 kB holds ~200 small datagrams); the OS caps it (rmem_max).
+                self.conn.link.set_receive_buffer(1 << 20)
             self.param_server = ParamServer(self.params, self.conn.mav, self.cfg.link.sysid, self.cfg.link.compid)
             self.link = VehicleLink(self.conn, self.state.clock, self.cfg.link.target_system,
                                     self.cfg.link.target_component, self._send_frame_hook, self._local)
@@ -856,8 +859,7 @@ class FlyApp:
             self.exit_kind = "error"
         finally:
             self.sending = False
-            if self._att_deadline is not None:
-                self._att_deadline.cancel()
+            self._att_deadline.cancel()
             if hb_task is not None:
                 hb_task.cancel()
             self.stats.exit_reason = self._stop_reason or "ended"

@@ -134,6 +134,14 @@ class RunStats:
     extra: dict[str, Any] = field(default_factory=dict)
     cpu_first: float | None = None
     cpu_last: float | None = None
+    held_up: int = 0
+    held_up_max_ms: float = 0.0
+
+    def app_held_up(self, ms: float) -> None:
+        """Record that the app itself was held up (descheduled, paused) for about ``ms`` [ms] of local time
+        while it waited for telemetry: a staleness deadline found a backlog waiting, or ran that late."""
+        self.held_up += 1
+        self.held_up_max_ms = max(self.held_up_max_ms, float(ms))
 
     def cycle(self, t: float, local: float) -> None:
         """Count one ATTITUDE-triggered cycle at vehicle time ``t`` and local time ``local`` [s]."""
@@ -185,6 +193,7 @@ class RunStats:
             "max_contact_force_n": self.max_contact_force,
             "slide_length_m": self.slide_length,
             "max_slide_speed_mps": self.max_slide_speed,
+            "app_held_up": {"count": self.held_up, "max_ms": round(self.held_up_max_ms, 2)},
             "messages": self.messages[-20:],
             **self.extra,
         }

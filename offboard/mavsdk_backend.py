@@ -60,6 +60,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
+from offboard.deadline import StalenessDeadline
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import RunStats, StepLog, status_line
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
@@ -220,7 +221,8 @@ class MavsdkFlyApp:
         self._skipped = 0  # ATTITUDE samples that never reached the app (vehicle-time gaps > 1.5 periods)
         self._cb_gap = 0.0  # largest gap [s] between two attitude_euler callbacks on MAVSDK's thread
         self._gap = (0.0, 0.0)  # largest local gap [s] between two ATTITUDE deliveries, and its vehicle-time gap
-        self._att_deadline: asyncio.TimerHandle | None = None
+        self._att_deadline = StalenessDeadline(self._attitude_silent, on_held_up=self.stats.app_held_up,
+                                               on_pause=self._paused)
         self._status_t = 0.0
         self._last_out: TaskOutput | None = None
         self._last_latency = math.nan
@@ -414,10 +416,7 @@ class MavsdkFlyApp:
         lim = self.state.limit(ATTITUDE)
         rate = max(self.state.clock.rate, 1e-3)
         floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
-        if self._att_deadline is not None:
-            self._att_deadline.cancel()
-        assert self._loop is not None
-        self._att_deadline = self._loop.call_later(max(lim / rate, lim, floor), self._attitude_timeout)
+        self._att_deadline.arm(max(lim / rate, lim, floor))
         self._wake()
         if self.phase not in ("streaming", "active") or self.rate_model is None:
             return
@@ -471,10 +470,19 @@ class MavsdkFlyApp:
         self.statustexts.append(text)
         del self.statustexts[:-10]
 
-    def _attitude_timeout(self) -> None:
+    def _paused(self, late: float) -> None:
+        lim = self.state.limit(ATTITUDE)
+        self.say(f"the app was held up {late * 1e3:.0f} ms past its ATTITUDE deadline: waiting one more "
+                 f"{lim * 1e3:.0f} ms before declaring the link silent")
+
+    def _attitude_silent(self, after_pause: bool) -> None:
+        """No ATTITUDE for a staleness limit, the app's own pause allowed for (:mod:`offboard.deadline`; MAVSDK
+        owns the socket, so there is no backlog to read)."""
         if self.sending:
             lim = self.state.limit(ATTITUDE)
-            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time (link lost?)")
+            why = " (after the app itself was held up)" if after_pause else ""
+            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time "
+                           f"(link lost?){why}")
 
     def _on_truth(self, msg: Any, peer: Any) -> None:
         """The emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z NED first), for the summary only."""
@@ -625,8 +633,7 @@ class MavsdkFlyApp:
             self.exit_kind = "error"
         finally:
             self.sending = False
-            if self._att_deadline is not None:
-                self._att_deadline.cancel()
+            self._att_deadline.cancel()
         return self._finish(opened=True)
 
     def _finish(self, opened: bool) -> int:

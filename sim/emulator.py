@@ -49,7 +49,6 @@ import json
 import math
 import random
 import signal
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -215,7 +214,6 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         self._t0_wall = 0.0
         self._t0_sim = 0.0
         self._handle: asyncio.Handle | None = None
-        self._drain_socks: dict[int, socket.socket] = {}  # dups of the UDP links' sockets (see _drain_links)
         self.wall_start = 0.0
         self.cpu_start = 0.0
 
@@ -286,9 +284,6 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             self._done.set_result(None)
 
     def close(self) -> None:
-        for sock in self._drain_socks.values():
-            sock.close()
-        self._drain_socks.clear()
         for link in [*self.links, *([self.truth_link] if self.truth_link else [])]:
             if link.conn is not None:
                 link.conn.close()
@@ -328,7 +323,7 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             self._handle = loop.call_at(now_w + self.cfg.tick_s, self._tick)
 
     def _drain_links(self) -> None:
-        """Hand every datagram already waiting on a UDP link to its protocol before stepping (oldest first).
+        """Hand every datagram already waiting on a link to its protocol before stepping (oldest first).
 
         asyncio's datagram transport reads one datagram per event-loop iteration. While the emulator catches up
         after a stall it runs chunk after chunk, one iteration each, and the client's setpoints queue up in the
@@ -336,27 +331,8 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         from before a disturbance). A real autopilot handles every message waiting at each cycle.
         """
         for link in self._all_links():
-            tr = getattr(getattr(link.conn, "link", None), "_transport", None)  # UDP links only (offboard.link)
-            if tr is None or tr.is_closing():
-                continue
-            sock = self._drain_socks.get(link.index)
-            if sock is None:
-                ts = tr.get_extra_info("socket")
-                if ts is None or ts.type != socket.SOCK_DGRAM:
-                    continue
-                sock = socket.fromfd(ts.fileno(), ts.family, ts.type)  # a dup: same queue, closed on its own
-                sock.setblocking(False)
-                self._drain_socks[link.index] = sock
-            proto = tr.get_protocol()
-            for _ in range(1024):
-                try:
-                    data, addr = sock.recvfrom(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError as exc:
-                    proto.error_received(exc)
-                    break
-                proto.datagram_received(data, addr)
+            if link.conn is not None:
+                link.conn.drain()
 
     def step(self) -> None:
         """One physics step (and the control loops every ``n_ctrl`` steps, and due events)."""

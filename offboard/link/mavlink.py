@@ -277,6 +277,11 @@ class MavlinkConnection:
         if self.link is not None:
             self.link.send(frame, peer)
 
+    def drain(self) -> int:
+        """Decode and hand over, now, everything already waiting in the link's OS buffer (see
+        :meth:`offboard.link.transport.Link.drain`); returns the number of chunks read."""
+        return self.link.drain() if self.link is not None else 0
+
     def close(self) -> None:
         if self.link is not None:
             self.link.close()

@@ -6,6 +6,8 @@ One interface for every kind::
     link.send(frame)              # to every peer (udpin: every sender heard from; tcpin: every client)
     link.send(frame, peer)        # to one peer (the ``peer`` given to on_bytes)
     link.local_port               # bound port (udpin/tcpin with port 0; udpout/tcpout: the local ephemeral port)
+    link.drain()                  # deliver now every chunk already waiting in the OS buffer (UDP, serial)
+    link.set_receive_buffer(n)    # ask the OS for an n-byte receive buffer (UDP); the size granted, or None
     link.close()
 
 Everything runs on the caller's asyncio loop: receives are callbacks (datagram_received / data_received /
@@ -15,6 +17,11 @@ host, port)`` for a TCP connection, ``("serial", path)`` for the serial device.
 
 ``udpout`` keeps sending even when nobody listens yet (ICMP port-unreachable errors are counted and ignored), as
 PX4 does towards 14540; ``tcpout`` reconnects every ``reconnect_s`` seconds while the server is away.
+
+asyncio's datagram transport reads one datagram per event-loop iteration, so after the process was held up
+(descheduled, a GC pause, a paused VM) a backlog is handed over one datagram per iteration while timers that
+came due meanwhile run in between. :meth:`Link.drain` reads the whole backlog at once: a user that is about to
+decide "nothing arrived" (a staleness deadline) or about to act on the newest sample calls it first.
 """
 
 from __future__ import annotations
@@ -72,6 +79,22 @@ class Link:
     def closed(self) -> bool:
         return self._closed
 
+    def drain(self, limit: int = 4096) -> int:
+        """Deliver, now, every chunk already waiting in the OS receive buffer (at most ``limit``), oldest first.
+
+        Returns the number of chunks delivered. UDP and serial links read their buffer; TCP delivers every read
+        at once already (one read takes up to 256 KiB), so it returns 0.
+        """
+        return 0
+
+    def set_receive_buffer(self, nbytes: int) -> int | None:
+        """Ask for an ``nbytes`` OS receive buffer (UDP only); returns the size granted [bytes], or None.
+
+        Best effort: the OS caps the size (Linux: ``net.core.rmem_max``) and reports twice what it keeps for
+        bookkeeping; an error leaves the buffer as it was and returns None.
+        """
+        return None
+
     @property
     def local_address(self) -> tuple[str, int] | None:
         """Bound local (host, port), or None (serial)."""
@@ -117,6 +140,7 @@ class _UdpLink(Link):
         self._transport: asyncio.DatagramTransport | None = None
         self._peers: dict[tuple[str, int], None] = {}
         self._remote: tuple[str, int] | None = None
+        self._drain_sock: socket.socket | None = None  # a dup of the transport's socket: same queue, own object
 
     async def _open(self, local_port: int) -> None:
         loop = asyncio.get_running_loop()
@@ -178,10 +202,54 @@ class _UdpLink(Link):
             self.stats.tx_bytes += len(data)
             self.stats.tx_chunks += 1
 
+    def _socket(self) -> socket.socket | None:
+        """A plain socket on the transport's file descriptor (asyncio hands out only a restricted wrapper)."""
+        tr = self._transport
+        if self._closed or tr is None or tr.is_closing():
+            return None
+        if self._drain_sock is None:
+            ts = tr.get_extra_info("socket")
+            if ts is None:
+                return None
+            sock = socket.fromfd(ts.fileno(), ts.family, ts.type)
+            sock.setblocking(False)
+            self._drain_sock = sock
+        return self._drain_sock
+
+    def drain(self, limit: int = 4096) -> int:
+        sock = self._socket()
+        if sock is None:
+            return 0
+        n = 0
+        while n < limit and not self._closed:
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable and friends, as the transport counts them
+                self.stats.errors += 1
+                break
+            self._received(data, (addr[0], addr[1]))
+            n += 1
+        return n
+
+    def set_receive_buffer(self, nbytes: int) -> int | None:
+        sock = self._socket()
+        if sock is None:
+            return None
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(nbytes))
+            return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+        except (OSError, ValueError, OverflowError):
+            return None
+
     def close(self) -> None:
         super().close()
         if self._transport is not None:
             self._transport.close()
+        if self._drain_sock is not None:
+            self._drain_sock.close()
+            self._drain_sock = None
 
     @property
     def local_address(self) -> tuple[str, int] | None:
@@ -334,17 +402,27 @@ class _SerialLink(Link):
         os.set_blocking(self._fd, False)
         asyncio.get_running_loop().add_reader(self._fd, self._readable)
 
-    def _readable(self) -> None:
+    def _readable(self) -> bool:
+        """Read once and deliver; True if something was read."""
+        if self._closed or self._fd < 0:
+            return False
         try:
             data = os.read(self._fd, 4096)
         except BlockingIOError:
-            return
+            return False
         except OSError:
             self.stats.errors += 1
             self.close()
-            return
+            return False
         if data:
             self._deliver(data, self._peer)
+        return bool(data)
+
+    def drain(self, limit: int = 4096) -> int:
+        n = 0
+        while n < limit and self._readable():
+            n += 1
+        return n
 
     def _writable(self) -> None:
         self._flush()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import socket
 
 import pytest
 
@@ -153,3 +154,59 @@ async def test_serial_through_a_pty() -> None:
 async def test_serial_missing_device() -> None:
     with pytest.raises(OSError, match="serial:///dev/does-not-exist"):
         await open_link("serial:///dev/does-not-exist:57600", lambda d, p: None)
+
+
+async def test_udp_drain_reads_the_whole_backlog_at_once_in_order() -> None:
+    """A backlog that built up while the loop was held up is delivered by one drain() call, oldest first."""
+    inbox = Inbox()
+    server = await open_link("udpin://127.0.0.1:0", inbox)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        n = 200  # within the default receive buffer (Linux keeps ~256 small datagrams in 208 KiB)
+        for i in range(n):  # sent without yielding to the loop: the transport cannot have read any
+            sender.sendto(b"m%03d" % i, ("127.0.0.1", server.local_port))
+        assert inbox.items == []
+        assert server.drain() == n
+        assert [d for d, _ in inbox.items] == [b"m%03d" % i for i in range(n)]
+        assert server.peers == [inbox.items[0][1]]  # the sender became a peer, as for a normal read
+        assert server.stats.rx_chunks == n
+        assert server.drain() == 0  # nothing left; the transport's own read finds nothing either
+        await asyncio.sleep(0)
+        assert len(inbox.items) == n
+        sender.sendto(b"after", ("127.0.0.1", server.local_port))
+        await inbox.wait(n + 1)  # the transport still reads normally afterwards
+        assert inbox.items[-1][0] == b"after"
+        assert server.drain(limit=5) == 0
+    finally:
+        sender.close()
+        server.close()
+    assert server.drain() == 0  # closed: nothing, no error
+
+
+async def test_udp_receive_buffer_is_granted_and_others_say_none() -> None:
+    udp = await open_link("udpin://127.0.0.1:0", lambda d, p: None)
+    tcp = await open_link("tcpin://127.0.0.1:0", lambda d, p: None)
+    try:
+        got = udp.set_receive_buffer(1 << 16)
+        assert got is not None and got >= 1 << 16  # Linux reports twice what it keeps for bookkeeping
+        assert tcp.set_receive_buffer(1 << 16) is None
+        assert tcp.drain() == 0
+    finally:
+        udp.close()
+        tcp.close()
+
+
+async def test_serial_drain_reads_what_waits_on_the_device() -> None:
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    inbox = Inbox()
+    link: Link = await open_link(f"serial://{path}:57600", inbox)
+    try:
+        os.write(master, b"x" * 3000)
+        assert link.drain() >= 1  # read now, without a loop iteration
+        assert inbox.data == b"x" * 3000
+        assert link.drain() == 0
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
