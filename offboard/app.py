@@ -19,9 +19,8 @@ the arrival of the datagram's ATTITUDE to the setpoint leaving.
 Safety: a non-finite sample, stale telemetry (ATTITUDE: a deadline timer re-armed at every sample; the other
 sources checked every cycle; limits max(50 ms, 3 periods) on the vehicle clock; while the link is silent the
 vehicle clock is extrapolated, with a floor of 150 ms local time only for a vehicle emulated faster than real
-time; before it declares ATTITUDE stale the deadline reads whatever waits in the socket, and if the app itself
-was held up past the deadline — descheduled, paused — it waits one more limit of its own running time, once,
-so a pause of the companion computer is not taken for a silent link; see :meth:`FlyApp._attitude_timeout`),
+time; the ATTITUDE silence is counted in the app's own running time and the socket's backlog is read before
+it is declared, so a pause of the companion computer is not taken for a silent link: :mod:`offboard.deadline`),
 no autopilot heartbeat for 3 s, the Euler guard band, a tilt
 beyond 1.5 × --max-tilt, or a controller/conversion refusal stop the commanding at once and hand the vehicle
 to the autopilot's hold. A mode change by the pilot or a GCS makes the app yield at once (no more setpoints, no
@@ -63,7 +62,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
-from offboard.deadline import StalenessDeadline
+from offboard.deadline import StalenessDeadline, pause_message, silence_message
 from offboard.energy import EnergyError, port_energy_csv
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import CSV_COLUMNS, RunStats, StepLog, TlogWriter, status_line
@@ -553,19 +552,14 @@ class FlyApp:
     def _drain_link(self) -> int:
         return self.conn.drain() if self.conn is not None else 0
 
-    def _paused(self, late: float) -> None:
-        lim = self.state.limit(ATTITUDE)
-        self.say(f"the app was held up {late * 1e3:.0f} ms past its ATTITUDE deadline: waiting one more "
-                 f"{lim * 1e3:.0f} ms before declaring the link silent")
+    def _paused(self, seconds: float) -> None:
+        self.say(pause_message("ATTITUDE", seconds))
 
     def _attitude_silent(self, after_pause: bool) -> None:
         """No ATTITUDE for a staleness limit, the backlog read and the app's own pause allowed for
         (:mod:`offboard.deadline`)."""
         if self.sending:
-            lim = self.state.limit(ATTITUDE)
-            why = " (after the app itself was held up)" if after_pause else ""
-            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time "
-                           f"(link lost?){why}")
+            self._failsafe(silence_message("ATTITUDE", self.state.limit(ATTITUDE), after_pause))
 
     # ------------------------------------------------------------------ the control cycle
     def _on_attitude(self, msg: Any, local: float) -> None:

@@ -60,7 +60,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
-from offboard.deadline import StalenessDeadline
+from offboard.deadline import StalenessDeadline, pause_message, silence_message
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import RunStats, StepLog, status_line
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
@@ -470,19 +470,14 @@ class MavsdkFlyApp:
         self.statustexts.append(text)
         del self.statustexts[:-10]
 
-    def _paused(self, late: float) -> None:
-        lim = self.state.limit(ATTITUDE)
-        self.say(f"the app was held up {late * 1e3:.0f} ms past its ATTITUDE deadline: waiting one more "
-                 f"{lim * 1e3:.0f} ms before declaring the link silent")
+    def _paused(self, seconds: float) -> None:
+        self.say(pause_message("ATTITUDE", seconds))
 
     def _attitude_silent(self, after_pause: bool) -> None:
         """No ATTITUDE for a staleness limit, the app's own pause allowed for (:mod:`offboard.deadline`; MAVSDK
         owns the socket, so there is no backlog to read)."""
         if self.sending:
-            lim = self.state.limit(ATTITUDE)
-            why = " (after the app itself was held up)" if after_pause else ""
-            self._failsafe(f"stale ATTITUDE: none for more than {lim * 1e3:.0f} ms of vehicle time "
-                           f"(link lost?){why}")
+            self._failsafe(silence_message("ATTITUDE", self.state.limit(ATTITUDE), after_pause))
 
     def _on_truth(self, msg: Any, peer: Any) -> None:
         """The emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z NED first), for the summary only."""

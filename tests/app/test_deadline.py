@@ -1,7 +1,7 @@
-"""StalenessDeadline on a real event loop: a held-up loop is simulated by blocking it (time.sleep in a callback).
+"""StalenessDeadline on a real event loop; the app being held up is simulated by blocking the loop (time.sleep).
 
-The machine may hold the test up as well; the assertions allow for a pause they did not make (``rec.paused``)
-instead of assuming the timers run on time.
+The machine may hold the test up as well; the assertions allow for pauses they did not make instead of assuming
+that the timers run on time, and bound times from below (a silence is never declared early).
 """
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ import time
 
 import pytest
 
-from offboard.deadline import StalenessDeadline
+from offboard.deadline import CHECKS_PER_SPAN, StalenessDeadline
 
 SPAN = 0.05
+STEP = SPAN / CHECKS_PER_SPAN
 
 
 class Recorder:
@@ -28,8 +29,9 @@ class Recorder:
         self.done.set()
 
 
-def _deadline(rec: Recorder, drain=None) -> StalenessDeadline:
-    return StalenessDeadline(rec.on_silent, drain=drain, on_held_up=rec.held.append, on_pause=rec.paused.append)
+def _deadline(rec: Recorder, drain=None, **kw) -> StalenessDeadline:
+    return StalenessDeadline(rec.on_silent, drain=drain, on_held_up=rec.held.append, on_pause=rec.paused.append,
+                             **kw)
 
 
 async def test_a_silent_source_is_declared_silent_after_one_span() -> None:
@@ -39,8 +41,9 @@ async def test_a_silent_source_is_declared_silent_after_one_span() -> None:
     d.arm(SPAN)
     assert d.armed and d.span == SPAN
     await asyncio.wait_for(rec.done.wait(), 2.0)
-    assert len(rec.silent) == 1 and rec.silent[0][1] is bool(rec.paused)  # False unless the machine paused us
-    assert rec.silent[0][0] - t0 >= SPAN * 0.99
+    (t_silent, after_pause), = rec.silent
+    assert after_pause is bool(rec.held)  # False unless the machine held this test up
+    assert t_silent - t0 >= SPAN * 0.99
     assert not d.armed
 
 
@@ -56,7 +59,7 @@ async def test_samples_rearm_it_and_cancel_stops_it() -> None:
     assert rec.silent == []
 
 
-async def test_a_backlog_found_at_the_deadline_rearms_it() -> None:
+async def test_a_backlog_found_after_a_pause_rearms_it() -> None:
     """The app held up while the samples kept coming: the drain finds one and nothing fails."""
     rec = Recorder()
     d: StalenessDeadline
@@ -68,50 +71,77 @@ async def test_a_backlog_found_at_the_deadline_rearms_it() -> None:
     d = _deadline(rec, drain)
     d.arm(SPAN)
     time.sleep(3 * SPAN)  # the loop is held up past the deadline
-    await asyncio.sleep(SPAN * 0.5)
+    await asyncio.sleep(STEP * 0.5)
     assert rec.silent == [] and d.armed
-    assert rec.held and rec.held[0] >= 3 * SPAN * 1e3 * 0.99 and rec.paused == []
+    assert rec.held and rec.held[0] >= (3 * SPAN - 2 * STEP) * 1e3
+    assert rec.paused == []  # a backlog was found: nothing to say
     d.cancel()
 
 
-async def test_a_late_deadline_with_no_backlog_waits_one_more_span_once() -> None:
-    """The whole machine paused (nothing waits): one more span of running time, then silent, said so."""
+async def test_a_pause_of_the_machine_is_not_counted_as_silence() -> None:
+    """Nothing waits after the pause (the vehicle was paused too): one span of running time, then silent."""
     rec = Recorder()
     d = _deadline(rec, lambda: 0)
     d.arm(SPAN)
     time.sleep(3 * SPAN)
     t_resume = time.monotonic()
     await asyncio.wait_for(rec.done.wait(), 2.0)
-    assert len(rec.paused) == 1 and rec.paused[0] >= 1.9 * SPAN
-    assert len(rec.held) == 1 and rec.held[0] == pytest.approx(rec.paused[0] * 1e3)
+    assert len(rec.paused) == 1 and rec.paused[0] >= 3 * SPAN - 2 * STEP
     (t_silent, after_pause), = rec.silent
     assert after_pause is True
-    assert t_silent - t_resume >= SPAN * 0.99  # the extra span is counted from the resume
+    assert t_silent - t_resume >= SPAN - 2 * STEP  # at most one check period before the pause was counted
 
 
-async def test_a_sample_after_the_pause_ends_the_grace() -> None:
+async def test_a_pause_that_ends_before_the_deadline_is_not_counted_either() -> None:
+    """The pause falls inside the span and ends before it: the deadline runs on time, yet the app was away."""
+    rec = Recorder()
+    d = _deadline(rec, lambda: 0)
+    t0 = time.monotonic()
+    d.arm(SPAN)
+    await asyncio.sleep(0.1 * SPAN)
+    loop = asyncio.get_running_loop()
+    loop.call_soon(time.sleep, 0.7 * SPAN)  # held up from 0.1 to 0.8 span
+    await asyncio.wait_for(rec.done.wait(), 2.0)
+    (t_silent, after_pause), = rec.silent
+    assert after_pause is True and rec.paused
+    assert t_silent - t0 >= SPAN + 0.7 * SPAN - 2 * STEP
+
+
+async def test_pauses_add_at_most_max_pause() -> None:
+    """The app held up again and again while the vehicle is silent: declared silent within span + max_pause."""
+    rec = Recorder()
+    d = _deadline(rec, lambda: 0, max_pause=0.2)
+    loop = asyncio.get_running_loop()
+    stop = False
+
+    def hold() -> None:  # 2 steps running, then held up for 5 steps, over and over
+        time.sleep(5 * STEP)
+        if not stop:
+            loop.call_later(2 * STEP, hold)
+
+    t0 = time.monotonic()
+    d.arm(SPAN)
+    loop.call_later(STEP * 0.5, hold)
+    try:
+        await asyncio.wait_for(rec.done.wait(), 3.0)
+    finally:
+        stop = True
+    (t_silent, after_pause), = rec.silent
+    assert after_pause is True
+    assert SPAN <= t_silent - t0 <= SPAN + 0.2 + 6 * STEP  # the bound, plus one hold that straddles it
+
+
+async def test_a_sample_after_the_pause_starts_afresh() -> None:
     rec = Recorder()
     d = _deadline(rec, lambda: 0)
     d.arm(SPAN)
     time.sleep(3 * SPAN)
-    await asyncio.sleep(0.01)  # the late deadline ran: grace
+    await asyncio.sleep(STEP)  # the pause was found
     assert len(rec.paused) == 1 and rec.silent == []
+    n_held = len(rec.held)
     d.arm(SPAN)  # the vehicle's sample arrives: normal again
     await asyncio.wait_for(rec.done.wait(), 2.0)
-    assert rec.silent[0][1] is (len(rec.paused) > 1)  # this silence is the link's (unless the machine paused us)
-
-
-async def test_a_second_late_deadline_in_a_row_fails_safe() -> None:
-    """A grace is given once: a pause during the extra span does not buy another."""
-    rec = Recorder()
-    d = _deadline(rec, lambda: 0)
-    d.arm(SPAN)
-    time.sleep(3 * SPAN)
-    await asyncio.sleep(0.01)
-    assert len(rec.paused) == 1
-    time.sleep(3 * SPAN)
-    await asyncio.wait_for(rec.done.wait(), 2.0)
-    assert len(rec.paused) == 1 and rec.silent[0][1] is True
+    assert rec.silent[0][1] is (len(rec.held) > n_held)  # this silence is the link's (unless the machine paused us)
 
 
 async def test_a_drain_that_ends_the_flight_is_not_a_pause() -> None:
@@ -125,10 +155,10 @@ async def test_a_drain_that_ends_the_flight_is_not_a_pause() -> None:
     d = _deadline(rec, drain)
     d.arm(SPAN)
     time.sleep(2 * SPAN)
-    await asyncio.sleep(0.01)
-    assert rec.silent == [] and rec.held == [] and not d.armed
+    await asyncio.sleep(STEP)
+    assert rec.silent == [] and rec.paused == [] and not d.armed
 
 
-def test_bad_fraction_is_refused() -> None:
-    with pytest.raises(ValueError, match="held_up_fraction"):
-        StalenessDeadline(lambda p: None, held_up_fraction=0.0)
+def test_bad_max_pause_is_refused() -> None:
+    with pytest.raises(ValueError, match="max_pause"):
+        StalenessDeadline(lambda p: None, max_pause=0.0)
