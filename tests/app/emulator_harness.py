@@ -1,6 +1,9 @@
 """Run the real emulator (``python -m sim``) as a subprocess on loopback, and the app against it.
 
-* :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), returns its ports.
+* :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), returns its ports. The
+  emulator stands for an autopilot on its own board: when the OS allows it (root or CAP_SYS_NICE) it gets a
+  higher CPU priority (nice -5) than the app under test, so a loaded test machine descheduling it does not look
+  like a silent vehicle to the app. The app keeps the default priority and must cope with its own pauses.
 * :class:`Truth` listens to the emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH") and records the true state.
 * :func:`fly` builds the app's configuration from ``offboard fly`` arguments and runs it in-process.
 """
@@ -12,6 +15,7 @@ import asyncio
 import contextlib
 import json
 import math
+import os
 import sys
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +28,16 @@ from offboard.link.mavlink import MavlinkConnection, open_mavlink
 
 ROOT = Path(__file__).resolve().parents[2]
 EMU_CMD_CUT_LINK = 31010
+EMULATOR_NICE = -5
+
+
+def favour(pid: int, nice: int = EMULATOR_NICE) -> bool:
+    """Raise process ``pid``'s CPU priority to ``nice`` if the OS allows it; True if it did."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+    except OSError:  # not permitted (no root / CAP_SYS_NICE): the default priority
+        return False
+    return True
 
 
 @dataclass
@@ -48,6 +62,7 @@ async def start_emulator(*args: str, timeout: float = 30.0) -> AsyncIterator[Emu
            "--truth", "udpin://127.0.0.1:0", *args]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
                                                 stderr=asyncio.subprocess.PIPE)
+    favour(proc.pid)
     emu: Emulator | None = None
     try:
         assert proc.stdout is not None
