@@ -197,14 +197,13 @@ async def test_udp_receive_buffer_is_granted_and_others_say_none() -> None:
 
 
 async def test_serial_drain_reads_what_waits_on_the_device() -> None:
+    """Written to the pty's device side without a loop iteration, then drained at once (the serial backlog)."""
     master, slave = os.openpty()
-    path = os.ttyname(slave)
     inbox = Inbox()
-    link: Link = await open_link(f"serial://{path}:57600", inbox)
+    link: Link = await open_link(f"serial://{os.ttyname(slave)}:57600", inbox)
     try:
         os.write(master, b"x" * 3000)
-        assert link.drain() >= 1  # read now, without a loop iteration
-        assert inbox.data == b"x" * 3000
+        assert link.drain() >= 1 and inbox.data == b"x" * 3000
         assert link.drain() == 0
     finally:
         link.close()
