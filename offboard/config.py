@@ -501,6 +501,13 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
 
     opts = {f.name: getattr(ns, f.name, None) for f in fields(FlyOptions)}
     options = FlyOptions(**{k: v for k, v in opts.items() if v is not None})
+    given = [flag for flag, v in (("--observer-bandwidth", ns.observer_bandwidth),
+                                  ("--observer-bandwidth-torque", ns.observer_bandwidth_torque),
+                                  ("--observer-calibration", ns.observer_calibration)) if v is not None]
+    if given and options.wrench != "observer":
+        raise ParameterError(f"{', '.join(given)} set the wrench observer, which runs only with --wrench observer "
+                             f"(got --wrench {options.wrench}): drop {'them' if len(given) > 1 else 'it'} or pass "
+                             "--wrench observer")
     if task.kind == "identify" and options.output != "rates":
         raise ParameterError(f"--task identify flies body-rate steps and needs --output rates (got --output "
                              f"{options.output}): pass --output rates")

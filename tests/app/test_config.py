@@ -156,6 +156,16 @@ def test_observer_flags_out_of_bounds_are_refused_with_the_range(argv, message):
         cfgmod.build_config(_ns("--wrench", "observer", *argv))
 
 
+@pytest.mark.parametrize("wrench", ["none", "sensor"])
+def test_observer_flags_without_the_observer_are_refused(wrench):
+    with pytest.raises(ParameterError, match=rf"--observer-bandwidth set the wrench observer, which runs only with "
+                                             rf"--wrench observer \(got --wrench {wrench}\): drop it"):
+        cfgmod.build_config(_ns("--wrench", wrench, "--observer-bandwidth", "20"))
+    with pytest.raises(ParameterError, match=r"--observer-bandwidth-torque, --observer-calibration .* drop them"):
+        cfgmod.build_config(_ns("--wrench", wrench, "--observer-bandwidth-torque", "50",
+                                "--observer-calibration", "2"))
+
+
 def test_observer_options_refused_at_construction_too():
     with pytest.raises(ParameterError, match="observer_bandwidth must be in"):
         cfgmod.FlyOptions(wrench="observer", observer_bandwidth="10")  # type: ignore[arg-type]
