@@ -29,6 +29,22 @@ from offboard.link.mavlink import MavlinkConnection, open_mavlink
 ROOT = Path(__file__).resolve().parents[2]
 EMU_CMD_CUT_LINK = 31010
 EMULATOR_NICE = -5
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+PX4_HOLD_COMMAND = (MAV_CMD_DO_SET_MODE, 1, 4, 3)  # custom mode: PX4 AUTO.LOITER (Hold)
+FORCE_DISARM_COMMAND = (MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # param2 21196: disarm even in the air
+
+
+async def gcs_command(url: str, command: int, *params: float) -> None:
+    """A ground station (system 255, component 190) on ``url``: one heartbeat, then COMMAND_LONG ``command``
+    with ``params`` (the rest 0) to the autopilot (1, 1); the link is closed again (the answer is not awaited)."""
+    gcs = await open_mavlink(url, 255, 190, lambda m, p: None)
+    try:
+        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, active
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        gcs.send(gcs.mav.command_long_encode(1, 1, command, 0, *p))
+    finally:
+        gcs.close()
 
 
 def favour(pid: int, nice: int = EMULATOR_NICE) -> bool:

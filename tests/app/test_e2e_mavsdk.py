@@ -18,7 +18,14 @@ import pytest
 
 from offboard.config import add_config_arguments, build_config
 from offboard.mavsdk_backend import MavsdkFlyApp
-from tests.app.emulator_harness import Truth, fly_subprocess, start_emulator
+from tests.app.emulator_harness import (
+    FORCE_DISARM_COMMAND,
+    PX4_HOLD_COMMAND,
+    Truth,
+    fly_subprocess,
+    gcs_command,
+    start_emulator,
+)
 
 pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
 
@@ -119,13 +126,8 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
 
 async def test_gcs_mode_change_makes_it_yield(tmp_path):
     async def gcs_commands_hold(app, truth, emu):
-        from offboard.link.mavlink import open_mavlink
-
-        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
-        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
-        gcs.send(gcs.mav.command_long_encode(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0))
+        await gcs_command(emu.api_url, *PX4_HOLD_COMMAND)
         assert await app.wait_for(lambda: app.phase == "stopped", 20.0)
-        gcs.close()
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_commands_hold)
@@ -139,13 +141,8 @@ async def test_gcs_mode_change_makes_it_yield(tmp_path):
 
 async def test_disarm_in_flight_stops_it_at_once(tmp_path):
     async def gcs_force_disarms(app, truth, emu):
-        from offboard.link.mavlink import open_mavlink
-
-        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
-        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
-        gcs.send(gcs.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0))
+        await gcs_command(emu.api_url, *FORCE_DISARM_COMMAND)
         assert await app.wait_for(lambda: app.phase == "stopped", 20.0)
-        gcs.close()
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_force_disarms)

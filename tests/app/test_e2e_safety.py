@@ -12,7 +12,15 @@ import sys
 import pytest
 
 from offboard.app import Phase
-from tests.app.emulator_harness import ROOT, Truth, app_for, start_emulator
+from tests.app.emulator_harness import (
+    FORCE_DISARM_COMMAND,
+    PX4_HOLD_COMMAND,
+    ROOT,
+    Truth,
+    app_for,
+    gcs_command,
+    start_emulator,
+)
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "3"
@@ -75,13 +83,8 @@ def _setpoints_after_stop(app):
 async def test_pilot_mode_change_makes_the_app_yield(tmp_path):
     async def gcs_switches_to_hold(app, truth, emu):
         # A ground station on the same link commands Hold (PX4 AUTO.LOITER).
-        from offboard.link.mavlink import open_mavlink
-
-        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
-        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
-        gcs.send(gcs.mav.command_long_encode(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0))
+        await gcs_command(emu.api_url, *PX4_HOLD_COMMAND)
         await _until(app, lambda: app.phase == Phase.STOPPED, 20.0)
-        gcs.close()
 
     app, code, truth, t_action = await _fly_and(tmp_path, gcs_switches_to_hold)
     assert code == 4
@@ -95,13 +98,8 @@ async def test_pilot_mode_change_makes_the_app_yield(tmp_path):
 async def test_disarm_in_flight_makes_the_app_stop_at_once(tmp_path):
     async def gcs_force_disarms(app, truth, emu):
         # A ground station force-disarms the hovering vehicle (MAV_CMD_COMPONENT_ARM_DISARM, param2 21196).
-        from offboard.link.mavlink import open_mavlink
-
-        gcs = await open_mavlink(emu.api_url, 255, 190, lambda m, p: None)
-        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
-        gcs.send(gcs.mav.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0))
+        await gcs_command(emu.api_url, *FORCE_DISARM_COMMAND)
         await _until(app, lambda: app.phase == Phase.STOPPED, 20.0)
-        gcs.close()
 
     app, code, truth, _ = await _fly_and(tmp_path, gcs_force_disarms)
     assert code == 4, app.stats.exit_reason
