@@ -62,6 +62,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
+from offboard.cycle import pre_checks, rates_setpoint, record_figures, task_step
 from offboard.deadline import StalenessDeadline, pause_message, silence_message
 from offboard.energy import EnergyError, port_energy_csv
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
@@ -72,7 +73,7 @@ from offboard.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_te
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.observer import ObserverParams, WrenchEstimate, WrenchObserver
 from offboard.physics.params import DesiredPhysics, ParameterError
-from offboard.physics.rotations import rotation_matrix, wrap_angle
+from offboard.physics.rotations import rotation_matrix
 from offboard.reconfigure import DesiredParamTable, FlightParams
 from offboard.setpoints import (
     ActuatorMixer,
@@ -84,6 +85,7 @@ from offboard.setpoints import (
 )
 from offboard.state import (
     ATTITUDE,
+    HEARTBEAT,
     POSITION,
     WRENCH,
     Attitude,
@@ -91,6 +93,7 @@ from offboard.state import (
     TelemetryState,
     ToolWrench,
     tool_wrench_to_cog,
+    truth_position,
 )
 from offboard.task_factory import make_task, position_loop
 from offboard.tasks import (
@@ -126,9 +129,7 @@ MAV_STATE_ACTIVE = 4
 MAV_LANDED_STATE_ON_GROUND = 1
 ATTITUDE_IGNORE = 128
 FT_SENSOR_NAME = "FT_SENSOR"
-HEARTBEAT = "heartbeat"
 EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
-TRUTH_NAME = "TRUTH"
 MAX_PARAM_LOG = 1000  # PARAM_SETs kept in the summary's param_sets (the newest)
 
 EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
@@ -598,21 +599,13 @@ class FlyApp:
     def _control(self, att: Attitude, t_arrival: float) -> None:
         o = self.opts
         now = att.t
+        reason = pre_checks(self.state, att, o.max_tilt, self.task_started, self.stats, "LOCAL_POSITION_NED")
+        if reason is not None:
+            self._failsafe(reason)
+            return
         pos = self.state.position
-        if pos is None or self.state.is_stale(POSITION, now):
-            age = self.state.age(POSITION, now)
-            self._failsafe(f"stale LOCAL_POSITION_NED ({age * 1e3:.0f} ms old, limit "
-                           f"{self.state.limit(POSITION) * 1e3:.0f} ms)")
-            return
-        if self.state.is_stale(HEARTBEAT, now):
-            self._failsafe(f"no autopilot HEARTBEAT for {self.state.age(HEARTBEAT, now):.1f} s (limit 3 s)")
-            return
+        assert pos is not None
         euler, rates = att.euler, att.rates
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
-        self.stats.max_tilt = max(self.stats.max_tilt, tilt)
-        if tilt > 1.5 * o.max_tilt and self.task_started:
-            self._failsafe(f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(o.max_tilt):.0f}")
-            return
         fe = te = (0.0, 0.0, 0.0)
         contact_force = None
         obs_used = False
@@ -639,12 +632,7 @@ class FlyApp:
             contact_force = fe[2]  # the estimate's normal force (world z, ceiling pushes down)
 
         inp = TaskInput(now, pos.position, pos.velocity, euler, contact_force, self.landed, rates)
-        if self.task_started and self.task is not None:
-            out = self.task.update(inp)
-        elif self.pre_task is not None:
-            out = self.pre_task.update(inp)  # in the air before the mode is ours: hold where we are
-        else:
-            out = None
+        out = task_step(self.task, self.pre_task, self.task_started, inp)
         if out is not None and self.observer_f is not None and self.task_started and self._cal in ("pending",
                                                                                                  "running"):
             self._calibration(now, out)
@@ -660,9 +648,9 @@ class FlyApp:
         if u.in_guard:
             self._failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
             return
-        rho = min(max(u.thrust, 0.0), self.max_thrust)
-        sat = rho != u.thrust
         if self.mixer is not None:
+            rho = min(max(u.thrust, 0.0), self.max_thrust)
+            sat = rho != u.thrust
             if out.body_rates is not None:
                 self._failsafe(f"task {out.phase} asks for body rates, which --output actuator cannot send")
                 return
@@ -684,18 +672,8 @@ class FlyApp:
                 self._applied = self.mixer.wrench(sp)  # held from now until the next sample
         else:
             assert self.rate_model is not None
-            th = self.thrust_model.normalize(rho)
-            if out.body_rates is not None:
-                # A task's own rate setpoint (identification steps): sent as it is; the rate-loop replica starts
-                # afresh when the IDA-PBC torque takes over again.
-                self.rate_model.reset()
-                body = out.body_rates
-                sat = sat or th.saturated
-            else:
-                r = self.rate_model.rate_setpoint(u.torque, rates, now)
-                body = r.rates
-                sat = sat or r.saturated or th.saturated
-            sp = (*body, th.normalized)
+            rs = rates_setpoint(u, rates, now, out, self.thrust_model, self.rate_model, self.max_thrust)
+            sp, sat = rs.values, rs.saturated
             msg = self.conn.mav.set_attitude_target_encode(  # type: ignore[union-attr]
                 int(now * 1e3) & 0xFFFFFFFF, self.link.target_system,  # type: ignore[union-attr]
                 self.link.target_component, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0],  # type: ignore[union-attr]
@@ -707,10 +685,7 @@ class FlyApp:
         if sat:
             self.stats.saturated += 1
         # figures
-        err = math.dist(pos.position, out.target)
-        if out.hover_reached and self.task is not None and isinstance(self.task, HoverTask):
-            truth_err = math.dist(self.truth, out.target) if self.truth is not None else None
-            self.stats.hover_error(err, wrap_angle(euler[2] - eta[2]), truth_err)
+        err = record_figures(self.stats, out, pos, euler, self.task, self.truth, self._last.out, now)
         if out.in_contact:
             self.stats.contact_time += 1.0 / o.rate_hz
             if obs_used and ft is not None:
@@ -718,8 +693,6 @@ class FlyApp:
                 self._obs_err_t.append(math.dist(self._est_t.torque, ft[1]))
         if contact_force is not None:
             self.stats.max_contact_force = max(self.stats.max_contact_force, contact_force)
-        if self._last.out is None or self._last.out.phase != out.phase:
-            self.stats.extra.setdefault("phases", []).append([round(now, 4), out.phase])
         self._last = _Cycle(out, u.hamiltonian, self._last.latency_ms, err)
         if self.csv is not None:
             p, v = pos.position, pos.velocity
@@ -777,10 +750,7 @@ class FlyApp:
         if not self.opts.status or now - self._status_t < 0.5:
             return
         self._status_t = now
-        s = self.stats
-        rate = None
-        if s.t_first is not None and s.t_last is not None and s.t_last > s.t_first:
-            rate = (s.cycles - 1) / (s.t_last - s.t_first)
+        rate = self.stats.loop_rate_vehicle()
         mode = "-"
         if self.link is not None and self.link.heartbeat is not None and self.personality is not None:
             mode = self.personality.mode_name(self.link.heartbeat.custom_mode)
@@ -790,13 +760,10 @@ class FlyApp:
 
     # ------------------------------------------------------------------ supervisor
     def _on_truth(self, msg: Any, peer: Any) -> None:
-        """The emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z NED first), for the summary only."""
-        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
-            return
-        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-        if name.rstrip("\x00") == TRUTH_NAME:
-            d = msg.data
-            self.truth = (float(d[0]), float(d[1]), float(d[2]))
+        """The emulator's ground truth (:func:`offboard.state.truth_position`), for the summary only."""
+        p = truth_position(msg)
+        if p is not None:
+            self.truth = p
 
     async def _heartbeats(self) -> None:
         assert self.conn is not None

@@ -143,6 +143,12 @@ class RunStats:
         self.held_up += 1
         self.held_up_max_ms = max(self.held_up_max_ms, float(ms))
 
+    def loop_rate_vehicle(self) -> float | None:
+        """Cycles per second [Hz] on the vehicle clock so far (None before two cycles)."""
+        if self.t_first is None or self.t_last is None or self.t_last <= self.t_first:
+            return None
+        return (self.cycles - 1) / (self.t_last - self.t_first)
+
     def cycle(self, t: float, local: float) -> None:
         """Count one ATTITUDE-triggered cycle at vehicle time ``t`` and local time ``local`` [s]."""
         self.cycles += 1
@@ -158,7 +164,6 @@ class RunStats:
 
     def summary(self) -> dict[str, Any]:
         """The ``--summary-json`` document."""
-        span_v = (self.t_last - self.t_first) if self.t_first is not None and self.t_last is not None else 0.0
         span_l = (self.local_last - self.local_first) if self.local_first is not None else 0.0
         cpu = (self.cpu_last - self.cpu_first) if self.cpu_first is not None and self.cpu_last is not None else 0.0
 
@@ -174,7 +179,7 @@ class RunStats:
             "setpoints_sent": self.sent,
         "neutral_setpoints": self.neutral,
             "missed_cycles": self.missed,
-            "loop_rate_hz_vehicle": (self.cycles - 1) / span_v if span_v > 0 else None,
+            "loop_rate_hz_vehicle": self.loop_rate_vehicle(),
             "loop_rate_hz_wall": (self.cycles - 1) / span_l if span_l > 0 else None,
             "cpu_share": cpu / span_l if span_l > 0 else None,
             "latency_ms_p50": _pct(self.latencies_ms, 50),

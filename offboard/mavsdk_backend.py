@@ -60,14 +60,22 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config import FlyConfig
+from offboard.cycle import pre_checks, rates_setpoint, record_figures, task_step
 from offboard.deadline import StalenessDeadline, pause_message, silence_message
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from offboard.log import RunStats, StepLog, status_line
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import ParameterError
-from offboard.physics.rotations import wrap_angle
 from offboard.setpoints import PiRateSetpoint, RateSetpointModel, SetpointError, ThrustModel, rate_loop_warnings
-from offboard.state import ATTITUDE, POSITION, Attitude, LocalPosition, TelemetryState
+from offboard.state import (
+    ATTITUDE,
+    HEARTBEAT,
+    POSITION,
+    Attitude,
+    LocalPosition,
+    TelemetryState,
+    truth_position,
+)
 from offboard.task_factory import make_task, position_loop
 from offboard.tasks import HoverTask, LandTask, PositionLoop, StepTask, TaskInput, TaskOutput
 from offboard.vehicle import (
@@ -89,13 +97,11 @@ __all__ = [
 
 MAVSDK_INSTALL_HINT = "pip install 'idapbc-offboard[mavsdk]'"
 EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
-HEARTBEAT = "heartbeat"
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
 EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
-TRUTH_NAME = "TRUTH"
 # custom_mode values MAVSDK's offboard.start() can give (its FlightMode::Offboard): PX4 OFFBOARD, ArduPilot GUIDED
 # (MAVSDK 4.1); GUIDED_NOGPS accepted too, should a MAVSDK map to it.
 _ARDUPILOT_OFFBOARD = (4, 20)
@@ -480,40 +486,24 @@ class MavsdkFlyApp:
             self._failsafe(silence_message("ATTITUDE", self.state.limit(ATTITUDE), after_pause))
 
     def _on_truth(self, msg: Any, peer: Any) -> None:
-        """The emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z NED first), for the summary only."""
-        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
-            return
-        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-        if name.rstrip("\x00") == TRUTH_NAME:
-            d = msg.data
-            self.truth = (float(d[0]), float(d[1]), float(d[2]))
+        """The emulator's ground truth (:func:`offboard.state.truth_position`), for the summary only."""
+        p = truth_position(msg)
+        if p is not None:
+            self.truth = p
 
     # ------------------------------------------------------------------ the control cycle
     def _control(self, att: Attitude, perf: float) -> None:
-        o = self.opts
         now = att.t
+        reason = pre_checks(self.state, att, self.opts.max_tilt, self.task_started, self.stats,
+                            "position_velocity_ned")
+        if reason is not None:
+            self._failsafe(reason)
+            return
         pos = self.state.position
-        if pos is None or self.state.is_stale(POSITION, now):
-            self._failsafe(f"stale position_velocity_ned ({self.state.age(POSITION, now) * 1e3:.0f} ms old, limit "
-                           f"{self.state.limit(POSITION) * 1e3:.0f} ms)")
-            return
-        if self.state.is_stale(HEARTBEAT, now):
-            self._failsafe(f"no autopilot HEARTBEAT for {self.state.age(HEARTBEAT, now):.1f} s (limit 3 s)")
-            return
+        assert pos is not None and self.rate_model is not None
         euler, rates = att.euler, att.rates
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
-        self.stats.max_tilt = max(self.stats.max_tilt, tilt)
-        if tilt > 1.5 * o.max_tilt and self.task_started:
-            self._failsafe(f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(o.max_tilt):.0f}")
-            return
-        inp = TaskInput(now, pos.position, pos.velocity, euler, None, self.landed, rates)
-        if self.task_started and self.task is not None:
-            out = self.task.update(inp)
-        elif self.pre_task is not None:
-            out = self.pre_task.update(inp)  # in the air before the mode is ours: hold where we are
-        else:
-            out = None
-        assert self.rate_model is not None
+        out = task_step(self.task, self.pre_task, self.task_started,
+                        TaskInput(now, pos.position, pos.velocity, euler, None, self.landed, rates))
         if out is None:  # pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust)
             self.rate_model.reset()
             if self.sending:
@@ -527,36 +517,21 @@ class MavsdkFlyApp:
         if u.in_guard:
             self._failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
             return
-        rho = min(max(u.thrust, 0.0), self.max_thrust)
-        th = self.thrust_model.normalize(rho)
-        sat = rho != u.thrust or th.saturated
-        if out.body_rates is not None:
-            self.rate_model.reset()
-            body = out.body_rates
-        else:
-            r = self.rate_model.rate_setpoint(u.torque, rates, now)
-            body = r.rates
-            sat = sat or r.saturated
-        sp = (*body, th.normalized)
-        if not all(math.isfinite(v) for v in sp):
-            self._failsafe(f"non-finite setpoint {sp} refused")
+        rs = rates_setpoint(u, rates, now, out, self.thrust_model, self.rate_model, self.max_thrust)
+        if not rs.finite:
+            self._failsafe(f"non-finite setpoint {rs.values} refused")
             return
-        self._send(body, th.normalized, perf)
-        if sat:
+        self._send(rs.rates, rs.thrust, perf)
+        if rs.saturated:
             self.stats.saturated += 1
-        err = math.dist(pos.position, out.target)
-        if out.hover_reached and isinstance(self.task, HoverTask):
-            truth_err = math.dist(self.truth, out.target) if self.truth is not None else None
-            self.stats.hover_error(err, wrap_angle(euler[2] - eta[2]), truth_err)
-        if self._last_out is None or self._last_out.phase != out.phase:
-            self.stats.extra.setdefault("phases", []).append([round(now, 4), out.phase])
+        err = record_figures(self.stats, out, pos, euler, self.task, self.truth, self._last_out, now)
         self._last_out, self._last_h, self._last_err = out, u.hamiltonian, err
         if self.csv is not None:
             p, v = pos.position, pos.velocity
             self.csv.write((
                 now, out.phase, *p, *v, *euler, *rates, *out.target, *eta, *out.z, *zero, *zero, u.thrust, *u.torque,
-                *sp, int(sat), u.hamiltonian, u.kinetic, u.potential, u.power_z, u.power_ext, u.dissipation,
-                self._last_latency, int(out.in_contact), *("",) * 14,
+                *rs.values, int(rs.saturated), u.hamiltonian, u.kinetic, u.potential, u.power_z, u.power_ext,
+                u.dissipation, self._last_latency, int(out.in_contact), *("",) * 14,
             ))
         if out.done and self._stop_reason is None:
             self.request_stop(f"task {self.task.name if self.task else ''}: {out.reason}")
@@ -577,10 +552,7 @@ class MavsdkFlyApp:
         if not self.opts.status or now - self._status_t < 0.5:
             return
         self._status_t = now
-        s = self.stats
-        rate = None
-        if s.t_first is not None and s.t_last is not None and s.t_last > s.t_first:
-            rate = (s.cycles - 1) / (s.t_last - s.t_first)
+        rate = self.stats.loop_rate_vehicle()
         mode = "-"
         if self.heartbeat is not None and self.personality is not None:
             mode = self.personality.mode_name(self.heartbeat.custom_mode)

@@ -19,11 +19,13 @@ import math
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from offboard.physics.rotations import Mat3, Vec3
 
 __all__ = [
     "ATTITUDE",
+    "HEARTBEAT",
     "POSITION",
     "WRENCH",
     "Attitude",
@@ -33,11 +35,26 @@ __all__ = [
     "VehicleClock",
     "staleness_limit",
     "tool_wrench_to_cog",
+    "truth_position",
 ]
 
 ATTITUDE = "attitude"
 POSITION = "position"
 WRENCH = "wrench"
+HEARTBEAT = "heartbeat"  # the autopilot's heartbeat (stamped on arrival; its limit comes from a 1 s period)
+TRUTH_NAME = "TRUTH"  # the emulator's ground-truth DEBUG_FLOAT_ARRAY (sim.emulator, truth link)
+
+
+def truth_position(msg: Any) -> Vec3 | None:
+    """The emulator's true CoG position [m] NED from its truth message (DEBUG_FLOAT_ARRAY "TRUTH": x, y, z
+    first); None for any other message. For the run's figures only, never for control."""
+    if msg.get_type() != "DEBUG_FLOAT_ARRAY":
+        return None
+    name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+    if name.rstrip("\x00") != TRUTH_NAME:
+        return None
+    d = msg.data
+    return (float(d[0]), float(d[1]), float(d[2]))
 
 
 def staleness_limit(period: float) -> float:

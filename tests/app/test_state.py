@@ -98,3 +98,16 @@ def test_ceiling_push_gives_nose_down_torque():
     # ceiling pushes the tip (forward, above the CoG) down: pitch torque negative (nose down)
     _, te = tool_wrench_to_cog((0, 0, 3.0), (0, 0, 0), (0.2, 0, -0.2), ((1, 0, 0), (0, 1, 0), (0, 0, 1)))
     assert te[1] == pytest.approx(-0.6)
+
+
+def test_truth_position_reads_only_the_emulators_truth_message():
+    from pymavlink.dialects.v20 import common as mav
+
+    from offboard.state import truth_position
+
+    m = mav.MAVLink(None, 1, 1)
+    truth = m.debug_float_array_encode(0, b"TRUTH", 0, [1.5, -2.0, -3.25] + [0.0] * 55)
+    other = m.debug_float_array_encode(0, b"FT_SENSOR", 1, [9.0] * 58)
+    assert truth_position(truth) == (1.5, -2.0, -3.25)
+    assert truth_position(other) is None
+    assert truth_position(m.heartbeat_encode(6, 8, 0, 0, 4)) is None
