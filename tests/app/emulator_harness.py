@@ -72,13 +72,19 @@ class Emulator:
 
 
 @contextlib.asynccontextmanager
-async def start_emulator(*args: str, timeout: float = 30.0) -> AsyncIterator[Emulator]:
-    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit."""
+async def start_emulator(*args: str, timeout: float = 30.0, favoured: bool = True) -> AsyncIterator[Emulator]:
+    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit.
+
+    ``favoured``: raise its CPU priority (see the module docstring). The loop benchmark passes False: a favoured
+    emulator preempts the app on a shared core (measured: loop_1000 p50 latency 0.11 → 0.20 ms), which an
+    autopilot on its own board never does.
+    """
     cmd = [sys.executable, "-m", "sim", "--api", "udpin://127.0.0.1:0", "--gcs", "none",
            "--truth", "udpin://127.0.0.1:0", *args]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
                                                 stderr=asyncio.subprocess.PIPE)
-    favour(proc.pid)
+    if favoured:
+        favour(proc.pid)
     emu: Emulator | None = None
     try:
         assert proc.stdout is not None
