@@ -25,7 +25,7 @@ async def _one(rate: int, seconds: float) -> dict:
     # the emulator's estimate (ATTITUDE) updates at its autopilot-loop rate: at least the loop rate asked for
     emu_args = ["--speedup", "1"] + (["--physics-hz", "2000", "--rate-loop-hz", "1000"] if rate > 500 else [])
     with tempfile.TemporaryDirectory() as d:
-        async with start_emulator(*emu_args, favoured=False) as emu:  # as an autopilot on its own board
+        async with start_emulator(*emu_args) as emu:
             code, summary, err = await fly_subprocess(
                 ["--connect", emu.api_url, "--task", "hover", "--arm", "--rate", str(rate), "--duration",
                  str(seconds)], Path(d), timeout=seconds + 120.0)

@@ -1,9 +1,8 @@
 """Run the real emulator (``python -m sim``) as a subprocess on loopback, and the app against it.
 
 * :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), returns its ports. The
-  emulator stands for an autopilot on its own board: when the OS allows it (root or CAP_SYS_NICE) it gets a
-  higher CPU priority (nice -5) than the app under test, so a loaded test machine descheduling it does not look
-  like a silent vehicle to the app. The app keeps the default priority and must cope with its own pauses.
+  emulator and the app run at the same CPU priority: a favoured emulator (nice -5, tried once) preempted the app
+  on a shared core and lengthened the link delay of the roll-impulse flights from 0-10 ms to 21-28 ms.
 * :class:`Truth` listens to the emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH") and records the true state.
 * :func:`fly` builds the app's configuration from ``offboard fly`` arguments and runs it in-process.
 """
@@ -15,7 +14,6 @@ import asyncio
 import contextlib
 import json
 import math
-import os
 import sys
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field
@@ -28,7 +26,6 @@ from offboard.link.mavlink import MavlinkConnection, open_mavlink
 
 ROOT = Path(__file__).resolve().parents[2]
 EMU_CMD_CUT_LINK = 31010
-EMULATOR_NICE = -5
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 PX4_HOLD_COMMAND = (MAV_CMD_DO_SET_MODE, 1, 4, 3)  # custom mode: PX4 AUTO.LOITER (Hold)
@@ -47,15 +44,6 @@ async def gcs_command(url: str, command: int, *params: float) -> None:
         gcs.close()
 
 
-def favour(pid: int, nice: int = EMULATOR_NICE) -> bool:
-    """Raise process ``pid``'s CPU priority to ``nice`` if the OS allows it; True if it did."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, pid, nice)
-    except OSError:  # not permitted (no root / CAP_SYS_NICE): the default priority
-        return False
-    return True
-
-
 @dataclass
 class Emulator:
     proc: asyncio.subprocess.Process
@@ -72,19 +60,12 @@ class Emulator:
 
 
 @contextlib.asynccontextmanager
-async def start_emulator(*args: str, timeout: float = 30.0, favoured: bool = True) -> AsyncIterator[Emulator]:
-    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit.
-
-    ``favoured``: raise its CPU priority (see the module docstring). The loop benchmark passes False: a favoured
-    emulator preempts the app on a shared core (measured: loop_1000 p50 latency 0.11 → 0.20 ms), which an
-    autopilot on its own board never does.
-    """
+async def start_emulator(*args: str, timeout: float = 30.0) -> AsyncIterator[Emulator]:
+    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit."""
     cmd = [sys.executable, "-m", "sim", "--api", "udpin://127.0.0.1:0", "--gcs", "none",
            "--truth", "udpin://127.0.0.1:0", *args]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
                                                 stderr=asyncio.subprocess.PIPE)
-    if favoured:
-        favour(proc.pid)
     emu: Emulator | None = None
     try:
         assert proc.stdout is not None
