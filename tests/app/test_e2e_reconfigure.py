@@ -35,7 +35,7 @@ from offboard.reconfigure import PARAM_NAMES, DesiredParamTable
 from offboard.vehicle import personality_from_heartbeat
 from tests.app.emulator_harness import app_for, fly_subprocess, start_emulator
 from tests.app.test_e2e_steps import measured_rise_time, model_rise_time
-from tests.sim.emu_harness import Client
+from tests.sim.emu_harness import Client, read_until
 
 pytestmark = pytest.mark.e2e
 
@@ -356,20 +356,6 @@ async def test_ardupilot_routes_the_parameter_protocol_to_the_app(tmp_path):
     assert app.task.loop.ff == pytest.approx(1.0 * 2.0 / 0.8)  # the position loop follows m_d
 
 
-async def _mavproxy_lines(proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes],
-                          timeout: float = 60.0) -> bytes:
-    async def scan() -> bytes:
-        assert proc.stdout is not None
-        while True:
-            line = await proc.stdout.readline()
-            if not line:
-                raise RuntimeError("MAVProxy exited: " + b"".join(seen).decode(errors="replace"))
-            seen.append(line)
-            if needle in line:
-                return line
-    return await asyncio.wait_for(scan(), timeout)
-
-
 async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
     """MAVProxy (headless, commands on stdin) on the GCS link with ``--target-component 191``: ``param fetch``
     gets the 14 parameters, ``param set IDA_MASS 0.6`` is applied in flight, a refused value stays unchanged."""
@@ -390,17 +376,17 @@ async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
 
         try:
             await cmd("param fetch")
-            await _mavproxy_lines(proc, b"Received 14 parameters", seen)
+            await read_until(proc, b"Received 14 parameters", seen)
             while app.phase != "active" or app._last.out is None:  # in flight: woken by each MAVProxy line
-                await _mavproxy_lines(proc, b"", seen)
+                await read_until(proc, b"", seen)
             await cmd("param set IDA_MASS 0.6")  # queued by MAVProxy, sent from its idle loop
             for _ in range(10):  # read it back until the set has gone through
                 await cmd("param fetch IDA_MASS")
-                if b"IDA_MASS = 0.6" in await _mavproxy_lines(proc, b"IDA_MASS = ", seen):
+                if b"IDA_MASS = 0.6" in await read_until(proc, b"IDA_MASS = ", seen):
                     break
             assert b"IDA_MASS = 0.6000000\n" in seen
             await cmd("param set IDA_N_XX 100")  # eq. 36: K_R_bar (8) - k_d N (100) < 0
-            await _mavproxy_lines(proc, b"eq. 36", seen)
+            await read_until(proc, b"eq. 36", seen)
         except BaseException:
             print("MAVProxy said:\n" + b"".join(seen).decode(errors="replace"))
             raise

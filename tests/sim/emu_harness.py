@@ -229,3 +229,22 @@ def tilt_deg(s: dict[str, float]) -> float:
 
 def speed(s: dict[str, float]) -> float:
     return math.sqrt(s["vx"] ** 2 + s["vy"] ** 2 + s["vz"] ** 2)
+
+
+async def read_until(proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes],
+                     timeout: float = WALL_TIMEOUT) -> bytes:
+    """Read ``proc``'s stdout line by line (each kept in ``seen``) until one contains ``needle``; return it.
+
+    For console tools such as MAVProxy: fails if the process exits first (with what it printed) or after
+    ``timeout`` wall seconds.
+    """
+    async def scan() -> bytes:
+        assert proc.stdout is not None
+        while True:
+            line = await proc.stdout.readline()
+            if not line:
+                raise RuntimeError("process exited: " + b"".join(seen).decode(errors="replace"))
+            seen.append(line)
+            if needle in line:
+                return line
+    return await asyncio.wait_for(scan(), timeout)

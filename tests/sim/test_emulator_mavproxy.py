@@ -11,25 +11,10 @@ import sys
 
 import pytest
 
-from tests.sim.emu_harness import emulator
+from tests.sim.emu_harness import emulator, read_until
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps defusedxml")
 pytestmark = pytest.mark.e2e
-
-
-async def _lines_until(
-    proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes], timeout: float = 60.0
-) -> None:
-    async def scan() -> None:
-        assert proc.stdout is not None
-        while True:
-            line = await proc.stdout.readline()
-            if not line:
-                raise RuntimeError("MAVProxy exited: " + b"".join(seen).decode(errors="replace"))
-            seen.append(line)
-            if needle in line:
-                return
-    await asyncio.wait_for(scan(), timeout)
 
 
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", b"Mode LOITER"), ("ardupilot", b"STABILIZE")])
@@ -44,11 +29,11 @@ async def test_mavproxy_shows_mode_and_arming(autopilot: str, mode: bytes, tmp_p
             stderr=asyncio.subprocess.STDOUT)
         seen: list[bytes] = []
         try:
-            await _lines_until(proc, b"online system 1", seen)
-            await _lines_until(proc, mode, seen)
+            await read_until(proc, b"online system 1", seen)
+            await read_until(proc, mode, seen)
             proc.stdin.write(b"arm throttle\n")  # type: ignore[union-attr]
             await proc.stdin.drain()  # type: ignore[union-attr]
-            await _lines_until(proc, b"ARMED", seen)
+            await read_until(proc, b"ARMED", seen)
             assert any(b"ARM_DISARM: ACCEPTED" in line for line in seen)
         finally:
             if proc.returncode is None:
