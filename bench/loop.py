@@ -6,6 +6,6 @@ from collections.abc import Callable
 
 
 def main(emit: Callable[[str, float, str], None]) -> None:
-    from tests.app.bench_loop import main as loop_main
+    from tests.e2e.bench_loop import main as loop_main
 
     loop_main(emit, seconds=60.0)

@@ -55,11 +55,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from offboard.airframe import Airframe, load_airframe
+from offboard.config.airframe import Airframe, load_airframe
+from offboard.config.paths import config_dir
 from offboard.link.mavlink import MavlinkCodec, open_mavlink
 from offboard.link.transport import Peer
 from offboard.link.urls import parse_url
-from offboard.paths import config_dir
 from offboard.physics.params import ParameterError
 from sim.autopilot.ardupilot import ArduCopter
 from sim.autopilot.core import Autopilot, BootProfile, Estimate

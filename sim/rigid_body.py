@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offboard.airframe import Airframe
+from offboard.config.airframe import Airframe
 from offboard.physics.params import ParameterError, VehicleParams, as_vector3
 from offboard.physics.rotations import Mat3, Quat, Vec3, euler_from_quat, quat_from_euler, quat_to_rotation
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.airframe import Airframe
+from offboard.config.airframe import Airframe
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3
 
@@ -38,7 +38,7 @@ class RotorParams:
     positions : 4 × 3 floats
         Hub positions r_i [m] in body FRD relative to the CoG (PX4 quad-X order FR, RL, FL, RR).
     spin : 4 ints
-        +1 CCW seen from above (reaction torque +z FRD), −1 CW; two of each (as :mod:`offboard.airframe`).
+        +1 CCW seen from above (reaction torque +z FRD), −1 CW; two of each (as :mod:`offboard.config.airframe`).
     max_thrust : float
         Thrust [N] of one rotor at full command, > 0.
     torque_coefficient : float
@@ -66,7 +66,7 @@ class RotorParams:
         except (TypeError, ValueError):
             raise ParameterError(f"rotor spin must be four entries of +1 (CCW) or -1 (CW), got {self.spin!r}") from None
         if len(spin) != 4 or any(s not in (1, -1) for s in spin) or sum(spin) != 0:
-            # Two of each, as offboard.airframe requires: otherwise the rotors cannot make a zero yaw torque.
+            # Two of each, as offboard.config.airframe requires: otherwise the rotors cannot make a zero yaw torque.
             raise ParameterError(
                 f"rotor spin must be four entries of +1 (CCW) or -1 (CW), two of each; got {self.spin!r}"
             )

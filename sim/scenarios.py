@@ -48,8 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from offboard.airframe import load_airframe
-from offboard.paths import config_dir
+from offboard.config.airframe import load_airframe
+from offboard.config.paths import config_dir
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, as_matrix3, check_compatible
 from sim import tomlcheck

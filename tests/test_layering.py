@@ -11,7 +11,8 @@ from pathlib import Path
 import offboard
 
 ROOT = Path(__file__).resolve().parent.parent
-CLI_ENTRIES = {"offboard.cli", "offboard.demo"}  # dispatch to sim on demand, by name, at run time
+# dispatch to sim on demand, by name, at run time (__main__ runs the command when imported)
+CLI_ENTRIES = {"offboard.cli.main", "offboard.cli.__main__", "offboard.cli.demo"}
 
 
 def test_no_offboard_module_imports_sim():
@@ -29,7 +30,7 @@ def test_no_offboard_module_imports_sim():
 
 
 def test_cli_imports_no_sim_until_asked():
-    code = "import sys, offboard.cli; print(any(m == 'sim' or m.startswith('sim.') for m in sys.modules))"
+    code = "import sys, offboard.cli.main; print(any(m == 'sim' or m.startswith('sim.') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
-    importlib.import_module("offboard.cli")
+    importlib.import_module("offboard.cli.main")

@@ -43,7 +43,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from offboard.airframe import Airframe
+from offboard.config.airframe import Airframe
 from offboard.physics.rotations import Quat, Vec3, quat_from_euler
 
 __all__ = ["AttitudeController", "Mixer", "PositionController", "RateController", "calibrate_rate_gain"]

@@ -19,7 +19,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from offboard.airframe import Airframe
+from offboard.config.airframe import Airframe
 from offboard.physics.rotations import Quat, Vec3, euler_from_quat, quat_from_euler
 from sim.autopilot.control import AttitudeController, Mixer, PositionController, PositionGains, RateController
 from sim.autopilot.params import ParamSpec, ParamTable

@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from offboard.airframe import load_airframe
+from offboard.config.airframe import load_airframe
 from sim.autopilot.control import Mixer
 from sim.emulator import Emulator, EmulatorConfig, World
 

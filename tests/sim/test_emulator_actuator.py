@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from offboard.airframe import load_airframe
+from offboard.config.airframe import load_airframe
 from offboard.link.mavlink import px4_custom_mode
 from sim.rotors import QuadRotors
 from tests.sim.emu_harness import Client, Truth, emulator, speed, tilt_deg

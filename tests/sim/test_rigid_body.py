@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from offboard.airframe import load_airframe
+from offboard.config.airframe import load_airframe
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import quat_to_rotation
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams

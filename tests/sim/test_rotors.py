@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from offboard.airframe import load_airframe
+from offboard.config.airframe import load_airframe
 from offboard.physics.params import ParameterError
 from sim.rotors import QuadRotors, RotorParams
 
@@ -125,7 +125,7 @@ def test_parameter_validation():
         RotorParams(AF.rotor_positions, AF.rotor_spin, 0.0, 0.016)
     with pytest.raises(ParameterError, match="spin"):
         RotorParams(AF.rotor_positions, (1, 1, 0, -1), 5.0, 0.016)
-    # Two of each spin, as offboard.airframe requires (three CCW rotors cannot cancel their yaw torque).
+    # Two of each spin, as offboard.config.airframe requires (three CCW rotors cannot cancel their yaw torque).
     for spin in ((1, 1, 1, -1), (-1, -1, -1, -1), (1, 1, 1, 1)):
         with pytest.raises(ParameterError, match="two of each"):
             RotorParams(AF.rotor_positions, spin, 5.0, 0.016)

@@ -1,0 +1,1 @@
+"""The ``offboard`` command and its subcommands (fly, config, plot, identify, replay, scenario, emulate, demo)."""

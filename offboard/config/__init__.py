@@ -1,0 +1,1 @@
+"""Configuration: the vehicle file (airframe), the flight's TOML + command line, where the shipped files are."""

@@ -1,0 +1,579 @@
+"""The effective configuration of a flight: TOML files plus command-line overrides, validated before any I/O.
+
+Sources, later ones win::
+
+    config/vehicles/<name>.toml   the vehicle (offboard.config.airframe)          --vehicle FILE
+    config/desired/<name>.toml    the desired physics [desired]            --desired FILE
+    config/tasks/<task>.toml      the task [task], [slide], [position_loop], [identify]
+                                                                           --task-file FILE (default: by --task)
+    config/links/<name>.toml      the link [link]                          --link FILE
+    flags                         --connect URL, --desired-mass, --desired-inertia a,b,c (or 9 values),
+                                  --stiffness a,b,c, --damping-thrust k, --damping-rot a,b,c, --altitude, ...
+
+Everything is checked when :func:`build_config` runs: a bad value raises :class:`ParameterError` with a message
+that names it and says what to change, and nothing has been sent to a vehicle yet. ``offboard config show``
+prints the effective configuration as TOML (the same tables the files use).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tomllib
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from offboard.config.airframe import Airframe, load_airframe
+from offboard.config.paths import config_dir
+from offboard.link.urls import parse_url
+from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, check_compatible
+from offboard.physics.rotations import Vec3
+from offboard.tasks.identify import IdentifyParams
+from offboard.tasks.position_loop import PositionGains
+from offboard.tasks.slide import SlideParams
+
+__all__ = [
+    "CONFIG_DIR",
+    "FlyConfig",
+    "FlyOptions",
+    "LinkConfig",
+    "TaskConfig",
+    "add_config_arguments",
+    "build_config",
+    "main",
+    "parse_numbers",
+    "to_toml",
+]
+
+CONFIG_DIR = config_dir()
+TASKS = ("hover", "slide", "land", "step", "identify")
+OUTPUTS = ("rates", "actuator")
+WRENCHES = ("none", "sensor", "observer")
+EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
+BACKENDS = ("mavlink", "mavsdk")
+
+
+# ---------------------------------------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True)
+class LinkConfig:
+    """How to reach the vehicle.
+
+    Parameters
+    ----------
+    url : str
+        MAVSDK-style URL (``udpin://0.0.0.0:14540``, ``udpout://HOST:PORT``, ``tcpout://HOST:PORT``,
+        ``serial:///dev/ttyAMA0:921600``).
+    sysid, compid : int
+        The app's own MAVLink ids (an onboard computer: the vehicle's system id, component 191).
+    target_system, target_component : int
+        The autopilot's ids (0 = the first autopilot heard).
+    """
+
+    url: str = "udpin://0.0.0.0:14540"
+    sysid: int = 1
+    compid: int = 191
+    target_system: int = 0
+    target_component: int = 1
+
+    def __post_init__(self) -> None:
+        try:
+            parse_url(self.url)
+        except ValueError as exc:
+            raise ParameterError(f"link url: {exc}") from None
+        for name, lo in (("sysid", 1), ("compid", 0), ("target_system", 0), ("target_component", 0)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or not lo <= v <= 255:
+                raise ParameterError(f"link {name} must be an integer in {lo}..255, got {v!r}")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """The task and its outer-loop parameters.
+
+    Parameters
+    ----------
+    kind : str
+        "hover", "slide", "land", "step" (η* steps while holding altitude: the desired body's step response) or
+        "identify" (body-rate steps per axis in a steady hover: the autopilot's rate loop; needs --output rates).
+    altitude : float
+        Take-off / hover height [m] above home when started on the ground.
+    target : Vec3 or None
+        Position [m] NED to hold (hover), None: where the task starts.
+    yaw : float or None
+        ψ* [rad], None: the heading when the task starts.
+    duration : float or None
+        Seconds [s, vehicle clock] counted from reaching the hover point; None: until the task ends itself
+        (slide, land) or Ctrl-C (hover).
+    climb_speed, land_speed : float
+        Reference speeds [m/s].
+    slide : SlideParams
+    gains : PositionGains
+    steps : sequence of (t [s], (Δφ, Δθ, Δψ) [rad])
+        Step task: attitude offsets from the hover attitude, at times after the hover point.
+    step_hold : float
+        Step task: seconds after the last step before hovering again.
+    identify : IdentifyParams
+        Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
+    """
+
+    kind: str = "hover"
+    altitude: float = 2.0
+    target: Vec3 | None = None
+    yaw: float | None = None
+    duration: float | None = None
+    climb_speed: float = 1.0
+    land_speed: float = 0.5
+    slide: SlideParams = field(default_factory=SlideParams)
+    gains: PositionGains = field(default_factory=PositionGains)
+    steps: tuple[tuple[float, Vec3], ...] = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)),
+                                             (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
+    step_hold: float = 5.0
+    identify: IdentifyParams = field(default_factory=IdentifyParams)
+
+    def __post_init__(self) -> None:
+        if self.kind not in TASKS:
+            raise ParameterError(f"task must be one of {', '.join(TASKS)}, got {self.kind!r}")
+        if not (math.isfinite(self.altitude) and 0.3 <= self.altitude <= 100.0):
+            raise ParameterError(f"altitude must be in [0.3, 100] m above home, got {self.altitude!r}")
+        if self.duration is not None and not (math.isfinite(self.duration) and self.duration >= 0.0):
+            raise ParameterError(f"duration must be >= 0 s, got {self.duration!r}")
+        for name in ("climb_speed", "land_speed"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.05 <= v <= 3.0):
+                raise ParameterError(f"{name} must be in [0.05, 3] m/s, got {v!r}")
+        if self.target is not None:
+            t = tuple(float(x) for x in self.target)
+            if len(t) != 3 or not all(math.isfinite(x) for x in t):
+                raise ParameterError(f"task target must be 3 finite numbers [m] NED, got {self.target!r}")
+            object.__setattr__(self, "target", t)
+        if self.yaw is not None and not math.isfinite(self.yaw):
+            raise ParameterError(f"task yaw must be finite [rad], got {self.yaw!r}")
+        try:
+            steps = tuple((float(t), tuple(float(x) for x in o)) for t, o in self.steps)
+        except (TypeError, ValueError):
+            raise ParameterError(f"task steps must be [[t, [roll, pitch, yaw]], ...], got {self.steps!r}") from None
+        object.__setattr__(self, "steps", steps)
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """How to fly: output path, wrench source, safety and logging.
+
+    Parameters
+    ----------
+    output : str
+        "rates" (SET_ATTITUDE_TARGET type_mask 128) or "actuator" (SET_ACTUATOR_CONTROL_TARGET).
+    wrench : str
+        "none", "sensor" (the tool's force/torque sensor, DEBUG_FLOAT_ARRAY "FT_SENSOR") or "observer" (the
+        momentum-based estimate of :mod:`offboard.physics.observer`, from the reported motor outputs or, with
+        ``--output actuator``, the commands sent).
+    observer_bandwidth : float
+        Bandwidth K [rad/s] of the wrench observer's force and torque residuals (time constant 1/K), in [0.5, 100].
+    observer_bandwidth_torque : float or None
+        Bandwidth [rad/s] of the torque residual alone, in [0.5, 100], default 50 (None: ``observer_bandwidth``;
+        docs/observer.md: 10 rad/s lets the contact impact pitch the slide past its speed bound). The torque
+        residual runs on the ATTITUDE rates (the loop rate) and its noise spread J K σ is small, so it may be faster
+        than the force residual, which runs on the slower LOCAL_POSITION_NED velocity.
+    observer_calibration : float
+        Length [s] of the observer's bias calibration in free hover (slide: from the start of the approach;
+        other tasks: from reaching the hover point), in [0.2, 10].
+    sensor_hz : float or None
+        FT_SENSOR rate requested [Hz], in [1, min(1000, rate_hz)]; None: min(rate_hz, 100) (a serial link at
+        921600 baud cannot carry the sensor and ATTITUDE at 1 kHz). docs/impulse.md: a step torque is cancelled
+        late by the sensor period among others.
+    motor_lead : float or None
+        ``--output actuator``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
+        (offboard/motor_lead.py) between the law and the mixer; None: off. At least 1 / (2 T_m).
+    arm : bool
+        Arm the vehicle (never done without it).
+    dry_run : bool
+        Compute everything, send no setpoint, no mode change and no arming.
+    rate_hz : float
+        Control-loop rate [Hz] = the ATTITUDE rate requested.
+    position_hz : float
+        LOCAL_POSITION_NED rate requested [Hz].
+    thrust_source : str
+        "vehicle" (thrust model of the vehicle file) or "autopilot" (calibrated from MPC_THR_HOVER /
+        MOT_THST_HOVER read over the parameter protocol).
+    exit_mode : str
+        How to leave: "auto" (PX4 Hold; ArduPilot BRAKE then LAND), "hold", "brake", "brake-land", "land".
+    set_guid_options : bool
+        ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) when clear, instead of refusing.
+    max_tilt : float
+        Tilt limit [rad] of η* and of the measured attitude (beyond 1.5 × it the app hands back to hold).
+    max_thrust_fraction : float
+        Largest collective thrust as a fraction of the vehicle's maximum.
+    rate_integral_factor : float
+        Integral time T_i of the autopilot's PI rate loop as a multiple of T_r (PX4 defaults MC_ROLLRATE_P 0.15,
+        MC_ROLLRATE_I 0.2: T_i = 0.75 s = 10 T_r); its integrator is replicated and cancelled so that it does not
+        take damping out of the desired body. 0: pure first-order rate-loop model.
+    rate_integral_limit : float
+        Torque [N m] the autopilot's rate integrator is clamped to (PX4 MC_RR_INT_LIM, in normalised units, times
+        the vehicle's torque per unit); the replica is clamped the same way.
+    autopilot : str
+        "auto" (from the heartbeat), "px4" or "ardupilot".
+    log_dir : str
+        Directory for the .tlog and the CSV.
+    summary_json : str or None
+        Where to write the run's figures.
+    status : bool
+        Print the one-line live status.
+    truth : str or None
+        URL of the emulator's ground-truth link (DEBUG_FLOAT_ARRAY "TRUTH"); only for the summary's truth errors.
+    backend : str
+        "mavlink" (the app's own pymavlink link, default) or "mavsdk" (MAVSDK-Python's telemetry and offboard
+        plugins; the ``mavsdk`` extra).
+    """
+
+    output: str = "rates"
+    wrench: str = "none"
+    observer_bandwidth: float = 10.0
+    observer_bandwidth_torque: float | None = 50.0
+    observer_calibration: float = 1.0
+    sensor_hz: float | None = None
+    motor_lead: float | None = None
+    arm: bool = False
+    dry_run: bool = False
+    rate_hz: float = 250.0
+    position_hz: float = 50.0
+    thrust_source: str = "vehicle"
+    exit_mode: str = "auto"
+    set_guid_options: bool = False
+    max_tilt: float = 0.45
+    max_thrust_fraction: float = 0.9
+    rate_integral_factor: float = 10.0
+    rate_integral_limit: float = 0.3
+    autopilot: str = "auto"
+    log_dir: str = "logs"
+    summary_json: str | None = None
+    status: bool = True
+    truth: str | None = None
+    backend: str = "mavlink"
+
+    def __post_init__(self) -> None:
+        for name, allowed in (
+            ("output", OUTPUTS), ("wrench", WRENCHES), ("thrust_source", ("vehicle", "autopilot")),
+            ("exit_mode", EXIT_MODES), ("autopilot", ("auto", "px4", "ardupilot")), ("backend", BACKENDS),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ParameterError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.rate_hz) and 20.0 <= self.rate_hz <= 2000.0):
+            raise ParameterError(f"rate_hz must be in [20, 2000] Hz, got {self.rate_hz!r}")
+        if not (math.isfinite(self.position_hz) and 5.0 <= self.position_hz <= 500.0):
+            raise ParameterError(f"position_hz must be in [5, 500] Hz, got {self.position_hz!r}")
+        if not (math.isfinite(self.max_tilt) and 0.05 <= self.max_tilt <= 1.0):
+            raise ParameterError(f"max_tilt must be in [0.05, 1.0] rad, got {self.max_tilt!r}")
+        if not (math.isfinite(self.rate_integral_factor) and 0.0 <= self.rate_integral_factor <= 1000.0):
+            raise ParameterError(f"rate_integral_factor must be in [0, 1000] (0: off), got {self.rate_integral_factor}")
+        if not (math.isfinite(self.rate_integral_limit) and self.rate_integral_limit > 0.0):
+            raise ParameterError(f"rate_integral_limit must be > 0 N m, got {self.rate_integral_limit}")
+        if not (isinstance(self.observer_bandwidth, int | float) and math.isfinite(self.observer_bandwidth)
+                and 0.5 <= self.observer_bandwidth <= 100.0):
+            raise ParameterError(f"observer_bandwidth must be in [0.5, 100] rad/s, got {self.observer_bandwidth!r}")
+        kt = self.observer_bandwidth_torque
+        if kt is not None and not (isinstance(kt, int | float) and math.isfinite(kt) and 0.5 <= kt <= 100.0):
+            raise ParameterError(f"observer_bandwidth_torque must be in [0.5, 100] rad/s, got {kt!r}")
+        if not (isinstance(self.observer_calibration, int | float) and math.isfinite(self.observer_calibration)
+                and 0.2 <= self.observer_calibration <= 10.0):
+            raise ParameterError(f"observer_calibration must be in [0.2, 10] s, got {self.observer_calibration!r}")
+        sh = self.sensor_hz
+        if sh is not None and not (isinstance(sh, int | float) and math.isfinite(sh)
+                                   and 1.0 <= sh <= min(1000.0, self.rate_hz)):
+            raise ParameterError(f"sensor_hz must be in [1, min(1000, rate_hz = {self.rate_hz})] Hz, got {sh!r}")
+        ml = self.motor_lead
+        if ml is not None:
+            if self.output != "actuator":
+                raise ParameterError("--motor-lead needs --output actuator (it shapes the torque the app mixes)")
+            if not (isinstance(ml, int | float) and math.isfinite(ml) and 1.0 <= ml <= 2000.0):
+                raise ParameterError(f"motor_lead must be in [1, 2000] rad/s, got {ml!r}")
+        if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
+            raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
+        if self.truth is not None:
+            try:
+                parse_url(self.truth)
+            except ValueError as exc:
+                raise ParameterError(f"--truth: {exc}") from None
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """Everything a flight needs, validated (vehicle, desired body, task, link, options)."""
+
+    vehicle_file: str
+    airframe: Airframe
+    desired: DesiredPhysics
+    task: TaskConfig
+    link: LinkConfig
+    options: FlyOptions
+    sources: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------------------- parsing
+def parse_numbers(text: str, name: str) -> tuple[float, ...]:
+    """Comma/space separated finite numbers, e.g. ``"0.3,0.3,0.5"``; :class:`ParameterError` otherwise."""
+    parts = [p for p in text.replace(",", " ").split() if p]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ParameterError(f"{name} must be numbers separated by commas, got {text!r}") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise ParameterError(f"{name} must be finite numbers, got {text!r}")
+    return vals
+
+
+def _matrix_arg(text: str | None, name: str) -> Any:
+    if text is None:
+        return None
+    vals = parse_numbers(text, name)
+    if len(vals) == 1:
+        return vals[0]
+    if len(vals) not in (3, 9):
+        raise ParameterError(f"{name} takes 1, 3 (diagonal) or 9 (row-major) numbers, got {len(vals)}: {text!r}")
+    return as_matrix3(name, vals)
+
+
+def _load_toml(path: Path, what: str) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"{what} file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{what} file {path} is not valid TOML: {exc}") from None
+
+
+def _table(data: dict[str, Any], key: str, path: Path) -> dict[str, Any]:
+    t = data.get(key, {})
+    if not isinstance(t, dict):
+        raise ParameterError(f"{path}: [{key}] must be a table")
+    return t
+
+
+def _dataclass_from(cls: type, table: dict[str, Any], where: str) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ParameterError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    try:
+        return cls(**table)
+    except TypeError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+
+
+def desired_from_table(table: dict[str, Any], where: str) -> DesiredPhysics:
+    """A DesiredPhysics from a [desired] table (mass, inertia, stiffness, damping_thrust, damping_rot, attitude)."""
+    required = ("mass", "inertia", "stiffness", "damping_thrust", "damping_rot")
+    missing = [k for k in required if k not in table]
+    if missing:
+        raise ParameterError(f"{where}: [desired] is missing {', '.join(missing)}")
+    return _dataclass_from(DesiredPhysics, table, f"{where} [desired]")
+
+
+def add_config_arguments(p: argparse.ArgumentParser) -> None:
+    """The options shared by ``offboard fly`` and ``offboard config show``."""
+    g = p.add_argument_group("configuration files")
+    g.add_argument("--vehicle", default=str(CONFIG_DIR / "vehicles/quad_x.toml"), help="vehicle TOML file")
+    g.add_argument("--desired", default=str(CONFIG_DIR / "desired/default.toml"), help="desired physics TOML")
+    g.add_argument("--task-file", default=None, help="task TOML (default: config/tasks/<task>.toml)")
+    g.add_argument("--link", default=None, help="link TOML ([link] url, sysid, compid, target_system)")
+    o = p.add_argument_group("desired physics overrides")
+    o.add_argument("--desired-mass", type=float, default=None, help="m_d [kg]")
+    o.add_argument("--desired-inertia", default=None, help="N [kg m^2]: a,b,c (diagonal) or nine values")
+    o.add_argument("--stiffness", default=None, help="K_P [N m/rad]: k, a,b,c or nine values")
+    o.add_argument("--damping-thrust", type=float, default=None, help="k_T_bar [N s/m]")
+    o.add_argument("--damping-rot", default=None, help="K_R_bar [N m s/rad]: k, a,b,c or nine values")
+    o.add_argument("--attitude", default=None, help="eta* [rad]: roll,pitch,yaw of the rotational potential")
+    t = p.add_argument_group("task")
+    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide, land, step or identify (default hover)")
+    t.add_argument("--altitude", type=float, default=None, help="take-off height above home [m] (default 2)")
+    t.add_argument("--duration", type=float, default=None, help="seconds from reaching the hover point")
+    t.add_argument("--target", default=None, help="hover position x,y,z [m] NED (default: where it starts)")
+    t.add_argument("--yaw", type=float, default=None, help="yaw to hold [rad]")
+    f = p.add_argument_group("flight")
+    f.add_argument("--connect", default=None, help="MAVSDK-style URL, e.g. udpin://0.0.0.0:14540")
+    f.add_argument("--output", choices=OUTPUTS, default=None, help="rates (default) or actuator")
+    f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
+    f.add_argument("--observer-bandwidth", type=float, default=None,
+                   help="--wrench observer: bandwidth K [rad/s] (default 10)")
+    f.add_argument("--observer-bandwidth-torque", type=float, default=None,
+                   help="--wrench observer: bandwidth [rad/s] of the torque estimate (default 50)")
+    f.add_argument("--observer-calibration", type=float, default=None,
+                   help="--wrench observer: bias calibration time [s] in free hover (default 1)")
+    f.add_argument("--sensor-rate", dest="sensor_hz", type=float, default=None,
+                   help="FT_SENSOR rate to request [Hz] (default: min(loop rate, 100))")
+    f.add_argument("--motor-lead", dest="motor_lead", type=float, default=None, metavar="RAD_S",
+                   help="--output actuator: impulse-conserving motor-lag lead of this bandwidth [rad/s]")
+    f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
+    f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
+    f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")
+    f.add_argument("--thrust-source", choices=("vehicle", "autopilot"), default=None,
+                   help="thrust model from the vehicle file or from MPC_THR_HOVER / MOT_THST_HOVER")
+    f.add_argument("--exit-mode", choices=EXIT_MODES, default=None,
+                   help="how to leave (auto: PX4 Hold, ArduPilot BRAKE then LAND; never LOITER)")
+    f.add_argument("--set-guid-options", action="store_true", default=None,
+                   help="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is clear")
+    f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default=None)
+    f.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="mavlink (the app's own link, default) or mavsdk (MAVSDK-Python; the mavsdk extra)")
+    f.add_argument("--max-tilt", type=float, default=None, help="tilt limit [rad]")
+    f.add_argument("--rate-integral-factor", type=float, default=None,
+                   help="autopilot rate-loop integral time / T_r (default 10; 0: first-order model only)")
+    f.add_argument("--rate-integral-limit", type=float, default=None,
+                   help="torque [N m] the autopilot's rate integrator is clamped to (default 0.3)")
+    f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
+    f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
+    f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")
+    f.add_argument("--truth", default=None,
+                   help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT")
+
+
+def build_config(ns: argparse.Namespace) -> FlyConfig:
+    """Read the files named in ``ns``, apply the flag overrides, validate everything.
+
+    Raises
+    ------
+    ParameterError
+        With a message that names the file / flag and the value to change.
+    """
+    sources: list[str] = []
+    vehicle_path = Path(ns.vehicle)
+    airframe = load_airframe(vehicle_path)
+    sources.append(str(vehicle_path))
+
+    dpath = Path(ns.desired)
+    ddata = _load_toml(dpath, "desired physics")
+    sources.append(str(dpath))
+    dtable = dict(_table(ddata, "desired", dpath))
+    overrides = {
+        "mass": ns.desired_mass,
+        "inertia": _matrix_arg(ns.desired_inertia, "--desired-inertia"),
+        "stiffness": _matrix_arg(ns.stiffness, "--stiffness"),
+        "damping_thrust": ns.damping_thrust,
+        "damping_rot": _matrix_arg(ns.damping_rot, "--damping-rot"),
+        "attitude": None if ns.attitude is None else parse_numbers(ns.attitude, "--attitude"),
+    }
+    dtable.update({k: v for k, v in overrides.items() if v is not None})
+    desired = desired_from_table(dtable, str(dpath))
+    check_compatible(airframe.vehicle_params(), desired)
+
+    kind = ns.task or "hover"
+    tpath = Path(ns.task_file) if ns.task_file else CONFIG_DIR / "tasks" / f"{kind}.toml"
+    ttable: dict[str, Any] = {}
+    slide_t: dict[str, Any] = {}
+    gains_t: dict[str, Any] = {}
+    ident_t: dict[str, Any] = {}
+    if ns.task_file or tpath.exists():
+        tdata = _load_toml(tpath, "task")
+        sources.append(str(tpath))
+        ttable = dict(_table(tdata, "task", tpath))
+        slide_t = dict(_table(tdata, "slide", tpath))
+        gains_t = dict(_table(tdata, "position_loop", tpath))
+        ident_t = dict(_table(tdata, "identify", tpath))
+        if ns.task and ttable.get("kind", ns.task) != ns.task:
+            raise ParameterError(f"{tpath} is a {ttable['kind']!r} task but --task {ns.task} was given")
+    ttable.setdefault("kind", kind)
+    for key in ("altitude", "duration", "yaw"):
+        v = getattr(ns, key)
+        if v is not None:
+            ttable[key] = v
+    if ns.target is not None:
+        tv = parse_numbers(ns.target, "--target")
+        if len(tv) != 3:
+            raise ParameterError(f"--target takes x,y,z [m] NED, got {ns.target!r}")
+        ttable["target"] = tv
+    ttable["slide"] = _dataclass_from(SlideParams, slide_t, f"{tpath} [slide]")
+    ttable["gains"] = _dataclass_from(PositionGains, gains_t, f"{tpath} [position_loop]")
+    ttable["identify"] = _dataclass_from(IdentifyParams, ident_t, f"{tpath} [identify]")
+    task = _dataclass_from(TaskConfig, ttable, f"{tpath} [task]")
+
+    ltable: dict[str, Any] = {}
+    if ns.link:
+        lpath = Path(ns.link)
+        ltable = dict(_table(_load_toml(lpath, "link"), "link", lpath))
+        sources.append(str(lpath))
+    if ns.connect:
+        ltable["url"] = ns.connect
+    link = _dataclass_from(LinkConfig, ltable, "link")
+
+    opts = {f.name: getattr(ns, f.name, None) for f in fields(FlyOptions)}
+    options = FlyOptions(**{k: v for k, v in opts.items() if v is not None})
+    given = [flag for flag, v in (("--observer-bandwidth", ns.observer_bandwidth),
+                                  ("--observer-bandwidth-torque", ns.observer_bandwidth_torque),
+                                  ("--observer-calibration", ns.observer_calibration)) if v is not None]
+    if given and options.wrench != "observer":
+        raise ParameterError(f"{', '.join(given)} set the wrench observer, which runs only with --wrench observer "
+                             f"(got --wrench {options.wrench}): drop {'them' if len(given) > 1 else 'it'} or pass "
+                             "--wrench observer")
+    if task.kind == "identify" and options.output != "rates":
+        raise ParameterError(f"--task identify flies body-rate steps and needs --output rates (got --output "
+                             f"{options.output}): pass --output rates")
+    return FlyConfig(str(vehicle_path), airframe, desired, task, link, options, tuple(sources))
+
+
+# ---------------------------------------------------------------------------------------------------- output
+def _compact_matrix(m: Any) -> Any:
+    """A 3×3 as 3 numbers when diagonal, else 9 numbers row-major (both forms are accepted back)."""
+    rows = [list(r) for r in m]
+    if all(rows[i][j] == 0.0 for i in range(3) for j in range(3) if i != j):
+        return [rows[i][i] for i in range(3)]
+    return [x for r in rows for x in r]
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, tuple) and len(v) == 3 and all(isinstance(r, tuple) and len(r) == 3 for r in v):
+        return _compact_matrix(v)
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items() if x is not None}
+    if isinstance(v, tuple | list):
+        return [_plain(x) for x in v]
+    return v
+
+
+def to_toml(cfg: FlyConfig) -> str:
+    """The effective configuration as TOML.
+
+    Tables: vehicle, desired, task, slide, position_loop, identify, link, options.
+    """
+    a = cfg.airframe
+    task = asdict(cfg.task)
+    slide, gains, ident = task.pop("slide"), task.pop("gains"), task.pop("identify")
+    doc = {
+        "sources": list(cfg.sources),
+        "vehicle": {
+            "file": cfg.vehicle_file, "name": a.name, "mass": a.mass, "inertia": a.inertia,
+            "max_thrust": a.max_thrust, "thrust_model_factor": a.thrust_model_factor,
+            "rate_time_constants_px4": a.rate_time_constants_px4,
+            "rate_time_constants_ardupilot": a.rate_time_constants_ardupilot, "k_d": a.k_d,
+        },
+        "desired": asdict(cfg.desired),
+        "task": task,
+        "slide": slide,
+        "position_loop": gains,
+        "identify": ident,
+        "link": asdict(cfg.link),
+        "options": asdict(cfg.options),
+    }
+    return tomli_w.dumps(_plain(doc))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``offboard config show [options]``: print the effective configuration; exit 2 on a bad value."""
+    p = argparse.ArgumentParser(prog="offboard config", description="Show the effective flight configuration.")
+    p.add_argument("action", choices=("show",), help="show: print the effective configuration as TOML")
+    add_config_arguments(p)
+    ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        cfg = build_config(ns)
+    except ParameterError as exc:
+        print(f"offboard config: invalid configuration: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.write(to_toml(cfg))
+    return 0
+
+
+

@@ -1,0 +1,1 @@
+"""The flight: the control cycle, the supervisor, in-flight reconfiguration."""

@@ -1,0 +1,1 @@
+"""Rate-loop and hover-thrust identification: the fits and the ``offboard identify`` command."""

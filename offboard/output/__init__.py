@@ -1,0 +1,1 @@
+"""Setpoint output: the thrust model, the rate and actuator adapters, motor-lag lead."""

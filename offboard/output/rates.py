@@ -1,0 +1,274 @@
+"""Body torque τ̄ [N m] to a body-rate setpoint [rad/s] FRD through a model of the autopilot's rate loop; rate-loop
+warnings.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard.output.thrust import SetpointError, _finite
+from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, as_vector3
+from offboard.physics.rotations import Mat3, Vec3
+
+__all__ = [
+    "PiRateSetpoint",
+    "RateLoopWarning",
+    "RateSetpoint",
+    "RateSetpointModel",
+    "desired_poles",
+    "rate_loop_warnings",
+]
+
+
+# ---------------------------------------------------------------------------------------------------- rates
+@dataclass(frozen=True)
+class RateSetpoint:
+    """A body-rate setpoint [rad/s] (body FRD) with its saturation report.
+
+    Attributes
+    ----------
+    rates : Vec3
+        ω_sp to send [rad/s], each |component| ≤ the model's rate limit.
+    saturated : bool
+        Some axis hit the rate limit.
+    clipped : Vec3
+        Requested minus sent rate [rad/s] per axis.
+    """
+
+    rates: Vec3
+    saturated: bool
+    clipped: Vec3
+
+
+@dataclass(frozen=True)
+class RateSetpointModel:
+    """τ̄ → ω_sp through a first-order model of the autopilot's body-rate loop, per axis.
+
+    Parameters
+    ----------
+    inertia : 3×3 (or 3 / 9 numbers)
+        Vehicle inertia J [kg m²], body FRD.
+    time_constants : 3 floats
+        T_r [s] of the rate loop per axis (roll, pitch, yaw), > 0.
+    max_rate : 3 floats
+        Largest rate setpoint [rad/s] per axis (PX4 MC_ROLLRATE_MAX 220°/s, yaw 200°/s by default).
+    """
+
+    inertia: Mat3
+    time_constants: Vec3
+    max_rate: Vec3 = (3.8, 3.8, 3.5)
+
+    def __post_init__(self) -> None:
+        J = as_matrix3("vehicle inertia J", self.inertia)
+        Jm = np.array(J)
+        if not np.allclose(Jm, Jm.T) or np.linalg.eigvalsh(Jm).min() <= 0.0:
+            raise ParameterError("vehicle inertia J must be symmetric positive definite")
+        tc = as_vector3("rate-loop time constants T_r", self.time_constants)
+        if min(tc) <= 0.0:
+            raise ParameterError(f"rate-loop time constants T_r must be > 0 [s] per axis, got {tc}")
+        mr = as_vector3("max_rate", self.max_rate)
+        if min(mr) <= 0.0:
+            raise ParameterError(f"max_rate must be > 0 [rad/s] per axis, got {mr}")
+        object.__setattr__(self, "inertia", J)
+        object.__setattr__(self, "time_constants", tc)
+        object.__setattr__(self, "max_rate", mr)
+        object.__setattr__(self, "_Jinv", tuple(tuple(float(x) for x in r) for r in np.linalg.inv(Jm)))
+
+    def _jw(self, w: Sequence[float]) -> Vec3:
+        J = self.inertia
+        return tuple(J[i][0] * w[0] + J[i][1] * w[1] + J[i][2] * w[2] for i in range(3))  # type: ignore[return-value]
+
+    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float]) -> RateSetpoint:
+        """ω_sp = ω + T_r ∘ J⁻¹(τ̄ − ω × Jω), clipped per axis to ±max_rate.
+
+        Parameters
+        ----------
+        torque : 3 floats
+            τ̄ [N m], body FRD.
+        rates : 3 floats
+            Measured ω [rad/s], body FRD.
+
+        Raises
+        ------
+        SetpointError
+            If any input is not finite.
+        """
+        tq = _finite("torque", torque)
+        w = _finite("body rates", rates)
+        h = self._jw(w)
+        c = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        d = (tq[0] - c[0], tq[1] - c[1], tq[2] - c[2])
+        Ji = self._Jinv  # type: ignore[attr-defined]
+        tc = self.time_constants
+        req = [w[i] + tc[i] * (Ji[i][0] * d[0] + Ji[i][1] * d[1] + Ji[i][2] * d[2]) for i in range(3)]
+        out = [min(max(req[i], -self.max_rate[i]), self.max_rate[i]) for i in range(3)]
+        clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
+        if not all(math.isfinite(v) for v in req):
+            raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
+        return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
+
+    def torque(self, rate_setpoint: Sequence[float], rates: Sequence[float]) -> Vec3:
+        """The body torque τ̄ [N m] a rate setpoint realises under the model (inverse of :meth:`rate_setpoint`)."""
+        sp = _finite("rate setpoint", rate_setpoint)
+        w = _finite("body rates", rates)
+        tc = self.time_constants
+        acc = ((sp[0] - w[0]) / tc[0], (sp[1] - w[1]) / tc[1], (sp[2] - w[2]) / tc[2])
+        ja = self._jw(acc)
+        h = self._jw(w)
+        c = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        return (ja[0] + c[0], ja[1] + c[1], ja[2] + c[2])
+
+
+class PiRateSetpoint:
+    """τ̄ → ω_sp for a PI rate loop: the first-order model plus a replica of the loop's integrator.
+
+    Model per axis: torque = k_p (e + E / T_i) with e = ω_sp − ω, E = ∫ e dt and k_p T_r = J (the loop's 63 % rise
+    time is T_r). Asking for torque τ gives ``e = T_r J⁻¹(τ̄ − ω × Jω) − E / T_i``.
+
+    Parameters
+    ----------
+    model : RateSetpointModel
+        J, T_r and the rate limits.
+    integral_times : 3 floats or None
+        T_i [s] per axis (k_p / k_i of the autopilot's rate loop); None: no integrator (pure first order).
+    sample_period : float
+        h [s] over which each setpoint is held (the loop period). The first-order term is corrected for the
+        zero-order hold: a held ω_sp changes ω by ``(ω_sp − ω)(1 − e^(−h/T_r))`` over h, so the error that gives
+        the acceleration a on average is ``a h / (1 − e^(−h/T_r))`` (→ a T_r as h → 0). 0: no correction.
+    integral_limit : float or None
+        Largest torque [N m] the autopilot's integrator may hold (its anti-windup clamp); the replica is clamped
+        the same way (|E| ≤ limit T_i T_r / J), so a steady torque beyond it is asked from the proportional part.
+    """
+
+    def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
+                 sample_period: float = 0.0, integral_limit: float | None = None) -> None:
+        self.model = model
+        h = float(sample_period)
+        if not (math.isfinite(h) and 0.0 <= h <= 0.1):
+            raise ParameterError(f"sample_period must be in [0, 0.1] s, got {sample_period!r}")
+        tr = model.time_constants
+        self.zoh: Vec3 = tuple(  # type: ignore[assignment]
+            1.0 if h == 0.0 else (h / tr[i]) / (1.0 - math.exp(-h / tr[i])) for i in range(3))
+        if integral_times is not None:
+            ti = as_vector3("rate-loop integral times T_i", integral_times)
+            if min(ti) <= 0.0:
+                raise ParameterError(f"rate-loop integral times T_i must be > 0 [s], got {ti}")
+            self.inv_ti: Vec3 = (1.0 / ti[0], 1.0 / ti[1], 1.0 / ti[2])
+        else:
+            self.inv_ti = (0.0, 0.0, 0.0)
+        J = model.inertia
+        if integral_limit is None or integral_times is None:
+            self.e_limit: Vec3 = (math.inf, math.inf, math.inf)
+        else:
+            lim = float(integral_limit)
+            if not (math.isfinite(lim) and lim > 0.0):
+                raise ParameterError(f"rate-loop integral limit must be > 0 [N m], got {integral_limit!r}")
+            self.e_limit = tuple(lim * tr[i] / (J[i][i] * self.inv_ti[i]) for i in range(3))  # type: ignore[assignment]
+        self.integral = [0.0, 0.0, 0.0]  # E [rad], replica of ∫(ω_sp − ω) dt
+        self._t: float | None = None
+        self._last_e = (0.0, 0.0, 0.0)
+
+    def reset(self) -> None:
+        """Forget the integrator replica (call when the autopilot resets its own: arming, mode entry)."""
+        self.integral = [0.0, 0.0, 0.0]
+        self._t = None
+        self._last_e = (0.0, 0.0, 0.0)
+
+    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
+        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
+        if self._t is not None:
+            dt = min(max(t - self._t, 0.0), 0.1)
+            for i in range(3):
+                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator
+                lim = self.e_limit[i]
+                self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
+        self._t = t
+        base = self.model.rate_setpoint(torque, rates)
+        w = tuple(float(x) for x in rates)
+        mr = self.model.max_rate
+        z = self.zoh
+        req = [w[i] + z[i] * (base.rates[i] + base.clipped[i] - w[i]) - self.integral[i] * self.inv_ti[i]
+               for i in range(3)]
+        out = [min(max(req[i], -mr[i]), mr[i]) for i in range(3)]
+        if not all(math.isfinite(v) for v in req):
+            raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
+        self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
+        clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
+        return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
+
+
+# ---------------------------------------------------------------------------------------------------- warnings
+def desired_poles(desired: DesiredPhysics) -> tuple[tuple[complex, complex], ...]:
+    """Poles [1/s] per axis of ``N_i s² + K̄R_i s + KP_i = 0`` (the diagonals of N, K̄_R, K_P)."""
+    N = np.array(desired.inertia)
+    K = np.array(desired.stiffness)
+    D = np.array(desired.damping_rot)
+    out = []
+    for i in range(3):
+        roots = np.roots([N[i, i], D[i, i], K[i, i]])
+        out.append((complex(roots[0]), complex(roots[1])))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class RateLoopWarning:
+    """One axis whose desired dynamics are faster than the autopilot's rate loop.
+
+    Attributes
+    ----------
+    axis : str
+        "roll", "pitch" or "yaw".
+    fastest_pole : float
+        |s| [1/s] of the fastest pole of the desired Euler-angle dynamics on that axis.
+    natural_frequency : float
+        sqrt(KP/N) [rad/s].
+    rate_loop_bandwidth : float
+        1/T_r [1/s].
+    message : str
+        What is wrong and what to change.
+    """
+
+    axis: str
+    fastest_pole: float
+    natural_frequency: float
+    rate_loop_bandwidth: float
+    message: str
+
+
+def rate_loop_warnings(
+    desired: DesiredPhysics, time_constants: Sequence[float], margin: float = 1.0
+) -> list[RateLoopWarning]:
+    """Axes where the desired body's fastest pole exceeds ``margin / T_r`` (the rate loop cannot follow it).
+
+    Parameters
+    ----------
+    desired : DesiredPhysics
+        N, K_P, K̄_R (diagonals are used).
+    time_constants : 3 floats
+        Rate-loop time constants T_r [s] (roll, pitch, yaw).
+    margin : float
+        Fraction of the rate-loop bandwidth 1/T_r the desired dynamics may use (1 = up to the bandwidth).
+    """
+    tc = as_vector3("rate-loop time constants T_r", time_constants)
+    N = np.array(desired.inertia)
+    K = np.array(desired.stiffness)
+    out: list[RateLoopWarning] = []
+    for i, (axis, poles) in enumerate(zip(("roll", "pitch", "yaw"), desired_poles(desired), strict=True)):
+        fastest = max(abs(p) for p in poles)
+        bw = margin / tc[i]
+        wn = math.sqrt(K[i, i] / N[i, i])
+        if fastest > bw:
+            out.append(
+                RateLoopWarning(
+                    axis, fastest, wn, 1.0 / tc[i],
+                    f"{axis}: the desired dynamics (N={N[i, i]:g}, K_P={K[i, i]:g}, K_R_bar="
+                    f"{np.array(desired.damping_rot)[i, i]:g}) have a pole at {fastest:.3g} 1/s, faster than the "
+                    f"autopilot's rate loop (1/T_r = {1.0 / tc[i]:.3g} 1/s): the vehicle will not realise this body; "
+                    "raise N, lower K_P or K_R_bar on that axis",
+                )
+            )
+    return out

@@ -1,0 +1,68 @@
+"""Build a flight's outer loop and task from its validated configuration (shared by both backends).
+
+:func:`position_loop` makes the position loop of the desired body in force; :func:`make_task` the task the
+configuration names (``hover``, ``slide``, ``step``, ``identify``, ``land``) around it. The main backend
+(:mod:`offboard.flight.app`) and the MAVSDK backend (:mod:`offboard.vehicle.mavsdk_backend`) both fly exactly these.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from offboard.tasks.hover import HoverTask
+from offboard.tasks.land import LandTask
+from offboard.tasks.position_loop import PositionLoop
+from offboard.tasks.slide import SlideTask
+from offboard.tasks.step import StepTask
+
+if TYPE_CHECKING:
+    from offboard.config.airframe import Airframe
+    from offboard.config.fly import TaskConfig
+    from offboard.physics.params import DesiredPhysics
+    from offboard.tasks.identify import IdentifyTask
+
+__all__ = ["make_task", "position_loop"]
+
+
+def position_loop(task: TaskConfig, airframe: Airframe, desired: DesiredPhysics, max_thrust: float,
+                  max_tilt: float) -> PositionLoop:
+    """The position loop of a flight.
+
+    Parameters
+    ----------
+    task : TaskConfig
+        Its gains; their tilt limit is lowered to ``max_tilt`` when larger.
+    airframe : Airframe
+        Mass [kg] and gravity [m/s²] of the vehicle.
+    desired : DesiredPhysics
+        The desired body in force: the loop's feed-forward is m k̄_T / m_d [N s/m], the desired thrust-axis
+        damping, which it cancels on the reference velocity.
+    max_thrust : float
+        Collective thrust limit [N].
+    max_tilt : float
+        Tilt limit [rad] of the flight (``--max-tilt``).
+    """
+    gains = task.gains if task.gains.max_tilt <= max_tilt else \
+        type(task.gains)(**{**task.gains.__dict__, "max_tilt": max_tilt})
+    ff = airframe.mass * desired.damping_thrust / desired.mass
+    return PositionLoop(airframe.mass, airframe.gravity, ff, max_thrust, gains)
+
+
+def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
+              home_z: float) -> HoverTask | SlideTask | LandTask | StepTask | IdentifyTask:
+    """The task ``task.kind`` around ``loop``; ``home_z`` [m] is home's NED z (the ground the task knows)."""
+
+    def hover() -> HoverTask:
+        return HoverTask(loop, home_z, task.altitude, task.target, task.yaw, None, task.climb_speed)
+
+    if task.kind == "hover":
+        return hover()
+    if task.kind == "slide":
+        return SlideTask(loop, task.slide, home_z, task.yaw, drag=airframe.drag[0])
+    if task.kind == "step":
+        return StepTask(hover(), task.steps, task.step_hold)
+    if task.kind == "identify":  # rate steps in a hover (offboard identify)
+        from offboard.tasks.identify import IdentifyTask
+
+        return IdentifyTask(hover(), task.identify)
+    return LandTask(loop, home_z, task.land_speed, task.yaw)

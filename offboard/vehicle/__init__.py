@@ -1,0 +1,1 @@
+"""The vehicle side: autopilot personalities, the MAVLink vehicle protocol, the parameter server, backends."""

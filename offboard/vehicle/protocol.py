@@ -1,0 +1,265 @@
+"""The MAVLink vehicle protocol seen from the companion computer: modes, arming, commands, parameters, streams.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from offboard.link.mavlink import MavlinkConnection
+from offboard.telemetry.state import VehicleClock
+from offboard.vehicle.personality import MAV_AUTOPILOT_PX4, Heartbeat, Personality, VehicleError
+
+__all__ = ["VehicleLink"]
+
+
+# vehicle types that are autopilots (not a GCS, an onboard computer, a gimbal …)
+_VEHICLE_TYPES = {1, 2, 3, 4, 10, 11, 12, 13, 14, 15, 19, 20, 21, 22, 29}
+
+
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                    5: "IN_PROGRESS", 6: "CANCELLED"}
+
+
+MAV_RESULT_ACCEPTED = 0
+
+
+MAV_CMD_REQUEST_MESSAGE = 512
+
+
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+
+
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+
+
+MAV_CMD_DO_SET_MODE = 176
+
+
+class VehicleLink:
+    """Commands, parameters and modes over one MAVLink connection, with timeouts on the vehicle clock.
+
+    Parameters
+    ----------
+    conn : MavlinkConnection
+        The open connection (its ``on_message`` must call :meth:`handle`).
+    clock : VehicleClock
+        The vehicle clock estimate (fed by the telemetry).
+    target_system, target_component : int
+        The autopilot's ids; target_system 0 = the first autopilot heard.
+    send_hook : callable, optional
+        Called with every frame sent (for the .tlog).
+    local_clock : callable
+        Local monotonic clock [s].
+    """
+
+    def __init__(
+        self, conn: MavlinkConnection, clock: VehicleClock, target_system: int = 0, target_component: int = 1,
+        send_hook: Callable[[bytes], None] | None = None, local_clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.conn = conn
+        self.mav = conn.mav
+        self.clock = clock
+        self.target_system = target_system
+        self.target_component = target_component
+        self.heartbeat: Heartbeat | None = None
+        self.heartbeat_time = math.nan  # vehicle time of the last autopilot heartbeat
+        self.autopilot_version: Any = None
+        self.statustexts: list[str] = []
+        self._send_hook = send_hook
+        self._local = local_clock
+        self._waiters: list[asyncio.Future[None]] = []
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._ack_duplicates: dict[int, int] = {}  # PX4: the second copy of an ACK still to come, per command
+        self._params: dict[str, asyncio.Future[float]] = {}
+        self.on_heartbeat: Callable[[Heartbeat], None] | None = None
+
+    # ------------------------------------------------------------------ time
+    def now(self) -> float:
+        """Vehicle time [s] now (the local clock before the first stamped message)."""
+        n = self.clock.now(self._local())
+        return self._local() if math.isnan(n) else n
+
+    def _local_timeout(self, vehicle_seconds: float) -> float:
+        return max(vehicle_seconds, 0.0) / max(self.clock.rate, 1e-3)
+
+    async def sleep(self, vehicle_seconds: float) -> None:
+        """Sleep for a span of the vehicle clock (a timer, not a poll)."""
+        await asyncio.sleep(self._local_timeout(vehicle_seconds))
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait until ``predicate()`` holds, re-checked at every message, for at most ``timeout`` s of vehicle time."""
+        deadline = self.now() + timeout
+        loop = asyncio.get_running_loop()
+        while not predicate():
+            remaining = deadline - self.now()
+            if remaining <= 0.0:
+                return False
+            fut: asyncio.Future[None] = loop.create_future()
+            self._waiters.append(fut)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fut, self._local_timeout(remaining))
+        return True
+
+    # ------------------------------------------------------------------ receive
+    def handle(self, msg: Any) -> None:
+        """Feed one received message (called by the app for every message)."""
+        t = msg.get_type()
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if t == "HEARTBEAT":
+            if msg.type in _VEHICLE_TYPES and msg.autopilot != 8 and (
+                self.target_system in (0, src_sys)
+            ) and (self.heartbeat is None or (src_sys, src_comp) == (self.heartbeat.sysid, self.heartbeat.compid)):
+                if self.target_system == 0:
+                    self.target_system = src_sys
+                    self.target_component = src_comp
+                hb = Heartbeat(src_sys, src_comp, msg.autopilot, msg.type, msg.base_mode, msg.custom_mode,
+                               msg.system_status)
+                self.heartbeat = hb
+                self.heartbeat_time = self.now()
+                if self.on_heartbeat is not None:
+                    self.on_heartbeat(hb)
+        elif t == "COMMAND_ACK":
+            fut = self._acks.get(msg.command)
+            if self._ack_duplicates.get(msg.command, 0) > 0:
+                # PX4 sends each ACK twice: the copy must not answer the next command with the same id.
+                self._ack_duplicates[msg.command] -= 1
+            elif fut is not None and not fut.done() and msg.result != 5:  # IN_PROGRESS: keep waiting
+                fut.set_result(int(msg.result))
+                if self.heartbeat is not None and self.heartbeat.autopilot == MAV_AUTOPILOT_PX4:
+                    self._ack_duplicates[msg.command] = 1
+        elif t == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            name = name.rstrip("\x00")
+            fut2 = self._params.get(name)
+            if fut2 is not None and not fut2.done():
+                fut2.set_result(float(msg.param_value))
+        elif t == "AUTOPILOT_VERSION":
+            self.autopilot_version = msg
+        elif t == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            self.statustexts.append(text.rstrip("\x00"))
+            del self.statustexts[:-50]
+        if self._waiters:
+            ws, self._waiters = self._waiters, []
+            for w in ws:
+                if not w.done():
+                    w.set_result(None)
+
+    # ------------------------------------------------------------------ send
+    def send(self, msg: Any) -> None:
+        """Send a message (and log the frame)."""
+        frame = self.conn.send(msg)
+        if self._send_hook is not None:
+            self._send_hook(frame)
+
+    async def command(
+        self, command: int, params: tuple[float, ...], timeout: float = 1.0, retries: int = 3,
+    ) -> int | None:
+        """COMMAND_LONG, resent up to ``retries`` times; the MAV_RESULT of its ACK, None if never acknowledged."""
+        p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        if not all(math.isfinite(x) for x in p):
+            raise VehicleError(f"refusing to send command {command} with non-finite parameters {p}")
+        loop = asyncio.get_running_loop()
+        for attempt in range(retries):
+            fut: asyncio.Future[int] = loop.create_future()
+            self._acks[command] = fut
+            self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
+            try:
+                return await asyncio.wait_for(fut, self._local_timeout(timeout))
+            except TimeoutError:
+                continue
+            finally:
+                if self._acks.get(command) is fut:
+                    del self._acks[command]
+        return None
+
+    async def set_message_interval(self, msg_id: int, hz: float) -> bool:
+        """Ask for ``msg_id`` at ``hz`` [Hz] (MAV_CMD_SET_MESSAGE_INTERVAL); True when ACCEPTED."""
+        r = await self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz))
+        return r == MAV_RESULT_ACCEPTED
+
+    async def request_message(self, msg_id: int) -> int | None:
+        """MAV_CMD_REQUEST_MESSAGE for ``msg_id``; the ACK result."""
+        return await self.command(MAV_CMD_REQUEST_MESSAGE, (msg_id,))
+
+    async def get_param(self, name: str, timeout: float = 1.0, retries: int = 3) -> float | None:
+        """Read a parameter (PARAM_REQUEST_READ → PARAM_VALUE); None if it never answers."""
+        loop = asyncio.get_running_loop()
+        for _ in range(retries):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._params[name] = fut
+            self.send(self.mav.param_request_read_encode(self.target_system, self.target_component,
+                                                         name.encode(), -1))
+            try:
+                return await asyncio.wait_for(fut, self._local_timeout(timeout))
+            except TimeoutError:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return None
+
+    async def set_param(self, name: str, value: float, param_type: int, timeout: float = 1.0,
+                        retries: int = 3) -> float | None:
+        """PARAM_SET and wait for the echoed PARAM_VALUE; the value the vehicle now has (None: no answer)."""
+        if not math.isfinite(value):
+            raise VehicleError(f"refusing to set {name} to a non-finite value")
+        loop = asyncio.get_running_loop()
+        for _ in range(retries):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._params[name] = fut
+            self.send(self.mav.param_set_encode(self.target_system, self.target_component, name.encode(),
+                                                float(value), param_type))
+            try:
+                return await asyncio.wait_for(fut, self._local_timeout(timeout))
+            except TimeoutError:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return None
+
+    def mode_is(self, custom_mode: int) -> bool:
+        """The last heartbeat shows ``custom_mode``."""
+        return self.heartbeat is not None and self.heartbeat.custom_mode == custom_mode
+
+    @property
+    def armed(self) -> bool:
+        return self.heartbeat is not None and self.heartbeat.armed
+
+    async def set_mode(self, personality: Personality, custom_mode: int, timeout: float = 6.0,
+                       resend: float = 1.0) -> bool:
+        """DO_SET_MODE until the heartbeat shows ``custom_mode`` (resent every ``resend`` s); False on timeout."""
+        deadline = self.now() + timeout
+        while not self.mode_is(custom_mode):
+            remaining = deadline - self.now()
+            if remaining <= 0.0:
+                return False
+            await self.command(MAV_CMD_DO_SET_MODE, personality.set_mode_params(custom_mode),
+                               timeout=min(0.5, remaining), retries=1)
+            if await self.wait_for(lambda: self.mode_is(custom_mode), min(resend, max(deadline - self.now(), 0.0))):
+                return True
+        return True
+
+    async def arm(self, arm: bool = True, timeout: float = 30.0, retry: float = 1.0) -> tuple[bool, str]:
+        """Arm (or disarm) and confirm from the heartbeat, retrying every ``retry`` s while refused (a real
+        autopilot is armable only some seconds after its estimate is ready); (ok, explanation of the last refusal).
+        """
+        deadline = self.now() + timeout
+        last = "no answer"
+        while self.armed != arm:
+            if self.now() >= deadline:
+                return False, last
+            r = await self.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 0.0), timeout=0.5, retries=1)
+            if r is not None and r != MAV_RESULT_ACCEPTED:
+                texts = "; ".join(self.statustexts[-3:])
+                last = f"{MAV_RESULT_NAMES.get(r, r)}" + (f" ({texts})" if texts else "")
+                await self.sleep(min(retry, max(deadline - self.now(), 0.0)))
+                continue
+            if r == MAV_RESULT_ACCEPTED:
+                last = "accepted but the heartbeat does not show it"
+            await self.wait_for(lambda: self.armed == arm, min(retry, max(deadline - self.now(), 0.0)))
+        return True, ""

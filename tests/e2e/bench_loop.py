@@ -1,0 +1,58 @@
+"""Loop benchmark against the emulator at 1x real time: `main(emit)` prints the loop_* lines of `make bench`.
+
+For each rate (250 Hz, 1 kHz) the app flies ``--task hover`` for ``seconds`` of hover in its own process, and its
+summary gives: achieved rate (vehicle clock), missed cycles (ATTITUDE samples with no setpoint sent before the
+next one), ATTITUDE arrival → setpoint sent latency percentiles, and the app's CPU share (process CPU time /
+wall time). Hook it into bench/run.py with a ``bench/loop.py`` holding ``from tests.e2e.bench_loop import main``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from tests.e2e.harness import fly_subprocess, start_emulator  # noqa: E402
+
+
+async def _one(rate: int, seconds: float) -> dict:
+    # the emulator's estimate (ATTITUDE) updates at its autopilot-loop rate: at least the loop rate asked for
+    emu_args = ["--speedup", "1"] + (["--physics-hz", "2000", "--rate-loop-hz", "1000"] if rate > 500 else [])
+    with tempfile.TemporaryDirectory() as d:
+        async with start_emulator(*emu_args) as emu:
+            code, summary, err = await fly_subprocess(
+                ["--connect", emu.api_url, "--task", "hover", "--arm", "--rate", str(rate), "--duration",
+                 str(seconds)], Path(d), timeout=seconds + 120.0)
+    if not summary:
+        raise RuntimeError(f"loop bench at {rate} Hz wrote no summary (exit {code}): {err[-1000:]}")
+    summary["exit_code"] = code
+    return summary
+
+
+def main(emit: Callable[[str, float, str], None], seconds: float = 60.0) -> None:
+    """Emit the loop_* figures (a missing figure is emitted as nan)."""
+    for rate in (250, 1000):
+        s = asyncio.run(_one(rate, seconds))
+        emit(f"loop_{rate}_achieved_hz", s["loop_rate_hz_vehicle"], "Hz")
+        emit(f"loop_{rate}_missed", s["missed_cycles"], "cycles")
+        emit(f"loop_{rate}_p50_ms", s["latency_ms_p50"], "ms")
+        emit(f"loop_{rate}_p99_ms", s["latency_ms_p99"], "ms")
+        emit(f"loop_{rate}_cpu_share", s["cpu_share"], "")
+        # 1 when the flight ran its full duration; 0 when a failsafe (e.g. a starved emulator) cut it short
+        emit(f"loop_{rate}_completed", 1.0 if s["exit_code"] == 0 else 0.0, "")
+        emit(f"loop_{rate}_cycles", s["cycles"], "cycles")
+        if s["exit_code"] != 0:
+            print(f"# loop_{rate}: {s.get('exit_reason')}", flush=True)
+
+
+if __name__ == "__main__":
+    def _emit(name: str, value: float, unit: str) -> None:
+        print(f"{name}: {float('nan') if value is None else value:.4g} {unit}", flush=True)
+
+    main(_emit, float(sys.argv[1]) if len(sys.argv) > 1 else 60.0)

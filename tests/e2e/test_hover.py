@@ -1,0 +1,88 @@
+"""Acceptance against the real emulator on loopback: take off and hover (rates and actuator outputs)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from tests.e2e.harness import Truth, app_for, start_emulator
+
+pytestmark = pytest.mark.e2e
+SPEEDUP = "3"
+
+
+async def _hover(tmp_path, emu_args, app_args, duration=20.0):
+    async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
+        truth = Truth()
+        await truth.open(emu.truth_url)
+        app = app_for(["--connect", emu.api_url, "--truth", emu.truth_url, "--task", "hover", "--arm",
+                       "--duration", str(duration),
+                       "--summary-json", str(tmp_path / "s.json"), *app_args], tmp_path)
+        code = await app.run()
+        truth.close()
+    return app, code, truth
+
+
+def _hold_window(app, truth, duration):
+    reached = app.task.reach.reached_at
+    assert reached is not None, "the hover point was never reached"
+    window = [s for s in truth.samples if reached <= s.t <= reached + duration]
+    assert window, "no truth samples in the hold window"
+    assert window[-1].t - window[0].t > 0.9 * duration
+    return window
+
+
+@pytest.mark.parametrize(("output", "emu_args", "bound"), [
+    ("rates", (), 0.10),
+    ("actuator", ("--px4-version", "1.13"), 0.05),
+])
+async def test_hover_takes_off_and_holds(tmp_path, output, emu_args, bound):
+    app, code, truth = await _hover(tmp_path, emu_args, ["--output", output])
+    assert code == 0, app.stats.exit_reason
+    assert app.stats.exit_reason.startswith("duration")
+    target = app.task.target
+    assert target[2] == pytest.approx(app.task.home_z - 2.0, abs=1e-9)  # took off to --altitude 2 above home
+    assert abs(app.task.home_z) < 0.05
+    assert app.task.took_off
+    window = _hold_window(app, truth, 20.0)
+    err = max(math.dist(s.position, target) for s in window)
+    yaw_err = max(abs(math.remainder(truth.euler(s)[2] - app.task.yaw, 2 * math.pi)) for s in window)
+    print(f"{output}: max position error {err:.4f} m, max yaw error {math.degrees(yaw_err):.3f} deg")
+    assert err < bound
+    assert math.degrees(yaw_err) < 2.0
+    s = app.stats.summary()
+    assert s["position_error_max_m"] < bound
+    assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < bound  # --truth: the emulator's truth
+    assert s["missed_cycles"] <= 0.01 * s["cycles"]
+    # the vehicle was handed back to Hold at the end
+    assert truth.samples[-1].custom_mode == (4 << 16) | (3 << 24)
+    assert (tmp_path / "s.json").exists()
+    _check_logs(app, output)
+
+
+def _check_logs(app, output):
+    """The .tlog is readable by pymavlink and holds both directions; the CSV has one row per setpoint."""
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(app.tlog.path))
+    counts: dict[str, int] = {}
+    while (m := mlog.recv_match()) is not None:
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    sp = "SET_ACTUATOR_CONTROL_TARGET" if output == "actuator" else "SET_ATTITUDE_TARGET"
+    assert counts.get(sp, 0) == app.stats.sent
+    assert counts.get("ATTITUDE", 0) >= app.stats.cycles
+    assert counts.get("HEARTBEAT", 0) > 2 and counts.get("COMMAND_LONG", 0) > 3
+    import csv
+
+    with app.csv.path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == app.stats.sent - app.stats.neutral  # the neutral pre-arm stream has no controller step
+    assert all(math.isfinite(float(r["rho"])) for r in rows)
+
+
+async def test_actuator_output_is_refused_on_px4_1_15(tmp_path):
+    app, code, truth = await _hover(tmp_path, (), ["--output", "actuator"])
+    assert code == 2
+    assert "silently drops SET_ACTUATOR_CONTROL_TARGET" in app.stats.exit_reason
+    assert not any(s.armed for s in truth.samples)

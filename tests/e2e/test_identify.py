@@ -1,0 +1,157 @@
+"""Acceptance of ``offboard identify`` (issue #5, item 1) against the emulator, both personalities.
+
+* The identification flight (take off, steady hover, body-rate doublets per axis, back to hover between them)
+  recovers the emulator's own 63 % rise times (measured in process by ``tests/sim/test_autopilot_rate_loop``,
+  documented as PX4 0.076 / 0.076 / 0.401 s, ArduPilot 0.031 / 0.031 / 0.151 s) within 15 %, writes them into a
+  copy of the vehicle file, and the η* step flight of ``test_e2e_steps`` flown with the PX4 file meets the 10 %
+  rise-time bound of the desired body (N = I; ``STEP_INERTIAS``).
+* Limits so tight that the first step trips them: the task aborts, the app leaves to the autopilot's hold and
+  nothing is written.
+
+Speed-up: the identification flies at 1× real time. The emulator advances in 4 ms wall ticks, so a setpoint
+waits up to 4 K ms of simulated time at speed-up K, and that wait is part of what the fit sees: measured here,
+PX4 roll / pitch / yaw came out +5 / +6 / +7 % at 1×, +14 / +9 / +10 % at 2×, and ArduPilot (31 ms roll) +6 /
++12 / +5 % at 1× but +13 / +17 / +11 % at 2× — 2× would eat the 15 % margin. The step flight is at 1× as in
+``test_e2e_steps``; the abort test, which checks a limit and a mode change rather than a timing, runs at 3×.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.config.airframe import load_airframe
+from tests.e2e.harness import ROOT, Truth, fly_subprocess, start_emulator
+from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
+from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
+
+pytestmark = pytest.mark.e2e
+AXES = ("roll", "pitch", "yaw")
+PX4_HOLD = (4 << 16) | (3 << 24)  # AUTO.LOITER (PX4 Hold)
+# N / I of the step flights. N = 1 only: test_e2e_steps flies 0.3, 1 and 3 with the shipped constants, which the
+# identified ones are within 7 % of; three more 1x flights at once would raise the load that makes 1x flights
+# on a shared 2-core machine fail safe on a stalled ATTITUDE stream. (0.3, 1.0, 3.0) runs them all.
+STEP_INERTIAS = (1.0,)
+
+
+async def _identify(tmp_path: Path, autopilot: str, *extra: str, speedup: str = "1"):
+    """``offboard identify --connect … --arm --vehicle COPY --write --json`` in its own process; (rc, doc, err, …)."""
+    d = tmp_path / f"identify-{autopilot}"
+    d.mkdir()
+    vehicle = d / "vehicle.toml"
+    shutil.copy(ROOT / "config/vehicles/quad_x.toml", vehicle)
+    async with start_emulator("--speedup", speedup, "--autopilot", autopilot, "--truth-rate", "100") as emu:
+        truth = Truth()
+        await truth.open(emu.truth_url)
+        cmd = [sys.executable, "-m", "offboard.cli", "identify", "--connect", emu.api_url, "--arm", "--vehicle",
+               str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
+        if autopilot == "ardupilot":
+            cmd.append("--set-guid-options")
+        proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
+                                                    stderr=asyncio.subprocess.PIPE)
+        out, err = await asyncio.wait_for(proc.communicate(), 300.0)
+        truth.close()
+    doc = json.loads(out) if out.strip() else {}
+    return proc.returncode, doc, err.decode(), vehicle, truth
+
+
+async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
+    """The η* step flight of test_e2e_steps (N = n I, K_P = diag(16, 16, 4), K̄_R = 2√K_P) with ``vehicle``."""
+    kp = (16.0, 16.0, 4.0)
+    kr = tuple(2.0 * math.sqrt(k) for k in kp)
+    args = ["--task", "step", "--arm", "--output", "rates", "--vehicle", str(vehicle), "--desired-inertia",
+            f"{n},{n},{n}", "--stiffness", ",".join(map(str, kp)), "--damping-rot", ",".join(map(str, kr))]
+    if autopilot == "ardupilot":
+        args.append("--set-guid-options")
+    d = tmp_path / f"steps-{autopilot}-{n}"
+    d.mkdir()
+    async with start_emulator("--speedup", "1", "--autopilot", autopilot, "--truth-rate", "250") as emu:
+        truth = Truth()
+        await truth.open(emu.truth_url)
+        code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
+        truth.close()
+    return n, code, summary, err, truth, kp, kr
+
+
+def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicle: Path, truth: Truth) -> None:
+    assert code == 0, f"{autopilot}: exit {code}: {err[-2000:]}"
+    assert doc["flight"]["exit_reason"] == "task identify: complete"
+    assert doc["autopilot"] == autopilot and doc["method"] == "step windows"
+    written = doc["written"]["values"]
+    for i, axis in enumerate(AXES):
+        want = emulator_rise_time(autopilot, i)  # the emulator's own 63 % rise time, measured in process
+        f = doc["rate_loop"][axis]
+        got = f["rise_time_63_s"]
+        print(f"{autopilot} {axis}: identified 63 % rise {got:.4f} s vs emulator {want:.4f} s "
+              f"({100 * (got / want - 1):+.1f} %), R^2 {f['r_squared']:.3f}, first edges {f['edge_rise_63_s']:.4f} s")
+        assert got == pytest.approx(want, rel=0.15), axis
+        assert f["r_squared"] > 0.9 and f["windows"] == 2
+        assert written[i] == pytest.approx(got, abs=1e-5)
+    af = load_airframe(vehicle)  # still a valid vehicle file, the other autopilot's constants untouched
+    other = af.rate_time_constants_ardupilot if autopilot == "px4" else af.rate_time_constants_px4
+    assert other == ((0.03, 0.03, 0.15) if autopilot == "px4" else (0.075, 0.075, 0.4))
+    assert tuple(af.rate_time_constants(autopilot)) == pytest.approx(written)
+    text = vehicle.read_text()
+    assert "# kg  (paper Sec. V: m = 1 kg)" in text and "# Closed-loop time constants [s]" in text  # comments kept
+    hover, r2 = doc["hover_thrust"]["value"], doc["hover_thrust"]["r_squared"]
+    print(f"{autopilot}: hover thrust {hover:.4f} (true 0.4905), R^2 {r2:.3f}")
+    assert hover == pytest.approx(0.4905, rel=0.01)  # Mixer.hover_thrust of quad_x.toml
+    assert r2 > 0.5
+    # the vehicle stayed inside the task's abort limits while it flew (truth, from the hover point on)
+    flying = [s for s in truth.samples if s.position[2] < -1.9]
+    assert flying
+    p0 = flying[0].position
+    assert max(math.hypot(s.position[0] - p0[0], s.position[1] - p0[1]) for s in flying) < 1.0
+    tilt = max(math.acos(min(1.0, math.cos(truth.euler(s)[0]) * math.cos(truth.euler(s)[1]))) for s in flying)
+    assert tilt < 0.35
+
+
+async def test_identify_both_personalities_then_fly_steps_with_the_written_file(tmp_path):
+    # one after the other: two 1x flights at once on a loaded 2-core machine can stall an ATTITUDE stream past
+    # the app's 50 ms staleness limit (it then fails safe, as it should)
+    c2, d2, e2, v2, t2 = await _identify(tmp_path, "ardupilot")
+    _check_identification("ardupilot", c2, d2, e2, v2, t2)
+    c1, d1, e1, v1, t1 = await _identify(tmp_path, "px4")
+    _check_identification("px4", c1, d1, e1, v1, t1)
+    # the desired body's step response, flown with the identified PX4 time constants
+    flights = await asyncio.gather(*(_step_flight(tmp_path, "px4", v1, n) for n in STEP_INERTIAS))
+    for n, code, summary, err, truth, kp, kr in flights:
+        assert code == 0, f"N = {n}: {summary.get('exit_reason')} {err[-2000:]}"
+        t0 = next(t for t, phase in summary["phases"] if phase == "step")
+        t = np.array([s.t for s in truth.samples])
+        eul = np.array([truth.euler(s) for s in truth.samples])
+        yaw = np.unwrap(eul[:, 2])
+        (t_roll, d_roll), _, (t_yaw, d_yaw), _ = STEPS
+        roll_rise = measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0])
+        yaw_rise = measured_rise_time(t, yaw, t0 + t_yaw, d_yaw[2])
+        roll_m, yaw_m = model_rise_time(n, kr[0], kp[0]), model_rise_time(n, kr[2], kp[2])
+        print(f"px4 with identified T_r, N = {n}: roll rise {roll_rise:.3f} s (model {roll_m:.3f}, "
+              f"{100 * (roll_rise / roll_m - 1):+.1f} %), yaw rise {yaw_rise:.3f} s (model {yaw_m:.3f}, "
+              f"{100 * (yaw_rise / yaw_m - 1):+.1f} %)")
+        assert roll_rise == pytest.approx(roll_m, rel=0.10), f"N = {n}: roll"
+        assert yaw_rise == pytest.approx(yaw_m, rel=0.10), f"N = {n}: yaw"
+
+
+async def test_limits_tripped_by_the_first_step_abort_to_hold_and_write_nothing(tmp_path):
+    task = tmp_path / "tight.toml"
+    text = (ROOT / "config/tasks/identify.toml").read_text().replace("max_rate = 2.0 ", "max_rate = 0.3 ")
+    assert "max_rate = 0.3 " in text
+    task.write_text(text)
+    code, doc, err, vehicle, truth = await _identify(tmp_path, "px4", "--task-file", str(task), speedup="3")
+    assert code == 3, err[-2000:]
+    reason = doc["flight"]["exit_reason"]
+    assert reason.startswith("task identify: abort: roll rate") and "beyond the limit 0.3 rad/s" in reason
+    assert "during step_roll_1" in reason
+    assert doc["written"] is None
+    assert vehicle.read_text() == (ROOT / "config/vehicles/quad_x.toml").read_text()
+    assert "the flight did not complete" in err
+    # handed back to PX4 Hold, still in the air
+    after = [s for s in truth.samples if s.custom_mode == PX4_HOLD and s.armed]
+    assert after and after[-1].position[2] < -1.0

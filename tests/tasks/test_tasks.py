@@ -1,0 +1,201 @@
+"""Outer loops against the plant: hover with thrust-model error, slide on the ceiling, abort, land.
+
+The loop here is the real controller (offboard.physics.idapbc) applied to the plant's rigid body (sim.rigid_body),
+with the tool contact of sim.contact; the task sees the true state (the emulator tests add the MAVLink path).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from offboard.config.airframe import load_airframe
+from offboard.physics.idapbc import IdaPbcController
+from offboard.physics.params import DesiredPhysics, ParameterError
+from offboard.physics.rotations import rotation_matrix
+from offboard.tasks.base import TaskInput
+from offboard.tasks.hover import HoverTask
+from offboard.tasks.land import LandTask
+from offboard.tasks.position_loop import PositionLoop, attitude_for_force
+from offboard.tasks.slide import SlideParams, SlideTask, tip_position
+from offboard.telemetry.state import tool_wrench_to_cog
+from sim.contact import ContactParams, FlatCeiling, ToolContact
+from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
+
+ROOT = Path(__file__).resolve().parents[2]
+AF = load_airframe(ROOT / "config/vehicles/quad_x.toml")
+DESIRED = DesiredPhysics(1.0, (1.0, 1.0, 1.0), (16.0, 16.0, 4.0), 2.0, (8.0, 8.0, 4.0))
+
+
+@given(
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-30, -2)),
+    st.floats(-math.pi, math.pi),
+)
+def test_attitude_for_force_points_thrust_along_force(force, yaw):
+    eta, tilt = attitude_for_force(force, yaw, max_tilt=1.0)
+    R = np.array(rotation_matrix(eta))
+    f = np.array(force)
+    if tilt < 1.0 - 1e-9:
+        np.testing.assert_allclose(-R[:, 2], f / np.linalg.norm(f), atol=1e-9)
+    assert abs(math.remainder(eta[2] - yaw, 2 * math.pi)) < 1e-12
+    assert math.acos(min(1.0, R[2, 2])) <= 1.0 + 1e-9
+
+
+def test_attitude_for_force_signs_and_tilt_limit():
+    (phi, theta, _), _ = attitude_for_force((2.0, 0.0, -9.81), 0.0, 0.5)
+    assert theta < 0 and abs(phi) < 1e-12  # accelerate north: nose down
+    (phi, theta, _), _ = attitude_for_force((0.0, 2.0, -9.81), 0.0, 0.5)
+    assert phi > 0  # accelerate east: right side down
+    _, tilt = attitude_for_force((50.0, 0.0, -9.81), 0.0, 0.3)
+    assert tilt == pytest.approx(0.3)
+    eta, _ = attitude_for_force((1.0, 0.0, 5.0), 0.2, 0.3)  # downward force: stay level
+    assert eta[:2] == (0.0, 0.0)
+
+
+class Harness:
+    """Controller + task + rigid body at 250 Hz, optional ground at home_z = 0 and a tool contact."""
+
+    def __init__(self, task_factory, thrust_error=1.0, start=(0.0, 0.0, 0.0), contact=None, sensor=True,
+                 desired=DESIRED):
+        self.ctrl = IdaPbcController(AF.vehicle_params(), desired)
+        self.loop = PositionLoop(AF.mass, AF.gravity, AF.mass * desired.damping_thrust / desired.mass,
+                                 4 * AF.max_thrust)
+        self.task = task_factory(self.loop)
+        self.body = RigidBody(RigidBodyParams.from_airframe(AF), BodyState.from_euler(start))
+        self.thrust_error = thrust_error
+        self.contact = contact
+        self.sensor = sensor
+        self.t = 0.0
+        self.log = []
+
+    def run(self, seconds, dt=0.004, stop_when_done=True):
+        out = None
+        for _ in range(round(seconds / dt)):
+            s = self.body.state
+            eta = s.euler()
+            fe, te, fz = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), None
+            if self.contact is not None:
+                r = self.contact.reading(s.position, s.velocity, s.quaternion, s.rates)
+                fz = r.force_tip_world[2]
+                if self.sensor:
+                    fe, te = tool_wrench_to_cog(r.force_tip_body, (0, 0, 0), self.contact.params.tool_offset,
+                                                rotation_matrix(eta))
+            landed = s.position[2] >= -1e-3 and abs(s.velocity[2]) < 0.05
+            out = self.task.update(TaskInput(self.t, s.position, s.velocity, eta, fz, landed))
+            self.ctrl.set_attitude(out.attitude)
+            u = self.ctrl.step(s.position, s.velocity, eta, s.rates, fe, te, out.z)
+            self.log.append((self.t, s.position, s.velocity, eta, out))
+            self.body.step(dt, max(0.0, u.thrust * self.thrust_error), u.torque, self.contact)
+            self._ground()
+            self.t += dt
+            if stop_when_done and out.done:
+                break
+        return out
+
+    def _ground(self):
+        s = self.body.state
+        if s.position[2] > 0.0:
+            self.body.state = BodyState((s.position[0], s.position[1], 0.0),
+                                        (0.0, 0.0, min(0.0, s.velocity[2])), s.quaternion, (0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("thrust_error", [0.93, 1.0, 1.06])
+def test_hover_takes_off_and_holds_without_offset_despite_thrust_model_error(thrust_error):
+    h = Harness(lambda lp: HoverTask(lp, home_z=0.0, altitude=2.0, duration=10.0), thrust_error)
+    out = h.run(40.0)
+    assert out.done and out.reason == "complete"
+    assert h.task.took_off
+    tail = [row for row in h.log if row[0] > h.log[-1][0] - 8.0]
+    err = max(math.dist(p, (0.0, 0.0, -2.0)) for _, p, _, _, _ in tail)
+    assert err < 0.02, f"position error {err:.3f} m with thrust error {thrust_error}"
+    # the climb never overshoots much and never tilts hard
+    assert min(p[2] for _, p, _, _, _ in h.log) > -2.3
+    assert max(abs(e[0]) + abs(e[1]) for _, _, _, e, _ in h.log) < 0.1
+
+
+def test_hover_holds_given_position_and_yaw_in_air():
+    h = Harness(lambda lp: HoverTask(lp, target=(1.0, -0.5, -3.0), yaw=0.5, duration=5.0), start=(0, 0, -2.0))
+    h.run(30.0)
+    _, p, _, eta, out = h.log[-1]
+    assert out.done and not h.task.took_off
+    assert math.dist(p, (1.0, -0.5, -3.0)) < 0.05
+    assert abs(eta[2] - 0.5) < math.radians(2)
+
+
+def test_hover_rejects_bad_altitude():
+    with pytest.raises(ParameterError, match="altitude"):
+        HoverTask(PositionLoop(1, 9.81, 2, 20), altitude=-1)
+
+
+SLIDE = SlideParams(ceiling_height=1.5, slide_speed=0.3, slide_length=1.0)
+
+
+def _slide_harness(ceiling_z, sensor=True, params=SLIDE):
+    contact = None
+    if ceiling_z is not None:
+        contact = ToolContact(ContactParams(tool_offset=params.tool_offset), FlatCeiling(ceiling_z))
+    return Harness(lambda lp: SlideTask(lp, params, home_z=0.0), contact=contact, sensor=sensor)
+
+
+def test_slide_keeps_contact_and_slides_within_speed_and_length():
+    h = _slide_harness(-1.5)
+    out = h.run(60.0)
+    assert out.done and out.reason == "complete", out
+    phases = [row[4].phase for row in h.log]
+    assert "slide" in phases
+    contact_rows = [row for row in h.log if row[4].phase in ("slide", "stop")]
+    # in contact throughout the slide: the tip stays within 5 mm of the ceiling, never more than 2 cm through
+    gaps = [tip_position(p, e, SLIDE.tool_offset)[2] + 1.5 for _, p, _, e, _ in contact_rows]
+    assert max(gaps) < 0.005 and min(gaps) > -0.02
+    assert all(row[4].in_contact for row in contact_rows)
+    vx = [v[0] for _, _, v, _, _ in contact_rows]
+    assert max(vx) <= 0.5
+    assert max(vx) <= 1.2 * SLIDE.slide_speed
+    assert h.task.slid == pytest.approx(SLIDE.slide_length, abs=0.15)
+    # released and holding below the ceiling at the end
+    assert tip_position(h.log[-1][1], h.log[-1][3], SLIDE.tool_offset)[2] > -1.5 + 0.15
+
+
+def test_slide_without_ceiling_aborts_to_hold():
+    h = _slide_harness(None)
+    out = h.run(40.0)
+    assert out.done and out.reason.startswith("abort: no contact")
+    tip_z = min(tip_position(p, e, SLIDE.tool_offset)[2] for _, p, _, e, _ in h.log)
+    assert tip_z > -1.5 - SLIDE.abort_distance - 0.05  # never climbed far past the expected ceiling
+
+
+def test_slide_contact_loss_aborts():
+    h = _slide_harness(-1.5)
+    # run until sliding, then remove the ceiling
+    while h.task.phase != "slide" and h.t < 40:
+        h.run(0.1, stop_when_done=False)
+    assert h.task.phase == "slide"
+    h.contact = ToolContact(ContactParams(tool_offset=SLIDE.tool_offset), FlatCeiling(-10.0))
+    t_cut = h.t
+    out = h.run(5.0)
+    assert out.done and "contact lost" in out.reason
+    assert SLIDE.contact_loss_timeout < h.t - t_cut < SLIDE.contact_loss_timeout + 0.1
+
+
+def test_slide_params_validation():
+    with pytest.raises(ParameterError, match="slide_speed"):
+        SlideParams(slide_speed=0.8)
+    with pytest.raises(ParameterError, match="tool_offset"):
+        SlideParams(tool_offset=(0.2, 0.0, 0.1))
+
+
+def test_land_descends_and_cuts_thrust():
+    h = Harness(lambda lp: LandTask(lp, home_z=0.0, speed=0.5), start=(0.0, 0.0, -2.0))
+    out = h.run(20.0)
+    assert out.done and out.reason == "landed"
+    assert out.z[0] == 0.0
+    _, p, _, _, _ = h.log[-1]
+    assert p[2] > -0.01
+    assert max(row[2][2] for row in h.log) < 1.0  # touch-down speed bounded
+
+
