@@ -26,9 +26,13 @@ import contextlib
 import signal
 import sys
 from collections.abc import Sequence
+from typing import IO
 
-from offboard.config.fly import add_config_arguments, build_config
+from offboard.config.fly import FlyConfig, add_config_arguments, build_config
+from offboard.flight.supervisor import FlightSupervisor, refusals
 from offboard.physics.params import ParameterError
+from offboard.vehicle.backend import VehicleBackend
+from offboard.vehicle.mavlink_backend import MavlinkBackend
 
 __all__ = ["main", "parser"]
 
@@ -50,6 +54,20 @@ async def _run(app) -> int:  # type: ignore[no-untyped-def]
     return await app.run()
 
 
+def make_app(cfg: FlyConfig, out: IO[str] | None = None) -> FlightSupervisor:
+    """The flight of ``cfg`` through the backend it names (``--backend``; MAVSDK must be installed for mavsdk).
+
+    Raises ParameterError when a part of the configuration that needs no vehicle is invalid."""
+    backend: VehicleBackend
+    if cfg.options.backend == "mavsdk":
+        from offboard.vehicle.mavsdk_backend import MavsdkBackend
+
+        backend = MavsdkBackend(cfg)
+    else:
+        backend = MavlinkBackend(cfg)
+    return FlightSupervisor(cfg, backend, out=out)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``offboard fly``; returns the exit code."""
     ns = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -58,22 +76,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"offboard fly: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
         return 2
+    backend: VehicleBackend
     if cfg.options.backend == "mavsdk":
-        from offboard.vehicle.mavsdk_backend import MAVSDK_INSTALL_HINT, MavsdkFlyApp, mavsdk_available, refusals
+        from offboard.vehicle.mavsdk_backend import MAVSDK_INSTALL_HINT, MavsdkBackend, mavsdk_available
 
         if not mavsdk_available():
             print(f"offboard fly: --backend mavsdk needs MAVSDK-Python 4.x, which is not installed: "
                   f"{MAVSDK_INSTALL_HINT}; nothing was sent", file=sys.stderr)
             return 2
-        for why in refusals(cfg):
-            print(f"offboard fly: refused, nothing was sent: {why}", file=sys.stderr)
-        if refusals(cfg):
-            return 2
-        return asyncio.run(_run(MavsdkFlyApp(cfg)))
-    from offboard.flight.app import FlyApp
-
+        backend = MavsdkBackend(cfg)
+    else:
+        backend = MavlinkBackend(cfg)
+    why = refusals(cfg, backend)
+    for w in why:
+        print(f"offboard fly: refused, nothing was sent: {w}", file=sys.stderr)
+    if why:
+        return 2
     try:
-        app = FlyApp(cfg)  # builds the controller, mixer, motor lead: their own checks may still refuse
+        app = FlightSupervisor(cfg, backend)  # builds the controller, mixer, motor lead: their checks may refuse
     except ParameterError as exc:
         print(f"offboard fly: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
         return 2

@@ -1,15 +1,15 @@
-"""The pieces of one control cycle that both backends share (:mod:`offboard.flight.app`,
-:mod:`offboard.vehicle.mavsdk_backend`).
+"""One control cycle, pure: a sample and the telemetry in, a :class:`CycleRecord` (with its setpoint), a neutral
+:class:`Setpoint` or a :class:`Failsafe` out. No I/O, no clock, no event loop.
 
-Each is a plain function of its inputs (no I/O): the backend calls them in order inside its ATTITUDE callback,
-between its own receive path and its own send path::
+Per ATTITUDE sample, in order (docs/architecture.md draws it)::
 
-    reason = pre_checks(state, att, ...)       # stale position / heartbeat, tilt: a failsafe reason or None
-    out = task_step(task, pre_task, ...)       # the running task's z and η* (or the pre-task's hold)
-    sp = rates_setpoint(u, rates, ...)         # --output rates: body rates [rad/s] FRD and normalised thrust
-    record_figures(stats, out, ...)            # hover error, phase changes
+    pre-checks (stale position, heartbeat, tilt) ─► wrench source (none / sensor / observer)
+    ─► task (z, η*; the pre-task's hold before the task starts; None → neutral setpoint on the ground)
+    ─► IDA-PBC law ─► Euler guard band ─► output adapter (rates / actuator / ideal) ─► NaN/Inf guard ─► record
 
-Frames: position world NED [m]; Euler angles ZYX [rad]; body rates FRD [rad/s]; thrust ρ [N] along −z body.
+Every backend's supervisor (:mod:`offboard.flight.supervisor`) and the simulator's closed loop
+(:mod:`sim.closed_loop`) run exactly this. Frames: position world NED [m]; Euler angles ZYX [rad]; body rates FRD
+[rad/s]; thrust ρ [N] along −z body.
 """
 
 from __future__ import annotations
@@ -17,103 +17,136 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from offboard.output.rates import PiRateSetpoint
-from offboard.output.thrust import ThrustModel
-from offboard.physics.idapbc import ControlOutput
-from offboard.physics.rotations import Vec3, wrap_angle
-from offboard.records.log import RunStats
-from offboard.tasks.base import TaskInput, TaskOutput
-from offboard.tasks.hover import HoverTask
-from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition, TelemetryState
+from offboard.output.adapters import OutputAdapter, OutputRefusedError, Setpoint
+from offboard.physics.idapbc import IdaPbcController
+from offboard.physics.rotations import Vec3
+from offboard.records.record import CycleRecord
+from offboard.tasks.base import Task, TaskInput
+from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, TelemetryState
+from offboard.telemetry.wrench import WrenchSource
 
-__all__ = ["RatesSetpoint", "pre_checks", "rates_setpoint", "record_figures", "task_step", "tilt_of"]
+__all__ = ["ControlCycle", "Failsafe", "tilt_of"]
+
 
 def tilt_of(euler: Vec3) -> float:
     """Tilt [rad] of body z from world down for ZYX Euler angles (φ, θ, ψ) [rad]: acos(cos φ cos θ)."""
     return math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
 
 
-def pre_checks(state: TelemetryState, att: Attitude, max_tilt: float, task_started: bool, stats: RunStats,
-               position_name: str = "LOCAL_POSITION_NED") -> str | None:
-    """The checks before a cycle computes anything; returns the failsafe reason, or None to go on.
+@dataclass(frozen=True, slots=True)
+class Failsafe:
+    """The cycle refuses to command: stop at once and hand the vehicle to the autopilot (``reason`` says why)."""
 
-    Stale position (its own limit on the vehicle clock at the sample's time ``att.t``), no autopilot heartbeat
-    for its limit, and a tilt beyond 1.5 × ``max_tilt`` [rad] once the task has started (the largest tilt is
-    recorded in ``stats.max_tilt`` either way).
+    reason: str
+
+
+class ControlCycle:
+    """The control cycle (see the module docstring).
+
+    Parameters
+    ----------
+    controller : IdaPbcController
+        The law; its desired body may be swapped between two steps (in-flight reconfiguration).
+    output : OutputAdapter
+    wrench : WrenchSource
+    max_tilt : float
+        Tilt [rad] the tasks keep; beyond 1.5 × it, once the task has started, the cycle fails safe.
+    tool_offset : Vec3
+        Tool tip relative to the CoG [m] body FRD (the FT sensor's reading is moved from it).
+    position_name : str
+        How the position source is named in failsafe reasons (``LOCAL_POSITION_NED``, ``position_velocity_ned``).
+
+    Attributes
+    ----------
+    task : Task or None
+        The task, flown once :meth:`start_task` has been called.
+    pre_task : Task or None
+        Flown before the task starts (in the air before the mode is ours: hold where we are).
+    max_tilt_seen : float
+        Largest tilt [rad] of any sample seen.
     """
-    now = att.t
-    if state.position is None or state.is_stale(POSITION, now):
-        return (f"stale {position_name} ({state.age(POSITION, now) * 1e3:.0f} ms old, limit "
-                f"{state.limit(POSITION) * 1e3:.0f} ms)")
-    if state.is_stale(HEARTBEAT, now):
-        return f"no autopilot HEARTBEAT for {state.age(HEARTBEAT, now):.1f} s (limit 3 s)"
-    tilt = tilt_of(att.euler)
-    stats.max_tilt = max(stats.max_tilt, tilt)
-    if tilt > 1.5 * max_tilt and task_started:
-        return f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(max_tilt):.0f}"
-    return None
 
-
-def task_step(task: object | None, pre_task: HoverTask | None, task_started: bool, inp: TaskInput
-              ) -> TaskOutput | None:
-    """The running task's output; before the task has started, the pre-task's hold (in the air before the mode
-    is ours: hold where we are); None on the ground before arming (send the neutral setpoint)."""
-    if task_started and task is not None:
-        return task.update(inp)  # type: ignore[attr-defined]
-    if pre_task is not None:
-        return pre_task.update(inp)
-    return None
-
-
-@dataclass(frozen=True)
-class RatesSetpoint:
-    """SET_ATTITUDE_TARGET contents: body rates [rad/s] FRD, normalised thrust [0, 1], and whether anything was
-    clipped (thrust range, rate limits, the thrust model)."""
-
-    rates: Vec3
-    thrust: float
-    saturated: bool
+    def __init__(self, controller: IdaPbcController, output: OutputAdapter, wrench: WrenchSource, *,
+                 max_tilt: float, tool_offset: Vec3 = (0.0, 0.0, 0.0),
+                 position_name: str = "LOCAL_POSITION_NED") -> None:
+        self.controller = controller
+        self.output = output
+        self.wrench = wrench
+        self.max_tilt = float(max_tilt)
+        self.tool_offset = tool_offset
+        self.position_name = position_name
+        self.task: Task | None = None
+        self.pre_task: Task | None = None
+        self.task_started = False
+        self.max_tilt_seen = 0.0
 
     @property
-    def values(self) -> tuple[float, float, float, float]:
-        """(p, q, r, thrust): what the NaN/Inf guard checks and the CSV logs."""
-        return (*self.rates, self.thrust)
+    def flying(self) -> Task | None:
+        """The task flying now: the task once started, else the pre-task (None on the ground before arming)."""
+        return self.task if self.task_started else self.pre_task
 
-    @property
-    def finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.values)
+    def start_task(self) -> None:
+        """From the next step on the task flies (the pre-task, if any, is left)."""
+        self.task_started = True
 
+    def _pre_checks(self, att: Attitude, state: TelemetryState) -> str | None:
+        now = att.t
+        if state.position is None or state.is_stale(POSITION, now):
+            return (f"stale {self.position_name} ({state.age(POSITION, now) * 1e3:.0f} ms old, limit "
+                    f"{state.limit(POSITION) * 1e3:.0f} ms)")
+        if state.is_stale(HEARTBEAT, now):
+            return f"no autopilot HEARTBEAT for {state.age(HEARTBEAT, now):.1f} s (limit 3 s)"
+        tilt = tilt_of(att.euler)
+        self.max_tilt_seen = max(self.max_tilt_seen, tilt)
+        if tilt > 1.5 * self.max_tilt and self.task_started:
+            return f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(self.max_tilt):.0f}"
+        return None
 
-def rates_setpoint(u: ControlOutput, rates: Vec3, now: float, out: TaskOutput, thrust_model: ThrustModel,
-                   rate_model: PiRateSetpoint, max_thrust: float) -> RatesSetpoint:
-    """--output rates: the law's (ρ, τ̄) as a body-rate setpoint and normalised thrust.
+    def step(self, att: Attitude, state: TelemetryState) -> CycleRecord | Setpoint | Failsafe:
+        """One cycle for the ATTITUDE sample ``att`` with the latest telemetry ``state``.
 
-    ρ [N] is clipped to [0, ``max_thrust``] and normalised through the thrust model; τ̄ [N m] becomes body rates
-    through the model of the autopilot's rate loop (:class:`~offboard.setpoints.PiRateSetpoint`, at vehicle time
-    ``now`` [s] with measured body rates ``rates`` [rad/s]). A task's own rate setpoint (``out.body_rates``,
-    identification steps) is sent as it is, and the rate-loop replica starts afresh when the torque takes over.
-    """
-    rho = min(max(u.thrust, 0.0), max_thrust)
-    th = thrust_model.normalize(rho)
-    sat = rho != u.thrust or th.saturated
-    if out.body_rates is not None:
-        rate_model.reset()
-        body = out.body_rates
-    else:
-        r = rate_model.rate_setpoint(u.torque, rates, now)
-        body = r.rates
-        sat = sat or r.saturated
-    return RatesSetpoint(body, th.normalized, sat)
-
-
-def record_figures(stats: RunStats, out: TaskOutput, pos: LocalPosition, euler: Vec3, task: object | None,
-                   truth: Vec3 | None, last: TaskOutput | None, now: float) -> float:
-    """The run's figures for one cycle: hover error against the estimate (and the truth, when the emulator gives
-    it) while a hover task holds its point, and the task's phase changes. Returns the position error [m]."""
-    err = math.dist(pos.position, out.target)
-    if out.hover_reached and isinstance(task, HoverTask):
-        truth_err = math.dist(truth, out.target) if truth is not None else None
-        stats.hover_error(err, wrap_angle(euler[2] - out.attitude[2]), truth_err)
-    if last is None or last.phase != out.phase:
-        stats.extra.setdefault("phases", []).append([round(now, 4), out.phase])
-    return err
+        Returns the cycle's record (its ``setpoint`` values are what to send, always finite), the neutral setpoint
+        (on the ground before the task), or a failsafe. Raises what the law raises on bad input
+        (:class:`~offboard.physics.idapbc.ControllerInputError`, ``ParameterError``, ``SetpointError``): the
+        supervisor fails safe on those too.
+        """
+        reason = self._pre_checks(att, state)
+        if reason is not None:
+            return Failsafe(reason)
+        now = att.t
+        pos = state.position
+        assert pos is not None
+        w = self.wrench.read(att, state, self.tool_offset)
+        if isinstance(w, str):
+            return Failsafe(w)
+        euler, rates = att.euler, att.rates
+        task = self.flying
+        if task is None:  # pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust)
+            sp = self.output.neutral(now)
+            self.wrench.commanded(self.output.applied(sp))
+            return sp
+        out = task.update(TaskInput(now, pos.position, pos.velocity, euler, w.contact_force, state.landed, rates))
+        if self.task_started:
+            self.wrench.after_task(now, out)
+        eta = out.attitude
+        self.controller.set_attitude(eta)  # η* changes every cycle (~1 µs, gains kept)
+        u = self.controller.step(pos.position, pos.velocity, euler, rates, w.force, w.torque, out.z)
+        if u.in_guard:
+            return Failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
+        try:
+            sp = self.output.convert(u, rates, now, out)
+        except OutputRefusedError as exc:
+            return Failsafe(str(exc))
+        self.wrench.commanded(self.output.applied(sp))
+        if not sp.finite:
+            return Failsafe(f"non-finite setpoint {sp.values} refused")
+        est = w.estimate
+        ws = state.wrench
+        return CycleRecord(
+            now, out.phase, pos.position, pos.velocity, euler, rates, out.target, eta, out.z, w.force, w.torque,
+            u.thrust, u.torque, sp.values, sp.saturated, u.hamiltonian, u.kinetic, u.potential, u.power_z,
+            u.power_ext, u.dissipation, math.nan, out.in_contact,
+            (*est[0], *est[1], est[2], w.used) if est is not None else None, w.sensor,
+            hover_reached=out.hover_reached, done=out.done, reason=out.reason, contact_force=w.contact_force,
+            sources=(att.src, pos.src, ws.src if ws is not None else None),
+        )

@@ -382,11 +382,11 @@ def write_vehicle_rate_loop(path: str | Path, autopilot: str, rise_times: dict[s
 # ---------------------------------------------------------------------------------------------------- flight
 def _run_flight(ns: argparse.Namespace) -> tuple[int, dict[str, Any]]:
     """Fly the identification task with the app (the same configuration path as ``offboard fly``)."""
+    from offboard.cli.fly import make_app
     from offboard.config.fly import build_config
-    from offboard.flight.app import FlyApp
 
     cfg = build_config(ns)
-    app = FlyApp(cfg, out=sys.stderr)
+    app = make_app(cfg, out=sys.stderr)
 
     async def run() -> int:
         loop = asyncio.get_running_loop()

@@ -6,10 +6,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from offboard.physics.rotations import Vec3
 
-__all__ = ["TaskInput", "TaskOutput"]
+__all__ = ["Task", "TaskInput", "TaskOutput"]
 
 
 # ---------------------------------------------------------------------------------------------------- I/O types
@@ -106,3 +107,37 @@ class _Reach:
             self.reached_at = t
             return True
         return False
+
+
+class Task(Protocol):
+    """What the control cycle and the supervisor need of an outer loop (every task in :mod:`offboard.tasks`).
+
+    Attributes
+    ----------
+    name : str
+        The task's name (``--task``), logged.
+    hover_figures : bool
+        The run's hover error is measured while this task's output says ``hover_reached``.
+    heading : float or None
+        ψ* [rad] the task holds (``IDA_ATT_Y`` reads it); None when the task has no heading target.
+    reached_at : float or None
+        Vehicle time [s] from which ``--duration`` counts (the hover point first reached); None: the task ends
+        by itself.
+    """
+
+    name: str
+    hover_figures: bool
+
+    @property
+    def heading(self) -> float | None: ...
+
+    @property
+    def reached_at(self) -> float | None: ...
+
+    def update(self, inp: TaskInput) -> TaskOutput:
+        """One cycle at vehicle time ``inp.t`` [s]: z and η* for the controller."""
+        ...
+
+    def set_heading(self, yaw: float) -> str:
+        """Hold heading ``yaw`` [rad] from the next cycle; "" when accepted, else the reason it is refused."""
+        ...

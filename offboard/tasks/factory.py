@@ -2,7 +2,7 @@
 
 :func:`position_loop` makes the position loop of the desired body in force; :func:`make_task` the task the
 configuration names (``hover``, ``slide``, ``step``, ``identify``, ``land``) around it. The main backend
-(:mod:`offboard.flight.app`) and the MAVSDK backend (:mod:`offboard.vehicle.mavsdk_backend`) both fly exactly these.
+(:mod:`offboard.flight.supervisor`) flies exactly these, whatever the backend.
 """
 
 from __future__ import annotations

@@ -61,6 +61,23 @@ class HoverTask:
         self.took_off = False
         self.airborne = False
 
+    hover_figures = True  # the run's hover error is measured while this task holds its point
+
+    @property
+    def heading(self) -> float | None:
+        """ψ* [rad] the task holds (None until it has begun)."""
+        return self.yaw
+
+    def set_heading(self, yaw: float) -> str:
+        """Hold heading ``yaw`` [rad] from the next cycle; "" (accepted)."""
+        self.yaw = yaw
+        return ""
+
+    @property
+    def reached_at(self) -> float | None:
+        """Vehicle time [s] the hover point was first reached (``--duration`` counts from it), or None."""
+        return self.reach.reached_at
+
     def _begin(self, inp: TaskInput) -> None:
         on_ground = bool(inp.landed) or (self.home_z - inp.position[2]) < self.on_ground_height
         self.took_off = on_ground

@@ -241,6 +241,18 @@ class IdentifyTask:
         self._prev: tuple[float, Vec3] | None = None
         self._rates: Vec3 = (0.0, 0.0, 0.0)
 
+    hover_figures = False
+    heading = None  # no heading target: the excitations need the hover attitude
+
+    def set_heading(self, yaw: float) -> str:
+        """Refused: the identification flies from its own hover attitude."""
+        return f"IDA_ATT_Y refused: task {self.name} has no heading target"
+
+    @property
+    def reached_at(self) -> float | None:
+        """None: the identification ends by itself."""
+        return None
+
     # ------------------------------------------------------------------ measurements
     def _measure_rates(self, inp: TaskInput) -> Vec3:
         """Body rates [rad/s]: the input's own when it has them, else from the Euler angles of two cycles."""

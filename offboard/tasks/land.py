@@ -34,6 +34,23 @@ class LandTask:
         self._still_since: float | None = None
         self._touch: tuple[float, float] | None = None  # (time, z_rho at touch-down)
 
+    hover_figures = False
+
+    @property
+    def heading(self) -> float | None:
+        """ψ* [rad] held on the way down."""
+        return self.yaw
+
+    def set_heading(self, yaw: float) -> str:
+        """Hold heading ``yaw`` [rad] on the way down; "" (accepted)."""
+        self.yaw = yaw
+        return ""
+
+    @property
+    def reached_at(self) -> float | None:
+        """None: landing ends by itself."""
+        return None
+
     def update(self, inp: TaskInput) -> TaskOutput:
         """One cycle of the land task at vehicle time ``inp.t``."""
         if self._start is None:

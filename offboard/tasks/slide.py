@@ -154,6 +154,22 @@ class SlideTask:
         self.max_contact_force = 0.0
         self.slid = 0.0
 
+    hover_figures = False
+
+    @property
+    def heading(self) -> float | None:
+        """ψ* [rad] the slide keeps."""
+        return self.yaw
+
+    def set_heading(self, yaw: float) -> str:
+        """Refused: the tool slides along +x, so the heading is fixed."""
+        return "IDA_ATT_Y refused: the slide task keeps its heading (the tool slides along +x)"
+
+    @property
+    def reached_at(self) -> float | None:
+        """While climbing to the start point: when its hover point was reached; None otherwise."""
+        return self.hover.reach.reached_at if self.hover is not None and self.phase == "goto" else None
+
     @property
     def approach_z(self) -> float:
         """NED z [m] of the CoG with the tip ``approach_gap`` below the ceiling (level attitude)."""

@@ -55,6 +55,25 @@ class StepTask:
         self.alt_target = 0.0
         self.current: Vec3 = (0.0, 0.0, 0.0)
 
+    hover_figures = False
+
+    @property
+    def heading(self) -> float | None:
+        """ψ* [rad] the steps are taken around."""
+        return self.base[2] if self.base is not None else self.hover.yaw
+
+    def set_heading(self, yaw: float) -> str:
+        """Turn to heading ``yaw`` [rad] (the hover part and the steps' base); "" (accepted)."""
+        self.hover.yaw = yaw
+        if self.base is not None:
+            self.base = (self.base[0], self.base[1], yaw)
+        return ""
+
+    @property
+    def reached_at(self) -> float | None:
+        """None: the step task ends by itself (``--duration`` does not apply)."""
+        return None
+
     def update(self, inp: TaskInput) -> TaskOutput:
         """One cycle at vehicle time ``inp.t``."""
         if self.t0 is None:

@@ -30,6 +30,8 @@ __all__ = [
     "WRENCH",
     "Attitude",
     "LocalPosition",
+    "MotorReport",
+    "Source",
     "TelemetryState",
     "ToolWrench",
     "VehicleClock",
@@ -122,31 +124,49 @@ class VehicleClock:
         return lt + (vehicle_time - vt) / self.rate
 
 
-@dataclass(frozen=True)
+Source = tuple[int, int, str]  # (system id, component id, message name) a sample came from
+
+
+@dataclass(frozen=True, slots=True)
 class Attitude:
-    """ATTITUDE: t [s] vehicle time, euler (φ, θ, ψ) ZYX [rad], rates ω body FRD [rad/s]."""
+    """ATTITUDE: t [s] vehicle time, euler (φ, θ, ψ) ZYX [rad], rates ω body FRD [rad/s]; ``src`` where it came
+    from (system, component, message), None when the backend does not say."""
 
     t: float
     euler: Vec3
     rates: Vec3
+    src: Source | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LocalPosition:
-    """LOCAL_POSITION_NED: t [s] vehicle time, position and velocity in the local NED frame [m, m/s]."""
+    """LOCAL_POSITION_NED: t [s] vehicle time, position and velocity in the local NED frame [m, m/s]; ``src``."""
 
     t: float
     position: Vec3
     velocity: Vec3
+    src: Source | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ToolWrench:
-    """Force/torque sensor at the tool tip: t [s], force [N] and torque [N m] on the tool, body FRD."""
+    """Force/torque sensor at the tool tip: t [s], force [N] and torque [N m] on the tool, body FRD; ``src``."""
 
     t: float
     force: Vec3
     torque: Vec3
+    src: Source | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class MotorReport:
+    """The wrench the reported motor outputs imply (through the vehicle's motor model): t [s] vehicle time,
+    thrust ρ [N] along −z body, torque τ̄ [N m] body FRD; ``src``."""
+
+    t: float
+    thrust: float
+    torque: Vec3
+    src: Source | None = None
 
 
 def tool_wrench_to_cog(
@@ -197,6 +217,8 @@ class TelemetryState:
     attitude: Attitude | None = None
     position: LocalPosition | None = None
     wrench: ToolWrench | None = None
+    motors: MotorReport | None = None
+    landed: bool | None = None  # EXTENDED_SYS_STATE / MAVSDK landed state: on the ground (None: not reported)
     clock: VehicleClock = field(default_factory=VehicleClock)
     fault: str | None = None
     fault_count: int = 0
@@ -238,6 +260,13 @@ class TelemetryState:
         self.clock.observe(sample.t, local_time)
         self.wrench = sample
         self._stamp[WRENCH] = sample.t
+        return True
+
+    def update_motors(self, sample: MotorReport) -> bool:
+        """Store a motor report; a non-finite one is ignored (False), as a report the model cannot read."""
+        if not _all_finite((sample.t, sample.thrust), sample.torque):
+            return False
+        self.motors = sample
         return True
 
     def stamp(self, source: str, vehicle_time: float) -> None:

@@ -105,6 +105,20 @@ class VehicleLink:
                 await asyncio.wait_for(fut, self._local_timeout(remaining))
         return True
 
+    async def wait_local(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Like :meth:`wait_for` but ``timeout`` [s] of local time: before the vehicle clock exists."""
+        deadline = self._local() + timeout
+        loop = asyncio.get_running_loop()
+        while not predicate():
+            remaining = deadline - self._local()
+            if remaining <= 0.0:
+                return False
+            fut: asyncio.Future[None] = loop.create_future()
+            self._waiters.append(fut)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fut, remaining)
+        return True
+
     # ------------------------------------------------------------------ receive
     def handle(self, msg: Any) -> None:
         """Feed one received message (called by the app for every message)."""

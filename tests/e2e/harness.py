@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from offboard.cli.fly import make_app
 from offboard.config.fly import add_config_arguments, build_config
-from offboard.flight.app import FlyApp
+from offboard.flight.supervisor import FlightSupervisor
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -167,9 +168,9 @@ async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 30
     return int(proc.returncode or 0), doc, err.decode()
 
 
-def app_for(argv: Sequence[str], log_dir: Path) -> FlyApp:
+def app_for(argv: Sequence[str], log_dir: Path) -> FlightSupervisor:
     """An app configured exactly as ``offboard fly ARGV --log-dir LOG_DIR --no-status`` would be."""
     p = argparse.ArgumentParser()
     add_config_arguments(p)
     ns = p.parse_args([*argv, "--log-dir", str(log_dir), "--no-status"])
-    return FlyApp(build_config(ns), out=sys.stderr)
+    return make_app(build_config(ns), out=sys.stderr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -65,7 +66,7 @@ def _check_logs(app, output):
     """The .tlog is readable by pymavlink and holds both directions; the CSV has one row per setpoint."""
     from pymavlink import mavutil
 
-    mlog = mavutil.mavlink_connection(str(app.tlog.path))
+    mlog = mavutil.mavlink_connection(str(app.backend.tlog.path))
     counts: dict[str, int] = {}
     while (m := mlog.recv_match()) is not None:
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
@@ -75,7 +76,7 @@ def _check_logs(app, output):
     assert counts.get("HEARTBEAT", 0) > 2 and counts.get("COMMAND_LONG", 0) > 3
     import csv
 
-    with app.csv.path.open() as fh:
+    with Path(app.stats.extra["csv"]).open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == app.stats.sent - app.stats.neutral  # the neutral pre-arm stream has no controller step
     assert all(math.isfinite(float(r["rho"])) for r in rows)

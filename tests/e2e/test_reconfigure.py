@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from offboard.flight.app import Phase
 from offboard.flight.reconfigure import PARAM_NAMES, DesiredParamTable
+from offboard.flight.supervisor import Phase
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.vehicle.personality import personality_from_heartbeat
@@ -283,27 +283,27 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     loop = app.task.loop
     loop.integral = [0.1, -0.2, 0.3]
     assert loop.ff == pytest.approx(2.0)  # m k_T / m_d = 1 * 2 / 1
-    assert app.params.set("IDA_MASS", 0.5).accepted and app.params.set("IDA_KT", 3.0).accepted
+    assert app.params.table.set("IDA_MASS", 0.5).accepted and app.params.table.set("IDA_KT", 3.0).accepted
     assert app.controller.desired.mass == 0.5 and app.controller.desired.damping_thrust == 3.0
     assert loop.ff == pytest.approx(6.0) and loop.integral == [0.1, -0.2, 0.3]
     assert app._position_loop().ff == pytest.approx(6.0)  # a loop made later starts from the body in force
-    assert not app.params.set("IDA_N_XX", 50.0).accepted and app.controller.desired.inertia[0][0] == 1.0
-    res = app.params.set("IDA_ATT_Y", 1.0)
+    assert not app.params.table.set("IDA_N_XX", 50.0).accepted and app.controller.desired.inertia[0][0] == 1.0
+    res = app.params.table.set("IDA_ATT_Y", 1.0)
     assert not res.accepted and "no task is flying yet" in res.reason
     app.task_started = True
-    assert app.params.set("IDA_ATT_Y", 1.0).accepted and app.task.hover.yaw == 1.0
-    assert app.params.value("IDA_ATT_Y") == 1.0
+    assert app.params.table.set("IDA_ATT_Y", 1.0).accepted and app.task.hover.yaw == 1.0
+    assert app.params.table.value("IDA_ATT_Y") == 1.0
     app.personality = personality_from_heartbeat(12)  # PX4: rate-loop time constants 0.076 / 0.4 s
-    assert app.params.set("IDA_N_XX", 0.05).accepted  # a pole at ~158 1/s: faster than the rate loop
-    assert len(app._apply_warnings) == 1 and "roll" in app._apply_warnings[0]
+    assert app.params.table.set("IDA_N_XX", 0.05).accepted  # a pole at ~158 1/s: faster than the rate loop
+    assert len(app.params.apply_warnings) == 1 and "roll" in app.params.apply_warnings[0]
     assert any("faster than the autopilot's rate loop" in m for m in app.stats.messages)
     app.phase = Phase.ACTIVE  # while commanding the vehicle the same body is refused, as are extreme m_d, k_T_bar
-    res = app.params.set("IDA_N_YY", 0.05)
+    res = app.params.table.set("IDA_N_YY", 0.05)
     assert not res.accepted and "in flight" in res.reason and "rate loop" in res.reason
     assert app.controller.desired.inertia[1][1] == 1.0
-    res = app.params.set("IDA_MASS", 1e-6)
+    res = app.params.table.set("IDA_MASS", 1e-6)
     assert not res.accepted and "0.2..5 x" in res.reason and app.controller.desired.mass == 0.5
-    res = app.params.set("IDA_KT", 1e9)
+    res = app.params.table.set("IDA_KT", 1e9)
     assert not res.accepted and "faster than the rotors" in res.reason and app.controller.desired.damping_thrust == 3
     app.phase = Phase.CONNECTING
     slide = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "slide"], tmp_path)
@@ -338,7 +338,7 @@ async def test_ardupilot_routes_the_parameter_protocol_to_the_app(tmp_path):
             await done
             # in flight (checked at each of the app's heartbeats, 1 Hz of vehicle time)
             await client.wait(lambda m: m.get_type() == "HEARTBEAT" and _from_app(m) and app.phase == "active"
-                              and app._last.out is not None, 60)
+                              and app.last_record is not None, 60)
             echo, _ = await gs.set("IDA_MASS", 0.8)
             heading = wrap_angle(app.task.yaw + 0.2)
             turned, _ = await gs.set("IDA_ATT_Y", heading)
@@ -377,7 +377,7 @@ async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
         try:
             await cmd("param fetch")
             await read_until(proc, b"Received 14 parameters", seen)
-            while app.phase != "active" or app._last.out is None:  # in flight: woken by each MAVProxy line
+            while app.phase != "active" or app.last_record is None:  # in flight: woken by each MAVProxy line
                 await read_until(proc, b"", seen)
             await cmd("param set IDA_MASS 0.6")  # queued by MAVProxy, sent from its idle loop
             for _ in range(10):  # read it back until the set has gone through

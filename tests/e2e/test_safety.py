@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from offboard.flight.app import Phase
+from offboard.flight.supervisor import Phase
 from tests.e2e.harness import (
     FORCE_DISARM_COMMAND,
     PX4_HOLD_COMMAND,
@@ -31,11 +31,11 @@ OFFBOARD = 6 << 16
 async def _until(app, predicate, timeout=60.0):
     """Wait (woken by every MAVLink message the app receives) until ``predicate()``; fail after ``timeout`` s."""
     async def linked() -> None:
-        while app.link is None:
+        while app.backend.link is None:
             await asyncio.sleep(0.01)  # the app opens its link on its first await
 
     await asyncio.wait_for(linked(), 10.0)
-    ok = await asyncio.wait_for(app.link.wait_for(predicate, timeout), 2 * timeout)
+    ok = await asyncio.wait_for(app.backend.link.wait_for(predicate, timeout), 2 * timeout)
     assert ok, "condition not reached"
 
 
@@ -51,7 +51,7 @@ async def _fly_and(tmp_path, action, *emu_args):
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         run = asyncio.create_task(app.run())
         await _until(app, lambda: _hovering(app))
-        t_action = app.link.now()
+        t_action = app.backend.link.now()
         await action(app, truth, emu)
         code = await asyncio.wait_for(run, 120.0)
         # let the truth show where the vehicle ends (2 s of simulated time after the app has gone)
@@ -73,7 +73,7 @@ def _setpoints_after_stop(app):
     from pymavlink import mavutil
 
     t_stop = app.stats.extra["stopped_sending_wall"]
-    mlog = mavutil.mavlink_connection(str(app.tlog.path))
+    mlog = mavutil.mavlink_connection(str(app.backend.tlog.path))
     n = 0
     while (m := mlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
         n += m._timestamp > t_stop
@@ -113,7 +113,7 @@ async def test_disarm_in_flight_makes_the_app_stop_at_once(tmp_path):
 async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         truth.cut_link(0, 2.0)
-        await _until(app, lambda: app._stop_reason is not None, 20.0)
+        await _until(app, lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth, t_action = await _fly_and(tmp_path, cut)
     assert code == 3
@@ -124,8 +124,8 @@ async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
 async def test_stale_position_fails_safe(tmp_path):
     async def stop_position_stream(app, truth, emu):
         # the vehicle stops streaming LOCAL_POSITION_NED (interval -1 disables a stream)
-        app.link.send(app.conn.mav.command_long_encode(1, 1, 511, 0, 32, -1, 0, 0, 0, 0, 0))
-        await _until(app, lambda: app._stop_reason is not None, 20.0)
+        app.backend.link.send(app.backend.conn.mav.command_long_encode(1, 1, 511, 0, 32, -1, 0, 0, 0, 0, 0))
+        await _until(app, lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth, t_action = await _fly_and(tmp_path, stop_position_stream)
     assert code == 3
@@ -141,8 +141,8 @@ async def test_nan_telemetry_fails_safe(tmp_path):
 
         forger = common.MAVLink(None, srcSystem=1, srcComponent=1)
         msg = forger.attitude_encode(int(app.state.attitude.t * 1e3) + 1, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)
-        app.conn.feed(bytes(msg.pack(forger)), None)
-        await _until(app, lambda: app._stop_reason is not None, 20.0)
+        app.backend.conn.feed(bytes(msg.pack(forger)), None)
+        await _until(app, lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth, t_action = await _fly_and(tmp_path, inject_nan_attitude)
     assert code == 3

@@ -130,8 +130,8 @@ def slide_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
                            "--desired", "config/desired/slide.toml"], log_dir)
             code = await app.run()
         assert code == 0, app.stats.exit_reason
-        assert app.csv is not None and app.tlog is not None
-        return app.csv.path, app.tlog.path
+        assert app.stats.extra.get("csv") and app.backend.tlog is not None
+        return Path(app.stats.extra["csv"]), app.backend.tlog.path
 
     return asyncio.run(fly())
 

@@ -1,0 +1,623 @@
+"""The flight supervisor of ``offboard fly``: one for every backend (:mod:`offboard.vehicle.backend`).
+
+It owns the phases, each its own coroutine::
+
+    connect  ─► the autopilot's heartbeat: PX4 or ArduPilot; the rate-loop replica for its rate loop
+    prepare  ─► streams, output path checks and parameters, the estimate, home, the task; the control cycle
+    engage   ─► stream setpoints (neutral on the ground, "hold here" in the air), enter the offboard mode, arm
+    fly      ─► the task, until it ends, ``--duration`` after its hover point, Ctrl-C, a failsafe or a yield
+    leave    ─► PX4 Hold; ArduPilot BRAKE then LAND (or ``--exit-mode``), confirmed by the heartbeat
+
+and the safety around them: the control cycle (:class:`~offboard.flight.cycle.ControlCycle`) runs inside the
+ATTITUDE sample's callback; a failsafe (stale or non-finite telemetry, no heartbeat for 3 s, the Euler guard
+band, excessive tilt, a refused setpoint) stops commanding at once and leaves through the autopilot's hold; a
+mode change by the pilot or a GCS, or a disarm during the task, makes the app yield (no more setpoints, no mode
+command). The ATTITUDE silence is a deadline counted in the app's own running time with the socket's backlog
+read first (:mod:`offboard.telemetry.deadline`). Where backends differ in safety they say so in their
+capabilities (a backend that resends setpoints by itself is neutralised and left on every failsafe).
+
+Exit codes: 0 done / Ctrl-C, 1 link error, 2 refused configuration, 3 failsafe, 4 yielded.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+from offboard.config.fly import FlyConfig
+from offboard.flight.cycle import ControlCycle, Failsafe
+from offboard.flight.inflight import InFlightParams
+from offboard.output.actuator import ActuatorMixer
+from offboard.output.adapters import ActuatorOutput, OutputAdapter, RatesOutput, Setpoint
+from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
+from offboard.output.rates import PiRateSetpoint, RateSetpointModel, rate_loop_warnings
+from offboard.output.thrust import SetpointError, ThrustModel
+from offboard.physics.idapbc import ControllerInputError, IdaPbcController
+from offboard.physics.observer import ObserverParams
+from offboard.physics.params import ParameterError
+from offboard.records.record import CSV_SCHEMA_VERSION, CycleRecord
+from offboard.records.sinks import FlightRecorder
+from offboard.tasks.factory import make_task, position_loop
+from offboard.tasks.hover import HoverTask
+from offboard.telemetry.deadline import StalenessDeadline, pause_message, silence_message
+from offboard.telemetry.state import (
+    ATTITUDE,
+    HEARTBEAT,
+    POSITION,
+    WRENCH,
+    Attitude,
+    LocalPosition,
+    MotorReport,
+    TelemetryState,
+    ToolWrench,
+)
+from offboard.telemetry.truth import TruthListener
+from offboard.telemetry.wrench import NoWrench, ObserverWrench, SensorWrench, WrenchSource
+from offboard.vehicle.backend import VehicleBackend
+from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
+
+__all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
+
+EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
+EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
+
+
+class Phase:
+    """Phases of a run (strings, logged)."""
+
+    CONNECTING = "connecting"
+    PREPARING = "preparing"
+    STREAMING = "streaming"
+    ACTIVE = "active"
+    LEAVING = "leaving"
+    STOPPED = "stopped"
+
+
+def refusals(cfg: FlyConfig, backend: VehicleBackend) -> list[str]:
+    """What ``cfg`` asks that ``backend`` cannot do (empty: nothing); each says what to change."""
+    caps, o, name = backend.capabilities, cfg.options, backend.capabilities.name
+    out: list[str] = []
+    if o.output != "rates" and not caps.actuator_output:
+        out.append(f"--output actuator is not available with --backend {name} (MAVSDK's actuator control is "
+                   "SET_ACTUATOR_CONTROL_TARGET, dropped since PX4 1.14); use --output rates or --backend mavlink")
+    if o.wrench != "none" and not caps.wrench_inputs:
+        out.append(f"--wrench {o.wrench} is not available with --backend {name} (the FT sensor's DEBUG_FLOAT_ARRAY "
+                   "and the motor outputs are not read through MAVSDK); use --wrench none or --backend mavlink")
+    if caps.tasks is not None and cfg.task.kind not in caps.tasks:
+        out.append(f"--task {cfg.task.kind} is not available with --backend {name} "
+                   f"({', '.join(sorted(caps.tasks))} are); use --backend mavlink")
+    return out
+
+
+class FlightSupervisor:
+    """One flight of the reshaped quadrotor through ``backend`` (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : FlyConfig
+        The validated configuration.
+    backend : VehicleBackend
+    out : text stream
+        Where messages and the live status go (stderr by default).
+    local_clock : callable
+        Local monotonic clock [s].
+    """
+
+    def __init__(self, cfg: FlyConfig, backend: VehicleBackend, out: IO[str] | None = None,
+                 local_clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.opts = o = cfg.options
+        self.backend = backend
+        self.out = out or sys.stderr
+        self._local = local_clock
+        af = cfg.airframe
+        self.controller = IdaPbcController(af.vehicle_params(), cfg.desired)
+        self.params = InFlightParams(self, cfg)
+        # the output and wrench parts that need no autopilot are built (and so validated) now
+        self.mixer = ActuatorMixer(af) if o.output == "actuator" else None
+        self.lead_params = (MotorLeadParams(af.motor_time_constant, o.motor_lead)
+                            if self.mixer is not None and o.motor_lead is not None else None)
+        kf = o.observer_bandwidth
+        self.observer_params = (ObserverParams(kf, o.observer_bandwidth_torque or kf, drag=af.drag)
+                                if o.wrench == "observer" else None)
+        self.thrust_model = ThrustModel.from_airframe(af)
+        self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
+        periods = {ATTITUDE: 1.0 / o.rate_hz, POSITION: 1.0 / o.position_hz, HEARTBEAT: 1.0}
+        if o.wrench == "sensor":
+            periods[WRENCH] = 1.0 / self.sensor_hz
+        self.state = TelemetryState(periods)
+        self.recorder = FlightRecorder(self.out, o.status, o.rate_hz)
+        self.stats = self.recorder.stats
+        self.phase = Phase.CONNECTING
+        self.personality: Personality | None = None
+        self.cycle: ControlCycle | None = None
+        self.truth = TruthListener()
+        self.sending = False  # setpoints leave the app only while True
+        self.home_z: float | None = None
+        self.expected_mode: int | None = None
+        self.exit_kind = "ok"
+        self.stop_reason: str | None = None
+        self._done = asyncio.Event()
+        self._deadline = StalenessDeadline(self._attitude_silent, drain=backend.drain,
+                                           on_held_up=self.stats.app_held_up, on_pause=self._paused)
+        self._pending_setpoint = False
+        self._last_att_t = math.nan
+        self._armed_in_task = False  # armed seen while the task flies (see on_armed)
+        self._vehicle_disarmed = False
+
+    @property
+    def sensor_hz(self) -> float:
+        """Rate [Hz] of the FT sensor asked for (``--sensor-rate``, default min(loop rate, 100 Hz))."""
+        o = self.opts
+        return o.sensor_hz if o.sensor_hz is not None else min(o.rate_hz, 100.0)
+
+    @property
+    def task(self) -> Any:
+        """The task (None before it is made)."""
+        return self.cycle.task if self.cycle is not None else None
+
+    @property
+    def task_started(self) -> bool:
+        return self.cycle is not None and self.cycle.task_started
+
+    @property
+    def last_record(self) -> CycleRecord | None:
+        """The last control step's record."""
+        return self.recorder.last
+
+    # ------------------------------------------------------------------ messages and ending
+    def say(self, text: str) -> None:
+        """A message for the user (and the summary)."""
+        self.recorder.say(text)
+
+    def request_stop(self, reason: str = "interrupted (Ctrl-C)") -> None:
+        """Ask the app to end the flight cleanly (Ctrl-C, end of task)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+            if reason.startswith("interrupted"):
+                self.exit_kind = "interrupted"
+        self._done.set()
+
+    def _stop_sending(self, thrust: float | None = None) -> None:
+        """No more setpoints; a backend that resends by itself gets zero rates (and ``thrust``) to resend."""
+        if self.sending:
+            self.stats.extra["stopped_sending_wall"] = time.time()
+            if self.backend.capabilities.resends_setpoints and not self.opts.dry_run:
+                self.backend.neutralise(thrust)
+        self.sending = False
+
+    def _end(self, kind: str, reason: str, message: str | None) -> None:
+        if self.stop_reason is None:
+            self.stop_reason = reason
+            self.exit_kind = kind
+            if message:
+                self.say(message)
+        self._done.set()
+
+    def on_failsafe(self, reason: str) -> None:
+        """Stop commanding at once; the supervisor then hands the vehicle to the autopilot's hold."""
+        if not self.sending and self.phase not in (Phase.STREAMING, Phase.ACTIVE):
+            return
+        self._stop_sending()
+        self._end("failsafe", f"failsafe: {reason}",
+                  f"FAILSAFE: {reason}; stopped commanding, handing back to the autopilot's hold")
+
+    def _yield(self, mode_name: str) -> None:
+        self._stop_sending()
+        self._end("yielded", f"yielded: mode changed to {mode_name} (pilot, GCS or autopilot failsafe)",
+                  f"mode changed to {mode_name} by the pilot, a GCS or an autopilot failsafe: yielding at once, "
+                  "no more setpoints")
+        self.phase = Phase.STOPPED
+
+    def _disarmed(self) -> None:
+        """The vehicle was disarmed during the task (auto-disarm, the pilot, a GCS): stop at once, no mode command.
+
+        Exit code 4 (yielded), except at the end of ``--task land``, where the autopilot's disarm after
+        touch-down is the normal end."""
+        self._stop_sending(0.0)
+        if self.task is not None and self.task.name == "land":
+            self._end("ok", "task land: landed (the autopilot disarmed)", None)
+        else:
+            self._end("yielded", "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)",
+                      "the vehicle was disarmed by the autopilot, the pilot or a GCS during the task: "
+                      "no more setpoints")
+        self._vehicle_disarmed = True  # leave sends no mode command
+        self.phase = Phase.STOPPED
+
+    # ------------------------------------------------------------------ samples (SampleSink)
+    def on_position(self, pos: LocalPosition, local: float) -> None:
+        if not self.state.update_position(pos, local):
+            self.on_failsafe(self.state.fault or "bad position")
+
+    def on_wrench(self, w: ToolWrench, local: float) -> None:
+        if not self.state.update_wrench(w, local) and self.opts.wrench == "sensor":
+            self.on_failsafe(self.state.fault or "bad sensor reading")
+
+    def on_motors(self, m: MotorReport) -> None:
+        self.state.update_motors(m)
+
+    def on_landed(self, landed: bool) -> None:
+        self.state.landed = landed
+
+    def on_home(self, z: float) -> None:
+        if math.isfinite(z) and self.cycle is None:  # home is frozen once the task exists
+            self.home_z = float(z)
+
+    def on_heartbeat(self, hb: Heartbeat) -> None:
+        self.state.stamp(HEARTBEAT, self.backend.now())
+        if self.expected_mode is None or self.phase != Phase.ACTIVE:
+            return
+        if hb.custom_mode != self.expected_mode:
+            assert self.personality is not None
+            self._yield(self.personality.mode_name(hb.custom_mode))
+
+    def on_armed(self, armed: bool) -> None:
+        if self.phase == Phase.ACTIVE and self.task_started:
+            if armed:
+                self._armed_in_task = True
+            elif self._armed_in_task:
+                self._disarmed()
+
+    def on_attitude(self, att: Attitude, local: float, arrival: float) -> None:
+        """One ATTITUDE sample: the deadline is re-armed and, while setpoints stream, one control cycle runs."""
+        if not self.state.update_attitude(att, local):
+            self.on_failsafe(self.state.fault or "bad attitude")
+            return
+        if att.t == self._last_att_t:
+            return  # duplicate
+        self._last_att_t = att.t
+        # The vehicle clock cannot be observed while the link is silent: the deadline extrapolates it at the
+        # measured rate, but never fires sooner than the same span of local time. A vehicle emulated faster than
+        # real time (clock rate > 1.5) shares the CPU and its clock stops when its process is descheduled, so
+        # there the deadline gets a floor of EMULATED_SILENCE_FLOOR of local time; at 1x it is exactly the limit.
+        lim = self.state.limit(ATTITUDE)
+        rate = max(self.state.clock.rate, 1e-3)
+        floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
+        self._deadline.arm(max(lim / rate, lim, floor))
+        if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.cycle is None:
+            return
+        if not self.sending and not self.opts.dry_run:
+            return
+        if self._pending_setpoint:
+            self.stats.missed += 1
+        self._pending_setpoint = True
+        self.stats.cycle(att.t, local)
+        try:
+            self._control(self.cycle, att, arrival)
+        except (ControllerInputError, SetpointError, ParameterError) as exc:
+            self.on_failsafe(f"refused to compute a setpoint: {exc}")
+        except Exception as exc:  # a bug must not leave the vehicle with a stale setpoint and no word
+            self.on_failsafe(f"internal error in the control cycle: {exc!r}")
+
+    def _paused(self, seconds: float) -> None:
+        self.say(pause_message("ATTITUDE", seconds))
+
+    def _attitude_silent(self, after_pause: bool) -> None:
+        """No ATTITUDE for a staleness limit, the backlog read and the app's own pause allowed for."""
+        if self.sending:
+            self.on_failsafe(silence_message("ATTITUDE", self.state.limit(ATTITUDE), after_pause))
+
+    # ------------------------------------------------------------------ the control cycle
+    def _control(self, cycle: ControlCycle, att: Attitude, arrival: float) -> None:
+        res = cycle.step(att, self.state)
+        self.stats.max_tilt = cycle.max_tilt_seen
+        notes = cycle.wrench.notes
+        while notes:
+            self.say(notes.pop(0))
+        if isinstance(res, Failsafe):
+            self.on_failsafe(res.reason)
+            return
+        if isinstance(res, Setpoint):  # neutral, on the ground before arming
+            if self.sending:
+                self.stats.neutral += 1
+            self._send(res, arrival)
+            return
+        self._send(Setpoint(cycle.output.kind, res.t, res.setpoint, res.saturated), arrival, res)
+        res.param_set = self.params.first_step(res.t)
+        self.recorder.record(res, cycle.task, self.truth.position)
+        if res.done and self.stop_reason is None:
+            self.request_stop(f"task {cycle.task.name if cycle.task else ''}: {res.reason}")
+            if res.reason.startswith("abort"):
+                self.say(f"task {res.reason}")
+        self.recorder.status(res.t, self._mode_name(), self.phase)
+
+    def _send(self, sp: Setpoint, arrival: float, rec: CycleRecord | None = None) -> None:
+        if self.sending and not self.opts.dry_run:
+            self.backend.send(sp)
+            self.stats.sent += 1
+        self._pending_setpoint = False
+        lat = (time.perf_counter() - arrival) * 1e3
+        if rec is not None:
+            rec.latency_ms = lat
+        self.stats.latencies_ms.append(lat)
+
+    def _mode_name(self) -> str:
+        hb = self.backend.heartbeat
+        return self.personality.mode_name(hb.custom_mode) if hb is not None and self.personality else "-"
+
+    # ------------------------------------------------------------------ run
+    async def run(self) -> int:
+        """Fly; returns the process exit code (0 ok / interrupted, 2 refused, 3 failsafe, 4 yielded, 1 error)."""
+        o = self.opts
+        why = refusals(self.cfg, self.backend)
+        if why:
+            for w in why:
+                self.say(f"refused: {w}")
+            self.stop_reason, self.exit_kind = f"refused: {why[0]}", "refused"
+            return self._finish(opened=False)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
+        self.recorder.open_csv(Path(o.log_dir) / f"flight-{stamp}{suffix}.csv")
+        try:
+            await self.backend.open(self)
+            if o.truth:
+                await self.truth.open(o.truth, self.cfg.link.sysid, self.cfg.link.compid)
+            await self._connect()
+            await self._prepare()
+            await self._engage_and_fly()
+        except VehicleError as exc:
+            self.say(f"refused: {exc}")
+            self.stop_reason = self.stop_reason or f"refused: {exc}"
+            self.exit_kind = "refused" if self.exit_kind == "ok" else self.exit_kind
+        except (OSError, ConnectionError) as exc:
+            self.say(f"link error: {exc}")
+            self.stop_reason = f"error: {exc}"
+            self.exit_kind = "error"
+        except Exception as exc:  # an error we did not foresee: a clean exit with its words, never a traceback
+            self.say(f"error: {exc!r}")
+            self.stop_reason = self.stop_reason or f"error: {exc!r}"
+            self.exit_kind = "error"
+        finally:
+            self.sending = False
+            self._deadline.cancel()
+        return self._finish(opened=True)
+
+    def _finish(self, opened: bool) -> int:
+        o = self.opts
+        self.stats.exit_reason = self.stop_reason or "ended"
+        self.recorder.end_status(opened)
+        self.say(f"exit: {self.stats.exit_reason}")
+        extra = self.stats.extra
+        extra["backend"] = self.backend.capabilities.name
+        extra["csv_schema"] = CSV_SCHEMA_VERSION
+        extra["autopilot"] = self.personality.name if self.personality else None
+        extra["clock_rate"] = self.state.clock.rate
+        extra["params_final"] = {n: self.params.table.value(n) for n in self.params.table.names}
+        if self.cycle is not None:
+            self.recorder.task_figures(self.cycle.task)
+            w = self.cycle.wrench
+            if isinstance(w, ObserverWrench):
+                self.recorder.observer_figures(w, o.observer_bandwidth,
+                                               o.observer_bandwidth_torque or o.observer_bandwidth)
+            out = self.cycle.output
+            if isinstance(out, ActuatorOutput) and out.lead_clamped:
+                extra["motor_lead_clamped"] = out.lead_clamped
+        if opened:
+            extra.update(self.backend.summary())
+            self.backend.close()
+        self.recorder.close()
+        self.truth.close()
+        if o.summary_json:
+            self.stats.write_json(o.summary_json)
+        return EXIT_CODES[self.exit_kind]
+
+    # ------------------------------------------------------------------ phases
+    async def _connect(self) -> None:
+        """The autopilot: PX4 or ArduPilot, and the rate-loop replica for its rate loop."""
+        self.phase = Phase.CONNECTING
+        hb = await self.backend.connect()
+        self.personality = pers = personality_from_heartbeat(hb.autopilot, self.opts.autopilot)
+        self.say(f"connected to {pers.name} (system {hb.sysid}, component {hb.compid}) in "
+                 f"{pers.mode_name(hb.custom_mode)}, {'armed' if hb.armed else 'disarmed'} "
+                 f"(backend {self.backend.capabilities.name})")
+
+    async def _prepare(self) -> None:
+        """Streams, output path and parameters, warnings, the estimate, home, the task and the control cycle."""
+        o, pers, backend = self.opts, self.personality, self.backend
+        assert pers is not None
+        self.phase = Phase.PREPARING
+        streams = [("attitude", o.rate_hz), ("position", o.position_hz), ("landed", 5.0), ("home", 1.0)]
+        if o.wrench == "sensor" or self.cfg.task.kind == "slide":
+            streams.append(("ft_sensor", self.sensor_hz))
+        if o.wrench == "observer" and o.output == "rates":
+            streams.append(("motors", o.rate_hz))
+        for warning in await backend.request_streams(streams, pers):
+            self.say(warning)
+        if o.output == "actuator":
+            await self._check_actuator_output(pers)
+        if pers.name == "ardupilot":
+            await self._check_guid_options()
+        if o.thrust_source == "autopilot":
+            hover = await backend.get_param(pers.hover_param)
+            if hover is None:
+                raise VehicleError(f"{pers.hover_param} could not be read; use --thrust-source vehicle")
+            af = self.cfg.airframe
+            self.thrust_model = ThrustModel.from_hover(af.mass, af.gravity, hover, af.thrust_model_factor)
+            self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
+            self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
+        for wng in rate_loop_warnings(self.params.table.desired, self.cfg.airframe.rate_time_constants(pers.name)):
+            self.say(f"warning: {wng.message}")
+        state = self.state
+        ok = await backend.wait_for(lambda: self.stop_reason is not None or (
+            state.position is not None and state.attitude is not None
+            and not state.is_stale(POSITION, backend.now())), 90.0)
+        if self.stop_reason is not None:  # Ctrl-C while preparing: nothing was commanded
+            return
+        if not ok:
+            raise VehicleError("no local position from the vehicle within 90 s (ArduPilot: no EKF origin yet? "
+                               "PX4: no estimate?)")
+        if o.wrench == "sensor" and not await backend.wait_for(lambda: state.wrench is not None, 5.0):
+            raise VehicleError("--wrench sensor: no DEBUG_FLOAT_ARRAY named FT_SENSOR from the vehicle")
+        if o.wrench == "observer" and o.output == "rates" and \
+                not await backend.wait_for(lambda: state.motors is not None, 5.0):
+            raise VehicleError("--wrench observer: the vehicle reports no motor outputs (PX4 ACTUATOR_OUTPUT_STATUS, "
+                               "ArduPilot SERVO_OUTPUT_RAW); use --output actuator or --wrench sensor/none")
+        await backend.wait_for(lambda: state.landed is not None, 2.0)
+        pos = state.position
+        assert pos is not None
+        if self.home_z is None:
+            self.home_z = pos.position[2] if self.on_ground else 0.0
+        self.cycle = self._make_cycle(pers)
+        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self._position_loop(), self.home_z)
+
+    @property
+    def on_ground(self) -> bool:
+        """The vehicle is on the ground: as the autopilot reports it, else by its armed state."""
+        landed = self.state.landed
+        return bool(landed) if landed is not None else not self.backend.armed
+
+    def _make_cycle(self, pers: Personality) -> ControlCycle:
+        o, af = self.opts, self.cfg.airframe
+        output: OutputAdapter
+        if self.mixer is not None:
+            lead = MotorLagCompensator(self.lead_params) if self.lead_params is not None else None
+            output = ActuatorOutput(self.mixer, self.max_thrust, lead)
+        else:
+            tr = af.rate_time_constants(pers.name)
+            k = o.rate_integral_factor
+            rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in tr) if k > 0 else None,
+                                        1.0 / o.rate_hz, o.rate_integral_limit)
+            output = RatesOutput(self.thrust_model, rate_model, self.max_thrust)
+        wrench: WrenchSource
+        if self.observer_params is not None:
+            wrench = ObserverWrench(self.controller.vehicle, self.observer_params, af.motor_time_constant,
+                                    max(0.05, 3.0 / o.rate_hz), o.output == "actuator", o.observer_calibration)
+        elif o.wrench == "sensor":
+            wrench = SensorWrench()
+        else:
+            wrench = NoWrench()
+        return ControlCycle(self.controller, output, wrench, max_tilt=o.max_tilt,
+                            tool_offset=self.cfg.task.slide.tool_offset,
+                            position_name=self.backend.capabilities.position_name)
+
+    async def _engage_and_fly(self) -> None:
+        """Stream, enter the offboard mode, arm, fly the task; leave on every path once the mode was entered."""
+        o, backend, cycle, pers = self.opts, self.backend, self.cycle, self.personality
+        if cycle is None or pers is None:  # stopped while preparing
+            return
+        if o.dry_run:
+            self.say("dry run: computing setpoints without sending anything")
+            self.phase = Phase.ACTIVE
+            cycle.start_task()
+            dur = self.cfg.task.duration or 10.0
+            await self._wait_end(dur)
+            self.stop_reason = self.stop_reason or f"dry run ended after {dur:g} s"
+            return
+        if not backend.armed and not o.arm:
+            raise VehicleError("the vehicle is disarmed: pass --arm to let the app arm it")
+        if self.stop_reason is not None:  # Ctrl-C while preparing: nothing was commanded yet
+            return
+        self.phase = Phase.STREAMING
+        self.sending = True
+        pos, att = self.state.position, self.state.attitude
+        assert pos is not None
+        if not self.on_ground:  # in the air: stream "hold here" until the mode is ours, then start the task fresh
+            cycle.pre_task = HoverTask(self._position_loop(), self.home_z or 0.0, self.cfg.task.altitude,
+                                       pos.position, att.euler[2] if att else None)
+        await backend.sleep(1.2)
+        if not self.sending or self.stop_reason is not None:
+            self._stop_sending()
+            return
+        self.say(f"entering {pers.mode_name(pers.offboard_mode)}")
+        entered = False
+        try:
+            self.expected_mode = await backend.enter_offboard(pers)
+            entered = True
+            self.stats.extra["offboard_mode"] = pers.mode_name(self.expected_mode)
+            if not backend.armed and self.stop_reason is None:
+                self.say("arming")
+                ok_arm, why = await backend.arm()
+                if not ok_arm:
+                    raise VehicleError(f"arming refused: {why}")
+            if self.stop_reason is None:
+                self._armed_in_task = backend.armed  # a disarm before the task's next heartbeat is seen too
+                cycle.start_task()
+                self.phase = Phase.ACTIVE
+                self.say(f"flying task {self.cfg.task.kind}")
+                await self._wait_end(None)
+        finally:
+            if entered:
+                await self._leave()
+
+    async def _wait_end(self, dry_duration: float | None) -> None:
+        """Until the task ends, a failsafe, Ctrl-C, a yield, or ``--duration`` after the hover point (vehicle
+        time); ``dry_duration`` [s] ends a dry run."""
+        backend = self.backend
+        dur = self.cfg.task.duration
+        t0 = backend.now()
+        while not self._done.is_set():
+            await backend.wait_for(self._done.is_set, 0.25)
+            if dry_duration is not None and backend.now() - t0 >= dry_duration:
+                break
+            reached = self.task.reached_at if self.task is not None else None
+            if dur is not None and reached is not None and backend.now() - reached >= dur:
+                self.request_stop(f"duration {dur:g} s reached")
+
+    async def _leave(self) -> None:
+        """Hand the vehicle back: PX4 Hold; ArduPilot BRAKE then LAND (or --exit-mode); never LOITER."""
+        pers, backend = self.personality, self.backend
+        assert pers is not None
+        if self.exit_kind == "yielded" or self._vehicle_disarmed:
+            if self._vehicle_disarmed and backend.capabilities.resends_setpoints:
+                await backend.stop_resend()  # a re-arm must not meet a live offboard stream
+            return
+        if backend.capabilities.resends_setpoints:
+            self.sending = False  # the backend keeps the last setpoint alive until the mode changes
+        self.phase = Phase.LEAVING
+        names = pers.exit_modes(self.opts.exit_mode)
+        for i, name in enumerate(names):
+            value = pers.mode_value(name)
+            self.expected_mode = value
+            ok = await backend.set_mode(pers, value, 8.0, leaving=i == 0)
+            self.say(f"vehicle in {name}" if ok else f"warning: {name} not confirmed by the heartbeat within 8 s")
+            self._stop_sending()  # the autopilot flies now
+            if name == "BRAKE" and i + 1 < len(names):
+                await backend.sleep(2.0)
+        self.phase = Phase.STOPPED
+
+    # ------------------------------------------------------------------ preparation checks
+    async def _check_actuator_output(self, pers: Personality) -> None:
+        if pers.name == "ardupilot":
+            raise VehicleError("--output actuator: ArduPilot has no torque/actuator setpoint over MAVLink; "
+                               "use --output rates")
+        sw = await self.backend.flight_sw_version()
+        if sw is None:
+            raise VehicleError("--output actuator needs PX4 <= 1.13, but the vehicle did not report its version "
+                               "(AUTOPILOT_VERSION); use --output rates")
+        major, minor = (sw >> 24) & 0xFF, (sw >> 16) & 0xFF
+        if (major, minor) >= (1, 14):
+            raise VehicleError(f"--output actuator: PX4 {major}.{minor} silently drops SET_ACTUATOR_CONTROL_TARGET "
+                               "(removed before v1.14; torque setpoints exist there only over ROS 2); "
+                               "use --output rates")
+        self.say(f"PX4 {major}.{minor}: actuator output accepted")
+
+    async def _check_guid_options(self) -> None:
+        v = await self.backend.get_param("GUID_OPTIONS")
+        if v is None:
+            raise VehicleError("GUID_OPTIONS could not be read from ArduPilot")
+        iv = int(v)
+        if iv & 8:
+            return
+        want = iv | 8
+        if not self.opts.set_guid_options:
+            raise VehicleError(
+                f"ArduPilot GUID_OPTIONS = {iv}: bit 3 is clear, so the thrust of the attitude setpoint would be a "
+                f"climb rate, not a thrust. Set it first: PARAM_SET GUID_OPTIONS {want} (MAVProxy: 'param set "
+                f"GUID_OPTIONS {want}'), or pass --set-guid-options to let the app do it")
+        if self.opts.dry_run:
+            self.say(f"dry run: would set GUID_OPTIONS to {want}")
+            return
+        got = await self.backend.set_param("GUID_OPTIONS", want, integer=True)
+        if got is None or int(got) != want:
+            raise VehicleError(f"setting GUID_OPTIONS to {want} was not confirmed (vehicle says {got})")
+        self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
+
+    def _position_loop(self) -> Any:
+        # the body in force (a PARAM_SET may have come before the task); registered so later sets reach it
+        return self.params.register(position_loop(self.cfg.task, self.cfg.airframe, self.params.table.desired,
+                                                  self.max_thrust, self.opts.max_tilt))

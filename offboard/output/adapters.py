@@ -1,0 +1,185 @@
+"""Output adapters: the law's (ρ [N], τ̄ [N m] body FRD) as the setpoint one output path sends.
+
+One interface (:class:`OutputAdapter`), three paths:
+
+* :class:`RatesOutput` — ``--output rates``: SET_ATTITUDE_TARGET body rates [rad/s] FRD and normalised thrust,
+  through the thrust model and the model of the autopilot's rate loop (:mod:`offboard.output.rates`).
+* :class:`ActuatorOutput` — ``--output actuator``: normalised torques and thrust through the vehicle's mixer
+  geometry, optionally with the motor-lag lead (:mod:`offboard.output.motor_lead`).
+* :class:`IdealOutput` — ρ and τ̄ as they are, for a plant that applies them directly (the paper's simulations).
+
+Adapters compute; they never send. A :class:`Setpoint` leaves the control cycle only when all its values are
+finite (the cycle checks).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from offboard.output.actuator import ActuatorMixer
+from offboard.output.motor_lead import MotorLagCompensator
+from offboard.output.rates import PiRateSetpoint
+from offboard.output.thrust import ThrustModel
+from offboard.physics.idapbc import ControlOutput
+from offboard.physics.rotations import Vec3
+from offboard.tasks.base import TaskOutput
+
+__all__ = ["ActuatorOutput", "IdealOutput", "OutputAdapter", "OutputRefusedError", "RatesOutput", "Setpoint"]
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """One setpoint for the vehicle.
+
+    Attributes
+    ----------
+    kind : str
+        ``"rates"``: (p, q, r) [rad/s] body FRD and thrust [0, 1]; ``"actuator"``: normalised (roll, pitch, yaw,
+        thrust) controls; ``"ideal"``: (ρ [N], τ̄_x, τ̄_y, τ̄_z [N m] body FRD).
+    t : float
+        Vehicle time [s] of the sample it answers (the message's time stamp).
+    values : tuple of 4 floats
+    saturated : bool
+        Something was clipped (thrust range, rate limits, mixer authority).
+    neutral : bool
+        The pre-arm neutral setpoint (zero rates or controls, zero thrust).
+    """
+
+    kind: str
+    t: float
+    values: tuple[float, float, float, float]
+    saturated: bool = False
+    neutral: bool = False
+
+    @property
+    def finite(self) -> bool:
+        return all(math.isfinite(v) for v in self.values)
+
+
+class OutputRefusedError(Exception):
+    """The adapter cannot express what the task asks (the cycle fails safe with this reason)."""
+
+
+class OutputAdapter(Protocol):
+    """What the control cycle needs of an output path."""
+
+    kind: str
+
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+        """The setpoint for the law's output ``u`` at vehicle time ``now`` [s], body rates ``rates`` [rad/s] FRD.
+
+        Raises :class:`OutputRefusedError` when the task asks for something this path cannot send."""
+        ...
+
+    def neutral(self, now: float) -> Setpoint:
+        """The neutral setpoint (streamed on the ground before arming); resets any internal state."""
+        ...
+
+    def applied(self, sp: Setpoint) -> tuple[float, Vec3] | None:
+        """The (ρ [N], τ̄ [N m]) the vehicle will apply for ``sp`` when this path knows it (actuator); else None."""
+        ...
+
+
+class RatesOutput:
+    """``--output rates``: ρ [N] clipped to [0, ``max_thrust``] and normalised by the thrust model; τ̄ [N m] as
+    body rates through the rate-loop replica; a task's own body rates (identification) are sent as they are.
+
+    Parameters
+    ----------
+    thrust_model : ThrustModel
+    rate_model : PiRateSetpoint
+    max_thrust : float
+        Largest total thrust [N] commanded.
+    """
+
+    kind = "rates"
+
+    def __init__(self, thrust_model: ThrustModel, rate_model: PiRateSetpoint, max_thrust: float) -> None:
+        self.thrust_model = thrust_model
+        self.rate_model = rate_model
+        self.max_thrust = float(max_thrust)
+
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+        rho = min(max(u.thrust, 0.0), self.max_thrust)
+        th = self.thrust_model.normalize(rho)
+        sat = rho != u.thrust or th.saturated
+        if out.body_rates is not None:
+            self.rate_model.reset()
+            body = out.body_rates
+        else:
+            r = self.rate_model.rate_setpoint(u.torque, rates, now)
+            body = r.rates
+            sat = sat or r.saturated
+        return Setpoint(self.kind, now, (body[0], body[1], body[2], th.normalized), sat)
+
+    def neutral(self, now: float) -> Setpoint:
+        self.rate_model.reset()
+        return Setpoint(self.kind, now, (0.0, 0.0, 0.0, 0.0), neutral=True)
+
+    def applied(self, sp: Setpoint) -> tuple[float, Vec3] | None:
+        return None
+
+
+class ActuatorOutput:
+    """``--output actuator``: normalised controls from the vehicle's mixer geometry, with the optional motor-lag
+    lead (impulse-conserving; its clamping is counted in :attr:`lead_clamped`).
+
+    Parameters
+    ----------
+    mixer : ActuatorMixer
+    max_thrust : float
+        Largest total thrust [N] commanded.
+    lead : MotorLagCompensator or None
+    """
+
+    kind = "actuator"
+
+    def __init__(self, mixer: ActuatorMixer, max_thrust: float, lead: MotorLagCompensator | None = None) -> None:
+        self.mixer = mixer
+        self.max_thrust = float(max_thrust)
+        self.lead = lead
+        self.lead_clamped = 0
+
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+        rho = min(max(u.thrust, 0.0), self.max_thrust)
+        sat = rho != u.thrust
+        if out.body_rates is not None:
+            raise OutputRefusedError(f"task {out.phase} asks for body rates, which --output actuator cannot send")
+        if self.lead is not None:
+            beyond = self.mixer.normalize(rho, u.torque).saturated  # the request itself beyond authority?
+            lead = self.lead.step(now, u.torque)
+            a = self.mixer.normalize(rho, lead.torque)
+            self.lead.commit(a.torque, beyond)
+            if lead.clamped:
+                self.lead_clamped += 1
+        else:
+            a = self.mixer.normalize(rho, u.torque)
+        c = a.controls
+        return Setpoint(self.kind, now, (c[0], c[1], c[2], c[3]), sat or a.saturated)
+
+    def neutral(self, now: float) -> Setpoint:
+        return Setpoint(self.kind, now, (0.0, 0.0, 0.0, 0.0), neutral=True)
+
+    def applied(self, sp: Setpoint) -> tuple[float, Vec3] | None:
+        if sp.neutral:
+            return (0.0, (0.0, 0.0, 0.0))  # zero controls: motors at zero thrust
+        return self.mixer.wrench(sp.values) if sp.finite else None
+
+
+class IdealOutput:
+    """ρ [N] and τ̄ [N m] body FRD as the law gives them, for an ideal actuator (the paper's simulations)."""
+
+    kind = "ideal"
+
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+        t = u.torque
+        return Setpoint(self.kind, now, (u.thrust, t[0], t[1], t[2]))
+
+    def neutral(self, now: float) -> Setpoint:
+        return Setpoint(self.kind, now, (0.0, 0.0, 0.0, 0.0), neutral=True)
+
+    def applied(self, sp: Setpoint) -> tuple[float, Vec3] | None:
+        v = sp.values
+        return (v[0], (v[1], v[2], v[3])) if sp.finite else None

@@ -1,0 +1,357 @@
+"""``--backend mavlink`` (the default): the vehicle over the app's own link with pymavlink's codec.
+
+The app is its own MAVLink component (onboard computer, compid 191 by default): it sends a heartbeat and a
+TIMESYNC request every second of vehicle time, answers the vehicle's TIMESYNC requests, and answers the parameter
+protocol for its own component (in-flight reconfiguration, :mod:`offboard.vehicle.param_server`). Every frame,
+sent and received, goes into the flight's .tlog.
+
+Receive path (one callback per message, no polling): ATTITUDE (from the bound autopilot's system), LOCAL_POSITION_NED,
+the FT sensor (DEBUG_FLOAT_ARRAY ``FT_SENSOR``), the motor outputs (PX4 ACTUATOR_OUTPUT_STATUS, ArduPilot
+SERVO_OUTPUT_RAW, through the vehicle's motor model), EXTENDED_SYS_STATE, HOME_POSITION and HEARTBEAT become
+samples for the supervisor (:class:`~offboard.vehicle.backend.SampleSink`). Setpoints: SET_ATTITUDE_TARGET
+type_mask 128 (body rates, thrust) or SET_ACTUATOR_CONTROL_TARGET (normalised controls), stamped with the sample's
+vehicle time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.config.fly import FlyConfig
+from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, open_mavlink
+from offboard.output.adapters import Setpoint
+from offboard.records.log import TlogWriter
+from offboard.telemetry.motors import MotorModel
+from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolWrench
+from offboard.vehicle.backend import Capabilities, SampleSink
+from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
+from offboard.vehicle.personality import (
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    Heartbeat,
+    Personality,
+    VehicleError,
+)
+from offboard.vehicle.protocol import VehicleLink
+
+__all__ = ["MAVLINK_CAPABILITIES", "MavlinkBackend"]
+
+ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: body rates and thrust only
+FT_SENSOR_NAME = "FT_SENSOR"
+_STREAM_IDS = {
+    "attitude": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "position": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "landed": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "home": mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+    "ft_sensor": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
+}
+
+MAVLINK_CAPABILITIES = Capabilities(
+    name="mavlink", resends_setpoints=False, stamps_position_on_arrival=False, own_thread=False, raw_traffic=True,
+    actuator_output=True, wrench_inputs=True, parameter_server=True, signing=False, tasks=None,
+    position_name="LOCAL_POSITION_NED")
+
+
+class MavlinkBackend:
+    """The vehicle over MAVLink (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : FlyConfig
+        Link (URL, ids, target), the tlog folder, the motor model (``--wrench observer`` in rates mode).
+    local_clock : callable
+        Local monotonic clock [s].
+    """
+
+    capabilities = MAVLINK_CAPABILITIES
+
+    def __init__(self, cfg: FlyConfig, local_clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self._local = local_clock
+        o = cfg.options
+        self.motor_model = MotorModel(cfg.airframe) if o.wrench == "observer" and o.output == "rates" else None
+        self.conn: MavlinkConnection | None = None
+        self.link: VehicleLink | None = None
+        self.tlog: TlogWriter | None = None
+        self.param_server: ParamServer | None = None
+        self._sink: SampleSink | None = None
+        self._hb_task: asyncio.Task[None] | None = None
+        self._ts_sent: list[int] = []
+        self._param_requests: dict[str, int] = {}
+        self._timesync_rtt: list[float] = []
+        self._px4 = False
+
+    # ------------------------------------------------------------------ open / connect
+    async def open(self, sink: SampleSink) -> None:
+        self._sink = sink
+        link = self.cfg.link
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog")
+        self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message)
+        if conn.link is not None:
+            # 1 MiB: a burst of telemetry while the app is held up must not be dropped by the kernel (the
+            # default ~200 kB holds ~200 small datagrams); the OS caps it (rmem_max).
+            conn.link.set_receive_buffer(1 << 20)
+        self.param_server = ParamServer(sink.params.table, conn.mav, link.sysid, link.compid)
+        self.link = VehicleLink(conn, sink.state.clock, link.target_system, link.target_component, self._frame_sent,
+                                self._local)
+        self.link.on_heartbeat = self._on_heartbeat
+        self._hb_task = asyncio.create_task(self._heartbeats())
+
+    def open_offline(self, sink: SampleSink) -> None:
+        """Bind ``sink`` with no socket and no .tlog (replays of recorded traffic): messages come through
+        :meth:`feed`; what would be sent is encoded and dropped."""
+        self._sink = sink
+        link = self.cfg.link
+        self.conn = conn = MavlinkConnection(MavlinkCodec(link.sysid, link.compid), self._on_message)
+        self.param_server = ParamServer(sink.params.table, conn.mav, link.sysid, link.compid)
+        self.link = VehicleLink(conn, sink.state.clock, link.target_system, link.target_component, None,
+                                self._local)
+        self.link.on_heartbeat = self._on_heartbeat
+
+    def feed(self, msg: Any) -> None:
+        """One received message, as if it had arrived on the link now."""
+        self._on_message(msg, None)
+
+    async def connect(self) -> Heartbeat:
+        link = self._vlink
+        if not await link.wait_local(lambda: link.heartbeat is not None, 15.0):
+            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within 15 s")
+        assert link.heartbeat is not None
+        return link.heartbeat
+
+    @property
+    def _vlink(self) -> VehicleLink:
+        if self.link is None:
+            raise VehicleError("the link is not open")
+        return self.link
+
+    @property
+    def heartbeat(self) -> Heartbeat | None:
+        return self.link.heartbeat if self.link is not None else None
+
+    @property
+    def armed(self) -> bool:
+        return self.link is not None and self.link.armed
+
+    # ------------------------------------------------------------------ time
+    def now(self) -> float:
+        return self._vlink.now()
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        return await self._vlink.wait_for(predicate, timeout)
+
+    async def sleep(self, seconds: float) -> None:
+        await self._vlink.sleep(seconds)
+
+    # ------------------------------------------------------------------ receive
+    def _frame_sent(self, frame: bytes) -> None:
+        if self.tlog is not None:
+            self.tlog.write(frame)
+
+    def _on_heartbeat(self, hb: Heartbeat) -> None:
+        self._px4 = hb.autopilot == 12
+        sink = self._sink
+        if sink is not None:
+            sink.on_armed(hb.armed)
+            sink.on_heartbeat(hb)
+
+    def _on_message(self, msg: Any, peer: Any) -> None:
+        local = self._local()
+        if self.tlog is not None:
+            buf = msg.get_msgbuf()
+            if buf:
+                self.tlog.write(bytes(buf))
+        link, sink = self.link, self._sink
+        if link is None or sink is None:
+            return
+        t = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent(), t)
+        if t == "ATTITUDE":
+            if not link.target_system or src[0] == link.target_system:
+                arrival = time.perf_counter()
+                sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
+                                          (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
+        elif t == "LOCAL_POSITION_NED":
+            sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
+                                           src), local)
+        elif t == "DEBUG_FLOAT_ARRAY":
+            name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+            if name.rstrip("\x00") == FT_SENSOR_NAME:
+                d = list(msg.data)
+                sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), src), local)
+        elif t == "ACTUATOR_OUTPUT_STATUS" and self.motor_model is not None:
+            n = self.motor_model.rotors
+            if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
+                self._motors(msg.time_usec * 1e-6, self.motor_model.wrench(list(msg.actuator[:n])), src)
+        elif t == "SERVO_OUTPUT_RAW" and self.motor_model is not None and not self._px4:
+            pwm = [msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw]
+            self._motors(msg.time_usec * 1e-6, self.motor_model.wrench_from_pwm(pwm), src)
+        elif t == "EXTENDED_SYS_STATE":
+            sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+        elif t == "HOME_POSITION":
+            sink.on_home(float(msg.z))
+        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg)
+        elif t == "TIMESYNC":
+            self._on_timesync(msg)
+        link.handle(msg)
+
+    def _motors(self, t: float, wrench: tuple[float, tuple[float, float, float]], src: Any) -> None:
+        assert self._sink is not None
+        self._sink.on_motors(MotorReport(t, wrench[0], wrench[1], src))
+
+    def _on_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0 and self.conn is not None:  # the vehicle asks: answer with our clock
+            self._vlink.send(self.conn.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+        elif msg.ts1 in self._ts_sent:
+            self._timesync_rtt.append(round((time.monotonic_ns() - msg.ts1) * 1e-6, 3))
+            del self._timesync_rtt[:-20]
+
+    def _on_param(self, msg: Any) -> None:
+        """A parameter request: answered at once, between two control steps (this callback never runs inside one).
+
+        Answered in ``--dry-run`` too; each answered PARAM_SET is handed to ``on_param_set``."""
+        srv, link, sink = self.param_server, self._vlink, self._sink
+        if srv is None or sink is None:
+            return
+        try:
+            reply = srv.handle(msg)
+        except Exception as exc:  # a malformed request must never stop the app
+            sink.say(f"warning: {msg.get_type()} refused: {exc!r}")
+            return
+        if reply is None:
+            return
+        for m in reply.messages:
+            link.send(m)
+        warnings = sink.params.apply_warnings
+        for text in warnings:  # the accepted body is faster than the rate loop: tell the GCS too
+            for m in srv.statustext(MAV_SEVERITY_WARNING, text):
+                link.send(m)
+        warnings.clear()
+        if reply.kind != "set":
+            self._param_requests[reply.kind] = self._param_requests.get(reply.kind, 0) + 1
+            return
+        sink.say(reply.text)
+        res = reply.result
+        asked = float(msg.param_value)
+        sink.params.logged({
+                "t": link.now(), "name": res.name if res else param_id_text(msg.param_id),
+                "requested": asked if math.isfinite(asked) else repr(asked), "type": int(msg.param_type),
+                "accepted": bool(res and res.accepted), "value": res.value if res else None,
+                "reason": res.reason if res else reply.text,
+        })
+
+    async def _heartbeats(self) -> None:
+        conn, link = self.conn, self._vlink
+        assert conn is not None
+        while True:
+            link.send(conn.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                                                0, 0, mavlink.MAV_STATE_ACTIVE))
+            self._ts_sent.append(time.monotonic_ns())
+            del self._ts_sent[:-10]
+            link.send(conn.mav.timesync_encode(0, self._ts_sent[-1]))
+            await link.sleep(1.0)
+
+    def drain(self) -> int:
+        return self.conn.drain() if self.conn is not None else 0
+
+    def statustexts(self) -> list[str]:
+        return list(self.link.statustexts) if self.link is not None else []
+
+    # ------------------------------------------------------------------ commands
+    async def request_streams(self, streams: list[tuple[str, float]], personality: Personality) -> list[str]:
+        warnings = []
+        for kind, hz in streams:
+            if kind == "motors":
+                msg_id = (mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS if personality.name == "px4"
+                          else mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
+            else:
+                msg_id = _STREAM_IDS[kind]
+            if not await self._vlink.set_message_interval(msg_id, hz):
+                warnings.append(f"warning: the vehicle did not accept message {msg_id} at {hz:g} Hz")
+        return warnings
+
+    async def get_param(self, name: str) -> float | None:
+        return await self._vlink.get_param(name)
+
+    async def set_param(self, name: str, value: float, integer: bool) -> float | None:
+        return await self._vlink.set_param(name, value, MAV_PARAM_TYPE_INT32 if integer else MAV_PARAM_TYPE_REAL32)
+
+    async def flight_sw_version(self) -> int | None:
+        link = self._vlink
+        await link.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        await link.wait_for(lambda: link.autopilot_version is not None, 2.0)
+        v = link.autopilot_version
+        return int(v.flight_sw_version) if v is not None else None
+
+    async def enter_offboard(self, personality: Personality) -> int:
+        link = self._vlink
+        mode = personality.offboard_mode
+        if not await link.set_mode(personality, mode):
+            texts = "; ".join(link.statustexts[-3:])
+            raise VehicleError(f"{personality.mode_name(mode)} was not applied within 6 s" +
+                               (f" ({texts})" if texts else ""))
+        return mode
+
+    async def set_mode(self, personality: Personality, custom_mode: int, timeout: float, leaving: bool) -> bool:
+        return await self._vlink.set_mode(personality, custom_mode, timeout=timeout)
+
+    async def arm(self) -> tuple[bool, str]:
+        return await self._vlink.arm(True)
+
+    def send(self, sp: Setpoint) -> None:
+        link, conn = self._vlink, self.conn
+        assert conn is not None
+        v = sp.values
+        if sp.kind == "actuator":
+            msg = conn.mav.set_actuator_control_target_encode(
+                int(sp.t * 1e6), 0, link.target_system, link.target_component, [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0,
+                                                                               0.0])
+        elif sp.kind == "rates":
+            msg = conn.mav.set_attitude_target_encode(
+                int(sp.t * 1e3) & 0xFFFFFFFF, link.target_system, link.target_component, ATTITUDE_IGNORE,
+                [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
+        else:
+            raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")
+        link.send(msg)
+
+    def neutralise(self, thrust: float | None) -> None:
+        return None  # nothing is resent: a silent app trips the autopilot's offboard-loss failsafe
+
+    async def stop_resend(self) -> None:
+        return None
+
+    # ------------------------------------------------------------------ end
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"tlog": str(self.tlog.path) if self.tlog is not None else None}
+        if self._timesync_rtt:
+            out["timesync_rtt_ms"] = list(self._timesync_rtt)
+        if self._param_requests:
+            out["param_requests"] = dict(self._param_requests)
+        if self.param_server is not None:
+            out["param_requests_for_others"] = self.param_server.ignored
+        if self.conn is not None:
+            cs = self.conn.codec.stats
+            out["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,
+                            "unknown_id": cs.unknown_id, "sent": cs.sent}
+            link_stats = getattr(self.conn.link, "stats", None)
+            if link_stats is not None:
+                out["link"] = {k: v for k, v in vars(link_stats).items() if isinstance(v, int)}
+        return out
+
+    def close(self) -> None:
+        if self._hb_task is not None:
+            self._hb_task.cancel()
+            self._hb_task = None
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.conn is not None:
+            self.conn.close()
