@@ -2,10 +2,18 @@
 
 Two ways to close the loop:
 
-* **sampled** (default): the controller runs every ``control_dt`` [s] on the sampled state and its output
-  (ρ, τ̄) is held constant (zero-order hold) over ``physics_substeps`` RK4 steps of the plant;
-* **continuous**: the controller is evaluated inside the integrator, at every RK4 stage (the ideal continuous
-  law; used to check the closed loop against the target dynamics (41)).
+* **sampled** (default): every ``control_dt`` [s] the sampled state goes through the app's own control cycle,
+  :meth:`offboard.flight.cycle.ControlCycle.step`, with the ideal output adapter
+  (:class:`~offboard.output.adapters.IdealOutput`), the fixed-input task
+  (:class:`~offboard.tasks.fixed.FixedInputTask`: the scenario's z and the desired body's η*) and a wrench source
+  that gives the known wrench (:class:`KnownWrench`); the setpoint (ρ, τ̄) it returns is held constant
+  (zero-order hold) over ``physics_substeps`` RK4 steps of the plant. So what the plant gets is what the app
+  would command, pre-checks, Euler guard band and NaN/Inf guard included;
+* **continuous**: the law is evaluated inside the integrator, at every RK4 stage (the ideal continuous law, used
+  to check the closed loop against the target dynamics (41)). The cycle is not used there: it answers one
+  sample at a time, and a stage of RK4 is not a sample (its pre-checks, records and task would be run four
+  times per step at intermediate states the app never sees); the law is called directly, with the same
+  task's z.
 
 The actuator is ideal (the commanded thrust and body torque act on the body), as in the paper's simulations;
 the rotor model of :mod:`sim.rotors` belongs to the emulator. The plant's drag (in
@@ -15,27 +23,34 @@ force/torque sensor, as in the paper), or nothing, or any other callable (an est
 
 The controller must model the plant it drives (same mass, inertia and gravity): :func:`simulate` refuses a
 mismatch unless ``allow_model_mismatch=True`` (robustness tests). A run whose state or controller output
-stops being finite raises :class:`ClosedLoopDivergedError` with the time at which it happened.
+stops being finite raises :class:`ClosedLoopDivergedError` with the time at which it happened; a sample at which
+the cycle fails safe for another reason (the pitch in the Euler guard band of Remark 2, a tilt beyond
+1.5 × ``max_tilt``) raises :class:`ClosedLoopFailsafeError` (a subclass): the app would stop commanding there.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from offboard.flight.cycle import ControlCycle, Failsafe
+from offboard.output.adapters import IdealOutput, Setpoint
 from offboard.physics.idapbc import ControllerInputError, ControlOutput, IdaPbcController
 from offboard.physics.rotations import Quat, Vec3, euler_from_quat
+from offboard.records.record import CycleRecord
+from offboard.tasks.base import TaskOutput
+from offboard.tasks.fixed import FixedInputTask, ZInput
+from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition, TelemetryState
+from offboard.telemetry.wrench import WrenchReading
 from sim.quat_series import euler_from_quats
-from sim.rigid_body import RigidBody, WrenchFunction
+from sim.rigid_body import RigidBody, Wrench, WrenchFunction
 
-__all__ = ["ClosedLoopDivergedError", "ClosedLoopResult", "ZInput", "simulate"]
-
-ZInput = Sequence[float] | Callable[[float], Sequence[float]]
-"""High-level input z = (z_ρ [N], z_τ [rad/s²] × 3): constant, or a function of time [s]."""
+__all__ = ["ClosedLoopDivergedError", "ClosedLoopFailsafeError", "ClosedLoopResult", "KnownWrench", "ZInput",
+           "simulate"]
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
@@ -55,6 +70,92 @@ class ClosedLoopDivergedError(FloatingPointError):
         self.t = float(t)
         self.cause = cause
         super().__init__(message or f"the closed loop diverged at t = {self.t:.4g} s ({cause})")
+
+
+class ClosedLoopFailsafeError(ClosedLoopDivergedError):
+    """The app's control cycle failed safe at a sample for a reason other than a non-finite output (the pitch in
+    the Euler guard band of Remark 2, a tilt beyond 1.5 × ``max_tilt``): the app would stop commanding there.
+
+    A subclass of :class:`ClosedLoopDivergedError`, so callers that stop on a run that cannot go on catch both.
+
+    Attributes
+    ----------
+    t : float
+        Simulated time [s] of the sample.
+    reason : str
+        The cycle's failsafe reason.
+    """
+
+    def __init__(self, t: float, reason: str, message: str | None = None) -> None:
+        self.reason = reason
+        super().__init__(t, RuntimeError(reason),
+                         message or f"the control cycle failed safe at t = {float(t):.4g} s: {reason} "
+                                    "(the app would stop commanding here)")
+
+
+class KnownWrench:
+    """Wrench source of the simulator's control cycle: the (f_e, τ_e) the controller is told at each sample.
+
+    ``wrench(t, position, velocity, quaternion, rates) -> (f_e [N] world NED, τ_e [N m] body FRD)`` evaluated at
+    the sampled plant state (the plant's own external wrench: a perfect force/torque sensor, as in the paper; or
+    an estimate), or None: zeros. :meth:`sample` evaluates it before each cycle step; :meth:`read` gives it to the
+    cycle. The contact normal force reported is f_e's world z (None when nothing is known).
+    """
+
+    name = "known"
+
+    def __init__(self, wrench: WrenchFunction | None) -> None:
+        self.wrench = wrench
+        self._flat = getattr(wrench, "wrench_flat", None)
+        self.notes: list[str] = []
+        self._reading = WrenchReading(_ZERO3, _ZERO3)
+
+    def sample(self, t: float, s: Sequence[float]) -> Wrench:
+        """Evaluate the wrench at time ``t`` [s] and the 13 flat states ``s``; returns (f_e, τ_e)."""
+        w = self.wrench
+        if w is None:
+            return _ZERO3, _ZERO3
+        flat = self._flat
+        fe, te = flat(t, s) if flat is not None else w(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]),
+                                                       (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
+        self._reading = WrenchReading(fe, te, fe[2])
+        return fe, te
+
+    def read(self, att: Attitude, state: TelemetryState, tool_offset: Vec3) -> WrenchReading:
+        return self._reading
+
+    def after_task(self, now: float, out: TaskOutput) -> None:
+        return None
+
+    def commanded(self, applied: tuple[float, Vec3] | None) -> None:
+        return None
+
+
+class _Recorded:
+    """The law as the cycle calls it, keeping its last output (for τ of (40), which the cycle's record does not
+    hold, and to tell a guard-band failsafe from a non-finite output).
+
+    :meth:`set_attitude` with the η* already in force (the same tuple as the last one passed, the fixed task's)
+    is skipped: the law's state would be the same, and nothing else changes the law during a run.
+    """
+
+    def __init__(self, law: IdaPbcController) -> None:
+        self.law = law
+        self.vehicle = law.vehicle
+        self._set_attitude = law.set_attitude
+        self._step = law.step
+        self._eta: Sequence[float] | None = None
+        self.last: ControlOutput | None = None
+
+    def set_attitude(self, attitude: Sequence[float]) -> None:
+        if attitude is not self._eta:
+            self._set_attitude(attitude)
+            self._eta = attitude
+
+    def step(self, position: Vec3, velocity: Vec3, euler: Vec3, rates: Vec3, force_ext: Vec3, torque_ext: Vec3,
+             z: Sequence[float]) -> ControlOutput:
+        out = self.last = self._step(position, velocity, euler, rates, force_ext, torque_ext, z)
+        return out
 
 
 @dataclass(frozen=True)
@@ -84,7 +185,8 @@ class ClosedLoopResult:
     hamiltonian, dissipation, power_z, power_ext : (n,) arrays
         H_d [J] and the port powers [W] reported by the controller (:class:`ControlOutput`).
     in_guard : (n,) bool array
-        The controller's pitch-guard flag.
+        The controller's pitch-guard flag (continuous mode; sampled, the cycle fails safe in the guard band,
+        so it is all False).
     """
 
     t: np.ndarray
@@ -105,15 +207,6 @@ class ClosedLoopResult:
     in_guard: np.ndarray
 
 
-def _as_z(z: ZInput) -> tuple[Callable[[float], Sequence[float]] | None, tuple[float, ...]]:
-    if callable(z):
-        return z, (0.0, 0.0, 0.0, 0.0)
-    zc = tuple(float(v) for v in z)
-    if len(zc) != 4 or not all(math.isfinite(v) for v in zc):
-        raise ValueError(f"z must be 4 finite numbers (z_rho [N], z_tau [rad/s^2] x 3), got {z!r}")
-    return None, zc
-
-
 def simulate(
     body: RigidBody,
     controller: IdaPbcController,
@@ -126,6 +219,7 @@ def simulate(
     z: ZInput = (0.0, 0.0, 0.0, 0.0),
     continuous: bool = False,
     allow_model_mismatch: bool = False,
+    max_tilt: float = math.pi,
 ) -> ClosedLoopResult:
     """Run the closed loop for ``duration`` [s] from the body's current state (the body is advanced in place).
 
@@ -135,7 +229,8 @@ def simulate(
         The plant (its drag is unknown to the controller).
     controller : IdaPbcController
         The law; it must model the same mass [kg], inertia [kg m²] and gravity [m/s²] as the plant (the
-        paper's results hold only then), unless ``allow_model_mismatch``.
+        paper's results hold only then), unless ``allow_model_mismatch``. Its η* (``controller.desired``) is
+        the task's.
     duration : float
         Simulated time [s]; the number of control samples is ``round(duration / control_dt)``.
     control_dt : float
@@ -154,6 +249,9 @@ def simulate(
         Evaluate the controller at every RK4 stage instead of holding it over the control period.
     allow_model_mismatch : bool
         Accept a plant whose mass, inertia or gravity differ from the controller's vehicle (robustness tests).
+    max_tilt : float
+        The cycle's tilt limit [rad] (sampled mode): beyond 1.5 × it the cycle fails safe. The default π never
+        cuts a run (a tilt is at most π).
 
     Returns
     -------
@@ -165,7 +263,8 @@ def simulate(
         For a non-finite or non-positive ``duration`` or ``control_dt``, a ``duration`` shorter than one control
         period, bad ``physics_substeps`` or ``z``, or a plant the controller does not model.
     ClosedLoopDivergedError
-        If the state or the controller output stops being finite during the run (``.t`` says when).
+        If the state or the controller output stops being finite during the run (``.t`` says when);
+        :class:`ClosedLoopFailsafeError` if the cycle fails safe for another reason.
     """
     if not (math.isfinite(duration) and duration > 0.0):
         raise ValueError(f"duration must be finite and > 0 [s], got {duration!r}")
@@ -181,13 +280,119 @@ def simulate(
     if not allow_model_mismatch:
         _check_same_model(body, controller)
     n = max(1, round(duration / control_dt))
-    z_fn, z_const = _as_z(z)
+    task = FixedInputTask(z, controller.desired.attitude)
     if known_wrench is True:
         sensor = wrench
     elif known_wrench is False:
         sensor = None
     else:
         sensor = known_wrench
+    try:
+        if continuous:
+            return _continuous(body, controller, n, control_dt, wrench, sensor, task)
+        return _sampled(body, controller, n, control_dt, int(physics_substeps), wrench, sensor, task, max_tilt)
+    except ClosedLoopDivergedError:
+        raise
+    except (ControllerInputError, FloatingPointError, OverflowError, ZeroDivisionError) as exc:
+        raise ClosedLoopDivergedError(body.time, exc) from exc
+
+
+def _sampled(
+    body: RigidBody, controller: IdaPbcController, n: int, control_dt: float, nsub: int,
+    wrench: WrenchFunction | None, sensor: WrenchFunction | None, task: FixedInputTask, max_tilt: float,
+) -> ClosedLoopResult:
+    """Sampled mode: each sample through the app's control cycle, its setpoint held over the period."""
+    law = _Recorded(controller)
+    source = KnownWrench(sensor)
+    cycle = ControlCycle(law, IdealOutput(), source, max_tilt=max_tilt,  # type: ignore[arg-type]
+                         position_name="simulated position")
+    cycle.task = task
+    cycle.start_task()
+    # Stamped at every sample, so nothing is ever stale (limits: 50 ms for the position, 3 s for the heartbeat).
+    state = TelemetryState({POSITION: control_dt, HEARTBEAT: 1.0})
+    stamp = state.stamp
+    cycle_step = cycle.step
+    sample = source.sample
+    t_start = body.time
+    h = control_dt / nsub
+    step = body.step
+    # Fast path: the sensor is the plant's wrench, so its value at the sample is also RK4's first stage.
+    reuse = sensor is wrench and sensor is not None and nsub == 1
+    # The figures of each record are kept, not the records: 10^4 retained records would make the cyclic
+    # garbage collector sweep them again and again (about 4 µs a sample).
+    states: list[tuple[float, ...]] = []
+    times: list[float] = []
+    thrust: list[float] = []
+    torque: list[Vec3] = []
+    taus: list[Vec3] = []
+    fes: list[Vec3] = []
+    tes: list[Vec3] = []
+    energy: list[float] = []  # H_d, D, P_z, P_e per sample
+    for k in range(n + 1):
+        t = body.time
+        s = body.flat
+        fe_te = sample(t, s)
+        state.position = LocalPosition(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]))
+        stamp(POSITION, t)
+        stamp(HEARTBEAT, t)
+        law.last = None
+        rec = cycle_step(Attitude(t, euler_from_quat((s[6], s[7], s[8], s[9])), (s[10], s[11], s[12])), state)
+        if not isinstance(rec, CycleRecord):
+            raise _stopped(t, rec, law.last)
+        times.append(t)
+        states.append(s)
+        thrust.append(rec.thrust)
+        torque.append(rec.torque_bar)
+        taus.append(law.last.tau)  # type: ignore[union-attr]
+        fes.append(rec.force_ext)
+        tes.append(rec.torque_ext)
+        energy.extend((rec.hamiltonian, rec.dissipation, rec.power_z, rec.power_ext))
+        if k == n:
+            break  # the final state: its sample is recorded, not applied
+        sp = rec.setpoint  # (ρ [N], τ̄ [N m]) of the ideal adapter: what the app would command
+        rho, tq = sp[0], (sp[1], sp[2], sp[3])
+        if reuse:
+            step(h, rho, tq, wrench, fe_te)
+        else:
+            for _ in range(nsub):
+                step(h, rho, tq, wrench)
+        body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
+    m = len(times)
+    E = np.array(energy).reshape(m, 4)
+    return _result(times, states, np.array(thrust), torque, taus, fes, tes, E[:, 0].copy(), E[:, 1].copy(),
+                   E[:, 2].copy(), E[:, 3].copy(), np.zeros(m, bool))
+
+
+def _stopped(t: float, result: Setpoint | Failsafe, u: ControlOutput | None) -> ClosedLoopDivergedError:
+    """The error for a sample at time ``t`` [s] the cycle answered with ``result`` instead of a record; ``u`` is the
+    law's output at that sample (None: the cycle stopped before the law)."""
+    if isinstance(result, Failsafe):
+        if u is None or u.in_guard:  # a pre-check (tilt) or the guard band: the app would stop here
+            return ClosedLoopFailsafeError(t, result.reason)
+        return ClosedLoopDivergedError(t, FloatingPointError(result.reason))  # the NaN/Inf guard
+    return ClosedLoopDivergedError(t, RuntimeError(f"the cycle answered {result!r} with the task running"))
+
+
+def _continuous(
+    body: RigidBody, controller: IdaPbcController, n: int, control_dt: float,
+    wrench: WrenchFunction | None, sensor: WrenchFunction | None, task: FixedInputTask,
+) -> ClosedLoopResult:
+    """Continuous mode: the law itself at every RK4 stage (see the module docstring)."""
+    ctrl_step = controller.step
+    z_at = task.z_at
+
+    def evaluate(t: float, s: Sequence[float]) -> tuple[ControlOutput, Vec3, Vec3]:
+        pos, vel, quat, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (
+            s[10], s[11], s[12])
+        fe, te = (_ZERO3, _ZERO3) if sensor is None else sensor(t, pos, vel, quat, rates)
+        out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, z_at(t))
+        return out, fe, te
+
+    def control(t: float, pos: Vec3, vel: Vec3, quat: Quat, rates: Vec3, fe: Vec3, te: Vec3) -> tuple[float, Vec3]:
+        if sensor is not wrench:
+            fe, te = (_ZERO3, _ZERO3) if sensor is None else sensor(t, pos, vel, quat, rates)
+        out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, z_at(t))
+        return out.thrust, out.torque
 
     t_start = body.time
     states: list[tuple[float, ...]] = []
@@ -195,78 +400,26 @@ def simulate(
     outs: list[ControlOutput] = []
     fes: list[Vec3] = []
     tes: list[Vec3] = []
-    ctrl_step = controller.step
-
-    def evaluate(t: float, s: Sequence[float]) -> tuple[ControlOutput, Vec3, Vec3]:
-        pos, vel, quat, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (
-            s[10], s[11], s[12])
-        fe, te = (_ZERO3, _ZERO3) if sensor is None else sensor(t, pos, vel, quat, rates)
-        zk = z_const if z_fn is None else z_fn(t)
-        out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, zk)
-        return out, fe, te
-
-    try:
-        if continuous:
-            def control(
-                t: float, pos: Vec3, vel: Vec3, quat: Quat, rates: Vec3, fe: Vec3, te: Vec3
-            ) -> tuple[float, Vec3]:
-                if sensor is not wrench:
-                    fe, te = (_ZERO3, _ZERO3) if sensor is None else sensor(t, pos, vel, quat, rates)
-                zk = z_const if z_fn is None else z_fn(t)
-                out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, zk)
-                return out.thrust, out.torque
-
-            for k in range(n):
-                t = body.time
-                s = body.flat
-                out, fe, te = evaluate(t, s)
-                times.append(t)
-                states.append(s)
-                outs.append(out)
-                fes.append(fe)
-                tes.append(te)
-                body.step_controlled(control_dt, control, wrench)
-                body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
-        else:
-            h = control_dt / physics_substeps
-            nsub = int(physics_substeps)
-            step = body.step
-            # Fast path: the sensor is the plant's wrench, so its value at the sample is also RK4's first stage.
-            reuse = sensor is wrench and sensor is not None and nsub == 1
-            flat = getattr(sensor, "wrench_flat", None)
-            fe = te = _ZERO3
-            zk = z_const
-            for k in range(n):
-                t = body.time
-                s = body.flat
-                pos, vel, rates = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[10], s[11], s[12])
-                quat = (s[6], s[7], s[8], s[9])
-                if sensor is not None:
-                    fe, te = flat(t, s) if flat is not None else sensor(t, pos, vel, quat, rates)
-                if z_fn is not None:
-                    zk = z_fn(t)
-                out = ctrl_step(pos, vel, euler_from_quat(quat), rates, fe, te, zk)
-                times.append(t)
-                states.append(s)
-                outs.append(out)
-                fes.append(fe)
-                tes.append(te)
-                rho, tq = out.thrust, out.torque
-                if reuse:
-                    step(h, rho, tq, wrench, (fe, te))
-                else:
-                    for _ in range(nsub):
-                        step(h, rho, tq, wrench)
-                body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
-        out, fe, te = evaluate(body.time, body.flat)
-        times.append(body.time)
-        states.append(body.flat)
+    for k in range(n + 1):
+        t = body.time
+        s = body.flat
+        out, fe, te = evaluate(t, s)
+        times.append(t)
+        states.append(s)
         outs.append(out)
         fes.append(fe)
         tes.append(te)
-    except (ControllerInputError, FloatingPointError, OverflowError, ZeroDivisionError) as exc:
-        raise ClosedLoopDivergedError(body.time, exc) from exc
-    return _result(times, states, outs, fes, tes)
+        if k == n:
+            break  # the final state: evaluated, not applied
+        body.step_controlled(control_dt, control, wrench)
+        body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
+    m = len(outs)
+
+    def col(i: int) -> np.ndarray:
+        return np.fromiter((o[i] for o in outs), float, m)
+
+    return _result(times, states, col(0), [o[1] for o in outs], [o[2] for o in outs], fes, tes, col(4), col(9),
+                   col(7), col(8), np.fromiter((o[10] for o in outs), bool, m))
 
 
 def _check_same_model(body: RigidBody, controller: IdaPbcController) -> None:
@@ -295,17 +448,19 @@ def _stack(rows: Sequence[Sequence[float]], width: int) -> np.ndarray:
 def _result(
     times: list[float],
     states: list[tuple[float, ...]],
-    outs: list[ControlOutput],
+    thrust: np.ndarray,
+    torque: list[Vec3],
+    tau: list[Vec3],
     fes: list[Vec3],
     tes: list[Vec3],
+    hamiltonian: np.ndarray,
+    dissipation: np.ndarray,
+    power_z: np.ndarray,
+    power_ext: np.ndarray,
+    in_guard: np.ndarray,
 ) -> ClosedLoopResult:
     S = _stack(states, 13)
     quat = S[:, 6:10]
-    n = len(outs)
-
-    def col(i: int) -> np.ndarray:
-        return np.fromiter((o[i] for o in outs), float, n)
-
     return ClosedLoopResult(
         t=np.array(times),
         position=S[:, 0:3],
@@ -313,14 +468,14 @@ def _result(
         quaternion=quat,
         euler=euler_from_quats(quat),
         rates=S[:, 10:13],
-        thrust=col(0),
-        torque=_stack([o[1] for o in outs], 3),
-        tau=_stack([o[2] for o in outs], 3),
+        thrust=thrust,
+        torque=_stack(torque, 3),
+        tau=_stack(tau, 3),
         force_ext=_stack(fes, 3),
         torque_ext=_stack(tes, 3),
-        hamiltonian=col(4),
-        dissipation=col(9),
-        power_z=col(7),
-        power_ext=col(8),
-        in_guard=np.fromiter((o[10] for o in outs), bool, n),
+        hamiltonian=hamiltonian,
+        dissipation=dissipation,
+        power_z=power_z,
+        power_ext=power_ext,
+        in_guard=in_guard,
     )

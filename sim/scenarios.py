@@ -53,7 +53,7 @@ from offboard.config.paths import config_dir
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, as_matrix3, check_compatible
 from sim import tomlcheck
-from sim.closed_loop import ClosedLoopDivergedError, ClosedLoopResult, simulate
+from sim.closed_loop import ClosedLoopDivergedError, ClosedLoopFailsafeError, ClosedLoopResult, simulate
 from sim.contact import ContactParams, FlatCeiling, RoughCeiling, ToolContact
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams, WrenchFunction
 from sim.wrenches import WrenchPulse, sum_wrenches, wrench_from_table
@@ -334,7 +334,8 @@ METRIC_DOCS: dict[str, str] = {
     "thrust_limit": "what the vehicle file's rotors give: number of rotors x max_thrust [N]; the scenarios' "
                     "actuator is ideal (as the paper's) and does not enforce it",
     "thrust_limit_exceeded": "peak_thrust > thrust_limit (a warning is printed)",
-    "pitch_guard_hit": "the controller's Remark-2 guard band near theta = +-pi/2 was entered",
+    "pitch_guard_hit": "the controller's Remark-2 guard band near theta = +-pi/2 was entered (continuous mode only: "
+                       "sampled, the control cycle fails safe there and the run stops with an error)",
     # fall
     "terminal_speed": "final down speed of the CoG [m/s] (NED +z)",
     "terminal_speed_predicted": "m_d g / (k_T_bar + m_d/m k_drag,z) [m/s], the level fall of (41) with the "
@@ -648,6 +649,12 @@ def run_case(
             z=case.z,
             continuous=scn.continuous,
         )
+    except ClosedLoopFailsafeError as exc:
+        raise ClosedLoopFailsafeError(
+            exc.t, exc.reason,
+            f"scenario {scn.name} [{case.label}]: the control cycle failed safe at t = {exc.t:.4g} s: {exc.reason} "
+            "(the app would stop commanding here; keep the attitude away from pitch +-pi/2)",
+        ) from exc
     except ClosedLoopDivergedError as exc:
         rate, which = _fastest_rate(scn, case)
         raise ClosedLoopDivergedError(

@@ -373,7 +373,7 @@ class FlightSupervisor:
             self.stop_reason = self.stop_reason or f"error: {exc!r}"
             self.exit_kind = "error"
         finally:
-            self.sending = False
+            self._stop_sending()  # a backend that resends by itself is neutralised on every path
             self._deadline.cancel()
         return self._finish(opened=True)
 
@@ -397,8 +397,8 @@ class FlightSupervisor:
             out = self.cycle.output
             if isinstance(out, ActuatorOutput) and out.lead_clamped:
                 extra["motor_lead_clamped"] = out.lead_clamped
+        extra.update(self.backend.summary())
         if opened:
-            extra.update(self.backend.summary())
             self.backend.close()
         self.recorder.close()
         self.truth.close()
@@ -524,7 +524,8 @@ class FlightSupervisor:
             self._stop_sending()
             return
         self.say(f"entering {pers.mode_name(pers.offboard_mode)}")
-        entered = False
+        # a backend that resends setpoints by itself may be in the mode even when the confirmation fails: leave
+        entered = backend.capabilities.resends_setpoints
         try:
             self.expected_mode = await backend.enter_offboard(pers)
             entered = True

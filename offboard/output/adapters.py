@@ -29,7 +29,7 @@ from offboard.tasks.base import TaskOutput
 __all__ = ["ActuatorOutput", "IdealOutput", "OutputAdapter", "OutputRefusedError", "RatesOutput", "Setpoint"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Setpoint:
     """One setpoint for the vehicle.
 
@@ -55,7 +55,10 @@ class Setpoint:
 
     @property
     def finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.values)
+        """All values are finite (what may leave the app)."""
+        v = self.values
+        isf = math.isfinite
+        return isf(v[0]) and isf(v[1]) and isf(v[2]) and isf(v[3])
 
 
 class OutputRefusedError(Exception):

@@ -4,7 +4,7 @@ The rotors follow their command through a first-order lag of time constant T_m (
 ``rotors.time_constant``), so a torque the controller asks for in a step reaches the body late, and the angular
 impulse missing meanwhile, ΔL = ∫(τ̄ − τ_m) dt [N m s], stays in the real body as a rate error ΔL / J. The
 IDA-PBC law has no memory: it takes that rate as the desired body's own velocity, i.e. as a momentum
-N ΔL / J (notes.md), so with N ≫ J (the precompensated system (10) has unit inertia) a 20 ms motor lag alone
+N ΔL / J (docs/conventions.md), so with N ≫ J (the precompensated system (10) has unit inertia) a 20 ms motor lag alone
 multiplies the effect of a step disturbance many times (docs/impulse.md).
 
 :class:`MotorLagCompensator` keeps a replica of the motor lag, per body axis (roll, pitch, yaw),

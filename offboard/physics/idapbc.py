@@ -6,7 +6,7 @@ One :meth:`IdaPbcController.step` evaluates, for one state:
 * the damping injection (32) with the gains (36);
 * the external-wrench compensation (38) plus the high-level input z;
 * their sum u = (ρ, τ) of (40);
-* the precompensation (8) with Q of eq. (9) *corrected* (``Q = −Ṫ T⁻¹ + T J⁻¹ S(ω) J T⁻¹``, notes.md item 1),
+* the precompensation (8) with Q of eq. (9) *corrected* (``Q = −Ṫ T⁻¹ + T J⁻¹ S(ω) J T⁻¹``, docs/conventions.md item 1),
   which turns the generalised torque τ into the body torque τ̄ applied to the rigid body (6).
 
 Closed-form reduction (exact, no approximation)
@@ -24,7 +24,7 @@ Frames and units: position x and velocity ẋ in world NED [m, m/s]; η = (φ, �
 body FRD [rad/s]; external force f_e in world NED [N]; external torque τ_e in body FRD [N m];
 z = (z_ρ [N], z_τ [rad/s²]); thrust ρ [N] along −z_b; body torque τ̄ [N m] in body FRD.
 
-The yaw error ψ − ψ* is wrapped to (−π, π] in the potential, its gradient and H_d (notes.md item 6).
+The yaw error ψ − ψ* is wrapped to (−π, π] in the potential, its gradient and H_d (docs/conventions.md item 6).
 Within ``pitch_guard`` [rad] of θ = ±π/2 (Remark 2) the Euler-rate map is evaluated at the edge of the
 guard band, so the output stays finite and bounded, and ``in_guard`` reports it so callers fail safe.
 """

@@ -1,6 +1,6 @@
 """Rotations: ZYX Euler angles, rotation matrices, the Euler-rate map T(η) and quaternions.
 
-Conventions (see ``shared/reference/notes.md``):
+Conventions (see ``docs/conventions.md``):
 
 * World frame NED, body frame FRD.
 * η = (φ, θ, ψ) are ZYX (yaw-pitch-roll) Euler angles [rad]; ``R(η) = Rz(ψ) Ry(θ) Rx(φ)`` maps body

@@ -34,7 +34,7 @@ __all__ = ["NoWrench", "ObserverWrench", "SensorWrench", "WrenchReading", "Wrenc
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class WrenchReading:
     """What a wrench source gives one cycle.
 

@@ -1,4 +1,4 @@
-"""ArduPilot Copter personality (as ArduCopter 4.x SITL behaves; see ``mavlink-facts.md``).
+"""ArduPilot Copter personality (as ArduCopter 4.x SITL behaves; see ``docs/autopilot-facts.md``).
 
 * HEARTBEAT autopilot 3 (MAV_AUTOPILOT_ARDUPILOTMEGA), type 2, custom_mode = the Copter mode number; boots in
   STABILIZE. Only HEARTBEAT is streamed until SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM asks (the emulator's

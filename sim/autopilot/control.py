@@ -9,7 +9,7 @@ same from the vehicle file: the physical inverse ``A⁻¹`` (rotor thrust per un
 relative rotor thrust (fraction of ``max_thrust``), with the roll and pitch columns scaled together so that the
 larger column norm is √(n/2), the yaw column so that its largest entry is 1 and the thrust column so that its
 entries average 1. For the 1 kg quad X of ``quad_x.toml`` this gives exactly PX4's 4001 mix
-``u1 = −0.707 r + 0.707 p + y + T`` … (see ``mavlink-facts.md``), and one normalised unit is 2.0 N m of roll or
+``u1 = −0.707 r + 0.707 p + y + T`` … (see ``docs/autopilot-facts.md``), and one normalised unit is 2.0 N m of roll or
 pitch, 0.32 N m of yaw and 20 N of thrust. The relative thrust u_i is turned into the motor command x_i through
 the inverse of the thrust curve f x² + (1 − f) x (PX4's THR_MDL_FAC). Saturation: roll/pitch are kept (scaled
 down only if their spread exceeds the range), the collective is shifted to fit them, and yaw gets what is left.

@@ -17,7 +17,8 @@ import sys
 import pytest
 
 from offboard.config.fly import add_config_arguments, build_config
-from offboard.vehicle.mavsdk_backend import MavsdkFlyApp
+from offboard.flight.supervisor import FlightSupervisor
+from offboard.vehicle.mavsdk_backend import MavsdkBackend
 from tests.e2e.harness import (
     FORCE_DISARM_COMMAND,
     PX4_HOLD_COMMAND,
@@ -37,15 +38,16 @@ LOITER, BRAKE, LAND, GUIDED = 5, 17, 9, 4
 BOUND = 0.15  # m, issue #5 acceptance
 
 
-def _app(argv, tmp_path) -> MavsdkFlyApp:
+def _app(argv, tmp_path) -> FlightSupervisor:
     p = argparse.ArgumentParser()
     add_config_arguments(p)
     ns = p.parse_args([*argv, "--backend", "mavsdk", "--log-dir", str(tmp_path), "--no-status",
                        "--summary-json", str(tmp_path / "s.json")])
-    return MavsdkFlyApp(build_config(ns), out=sys.stderr)
+    cfg = build_config(ns)
+    return FlightSupervisor(cfg, MavsdkBackend(cfg), out=sys.stderr)
 
 
-def _hovering(app: MavsdkFlyApp) -> bool:
+def _hovering(app: FlightSupervisor) -> bool:
     return app.phase == "active" and app.task is not None and app.task.reach.reached_at is not None
 
 
@@ -57,9 +59,9 @@ async def _fly(tmp_path, emu_args, app_args, action=None):
         app = _app(["--connect", emu.api_url, "--truth", emu.truth_url, *app_args], tmp_path)
         run = asyncio.create_task(app.run())
         if action is not None:
-            while app._loop is None:  # the app takes its loop on its first step
+            while app.backend._loop is None and not run.done():  # the backend takes its loop when it opens
                 await asyncio.sleep(0.01)
-            assert await asyncio.wait_for(app.wait_for(lambda: _hovering(app) or run.done(), 60.0), 120.0)
+            assert await asyncio.wait_for(app.backend.wait_for(lambda: _hovering(app) or run.done(), 60.0), 120.0)
             assert not run.done(), app.stats.exit_reason
             await action(app, truth, emu)
         code = await asyncio.wait_for(run, 180.0)
@@ -127,7 +129,7 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
 async def test_gcs_mode_change_makes_it_yield(tmp_path):
     async def gcs_commands_hold(app, truth, emu):
         await gcs_command(emu.api_url, *PX4_HOLD_COMMAND)
-        assert await app.wait_for(lambda: app.phase == "stopped", 20.0)
+        assert await app.backend.wait_for(lambda: app.phase == "stopped", 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_commands_hold)
@@ -142,7 +144,7 @@ async def test_gcs_mode_change_makes_it_yield(tmp_path):
 async def test_disarm_in_flight_stops_it_at_once(tmp_path):
     async def gcs_force_disarms(app, truth, emu):
         await gcs_command(emu.api_url, *FORCE_DISARM_COMMAND)
-        assert await app.wait_for(lambda: app.phase == "stopped", 20.0)
+        assert await app.backend.wait_for(lambda: app.phase == "stopped", 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_force_disarms)
@@ -156,7 +158,7 @@ async def test_disarm_in_flight_stops_it_at_once(tmp_path):
 async def test_link_cut_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         truth.cut_link(0, 2.0)
-        assert await app.wait_for(lambda: app._stop_reason is not None, 20.0)
+        assert await app.backend.wait_for(lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   cut)
@@ -227,8 +229,8 @@ async def test_stall_of_mavsdks_callback_thread_fails_safe_to_hold(tmp_path):
                 once.set()
                 time.sleep(0.25)
 
-        app._direct.subscribe_message("HEARTBEAT", hold_up_mavsdk)
-        assert await app.wait_for(lambda: app._stop_reason is not None, 20.0)
+        app.backend._direct.subscribe_message("HEARTBEAT", hold_up_mavsdk)
+        assert await app.backend.wait_for(lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   stall)

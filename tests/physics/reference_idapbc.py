@@ -1,7 +1,7 @@
 """A literal, matrix-by-matrix implementation of the paper's printed law, for checking the fast controller.
 
 Every line names its equation. Slow (numpy on small matrices) and deliberately free of the algebraic
-reductions that :mod:`offboard.physics.idapbc` uses. Eq. (9) is taken with the corrected sign of notes.md:
+reductions that :mod:`offboard.physics.idapbc` uses. Eq. (9) is taken with the corrected sign of docs/conventions.md:
 ``Q = −Ṫ T⁻¹ + T J⁻¹ S(ω) J T⁻¹``.
 """
 
@@ -80,7 +80,7 @@ def reference_law(vp: VehicleParams, dp: DesiredPhysics, x, v, eta, omega, f_e, 
 
 
 def reference_damping_matrix(vp: VehicleParams, dp: DesiredPhysics, eta) -> np.ndarray:
-    """R_d of eq. (34) with the gains (36) and R = blockdiag(0, k_d I) (notes.md item 5)."""
+    """R_d of eq. (34) with the gains (36) and R = blockdiag(0, k_d I) (docs/conventions.md item 5)."""
     m, kd = vp.mass, vp.k_d
     md = dp.mass
     N = np.array(dp.inertia)

@@ -58,8 +58,8 @@ def test_fast_law_equals_literal_equations(data):
 
 @given(st.data())
 def test_damping_matrix_is_eq35_with_eq36(data):
-    """R_d of (34) with the gains (36) is blockdiag(k̄_T G₁G₁ᵀ, K̄_R) (eq. 35 as corrected in notes.md), and the
-    controller's reported dissipation is q̇ᵀ R_d q̇ with that literal R_d."""
+    """R_d of (34) with the gains (36) is blockdiag(k̄_T G₁G₁ᵀ, K̄_R) (eq. 35 as corrected in
+    docs/conventions.md), and the controller's reported dissipation is q̇ᵀ R_d q̇ with that literal R_d."""
     vp = data.draw(vehicles())
     dp = data.draw(desired_bodies(vp))
     s = data.draw(states())
@@ -114,7 +114,7 @@ def test_energy_balance_of_the_ports(data):
 
 
 def test_yaw_error_wraps_across_pi():
-    """A heading that crosses ±π gives a small, continuous error, not a 2π spin (notes.md item 6)."""
+    """A heading that crosses ±π gives a small, continuous error, not a 2π spin (docs/conventions.md item 6)."""
     dp = DesiredPhysics(1.0, (1, 1, 1), (2, 2, 2), 5.0, (5, 5, 5), (0.0, 0.0, math.pi - 0.02))
     ctrl = IdaPbcController(VEHICLE, dp)
     base = {"position": (0, 0, 0), "velocity": (0, 0, 0), "rates": (0, 0, 0)}
@@ -155,7 +155,7 @@ def test_non_finite_input_is_refused(field, bad):
 
 
 def test_hover_balance_for_any_desired_mass():
-    """z_ρ = m g balances gravity at rest for any m_d (notes.md 'Hover'); level and at η* no torque."""
+    """z_ρ = m g balances gravity at rest for any m_d (docs/conventions.md 'Hover'); level and at η* no torque."""
     for md in (0.3, 1.0, 4.0):
         dp = DesiredPhysics(md, (1, 1, 1), (2, 2, 2), 5.0, (5, 5, 5))
         out = IdaPbcController(VEHICLE, dp).step((0, 0, -2), (0, 0, 0), (0, 0, 0), (0, 0, 0), z=(9.81, 0, 0, 0))

@@ -19,7 +19,7 @@ from offboard.physics.rotations import (
     quat_to_rotation,
     rotation_matrix,
 )
-from sim.closed_loop import ClosedLoopDivergedError, simulate
+from sim.closed_loop import ClosedLoopDivergedError, ClosedLoopFailsafeError, simulate
 from sim.quat_series import euler_from_quats, rotations_from_quats
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.wrenches import SineWrench, sum_wrenches
@@ -47,7 +47,7 @@ def z_of_t(t: float) -> tuple[float, float, float, float]:
 
 
 def target_rhs(des: DesiredPhysics):
-    """Closed loop (41) in (x, ẋ, η, η̇) (notes.md): the desired body integrated on its own."""
+    """Closed loop (41) in (x, ẋ, η, η̇) (docs/conventions.md): the desired body integrated on its own."""
     md = des.mass
     N = np.array(des.inertia)
     Ninv = np.linalg.inv(N)
@@ -268,6 +268,58 @@ def test_generalised_input_is_recorded():
                     (0.0, 0.0, 0.0, 0.0))
     assert res.tau[i] == pytest.approx(out.tau, rel=1e-12, abs=1e-12)
     assert res.torque[i] == pytest.approx(out.torque, rel=1e-12, abs=1e-12)
+
+
+def test_sampled_mode_commands_what_the_apps_cycle_commands():
+    """Each sample goes through offboard.flight.cycle.ControlCycle with the ideal adapter and the fixed-input task:
+    an independent cycle fed the recorded sample gives the setpoint the plant was given, bit for bit."""
+    from offboard.flight.cycle import ControlCycle
+    from offboard.output.adapters import IdealOutput
+    from offboard.tasks.fixed import FixedInputTask
+    from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition, TelemetryState
+    from offboard.telemetry.wrench import NoWrench
+
+    des = BODIES[0]
+    zc = (M * G + 0.3, 0.1, -0.2, 0.05)
+    res = simulate(RigidBody(RigidBodyParams(M, J, drag=(0.5, 0.5, 0.5), gravity=G), S0),
+                   IdaPbcController(VEHICLE, des), 0.2, known_wrench=False, z=zc)
+    cycle = ControlCycle(IdaPbcController(VEHICLE, des), IdealOutput(), NoWrench(), max_tilt=1.0)
+    cycle.task = FixedInputTask(zc, des.attitude)
+    cycle.start_task()
+    for i in (0, 17, 123, len(res.t) - 1):
+        t = float(res.t[i])
+        state = TelemetryState({POSITION: 1e-3, HEARTBEAT: 1.0})
+        state.position = LocalPosition(t, tuple(res.position[i]), tuple(res.velocity[i]))
+        state.stamp(POSITION, t)
+        state.stamp(HEARTBEAT, t)
+        quat = tuple(float(v) for v in res.quaternion[i])
+        rec = cycle.step(Attitude(t, euler_from_quat(quat), tuple(res.rates[i])), state)
+        assert rec.setpoint == (res.thrust[i], *res.torque[i])  # type: ignore[union-attr]
+        assert rec.hamiltonian == res.hamiltonian[i] and rec.phase == "fixed"  # type: ignore[union-attr]
+
+
+def test_the_euler_guard_band_stops_a_sampled_run_as_the_app_would():
+    """Pitch 83 deg is inside the guard band (Remark 2): the cycle fails safe, so the sampled run stops there with
+    the cycle's reason; the continuous law (no cycle) flags it and goes on."""
+    s0 = BodyState.from_euler(position=(0.0, 0.0, -1.0), euler=(0.0, 1.45, 0.0))
+    des = BODIES[2]
+    with pytest.raises(ClosedLoopFailsafeError, match="Euler guard band") as info:
+        simulate(RigidBody(RigidBodyParams(M, J, gravity=G), s0), IdaPbcController(VEHICLE, des), 0.05)
+    assert info.value.t == 0.0 and "guard band" in info.value.reason
+    assert isinstance(info.value, ClosedLoopDivergedError)  # callers that stop on a run that cannot go on
+    cont = simulate(RigidBody(RigidBodyParams(M, J, gravity=G), s0), IdaPbcController(VEHICLE, des), 0.002,
+                    continuous=True)
+    assert cont.in_guard[0]
+
+
+def test_max_tilt_is_the_cycles_tilt_check():
+    s0 = BodyState.from_euler(position=(0.0, 0.0, -1.0), euler=(0.5, 0.0, 0.0))
+    des = BODIES[2]
+    with pytest.raises(ClosedLoopFailsafeError, match=r"tilt 29 deg beyond 1\.5 x the limit 17"):
+        simulate(RigidBody(RigidBodyParams(M, J, gravity=G), s0), IdaPbcController(VEHICLE, des), 0.05,
+                 max_tilt=0.3)
+    ok = simulate(RigidBody(RigidBodyParams(M, J, gravity=G), s0), IdaPbcController(VEHICLE, des), 0.05)
+    assert not ok.in_guard.any()  # the default limit (pi) never cuts a run
 
 
 @settings(max_examples=30)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from offboard.physics.params import ParameterError
-from sim.closed_loop import ClosedLoopDivergedError
+from sim.closed_loop import ClosedLoopDivergedError, ClosedLoopFailsafeError
 from sim.contact import FlatCeiling, RoughCeiling
 from sim.scenarios import METRIC_DOCS, SCENARIO_DIR, load_scenario, main, run_case, run_scenario
 
@@ -60,7 +60,7 @@ def test_files_carry_the_papers_values():
             d = c.desired
             assert d.attitude == (0.0, -0.15, 0.0) and d.stiffness[0][0] == kp and d.damping_thrust == kt
             assert d.damping_rot[2][2] == 50.0 and c.z == (19.62, 0.0, 0.0, 0.0)
-        # notes.md: the vehicle starts hovering level at rest with the tip on the plane (CoG at z = 0).
+        # docs/conventions.md: the vehicle starts hovering level at rest with the tip on the plane (CoG at z = 0).
         st = s.initial
         assert st.position == (0.0, 0.0, 0.0) and st.velocity == (0.0, 0.0, 0.0) and st.rates == (0.0, 0.0, 0.0)
         assert s.contact.tip_z(st.position, st.quaternion) == pytest.approx(s.contact.ceiling(0.2), abs=1e-15)
@@ -115,7 +115,7 @@ def test_fig4_settles():
 
 
 def test_fig6_bench_case_penetration_matches_the_paper(fig6):
-    """From the notes.md start (tip on the plane) the bench case gives 3.8 mm max / 0.37 mm final penetration
+    """From the docs/conventions.md start (tip on the plane) the bench case gives 3.8 mm max / 0.37 mm final penetration
     (paper: 4 mm / 0.3 mm); the bands catch a changed start, contact law or controller."""
     bench = fig6["m_d = 0.5 kg, N = I"]
     m = bench.metrics
@@ -131,8 +131,8 @@ def test_fig6_bench_case_penetration_matches_the_paper(fig6):
 def test_fig6_smaller_mass_establishes_contact_faster(fig6):
     """The paper's "a smaller mass establishes the contact faster", backed by ``time_of_max_penetration`` (how
     long the tip takes to load the contact, ≈ π √(m_d / k_wall)) and ``contact_settling_time`` (the bounce has
-    died out: in contact with |ṫ_z| <= 1 mm/s from then on). Not by ``time_to_first_contact``: from the notes.md
-    start the tip is on the plane at t = 0 in every case."""
+    died out: in contact with |ṫ_z| <= 1 mm/s from then on). Not by ``time_to_first_contact``: from the
+    docs/conventions.md start the tip is on the plane at t = 0 in every case."""
     ms = [fig6[f"m_d = {m} kg, N = I"].metrics for m in ("0.5", "1", "2")]
     assert [m["time_to_first_contact"] for m in ms] == [0.0, 0.0, 0.0]
     loads = [m["time_of_max_penetration"] for m in ms]
@@ -218,6 +218,20 @@ def test_divergence_is_reported_with_time_and_what_to_change():
         run_case("fig4", 0, desired_inertia=(0.001, 0.001, 0.001), duration=1.5)
     # Nothing excites the too-fast loop before the torque pulse starts at t = 1 s.
     assert 1.0 <= info.value.t < 1.5 and "N^-1 K_R_bar" in str(info.value)
+
+
+def test_a_scenario_entering_the_guard_band_stops_as_the_app_would(capsys):
+    """Sampled, each sample goes through the app's control cycle: a start at pitch 83 deg (inside the Remark-2
+    guard band) fails safe at once, and the message says so (no divergence hint); the CLI exits with 2."""
+    raw = _raw("fig3")
+    raw["initial"]["euler"] = [0.0, 1.45, 0.0]
+    raw["duration"] = 0.1
+    with pytest.raises(ClosedLoopFailsafeError, match=r"scenario fig3 .*failed safe at t = 0 s: attitude pitch 83 deg "
+                                                      r"in the Euler guard band") as info:
+        run_case(raw, 0)
+    assert "raise m_d" not in str(info.value)
+    raw["continuous"] = True  # the continuous law (no cycle) goes on and flags it
+    assert run_case(raw, 0).metrics["pitch_guard_hit"] is True
 
 
 def _write_variant(tmp_path: Path, name: str, old: str, new: str) -> Path:
