@@ -21,25 +21,24 @@ Exit codes: 0 done / Ctrl-C, 1 link error, 2 refused configuration, 3 failsafe, 
 
 from __future__ import annotations
 
-import asyncio
 import math
 import sys
 import time
-from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from offboard.config.fly import FlyConfig
+from offboard.flight.assembly import CycleAssembly
 from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.flight.inflight import InFlightParams
-from offboard.output.actuator import ActuatorMixer
-from offboard.output.adapters import ActuatorOutput, OutputAdapter, RatesOutput, Setpoint
-from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
-from offboard.output.rates import PiRateSetpoint, RateSetpointModel, rate_loop_warnings
+from offboard.flight.outcome import EXIT_CODES, RunEnd
+from offboard.output.adapters import ActuatorOutput, Setpoint
+from offboard.output.rates import rate_loop_warnings
 from offboard.output.thrust import SetpointError, ThrustModel
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
-from offboard.physics.observer import ObserverParams
 from offboard.physics.params import ParameterError
+from offboard.records.log import RunStats
 from offboard.records.record import CSV_SCHEMA_VERSION, CycleRecord
 from offboard.records.sinks import FlightRecorder
 from offboard.tasks.factory import make_task, position_loop
@@ -57,14 +56,22 @@ from offboard.telemetry.state import (
     ToolWrench,
 )
 from offboard.telemetry.truth import TruthListener
-from offboard.telemetry.wrench import NoWrench, ObserverWrench, SensorWrench, WrenchSource
+from offboard.telemetry.wrench import ObserverWrench
 from offboard.vehicle.backend import VehicleBackend
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
 
 __all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
 
-EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "yielded": 4, "interrupted": 0, "error": 1}
 EMULATED_SILENCE_FLOOR = 0.15  # s of local time, only when the vehicle clock runs > 1.5x faster than ours
+
+
+@dataclass
+class ArmWatch:
+    """Disarm detection during the task: ``armed_in_task`` once armed was seen while the task flies (or at its
+    start); ``disarmed`` once a disarm ended the task (the app then sends no mode command)."""
+
+    armed_in_task: bool = False
+    disarmed: bool = False
 
 
 class Phase:
@@ -103,36 +110,21 @@ class FlightSupervisor:
         The validated configuration.
     backend : VehicleBackend
     out : text stream
-        Where messages and the live status go (stderr by default).
-    local_clock : callable
-        Local monotonic clock [s].
+        Where messages and the live status go (stderr by default). Local time is the backend's.
     """
 
-    def __init__(self, cfg: FlyConfig, backend: VehicleBackend, out: IO[str] | None = None,
-                 local_clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, cfg: FlyConfig, backend: VehicleBackend, out: IO[str] | None = None) -> None:
         self.cfg = cfg
         self.opts = o = cfg.options
         self.backend = backend
-        self.out = out or sys.stderr
-        self._local = local_clock
-        af = cfg.airframe
-        self.controller = IdaPbcController(af.vehicle_params(), cfg.desired)
+        self.controller = IdaPbcController(cfg.airframe.vehicle_params(), cfg.desired)
         self.params = InFlightParams(self, cfg)
-        # the output and wrench parts that need no autopilot are built (and so validated) now
-        self.mixer = ActuatorMixer(af) if o.output == "actuator" else None
-        self.lead_params = (MotorLeadParams(af.motor_time_constant, o.motor_lead)
-                            if self.mixer is not None and o.motor_lead is not None else None)
-        kf = o.observer_bandwidth
-        self.observer_params = (ObserverParams(kf, o.observer_bandwidth_torque or kf, drag=af.drag)
-                                if o.wrench == "observer" else None)
-        self.thrust_model = ThrustModel.from_airframe(af)
-        self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
+        self.parts = CycleAssembly(cfg)  # validates the mixer, motor lead and observer now
         periods = {ATTITUDE: 1.0 / o.rate_hz, POSITION: 1.0 / o.position_hz, HEARTBEAT: 1.0}
         if o.wrench == "sensor":
             periods[WRENCH] = 1.0 / self.sensor_hz
         self.state = TelemetryState(periods)
-        self.recorder = FlightRecorder(self.out, o.status, o.rate_hz)
-        self.stats = self.recorder.stats
+        self.recorder = FlightRecorder(out or sys.stderr, o.status, o.rate_hz)
         self.phase = Phase.CONNECTING
         self.personality: Personality | None = None
         self.cycle: ControlCycle | None = None
@@ -140,15 +132,36 @@ class FlightSupervisor:
         self.sending = False  # setpoints leave the app only while True
         self.home_z: float | None = None
         self.expected_mode: int | None = None
-        self.exit_kind = "ok"
-        self.stop_reason: str | None = None
-        self._done = asyncio.Event()
+        self.end = RunEnd()
         self._deadline = StalenessDeadline(self._attitude_silent, drain=backend.drain,
                                            on_held_up=self.stats.app_held_up, on_pause=self._paused)
         self._pending_setpoint = False
         self._last_att_t = math.nan
-        self._armed_in_task = False  # armed seen while the task flies (see on_armed)
-        self._vehicle_disarmed = False
+        self.arming = ArmWatch()
+
+    @property
+    def stats(self) -> RunStats:
+        """The run's figures."""
+        return self.recorder.stats
+
+    @property
+    def thrust_model(self) -> ThrustModel:
+        return self.parts.thrust_model
+
+    @property
+    def max_thrust(self) -> float:
+        return self.parts.max_thrust
+
+    @property
+    def exit_kind(self) -> str:
+        return self.end.kind
+
+    @property
+    def stop_reason(self) -> str | None:
+        return self.end.reason
+
+    def _make_cycle(self, pers: Personality) -> ControlCycle:
+        return self.parts.cycle(self.controller, pers, self.backend.capabilities.position_name)
 
     @property
     def sensor_hz(self) -> float:
@@ -177,11 +190,7 @@ class FlightSupervisor:
 
     def request_stop(self, reason: str = "interrupted (Ctrl-C)") -> None:
         """Ask the app to end the flight cleanly (Ctrl-C, end of task)."""
-        if self.stop_reason is None:
-            self.stop_reason = reason
-            if reason.startswith("interrupted"):
-                self.exit_kind = "interrupted"
-        self._done.set()
+        self.end.set("interrupted" if reason.startswith("interrupted") else "ok", reason)
 
     def _stop_sending(self, thrust: float | None = None) -> None:
         """No more setpoints; a backend that resends by itself gets zero rates (and ``thrust``) to resend."""
@@ -192,12 +201,8 @@ class FlightSupervisor:
         self.sending = False
 
     def _end(self, kind: str, reason: str, message: str | None) -> None:
-        if self.stop_reason is None:
-            self.stop_reason = reason
-            self.exit_kind = kind
-            if message:
-                self.say(message)
-        self._done.set()
+        if self.end.set(kind, reason) and message:
+            self.say(message)
 
     def on_failsafe(self, reason: str) -> None:
         """Stop commanding at once; the supervisor then hands the vehicle to the autopilot's hold."""
@@ -226,7 +231,7 @@ class FlightSupervisor:
             self._end("yielded", "yielded: the vehicle was disarmed (autopilot auto-disarm, pilot or GCS)",
                       "the vehicle was disarmed by the autopilot, the pilot or a GCS during the task: "
                       "no more setpoints")
-        self._vehicle_disarmed = True  # leave sends no mode command
+        self.arming.disarmed = True  # leave sends no mode command
         self.phase = Phase.STOPPED
 
     # ------------------------------------------------------------------ samples (SampleSink)
@@ -259,8 +264,8 @@ class FlightSupervisor:
     def on_armed(self, armed: bool) -> None:
         if self.phase == Phase.ACTIVE and self.task_started:
             if armed:
-                self._armed_in_task = True
-            elif self._armed_in_task:
+                self.arming.armed_in_task = True
+            elif self.arming.armed_in_task:
                 self._disarmed()
 
     def on_attitude(self, att: Attitude, local: float, arrival: float) -> None:
@@ -348,7 +353,7 @@ class FlightSupervisor:
         if why:
             for w in why:
                 self.say(f"refused: {w}")
-            self.stop_reason, self.exit_kind = f"refused: {why[0]}", "refused"
+            self.end.set("refused", f"refused: {why[0]}")
             return self._finish(opened=False)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
@@ -362,16 +367,13 @@ class FlightSupervisor:
             await self._engage_and_fly()
         except VehicleError as exc:
             self.say(f"refused: {exc}")
-            self.stop_reason = self.stop_reason or f"refused: {exc}"
-            self.exit_kind = "refused" if self.exit_kind == "ok" else self.exit_kind
+            self.end.refuse(f"refused: {exc}")
         except (OSError, ConnectionError) as exc:
             self.say(f"link error: {exc}")
-            self.stop_reason = f"error: {exc}"
-            self.exit_kind = "error"
+            self.end.error(f"error: {exc}")
         except Exception as exc:  # an error we did not foresee: a clean exit with its words, never a traceback
             self.say(f"error: {exc!r}")
-            self.stop_reason = self.stop_reason or f"error: {exc!r}"
-            self.exit_kind = "error"
+            self.end.error(f"error: {exc!r}", keep_reason=True)
         finally:
             self._stop_sending()  # a backend that resends by itself is neutralised on every path
             self._deadline.cancel()
@@ -404,7 +406,7 @@ class FlightSupervisor:
         self.truth.close()
         if o.summary_json:
             self.stats.write_json(o.summary_json)
-        return EXIT_CODES[self.exit_kind]
+        return self.end.code
 
     # ------------------------------------------------------------------ phases
     async def _connect(self) -> None:
@@ -436,9 +438,7 @@ class FlightSupervisor:
             hover = await backend.get_param(pers.hover_param)
             if hover is None:
                 raise VehicleError(f"{pers.hover_param} could not be read; use --thrust-source vehicle")
-            af = self.cfg.airframe
-            self.thrust_model = ThrustModel.from_hover(af.mass, af.gravity, hover, af.thrust_model_factor)
-            self.max_thrust = o.max_thrust_fraction * self.thrust_model.total_max
+            self.parts.use_hover_thrust(hover)
             self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
         for wng in rate_loop_warnings(self.params.table.desired, self.cfg.airframe.rate_time_constants(pers.name)):
             self.say(f"warning: {wng.message}")
@@ -471,30 +471,6 @@ class FlightSupervisor:
         landed = self.state.landed
         return bool(landed) if landed is not None else not self.backend.armed
 
-    def _make_cycle(self, pers: Personality) -> ControlCycle:
-        o, af = self.opts, self.cfg.airframe
-        output: OutputAdapter
-        if self.mixer is not None:
-            lead = MotorLagCompensator(self.lead_params) if self.lead_params is not None else None
-            output = ActuatorOutput(self.mixer, self.max_thrust, lead)
-        else:
-            tr = af.rate_time_constants(pers.name)
-            k = o.rate_integral_factor
-            rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in tr) if k > 0 else None,
-                                        1.0 / o.rate_hz, o.rate_integral_limit)
-            output = RatesOutput(self.thrust_model, rate_model, self.max_thrust)
-        wrench: WrenchSource
-        if self.observer_params is not None:
-            wrench = ObserverWrench(self.controller.vehicle, self.observer_params, af.motor_time_constant,
-                                    max(0.05, 3.0 / o.rate_hz), o.output == "actuator", o.observer_calibration)
-        elif o.wrench == "sensor":
-            wrench = SensorWrench()
-        else:
-            wrench = NoWrench()
-        return ControlCycle(self.controller, output, wrench, max_tilt=o.max_tilt,
-                            tool_offset=self.cfg.task.slide.tool_offset,
-                            position_name=self.backend.capabilities.position_name)
-
     async def _engage_and_fly(self) -> None:
         """Stream, enter the offboard mode, arm, fly the task; leave on every path once the mode was entered."""
         o, backend, cycle, pers = self.opts, self.backend, self.cycle, self.personality
@@ -506,7 +482,7 @@ class FlightSupervisor:
             cycle.start_task()
             dur = self.cfg.task.duration or 10.0
             await self._wait_end(dur)
-            self.stop_reason = self.stop_reason or f"dry run ended after {dur:g} s"
+            self.end.set("ok", f"dry run ended after {dur:g} s")
             return
         if not backend.armed and not o.arm:
             raise VehicleError("the vehicle is disarmed: pass --arm to let the app arm it")
@@ -536,7 +512,7 @@ class FlightSupervisor:
                 if not ok_arm:
                     raise VehicleError(f"arming refused: {why}")
             if self.stop_reason is None:
-                self._armed_in_task = backend.armed  # a disarm before the task's next heartbeat is seen too
+                self.arming.armed_in_task = backend.armed  # a disarm before the task's next heartbeat is seen too
                 cycle.start_task()
                 self.phase = Phase.ACTIVE
                 self.say(f"flying task {self.cfg.task.kind}")
@@ -551,8 +527,9 @@ class FlightSupervisor:
         backend = self.backend
         dur = self.cfg.task.duration
         t0 = backend.now()
-        while not self._done.is_set():
-            await backend.wait_for(self._done.is_set, 0.25)
+        done = self.end.done
+        while not done.is_set():
+            await backend.wait_for(done.is_set, 0.25)
             if dry_duration is not None and backend.now() - t0 >= dry_duration:
                 break
             reached = self.task.reached_at if self.task is not None else None
@@ -563,8 +540,8 @@ class FlightSupervisor:
         """Hand the vehicle back: PX4 Hold; ArduPilot BRAKE then LAND (or --exit-mode); never LOITER."""
         pers, backend = self.personality, self.backend
         assert pers is not None
-        if self.exit_kind == "yielded" or self._vehicle_disarmed:
-            if self._vehicle_disarmed and backend.capabilities.resends_setpoints:
+        if self.exit_kind == "yielded" or self.arming.disarmed:
+            if self.arming.disarmed and backend.capabilities.resends_setpoints:
                 await backend.stop_resend()  # a re-arm must not meet a live offboard stream
             return
         if backend.capabilities.resends_setpoints:

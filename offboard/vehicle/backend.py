@@ -28,7 +28,8 @@ STREAMS = ("attitude", "position", "landed", "home", "ft_sensor", "motors")
 
 @dataclass(frozen=True)
 class Capabilities:
-    """What a backend can do, and how it differs where that matters for safety.
+    """What a backend can do, and how it differs where that matters for safety (the defaults: a backend that
+    owns the link and sees every frame).
 
     Attributes
     ----------
@@ -54,16 +55,16 @@ class Capabilities:
     """
 
     name: str
-    resends_setpoints: bool
-    stamps_position_on_arrival: bool
-    own_thread: bool
-    raw_traffic: bool
-    actuator_output: bool
-    wrench_inputs: bool
-    parameter_server: bool
-    signing: bool
-    tasks: frozenset[str] | None
     position_name: str
+    resends_setpoints: bool = False
+    stamps_position_on_arrival: bool = False
+    own_thread: bool = False
+    raw_traffic: bool = True
+    actuator_output: bool = True
+    wrench_inputs: bool = True
+    parameter_server: bool = True
+    signing: bool = False
+    tasks: frozenset[str] | None = None
 
 
 class SampleSink(Protocol):

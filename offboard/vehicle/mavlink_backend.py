@@ -53,10 +53,7 @@ _STREAM_IDS = {
     "ft_sensor": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
 }
 
-MAVLINK_CAPABILITIES = Capabilities(
-    name="mavlink", resends_setpoints=False, stamps_position_on_arrival=False, own_thread=False, raw_traffic=True,
-    actuator_output=True, wrench_inputs=True, parameter_server=True, signing=False, tasks=None,
-    position_name="LOCAL_POSITION_NED")
+MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED")
 
 
 class MavlinkBackend:

@@ -47,10 +47,11 @@ __all__ = ["MAVSDK_CAPABILITIES", "MAVSDK_INSTALL_HINT", "MavsdkBackend", "attit
            "mavsdk_available"]
 
 MAVSDK_INSTALL_HINT = "pip install 'idapbc-offboard[mavsdk]'"
+# how MAVSDK differs from a backend that owns the link (offboard/vehicle/backend.py: Capabilities' defaults)
 MAVSDK_CAPABILITIES = Capabilities(
-    name="mavsdk", resends_setpoints=True, stamps_position_on_arrival=True, own_thread=True, raw_traffic=False,
-    actuator_output=False, wrench_inputs=False, parameter_server=False, signing=False,
-    tasks=frozenset({"hover", "land", "step"}), position_name="position_velocity_ned")
+    name="mavsdk", position_name="position_velocity_ned", resends_setpoints=True, stamps_position_on_arrival=True,
+    own_thread=True, raw_traffic=False, actuator_output=False, wrench_inputs=False, parameter_server=False,
+    tasks=frozenset({"hover", "land", "step"}))
 MAV_COMP_ID_AUTOPILOT1 = 1
 # custom_mode values MAVSDK's offboard.start() can give on ArduPilot (its FlightMode::Offboard is GUIDED in MAVSDK
 # 4.1); GUIDED_NOGPS accepted too, should a MAVSDK map to it.
@@ -104,6 +105,37 @@ def _finite(*groups: Any) -> bool:
     return all(math.isfinite(float(x)) for g in groups for x in g)
 
 
+class DeliveryGaps:
+    """Gaps between the ATTITUDE samples MAVSDK delivered: the largest in local time (with its vehicle-time gap),
+    the largest between MAVSDK's own callbacks, and the samples that never arrived (vehicle-time gaps beyond
+    ``skip_after`` [s] while setpoints stream)."""
+
+    def __init__(self, skip_after: float) -> None:
+        self.skip_after = float(skip_after)
+        self.last = (math.nan, math.nan, math.nan)  # (local [s], perf_counter [s], vehicle [s]) of the last sample
+        self.largest = (0.0, 0.0)
+        self.callbacks = 0.0
+        self.skipped = 0
+
+    def seen(self, local: float, perf: float, t: float, streaming: bool) -> None:
+        """A sample delivered at ``local`` (callback ``perf``), stamped ``t``."""
+        l0, p0, t0 = self.last
+        if math.isfinite(l0):
+            gap = local - l0
+            if gap > self.largest[0]:
+                self.largest = (gap, t - t0)
+            self.callbacks = max(self.callbacks, perf - p0)
+            if t - t0 > self.skip_after and streaming:
+                self.skipped += 1
+        self.last = (local, perf, t)
+
+    def summary(self) -> dict[str, Any]:
+        return {"attitude_gap_ms_max": {"local": round(self.largest[0] * 1e3, 2),
+                                        "vehicle": round(self.largest[1] * 1e3, 2),
+                                        "mavsdk_callbacks": round(self.callbacks * 1e3, 2)},
+                "attitude_gaps_over_1_5_periods": self.skipped}
+
+
 class MavsdkBackend:
     """The vehicle through MAVSDK-Python (see the module docstring).
 
@@ -130,10 +162,7 @@ class MavsdkBackend:
         self._euler: tuple[float, tuple[float, float, float], float] | None = None  # (t [s], rad, perf_counter)
         self._last_att_t = math.nan
         self._hb_local = math.nan  # local time [s] of the newest autopilot heartbeat
-        self._last_att_local = self._last_att_perf = math.nan
-        self._skipped = 0  # ATTITUDE samples that never reached the app (vehicle-time gaps > 1.5 periods)
-        self._cb_gap = 0.0  # largest gap [s] between two attitude_euler callbacks on MAVSDK's thread
-        self._gap = (0.0, 0.0)  # largest local gap [s] between two ATTITUDE deliveries, and its vehicle-time gap
+        self._gaps = DeliveryGaps(1.5 / cfg.options.rate_hz)
         self._last_thrust = 0.0  # normalised thrust of the last setpoint handed to MAVSDK
         self._sent = 0
         self._mavsdk: Any = None
@@ -296,15 +325,8 @@ class MavsdkBackend:
         local = self._local()
         state = sink.state
         if _finite((t,), euler, rates):  # a non-finite sample is refused by the sink (failsafe)
-            if math.isfinite(self._last_att_local):
-                gap = local - self._last_att_local
-                if gap > self._gap[0]:
-                    self._gap = (gap, t - self._last_att_t)
-                self._cb_gap = max(self._cb_gap, perf - self._last_att_perf)
-                if t - self._last_att_t > 1.5 / self.cfg.options.rate_hz and \
-                        getattr(sink, "phase", None) in ("streaming", "active"):
-                    self._skipped += 1
-            self._last_att_local, self._last_att_perf, self._last_att_t = local, perf, t
+            self._gaps.seen(local, perf, t, getattr(sink, "phase", None) in ("streaming", "active"))
+            self._last_att_t = t
             if math.isinf(state.age(HEARTBEAT, t)) and math.isfinite(self._hb_local):
                 # heartbeats seen before the first ATTITUDE (ArduPilot streams nothing until asked): date the last
                 # one (the clock has no sample yet, so its rate is 1 before and after this sample)
@@ -501,9 +523,7 @@ class MavsdkBackend:
     def summary(self) -> dict[str, Any]:
         return {
             "tlog": None, "tlog_note": TLOG_NOTE,
-            "attitude_gap_ms_max": {"local": round(self._gap[0] * 1e3, 2), "vehicle": round(self._gap[1] * 1e3, 2),
-                                    "mavsdk_callbacks": round(self._cb_gap * 1e3, 2)},
-            "attitude_gaps_over_1_5_periods": self._skipped,
+            **self._gaps.summary(),
             "missed_cycles_note": ("one setpoint is handed to MAVSDK inside every cycle, so no cycle is missed in the "
                                    "main backend's sense; samples MAVSDK never delivered count in "
                                    "attitude_gaps_over_1_5_periods"),

@@ -1,19 +1,21 @@
-"""Who the autopilot is (PX4 or ArduPilot) from its heartbeat: modes, exit modes, parameters.
-"""
+"""Who the autopilot is (PX4 or ArduPilot) from its heartbeat: modes, exit modes, parameters."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from offboard.link.mavlink import ARDUCOPTER_MODES, px4_custom_mode, px4_mode_name
 
 __all__ = ["Heartbeat", "Personality", "VehicleError", "personality_from_heartbeat"]
-MAV_AUTOPILOT_PX4 = 12
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+
+MAV_AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4
+MAV_AUTOPILOT_ARDUPILOTMEGA = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MAV_MODE_FLAG_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_PARAM_TYPE_INT32 = mavlink.MAV_PARAM_TYPE_INT32
+MAV_PARAM_TYPE_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
 
 class VehicleError(RuntimeError):

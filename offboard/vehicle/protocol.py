@@ -10,6 +10,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from offboard.link.mavlink import MavlinkConnection
 from offboard.telemetry.state import VehicleClock
 from offboard.vehicle.personality import MAV_AUTOPILOT_PX4, Heartbeat, Personality, VehicleError
@@ -18,26 +20,21 @@ __all__ = ["VehicleLink"]
 
 
 # vehicle types that are autopilots (not a GCS, an onboard computer, a gimbal …)
-_VEHICLE_TYPES = {1, 2, 3, 4, 10, 11, 12, 13, 14, 15, 19, 20, 21, 22, 29}
-
-
-MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                    5: "IN_PROGRESS", 6: "CANCELLED"}
-
-
-MAV_RESULT_ACCEPTED = 0
-
-
-MAV_CMD_REQUEST_MESSAGE = 512
-
-
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-
-
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-
-
-MAV_CMD_DO_SET_MODE = 176
+_VEHICLE_TYPES = {
+    mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_TYPE_HELICOPTER,
+    mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_TYPE_SUBMARINE,
+    mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_TYPE_TRICOPTER,
+    mavlink.MAV_TYPE_VTOL_DUOROTOR, mavlink.MAV_TYPE_VTOL_QUADROTOR,
+    mavlink.MAV_TYPE_VTOL_TILTROTOR, mavlink.MAV_TYPE_VTOL_RESERVED2, mavlink.MAV_TYPE_DODECAROTOR,
+}
+MAV_RESULT_NAMES = {k: v.name.removeprefix("MAV_RESULT_") for k, v in mavlink.enums["MAV_RESULT"].items()
+                    if not v.name.endswith("_ENUM_END")}
+MAV_RESULT_NAMES.setdefault(6, "CANCELLED")  # in MAVLink's common.xml; pymavlink's bundled dialect may predate it
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 
 
 class VehicleLink:

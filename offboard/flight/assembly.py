@@ -1,0 +1,82 @@
+"""How a flight's control cycle is put together from its configuration: the output adapter (rates or actuator,
+with the thrust model and the rate-loop replica of the autopilot flown), the wrench source, the limits.
+
+The parts that need no autopilot (the mixer, the motor-lead and observer parameters) are built, and so
+validated, when the flight is configured; the rest once the autopilot is known.
+"""
+
+from __future__ import annotations
+
+from offboard.config.fly import FlyConfig
+from offboard.flight.cycle import ControlCycle
+from offboard.output.actuator import ActuatorMixer
+from offboard.output.adapters import ActuatorOutput, OutputAdapter, RatesOutput
+from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
+from offboard.output.rates import PiRateSetpoint, RateSetpointModel
+from offboard.output.thrust import ThrustModel
+from offboard.physics.idapbc import IdaPbcController
+from offboard.physics.observer import ObserverParams
+from offboard.telemetry.wrench import NoWrench, ObserverWrench, SensorWrench, WrenchSource
+from offboard.vehicle.personality import Personality
+
+__all__ = ["CycleAssembly"]
+
+
+class CycleAssembly:
+    """The parts of a flight's control cycle (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : FlyConfig
+
+    Raises
+    ------
+    ParameterError
+        A part that needs no autopilot is invalid (mixer geometry, motor lead, observer bandwidths).
+    """
+
+    def __init__(self, cfg: FlyConfig) -> None:
+        o, af = cfg.options, cfg.airframe
+        self.cfg = cfg
+        self.mixer = ActuatorMixer(af) if o.output == "actuator" else None
+        self.lead = (MotorLeadParams(af.motor_time_constant, o.motor_lead)
+                     if self.mixer is not None and o.motor_lead is not None else None)
+        kf = o.observer_bandwidth
+        self.observer = (ObserverParams(kf, o.observer_bandwidth_torque or kf, drag=af.drag)
+                         if o.wrench == "observer" else None)
+        self.thrust_model = ThrustModel.from_airframe(af)
+
+    @property
+    def max_thrust(self) -> float:
+        """Largest total thrust [N] the flight commands (``max_thrust_fraction`` of the thrust model's)."""
+        return self.cfg.options.max_thrust_fraction * self.thrust_model.total_max
+
+    def use_hover_thrust(self, hover: float) -> None:
+        """The thrust model from the autopilot's hover-thrust parameter ``hover`` (normalised, 0..1)."""
+        af = self.cfg.airframe
+        self.thrust_model = ThrustModel.from_hover(af.mass, af.gravity, hover, af.thrust_model_factor)
+
+    def output(self, pers: Personality) -> OutputAdapter:
+        """The output adapter; in rates mode with the rate-loop replica of ``pers``'s rate loop."""
+        o, af = self.cfg.options, self.cfg.airframe
+        if self.mixer is not None:
+            lead = MotorLagCompensator(self.lead) if self.lead is not None else None
+            return ActuatorOutput(self.mixer, self.max_thrust, lead)
+        tr = af.rate_time_constants(pers.name)
+        k = o.rate_integral_factor
+        rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in tr) if k > 0 else None,
+                                    1.0 / o.rate_hz, o.rate_integral_limit)
+        return RatesOutput(self.thrust_model, rate_model, self.max_thrust)
+
+    def wrench(self, controller: IdaPbcController) -> WrenchSource:
+        """The wrench source of ``--wrench``."""
+        o, af = self.cfg.options, self.cfg.airframe
+        if self.observer is not None:
+            return ObserverWrench(controller.vehicle, self.observer, af.motor_time_constant,
+                                  max(0.05, 3.0 / o.rate_hz), o.output == "actuator", o.observer_calibration)
+        return SensorWrench() if o.wrench == "sensor" else NoWrench()
+
+    def cycle(self, controller: IdaPbcController, pers: Personality, position_name: str) -> ControlCycle:
+        """The control cycle for the autopilot ``pers``."""
+        return ControlCycle(controller, self.output(pers), self.wrench(controller), max_tilt=self.cfg.options.max_tilt,
+                            tool_offset=self.cfg.task.slide.tool_offset, position_name=position_name)
