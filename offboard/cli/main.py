@@ -7,6 +7,8 @@ Subcommands and the modules that implement them (each has ``main(argv) -> int``)
 * ``plot``       — :mod:`offboard.records.plot`: a flight's CSV (and .tlog) as a PNG.
 * ``identify``   — :mod:`offboard.identification.identify`: rate-loop time constants and hover thrust from rate
   steps flown in a steady hover, or from a flight's .tlog.
+* ``replay``     — :mod:`offboard.cli.replay`: a flight's .tlog through the control cycle (the same or another
+  desired body): the CSV and plot it would have produced.
 * ``scenario``   — :mod:`sim.scenarios`: the paper's experiments (simulator; not needed on a companion computer).
 * ``emulate``    — :mod:`sim.emulator`: the MAVLink PX4 / ArduPilot emulator.
 * ``demo``       — the README's ``make demo`` job.
@@ -28,6 +30,8 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("offboard.records.plot", "turn a flight's CSV (and .tlog) into a PNG"),
     "identify": ("offboard.identification.identify", "fly rate steps in a steady hover (or read a .tlog) and fit "
                  "the autopilot's rate-loop time constants and hover thrust"),
+    "replay": ("offboard.cli.replay", "replay a flight's .tlog through the control cycle (the same or another desired "
+               "body): the CSV and plot it would have produced"),
     "scenario": ("sim.scenarios", "run one of the paper's experiments (fig3, fig4, fig6, fig7) in the simulator"),
     "emulate": ("sim.emulator", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
     "demo": ("offboard.cli.demo", "the README's demo: simulator / emulator runs that write figures"),

@@ -111,9 +111,12 @@ class FlightSupervisor:
     backend : VehicleBackend
     out : text stream
         Where messages and the live status go (stderr by default). Local time is the backend's.
+    watch_silence : bool
+        Run the ATTITUDE deadline (a timer in local time). A replay of recorded traffic has no silence to watch.
     """
 
-    def __init__(self, cfg: FlyConfig, backend: VehicleBackend, out: IO[str] | None = None) -> None:
+    def __init__(self, cfg: FlyConfig, backend: VehicleBackend, out: IO[str] | None = None,
+                 watch_silence: bool = True) -> None:
         self.cfg = cfg
         self.opts = o = cfg.options
         self.backend = backend
@@ -133,8 +136,9 @@ class FlightSupervisor:
         self.home_z: float | None = None
         self.expected_mode: int | None = None
         self.end = RunEnd()
-        self._deadline = StalenessDeadline(self._attitude_silent, drain=backend.drain,
-                                           on_held_up=self.stats.app_held_up, on_pause=self._paused)
+        self._deadline = (StalenessDeadline(self._attitude_silent, drain=backend.drain,
+                                            on_held_up=self.stats.app_held_up, on_pause=self._paused)
+                          if watch_silence else None)
         self._pending_setpoint = False
         self._last_att_t = math.nan
         self.arming = ArmWatch()
@@ -160,7 +164,8 @@ class FlightSupervisor:
     def stop_reason(self) -> str | None:
         return self.end.reason
 
-    def _make_cycle(self, pers: Personality) -> ControlCycle:
+    def make_cycle(self, pers: Personality) -> ControlCycle:
+        """The control cycle for the autopilot ``pers`` (outputs, wrench source, limits of this flight)."""
         return self.parts.cycle(self.controller, pers, self.backend.capabilities.position_name)
 
     @property
@@ -283,7 +288,8 @@ class FlightSupervisor:
         lim = self.state.limit(ATTITUDE)
         rate = max(self.state.clock.rate, 1e-3)
         floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
-        self._deadline.arm(max(lim / rate, lim, floor))
+        if self._deadline is not None:
+            self._deadline.arm(max(lim / rate, lim, floor))
         if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.cycle is None:
             return
         if not self.sending and not self.opts.dry_run:
@@ -376,7 +382,8 @@ class FlightSupervisor:
             self.end.error(f"error: {exc!r}", keep_reason=True)
         finally:
             self._stop_sending()  # a backend that resends by itself is neutralised on every path
-            self._deadline.cancel()
+            if self._deadline is not None:
+                self._deadline.cancel()
         return self._finish(opened=True)
 
     def _finish(self, opened: bool) -> int:
@@ -462,8 +469,8 @@ class FlightSupervisor:
         assert pos is not None
         if self.home_z is None:
             self.home_z = pos.position[2] if self.on_ground else 0.0
-        self.cycle = self._make_cycle(pers)
-        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self._position_loop(), self.home_z)
+        self.cycle = self.make_cycle(pers)
+        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z)
 
     @property
     def on_ground(self) -> bool:
@@ -493,7 +500,7 @@ class FlightSupervisor:
         pos, att = self.state.position, self.state.attitude
         assert pos is not None
         if not self.on_ground:  # in the air: stream "hold here" until the mode is ours, then start the task fresh
-            cycle.pre_task = HoverTask(self._position_loop(), self.home_z or 0.0, self.cfg.task.altitude,
+            cycle.pre_task = HoverTask(self.new_position_loop(), self.home_z or 0.0, self.cfg.task.altitude,
                                        pos.position, att.euler[2] if att else None)
         await backend.sleep(1.2)
         if not self.sending or self.stop_reason is not None:
@@ -595,7 +602,8 @@ class FlightSupervisor:
             raise VehicleError(f"setting GUID_OPTIONS to {want} was not confirmed (vehicle says {got})")
         self.say(f"GUID_OPTIONS set to {want} (thrust as thrust)")
 
-    def _position_loop(self) -> Any:
+    def new_position_loop(self) -> Any:
+        """A position loop for a task, with the desired body in force; later PARAM_SETs reach it too."""
         # the body in force (a PARAM_SET may have come before the task); registered so later sets reach it
         return self.params.register(position_loop(self.cfg.task, self.cfg.airframe, self.params.table.desired,
                                                   self.max_thrust, self.opts.max_tilt))

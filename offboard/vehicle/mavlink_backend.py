@@ -255,7 +255,7 @@ class MavlinkBackend:
             self._ts_sent.append(time.monotonic_ns())
             del self._ts_sent[:-10]
             link.send(conn.mav.timesync_encode(0, self._ts_sent[-1]))
-            await link.sleep(1.0)
+            await link.sleep(1.0, silence=1.0)  # keeps announcing us at 1 Hz while the vehicle is silent
 
     def drain(self) -> int:
         return self.conn.drain() if self.conn is not None else 0

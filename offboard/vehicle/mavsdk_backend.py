@@ -38,7 +38,8 @@ from typing import Any
 from offboard.config.fly import FlyConfig
 from offboard.output.adapters import Setpoint
 from offboard.output.thrust import SetpointError
-from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition, TelemetryState
+from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition
+from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError
 from offboard.vehicle.protocol import MAV_CMD_DO_SET_MODE
@@ -154,7 +155,7 @@ class MavsdkBackend:
         self._local = local_clock
         self._sink: SampleSink | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._waiters: list[asyncio.Future[None]] = []
+        self._waits = VehicleWaits(lambda: self._sink.state.clock if self._sink is not None else None, local_clock)
         self._heartbeat: Heartbeat | None = None
         self._armed: bool | None = None  # the telemetry plugin's armed flag (None: not reported yet)
         self._statustexts: list[str] = []
@@ -176,6 +177,24 @@ class MavsdkBackend:
         self._MavlinkMessage: Any = None
 
     # ------------------------------------------------------------------ open / connect
+    def open_offline(self, sink: SampleSink, offboard: Any, attitude_rate: Callable[..., Any] = tuple,
+                     target_system: int = 1) -> None:
+        """Bind ``sink`` with no MAVSDK (replays of recorded callbacks): setpoints go to ``offboard``'s
+        ``set_attitude_rate(attitude_rate(roll_deg_s, pitch_deg_s, yaw_deg_s, thrust))``."""
+        self._sink = sink
+        self._offboard = offboard
+        self._AttitudeRate = attitude_rate
+        self._sysid = target_system
+
+    @property
+    def target_system(self) -> int:
+        """The autopilot's system id the backend listens to (0: the first one heard)."""
+        return self._sysid
+
+    @target_system.setter
+    def target_system(self, sysid: int) -> None:
+        self._sysid = int(sysid)
+
     async def open(self, sink: SampleSink) -> None:
         from mavsdk.mavsdk import Configuration, Mavsdk
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
@@ -235,45 +254,18 @@ class MavsdkBackend:
         return self._heartbeat is not None and self._heartbeat.armed
 
     # ------------------------------------------------------------------ time (vehicle clock; wakes on every event)
-    def _state(self) -> TelemetryState | None:
-        return self._sink.state if self._sink is not None else None
-
     def now(self) -> float:
-        state = self._state()
-        return state.clock.now(self._local()) if state is not None else math.nan
-
-    def _rate(self) -> float:
-        state = self._state()
-        return max(state.clock.rate, 1e-3) if state is not None else 1.0
+        """Vehicle time [s] of the newest ATTITUDE stamp (``nan`` before the first); never extrapolated."""
+        return self._waits.now()
 
     async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        loop = asyncio.get_running_loop()
-        t0, l0 = self.now(), self._local()
-        while not predicate():
-            now = self.now()
-            if math.isfinite(now) and not math.isfinite(t0):  # the clock started meanwhile: count what has passed
-                t0 = now - (self._local() - l0) * self._rate()
-            if math.isfinite(t0) and math.isfinite(now):
-                rem = (t0 + timeout - now) / self._rate()
-            else:
-                rem = l0 + timeout - self._local()
-            if rem <= 0:
-                return False
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append(fut)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fut, min(rem, 0.25))
-        return True
+        return await self._waits.wait_for(predicate, timeout)
 
     async def sleep(self, seconds: float) -> None:
-        t_end = self.now() + seconds
-        await self.wait_for(lambda: self.now() >= t_end, seconds + 1.0)
+        await self._waits.sleep(seconds)
 
     def _wake(self) -> None:
-        waiters, self._waiters = self._waiters, []
-        for f in waiters:
-            if not f.done():
-                f.set_result(None)
+        self._waits.heard()
 
     async def _call(self, fn: Callable[..., Any], *args: Any) -> Any:
         """A blocking MAVSDK call, off the event loop."""
@@ -339,7 +331,7 @@ class MavsdkBackend:
         if sink is None:
             return
         state = sink.state
-        t = self.now()  # no timestamp from MAVSDK: the vehicle clock at arrival
+        t = state.clock.now(self._local())  # no timestamp from MAVSDK: the vehicle clock at arrival (extrapolated)
         if not math.isfinite(t):
             return  # no clock yet (no ATTITUDE seen)
         if not _finite(p, v):

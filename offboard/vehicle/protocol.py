@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -14,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.mavlink import MavlinkConnection
 from offboard.telemetry.state import VehicleClock
+from offboard.telemetry.waits import SILENCE_S, VehicleWaits
 from offboard.vehicle.personality import MAV_AUTOPILOT_PX4, Heartbeat, Personality, VehicleError
 
 __all__ = ["VehicleLink"]
@@ -69,7 +69,7 @@ class VehicleLink:
         self.statustexts: list[str] = []
         self._send_hook = send_hook
         self._local = local_clock
-        self._waiters: list[asyncio.Future[None]] = []
+        self.waits = VehicleWaits(lambda: clock, local_clock)
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._ack_duplicates: dict[int, int] = {}  # PX4: the second copy of an ACK still to come, per command
         self._params: dict[str, asyncio.Future[float]] = {}
@@ -77,44 +77,23 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ time
     def now(self) -> float:
-        """Vehicle time [s] now (the local clock before the first stamped message)."""
-        n = self.clock.now(self._local())
-        return self._local() if math.isnan(n) else n
+        """Vehicle time [s]: the stamp of the newest message (the local clock before the first stamped message).
 
-    def _local_timeout(self, vehicle_seconds: float) -> float:
-        return max(vehicle_seconds, 0.0) / max(self.clock.rate, 1e-3)
+        Not extrapolated between messages, so everything timed by it depends on the vehicle's messages alone."""
+        t = self.waits.now()
+        return self._local() if math.isnan(t) else t
 
-    async def sleep(self, vehicle_seconds: float) -> None:
-        """Sleep for a span of the vehicle clock (a timer, not a poll)."""
-        await asyncio.sleep(self._local_timeout(vehicle_seconds))
+    async def sleep(self, vehicle_seconds: float, silence: float = SILENCE_S) -> None:
+        """Sleep ``vehicle_seconds`` of the vehicle clock (:meth:`VehicleWaits.sleep`)."""
+        await self.waits.sleep(vehicle_seconds, silence)
 
-    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        """Wait until ``predicate()`` holds, re-checked at every message, for at most ``timeout`` s of vehicle time."""
-        deadline = self.now() + timeout
-        loop = asyncio.get_running_loop()
-        while not predicate():
-            remaining = deadline - self.now()
-            if remaining <= 0.0:
-                return False
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append(fut)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fut, self._local_timeout(remaining))
-        return True
+    async def wait_for(self, predicate: Callable[[], bool], timeout: float, silence: float = SILENCE_S) -> bool:
+        """Until ``predicate()`` or ``timeout`` [s] of vehicle time (:meth:`VehicleWaits.wait_for`)."""
+        return await self.waits.wait_for(predicate, timeout, silence)
 
     async def wait_local(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        """Like :meth:`wait_for` but ``timeout`` [s] of local time: before the vehicle clock exists."""
-        deadline = self._local() + timeout
-        loop = asyncio.get_running_loop()
-        while not predicate():
-            remaining = deadline - self._local()
-            if remaining <= 0.0:
-                return False
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append(fut)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fut, remaining)
-        return True
+        """Until ``predicate()`` or ``timeout`` [s] of local time: before the vehicle clock exists."""
+        return await self.waits.wait_local(predicate, timeout)
 
     # ------------------------------------------------------------------ receive
     def handle(self, msg: Any) -> None:
@@ -155,11 +134,7 @@ class VehicleLink:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             self.statustexts.append(text.rstrip("\x00"))
             del self.statustexts[:-50]
-        if self._waiters:
-            ws, self._waiters = self._waiters, []
-            for w in ws:
-                if not w.done():
-                    w.set_result(None)
+        self.waits.heard()
 
     # ------------------------------------------------------------------ send
     def send(self, msg: Any) -> None:
@@ -181,12 +156,12 @@ class VehicleLink:
             self._acks[command] = fut
             self.send(self.mav.command_long_encode(self.target_system, self.target_component, command, attempt, *p))
             try:
-                return await asyncio.wait_for(fut, self._local_timeout(timeout))
-            except TimeoutError:
-                continue
+                result = await self.waits.answer(fut, timeout)
             finally:
                 if self._acks.get(command) is fut:
                     del self._acks[command]
+            if result is not None:
+                return int(result)
         return None
 
     async def set_message_interval(self, msg_id: int, hz: float) -> bool:
@@ -207,11 +182,11 @@ class VehicleLink:
             self.send(self.mav.param_request_read_encode(self.target_system, self.target_component,
                                                          name.encode(), -1))
             try:
-                return await asyncio.wait_for(fut, self._local_timeout(timeout))
-            except TimeoutError:
-                continue
+                value = await self.waits.answer(fut, timeout)
             finally:
                 self._params.pop(name, None)
+            if value is not None:
+                return float(value)
         return None
 
     async def set_param(self, name: str, value: float, param_type: int, timeout: float = 1.0,
@@ -226,11 +201,11 @@ class VehicleLink:
             self.send(self.mav.param_set_encode(self.target_system, self.target_component, name.encode(),
                                                 float(value), param_type))
             try:
-                return await asyncio.wait_for(fut, self._local_timeout(timeout))
-            except TimeoutError:
-                continue
+                echoed = await self.waits.answer(fut, timeout)
             finally:
                 self._params.pop(name, None)
+            if echoed is not None:
+                return float(echoed)
         return None
 
     def mode_is(self, custom_mode: int) -> bool:

@@ -33,9 +33,8 @@ from offboard.flight.supervisor import Phase
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.vehicle.personality import personality_from_heartbeat
-from tests.e2e.harness import app_for, fly_subprocess, start_emulator
+from tests.e2e.harness import Client, app_for, fly_subprocess, read_until, start_emulator
 from tests.e2e.test_steps import measured_rise_time, model_rise_time
-from tests.sim.emu_harness import Client, read_until
 
 pytestmark = pytest.mark.e2e
 
@@ -286,7 +285,7 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     assert app.params.table.set("IDA_MASS", 0.5).accepted and app.params.table.set("IDA_KT", 3.0).accepted
     assert app.controller.desired.mass == 0.5 and app.controller.desired.damping_thrust == 3.0
     assert loop.ff == pytest.approx(6.0) and loop.integral == [0.1, -0.2, 0.3]
-    assert app._position_loop().ff == pytest.approx(6.0)  # a loop made later starts from the body in force
+    assert app.new_position_loop().ff == pytest.approx(6.0)  # a loop made later starts from the body in force
     assert not app.params.table.set("IDA_N_XX", 50.0).accepted and app.controller.desired.inertia[0][0] == 1.0
     res = app.params.table.set("IDA_ATT_Y", 1.0)
     assert not res.accepted and "no task is flying yet" in res.reason

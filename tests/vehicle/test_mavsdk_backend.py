@@ -231,8 +231,8 @@ def _active(tmp_path, *argv: str) -> tuple[FlightSupervisor, MavsdkBackend, Fake
     app, backend, off = _wired(tmp_path, *argv)
     app.personality = PX4
     app.home_z = 0.0
-    app.cycle = app._make_cycle(PX4)
-    app.cycle.task = make_task(app.cfg.task, app.cfg.airframe, app._position_loop(), 0.0)
+    app.cycle = app.make_cycle(PX4)
+    app.cycle.task = make_task(app.cfg.task, app.cfg.airframe, app.new_position_loop(), 0.0)
     app.cycle.start_task()
     app.phase, app.sending = Phase.ACTIVE, True
     return app, backend, off

@@ -1,0 +1,112 @@
+"""Waiting on the vehicle's clock: every timer of a task or tool counts vehicle time from the vehicle's own
+stamps, so a run's sequence of commands depends on the vehicle's messages alone; local time only detects a
+vehicle that has gone silent.
+
+:class:`VehicleWaits` is shared by every backend: the receive path calls :meth:`VehicleWaits.heard` for each
+message (it wakes the waiters), the protocol and the supervisor :meth:`~VehicleWaits.wait_for` and
+:meth:`~VehicleWaits.sleep`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections.abc import Callable
+from typing import Any
+
+from offboard.telemetry.state import VehicleClock
+
+__all__ = ["SILENCE_S", "STALL_FACTOR", "VehicleWaits"]
+
+SILENCE_S = 3.0  # local time [s] without any message after which a wait on the vehicle clock gives up
+STALL_FACTOR = 20.0  # a wait also ends after this many times its span of local time (a stalled vehicle clock)
+
+
+def _never() -> bool:
+    return False
+
+
+class VehicleWaits:
+    """Waits on the vehicle clock (see the module docstring).
+
+    Parameters
+    ----------
+    clock : callable
+        Returns the :class:`VehicleClock` in use (it may be created after this object).
+    local_clock : callable
+        Local monotonic clock [s].
+    """
+
+    def __init__(self, clock: Callable[[], VehicleClock | None], local_clock: Callable[[], float]) -> None:
+        self._clock = clock
+        self._local = local_clock
+        self._waiters: list[asyncio.Future[None]] = []
+        self._last_heard = -math.inf  # local time [s] of the newest message
+
+    def heard(self) -> None:
+        """A message arrived: wake every waiter to re-check its condition."""
+        self._last_heard = self._local()
+        waiters, self._waiters = self._waiters, []
+        for w in waiters:
+            if not w.done():
+                w.set_result(None)
+
+    def _vehicle(self) -> tuple[float, float]:
+        c = self._clock()
+        return (c.latest, max(c.rate, 1e-3)) if c is not None else (math.nan, 1.0)
+
+    def now(self) -> float:
+        """Vehicle time [s] of the newest stamped message (``nan`` before the first); never extrapolated."""
+        return self._vehicle()[0]
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout: float, silence: float = SILENCE_S) -> bool:
+        """Until ``predicate()`` holds (re-checked at every message): True. False once ``timeout`` [s] of vehicle
+        time has passed, or nothing was heard for ``silence`` [s] of local time, or — a vehicle whose clock stalls
+        while it talks — :data:`STALL_FACTOR` × ``timeout`` + ``silence`` of local time has passed.
+
+        Vehicle time is summed from the stamps' forward steps: a clock that goes back (a reboot) counts nothing
+        and is followed from its new value; local time counts only before the vehicle clock exists."""
+        loop = asyncio.get_running_loop()
+        l0 = self._local()
+        v_last = self.now()
+        elapsed = 0.0
+        local_cap = STALL_FACTOR * timeout + silence
+        while not predicate():
+            (v, rate), now_l = self._vehicle(), self._local()
+            if math.isnan(v) or math.isnan(v_last):
+                elapsed = now_l - l0
+            elif v > v_last:
+                elapsed += v - v_last
+            v_last = v
+            if elapsed >= timeout or now_l - max(self._last_heard, l0) > silence or now_l - l0 > local_cap:
+                return False
+            fut: asyncio.Future[None] = loop.create_future()
+            self._waiters.append(fut)
+            hint = (timeout - elapsed) / rate  # a wake-up only: the checks above decide
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fut, max(min(hint, silence), 1e-3))
+        return True
+
+    async def sleep(self, seconds: float, silence: float = SILENCE_S) -> None:
+        """``seconds`` of vehicle time (or ``silence`` [s] of local time without a message)."""
+        await self.wait_for(_never, seconds, silence)
+
+    async def wait_local(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Until ``predicate()`` or ``timeout`` [s] of local time: before there is a vehicle clock to count."""
+        deadline = self._local() + timeout
+        loop = asyncio.get_running_loop()
+        while not predicate():
+            remaining = deadline - self._local()
+            if remaining <= 0.0:
+                return False
+            fut: asyncio.Future[None] = loop.create_future()
+            self._waiters.append(fut)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fut, remaining)
+        return True
+
+    async def answer(self, fut: asyncio.Future[Any], timeout: float) -> Any:
+        """The result of ``fut`` once it is set within ``timeout`` [s] of vehicle time, else None."""
+        await self.wait_for(fut.done, timeout)
+        return fut.result() if fut.done() and not fut.cancelled() else None
