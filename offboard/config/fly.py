@@ -444,11 +444,32 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
     vehicle_path = Path(ns.vehicle)
     airframe = load_airframe(vehicle_path)
     sources.append(str(vehicle_path))
+    desired = _desired_config(ns, airframe, sources)
+    task = _task_config(ns, sources)
+    link = _link_config(ns, sources)
+    options = _options_config(ns)
+    _check_observer_flags(ns, options)
+    _check_task_output(task, options)
+    return FlyConfig(str(vehicle_path), airframe, desired, task, link, options, tuple(sources))
 
+
+def _desired_config(ns: argparse.Namespace, airframe: Airframe, sources: list[str]) -> DesiredPhysics:
+    """The ``--desired`` file's [desired] table with the desired-physics flags over it, checked against the vehicle.
+
+    Appends the file read to ``sources``.
+    """
     dpath = Path(ns.desired)
     ddata = _load_toml(dpath, "desired physics")
     sources.append(str(dpath))
     dtable = dict(_table(ddata, "desired", dpath))
+    dtable.update(_desired_overrides(ns))
+    desired = desired_from_table(dtable, str(dpath))
+    check_compatible(airframe.vehicle_params(), desired)
+    return desired
+
+
+def _desired_overrides(ns: argparse.Namespace) -> dict[str, Any]:
+    """The [desired] keys the flags set (m_d [kg], N [kg m²], K_P, k_T, K_R, η* [rad]); flags not given are absent."""
     overrides = {
         "mass": ns.desired_mass,
         "inertia": _matrix_arg(ns.desired_inertia, "--desired-inertia"),
@@ -457,26 +478,52 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
         "damping_rot": _matrix_arg(ns.damping_rot, "--damping-rot"),
         "attitude": None if ns.attitude is None else parse_numbers(ns.attitude, "--attitude"),
     }
-    dtable.update({k: v for k, v in overrides.items() if v is not None})
-    desired = desired_from_table(dtable, str(dpath))
-    check_compatible(airframe.vehicle_params(), desired)
+    return {k: v for k, v in overrides.items() if v is not None}
 
+
+# (TaskConfig field, task-file table, class) of the task's sub-tables.
+_TASK_PARTS = (("slide", "slide", SlideParams), ("gains", "position_loop", PositionGains),
+               ("identify", "identify", IdentifyParams))
+
+
+def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:
+    """The task file's tables (``--task-file``, else config/tasks/<task>.toml if present) with the task flags over them.
+
+    Appends the file read, if any, to ``sources``.
+    """
     kind = ns.task or "hover"
     tpath = Path(ns.task_file) if ns.task_file else CONFIG_DIR / "tasks" / f"{kind}.toml"
-    ttable: dict[str, Any] = {}
-    slide_t: dict[str, Any] = {}
-    gains_t: dict[str, Any] = {}
-    ident_t: dict[str, Any] = {}
-    if ns.task_file or tpath.exists():
-        tdata = _load_toml(tpath, "task")
-        sources.append(str(tpath))
-        ttable = dict(_table(tdata, "task", tpath))
-        slide_t = dict(_table(tdata, "slide", tpath))
-        gains_t = dict(_table(tdata, "position_loop", tpath))
-        ident_t = dict(_table(tdata, "identify", tpath))
-        if ns.task and ttable.get("kind", ns.task) != ns.task:
-            raise ParameterError(f"{tpath} is a {ttable['kind']!r} task but --task {ns.task} was given")
+    ttable, parts = _read_task_file(ns, tpath, sources)
     ttable.setdefault("kind", kind)
+    _apply_task_flags(ns, ttable)
+    for key, toml_key, cls in _TASK_PARTS:
+        ttable[key] = _dataclass_from(cls, parts[toml_key], f"{tpath} [{toml_key}]")
+    return _dataclass_from(TaskConfig, ttable, f"{tpath} [task]")
+
+
+def _read_task_file(
+    ns: argparse.Namespace, tpath: Path, sources: list[str]
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The [task] table and the sub-tables ([slide], [position_loop], [identify]) of ``tpath``; empty if it is absent.
+
+    Raises
+    ------
+    ParameterError
+        If the file's task kind is not the one ``--task`` names.
+    """
+    if not (ns.task_file or tpath.exists()):
+        return {}, {toml_key: {} for _, toml_key, _ in _TASK_PARTS}
+    tdata = _load_toml(tpath, "task")
+    sources.append(str(tpath))
+    ttable = dict(_table(tdata, "task", tpath))
+    parts = {toml_key: dict(_table(tdata, toml_key, tpath)) for _, toml_key, _ in _TASK_PARTS}
+    if ns.task and ttable.get("kind", ns.task) != ns.task:
+        raise ParameterError(f"{tpath} is a {ttable['kind']!r} task but --task {ns.task} was given")
+    return ttable, parts
+
+
+def _apply_task_flags(ns: argparse.Namespace, ttable: dict[str, Any]) -> None:
+    """Set the [task] keys the flags give: altitude [m], duration [s], yaw [rad], target x,y,z [m] NED."""
     for key in ("altitude", "duration", "yaw"):
         v = getattr(ns, key)
         if v is not None:
@@ -486,11 +533,10 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
         if len(tv) != 3:
             raise ParameterError(f"--target takes x,y,z [m] NED, got {ns.target!r}")
         ttable["target"] = tv
-    ttable["slide"] = _dataclass_from(SlideParams, slide_t, f"{tpath} [slide]")
-    ttable["gains"] = _dataclass_from(PositionGains, gains_t, f"{tpath} [position_loop]")
-    ttable["identify"] = _dataclass_from(IdentifyParams, ident_t, f"{tpath} [identify]")
-    task = _dataclass_from(TaskConfig, ttable, f"{tpath} [task]")
 
+
+def _link_config(ns: argparse.Namespace, sources: list[str]) -> LinkConfig:
+    """The ``--link`` file's [link] table with ``--connect`` over its url; appends the file read to ``sources``."""
     ltable: dict[str, Any] = {}
     if ns.link:
         lpath = Path(ns.link)
@@ -498,10 +544,17 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
         sources.append(str(lpath))
     if ns.connect:
         ltable["url"] = ns.connect
-    link = _dataclass_from(LinkConfig, ltable, "link")
+    return _dataclass_from(LinkConfig, ltable, "link")
 
+
+def _options_config(ns: argparse.Namespace) -> FlyOptions:
+    """The flight options the flags give; the defaults of :class:`FlyOptions` for the others."""
     opts = {f.name: getattr(ns, f.name, None) for f in fields(FlyOptions)}
-    options = FlyOptions(**{k: v for k, v in opts.items() if v is not None})
+    return FlyOptions(**{k: v for k, v in opts.items() if v is not None})
+
+
+def _check_observer_flags(ns: argparse.Namespace, options: FlyOptions) -> None:
+    """Refuse the observer's flags without ``--wrench observer``."""
     given = [flag for flag, v in (("--observer-bandwidth", ns.observer_bandwidth),
                                   ("--observer-bandwidth-torque", ns.observer_bandwidth_torque),
                                   ("--observer-calibration", ns.observer_calibration)) if v is not None]
@@ -509,10 +562,13 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
         raise ParameterError(f"{', '.join(given)} set the wrench observer, which runs only with --wrench observer "
                              f"(got --wrench {options.wrench}): drop {'them' if len(given) > 1 else 'it'} or pass "
                              "--wrench observer")
+
+
+def _check_task_output(task: TaskConfig, options: FlyOptions) -> None:
+    """Refuse the identification task without ``--output rates`` (it flies body-rate steps)."""
     if task.kind == "identify" and options.output != "rates":
         raise ParameterError(f"--task identify flies body-rate steps and needs --output rates (got --output "
                              f"{options.output}): pass --output rates")
-    return FlyConfig(str(vehicle_path), airframe, desired, task, link, options, tuple(sources))
 
 
 # ---------------------------------------------------------------------------------------------------- output

@@ -1,37 +1,8 @@
 """``offboard identify``: the autopilot's rate loop and hover thrust, flown or from a flight's record.
 
-Two modes::
-
-    offboard identify --connect URL --arm [--vehicle FILE] [--write] [fly options] [--min-r2 R] [--json]
-    offboard identify --from-tlog FLIGHT.tlog [--csv FLIGHT.csv] [--vehicle FILE --write] [--min-r2 R] [--json]
-
-The first flies the identification task (:mod:`offboard.tasks.identify`, ``config/tasks/identify.toml``: take off,
-wait for a steady hover, small body-rate steps per axis with the other axes at zero rate, back to the hover
-attitude between them, abort to hold beyond the limits) with the same app and configuration path as
-``offboard fly --task identify --output rates``, then fits the record it wrote. The second fits a record flown
-before.
-
-The record is the .tlog every ``offboard fly`` writes (all MAVLink traffic, both directions): the body-rate
-setpoints the app sent (SET_ATTITUDE_TARGET with ATTITUDE_IGNORE, stamped with the vehicle's time_boot_ms) and
-the body rates and attitude the autopilot reported (ATTITUDE), plus LOCAL_POSITION_NED for the vertical velocity.
-When the flight's CSV (same name, ``.csv``) has identification phases (``step_<axis>_<k>``), each axis is fitted
-only within its own step windows, where the setpoint is the clean step and the other axes are held at zero rate;
-otherwise (e.g. a ``--task step`` flight) over the whole record. Per axis a first-order-plus-dead-time model
-(:func:`offboard.identification.fit.fit_first_order_delay_segments`) gives the 63 % rise time (dead time + time
-constant: the T_r the rate conversion uses) and its quality R²; the model-free 63 % rise time of each window's
-first edge is reported beside it (it includes the link's delay and the 4 ms sampling). The hover thrust is
-fitted from ``v̇_z = g − c · thrust · cos φ cos θ``.
-
-With ``--write`` the rise times are written into the vehicle file's ``[rate_loop]`` table for the autopilot that
-flew (``time_constants_px4`` or ``time_constants_ardupilot``), changing only that line (comments and layout
-kept; axes without a fit keep their value). A fit whose R² is below ``--min-r2`` (default 0.8), a flight that did
-not complete or an unknown autopilot is reported and not written. In flight mode the vehicle file is the one
-the app flew with (``--vehicle``, default ``config/vehicles/quad_x.toml``); ``--from-tlog --write`` needs an
-explicit ``--vehicle``.
-
-Exit codes: 0 fitted (and written with ``--write``); 1 not written (poor fit, unknown autopilot); 2 bad input or
-refused (configuration, "abort: refused: not in a steady hover"); 3 the flight aborted or failed safe; 4 the
-flight yielded to a mode change.
+Reads the rate setpoints and responses of a .tlog (and the step windows of its CSV), fits them
+(:mod:`offboard.identification.fit`) and can write the rise times into the vehicle file; ``offboard identify
+--help`` (:data:`_DESCRIPTION`) says how it is run and what it reports.
 """
 
 from __future__ import annotations
@@ -73,6 +44,42 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 WHOLE_RECORD_MAX_DELAY = 0.05  # s: dead-time search of the whole-record fit (smooth IDA-PBC setpoints)
 WINDOW_MAX_DELAY = 0.1  # s: dead-time search within step windows (PX4's yaw loop needs more than 0.05 s)
 _STEP_PHASE = re.compile(r"^step_(roll|pitch|yaw)_\d+$")
+
+_DESCRIPTION = """``offboard identify``: the autopilot's rate loop and hover thrust, flown or from a flight's record.
+
+Two modes::
+
+    offboard identify --connect URL --arm [--vehicle FILE] [--write] [fly options] [--min-r2 R] [--json]
+    offboard identify --from-tlog FLIGHT.tlog [--csv FLIGHT.csv] [--vehicle FILE --write] [--min-r2 R] [--json]
+
+The first flies the identification task (:mod:`offboard.tasks.identify`, ``config/tasks/identify.toml``: take off,
+wait for a steady hover, small body-rate steps per axis with the other axes at zero rate, back to the hover
+attitude between them, abort to hold beyond the limits) with the same app and configuration path as
+``offboard fly --task identify --output rates``, then fits the record it wrote. The second fits a record flown
+before.
+
+The record is the .tlog every ``offboard fly`` writes (all MAVLink traffic, both directions): the body-rate
+setpoints the app sent (SET_ATTITUDE_TARGET with ATTITUDE_IGNORE, stamped with the vehicle's time_boot_ms) and
+the body rates and attitude the autopilot reported (ATTITUDE), plus LOCAL_POSITION_NED for the vertical velocity.
+When the flight's CSV (same name, ``.csv``) has identification phases (``step_<axis>_<k>``), each axis is fitted
+only within its own step windows, where the setpoint is the clean step and the other axes are held at zero rate;
+otherwise (e.g. a ``--task step`` flight) over the whole record. Per axis a first-order-plus-dead-time model
+(:func:`offboard.identification.fit.fit_first_order_delay_segments`) gives the 63 % rise time (dead time + time
+constant: the T_r the rate conversion uses) and its quality R²; the model-free 63 % rise time of each window's
+first edge is reported beside it (it includes the link's delay and the 4 ms sampling). The hover thrust is
+fitted from ``v̇_z = g − c · thrust · cos φ cos θ``.
+
+With ``--write`` the rise times are written into the vehicle file's ``[rate_loop]`` table for the autopilot that
+flew (``time_constants_px4`` or ``time_constants_ardupilot``), changing only that line (comments and layout
+kept; axes without a fit keep their value). A fit whose R² is below ``--min-r2`` (default 0.8), a flight that did
+not complete or an unknown autopilot is reported and not written. In flight mode the vehicle file is the one
+the app flew with (``--vehicle``, default ``config/vehicles/quad_x.toml``); ``--from-tlog --write`` needs an
+explicit ``--vehicle``.
+
+Exit codes: 0 fitted (and written with ``--write``); 1 not written (poor fit, unknown autopilot); 2 bad input or
+refused (configuration, "abort: refused: not in a steady hover"); 3 the flight aborted or failed safe; 4 the
+flight yielded to a mode change.
+"""
 
 
 @dataclass(frozen=True)
@@ -329,25 +336,45 @@ def write_vehicle_rate_loop(path: str | Path, autopilot: str, rise_times: dict[s
     ValueError
         When the autopilot is not px4/ardupilot, or the file is not a valid vehicle file afterwards.
     """
-    from offboard.config.airframe import Airframe
-    from offboard.physics.params import ParameterError
-
     if autopilot not in ("px4", "ardupilot"):
         raise ValueError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
     p = Path(path)
     text = p.read_text(encoding="utf-8")
-    data = tomllib.loads(text)
     key = f"time_constants_{autopilot}"
+    vals = _rate_loop_values(p, tomllib.loads(text), key, rise_times)
+    new_text = _with_rate_loop_entry(text, key, "[" + ", ".join(f"{v:g}" for v in vals) + "]")
+    _check_vehicle_text(p, new_text, key)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(new_text, encoding="utf-8")
+    os.replace(tmp, p)
+    return vals
+
+
+def _rate_loop_values(p: Path, data: dict[str, Any], key: str, rise_times: dict[str, float]) -> tuple[float, ...]:
+    """The three time constants [s] to write: the fitted rise times (rounded to 10 µs), else the file's values.
+
+    Raises
+    ------
+    ValueError
+        When the entry has not 3 values, or an axis would have neither a fit nor a finite positive value.
+    """
     old = list(data.get("rate_loop", {}).get(key, [math.nan] * 3))
     if len(old) != 3:
         raise ValueError(f"{p}: rate_loop.{key} must have 3 entries, has {len(old)}")
     vals = tuple(round(float(rise_times[a]), 5) if a in rise_times else float(old[i]) for i, a in enumerate(AXES))
     if not all(math.isfinite(v) and v > 0.0 for v in vals):
         raise ValueError(f"{p}: rate_loop.{key} would be {vals}: every axis needs a fit or an existing value")
-    new_value = "[" + ", ".join(f"{v:g}" for v in vals) + "]"
+    return vals
+
+
+def _with_rate_loop_entry(text: str, key: str, new_value: str) -> str:
+    """``text`` with ``key = new_value`` in its ``[rate_loop]`` table.
+
+    The one-line entry is rewritten in place (its trailing comment kept); a missing one is added at the top of the
+    table, or in a new table at the end.
+    """
     lines = text.splitlines(keepends=True)
     section = None
-    done = False
     header_at = None
     for i, line in enumerate(lines):
         s = line.strip()
@@ -360,23 +387,24 @@ def write_vehicle_rate_loop(path: str | Path, autopilot: str, rise_times: dict[s
         if section == "rate_loop" and m:
             end = line[len(line.rstrip("\r\n")):]
             lines[i] = f"{m.group(1)}{new_value}{m.group(2)}{end}"
-            done = True
-            break
-    if not done:
-        if header_at is None:
-            lines.append(f"\n[rate_loop]\n{key} = {new_value}\n")
-        else:
-            lines.insert(header_at + 1, f"{key} = {new_value}  # written by offboard identify\n")
-    new_text = "".join(lines)
+            return "".join(lines)
+    if header_at is None:
+        lines.append(f"\n[rate_loop]\n{key} = {new_value}\n")
+    else:
+        lines.insert(header_at + 1, f"{key} = {new_value}  # written by offboard identify\n")
+    return "".join(lines)
+
+
+def _check_vehicle_text(p: Path, text: str, key: str) -> None:
+    """Raise ValueError unless ``text`` is a valid vehicle file (``p`` names it in the message)."""
+    from offboard.config.airframe import Airframe
+    from offboard.physics.params import ParameterError
+
     try:
-        Airframe.from_dict(tomllib.loads(new_text), str(p))
+        Airframe.from_dict(tomllib.loads(text), str(p))
     except (ParameterError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"{p}: not a valid vehicle file after the change ({exc}); the multi-line entry "
                          f"rate_loop.{key} must be on one line") from None
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(new_text, encoding="utf-8")
-    os.replace(tmp, p)
-    return vals
 
 
 # ---------------------------------------------------------------------------------------------------- flight
@@ -405,7 +433,7 @@ def _run_flight(ns: argparse.Namespace) -> tuple[int, dict[str, Any]]:
 def _parser() -> argparse.ArgumentParser:
     from offboard.config.fly import add_config_arguments
 
-    p = argparse.ArgumentParser(prog="offboard identify", description=__doc__,
+    p = argparse.ArgumentParser(prog="offboard identify", description=_DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     i = p.add_argument_group("identification")
     i.add_argument("--from-tlog", default=None, help="fit the .tlog of a flight flown before (no flight)")
@@ -445,40 +473,107 @@ def _print_text(result: dict[str, Any]) -> None:
         print(f"  hover thrust {h['value']:.4f}   R^2 = {h['r_squared']:.3f}")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``offboard identify`` (see the module docstring); returns the exit code."""
-    from offboard.config.fly import CONFIG_DIR
-    from offboard.physics.params import ParameterError
+class _ExitError(Exception):
+    """Leave :func:`main` with exit code ``code`` (the reason has been printed)."""
 
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``offboard identify`` (see ``offboard identify --help``); returns the exit code."""
     p = _parser()
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     flight: dict[str, Any] | None = None
     flight_code = 0
-    if ns.from_tlog is None:
-        if ns.connect is None and ns.link is None:
-            p.error("give --connect URL (or --link FILE) to fly the identification, or --from-tlog FILE to fit a "
-                    "record")
-        if ns.task not in (None, "identify"):
-            p.error(f"offboard identify flies --task identify, not --task {ns.task}")
-        ns.task = "identify"
-        if ns.vehicle is None:
-            ns.vehicle = str(CONFIG_DIR / "vehicles/quad_x.toml")
-        try:
-            flight_code, flight = _run_flight(ns)
-        except ParameterError as exc:
-            print(f"offboard identify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
-            return 2
-        if not flight["tlog"] or not Path(flight["tlog"]).is_file():
-            print(f"offboard identify: the flight left no record ({flight['exit_reason']})", file=sys.stderr)
-            return flight_code or 1
-        tlog, csv_path = Path(flight["tlog"]), Path(flight["csv"]) if flight["csv"] else None
-        vehicle = Path(ns.vehicle)
-    else:
-        if ns.write and ns.vehicle is None:
-            p.error("--write needs --vehicle FILE")
-        tlog = Path(ns.from_tlog)
-        csv_path = Path(ns.csv) if ns.csv else tlog.with_suffix(".csv")
-        vehicle = Path(ns.vehicle) if ns.vehicle else None
+    try:
+        if ns.from_tlog is None:
+            flight_code, flight = _fly(p, ns)
+            tlog, csv_path, vehicle = _flown_record(flight, flight_code, ns)
+        else:
+            tlog, csv_path, vehicle = _given_record(p, ns)
+        record, fits, hover = _fit(tlog, csv_path, vehicle, ns.csv, flight_code)
+    except _ExitError as done:
+        return done.code
+    result = _result(record, fits, hover)
+    if flight is not None:
+        result["flight"] = flight
+    result["written"] = None
+    code = _flight_outcome(flight, flight_code)
+    if ns.write:
+        code = code or _write(result, fits, record.autopilot, vehicle, ns.min_r2)
+    _report(result, record.autopilot, ns.json)
+    if flight is not None and code:
+        print(f"offboard identify: the flight did not complete ({flight['exit_reason']}): nothing written",
+              file=sys.stderr)
+    return code
+
+
+def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[int, dict[str, Any]]:
+    """Check the flight flags, then fly the identification task; its exit code and flight info.
+
+    Raises
+    ------
+    _ExitError
+        With code 2 when the configuration is invalid (nothing was sent).
+    """
+    from offboard.config.fly import CONFIG_DIR
+    from offboard.physics.params import ParameterError
+
+    if ns.connect is None and ns.link is None:
+        p.error("give --connect URL (or --link FILE) to fly the identification, or --from-tlog FILE to fit a "
+                "record")
+    if ns.task not in (None, "identify"):
+        p.error(f"offboard identify flies --task identify, not --task {ns.task}")
+    ns.task = "identify"
+    if ns.vehicle is None:
+        ns.vehicle = str(CONFIG_DIR / "vehicles/quad_x.toml")
+    try:
+        return _run_flight(ns)
+    except ParameterError as exc:
+        print(f"offboard identify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
+        raise _ExitError(2) from None
+
+
+def _flown_record(
+    flight: dict[str, Any], flight_code: int, ns: argparse.Namespace
+) -> tuple[Path, Path | None, Path | None]:
+    """The .tlog, CSV and vehicle file of the flight just flown.
+
+    Raises
+    ------
+    _ExitError
+        With the flight's code (1 if it had none) when the flight left no .tlog.
+    """
+    if not flight["tlog"] or not Path(flight["tlog"]).is_file():
+        print(f"offboard identify: the flight left no record ({flight['exit_reason']})", file=sys.stderr)
+        raise _ExitError(flight_code or 1)
+    csv_path = Path(flight["csv"]) if flight["csv"] else None
+    return Path(flight["tlog"]), csv_path, Path(ns.vehicle)
+
+
+def _given_record(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, Path | None, Path | None]:
+    """The .tlog of ``--from-tlog``, its CSV (``--csv``, else the same name) and the ``--vehicle`` file, if any."""
+    if ns.write and ns.vehicle is None:
+        p.error("--write needs --vehicle FILE")
+    tlog = Path(ns.from_tlog)
+    csv_path = Path(ns.csv) if ns.csv else tlog.with_suffix(".csv")
+    return tlog, csv_path, Path(ns.vehicle) if ns.vehicle else None
+
+
+def _fit(
+    tlog: Path, csv_path: Path | None, vehicle: Path | None, csv_given: str | None, flight_code: int
+) -> tuple[RateRecord, dict[str, AxisResult], HoverThrustFit | None]:
+    """Load the record and its step windows and fit them, with g [m/s²] and vertical drag from the vehicle file.
+
+    Raises
+    ------
+    _ExitError
+        With the flight's code (2 if none) when a file cannot be read or the fit fails.
+    """
+    from offboard.physics.params import ParameterError
+
     try:
         gravity, drag = 9.81, 0.0
         if vehicle is not None:
@@ -487,31 +582,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             af = load_airframe(vehicle)
             gravity, drag = af.gravity, af.drag[2] / af.mass
         record = load_rate_record(tlog)
-        windows = load_step_windows(csv_path) if csv_path is not None and (csv_path.is_file() or ns.csv) else []
+        windows = load_step_windows(csv_path) if csv_path is not None and (csv_path.is_file() or csv_given) else []
         fits, hover = identify(record, gravity, windows, drag)
     except (OSError, ValueError, ParameterError) as exc:
         print(f"offboard identify: {exc}", file=sys.stderr)
-        return flight_code or 2
-    result = _result(record, fits, hover)
-    if flight is not None:
-        result["flight"] = flight
-    result["written"] = None
-    code = 0
-    reason = flight["exit_reason"] if flight is not None else ""
-    if flight is not None and not reason.endswith(": complete"):
-        code = flight_code or (2 if "abort: refused" in reason else 3)
-    if ns.write:
-        code = code or _write(result, fits, record.autopilot, vehicle, ns.min_r2)
-    if ns.json:
+        raise _ExitError(flight_code or 2) from None
+    return record, fits, hover
+
+
+def _flight_outcome(flight: dict[str, Any] | None, flight_code: int) -> int:
+    """0 for a record flown before or a complete flight; else the flight's code, or 2 if refused, 3 if aborted."""
+    if flight is None:
+        return 0
+    reason = flight["exit_reason"]
+    if reason.endswith(": complete"):
+        return 0
+    return flight_code or (2 if "abort: refused" in reason else 3)
+
+
+def _report(result: dict[str, Any], autopilot: str, as_json: bool) -> None:
+    """Print the result, as JSON or as text with what was written."""
+    if as_json:
         print(json.dumps(result, indent=2))
-    else:
-        _print_text(result)
-        if result["written"]:
-            print(f"wrote rate_loop.time_constants_{record.autopilot} = {result['written']['values']} into "
-                  f"{result['written']['file']}")
-    if flight is not None and code:
-        print(f"offboard identify: the flight did not complete ({reason}): nothing written", file=sys.stderr)
-    return code
+        return
+    _print_text(result)
+    if result["written"]:
+        print(f"wrote rate_loop.time_constants_{autopilot} = {result['written']['values']} into "
+              f"{result['written']['file']}")
 
 
 def _write(result: dict[str, Any], fits: dict[str, AxisResult], autopilot: str, vehicle: Path | None,

@@ -1,5 +1,4 @@
-"""Actuator output: (ρ [N], τ̄ [N m]) to normalised torques and thrust through the vehicle's geometry (PX4 mixer).
-"""
+"""Actuator output: (ρ [N], τ̄ [N m]) to normalised torques and thrust through the vehicle's geometry (PX4 mixer)."""
 
 from __future__ import annotations
 
@@ -110,39 +109,9 @@ class ActuatorMixer:
         """
         (rho,) = _finite("thrust", (thrust,))
         tq = np.array(_finite("torque", torque))
-        tmax = self.thrust_model.total_max
-        b = self._motors_for(1.0, (0.0, 0.0, 0.0))  # per-motor fraction per newton of collective thrust (> 0)
-        rp = self._motors_for(0.0, (tq[0], tq[1], 0.0))
-        yw = self._motors_for(0.0, (0.0, 0.0, tq[2]))
-
-        def thrust_interval(v: np.ndarray) -> tuple[float, float]:
-            """Collective thrusts [N] for which b ρ + v fits [0, 1] on every motor (lo > hi: none)."""
-            return max(0.0, float(np.max(-v / b))), min(tmax, float(np.min((1.0 - v) / b)))
-
-        def rp_fits(k: float) -> bool:
-            lo, hi = thrust_interval(k * rp)
-            return lo <= hi + 1e-12
-
-        # 1) roll/pitch first (attitude authority), shifting the collective thrust if it must; 2) then yaw.
-        k_rp = 1.0 if rp_fits(1.0) else _rp_scale(b, rp, tmax)
-        lo, hi = thrust_interval(k_rp * rp)
-        rho_a = min(max(rho, lo), hi)
-        base = b * rho_a
-
-        def yaw_fits(k: float) -> bool:
-            f = base + k_rp * rp + k * yw
-            return bool(np.all(f >= -1e-12) and np.all(f <= 1.0 + 1e-12))
-
-        k_y = 1.0 if yaw_fits(1.0) else _yaw_scale(base + k_rp * rp, yw)
-        frac = np.clip(base + k_rp * rp + k_y * yw, 0.0, 1.0)
-        t_achieved = frac * self.max_thrust
-        w = self.effectiveness @ t_achieved
-        x = np.array([self.thrust_model.fraction_to_command(float(v)) for v in frac])
-        c = self._mixer_inv @ x
-        c[:3] = np.clip(c[:3], -1.0, 1.0)
-        c[3] = min(max(float(c[3]), 0.0), 1.0)
-        if not np.all(np.isfinite(c)):
-            raise SetpointError(f"actuator controls overflowed ({c}): refusing to send them")
+        frac, rho_a, k_rp, k_y = self._allocate(rho, tq)
+        w = self.effectiveness @ (frac * self.max_thrust)
+        x, c = self._controls(frac)
         achieved_torque = (float(w[1]), float(w[2]), float(w[3]))
         clipped_torque = (float(tq[0] - w[1]), float(tq[1] - w[2]), float(tq[2] - w[3]))
         clipped_thrust = rho - float(w[0])
@@ -157,6 +126,47 @@ class ActuatorMixer:
             clipped_torque if saturated else (0.0, 0.0, 0.0),
         )
 
+    def _allocate(self, rho: float, tq: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        """Per-motor thrust fractions for ρ [N] and τ̄ [N m], by priority: roll/pitch, collective thrust, yaw.
+
+        Returns
+        -------
+        frac : ndarray (n,)
+            Thrust fraction of each motor, in [0, 1].
+        rho_a : float
+            Collective thrust [N] kept (ρ moved into the range that leaves room for roll and pitch).
+        k_rp, k_y : float
+            Scales in [0, 1] of the roll/pitch and of the yaw torque (1: not reduced).
+        """
+        tmax = self.thrust_model.total_max
+        b = self._motors_for(1.0, (0.0, 0.0, 0.0))  # per-motor fraction per newton of collective thrust (> 0)
+        rp = self._motors_for(0.0, (tq[0], tq[1], 0.0))
+        yw = self._motors_for(0.0, (0.0, 0.0, tq[2]))
+        # 1) roll/pitch first (attitude authority), shifting the collective thrust if it must; 2) then yaw.
+        k_rp = 1.0 if _rp_fits(b, rp, tmax) else _rp_scale(b, rp, tmax)
+        lo, hi = _thrust_interval(b, k_rp * rp, tmax)
+        rho_a = min(max(rho, lo), hi)
+        g = b * rho_a + k_rp * rp  # thrust and roll/pitch, in range
+        k_y = 1.0 if _fits(g + yw) else _yaw_scale(g, yw)
+        frac = np.clip(g + k_y * yw, 0.0, 1.0)
+        return frac, rho_a, k_rp, k_y
+
+    def _controls(self, frac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Motor commands x_i for thrust fractions in [0, 1], and the clipped controls (r, p, y, T) giving them.
+
+        Raises
+        ------
+        SetpointError
+            If the controls are not finite.
+        """
+        x = np.array([self.thrust_model.fraction_to_command(float(v)) for v in frac])
+        c = self._mixer_inv @ x
+        c[:3] = np.clip(c[:3], -1.0, 1.0)
+        c[3] = min(max(float(c[3]), 0.0), 1.0)
+        if not np.all(np.isfinite(c)):
+            raise SetpointError(f"actuator controls overflowed ({c}): refusing to send them")
+        return x, c
+
     # -- normalised -> physical
     def motors(self, controls: Sequence[float]) -> np.ndarray:
         """Per-motor commands x_i = mixer @ (r, p, y, T) (what PX4's mixer outputs, before clipping)."""
@@ -168,6 +178,22 @@ class ActuatorMixer:
         t = np.array([self.thrust_model.command_to_fraction(float(v)) for v in x]) * self.max_thrust
         w = self.effectiveness @ t
         return float(w[0]), (float(w[1]), float(w[2]), float(w[3]))
+
+
+def _thrust_interval(b: np.ndarray, v: np.ndarray, tmax: float) -> tuple[float, float]:
+    """Collective thrusts [N] in [0, tmax] for which b ρ + v fits [0, 1] on every motor (lo > hi: none)."""
+    return max(0.0, float(np.max(-v / b))), min(tmax, float(np.min((1.0 - v) / b)))
+
+
+def _rp_fits(b: np.ndarray, rp: np.ndarray, tmax: float) -> bool:
+    """Whether some collective thrust in [0, tmax] [N] makes room on every motor for the roll/pitch fractions rp."""
+    lo, hi = _thrust_interval(b, rp, tmax)
+    return lo <= hi + 1e-12
+
+
+def _fits(f: np.ndarray) -> bool:
+    """Whether every motor's thrust fraction is in [0, 1] (to 1e-12)."""
+    return bool(np.all(f >= -1e-12) and np.all(f <= 1.0 + 1e-12))
 
 
 def _rp_scale(b: np.ndarray, rp: np.ndarray, tmax: float) -> float:

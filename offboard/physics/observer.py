@@ -1,27 +1,9 @@
 """Momentum-based observer of the external wrench (f_e world, τ_e body), with no force sensor.
 
-The paper's compensation (38) and precompensation (8) need the external wrench. This observer estimates it
-from the measured velocity and body rates and the thrust and torque actually applied, in the manner of the
-generalised-momentum observers of De Luca and of Tomić & Haddadin:
-
-* translational momentum p = m ẋ (world NED): ṗ = m g e₃ − ρ R e₃ − D ẋ + f_e,
-* angular momentum L = J ω (body FRD):      L̇ = −ω × Jω + τ̄ + τ_e,
-
-with D the vehicle's known linear drag (world axes), which is removed so that the estimate is the
-environment's wrench only. The residual r obeys ṙ = K (w_e − r): a first-order low-pass of the true
-wrench with bandwidth K [rad/s] (time constant 1/K), without differentiating the measurements. In discrete
-time, between two samples k−1 and k that are dt apart on the vehicle's clock,
-
-    r_k = e^{−K dt} r_{k−1} + (1 − e^{−K dt}) [ (p_k − p_{k−1}) / dt − F_model ],
-
-where F_model is the modelled (non-environment) force averaged over the interval (trapezoid in the state,
-the applied thrust and torque held over the interval, as a zero-order-hold command is). This is the exact
-discretisation of the continuous observer for a wrench constant over the interval.
-
-Bias: thrust-model and inertia errors look like a constant wrench; :meth:`WrenchObserver.start_bias_calibration`
-/ :meth:`finish_bias_calibration` average the residual while hovering free of contact and subtract it afterwards.
-Validity: the estimate is valid only after ``4 / K`` seconds of continuous, fresh samples; a gap longer than
-``max_gap`` [s] (stale data), a non-finite input or a reset makes it invalid and restarts that count.
+A generalised-momentum observer: each residual is a first-order low-pass (bandwidth K [rad/s]) of the true
+wrench, discretised exactly for a wrench held over the sample interval, with a hover bias calibration and a
+validity flag. The model, its discretisation and the validity rule are in docs/observer.md ("The model and its
+discretisation").
 """
 
 from __future__ import annotations
@@ -79,7 +61,8 @@ class WrenchEstimate(NamedTuple):
     torque : Vec3
         τ̂_e [N m], body FRD about the CoG, bias removed.
     valid : bool
-        True once the residual has converged on fresh data (see the module docstring).
+        True once the residuals have converged on fresh data: 4 / min(K_f, K_τ) seconds of continuous samples,
+        none more than ``max_gap`` apart.
     """
 
     force: Vec3
@@ -91,7 +74,7 @@ _INVALID = WrenchEstimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
 
 
 class WrenchObserver:
-    """Momentum-based external wrench observer (see the module docstring).
+    """Momentum-based external wrench observer (model and discretisation: docs/observer.md).
 
     Parameters
     ----------
@@ -181,6 +164,37 @@ class WrenchObserver:
         if not all(map(math.isfinite, (t, v0, v1, v2, w0, w1, w2, b0, b1, b2, thrust, tq0, tq1, tq2))):
             self.reset()
             return _INVALID
+        cur = self._sample(t, v0, v1, v2, w0, w1, w2, b0, b1, b2)
+        prev = self._prev
+        self._prev = cur
+        if prev is None:
+            return _INVALID
+        dt = t - prev[0]
+        if not 0.0 < dt <= self.params.max_gap:
+            self.reset()
+            self._prev = cur
+            return _INVALID
+        fm, tm = self._modelled_wrench(prev, cur, thrust, (tq0, tq1, tq2))
+        self._advance_residuals(prev, cur, dt, fm, tm)
+        valid = self._settle(dt)
+        if valid and self._cal is not None:
+            self._accumulate_calibration()
+        return self._estimate(valid)
+
+    def _sample(
+        self,
+        t: float,
+        v0: float,
+        v1: float,
+        v2: float,
+        w0: float,
+        w1: float,
+        w2: float,
+        b0: float,
+        b1: float,
+        b2: float,
+    ) -> tuple:
+        """The stored sample: t [s], ẋ [m/s], L = Jω [N m s], R e₃, and the gyroscopic term ω × Jω [N m]."""
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._J
         h0 = j00 * w0 + j01 * w1 + j02 * w2
         h1 = j10 * w0 + j11 * w1 + j12 * w2
@@ -189,20 +203,15 @@ class WrenchObserver:
         g0 = w1 * h2 - w2 * h1
         g1 = w2 * h0 - w0 * h2
         g2 = w0 * h1 - w1 * h0
-        cur = (t, v0, v1, v2, h0, h1, h2, b0, b1, b2, g0, g1, g2)
-        prev = self._prev
-        self._prev = cur
-        if prev is None:
-            return _INVALID
-        dt = t - prev[0]
-        p = self.params
-        if not 0.0 < dt <= p.max_gap:
-            self.reset()
-            self._prev = cur
-            return _INVALID
+        return (t, v0, v1, v2, h0, h1, h2, b0, b1, b2, g0, g1, g2)
+
+    def _modelled_wrench(self, prev: tuple, cur: tuple, thrust: float, torque: Vec3) -> tuple[Vec3, Vec3]:
+        """The non-environment force [N] (world) and torque [N m] (body) over the interval between two samples."""
+        _, v0, v1, v2, _, _, _, b0, b1, b2, g0, g1, g2 = cur
+        tq0, tq1, tq2 = torque
         m = self.vehicle.mass
         g = self.vehicle.gravity
-        d0, d1, d2 = p.drag
+        d0, d1, d2 = self.params.drag
         # Modelled force over the interval (world): gravity, thrust along −R e3, drag; trapezoid in the state.
         fm0 = -thrust * 0.5 * (b0 + prev[7]) - d0 * 0.5 * (v0 + prev[1])
         fm1 = -thrust * 0.5 * (b1 + prev[8]) - d1 * 0.5 * (v1 + prev[2])
@@ -211,6 +220,15 @@ class WrenchObserver:
         tm0 = tq0 - 0.5 * (g0 + prev[10])
         tm1 = tq1 - 0.5 * (g1 + prev[11])
         tm2 = tq2 - 0.5 * (g2 + prev[12])
+        return (fm0, fm1, fm2), (tm0, tm1, tm2)
+
+    def _advance_residuals(self, prev: tuple, cur: tuple, dt: float, fm: Vec3, tm: Vec3) -> None:
+        """Move the residuals towards the momentum change [N, N m] minus the modelled wrench over dt [s]."""
+        _, v0, v1, v2, h0, h1, h2 = cur[:7]
+        fm0, fm1, fm2 = fm
+        tm0, tm1, tm2 = tm
+        p = self.params
+        m = self.vehicle.mass
         inv = 1.0 / dt
         af = 1.0 - math.exp(-p.bandwidth_force * dt)
         at = 1.0 - math.exp(-p.bandwidth_torque * dt)
@@ -221,17 +239,27 @@ class WrenchObserver:
         rt[0] += at * ((h0 - prev[4]) * inv - tm0 - rt[0])
         rt[1] += at * ((h1 - prev[5]) * inv - tm1 - rt[1])
         rt[2] += at * ((h2 - prev[6]) * inv - tm2 - rt[2])
+
+    def _settle(self, dt: float) -> bool:
+        """Add dt [s] of continuous data; True once it reaches 4 / min(K_f, K_τ) seconds."""
+        p = self.params
         self._settled += dt
-        valid = self._settled >= 4.0 / min(p.bandwidth_force, p.bandwidth_torque)
-        if valid and self._cal is not None:
-            c = self._cal
-            c[0] += rf[0]
-            c[1] += rf[1]
-            c[2] += rf[2]
-            c[3] += rt[0]
-            c[4] += rt[1]
-            c[5] += rt[2]
-            c[6] += 1.0
+        return self._settled >= 4.0 / min(p.bandwidth_force, p.bandwidth_torque)
+
+    def _accumulate_calibration(self) -> None:
+        """Add the current residuals [N, N m] to the running bias sum."""
+        c, rf, rt = self._cal, self._rf, self._rt
+        c[0] += rf[0]
+        c[1] += rf[1]
+        c[2] += rf[2]
+        c[3] += rt[0]
+        c[4] += rt[1]
+        c[5] += rt[2]
+        c[6] += 1.0
+
+    def _estimate(self, valid: bool) -> WrenchEstimate:
+        """The residuals less the calibrated bias, as force [N] world and torque [N m] body."""
+        rf, rt = self._rf, self._rt
         bf, bt = self._bias_f, self._bias_t
         return WrenchEstimate(
             (rf[0] - bf[0], rf[1] - bf[1], rf[2] - bf[2]), (rt[0] - bt[0], rt[1] - bt[1], rt[2] - bt[2]), valid

@@ -5,31 +5,10 @@ Usage::
     offboard plot out/flight-20261214-174553.csv                   # -> out/flight-20261214-174553.png
     offboard plot LOG.csv --tlog other.tlog --out fig.png --title "slide, k_wall 2000 N/m"
 
-The CSV is the app's per-step log (:data:`offboard.records.log.CSV_COLUMNS`, written by
-:class:`offboard.records.log.StepLog`
-into ``--log-dir`` as ``flight-STAMP.csv``); the .tlog beside it (same stem) is read when present, or the one
-named by ``--tlog``. The figure shows, against the vehicle time [s] of the CSV's ``t`` column:
-
-* a timeline of the task phases (CSV) and of the autopilot's mode and arming state (the .tlog's HEARTBEATs);
-* position (NED) against the target, attitude η against η*, thrust ρ (and z_ρ), body torque τ̄;
-* energy H_d with its kinetic and potential parts, and the port powers (power_z, power_ext, dissipation);
-* the setpoints sent (sp_0..sp_3, named from the .tlog's SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET),
-  saturated steps shaded, and the loop latency;
-* when there was contact (``in_contact`` or a non-zero external wrench): f_e [N] (world NED) and τ_e [N m]
-  (body FRD), contact shaded;
-* with ``--wrench observer`` (the ``obs_*`` columns filled): the observer's estimate f̂_e [N] (world NED) and
-  τ̂_e [N m] (body FRD) beside the tool's FT sensor reading moved to the CoG (``ft_*``, when there is one), the
-  steps where the estimate was not valid shaded;
-* when some 2 s window lies fully in contact: the port energies ∫P_ext dt and ∫P_z dt [J] over the 2 s window
-  ending at each step (:mod:`offboard.records.energy`), with the largest ∫P_ext marked;
-* from the .tlog: the motor outputs the autopilot reported (SERVO_OUTPUT_RAW [µs], else ACTUATOR_OUTPUT_STATUS).
-
-Mode changes and arming are drawn as dashed vertical lines on every panel, task phase changes as dotted ones.
-The .tlog's frames carry wall-clock stamps; they are put on the vehicle clock by interpolating the autopilot's
-own ``time_boot_ms`` stamps (ATTITUDE, LOCAL_POSITION_NED …) against the frames' arrival times.
-
-Exit codes: 0 written, 2 refused (missing or unreadable file, empty CSV, wrong columns, matplotlib missing).
-matplotlib is the optional extra ``plot``; only the Agg backend is used (no display needed).
+The CSV is the app's per-step log (:class:`offboard.records.log.StepLog`, ``flight-STAMP.csv`` in ``--log-dir``);
+the .tlog beside it (same stem) is read when present. The panels are listed in :func:`build_figure`. Exit codes: 0
+written, 2 refused (missing or unreadable file, empty CSV, wrong columns, matplotlib missing); matplotlib is the
+optional extra ``plot`` (Agg backend only, no display needed).
 """
 
 from __future__ import annotations
@@ -167,35 +146,8 @@ def read_flight_csv(path: str | Path) -> FlightLog:
     try:
         with p.open(newline="") as fh:
             reader = csv.reader(fh)
-            header = next(reader, None)
-            if header is None or not any(h.strip() for h in header):
-                raise PlotError(f"{p}: the file is empty (no header, no rows)")
-            header = [h.strip() for h in header]
-            missing = [c for c in CSV_COLUMNS if c not in header]
-            if missing:
-                shown = ", ".join(missing[:8]) + (f" and {len(missing) - 8} more" if len(missing) > 8 else "")
-                raise PlotError(f"{p}: not a flight CSV of offboard fly: missing column(s) {shown} "
-                                f"(expected the columns of offboard.records.log.CSV_COLUMNS: "
-                                f"{', '.join(CSV_COLUMNS[:4])} …)")
-            index = {name: i for i, name in enumerate(header)}
-            numeric = [c for c in header if c not in _TEXT_COLUMNS]
-            values: dict[str, list[float]] = {c: [] for c in numeric}
-            phase: list[str] = []
-            skipped = 0
-            for row in reader:
-                if not row:
-                    continue
-                if len(row) < len(header):
-                    skipped += 1
-                    continue
-                for c in numeric:
-                    cell = row[index[c]].strip()
-                    try:
-                        values[c].append(float(cell) if cell else math.nan)
-                    except ValueError:
-                        raise PlotError(f"{p}, line {reader.line_num}: column {c!r} is not a number: "
-                                        f"{cell!r}") from None
-                phase.append(row[index["phase"]].strip())
+            header = _csv_header(p, next(reader, None))
+            values, phase, skipped = _csv_rows(p, reader, header)
     except UnicodeDecodeError as exc:
         raise PlotError(f"{p}: not a text CSV ({exc.reason})") from None
     except csv.Error as exc:
@@ -203,6 +155,50 @@ def read_flight_csv(path: str | Path) -> FlightLog:
     if not phase:
         raise PlotError(f"{p}: the CSV has a header but no complete row (the flight never reached a control step)")
     return FlightLog(p, {c: np.asarray(v, dtype=float) for c, v in values.items()}, phase, skipped)
+
+
+def _csv_header(p: Path, header: list[str] | None) -> list[str]:
+    """The stripped column names; PlotError when there are none or some of ``CSV_COLUMNS`` are missing."""
+    if header is None or not any(h.strip() for h in header):
+        raise PlotError(f"{p}: the file is empty (no header, no rows)")
+    header = [h.strip() for h in header]
+    missing = [c for c in CSV_COLUMNS if c not in header]
+    if missing:
+        shown = ", ".join(missing[:8]) + (f" and {len(missing) - 8} more" if len(missing) > 8 else "")
+        raise PlotError(f"{p}: not a flight CSV of offboard fly: missing column(s) {shown} "
+                        f"(expected the columns of offboard.records.log.CSV_COLUMNS: "
+                        f"{', '.join(CSV_COLUMNS[:4])} …)")
+    return header
+
+
+def _csv_rows(p: Path, reader: Any, header: list[str]) -> tuple[dict[str, list[float]], list[str], int]:
+    """The numeric columns (empty cells as NaN), the phases and the number of incomplete rows left out.
+
+    Raises
+    ------
+    PlotError
+        A cell of a numeric column is not a number.
+    """
+    index = {name: i for i, name in enumerate(header)}
+    numeric = [c for c in header if c not in _TEXT_COLUMNS]
+    values: dict[str, list[float]] = {c: [] for c in numeric}
+    phase: list[str] = []
+    skipped = 0
+    for row in reader:
+        if not row:
+            continue
+        if len(row) < len(header):
+            skipped += 1
+            continue
+        for c in numeric:
+            cell = row[index[c]].strip()
+            try:
+                values[c].append(float(cell) if cell else math.nan)
+            except ValueError:
+                raise PlotError(f"{p}, line {reader.line_num}: column {c!r} is not a number: "
+                                f"{cell!r}") from None
+        phase.append(row[index["phase"]].strip())
+    return values, phase, skipped
 
 
 # --------------------------------------------------------------------------------------------------- the .tlog
@@ -287,8 +283,65 @@ def _is_autopilot_heartbeat(msg: Any) -> bool:
     return msg.autopilot != MAV_AUTOPILOT_INVALID and msg.type not in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER)
 
 
+class _TlogScan:
+    """What one pass over a .tlog collects, on the wall clock of its frames [s].
+
+    The autopilot is the source of the first autopilot HEARTBEAT; its other messages give the (wall, vehicle)
+    clock pairs and the motor outputs. ``mode_string`` names a HEARTBEAT's mode (pymavlink's ``mode_string_v10``).
+    """
+
+    def __init__(self, mode_string: Any) -> None:
+        self.mode_string = mode_string
+        self.frames = 0
+        self.ap: tuple[int, int] | None = None
+        self.stamps: list[tuple[float, float]] = []  # (wall, vehicle) from the autopilot's time_boot_ms
+        self.heartbeats: list[tuple[float, str, bool]] = []  # (wall, mode, armed)
+        self.servo: list[tuple[float, list[float]]] = []
+        self.actuator: list[tuple[float, list[float]]] = []
+        self.walls: list[float] = []
+        self.setpoints: dict[str, int] = {}  # setpoint message type -> frames
+
+    def add(self, msg: Any) -> None:
+        """Take one decoded message (BAD_DATA is not counted)."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        self.frames += 1
+        wall = float(getattr(msg, "_timestamp", math.nan))
+        self.walls.append(wall)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind in _SETPOINT_NAMES:
+            self.setpoints[kind] = self.setpoints.get(kind, 0) + 1
+        elif kind == "HEARTBEAT":
+            self._heartbeat(msg, wall, src)
+        elif self.ap is None or src == self.ap:
+            self._autopilot_message(msg, kind, wall)
+
+    def _heartbeat(self, msg: Any, wall: float, src: tuple[int, int]) -> None:
+        if not _is_autopilot_heartbeat(msg):
+            return
+        if self.ap is None:
+            self.ap = src
+        if src == self.ap:
+            armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeats.append((wall, self.mode_string(msg), armed))
+
+    def _autopilot_message(self, msg: Any, kind: str, wall: float) -> None:
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self.stamps.append((wall, boot_ms * 1e-3))
+        if kind == "SERVO_OUTPUT_RAW" and getattr(msg, "port", 0) == 0:
+            self.servo.append((wall, [float(getattr(msg, f"servo{i}_raw", 0) or 0) for i in range(1, 17)]))
+        elif kind == "ACTUATOR_OUTPUT_STATUS":
+            active = int(msg.active)
+            self.actuator.append((wall, [float(v) if active >> i & 1 else 0.0 for i, v in enumerate(msg.actuator)]))
+
+
 def read_tlog(path: str | Path) -> TlogData:
     """Read what the autopilot reported from a .tlog (pymavlink's ``mavutil.mavlink_connection``).
+
+    The frames carry wall-clock stamps; they are put on the vehicle clock by interpolating the autopilot's own
+    ``time_boot_ms`` stamps (ATTITUDE, LOCAL_POSITION_NED …) against the frames' arrival times.
 
     Parameters
     ----------
@@ -315,81 +368,58 @@ def read_tlog(path: str | Path) -> TlogData:
         mlog = mavutil.mavlink_connection(str(p))
     except Exception as exc:  # pymavlink raises anything from OSError to its own errors
         raise PlotError(f"{p}: pymavlink cannot open the .tlog ({exc})") from None
-    ap: tuple[int, int] | None = None
-    stamps: list[tuple[float, float]] = []  # (wall, vehicle) from the autopilot's time_boot_ms
-    heartbeats: list[tuple[float, str, bool]] = []  # (wall, mode, armed)
-    servo: list[tuple[float, list[float]]] = []
-    actuator: list[tuple[float, list[float]]] = []
-    walls: list[float] = []
-    setpoints: dict[str, int] = {}
+    scan = _TlogScan(mavutil.mode_string_v10)
     try:
         while (msg := mlog.recv_msg()) is not None:
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                continue
-            data.frames += 1
-            wall = float(getattr(msg, "_timestamp", math.nan))
-            walls.append(wall)
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
-            if kind in _SETPOINT_NAMES:
-                setpoints[kind] = setpoints.get(kind, 0) + 1
-                continue
-            if kind == "HEARTBEAT":
-                if not _is_autopilot_heartbeat(msg):
-                    continue
-                if ap is None:
-                    ap = src
-                if src == ap:
-                    armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-                    heartbeats.append((wall, mavutil.mode_string_v10(msg), armed))
-                continue
-            if ap is not None and src != ap:
-                continue
-            boot_ms = getattr(msg, "time_boot_ms", None)
-            if boot_ms is not None:
-                stamps.append((wall, boot_ms * 1e-3))
-            if kind == "SERVO_OUTPUT_RAW" and getattr(msg, "port", 0) == 0:
-                servo.append((wall, [float(getattr(msg, f"servo{i}_raw", 0) or 0) for i in range(1, 17)]))
-            elif kind == "ACTUATOR_OUTPUT_STATUS":
-                active = int(msg.active)
-                actuator.append((wall, [float(v) if active >> i & 1 else 0.0 for i, v in enumerate(msg.actuator)]))
+            scan.add(msg)
     finally:
         close = getattr(mlog, "close", None)
         if callable(close):
             close()
-    if setpoints:
-        data.setpoint_type = max(setpoints, key=lambda k: setpoints[k])
+    data.frames = scan.frames
+    _put_on_vehicle_clock(data, scan)
+    return data
+
+
+def _put_on_vehicle_clock(data: TlogData, scan: _TlogScan) -> None:
+    """Fill ``data`` from the scan: setpoint type, span, modes and motor outputs on the vehicle clock [s], notes."""
+    if scan.setpoints:
+        data.setpoint_type = max(scan.setpoints, key=lambda k: scan.setpoints[k])
     if data.frames == 0:
         data.notes.append("no MAVLink frame could be decoded")
-        return data
-    if not heartbeats:
+        return
+    if not scan.heartbeats:
         data.notes.append("no HEARTBEAT of an autopilot (no mode markers)")
-    if len(stamps) < 2:
+    if len(scan.stamps) < 2:
         data.notes.append("no autopilot message stamped with time_boot_ms: cannot put the .tlog on the CSV's clock")
-        return data
-    clock = _ClockMap([s[0] for s in stamps], [s[1] for s in stamps])
-    finite = [w for w in walls if math.isfinite(w)]
+        return
+    clock = _ClockMap([s[0] for s in scan.stamps], [s[1] for s in scan.stamps])
+    finite = [w for w in scan.walls if math.isfinite(w)]
     if finite:
         data.span = (float(clock(min(finite))), float(clock(max(finite))))
     prev: tuple[str, bool] | None = None
-    for wall, mode, armed in heartbeats:
+    for wall, mode, armed in scan.heartbeats:
         if (mode, armed) != prev:
             data.modes.append(ModeChange(float(clock(wall)), mode, armed))
             prev = (mode, armed)
-    source, samples, prefix = (("SERVO_OUTPUT_RAW", servo, "servo") if servo
-                               else ("ACTUATOR_OUTPUT_STATUS", actuator, "actuator"))
-    if samples:
-        values = np.array([s[1] for s in samples], dtype=float)
-        used = np.flatnonzero(np.any(values != 0.0, axis=0))
-        if used.size == 0:
-            used = np.arange(min(4, values.shape[1]))
-        data.motor_source = source
-        data.motor_t = clock(np.array([s[0] for s in samples]))
-        data.motor = values[:, used]
-        data.motor_labels = [f"{prefix}{i + 1}" for i in used]
-    else:
+    _set_motor_outputs(data, scan, clock)
+
+
+def _set_motor_outputs(data: TlogData, scan: _TlogScan, clock: _ClockMap) -> None:
+    """The motor outputs that were ever non-zero (SERVO_OUTPUT_RAW [µs], else ACTUATOR_OUTPUT_STATUS), or a note."""
+    source, samples, prefix = (("SERVO_OUTPUT_RAW", scan.servo, "servo") if scan.servo
+                               else ("ACTUATOR_OUTPUT_STATUS", scan.actuator, "actuator"))
+    if not samples:
         data.notes.append("no SERVO_OUTPUT_RAW or ACTUATOR_OUTPUT_STATUS (no motor outputs)")
-    return data
+        return
+    values = np.array([s[1] for s in samples], dtype=float)
+    used = np.flatnonzero(np.any(values != 0.0, axis=0))
+    if used.size == 0:
+        used = np.arange(min(4, values.shape[1]))
+    data.motor_source = source
+    data.motor_t = clock(np.array([s[0] for s in samples]))
+    data.motor = values[:, used]
+    data.motor_labels = [f"{prefix}{i + 1}" for i in used]
 
 
 # -------------------------------------------------------------------------------------------------- the figure
@@ -469,6 +499,25 @@ def _port_windows(flight: FlightLog) -> Any:
 def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | None = None) -> Figure:
     """Draw a flight on one matplotlib Figure (Agg canvas attached; nothing is shown).
 
+    Against the vehicle time [s] of the CSV's ``t`` column, the figure shows:
+
+    * a timeline of the task phases (CSV) and of the autopilot's mode and arming state (the .tlog's HEARTBEATs);
+    * position (NED) against the target, attitude η against η*, thrust ρ (and z_ρ), body torque τ̄;
+    * energy H_d with its kinetic and potential parts, and the port powers (power_z, power_ext, dissipation);
+    * the setpoints sent (sp_0..sp_3, named from the .tlog's SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET),
+      saturated steps shaded, and the loop latency;
+    * when there was contact (``in_contact`` or a non-zero external wrench): f_e [N] (world NED) and τ_e [N m]
+      (body FRD), contact shaded;
+    * with ``--wrench observer`` (the ``obs_*`` columns filled): the observer's estimate f̂_e [N] (world NED) and
+      τ̂_e [N m] (body FRD) beside the tool's FT sensor reading moved to the CoG (``ft_*``, when there is one),
+      the steps where the estimate was not valid shaded;
+    * when some 2 s window lies fully in contact: the port energies ∫P_ext dt and ∫P_z dt [J] over the 2 s window
+      ending at each step (:mod:`offboard.records.energy`), with the largest ∫P_ext marked;
+    * from the .tlog: the motor outputs the autopilot reported (SERVO_OUTPUT_RAW [µs], else
+      ACTUATOR_OUTPUT_STATUS).
+
+    Mode changes and arming are drawn as dashed vertical lines on every panel, task phase changes as dotted ones.
+
     Parameters
     ----------
     flight : FlightLog
@@ -489,88 +538,139 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
         matplotlib is not installed.
     """
     Figure, FigureCanvasAgg = _import_matplotlib()
-    f = flight
-    t = f.t
-    contact = f.had_contact
     tl = tlog if tlog is not None and tlog.span is not None else None
-    motors = tl is not None and tl.motor_source is not None and tl.motor.size > 0
-
-    panels: list[str] = ["position", "attitude", "thrust", "torque", "energy", "power", "setpoints", "latency"]
-    if contact:
-        panels += ["force", "ext_torque"]
-    if f.has_observer:
-        panels += ["obs_force", "obs_torque"]
-    windows = _port_windows(f) if contact else None
-    if windows is not None:
-        panels.append("port_energy")
-    if motors:
-        panels.append("motors")
+    windows = _port_windows(flight) if flight.had_contact else None
+    panels = _panel_names(flight, tl, windows)
     n_rows = (len(panels) + 1) // 2
     fig = Figure(figsize=(16.0, 1.6 + 3.0 * n_rows), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
+    top, axes, bottom = _add_axes(fig, panels)
+    t_lo, t_hi = _time_range(flight.t, tl)
+    _timeline(top, flight, tl, t_hi)
+    for name, ax in axes.items():
+        _draw_panel(name, ax, flight, tl, windows)
+    _mark_changes(top, axes, bottom, flight, tl)
+    top.set_xlim(t_lo, t_hi)
+    fig.suptitle(_default_title(flight, tl) if title is None else title, fontsize=12)
+    return fig
+
+
+def _panel_names(f: FlightLog, tl: TlogData | None, windows: Any) -> list[str]:
+    """The panels a flight has, in drawing order (two per row)."""
+    panels: list[str] = ["position", "attitude", "thrust", "torque", "energy", "power", "setpoints", "latency"]
+    if f.had_contact:
+        panels += ["force", "ext_torque"]
+    if f.has_observer:
+        panels += ["obs_force", "obs_torque"]
+    if windows is not None:
+        panels.append("port_energy")
+    if tl is not None and tl.motor_source is not None and tl.motor.size > 0:
+        panels.append("motors")
+    return panels
+
+
+def _add_axes(fig: Figure, panels: list[str]) -> tuple[Axes, dict[str, Axes], set[str]]:
+    """The timeline axes across the top, one axes per panel two per row (a last one alone spans both columns),
+    all sharing the time axis; and the names of the lowest panel of each column (they carry the time label)."""
+    n_rows = (len(panels) + 1) // 2
     gs = fig.add_gridspec(1 + n_rows, 2, height_ratios=[0.55] + [1.0] * n_rows)
     top = fig.add_subplot(gs[0, :])
     axes: dict[str, Axes] = {}
-    bottom: set[str] = set()  # the lowest panel of each column: they carry the time label
+    bottom: set[str] = set()
     for k, name in enumerate(panels):
         r, c = divmod(k, 2)
         last_alone = k == len(panels) - 1 and c == 0
         axes[name] = fig.add_subplot(gs[1 + r, :] if last_alone else gs[1 + r, c], sharex=top)
         if k >= len(panels) - 2 and (r == n_rows - 1 or len(panels) % 2 == 0):
             bottom.add(name)
+    return top, axes, bottom
 
+
+def _time_range(t: np.ndarray, tl: TlogData | None) -> tuple[float, float]:
+    """The vehicle-time span [s] of the CSV and the .tlog together (at least 1 s wide)."""
     t_lo, t_hi = float(np.nanmin(t)), float(np.nanmax(t))
     if tl is not None and tl.span is not None:
         t_lo, t_hi = min(t_lo, tl.span[0]), max(t_hi, tl.span[1])
     if t_hi <= t_lo:
         t_hi = t_lo + 1.0
-    _timeline(top, f, tl, t_hi)
+    return t_lo, t_hi
 
-    xyz = ("x", "y", "z")
-    ax = axes["position"]
-    for i, c in enumerate(xyz):
-        ax.plot(t, f[c], color=f"C{i}", lw=1.2, label=c)
-        ax.plot(t, f[f"target_{c}"], color=f"C{i}", lw=1.0, ls="--", label=f"{c} target")
+
+def _draw_panel(name: str, ax: Axes, f: FlightLog, tl: TlogData | None, windows: Any) -> None:
+    """Draw the panel ``name`` (one of :func:`_panel_names`) on ``ax``."""
+    if name in _EXTERNAL:
+        _draw_external(ax, f, *_EXTERNAL[name])
+    elif name in _OBSERVED:
+        _draw_observed(ax, f, *_OBSERVED[name])
+    elif name == "setpoints":
+        _draw_setpoints(ax, f, tl)
+    elif name == "port_energy":
+        _draw_port_energy(ax, windows)
+    elif name == "motors":
+        assert tl is not None
+        _draw_motors(ax, tl)
+    else:
+        _FLIGHT_PANELS[name](ax, f)
+
+
+def _draw_position(ax: Axes, f: FlightLog) -> None:
+    """Position x, y, z [m] (world NED), solid, against the target, dashed."""
+    for i, c in enumerate(_XYZ):
+        ax.plot(f.t, f[c], color=f"C{i}", lw=1.2, label=c)
+        ax.plot(f.t, f[f"target_{c}"], color=f"C{i}", lw=1.0, ls="--", label=f"{c} target")
     _panel(ax, "position (world NED) vs target", "[m]", 0.2)
     _legend(ax, 3)
 
-    ax = axes["attitude"]
+
+def _draw_attitude(ax: Axes, f: FlightLog) -> None:
+    """Attitude η [deg] (ZYX Euler), solid, against η*, dashed; yaw unwrapped."""
     yaw, att_yaw = _yaw_for_plot(f["yaw"], f["att_yaw"])
     angles = (("φ roll", f["roll"], f["att_roll"]), ("θ pitch", f["pitch"], f["att_pitch"]), ("ψ yaw", yaw, att_yaw))
     for i, (name, meas, ref) in enumerate(angles):
-        ax.plot(t, np.degrees(meas), color=f"C{i}", lw=1.2, label=name)
-        ax.plot(t, np.degrees(ref), color=f"C{i}", lw=1.0, ls="--", label=f"{name.split()[0]}*")
+        ax.plot(f.t, np.degrees(meas), color=f"C{i}", lw=1.2, label=name)
+        ax.plot(f.t, np.degrees(ref), color=f"C{i}", lw=1.0, ls="--", label=f"{name.split()[0]}*")
     _panel(ax, "attitude η vs desired η* (ZYX Euler)", "[deg]", 2.0)
     _legend(ax, 3)
 
-    ax = axes["thrust"]
-    ax.plot(t, f["rho"], color="C0", lw=1.2, label="ρ (commanded thrust)")
-    ax.plot(t, f["z_rho"], color="C1", lw=1.0, ls="--", label="z_ρ (high-level input)")
-    _shade(ax, t, f["saturated"] > 0, "C3", "saturated")
+
+def _draw_thrust(ax: Axes, f: FlightLog) -> None:
+    """Commanded thrust ρ and high-level input z_ρ [N], saturated steps shaded."""
+    ax.plot(f.t, f["rho"], color="C0", lw=1.2, label="ρ (commanded thrust)")
+    ax.plot(f.t, f["z_rho"], color="C1", lw=1.0, ls="--", label="z_ρ (high-level input)")
+    _shade(ax, f.t, f["saturated"] > 0, "C3", "saturated")
     _panel(ax, "thrust ρ", "[N]", 1.0)
     _legend(ax, 3)
 
-    ax = axes["torque"]
-    for i, c in enumerate(xyz):
-        ax.plot(t, f[f"tau_bar_{c}"], color=f"C{i}", lw=1.0, label=f"τ̄_{c}")
+
+def _draw_torque(ax: Axes, f: FlightLog) -> None:
+    """Body torque τ̄ [N m] (body FRD)."""
+    for i, c in enumerate(_XYZ):
+        ax.plot(f.t, f[f"tau_bar_{c}"], color=f"C{i}", lw=1.0, label=f"τ̄_{c}")
     _panel(ax, "body torque τ̄ (body FRD)", "[N m]", 0.02)
     _legend(ax, 3)
 
-    ax = axes["energy"]
-    ax.plot(t, f["hamiltonian"], color="k", lw=1.4, label="H_d")
-    ax.plot(t, f["kinetic"], color="C0", lw=1.0, label="kinetic")
-    ax.plot(t, f["potential"], color="C1", lw=1.0, label="potential")
+
+def _draw_energy(ax: Axes, f: FlightLog) -> None:
+    """Energy H_d [J] of the desired body and its kinetic and potential parts."""
+    ax.plot(f.t, f["hamiltonian"], color="k", lw=1.4, label="H_d")
+    ax.plot(f.t, f["kinetic"], color="C0", lw=1.0, label="kinetic")
+    ax.plot(f.t, f["potential"], color="C1", lw=1.0, label="potential")
     _panel(ax, "energy H_d of the desired body", "[J]", 0.2)
     _legend(ax, 3)
 
-    ax = axes["power"]
-    ax.plot(t, f["power_z"], color="C2", lw=1.0, label="power_z (input port)")
-    ax.plot(t, f["power_ext"], color="C4", lw=1.0, label="power_ext (interaction port)")
-    ax.plot(t, f["dissipation"], color="C3", lw=1.0, label="dissipation")
+
+def _draw_power(ax: Axes, f: FlightLog) -> None:
+    """Port powers [W]: input port, interaction port, dissipation."""
+    ax.plot(f.t, f["power_z"], color="C2", lw=1.0, label="power_z (input port)")
+    ax.plot(f.t, f["power_ext"], color="C4", lw=1.0, label="power_ext (interaction port)")
+    ax.plot(f.t, f["dissipation"], color="C3", lw=1.0, label="dissipation")
     _panel(ax, "port power (dH_d/dt = power_z + power_ext − dissipation)", "[W]", 0.2)
     _legend(ax, 3)
 
-    ax = axes["setpoints"]
+
+def _draw_setpoints(ax: Axes, f: FlightLog, tl: TlogData | None) -> None:
+    """The setpoints sent (named and in their units [rad/s or normalised] when the .tlog says which message)."""
+    t = f.t
     names = _SETPOINT_NAMES.get(tl.setpoint_type or "") if tl is not None else None
     for i in range(4):
         ax.plot(t, f[f"sp_{i}"], color=f"C{i}", lw=1.0, label=names[i] if names else f"sp_{i}")
@@ -580,65 +680,85 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
            0.1)
     _legend(ax, 5)
 
-    ax = axes["latency"]
-    ax.plot(t, f["latency_ms"], color="C0", lw=0.8, label="ATTITUDE arrival → setpoint sent")
+
+def _draw_latency(ax: Axes, f: FlightLog) -> None:
+    """Loop latency [ms] from the ATTITUDE's arrival to the setpoint sent."""
+    ax.plot(f.t, f["latency_ms"], color="C0", lw=0.8, label="ATTITUDE arrival → setpoint sent")
     _panel(ax, "loop latency", "[ms]", 1.0)
     _legend(ax, 1)
 
-    if contact:
-        in_contact = f["in_contact"] > 0
-        for key, cols, label, unit, span in (
-                ("force", ("f_ex", "f_ey", "f_ez"), "f_e external force (world NED)", "[N]", 1.0),
-                ("ext_torque", ("t_ex", "t_ey", "t_ez"), "τ_e external torque (body FRD)", "[N m]", 0.1)):
-            ax = axes[key]
-            for i, c in enumerate(cols):
-                ax.plot(t, f[c], color=f"C{i}", lw=1.0, label=f"{label.split()[0]}_{'xyz'[i]}")
-            _shade(ax, t, in_contact, "C2", "in contact")
-            _panel(ax, f"contact: {label}", unit, span)
-            _legend(ax, 4)
 
-    if f.has_observer:
-        invalid = ~(f["obs_valid"] > 0)
-        sensor = f.has_sensor
-        for key, obs, ft, label, unit, span in (
-                ("obs_force", ("obs_fx", "obs_fy", "obs_fz"), ("ft_fx", "ft_fy", "ft_fz"),
-                 "f̂_e estimate (world NED)", "[N]", 1.0),
-                ("obs_torque", ("obs_tx", "obs_ty", "obs_tz"), ("ft_tx", "ft_ty", "ft_tz"),
-                 "τ̂_e estimate (body FRD)", "[N m]", 0.1)):
-            ax = axes[key]
-            sym = label.split()[0]
-            for i in range(3):
-                ax.plot(t, f[obs[i]], color=f"C{i}", lw=1.0, label=f"{sym}_{'xyz'[i]}")
-                if sensor:
-                    ax.plot(t, f[ft[i]], color=f"C{i}", lw=1.0, ls="--", label=f"FT {'xyz'[i]}")
-            _shade(ax, t, invalid, "C7", "estimate not valid")
-            vs = " vs FT sensor at the CoG (dashed)" if sensor else ""
-            _panel(ax, f"observer: {label}{vs}", unit, span)
-            _legend(ax, 4)
+def _draw_external(ax: Axes, f: FlightLog, cols: tuple[str, str, str], label: str, unit: str, span: float) -> None:
+    """An external wrench part (f_e [N] world or τ_e [N m] body) per axis, contact shaded."""
+    t = f.t
+    for i, c in enumerate(cols):
+        ax.plot(t, f[c], color=f"C{i}", lw=1.0, label=f"{label.split()[0]}_{'xyz'[i]}")
+    _shade(ax, t, f["in_contact"] > 0, "C2", "in contact")
+    _panel(ax, f"contact: {label}", unit, span)
+    _legend(ax, 4)
 
-    if windows is not None:
-        ax = axes["port_energy"]
-        ends = windows.t_start + 2.0
-        ax.plot(ends, windows.ext, ".", ms=2.0, color="C4", label="∫P_ext (interaction port)")
-        ax.plot(ends, windows.z, ".", ms=2.0, color="C2", label="∫P_z (input port)")
-        k = int(np.argmax(windows.ext))
-        ax.plot([ends[k]], [windows.ext[k]], "v", color="C3", ms=7.0,
-                label=f"max ∫P_ext = {windows.ext[k]:.4f} J")
-        ax.axhline(0.0, color="0.3", lw=0.7)
-        _panel(ax, "port energy over the 2 s in contact ending at t", "[J]", 0.05)
-        _legend(ax, 3)
 
-    if motors and tl is not None:
-        ax = axes["motors"]
-        for i, name in enumerate(tl.motor_labels):
-            ax.plot(tl.motor_t, tl.motor[:, i], color=f"C{i % 10}", lw=1.6 - 0.3 * (i % 4),
-                    ls=("-", "--", "-.", ":")[i % 4], drawstyle="steps-post", label=name)
-        unit = "[µs]" if tl.motor_source == "SERVO_OUTPUT_RAW" else "[as reported]"
-        _panel(ax, f"motor outputs reported by the autopilot ({tl.motor_source})", unit,
-               20.0 if tl.motor_source == "SERVO_OUTPUT_RAW" else 0.02)
-        _legend(ax, 8)
+def _draw_observed(ax: Axes, f: FlightLog, obs: tuple[str, str, str], ft: tuple[str, str, str], label: str,
+                   unit: str, span: float) -> None:
+    """The observer's estimate per axis (f̂_e [N] world or τ̂_e [N m] body), the FT sensor's dashed beside it when
+    logged, the steps where the estimate was not valid shaded."""
+    t = f.t
+    invalid = ~(f["obs_valid"] > 0)
+    sensor = f.has_sensor
+    sym = label.split()[0]
+    for i in range(3):
+        ax.plot(t, f[obs[i]], color=f"C{i}", lw=1.0, label=f"{sym}_{'xyz'[i]}")
+        if sensor:
+            ax.plot(t, f[ft[i]], color=f"C{i}", lw=1.0, ls="--", label=f"FT {'xyz'[i]}")
+    _shade(ax, t, invalid, "C7", "estimate not valid")
+    vs = " vs FT sensor at the CoG (dashed)" if sensor else ""
+    _panel(ax, f"observer: {label}{vs}", unit, span)
+    _legend(ax, 4)
 
-    # markers: task phase changes (dotted), autopilot mode / arming changes (dashed)
+
+def _draw_port_energy(ax: Axes, windows: Any) -> None:
+    """∫P_ext and ∫P_z [J] over each 2 s window in contact, at the window's end [s]; the largest ∫P_ext marked."""
+    ends = windows.t_start + 2.0
+    ax.plot(ends, windows.ext, ".", ms=2.0, color="C4", label="∫P_ext (interaction port)")
+    ax.plot(ends, windows.z, ".", ms=2.0, color="C2", label="∫P_z (input port)")
+    k = int(np.argmax(windows.ext))
+    ax.plot([ends[k]], [windows.ext[k]], "v", color="C3", ms=7.0,
+            label=f"max ∫P_ext = {windows.ext[k]:.4f} J")
+    ax.axhline(0.0, color="0.3", lw=0.7)
+    _panel(ax, "port energy over the 2 s in contact ending at t", "[J]", 0.05)
+    _legend(ax, 3)
+
+
+def _draw_motors(ax: Axes, tl: TlogData) -> None:
+    """The motor outputs the autopilot reported ([µs] for SERVO_OUTPUT_RAW, else as reported)."""
+    for i, name in enumerate(tl.motor_labels):
+        ax.plot(tl.motor_t, tl.motor[:, i], color=f"C{i % 10}", lw=1.6 - 0.3 * (i % 4),
+                ls=("-", "--", "-.", ":")[i % 4], drawstyle="steps-post", label=name)
+    unit = "[µs]" if tl.motor_source == "SERVO_OUTPUT_RAW" else "[as reported]"
+    _panel(ax, f"motor outputs reported by the autopilot ({tl.motor_source})", unit,
+           20.0 if tl.motor_source == "SERVO_OUTPUT_RAW" else 0.02)
+    _legend(ax, 8)
+
+
+_XYZ = ("x", "y", "z")
+# Panels drawn from the CSV alone, by name.
+_FLIGHT_PANELS = {"position": _draw_position, "attitude": _draw_attitude, "thrust": _draw_thrust,
+                  "torque": _draw_torque, "energy": _draw_energy, "power": _draw_power, "latency": _draw_latency}
+# (columns, label, unit, least y span) of the external wrench panels.
+_EXTERNAL = {
+    "force": (("f_ex", "f_ey", "f_ez"), "f_e external force (world NED)", "[N]", 1.0),
+    "ext_torque": (("t_ex", "t_ey", "t_ez"), "τ_e external torque (body FRD)", "[N m]", 0.1),
+}
+# (estimate columns, FT sensor columns, label, unit, least y span) of the observer panels.
+_OBSERVED = {
+    "obs_force": (("obs_fx", "obs_fy", "obs_fz"), ("ft_fx", "ft_fy", "ft_fz"), "f̂_e estimate (world NED)", "[N]", 1.0),
+    "obs_torque": (("obs_tx", "obs_ty", "obs_tz"), ("ft_tx", "ft_ty", "ft_tz"), "τ̂_e estimate (body FRD)", "[N m]",
+                   0.1),
+}
+
+
+def _mark_changes(top: Axes, axes: dict[str, Axes], bottom: set[str], f: FlightLog, tl: TlogData | None) -> None:
+    """Task phase changes (dotted) and autopilot mode / arming changes (dashed) on every panel; time labels."""
     for name, ax in axes.items():
         for t0, _ in f.phase_changes()[1:]:
             ax.axvline(t0, color="0.5", lw=0.7, ls=":")
@@ -651,15 +771,15 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
     for m in tl.modes[1:] if tl is not None else []:
         top.axvline(m.t, color="C3", lw=0.9, ls="--")
     top.tick_params(labelbottom=False)
-    top.set_xlim(t_lo, t_hi)
 
-    if title is None:
-        contact_s = float(np.sum(np.diff(t)[f["in_contact"][:-1] > 0])) if len(t) > 1 else 0.0
-        title = (f"{f.path.name}: {t[-1] - t[0]:.1f} s, {len(f)} control steps"
-                 + (f", contact {contact_s:.1f} s" if contact else "")
-                 + (f"; {tl.path.name}" if tl is not None else ""))
-    fig.suptitle(title, fontsize=12)
-    return fig
+
+def _default_title(f: FlightLog, tl: TlogData | None) -> str:
+    """The CSV's name, duration [s], steps and contact time [s], and the .tlog's name."""
+    t = f.t
+    contact_s = float(np.sum(np.diff(t)[f["in_contact"][:-1] > 0])) if len(t) > 1 else 0.0
+    return (f"{f.path.name}: {t[-1] - t[0]:.1f} s, {len(f)} control steps"
+            + (f", contact {contact_s:.1f} s" if f.had_contact else "")
+            + (f"; {tl.path.name}" if tl is not None else ""))
 
 
 def panel_titles(fig: Figure) -> list[str]:

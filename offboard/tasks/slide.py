@@ -1,11 +1,11 @@
-"""The paper's Sec. V task: approach the ceiling, make contact with the tool tip, push and slide in +x.
-"""
+"""The paper's Sec. V task: approach the ceiling, make contact with the tool tip, push and slide in +x."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3, rotation_matrix
@@ -114,13 +114,70 @@ def tip_position(position: Sequence[float], euler: Sequence[float], offset: Sequ
     return tuple(position[i] + R[i][0] * d[0] + R[i][1] * d[1] + R[i][2] * d[2] for i in range(3))  # type: ignore[return-value]
 
 
+@dataclass
+class _ContactWatch:
+    """Contact seen by the slide: when it was last seen and the figures of the flight.
+
+    Attributes
+    ----------
+    last : float or None
+        Vehicle time [s] contact was last seen; None before the first contact.
+    stall_since : float or None
+        Vehicle time [s] the tip stopped at the ceiling (no sensor); None while it moves or is away from it.
+    time : float
+        Time [s] spent in contact.
+    max_force : float
+        Largest sensor contact force [N] seen.
+    """
+
+    last: float | None = None
+    stall_since: float | None = None
+    time: float = 0.0
+    max_force: float = 0.0
+
+
+@dataclass
+class _PushState:
+    """The hold line and integrators of the push, slide and stop phases, set at first contact.
+
+    Attributes
+    ----------
+    x_start : float
+        x [m] NED of the CoG at contact; the slide is measured from it.
+    y_hold : float
+        y [m] NED held during contact.
+    v_int : float
+        Integral [m] of the x speed error.
+    pitch_int : float
+        Shift [rad] of η*_θ that removes the steady contact tilt.
+    """
+
+    x_start: float = 0.0
+    y_hold: float = 0.0
+    v_int: float = 0.0
+    pitch_int: float = 0.0
+
+
 class SlideTask:
-    """Paper Sec. V: contact the ceiling with the tool tip, push and slide in +x, bounded (see module docstring).
+    """Paper Sec. V: contact the ceiling with the tool tip, push and slide in +x, within the bounds of its params.
 
-    ``drag`` [N s/m] is the vehicle's known linear drag along x (vehicle file), used as speed feed-forward.
+    Phases: ``goto`` (hover task to the approach point) → ``approach`` → ``push`` → ``slide`` → ``stop`` →
+    ``release`` → done ("complete"); or ``hold`` at the approach height, done with "abort: …".
 
-    Phases: ``takeoff``/``goto`` (hover task to the approach point) → ``approach`` → ``push`` → ``slide`` →
-    ``stop`` → ``release`` → done ("complete"); or done with "abort: …".
+    Parameters
+    ----------
+    loop : PositionLoop
+        The position loop of the approach, release and hold, and the gains of the push's y loop.
+    params : SlideParams
+        The slide's geometry, speeds and bounds.
+    home_z : float
+        Home's NED z [m] (the ceiling is ``params.ceiling_height`` above it).
+    yaw : float or None
+        ψ* [rad] kept throughout; None: the heading at the first cycle.
+    duration : float or None
+        Unused by the slide (it ends when the slide is complete); kept for the task protocol.
+    drag : float
+        The vehicle's known linear drag [N s/m] along x (vehicle file), used as speed feed-forward.
     """
 
     name = "slide"
@@ -141,17 +198,13 @@ class SlideTask:
         self.phase = "start"
         self.hover: HoverTask | None = None
         self._t_phase = 0.0
-        self._x_start = 0.0
-        self._y_hold = 0.0
-        self._approach_from: Vec3 = (0.0, 0.0, 0.0)
-        self._v_int = 0.0
-        self._pitch_int = 0.0
-        self._last_contact: float | None = None
         self._t_prev: float | None = None
-        self._stall_since: float | None = None
+        # The point the current phase starts from or holds: approach start, release point, abort hold point.
+        self._anchor: Vec3 = (0.0, 0.0, 0.0)
+        self._seen = _ContactWatch()
+        self._push_state = _PushState()
+        self._reason = ""
         self.max_slide_speed_seen = 0.0
-        self.contact_time = 0.0
-        self.max_contact_force = 0.0
         self.slid = 0.0
 
     hover_figures = False
@@ -175,116 +228,176 @@ class SlideTask:
         """NED z [m] of the CoG with the tip ``approach_gap`` below the ceiling (level attitude)."""
         return self.ceiling_z + self.p.approach_gap - self.p.tool_offset[2]
 
-    def _set(self, phase: str, t: float) -> None:
-        self.phase = phase
-        self._t_phase = t
+    @property
+    def contact_time(self) -> float:
+        """Time [s] the tool has been in contact."""
+        return self._seen.time
+
+    @property
+    def max_contact_force(self) -> float:
+        """Largest contact force [N] the sensor reported (0 without a sensor)."""
+        return self._seen.max_force
+
+    # ------------------------------------------------------------------ one cycle
+    def update(self, inp: TaskInput) -> TaskOutput:
+        """One cycle of the slide task at vehicle time ``inp.t``.
+
+        Each phase's step returns the cycle's output, or None when it has just handed over to the next phase,
+        whose step then runs in the same cycle.
+        """
+        dt = self._advance_clock(inp.t)
+        if self.yaw is None:
+            self.yaw = inp.euler[2]
+        tip = tip_position(inp.position, inp.euler, self.p.tool_offset)
+        contact = self._watch_contact(inp, tip, dt)
+        out = None
+        while out is None:
+            step = self._STEPS.get(self.phase)
+            if step is None:
+                raise AssertionError(self.phase)
+            out = step(self, inp, tip, dt, contact)
+        return out
+
+    def _advance_clock(self, t: float) -> float:
+        """The time [s] since the previous cycle, clamped to [0, 0.1] (0 at the first)."""
+        dt = 0.0 if self._t_prev is None else max(0.0, min(t - self._t_prev, 0.1))
+        self._t_prev = t
+        return dt
+
+    def _watch_contact(self, inp: TaskInput, tip: Vec3, dt: float) -> bool:
+        """Whether the tool is in contact this cycle, recording when it was and the time [s] and force [N] of it."""
+        contact = self._contact(inp, tip)
+        seen = self._seen
+        if contact:
+            seen.last = inp.t
+            seen.time += dt
+        if inp.contact_force is not None:
+            seen.max_force = max(seen.max_force, inp.contact_force)
+        return contact
 
     def _contact(self, inp: TaskInput, tip: Vec3) -> bool:
+        """Contact from the sensor's force [N]; without a sensor, the tip [m] stopped at the ceiling for 0.2 s."""
         if inp.contact_force is not None:
             return inp.contact_force >= self.p.contact_force
         # No sensor: the tip has stopped at the expected ceiling while pushing up.
+        seen = self._seen
         near = tip[2] <= self.ceiling_z + 0.03
         if near and abs(inp.velocity[2]) < 0.05:
-            if self._stall_since is None:
-                self._stall_since = inp.t
-            return inp.t - self._stall_since >= 0.2
-        self._stall_since = None
+            if seen.stall_since is None:
+                seen.stall_since = inp.t
+            return inp.t - seen.stall_since >= 0.2
+        seen.stall_since = None
         return False
+
+    def _set(self, phase: str, t: float) -> None:
+        self.phase = phase
+        self._t_phase = t
 
     def _out(self, z_rho: float, eta: Vec3, target: Vec3, contact: bool, done: bool = False,
              reason: str = "") -> TaskOutput:
         return TaskOutput((z_rho, 0.0, 0.0, 0.0), eta, self.phase, target, self.phase != "start", done, reason,
                           contact)
 
-    def update(self, inp: TaskInput) -> TaskOutput:
-        """One cycle of the slide task at vehicle time ``inp.t``."""
-        p = self.p
-        dt = 0.0 if self._t_prev is None else max(0.0, min(inp.t - self._t_prev, 0.1))
-        self._t_prev = inp.t
-        if self.yaw is None:
-            self.yaw = inp.euler[2]
-        tip = tip_position(inp.position, inp.euler, p.tool_offset)
-        contact = self._contact(inp, tip)
-        if contact:
-            self._last_contact = inp.t
-            self.contact_time += dt
-        if inp.contact_force is not None:
-            self.max_contact_force = max(self.max_contact_force, inp.contact_force)
+    # ------------------------------------------------------------------ phases
+    def _start(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """First cycle: a hover task to the approach point straight above (below the ceiling)."""
+        target = (inp.position[0], inp.position[1], self.approach_z)
+        self.hover = HoverTask(self.loop, self.home_z, self.p.ceiling_height, target, self.yaw)
+        self._set("goto", inp.t)
+        return None
 
-        if self.phase == "start":
-            target = (inp.position[0], inp.position[1], self.approach_z)
-            self.hover = HoverTask(self.loop, self.home_z, p.ceiling_height, target, self.yaw)
-            self._set("goto", inp.t)
-        if self.phase == "goto":
-            assert self.hover is not None
-            out = self.hover.update(inp)
-            if out.hover_reached:
-                self._approach_from = out.target
-                self._set("approach", inp.t)
-            else:
-                return replace(out, phase="goto", hover_reached=False, in_contact=contact)
-        if self.phase == "approach":
-            if contact:
-                self._x_start = inp.position[0]
-                self._y_hold = self._approach_from[1]
-                self._v_int = 0.0
-                self._pitch_int = 0.0
-                self._set("push", inp.t)
-            elif tip[2] < self.ceiling_z - p.abort_distance:
-                return self._abort(inp, f"abort: no contact within {p.abort_distance:g} m past the expected ceiling "
-                                   f"at {p.ceiling_height:g} m above home")
-            else:
-                x0, y0, z0 = self._approach_from
-                ref = (x0, y0, z0 - p.approach_speed * (inp.t - self._t_phase))
-                zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref,
-                                           (0.0, 0.0, -p.approach_speed), self.yaw, (False, False, True))
-                return self._out(zr, eta, ref, contact)
-        if self.phase in ("push", "slide", "stop"):
-            if not contact and self._last_contact is not None and inp.t - self._last_contact > p.contact_loss_timeout:
-                return self._abort(inp, f"abort: contact lost for more than {p.contact_loss_timeout:g} s")
-            self.slid = inp.position[0] - self._x_start
-            if self.phase == "push" and inp.t - self._t_phase >= p.settle_time:
-                self._set("slide", inp.t)
-            if self.phase == "slide":
-                self.max_slide_speed_seen = max(self.max_slide_speed_seen, inp.velocity[0])
-                if inp.velocity[0] > p.max_slide_speed:
-                    return self._abort(inp, f"abort: slide speed {inp.velocity[0]:.2f} m/s above the bound "
-                                       f"{p.max_slide_speed:g} m/s")
-                if self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):  # ~0.5 s to stop
-                    self._set("stop", inp.t)
-            if self.phase == "stop" and inp.t - self._t_phase >= 1.5:
-                self._set("release", inp.t)
-                self._approach_from = (inp.position[0], self._y_hold, self.approach_z)
-                self.loop.reset()
-            else:
-                v_ref = p.slide_speed if self.phase == "slide" else 0.0
-                return self._push(inp, v_ref, dt, contact)
-        if self.phase == "release":
-            ref = self._approach_from
-            zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
-            held = math.dist(inp.position, ref) < 0.1 and math.sqrt(sum(v * v for v in inp.velocity)) < 0.2
-            if held and inp.t - self._t_phase > 1.0:
-                return self._out(zr, eta, ref, contact, True, "complete")
-            return self._out(zr, eta, ref, contact)
-        if self.phase == "hold":
-            ref = self._approach_from
-            zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
-            return self._out(zr, eta, ref, contact, True, self._reason)
-        raise AssertionError(self.phase)
+    def _goto(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """Fly the hover task to the approach point; once there, start the approach from it."""
+        assert self.hover is not None
+        out = self.hover.update(inp)
+        if not out.hover_reached:
+            return replace(out, phase="goto", hover_reached=False, in_contact=contact)
+        self._anchor = out.target
+        self._set("approach", inp.t)
+        return None
+
+    def _approach(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """Climb at ``approach_speed`` [m/s] until contact (then push); abort when the tip is far past the ceiling."""
+        p = self.p
+        if contact:
+            self._push_state = _PushState(x_start=inp.position[0], y_hold=self._anchor[1])
+            self._set("push", inp.t)
+            return None
+        if tip[2] < self.ceiling_z - p.abort_distance:
+            return self._abort(inp, f"abort: no contact within {p.abort_distance:g} m past the expected ceiling "
+                               f"at {p.ceiling_height:g} m above home")
+        x0, y0, z0 = self._anchor
+        ref = (x0, y0, z0 - p.approach_speed * (inp.t - self._t_phase))
+        zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref,
+                                   (0.0, 0.0, -p.approach_speed), self.yaw, (False, False, True))
+        return self._out(zr, eta, ref, contact)
+
+    def _in_contact(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """Push, slide and stop: push at a reference x speed [m/s]; abort on lost contact; release after the stop."""
+        p = self.p
+        last = self._seen.last
+        if not contact and last is not None and inp.t - last > p.contact_loss_timeout:
+            return self._abort(inp, f"abort: contact lost for more than {p.contact_loss_timeout:g} s")
+        self.slid = inp.position[0] - self._push_state.x_start
+        if self.phase == "push" and inp.t - self._t_phase >= p.settle_time:
+            self._set("slide", inp.t)
+        if self.phase == "slide":
+            aborted = self._watch_slide(inp)
+            if aborted is not None:
+                return aborted
+        if self.phase == "stop" and inp.t - self._t_phase >= 1.5:
+            self._set("release", inp.t)
+            self._anchor = (inp.position[0], self._push_state.y_hold, self.approach_z)
+            self.loop.reset()
+            return None
+        v_ref = p.slide_speed if self.phase == "slide" else 0.0
+        return self._push(inp, v_ref, dt, contact)
+
+    def _watch_slide(self, inp: TaskInput) -> TaskOutput | None:
+        """While sliding: abort above ``max_slide_speed`` [m/s]; stop ~0.5 s before the slide length [m] is reached."""
+        p = self.p
+        self.max_slide_speed_seen = max(self.max_slide_speed_seen, inp.velocity[0])
+        if inp.velocity[0] > p.max_slide_speed:
+            return self._abort(inp, f"abort: slide speed {inp.velocity[0]:.2f} m/s above the bound "
+                               f"{p.max_slide_speed:g} m/s")
+        if self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):  # ~0.5 s to stop
+            self._set("stop", inp.t)
+        return None
+
+    def _release(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """Back to the approach height; complete once held there (0.1 m, 0.2 m/s) for more than 1 s."""
+        ref = self._anchor
+        zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
+        held = math.dist(inp.position, ref) < 0.1 and math.sqrt(sum(v * v for v in inp.velocity)) < 0.2
+        if held and inp.t - self._t_phase > 1.0:
+            return self._out(zr, eta, ref, contact, True, "complete")
+        return self._out(zr, eta, ref, contact)
+
+    def _hold(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
+        """After an abort: hold the point at the approach height, done with the abort's reason."""
+        ref = self._anchor
+        zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
+        return self._out(zr, eta, ref, contact, True, self._reason)
+
+    _STEPS: ClassVar[dict[str, Callable[..., TaskOutput | None]]] = {
+        "start": _start, "goto": _goto, "approach": _approach, "push": _in_contact, "slide": _in_contact,
+        "stop": _in_contact, "release": _release, "hold": _hold,
+    }
 
     def _push(self, inp: TaskInput, v_ref: float, dt: float, contact: bool) -> TaskOutput:
         """Constant push thrust; θ* from a PI on the x speed; φ* from a PD on y."""
         p = self.p
+        st = self._push_state
         m, g = self.loop.mass, self.loop.gravity
         rho = p.push_thrust * m * g
         ev = v_ref - inp.velocity[0]
         if p.speed_integral > 0.0:
             lim = 0.5 * g / p.speed_integral
-            self._v_int = min(max(self._v_int + ev * dt, -lim), lim)
+            st.v_int = min(max(st.v_int + ev * dt, -lim), lim)
         # feed-forward: the vehicle's known aerodynamic drag at the reference speed (friction is left to the PI)
-        ax = p.speed_gain * ev + p.speed_integral * self._v_int + self.drag * v_ref / m
+        ax = p.speed_gain * ev + p.speed_integral * st.v_int + self.drag * v_ref / m
         gl = self.loop.gains
-        ay = gl.kp_xy * (self._y_hold - inp.position[1]) - gl.kd_xy * inp.velocity[1]
+        ay = gl.kp_xy * (st.y_hold - inp.position[1]) - gl.kd_xy * inp.velocity[1]
         # the horizontal force is the thrust's horizontal part: ρ sin(tilt)
         sx = max(-1.0, min(1.0, m * ax / rho))
         sy = max(-1.0, min(1.0, m * ay / rho))
@@ -292,20 +405,21 @@ class SlideTask:
         # The contact torque tilts the compliant body away from η* (K_P⁻¹ τ_e at rest): an integral on the
         # pitch error moves η*_θ until the body's pitch is the one the speed loop asked for.
         lim = 0.5 * p.max_pitch
-        self._pitch_int = min(max(self._pitch_int + p.pitch_integral * (theta_cmd - inp.euler[1]) * dt, -lim), lim)
-        theta = max(-p.max_pitch, min(p.max_pitch, theta_cmd + self._pitch_int))
+        st.pitch_int = min(max(st.pitch_int + p.pitch_integral * (theta_cmd - inp.euler[1]) * dt, -lim), lim)
+        theta = max(-p.max_pitch, min(p.max_pitch, theta_cmd + st.pitch_int))
         phi = max(-p.max_pitch, min(p.max_pitch, math.asin(sy)))
         assert self.yaw is not None
-        target = (self._x_start + (self.slid if self.phase != "slide" else inp.position[0] - self._x_start),
-                  self._y_hold, inp.position[2])
+        target = (st.x_start + (self.slid if self.phase != "slide" else inp.position[0] - st.x_start),
+                  st.y_hold, inp.position[2])
         return self._out(rho, (phi, theta, self.yaw), target, contact)
 
     def _abort(self, inp: TaskInput, reason: str) -> TaskOutput:
+        """Hold the point at the approach height above the vehicle, done with ``reason``."""
         self._reason = reason
         self._set("hold", inp.t)
-        self._approach_from = (inp.position[0], inp.position[1], self.approach_z)
+        self._anchor = (inp.position[0], inp.position[1], self.approach_z)
         self.loop.reset()
-        ref = self._approach_from
+        ref = self._anchor
         assert self.yaw is not None
         zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
         return self._out(zr, eta, ref, False, True, reason)
