@@ -99,7 +99,8 @@ class KnownWrench:
     ``wrench(t, position, velocity, quaternion, rates) -> (f_e [N] world NED, τ_e [N m] body FRD)`` evaluated at
     the sampled plant state (the plant's own external wrench: a perfect force/torque sensor, as in the paper; or
     an estimate), or None: zeros. :meth:`sample` evaluates it before each cycle step; :meth:`read` gives it to the
-    cycle. The contact normal force reported is f_e's world z (None when nothing is known).
+    cycle (one :class:`WrenchReading`, updated in place by :meth:`sample`). The contact normal force reported is
+    f_e's world z (None when nothing is known).
     """
 
     name = "known"
@@ -118,7 +119,8 @@ class KnownWrench:
         flat = self._flat
         fe, te = flat(t, s) if flat is not None else w(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]),
                                                        (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
-        self._reading = WrenchReading(fe, te, fe[2])
+        r = self._reading  # one reading, updated in place: the cycle keeps none of it beyond its step
+        r.force, r.torque, r.contact_force = fe, te, fe[2]
         return fe, te
 
     def read(self, att: Attitude, state: TelemetryState, tool_offset: Vec3) -> WrenchReading:
@@ -131,31 +133,23 @@ class KnownWrench:
         return None
 
 
-class _Recorded:
-    """The law as the cycle calls it, keeping its last output (for τ of (40), which the cycle's record does not
-    hold, and to tell a guard-band failsafe from a non-finite output).
-
-    :meth:`set_attitude` with the η* already in force (the same tuple as the last one passed, the fixed task's)
-    is skipped: the law's state would be the same, and nothing else changes the law during a run.
+class _FixedAttitude:
+    """The law as the cycle calls it, :meth:`set_attitude` with the η* already in force skipped (the same tuple as
+    the last one passed, the fixed task's): the law's state would be the same, and nothing else changes the law
+    during a run. ``step`` is the law's own (bound method: no wrapper to go through).
     """
 
     def __init__(self, law: IdaPbcController) -> None:
         self.law = law
         self.vehicle = law.vehicle
         self._set_attitude = law.set_attitude
-        self._step = law.step
+        self.step = law.step
         self._eta: Sequence[float] | None = None
-        self.last: ControlOutput | None = None
 
     def set_attitude(self, attitude: Sequence[float]) -> None:
         if attitude is not self._eta:
             self._set_attitude(attitude)
             self._eta = attitude
-
-    def step(self, position: Vec3, velocity: Vec3, euler: Vec3, rates: Vec3, force_ext: Vec3, torque_ext: Vec3,
-             z: Sequence[float]) -> ControlOutput:
-        out = self.last = self._step(position, velocity, euler, rates, force_ext, torque_ext, z)
-        return out
 
 
 @dataclass(frozen=True)
@@ -302,8 +296,8 @@ def _sampled(
     wrench: WrenchFunction | None, sensor: WrenchFunction | None, task: FixedInputTask, max_tilt: float,
 ) -> ClosedLoopResult:
     """Sampled mode: each sample through the app's control cycle, its setpoint held over the period."""
-    law = _Recorded(controller)
     source = KnownWrench(sensor)
+    law = _FixedAttitude(controller)
     cycle = ControlCycle(law, IdealOutput(), source, max_tilt=max_tilt,  # type: ignore[arg-type]
                          position_name="simulated position")
     cycle.task = task
@@ -318,16 +312,13 @@ def _sampled(
     step = body.step
     # Fast path: the sensor is the plant's wrench, so its value at the sample is also RK4's first stage.
     reuse = sensor is wrench and sensor is not None and nsub == 1
-    # The figures of each record are kept, not the records: 10^4 retained records would make the cyclic
-    # garbage collector sweep them again and again (about 4 µs a sample).
+    # The figures of each sample are kept, not the records: 10^4 retained records would make the cyclic garbage
+    # collector sweep them again and again (about 4 µs a sample). The law's output holds the record's thrust,
+    # torque and energies (the cycle copies them from it) and τ; the known wrench is the record's (f_e, τ_e).
     states: list[tuple[float, ...]] = []
     times: list[float] = []
-    thrust: list[float] = []
-    torque: list[Vec3] = []
-    taus: list[Vec3] = []
-    fes: list[Vec3] = []
-    tes: list[Vec3] = []
-    energy: list[float] = []  # H_d, D, P_z, P_e per sample
+    outs: list[ControlOutput] = []
+    wrenches: list[Wrench] = []
     for k in range(n + 1):
         t = body.time
         s = body.flat
@@ -335,18 +326,13 @@ def _sampled(
         state.position = LocalPosition(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]))
         stamp(POSITION, t)
         stamp(HEARTBEAT, t)
-        law.last = None
         rec = cycle_step(Attitude(t, euler_from_quat((s[6], s[7], s[8], s[9])), (s[10], s[11], s[12])), state)
         if not isinstance(rec, CycleRecord):
-            raise _stopped(t, rec, law.last)
+            raise _stopped(t, rec, cycle.last_output)
         times.append(t)
         states.append(s)
-        thrust.append(rec.thrust)
-        torque.append(rec.torque_bar)
-        taus.append(law.last.tau)  # type: ignore[union-attr]
-        fes.append(rec.force_ext)
-        tes.append(rec.torque_ext)
-        energy.extend((rec.hamiltonian, rec.dissipation, rec.power_z, rec.power_ext))
+        outs.append(cycle.last_output)  # type: ignore[arg-type]
+        wrenches.append(fe_te)
         if k == n:
             break  # the final state: its sample is recorded, not applied
         sp = rec.setpoint  # (ρ [N], τ̄ [N m]) of the ideal adapter: what the app would command
@@ -357,10 +343,13 @@ def _sampled(
             for _ in range(nsub):
                 step(h, rho, tq, wrench)
         body.time = t_start + (k + 1) * control_dt  # no drift from summing the steps
-    m = len(times)
-    E = np.array(energy).reshape(m, 4)
-    return _result(times, states, np.array(thrust), torque, taus, fes, tes, E[:, 0].copy(), E[:, 1].copy(),
-                   E[:, 2].copy(), E[:, 3].copy(), np.zeros(m, bool))
+    m = len(outs)
+
+    def col(i: int) -> np.ndarray:
+        return np.fromiter((o[i] for o in outs), float, m)
+
+    return _result(times, states, col(0), [o[1] for o in outs], [o[2] for o in outs], [w[0] for w in wrenches],
+                   [w[1] for w in wrenches], col(4), col(9), col(7), col(8), np.zeros(m, bool))
 
 
 def _stopped(t: float, result: Setpoint | Failsafe, u: ControlOutput | None) -> ClosedLoopDivergedError:

@@ -32,7 +32,10 @@ Clock: the physics runs at ``--physics-hz`` (default 1000) and the autopilot loo
 fast as the CPU allows). Every timestamp on the wire (time_boot_ms, time_usec, TIMESYNC) is simulated time.
 In real-time mode the scheduler wakes every ``--tick`` seconds of wall time (default 0.004) and then steps the
 elapsed time in one go: a message that arrives meanwhile waits up to ``tick × speedup`` of simulated time, a
-latency a latency-sensitive test must count (or lower with ``--tick``).
+latency a latency-sensitive test must count (or lower with ``--tick``). With ``--lockstep`` the scheduler
+(:class:`sim.scheduler.Scheduler`) also waits, after each ATTITUDE on the API link, for the client's setpoint
+stamped with its time (up to ``--lockstep-timeout`` of wall time) and applies it ``--client-delay`` later in
+simulated time; see docs/lockstep.md.
 
 Bad input (garbage, bad CRC, unknown ids: counted by the codec; another target system or component; NaN/Inf or
 out-of-range setpoints and command parameters) is ignored or refused with COMMAND_ACK / STATUSTEXT and counted;
@@ -53,7 +56,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from offboard.config.airframe import Airframe, load_airframe
 from offboard.config.paths import config_dir
@@ -80,13 +83,14 @@ from sim.emulator_defs import (  # noqa: F401  (re-exported)
     EmuLink,
     Stream,
 )
-from sim.emulator_protocol import ProtocolMixin
-from sim.emulator_telemetry import TelemetryMixin
+from sim.emulator_protocol import Protocol
+from sim.emulator_telemetry import Telemetry
 from sim.emulator_world import ToolLoad, World, load_world
 from sim.faults import FaultInjector, FaultSpec, parse_fault_spec
 from sim.ground import Ground
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
+from sim.scheduler import DEFAULT_CLIENT_DELAY, Scheduler
 from sim.sensors import Estimator, ForceTorqueSensor, SensorParams
 from sim.wrenches import sum_wrenches, wrenches_from_tables
 
@@ -123,6 +127,10 @@ class EmulatorConfig:
     params: dict[str, float] = field(default_factory=dict)
     duration: float | None = None  # simulated seconds, then exit
     tick_s: float = 0.004  # wall period of the scheduler in real-time mode
+    lockstep: bool = False  # wait for the client's stamped setpoint after each API-link ATTITUDE (docs/lockstep.md)
+    lockstep_timeout: float = 1.0  # wall time [s] one lockstep wait may last
+    client_delay: float = DEFAULT_CLIENT_DELAY  # simulated compute time [s] of the client in lockstep
+    lockstep_at_boot: bool = False  # engaged from the first ATTITUDE (a client answering from its first one)
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -139,6 +147,10 @@ class EmulatorConfig:
             raise ValueError("--ft-rate and --truth-rate must be in (0, 1000] Hz")
         if not (math.isfinite(self.tick_s) and 0.0005 <= self.tick_s <= 0.05):
             raise ValueError(f"--tick must be in [0.0005, 0.05] s, got {self.tick_s}")
+        if not (math.isfinite(self.lockstep_timeout) and 0.01 <= self.lockstep_timeout <= 60.0):
+            raise ValueError(f"--lockstep-timeout must be in [0.01, 60] s, got {self.lockstep_timeout}")
+        if not (math.isfinite(self.client_delay) and 0.0 <= self.client_delay <= 1.0):
+            raise ValueError(f"--client-delay must be in [0, 1] s, got {self.client_delay}")
         for role in ("api", "gcs", "truth"):
             url = getattr(self, role)
             if url is not None:
@@ -150,8 +162,42 @@ class EmulatorConfig:
 
 
 # ------------------------------------------------------------------------------------------------ emulator
-class Emulator(ProtocolMixin, TelemetryMixin):
+@dataclass
+class Plant:
+    """The simulated vehicle and what touches it: the rigid body, the rotors, the ground, the tool's ceiling
+    contact, the scripted loads (at the CoG and at the tool tip) and their summed wrench."""
+
+    body: RigidBody
+    rotors: QuadRotors
+    ground: Ground
+    contact: ToolContact | None
+    scripted: Any
+    tool_load: ToolLoad | None
+    wrench: Any
+
+    @classmethod
+    def build(cls, airframe: Airframe, world: World) -> Plant:
+        """The plant of ``airframe`` in ``world``, at the world's start pose, at rest."""
+        start = BodyState.from_euler(position=world.start_position, euler=(0.0, 0.0, world.start_yaw))
+        body = RigidBody(RigidBodyParams.from_airframe(airframe), start)
+        ground = Ground()
+        contact = ToolContact(world.contact, world.ceiling) if world.ceiling is not None else None
+        scripted = wrenches_from_tables(world.wrench_tables)
+        tool_scripted = wrenches_from_tables(world.tool_wrench_tables)
+        tool_load = ToolLoad(tool_scripted, world.contact.tool_offset) if tool_scripted is not None else None
+        return cls(body, QuadRotors.from_airframe(airframe), ground, contact, scripted, tool_load,
+                   sum_wrenches(ground, contact, scripted, tool_load))
+
+
+class Emulator:
     """The emulator (see the module docstring). Create, ``await start()``, then ``await run()``.
+
+    One object composed of parts made here, in one ``__init__``: the :class:`Plant` (``plant``; ``body``,
+    ``rotors``, ``ground``, ``contact``, ``tool_load`` and ``wrench`` name its parts), the autopilot personality
+    (``ap``), the sensors (``estimator``, ``ft``), the links (``links``, ``truth_link``; opened by :meth:`start`),
+    the inbound :class:`~sim.emulator_protocol.Protocol` (``protocol``), the outbound
+    :class:`~sim.emulator_telemetry.Telemetry` (``telemetry``), the :class:`~sim.emulator_world.World` (``world``)
+    and the :class:`~sim.scheduler.Scheduler` (``scheduler``) that paces real time, speedup and lockstep.
 
     Parameters
     ----------
@@ -166,7 +212,6 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         self.cfg = cfg
         self.airframe = airframe or load_airframe(cfg.vehicle)
         self.world = world if world is not None else load_world(cfg.world)
-        self.rng = random.Random(cfg.seed)
         self.dt = 1.0 / cfg.physics_hz
         self.n_ctrl = max(1, round(cfg.physics_hz / cfg.rate_loop_hz))
         boot = BOOT_PROFILES[(cfg.autopilot, cfg.real_boot)]
@@ -184,16 +229,8 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             if why:
                 raise ValueError(f"--param {name}={value}: {why}")
         self.home = HOMES[cfg.autopilot]
-        w = self.world
-        start = BodyState.from_euler(position=w.start_position, euler=(0.0, 0.0, w.start_yaw))
-        self.body = RigidBody(RigidBodyParams.from_airframe(self.airframe), start)
-        self.rotors = QuadRotors.from_airframe(self.airframe)
-        self.ground = Ground()
-        self.contact = ToolContact(w.contact, w.ceiling) if w.ceiling is not None else None
-        self.scripted = wrenches_from_tables(w.wrench_tables)
-        tool_scripted = wrenches_from_tables(w.tool_wrench_tables)
-        self.tool_load = ToolLoad(tool_scripted, w.contact.tool_offset) if tool_scripted is not None else None
-        self.wrench = sum_wrenches(self.ground, self.contact, self.scripted, self.tool_load)
+        self.plant = Plant.build(self.airframe, self.world)
+        start = self.plant.body.state
         self.estimator = Estimator(cfg.sensors, random.Random(cfg.seed + 1))
         self.ft = ForceTorqueSensor(cfg.sensors.ft_noise, random.Random(cfg.seed + 2))
         self.t = 0.0
@@ -211,11 +248,71 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         self._text_last: dict[str, float] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._done: asyncio.Future | None = None
-        self._t0_wall = 0.0
-        self._t0_sim = 0.0
         self._handle: asyncio.Handle | None = None
+        self._in_tick = False
+        self.scheduler = Scheduler(cfg.speedup, cfg.tick_s, cfg.lockstep, cfg.lockstep_timeout, cfg.client_delay,
+                                   engaged=cfg.lockstep_at_boot)
+        self.protocol = Protocol(self)
+        self.telemetry = Telemetry(self)
         self.wall_start = 0.0
         self.cpu_start = 0.0
+
+    # ------------------------------------------------------------------ the parts, by their usual names
+    @property
+    def body(self) -> RigidBody:
+        return self.plant.body
+
+    @property
+    def rotors(self) -> QuadRotors:
+        return self.plant.rotors
+
+    @property
+    def ground(self) -> Ground:
+        return self.plant.ground
+
+    @property
+    def contact(self) -> ToolContact | None:
+        return self.plant.contact
+
+    @property
+    def tool_load(self) -> ToolLoad | None:
+        return self.plant.tool_load
+
+    @property
+    def wrench(self) -> Any:
+        return self.plant.wrench
+
+    STATS_ORDER: ClassVar[tuple[str, ...]] = Telemetry.STATS_ORDER
+
+    @property
+    def max_stream_hz(self) -> float:
+        """Fastest a stream can run [Hz]: once per control loop."""
+        return self.protocol.max_stream_hz
+
+    def build(self, m: Any, name: str) -> Any | None:
+        """The message ``name`` now (:meth:`sim.emulator_telemetry.Telemetry.build`)."""
+        return self.telemetry.build(m, name)
+
+    def truth(self) -> dict[str, Any]:
+        """The true state and the autopilot's status now (in-process API)."""
+        return self.telemetry.truth()
+
+    def stats(self) -> dict[str, float]:
+        """All counters (:meth:`sim.emulator_telemetry.Telemetry.stats`)."""
+        return self.telemetry.stats()
+
+    def stats_vector(self) -> list[float]:
+        """The counters in :attr:`STATS_ORDER` (the EMUSTATS array)."""
+        return self.telemetry.stats_vector()
+
+    def _on_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        self.protocol._on_message(link, msg, peer)
+
+    def _h_request_data_stream(self, link: EmuLink, msg: Any, peer: Peer) -> None:
+        self.protocol._h_request_data_stream(link, msg, peer)
+
+    def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
+        return self.protocol._set_interval(link, mid, interval_us)
 
     # ------------------------------------------------------------------ setup
     async def start(self) -> dict[str, Any]:
@@ -243,7 +340,10 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             info["truth"] = str(tl.url)
             info["truth_local_port"] = tl.conn.link.local_port  # type: ignore[union-attr]
         info.update(speedup=cfg.speedup if math.isfinite(cfg.speedup) else "max", physics_hz=cfg.physics_hz,
-                    rate_loop_hz=cfg.physics_hz / self.n_ctrl, seed=cfg.seed)
+                    rate_loop_hz=cfg.physics_hz / self.n_ctrl, seed=cfg.seed, lockstep=cfg.lockstep)
+        if cfg.lockstep:
+            info.update(lockstep_timeout=cfg.lockstep_timeout, client_delay=cfg.client_delay,
+                        lockstep_at_boot=cfg.lockstep_at_boot)
         self._recompute_next()
         return info
 
@@ -268,8 +368,7 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         """Run until :meth:`stop` (or ``cfg.duration`` simulated seconds)."""
         self._loop = asyncio.get_running_loop()
         self._done = self._loop.create_future()
-        self._t0_wall = self._loop.time()
-        self._t0_sim = self.t
+        self.scheduler.start(self.t, self._loop.time())
         self.wall_start = time.perf_counter()
         self.cpu_start = time.process_time()
         self._handle = self._loop.call_soon(self._tick)
@@ -293,21 +392,25 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         assert loop is not None
         if self._done is None or self._done.done():
             return
+        self._in_tick = True
+        try:
+            self._advance(loop)
+        finally:
+            self._in_tick = False
+
+    def _advance(self, loop: asyncio.AbstractEventLoop) -> None:
+        """One wake-up: read the links, ask the scheduler how far to go, step, and plan the next wake-up."""
         self._drain_links()
+        sched = self.scheduler
         now_w = loop.time()
-        sp = self.cfg.speedup
-        if math.isinf(sp):
-            target = self.t + 0.02
-        else:
-            target = self._t0_sim + (now_w - self._t0_wall) * sp
-            if target - self.t > 0.25 * max(1.0, sp):  # fell behind (CPU starved): slow down, don't burst
-                self._t0_sim, self._t0_wall = self.t, now_w
-                target = self.t + self.cfg.tick_s * sp
+        if sched.blocked:
+            sched.check_timeout(self.t, now_w)
+        target = sched.target(self.t, now_w, _MAX_CHUNK_S)
         # Advance at most one chunk of simulated time before letting the loop read the links again: a catch-up
         # after a stall must not run past a setpoint or command that is already waiting in a socket.
         end = min(target, self.t + _MAX_CHUNK_S)
         try:
-            while self.t + 0.5 * self.dt <= end:
+            while not sched.blocked and self.t + 0.5 * self.dt <= end:
                 self.step()
                 if self.cfg.duration is not None and self.t >= self.cfg.duration:
                     self.stop()
@@ -317,10 +420,25 @@ class Emulator(ProtocolMixin, TelemetryMixin):
             if self._done is not None and not self._done.done():
                 self._done.set_exception(exc)
             return
-        if math.isinf(sp) or self.t + 0.5 * self.dt <= target:
+        if sched.blocked:  # lockstep: wait for the stamped setpoint (it wakes us) or the timeout
+            sched.begin_wait(loop.time())
+            self._handle = loop.call_at(sched.deadline, self._tick)
+        elif sched.unpaced or self.t + 0.5 * self.dt <= target:
             self._handle = loop.call_soon(self._tick)  # more to do: after the pending I/O
         else:
             self._handle = loop.call_at(now_w + self.cfg.tick_s, self._tick)
+
+    def wall_time(self) -> float:
+        """Wall (event-loop) time [s]; read only for pacing and the lockstep timeout."""
+        return self._loop.time() if self._loop is not None else time.monotonic()
+
+    def wake(self) -> None:
+        """A lockstep wait ended outside :meth:`_tick` (a datagram callback): step again at once."""
+        if self._in_tick or self._loop is None or self._done is None or self._done.done():
+            return
+        if self._handle is not None:
+            self._handle.cancel()
+        self._handle = self._loop.call_soon(self._tick)
 
     def _drain_links(self) -> None:
         """Hand every datagram already waiting on a link to its protocol before stepping (oldest first).
@@ -370,7 +488,7 @@ class Emulator(ProtocolMixin, TelemetryMixin):
                     st.next_t += st.interval
                     if st.next_t <= t:
                         st.next_t = t + st.interval
-                    self._emit(link, name)
+                    self.telemetry._emit(link, name)
         self._drain_texts()
         self._recompute_next()
 
@@ -402,19 +520,25 @@ class Emulator(ProtocolMixin, TelemetryMixin):
         frame = conn.codec.encode(msg)
         self._send_frame(link, frame, peer)
 
-    def _send_frame(self, link: EmuLink, frame: bytes, peer: Peer | None = None) -> None:
+    def _send_frame(self, link: EmuLink, frame: bytes, peer: Peer | None = None,
+                    on_sent: Callable[[], None] | None = None) -> None:
+        """Send ``frame`` through the link's outgoing faults; ``on_sent()`` when a copy reaches the socket."""
         conn = link.conn
         if conn is None:
             return
         fi = link.fault_out
         if fi is None or (not fi.spec.active and not fi.extra_cuts):
             conn.send_frame(frame, peer)
+            if on_sent is not None:
+                on_sent()
             return
         for rt in fi.process(self.t):
             if rt <= self.t:
                 conn.send_frame(frame, peer)
+                if on_sent is not None:
+                    on_sent()
             else:
-                self.schedule(rt, lambda c=conn, f=frame, p=peer: c.send_frame(f, p))
+                self.schedule(rt, lambda c=conn, f=frame, p=peer, cb=on_sent: (c.send_frame(f, p), cb and cb()))
 
     def text(self, severity: int, text: str, link: EmuLink | None = None, key: str | None = None) -> None:
         """STATUSTEXT on ``link`` (or the vehicle links), rate-limited to 1/s per ``key``."""
@@ -469,6 +593,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick", type=float, default=0.004,
                    help="wall period [s] of the real-time scheduler (default 0.004): the links are read between two "
                    "ticks, so a setpoint waits up to tick x speedup of simulated time")
+    p.add_argument("--lockstep", action="store_true",
+                   help="while the client streams setpoints stamped with the ATTITUDE's time, simulated time waits for "
+                   "each one (see docs/lockstep.md); free-runs at --speedup before, after and on a timeout")
+    p.add_argument("--lockstep-timeout", type=float, default=1.0,
+                   help="wall time [s] one lockstep wait may last before it free-runs (counted; default 1.0)")
+    p.add_argument("--client-delay", type=float, default=DEFAULT_CLIENT_DELAY,
+                   help="simulated compute time [s] of the client between an ATTITUDE and its setpoint in lockstep "
+                   f"(default {DEFAULT_CLIENT_DELAY}: the app's measured loop latency p50 at 250 Hz)")
+    p.add_argument("--lockstep-at-boot", action="store_true",
+                   help="lockstep engaged from the first ATTITUDE (for a client that answers every ATTITUDE from the "
+                   "first one: the whole run is then bit for bit)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
@@ -516,7 +651,8 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         speedup=speed, seed=a.seed, physics_hz=a.physics_hz, rate_loop_hz=a.rate_loop_hz, real_boot=a.real_boot,
         boot=boot,
         rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
-        duration=a.duration, tick_s=a.tick,
+        duration=a.duration, tick_s=a.tick, lockstep=a.lockstep or a.lockstep_at_boot,
+        lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
     )
 
 

@@ -1,34 +1,50 @@
 """Outbound MAVLink of the emulator: every streamed or requested message built from the estimate and the
 autopilot state (simulated-clock timestamps), the truth link's TRUTH / EMUSTATS arrays and the counters.
 
-Mixed into :class:`sim.emulator.Emulator` (it uses its ``ap``, ``t``, ``est``, ``body``, ``contact``, ``ft``,
-``links`` ... attributes)."""
+:class:`Telemetry` is one part of :class:`sim.emulator.Emulator` (``emu.telemetry``); it reads the emulator it
+is given (``ap``, ``t``, ``est``, the plant's ``body`` and ``contact``, ``ft``, ``links``, ``scheduler`` ...)."""
 
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from offboard.physics.rotations import euler_from_quat
 from sim.emulator_defs import _NAN, _NEEDS_POSITION, EmuLink
 
+if TYPE_CHECKING:
+    from sim.emulator import Emulator
 
-class TelemetryMixin:
-    """Message builders and state reports of :class:`sim.emulator.Emulator`."""
+
+class Telemetry:
+    """Message builders and state reports of one emulator.
+
+    Parameters
+    ----------
+    emu : sim.emulator.Emulator
+        The emulator whose state the messages report.
+    """
+
+    def __init__(self, emu: Emulator) -> None:
+        self.emu = emu
 
     def _emit(self, link: EmuLink, name: str) -> None:
         msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
         if msg is None:
             return
         if name == "FT_SENSOR" and link.sensor_codec is not None:
-            self._send_frame(link, link.sensor_codec.encode(msg))
+            self.emu._send_frame(link, link.sensor_codec.encode(msg))
+        elif name == "ATTITUDE" and link.role == "api" and self.emu.scheduler.lockstep:
+            tb = int(msg.time_boot_ms)
+            self.emu._send_frame(link, link.conn.codec.encode(msg),  # type: ignore[union-attr]
+                             on_sent=lambda: self.emu.scheduler.attitude_delivered(tb, self.emu.t))
         else:
-            self._send(link, msg)
+            self.emu._send(link, msg)
 
     def build(self, m: Any, name: str) -> Any | None:
         """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
         or the personality does not provide it)."""
-        ap, t = self.ap, self.t
+        ap, t = self.emu.ap, self.emu.t
         if name == "HEARTBEAT":
             base, custom, status = ap.heartbeat(t)
             return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
@@ -44,7 +60,7 @@ class TelemetryMixin:
             return None
         tb = int(t * 1000.0) & 0xFFFFFFFF
         tu = int(t * 1e6)
-        e = self.est
+        e = self.emu.est
         if name == "ATTITUDE":
             r, p, y = euler_from_quat(e.quaternion)
             return m.attitude_encode(tb, r, p, y, *e.rates)
@@ -78,7 +94,7 @@ class TelemetryMixin:
         if name == "ACTUATOR_OUTPUT_STATUS":
             return m.actuator_output_status_encode(tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
         if name == "HOME_POSITION":
-            lat, lon, alt = self.home
+            lat, lon, alt = self.emu.home
             return m.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
                                           [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
         if name == "TIMESYNC":
@@ -88,38 +104,38 @@ class TelemetryMixin:
         return None
 
     def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
-        lat0, lon0, alt0 = self.home
+        lat0, lon0, alt0 = self.emu.home
         R = 6378137.0
         lat = lat0 + math.degrees(pos[0] / R)
         lon = lon0 + math.degrees(pos[1] / (R * math.cos(math.radians(lat0))))
         return int(lat * 1e7), int(lon * 1e7), alt0 - pos[2]
 
     def _imu(self, m: Any, tu: int) -> Any:
-        s = self.body.flat
+        s = self.emu.body.flat
         w, x, y, z = s[6], s[7], s[8], s[9]
-        ax, ay, az = self.accel_world
-        az -= self.airframe.gravity
+        ax, ay, az = self.emu.accel_world
+        az -= self.emu.airframe.gravity
         # R^T a: specific force in body FRD
         fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
         fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
         fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
-        e = self.est
-        alt = self.home[2] - e.position[2]
+        e = self.emu.est
+        alt = self.emu.home[2] - e.position[2]
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
 
     def _ft_reading(self) -> tuple[float, float, float, float, float, float]:
         """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool)."""
-        s = self.body.flat
+        s = self.emu.body.flat
         pos, vel, q, w = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12])
         f = (0.0, 0.0, 0.0)
         c = (0.0, 0.0, 0.0)
-        if self.contact is not None:
-            f = self.contact.reading(pos, vel, q, w).force_tip_body
-        if self.tool_load is not None:
-            ft, c = self.tool_load.at_tip(self.t, pos, vel, q, w)
+        if self.emu.contact is not None:
+            f = self.emu.contact.reading(pos, vel, q, w).force_tip_body
+        if self.emu.tool_load is not None:
+            ft, c = self.emu.tool_load.at_tip(self.emu.t, pos, vel, q, w)
             f = (f[0] + ft[0], f[1] + ft[1], f[2] + ft[2])
-        return self.ft.measure(f, c)
+        return self.emu.ft.measure(f, c)
 
     def _ft_msg(self, m: Any, tu: int) -> Any:
         data = list(self._ft_reading()) + [0.0] * 52
@@ -127,20 +143,21 @@ class TelemetryMixin:
 
     def truth(self) -> dict[str, Any]:
         """The true state and the autopilot's status now (in-process API)."""
-        s = self.body.flat
-        ap = self.ap
+        s = self.emu.body.flat
+        ap = self.emu.ap
         return {
-            "t": self.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
+            "t": self.emu.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
             "armed": ap.armed, "landed": ap.landed, "mode": ap.mode, "custom_mode": ap.mode_number(ap.mode),
             "last_setpoint_time": ap.setpoint.t if ap.setpoint is not None else None,
-            "failsafe_time": ap.failsafe_time, "estimate_position": self.est.position,
+            "failsafe_time": ap.failsafe_time, "estimate_position": self.emu.est.position,
             "motor_commands": list(ap.motor_commands),
         }
 
-    def stats(self) -> dict[str, int]:
-        """All counters: codec (summed over links), emulator, autopilot, faults."""
-        out: dict[str, int] = {}
-        for link in self._all_links():
+    def stats(self) -> dict[str, float]:
+        """All counters: codec (summed over links), emulator, autopilot, faults, lockstep (``lockstep_wait_s`` the
+        wall time [s] spent waiting, the others counts)."""
+        out: dict[str, float] = {}
+        for link in self.emu._all_links():
             cs = link.conn.codec.stats  # type: ignore[union-attr]
             for k in ("received", "bad_crc", "garbage", "unknown_id"):
                 out[k] = out.get(k, 0) + getattr(cs, k)
@@ -148,8 +165,9 @@ class TelemetryMixin:
                 if fi is not None:
                     for k, v in fi.stats.__dict__.items():
                         out[f"fault_{d}_{k}"] = out.get(f"fault_{d}_{k}", 0) + v
-        out.update(self.counters.__dict__)
-        out.update(self.ap.counters.__dict__)
+        out.update(self.emu.counters.__dict__)
+        out.update(self.emu.ap.counters.__dict__)
+        out.update(self.emu.scheduler.stats.__dict__)
         return out
 
     STATS_ORDER: ClassVar[tuple[str, ...]] = (
@@ -158,7 +176,7 @@ class TelemetryMixin:
         "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
         "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
         "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
-        "nonfinite_motor_commands",
+        "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
     )
 
     def stats_vector(self) -> list[float]:
@@ -167,16 +185,16 @@ class TelemetryMixin:
         return [float(st.get(k, 0)) for k in self.STATS_ORDER]
 
     def _truth_msg(self, m: Any, name: str) -> Any:
-        tu = int(self.t * 1e6)
+        tu = int(self.emu.t * 1e6)
         if name == "EMUSTATS":
             v = self.stats_vector()
             return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
-        s = self.body.flat
-        ap = self.ap
+        s = self.emu.body.flat
+        ap = self.emu.ap
         ft = self._ft_reading()
         data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
                 ap.setpoint.t if ap.setpoint is not None else _NAN,
-                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.t]
+                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.emu.t]
         return m.debug_float_array_encode(tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
 
 

@@ -310,11 +310,11 @@ class MavlinkBackend:
         v = sp.values
         if sp.kind == "actuator":
             msg = conn.mav.set_actuator_control_target_encode(
-                int(sp.t * 1e6), 0, link.target_system, link.target_component, [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0,
+                round(sp.t * 1e6), 0, link.target_system, link.target_component, [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0,
                                                                                0.0])
         elif sp.kind == "rates":
             msg = conn.mav.set_attitude_target_encode(
-                int(sp.t * 1e3) & 0xFFFFFFFF, link.target_system, link.target_component, ATTITUDE_IGNORE,
+                round(sp.t * 1e3) & 0xFFFFFFFF, link.target_system, link.target_component, ATTITUDE_IGNORE,
                 [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
         else:
             raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")
