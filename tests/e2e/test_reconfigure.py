@@ -32,6 +32,7 @@ from offboard.flight.reconfigure import PARAM_NAMES, DesiredParamTable
 from offboard.flight.supervisor import Phase
 from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
+from offboard.tasks.factory import make_task
 from offboard.vehicle.personality import personality_from_heartbeat
 from tests.e2e.harness import Client, app_for, fly_subprocess, read_until, start_emulator
 from tests.e2e.test_steps import measured_rise_time, model_rise_time
@@ -278,7 +279,9 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     """In process, no link: a set reaches the controller and every position loop, integrals kept; IDA_ATT_Y
     turns only a flying task that has a heading."""
     app = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "step", "--damping-thrust", "2"], tmp_path)
-    app.task = app._make_task(0.0)
+    app.personality = personality_from_heartbeat(12)  # PX4: rate-loop time constants 0.076 / 0.4 s
+    app.cycle = app.make_cycle(app.personality)
+    app.cycle.task = make_task(app.cfg.task, app.cfg.airframe, app.new_position_loop(), 0.0)
     loop = app.task.loop
     loop.integral = [0.1, -0.2, 0.3]
     assert loop.ff == pytest.approx(2.0)  # m k_T / m_d = 1 * 2 / 1
@@ -289,10 +292,9 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     assert not app.params.table.set("IDA_N_XX", 50.0).accepted and app.controller.desired.inertia[0][0] == 1.0
     res = app.params.table.set("IDA_ATT_Y", 1.0)
     assert not res.accepted and "no task is flying yet" in res.reason
-    app.task_started = True
+    app.cycle.start_task()
     assert app.params.table.set("IDA_ATT_Y", 1.0).accepted and app.task.hover.yaw == 1.0
     assert app.params.table.value("IDA_ATT_Y") == 1.0
-    app.personality = personality_from_heartbeat(12)  # PX4: rate-loop time constants 0.076 / 0.4 s
     assert app.params.table.set("IDA_N_XX", 0.05).accepted  # a pole at ~158 1/s: faster than the rate loop
     assert len(app.params.apply_warnings) == 1 and "roll" in app.params.apply_warnings[0]
     assert any("faster than the autopilot's rate loop" in m for m in app.stats.messages)
@@ -306,8 +308,10 @@ def test_app_applies_a_set_without_resetting_the_loops(tmp_path):
     assert not res.accepted and "faster than the rotors" in res.reason and app.controller.desired.damping_thrust == 3
     app.phase = Phase.CONNECTING
     slide = app_for(["--connect", "udpout://127.0.0.1:9", "--task", "slide"], tmp_path)
-    slide.task, slide.task_started = slide._make_task(0.0), True
-    res = slide.params.set("IDA_ATT_Y", 1.0)
+    slide.cycle = slide.make_cycle(personality_from_heartbeat(12))
+    slide.cycle.task = make_task(slide.cfg.task, slide.cfg.airframe, slide.new_position_loop(), 0.0)
+    slide.cycle.start_task()
+    res = slide.params.table.set("IDA_ATT_Y", 1.0)
     assert not res.accepted and "slide" in res.reason
 
 
