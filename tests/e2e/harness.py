@@ -1,10 +1,20 @@
-"""Run the real emulator (``python -m sim``) as a subprocess on loopback, and the app against it.
+"""The one emulator harness of the tests: run the real emulator (``python -m sim``) as a subprocess on loopback,
+talk MAVLink to it, record its ground truth, and run the app against it.
 
-* :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), returns its ports. The
+* :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), yields its ports. The
   emulator and the app run at the same CPU priority: a favoured emulator (nice -5, tried once) preempted the app
   on a shared core and lengthened the link delay of the roll-impulse flights from 0-10 ms to 21-28 ms.
-* :class:`Truth` listens to the emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH") and records the true state.
-* :func:`fly` builds the app's configuration from ``offboard fly`` arguments and runs it in-process.
+* :class:`Client` is a raw MAVLink client (our link layer) whose every message can be awaited;
+  :func:`gcs_command` is a one-shot ground station; :func:`read_until` scans a console tool's output.
+* :class:`Truth` records the emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH"): every sample, the latest as a
+  dict, waits on it, the EMUSTATS counters and the link-cut command.
+* :func:`app_for` builds the app from ``offboard fly`` arguments (in-process); :func:`fly_subprocess` runs it as
+  its own process.
+* The mode numbers come from :mod:`offboard.link.mavlink` (``PX4_HOLD``, :func:`set_mode_command`), never typed
+  by hand.
+
+No sleeps: every wait is on a message (or a line) with a generous wall-clock timeout; assertions are on
+simulated time and physical quantities.
 """
 
 from __future__ import annotations
@@ -14,8 +24,9 @@ import asyncio
 import contextlib
 import json
 import math
+import os
 import sys
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,14 +34,202 @@ from typing import Any
 from offboard.cli.fly import make_app
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor
-from offboard.link.mavlink import MavlinkConnection, open_mavlink
+from offboard.link.mavlink import ARDUCOPTER_MODES, PX4_MODES, MavlinkConnection, open_mavlink, px4_custom_mode
+from sim.emulator_defs import EMU_CMD_CUT_LINK
 
 ROOT = Path(__file__).resolve().parents[2]
-EMU_CMD_CUT_LINK = 31010
+WALL_TIMEOUT = 60.0  # s of wall time for any one wait
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
-PX4_HOLD_COMMAND = (MAV_CMD_DO_SET_MODE, 1, 4, 3)  # custom mode: PX4 AUTO.LOITER (Hold)
+PX4_HOLD = px4_custom_mode("AUTO.LOITER")  # HEARTBEAT custom_mode of PX4 Hold
+PX4_OFFBOARD = px4_custom_mode("OFFBOARD")
+
+
+def set_mode_command(name: str, autopilot: str = "px4") -> tuple[int, ...]:
+    """(command, params …) of MAV_CMD_DO_SET_MODE to mode ``name`` with the custom-mode flag: PX4 (main, sub) of
+    ``PX4_MODES``, ArduPilot the number of ``ARDUCOPTER_MODES``; KeyError for an unknown name."""
+    if autopilot == "px4":
+        return (MAV_CMD_DO_SET_MODE, 1, *PX4_MODES[name])
+    return (MAV_CMD_DO_SET_MODE, 1, ARDUCOPTER_MODES[name])
+
+
+PX4_HOLD_COMMAND = set_mode_command("AUTO.LOITER")
 FORCE_DISARM_COMMAND = (MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # param2 21196: disarm even in the air
+
+
+# ------------------------------------------------------------------------------------------------ the emulator
+@dataclass
+class Emulator:
+    """A running emulator subprocess: ``ready`` is its ``EMULATOR READY`` information, ``stderr`` its lines."""
+
+    proc: asyncio.subprocess.Process
+    ready: dict[str, Any]
+    stderr: list[str] = field(default_factory=list)
+
+    @property
+    def api_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.ready['api_local_port']}"
+
+    @property
+    def gcs_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.ready['gcs_local_port']}"
+
+    @property
+    def truth_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.ready['truth_local_port']}"
+
+
+async def _pump_stderr(proc: asyncio.subprocess.Process, sink: list[str]) -> None:
+    assert proc.stderr is not None
+    while True:
+        line = await proc.stderr.readline()
+        if not line:
+            return
+        sink.append(line.decode(errors="replace"))
+
+
+def _named(args: Sequence[str], option: str) -> bool:
+    return any(a == option or a.startswith(option + "=") for a in args)
+
+
+@contextlib.asynccontextmanager
+async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_TIMEOUT) -> AsyncIterator[Emulator]:
+    """``python -m sim ARGS`` until the block exits; yields the :class:`Emulator` once it is ready.
+
+    The links ARGS does not name get loopback defaults: ``--api udpin://127.0.0.1:0``, ``--gcs none`` and (unless
+    ``truth=False``) ``--truth udpin://127.0.0.1:0``. The emulator's stderr is collected; its tail is printed when
+    the block fails.
+    """
+    defaults = [("--api", "udpin://127.0.0.1:0"), ("--gcs", "none")]
+    if truth:
+        defaults.append(("--truth", "udpin://127.0.0.1:0"))
+    cmd = [sys.executable, "-m", "sim", *(x for o, v in defaults if not _named(args, o) for x in (o, v)), *args]
+    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    errs: list[str] = []
+    pump = asyncio.create_task(_pump_stderr(proc, errs))
+    try:
+        assert proc.stdout is not None
+        while True:
+            line = (await asyncio.wait_for(proc.stdout.readline(), timeout)).decode()
+            if not line:
+                await proc.wait()
+                await pump
+                raise RuntimeError(f"emulator exited with {proc.returncode} before it was ready: "
+                                   f"{''.join(errs)[-2000:]}")
+            if line.startswith("EMULATOR READY "):
+                ready = json.loads(line[len("EMULATOR READY "):])
+                break
+        try:
+            yield Emulator(proc, ready, errs)
+        except BaseException:
+            print("emulator stderr:\n" + "".join(errs[-40:]))
+            raise
+    finally:
+        if proc.returncode is None:
+            proc.terminate()
+            try:
+                await asyncio.wait_for(proc.wait(), 10.0)
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+        pump.cancel()
+
+
+# ------------------------------------------------------------------------------------------------ MAVLink
+class Client:
+    """A raw pymavlink client (our link layer) that queues every message for awaiting."""
+
+    def __init__(self) -> None:
+        self.conn: MavlinkConnection | None = None
+        self.messages: list[Any] = []
+        self.latest: dict[str, Any] = {}
+        self._waiters: list[tuple[Callable[[Any], bool], asyncio.Future]] = []
+        self.on_message: Callable[[Any], None] | None = None
+        self.keep = False
+        self.autopilot: int | None = None  # MAV_AUTOPILOT of the vehicle's HEARTBEAT (12 PX4, 3 ArduPilot)
+
+    @classmethod
+    async def open(cls, url: str, sysid: int = 245, compid: int = 190, keep: bool = False) -> Client:
+        c = cls()
+        c.keep = keep
+        c.conn = await open_mavlink(url, sysid, compid, c._on)
+        return c
+
+    def _on(self, msg: Any, peer: Any) -> None:
+        t = msg.get_type()
+        self.latest[t] = msg
+        if t == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            self.autopilot = msg.autopilot
+        if self.keep:
+            self.messages.append(msg)
+        if self.on_message is not None:
+            self.on_message(msg)
+        for pred, fut in list(self._waiters):
+            if not fut.done() and pred(msg):
+                fut.set_result(msg)
+                self._waiters.remove((pred, fut))
+
+    def expect(self, pred: Callable[[Any], bool] | str, timeout: float = WALL_TIMEOUT) -> asyncio.Task:
+        """Register a waiter now (before sending what triggers it); await the returned task later."""
+        if isinstance(pred, str):
+            name = pred
+            pred = lambda m: m.get_type() == name  # noqa: E731
+        fut: asyncio.Future = asyncio.get_running_loop().create_future()
+        entry = (pred, fut)
+        self._waiters.append(entry)
+
+        async def waiting() -> Any:
+            try:
+                return await asyncio.wait_for(fut, timeout)
+            finally:
+                if entry in self._waiters:
+                    self._waiters.remove(entry)
+
+        return asyncio.ensure_future(waiting())
+
+    async def wait(self, pred: Callable[[Any], bool] | str, timeout: float = WALL_TIMEOUT) -> Any:
+        return await self.expect(pred, timeout)
+
+    @property
+    def mav(self) -> Any:
+        return self.conn.mav  # type: ignore[union-attr]
+
+    def send(self, msg: Any) -> None:
+        self.conn.send(msg)  # type: ignore[union-attr]
+
+    async def command(self, cmd: int, *params: float, timeout: float = WALL_TIMEOUT) -> int:
+        """COMMAND_LONG to sysid 1 / compid 1; returns the ACK result."""
+        p = list(params) + [0.0] * (7 - len(params))
+        # Like MAVSDK: resend (confirmation counter +1) when no ACK came within a second (UDP may drop).
+        # PX4 sends each COMMAND_ACK twice: take both, so that the duplicate is not read as the next command's answer.
+        acks = 2 if self.autopilot == 12 else 1
+        for confirmation in range(int(timeout)):
+            seen: list[Any] = []
+
+            def pred(m: Any, seen: list[Any] = seen) -> bool:
+                if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                    seen.append(m)
+                return len(seen) >= acks
+
+            task = self.expect(pred, 1.0)
+            self.send(self.mav.command_long_encode(1, 1, cmd, min(confirmation, 255), *p))
+            try:
+                return int((await task).result)
+            except TimeoutError:
+                if seen:  # the duplicate was lost: the first ACK is the answer
+                    return int(seen[0].result)
+                continue
+        raise TimeoutError(f"no COMMAND_ACK for command {cmd}")
+
+    def sim_time(self) -> float:
+        """Latest simulated time seen [s] (from ATTITUDE / truth)."""
+        a = self.latest.get("ATTITUDE")
+        return a.time_boot_ms / 1000.0 if a is not None else 0.0
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
 
 
 async def gcs_command(url: str, command: int, *params: float) -> None:
@@ -45,50 +244,26 @@ async def gcs_command(url: str, command: int, *params: float) -> None:
         gcs.close()
 
 
-@dataclass
-class Emulator:
-    proc: asyncio.subprocess.Process
-    ready: dict[str, Any]
-    stderr: list[str] = field(default_factory=list)
+async def read_until(proc: asyncio.subprocess.Process, needle: bytes, seen: list[bytes],
+                     timeout: float = WALL_TIMEOUT) -> bytes:
+    """Read ``proc``'s stdout line by line (each kept in ``seen``) until one contains ``needle``; return it.
 
-    @property
-    def api_url(self) -> str:
-        return f"udpout://127.0.0.1:{self.ready['api_local_port']}"
-
-    @property
-    def truth_url(self) -> str:
-        return f"udpout://127.0.0.1:{self.ready['truth_local_port']}"
-
-
-@contextlib.asynccontextmanager
-async def start_emulator(*args: str, timeout: float = 30.0) -> AsyncIterator[Emulator]:
-    """``python -m sim --api udpin://127.0.0.1:0 --gcs none --truth udpin://127.0.0.1:0 ARGS``, until exit."""
-    cmd = [sys.executable, "-m", "sim", "--api", "udpin://127.0.0.1:0", "--gcs", "none",
-           "--truth", "udpin://127.0.0.1:0", *args]
-    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
-                                                stderr=asyncio.subprocess.PIPE)
-    emu: Emulator | None = None
-    try:
+    For console tools such as MAVProxy: fails if the process exits first (with what it printed) or after
+    ``timeout`` wall seconds.
+    """
+    async def scan() -> bytes:
         assert proc.stdout is not None
         while True:
-            line = (await asyncio.wait_for(proc.stdout.readline(), timeout)).decode()
+            line = await proc.stdout.readline()
             if not line:
-                err = (await proc.stderr.read()).decode() if proc.stderr else ""  # type: ignore[union-attr]
-                raise RuntimeError(f"emulator exited before it was ready: {err[-2000:]}")
-            if line.startswith("EMULATOR READY "):
-                emu = Emulator(proc, json.loads(line[len("EMULATOR READY "):]))
-                break
-        yield emu
-    finally:
-        if proc.returncode is None:
-            proc.terminate()
-            try:
-                await asyncio.wait_for(proc.wait(), 10.0)
-            except TimeoutError:
-                proc.kill()
-                await proc.wait()
+                raise RuntimeError("process exited: " + b"".join(seen).decode(errors="replace"))
+            seen.append(line)
+            if needle in line:
+                return line
+    return await asyncio.wait_for(scan(), timeout)
 
 
+# ------------------------------------------------------------------------------------------------ the truth
 @dataclass
 class TruthSample:
     t: float
@@ -102,48 +277,79 @@ class TruthSample:
     contact_force_body: tuple[float, float, float]
 
 
+def _is_truth(m: Any) -> bool:
+    return m.get_type() == "DEBUG_FLOAT_ARRAY" and m.array_id == 2
+
+
 class Truth:
-    """Records the emulator's ground truth (DEBUG_FLOAT_ARRAY "TRUTH", array_id 2) from its truth link."""
+    """The emulator's truth link (DEBUG_FLOAT_ARRAY "TRUTH", array_id 2; "EMUSTATS", array_id 3).
 
-    def __init__(self) -> None:
+    Every TRUTH sample is kept in :attr:`samples` (:class:`TruthSample`); :meth:`now` and :meth:`wait` see them
+    as dicts keyed by :attr:`FIELDS`. Open with ``await Truth.open(emu.truth_url)`` (it returns once the first
+    sample has arrived).
+    """
+
+    FIELDS = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r", "armed", "landed",
+              "custom_mode", "last_setpoint_time", "failsafe_time", "ftx", "fty", "ftz", "t")
+
+    def __init__(self, client: Client) -> None:
+        self.client = client
         self.samples: list[TruthSample] = []
-        self.conn: MavlinkConnection | None = None
+        self.last: Any = None
+        client.on_message = self._on
 
-    async def open(self, url: str) -> None:
-        self.conn = await open_mavlink(url, 1, 250, self._on)
-        # the truth link is udpin on the emulator side: say hello so that it knows us
-        self.conn.send(self.conn.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    @classmethod
+    async def open(cls, url: str) -> Truth:
+        c = await Client.open(url, 250, 250)
+        c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))  # the truth link is udpin on the emulator side: say hello
+        t = cls(c)
+        await c.wait(_is_truth)
+        return t
 
-    def _on(self, msg: Any, peer: Any) -> None:
-        if msg.get_type() != "DEBUG_FLOAT_ARRAY":
+    def _on(self, m: Any) -> None:
+        if not _is_truth(m):
             return
-        name = msg.name if isinstance(msg.name, str) else msg.name.decode()
-        if name.rstrip("\x00") != "TRUTH":
-            return
-        d = list(msg.data)
+        self.last = m
+        d = m.data
         self.samples.append(TruthSample(
-            msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), (d[6], d[7], d[8], d[9]),
+            m.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), (d[6], d[7], d[8], d[9]),
             (d[10], d[11], d[12]), d[13] > 0.5, d[14] > 0.5, int(d[15]), (d[18], d[19], d[20])))
+
+    def _as_dict(self, m: Any) -> dict[str, float]:
+        return dict(zip(self.FIELDS, m.data[: len(self.FIELDS)], strict=True))
+
+    def now(self) -> dict[str, float]:
+        """The latest TRUTH sample."""
+        return self._as_dict(self.last)
+
+    async def wait(self, pred: Callable[[dict[str, float]], bool], timeout: float = WALL_TIMEOUT) -> dict[str, float]:
+        """The next TRUTH sample for which ``pred`` holds."""
+        m = await self.client.wait(lambda m: _is_truth(m) and pred(self._as_dict(m)), timeout)
+        return self._as_dict(m)
 
     async def until_time(self, t: float, timeout: float = 30.0) -> None:
         """Wait until a truth sample at simulated time >= ``t`` [s] has arrived (at most ``timeout`` wall s)."""
-        async def wait() -> None:
-            while not self.samples or self.samples[-1].t < t:
-                await asyncio.sleep(0.02)
+        if self.samples and self.samples[-1].t >= t:
+            return
+        await self.client.wait(lambda m: _is_truth(m) and m.time_usec * 1e-6 >= t, timeout)
 
-        await asyncio.wait_for(wait(), timeout)
+    async def stats(self) -> dict[str, float]:
+        """The next EMUSTATS counters, by name."""
+        from sim.emulator import Emulator as SimEmulator
 
-    def cut_link(self, link_index: int, seconds: float) -> None:
-        """Ask the emulator to cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time."""
-        assert self.conn is not None
-        self.conn.send(self.conn.mav.command_long_encode(1, 1, EMU_CMD_CUT_LINK, 0, link_index, seconds,
-                                                         0, 0, 0, 0, 0))
+        m = await self.client.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.array_id == 3)
+        return dict(zip(SimEmulator.STATS_ORDER, m.data, strict=False))
+
+    async def cut(self, link_index: int, seconds: float) -> int:
+        """Have the emulator cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time; the ACK."""
+        return await self.client.command(EMU_CMD_CUT_LINK, link_index, seconds)
 
     def close(self) -> None:
-        if self.conn is not None:
-            self.conn.close()
+        self.client.close()
 
-    def euler(self, s: TruthSample) -> tuple[float, float, float]:
+    @staticmethod
+    def euler(s: TruthSample) -> tuple[float, float, float]:
+        """ZYX Euler angles (φ, θ, ψ) [rad] of a sample."""
         w, x, y, z = s.quaternion
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
@@ -151,6 +357,19 @@ class Truth:
         return roll, pitch, yaw
 
 
+def tilt_deg(s: dict[str, float]) -> float:
+    """Tilt [deg] of the body z axis from vertical, from a TRUTH dict."""
+    qx, qy = s["qx"], s["qy"]
+    c = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def speed(s: dict[str, float]) -> float:
+    """Speed [m/s] from a TRUTH dict."""
+    return math.sqrt(s["vx"] ** 2 + s["vy"] ** 2 + s["vz"] ** 2)
+
+
+# ------------------------------------------------------------------------------------------------ the app
 async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0) -> tuple[int, dict, str]:
     """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr)."""
     summary = log_dir / "summary.json"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.harness import Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "3"
@@ -15,8 +15,7 @@ SPEEDUP = "3"
 
 async def _hover(tmp_path, emu_args, app_args, duration=20.0):
     async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--truth", emu.truth_url, "--task", "hover", "--arm",
                        "--duration", str(duration),
                        "--summary-json", str(tmp_path / "s.json"), *app_args], tmp_path)
@@ -57,7 +56,7 @@ async def test_hover_takes_off_and_holds(tmp_path, output, emu_args, bound):
     assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < bound  # --truth: the emulator's truth
     assert s["missed_cycles"] <= 0.01 * s["cycles"]
     # the vehicle was handed back to Hold at the end
-    assert truth.samples[-1].custom_mode == (4 << 16) | (3 << 24)
+    assert truth.samples[-1].custom_mode == PX4_HOLD
     assert (tmp_path / "s.json").exists()
     _check_logs(app, output)
 

@@ -28,13 +28,12 @@ import numpy as np
 import pytest
 
 from offboard.config.airframe import load_airframe
-from tests.e2e.harness import ROOT, Truth, fly_subprocess, start_emulator
+from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, start_emulator
 from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
 from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
 
 pytestmark = pytest.mark.e2e
 AXES = ("roll", "pitch", "yaw")
-PX4_HOLD = (4 << 16) | (3 << 24)  # AUTO.LOITER (PX4 Hold)
 # N / I of the step flights. N = 1 only: test_e2e_steps flies 0.3, 1 and 3 with the shipped constants, which the
 # identified ones are within 7 % of; three more 1x flights at once would raise the load that makes 1x flights
 # on a shared 2-core machine fail safe on a stalled ATTITUDE stream. (0.3, 1.0, 3.0) runs them all.
@@ -48,8 +47,7 @@ async def _identify(tmp_path: Path, autopilot: str, *extra: str, speedup: str = 
     vehicle = d / "vehicle.toml"
     shutil.copy(ROOT / "config/vehicles/quad_x.toml", vehicle)
     async with start_emulator("--speedup", speedup, "--autopilot", autopilot, "--truth-rate", "100") as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         cmd = [sys.executable, "-m", "offboard.cli", "identify", "--connect", emu.api_url, "--arm", "--vehicle",
                str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
         if autopilot == "ardupilot":
@@ -73,8 +71,7 @@ async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
     d = tmp_path / f"steps-{autopilot}-{n}"
     d.mkdir()
     async with start_emulator("--speedup", "1", "--autopilot", autopilot, "--truth-rate", "250") as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
         truth.close()
     return n, code, summary, err, truth, kp, kr

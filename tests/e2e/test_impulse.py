@@ -19,9 +19,10 @@ bigger N gives a smaller peak roll (ideal peaks 0.0622 / 0.0569 / 0.0436 rad for
   I/O batching adds 2–9 ms unless ``--tick 0.001`` at speedup 1.
 
 What the desired inertia predicts *for the real actuator* is the lag-inclusive prediction
-:func:`lag_inclusive_peak`: the same law (IdaPbcController), mixers (the app's ActuatorMixer, the emulated PX4
-mixer) and plant parts (sim.rotors, sim.rigid_body) as the emulator, with the sensor sampled at the instants of
-the flight's own .tlog, the loop at its ATTITUDE stamps, the autopilot tick, and one unknown, the link delay
+:func:`lag_inclusive_peak`: what the app would command is the app's own control cycle (:func:`app_cycle`:
+ControlCycle with the actuator output and the sensor wrench), the plant is the emulator's (the emulated PX4 mixer,
+sim.rotors, sim.rigid_body), with the sensor sampled at the instants of the flight's own .tlog, the loop at its
+ATTITUDE stamps, the autopilot tick, and one unknown, the link delay
 (the emulator batches its I/O every 4 ms of wall time, i.e. 8 ms of simulated time at speedup 2, more when the
 machine is loaded), fitted on the first 100 ms after each edge of the pulse. The peaks, 0.15–0.5 s after the
 edges, are then *predicted*; each flight must be within 10 % of it, the reversed order must show in flight and
@@ -48,10 +49,19 @@ import pytest
 from pymavlink import mavutil
 
 from offboard.config.airframe import Airframe, load_airframe
+from offboard.config.fly import FlyOptions
+from offboard.flight.cycle import ControlCycle
 from offboard.output.actuator import ActuatorMixer
+from offboard.output.adapters import ActuatorOutput
 from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
+from offboard.output.thrust import ThrustModel
 from offboard.physics import DesiredPhysics, IdaPbcController
 from offboard.physics.rotations import euler_from_quat
+from offboard.records.record import CycleRecord
+from offboard.tasks.fixed import FixedInputTask
+from offboard.tasks.slide import SlideParams
+from offboard.telemetry.state import HEARTBEAT, POSITION, WRENCH, Attitude, LocalPosition, TelemetryState, ToolWrench
+from offboard.telemetry.wrench import SensorWrench
 from sim.autopilot.control import Mixer
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
@@ -90,6 +100,25 @@ def desired_body(n: float) -> DesiredPhysics:
                           damping_rot=(kr, kr, 2.0 * math.sqrt(KP_YAW * n)), attitude=(0.0, 0.0, 0.0))
 
 
+def app_cycle(n: float, vehicle: Airframe = VEHICLE, lead_bandwidth: float | None = None) -> ControlCycle:
+    """What the app would command in the pulse flight: its own control cycle (offboard/flight/cycle.py), as
+    ``--output actuator --wrench sensor`` builds it (the app's ActuatorMixer and thrust limit, the motor lead of
+    ``--motor-lead`` when given), flying z = (m g, 0, 0, 0) and η* = 0 for the desired body of :func:`desired_body`.
+
+    The cycle's tilt pre-check is set out of reach (a link delay the fit tries may tilt the body further than the
+    app's limit; the flights never do: they end with exit code 0).
+    """
+    mixer = ActuatorMixer(vehicle)
+    lead = None if lead_bandwidth is None else \
+        MotorLagCompensator(MotorLeadParams(vehicle.motor_time_constant, lead_bandwidth))
+    output = ActuatorOutput(mixer, FlyOptions.max_thrust_fraction * ThrustModel.from_airframe(vehicle).total_max, lead)
+    cycle = ControlCycle(IdaPbcController(vehicle.vehicle_params(), desired_body(n)), output, SensorWrench(),
+                         max_tilt=math.pi, tool_offset=SlideParams().tool_offset, position_name="simulated position")
+    cycle.task = FixedInputTask((vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    cycle.start_task()
+    return cycle
+
+
 def lag_inclusive_peak(n: float, sensor_times: Sequence[float], loop_times: Sequence[float],
                        link_delay: float | tuple[float, float],
                        vehicle: Airframe = VEHICLE, t0: float = PULSE_START - 0.1, t1: float = WINDOW[1],
@@ -110,28 +139,29 @@ def lag_inclusive_peak(n: float, sensor_times: Sequence[float], loop_times: Sequ
     vehicle : Airframe
         Mass, inertia, rotors (with their motor lag) of plant and controller.
     t0, t1 : float
-        Simulated span [s], from hover at rest.
+        Simulated span [s], from hover at rest (``t0`` before the pulse).
     trace : list, optional
         Receives (t [s], roll [rad], roll rate [rad/s]) after every physics step.
     lead_bandwidth : float, optional
-        Put offboard.output.motor_lead's compensator (this bandwidth [rad/s], the vehicle's motor lag) between the
-        law and the mixer, as the patch of docs/impulse.md would in the app.
+        The app's ``--motor-lead`` (offboard.output.motor_lead's compensator, this bandwidth [rad/s], the vehicle's
+        motor lag) between the law and the mixer.
 
     Notes
     -----
-    The sensor reads the pulse at its sample instants and holds it; the loop uses the newest sample not later
-    than its own stamp, the state at its stamp, z = (m g, 0, 0, 0) and η* = 0, and the app's ActuatorMixer; the
-    autopilot mixes the controls with the emulated PX4 mixer; the rotors' first-order lag and the rigid body (RK4,
-    drag) are the emulator's own classes.
+    What the app would command is :func:`app_cycle`'s ``ControlCycle.step``, fed TelemetryState samples: at each
+    loop stamp the ATTITUDE and position of the state then (stamped with the loop's time) and the newest sensor
+    sample not later than it (the pulse's torque on the tool if that sample lies inside the pulse, zeros
+    otherwise; its own stamp, so it goes stale as in the app). The plant is the emulator's: the autopilot mixes
+    the cycle's controls with the emulated PX4 mixer; the rotors' first-order lag and the rigid body (RK4, drag)
+    are its own classes.
     """
-    ctrl = IdaPbcController(vehicle.vehicle_params(), desired_body(n))
-    app_mixer = ActuatorMixer(vehicle)
+    cycle = app_cycle(n, vehicle, lead_bandwidth)
+    state = TelemetryState({POSITION: 0.01, HEARTBEAT: 1.0, WRENCH: 0.01})  # the app's 100 Hz sensor: 50 ms limit
     ap_mixer = Mixer(vehicle)
     rotors = QuadRotors.from_airframe(vehicle)
     hover = rotors.hover_commands(vehicle.mass, vehicle.gravity)
     rotors = QuadRotors(rotors.params, hover)
     body = RigidBody(RigidBodyParams.from_airframe(vehicle), BodyState.from_euler((0.0, 0.0, -2.0)), time=t0)
-    z = (vehicle.mass * vehicle.gravity, 0.0, 0.0, 0.0)
     zero = (0.0, 0.0, 0.0)
     pulse = (PULSE_TORQUE, 0.0, 0.0)
 
@@ -139,10 +169,8 @@ def lag_inclusive_peak(n: float, sensor_times: Sequence[float], loop_times: Sequ
         return zero, (pulse if PULSE_START <= t < PULSE_START + PULSE_LENGTH else zero)
 
     delays = (link_delay, link_delay) if isinstance(link_delay, (int, float)) else tuple(link_delay)
-    s_times = sorted(t for t in sensor_times if t0 <= t <= t1)
+    s_times = sorted(t for t in sensor_times if t <= t1)  # the samples before t0 too: the newest is held
     l_times = sorted(t for t in loop_times if t0 <= t <= t1)
-    lead = None if lead_bandwidth is None else \
-        MotorLagCompensator(MotorLeadParams(vehicle.motor_time_constant, lead_bandwidth))
     pending: list[tuple[float, tuple[float, ...]]] = []
     commands: Sequence[float] = hover
     controls = None
@@ -153,20 +181,20 @@ def lag_inclusive_peak(n: float, sensor_times: Sequence[float], loop_times: Sequ
     for k in range(k0, round(t1 / PHYSICS_DT)):
         t = k * PHYSICS_DT
         while li < len(l_times) and l_times[li] <= t + 1e-9:
+            now = l_times[li]
             s = body.flat
-            i = bisect.bisect_right(s_times, l_times[li] + 1e-9) - 1
-            ts = s_times[i] if i >= 0 else -math.inf
-            te = pulse if PULSE_START <= ts < PULSE_START + PULSE_LENGTH else zero
-            euler = euler_from_quat((s[6], s[7], s[8], s[9]))
-            u = ctrl.step((s[0], s[1], s[2]), (s[3], s[4], s[5]), euler, (s[10], s[11], s[12]), zero, te, z)
-            rho = min(max(u.thrust, 0.0), app_mixer.thrust_model.total_max)
-            if lead is None:
-                a = app_mixer.normalize(rho, u.torque)
-            else:
-                a = app_mixer.normalize(rho, lead.step(l_times[li], u.torque).torque)
-                lead.commit(a.torque)
-            late = delays[0] if l_times[li] < PULSE_START + 0.5 * PULSE_LENGTH else delays[1]
-            pending.append((l_times[li] + late, a.controls))
+            i = bisect.bisect_right(s_times, now + 1e-9) - 1
+            if i >= 0 and (state.wrench is None or state.wrench.t != s_times[i]):
+                ts = s_times[i]
+                state.wrench = ToolWrench(ts, zero, pulse if PULSE_START <= ts < PULSE_START + PULSE_LENGTH else zero)
+                state.stamp(WRENCH, ts)
+            state.position = LocalPosition(now, (s[0], s[1], s[2]), (s[3], s[4], s[5]))
+            state.stamp(POSITION, now)
+            state.stamp(HEARTBEAT, now)
+            rec = cycle.step(Attitude(now, euler_from_quat((s[6], s[7], s[8], s[9])), (s[10], s[11], s[12])), state)
+            assert isinstance(rec, CycleRecord), f"the app's cycle answered {rec!r} at t = {now:.4f} s"
+            late = delays[0] if now < PULSE_START + 0.5 * PULSE_LENGTH else delays[1]
+            pending.append((now + late, rec.setpoint))
             li += 1
         if k % n_ctrl == 0:
             while pending and pending[0][0] <= t + 1e-9:
@@ -249,8 +277,7 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     d.mkdir()
     async with start_emulator("--speedup", str(speedup), "--truth-rate", "200", "--px4-version", "1.13",
                               "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/e2e/worlds/hold_attitude.toml",
              "--arm", "--output", "actuator", "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",

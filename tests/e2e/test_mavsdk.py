@@ -18,10 +18,13 @@ import pytest
 
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor
+from offboard.link.mavlink import ARDUCOPTER_MODES
 from offboard.vehicle.mavsdk_backend import MavsdkBackend
 from tests.e2e.harness import (
     FORCE_DISARM_COMMAND,
+    PX4_HOLD,
     PX4_HOLD_COMMAND,
+    PX4_OFFBOARD,
     Truth,
     fly_subprocess,
     gcs_command,
@@ -32,9 +35,7 @@ pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip insta
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "2"
-HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
-PX4_OFFBOARD = 6 << 16
-LOITER, BRAKE, LAND, GUIDED = 5, 17, 9, 4
+LOITER, BRAKE, LAND, GUIDED = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED"))
 BOUND = 0.15  # m, issue #5 acceptance
 
 
@@ -54,8 +55,7 @@ def _hovering(app: FlightSupervisor) -> bool:
 async def _fly(tmp_path, emu_args, app_args, action=None):
     """Fly ``offboard fly --backend mavsdk`` against a fresh emulator; ``action(app, truth, emu)`` once hovering."""
     async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = _app(["--connect", emu.api_url, "--truth", emu.truth_url, *app_args], tmp_path)
         run = asyncio.create_task(app.run())
         if action is not None:
@@ -117,7 +117,7 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
     assert (tmp_path / "s.json").exists()
     modes = [x.custom_mode for x in truth.samples if x.t > app.task.reach.reached_at]
     if autopilot == "px4":
-        assert PX4_OFFBOARD in modes and modes[-1] == HOLD and truth.samples[-1].armed
+        assert PX4_OFFBOARD in modes and modes[-1] == PX4_HOLD and truth.samples[-1].armed
     else:
         # MAVSDK's offboard.start() is GUIDED; the app leaves through its own BRAKE then LAND, never LOITER
         assert app.stats.extra["offboard_mode"] == "GUIDED"
@@ -135,9 +135,9 @@ async def test_gcs_mode_change_makes_it_yield(tmp_path):
                                   gcs_commands_hold)
     assert code == 4
     assert "yielded: mode changed to AUTO.LOITER" in app.stats.exit_reason
-    t_hold = next(s.t for s in truth.samples if s.t > app.task.reach.reached_at and s.custom_mode == HOLD)
+    t_hold = next(s.t for s in truth.samples if s.t > app.task.reach.reached_at and s.custom_mode == PX4_HOLD)
     after = [s for s in truth.samples if s.t >= t_hold]
-    assert all(s.custom_mode == HOLD for s in after)  # the app never took the vehicle back
+    assert all(s.custom_mode == PX4_HOLD for s in after)  # the app never took the vehicle back
     assert max(abs(s.position[2] - app.task.target[2]) for s in after) < 1.0 and after[-1].armed
 
 
@@ -157,7 +157,7 @@ async def test_disarm_in_flight_stops_it_at_once(tmp_path):
 
 async def test_link_cut_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
-        truth.cut_link(0, 2.0)
+        await truth.cut(0, 2.0)
         assert await app.backend.wait_for(lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
@@ -165,7 +165,7 @@ async def test_link_cut_fails_safe_to_hold(tmp_path):
     assert code == 3
     assert app.stats.exit_reason.startswith("failsafe: stale ATTITUDE")
     last = truth.samples[-1]
-    assert last.custom_mode == HOLD and last.armed
+    assert last.custom_mode == PX4_HOLD and last.armed
     after = [s for s in truth.samples if s.t > app.task.reach.reached_at]
     assert max(abs(s.position[2] - app.task.target[2]) for s in after) < 1.0
 
@@ -188,7 +188,7 @@ async def test_ctrl_c_leaves_to_hold(tmp_path):
                                   ctrl_c)
     assert code == 0 and app.stats.exit_reason == "interrupted (SIGINT)"
     last = truth.samples[-1]
-    assert last.custom_mode == HOLD and last.armed and abs(last.position[2] - app.task.target[2]) < 1.0
+    assert last.custom_mode == PX4_HOLD and last.armed and abs(last.position[2] - app.task.target[2]) < 1.0
 
 
 async def test_dry_run_computes_without_sending(tmp_path):
@@ -197,14 +197,13 @@ async def test_dry_run_computes_without_sending(tmp_path):
     assert code == 0, app.stats.exit_reason
     assert app.stats.cycles > 500 and app.stats.sent == 0  # 3 s of the loop at 250 Hz, not one setpoint
     assert not any(s.armed for s in truth.samples)
-    assert all(s.custom_mode == HOLD for s in truth.samples)
+    assert all(s.custom_mode == PX4_HOLD for s in truth.samples)
 
 
 async def test_cli_dispatches_to_mavsdk(tmp_path):
     """``offboard fly --backend mavsdk`` as its own process (as on a companion computer)."""
     async with start_emulator("--speedup", SPEEDUP) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         code, doc, err = await fly_subprocess(["--backend", "mavsdk", "--connect", emu.api_url, "--truth",
                                                emu.truth_url, "--task", "hover", "--arm", "--duration", "3"],
                                               tmp_path)
@@ -212,7 +211,7 @@ async def test_cli_dispatches_to_mavsdk(tmp_path):
     assert code == 0, err[-2000:]
     assert doc["backend"] == "mavsdk" and doc["exit_reason"] == "duration 3 s reached"
     assert doc["truth_error_max_m"] < BOUND
-    assert truth.samples[-1].custom_mode == HOLD
+    assert truth.samples[-1].custom_mode == PX4_HOLD
 
 
 async def test_stall_of_mavsdks_callback_thread_fails_safe_to_hold(tmp_path):
@@ -239,6 +238,6 @@ async def test_stall_of_mavsdks_callback_thread_fails_safe_to_hold(tmp_path):
     assert code == 3 and app.stats.exit_reason.startswith("failsafe: stale")
     assert gaps["mavsdk_callbacks"] >= 240.0
     last = truth.samples[-1]
-    assert last.custom_mode == HOLD and last.armed
+    assert last.custom_mode == PX4_HOLD and last.armed
     after = [s for s in truth.samples if s.t > app.task.reach.reached_at]
     assert max(abs(s.position[2] - app.task.target[2]) for s in after) < 1.0

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from tests.e2e.harness import Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
-HOLD = (4 << 16) | (3 << 24)
 
 
 async def test_dry_run_computes_without_sending(tmp_path):
     async with start_emulator("--speedup", "3") as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--dry-run", "--duration", "3"],
                       tmp_path)
         code = await app.run()
@@ -22,13 +20,12 @@ async def test_dry_run_computes_without_sending(tmp_path):
     assert app.stats.cycles > 500  # the loop ran (3 s at 250 Hz) ...
     assert app.stats.sent == 0  # ... and not one setpoint left
     assert not any(s.armed for s in truth.samples)
-    assert all(s.custom_mode == HOLD for s in truth.samples)
+    assert all(s.custom_mode == PX4_HOLD for s in truth.samples)
 
 
 async def test_land_task_lands_a_hovering_vehicle(tmp_path):
     async with start_emulator("--speedup", "3") as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         hover = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "2"], tmp_path / "a")
         assert await hover.run() == 0
         assert truth.samples[-1].position[2] < -1.5 and truth.samples[-1].armed  # in Hold, in the air

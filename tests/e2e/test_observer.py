@@ -28,7 +28,7 @@ from offboard.records.energy import (
 )
 from offboard.tasks.slide import tip_position
 from sim.emulator_world import load_world
-from tests.e2e.harness import Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
 # Real time: the slide's first contact is an impact whose absorption depends on the loop's timing; at 2x on this
@@ -41,7 +41,6 @@ SEED = "7"
 # and the push phase runs past the slide-speed bound (measured: 0.95 m/s at 10 rad/s, 0.59 m/s at 20, bound 0.5);
 # the force bandwidth does not matter for that (force 50 / torque 10: 0.95 m/s; force 10 / torque 50: completes).
 TORQUE_BANDWIDTH = "50"
-HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
 FLAT = ("tests/e2e/worlds/ceiling.toml", None)
 ROUGH = ("tests/e2e/worlds/ceiling_rough.toml", "tests/e2e/worlds/slide_rough_task.toml")
 # docs/observer.md, "Energy at the ports": the tolerance on ∫P_ext over 2 s in contact.
@@ -73,8 +72,7 @@ async def _slide(tmp_path, world_task, wrench, *extra):
     assert ceiling is not None
     task = ["--task-file", task_file] if task_file else []
     async with start_emulator("--speedup", SPEEDUP, "--seed", SEED, "--world", world) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", wrench, "--arm",
                        "--desired", "config/desired/slide.toml", *task, *extra], tmp_path / wrench)
         code = await app.run()
@@ -136,7 +134,7 @@ async def _compare(tmp_path, world_task, profile_height: float) -> None:
     # issue 6: max and final penetration within 20 % of the sensor's
     assert abs(r_max - 1.0) <= 0.2
     assert abs(r_fin - 1.0) <= 0.2
-    assert truth_o.samples[-1].custom_mode == HOLD
+    assert truth_o.samples[-1].custom_mode == PX4_HOLD
     # issue 6: no energy generated at the interaction port during contact, with either wrench source
     _check_energy(app_s, sensor, profile_height, observer=False)
     _check_energy(app_o, obs, profile_height, observer=True)

@@ -24,19 +24,17 @@ import time
 
 import pytest
 
-from tests.e2e.harness import ROOT, Truth, start_emulator
+from tests.e2e.harness import PX4_HOLD, PX4_OFFBOARD, ROOT, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "3"
-OFFBOARD = 6 << 16
-HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
 
 
 def _hovering(truth: Truth, since: float) -> bool:
     """The last 2 s of truth in OFFBOARD, within 5 cm of 2 m altitude and nearly still."""
     recent = [s for s in truth.samples if s.t >= truth.samples[-1].t - 2.0] if truth.samples else []
     return (bool(recent) and recent[0].t >= since and recent[-1].t - recent[0].t >= 1.9
-            and all(s.custom_mode == OFFBOARD and s.armed and abs(s.position[2] + 2.0) < 0.05
+            and all(s.custom_mode == PX4_OFFBOARD and s.armed and abs(s.position[2] + 2.0) < 0.05
                     and abs(s.velocity[2]) < 0.1 for s in recent))
 
 
@@ -60,8 +58,7 @@ async def _pause(pids: list[int], seconds: float) -> None:
 
 async def _flight(tmp_path, who: str, pause_s: float, pauses: int):
     async with start_emulator("--speedup", SPEEDUP) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         summary = tmp_path / f"{who}.json"
         cmd = [sys.executable, "-m", "offboard.cli", "fly", "--connect", emu.api_url, "--truth", emu.truth_url,
                "--task", "hover", "--arm", "--duration", "12", "--log-dir", str(tmp_path / who), "--no-status",
@@ -95,7 +92,7 @@ def _assert_flew_on(name, code, doc, err, truth, t_pause):
     print(f"{name} paused 3 x 150 ms: app_held_up {held}, truth error max {doc['truth_error_max_m']:.3f} m")
     assert held["max_ms"] <= 1000.0, held  # a pause the deadline saw (one read first from the backlog hides it)
     after = [s for s in truth.samples if s.t >= t_pause]
-    assert max(abs(s.position[2] + 2.0) for s in after if s.custom_mode == OFFBOARD) < 0.15
+    assert max(abs(s.position[2] + 2.0) for s in after if s.custom_mode == PX4_OFFBOARD) < 0.15
     assert doc["truth_error_max_m"] < 0.15
 
 
@@ -109,5 +106,5 @@ async def test_a_paused_app_flies_on_and_a_silent_vehicle_fails_safe(tmp_path):
     assert code_e == 3, f"{doc_e.get('exit_reason')}\n{err_e[-2000:]}"
     assert doc_e["exit_reason"].startswith("failsafe: stale ATTITUDE"), doc_e["exit_reason"]
     assert "held up" not in doc_e["exit_reason"]
-    assert truth_e.samples[-1].custom_mode == HOLD and truth_e.samples[-1].armed
+    assert truth_e.samples[-1].custom_mode == PX4_HOLD and truth_e.samples[-1].armed
     assert max(abs(s.position[2] + 2.0) for s in truth_e.samples if s.t >= t_e) < 1.0

@@ -14,6 +14,7 @@ import pytest
 from offboard.flight.supervisor import Phase
 from tests.e2e.harness import (
     FORCE_DISARM_COMMAND,
+    PX4_HOLD,
     PX4_HOLD_COMMAND,
     ROOT,
     Truth,
@@ -24,8 +25,6 @@ from tests.e2e.harness import (
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "3"
-HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
-OFFBOARD = 6 << 16
 
 
 async def _until(app, predicate, timeout=60.0):
@@ -46,8 +45,7 @@ def _hovering(app):
 async def _fly_and(tmp_path, action, *emu_args):
     """Take off and hover, run ``action(app, truth, emu)`` once hovering, let the app end; return the run."""
     async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         run = asyncio.create_task(app.run())
         await _until(app, lambda: _hovering(app))
@@ -62,7 +60,7 @@ async def _fly_and(tmp_path, action, *emu_args):
 
 def _assert_held_safely(truth, t_from, z_hover):
     after = [s for s in truth.samples if s.t >= t_from]
-    assert after[-1].custom_mode == HOLD, f"vehicle ends in mode {after[-1].custom_mode:#x}, not Hold"
+    assert after[-1].custom_mode == PX4_HOLD, f"vehicle ends in mode {after[-1].custom_mode:#x}, not Hold"
     assert after[-1].armed
     zs = [s.position[2] for s in after]
     assert max(abs(z - z_hover) for z in zs) < 1.0, "the vehicle did not stay near its hover altitude"
@@ -112,7 +110,7 @@ async def test_disarm_in_flight_makes_the_app_stop_at_once(tmp_path):
 
 async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
-        truth.cut_link(0, 2.0)
+        await truth.cut(0, 2.0)
         await _until(app, lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth, t_action = await _fly_and(tmp_path, cut)
@@ -152,8 +150,7 @@ async def test_nan_telemetry_fails_safe(tmp_path):
 
 async def test_ctrl_c_leaves_cleanly_to_hold(tmp_path):
     async with start_emulator("--speedup", SPEEDUP) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "offboard.cli", "fly", "--connect", emu.api_url, "--task", "hover", "--arm",
             "--no-status", "--log-dir", str(tmp_path), cwd=str(ROOT), stderr=asyncio.subprocess.PIPE)
@@ -179,7 +176,7 @@ async def test_ctrl_c_leaves_cleanly_to_hold(tmp_path):
     assert "exit: interrupted (SIGINT)" in rest
     assert "vehicle in AUTO.LOITER" in rest
     last = truth.samples[-1]
-    assert last.custom_mode == HOLD and last.armed and last.position[2] < -1.0
+    assert last.custom_mode == PX4_HOLD and last.armed and last.position[2] < -1.0
 
 
 async def test_invalid_configuration_sends_nothing(tmp_path):

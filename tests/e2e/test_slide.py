@@ -7,18 +7,16 @@ import math
 import pytest
 
 from offboard.tasks.slide import tip_position
-from tests.e2e.harness import Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "2"
-HOLD = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
 
 
 async def _slide(tmp_path, world):
     emu_args = ["--speedup", SPEEDUP] + (["--world", world] if world else [])
     async with start_emulator(*emu_args) as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm",
                        "--desired", "config/desired/slide.toml"], tmp_path)
         code = await app.run()
@@ -51,7 +49,7 @@ async def test_slide_keeps_contact_within_speed_and_length(tmp_path):
     home_z = app.task.home_z
     pen = max(-(tip_position(s.position, truth.euler(s), d)[2] - (home_z - p.ceiling_height)) for s in during)
     assert pen < 0.01
-    assert truth.samples[-1].custom_mode == HOLD
+    assert truth.samples[-1].custom_mode == PX4_HOLD
 
 
 async def test_slide_without_ceiling_aborts_to_hold(tmp_path):
@@ -63,5 +61,5 @@ async def test_slide_without_ceiling_aborts_to_hold(tmp_path):
     home_z = app.task.home_z
     top_tip = min(tip_position(s.position, truth.euler(s), p.tool_offset)[2] for s in truth.samples)
     assert top_tip > home_z - p.ceiling_height - p.abort_distance - 0.1
-    assert truth.samples[-1].custom_mode == HOLD
+    assert truth.samples[-1].custom_mode == PX4_HOLD
     assert not math.isnan(truth.samples[-1].position[2])

@@ -60,8 +60,7 @@ async def _flight(tmp_path, n):
     args = ["--task", "step", "--arm", "--output", "rates", *EXTRA, "--desired-inertia", f"{n},{n},{n}",
             "--stiffness", ",".join(map(str, kp)), "--damping-rot", ",".join(map(str, kr))]
     async with start_emulator("--speedup", SPEEDUP, "--truth-rate", "250") as emu:
-        truth = Truth()
-        await truth.open(emu.truth_url)
+        truth = await Truth.open(emu.truth_url)
         d = tmp_path / f"n{n}"
         d.mkdir()
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)

@@ -7,32 +7,33 @@ import math
 
 import pytest
 
+from offboard.link.mavlink import ARDUCOPTER_MODES as MODES
 from sim.autopilot.core import Result
 from tests.sim.inproc import make, rates_sp, run, vz, z
 
 
-def _armed_guided(emu, mode: int = 20) -> None:
+def _armed_guided(emu, mode: str = "GUIDED_NOGPS") -> None:
     run(emu, 1.1)
-    assert emu.ap.switch_number(mode, emu.t) == (Result.ACCEPTED, None)
-    assert emu.ap.mode == ("GUIDED_NOGPS" if mode == 20 else "GUIDED")
+    assert emu.ap.switch_number(MODES[mode], emu.t) == (Result.ACCEPTED, None)
+    assert emu.ap.mode == mode
     assert emu.ap.arm(True, False, emu.t)[0] == Result.ACCEPTED
 
 
 def test_mode_change_in_first_window_is_acknowledged_but_ignored() -> None:
     emu = make("ardupilot")
-    assert emu.ap.heartbeat(0.0)[1] == 0  # STABILIZE
-    assert emu.ap.switch_number(20, 0.1) == (Result.ACCEPTED, None)
+    assert emu.ap.heartbeat(0.0)[1] == MODES["STABILIZE"]
+    assert emu.ap.switch_number(MODES["GUIDED_NOGPS"], 0.1) == (Result.ACCEPTED, None)
     assert emu.ap.mode == "STABILIZE"
     run(emu, 0.6)
-    assert emu.ap.switch_number(20, emu.t)[0] == Result.ACCEPTED and emu.ap.mode == "GUIDED_NOGPS"
+    assert emu.ap.switch_number(MODES["GUIDED_NOGPS"], emu.t)[0] == Result.ACCEPTED and emu.ap.mode == "GUIDED_NOGPS"
 
 
 def test_guided_needs_position_and_unknown_modes_fail() -> None:
     emu = make("ardupilot")
     run(emu, 0.55)
-    res, why = emu.ap.switch_number(4, emu.t)
+    res, why = emu.ap.switch_number(MODES["GUIDED"], emu.t)
     assert res == Result.FAILED and "position" in why
-    assert emu.ap.switch_number(3, emu.t)[0] == Result.FAILED  # AUTO: not available
+    assert emu.ap.switch_number(MODES["AUTO"], emu.t)[0] == Result.FAILED  # not available
     assert emu.ap.switch_number(99, emu.t)[0] == Result.FAILED
     res, why = emu.ap.arm(True, False, emu.t)
     assert res == Result.FAILED and why.startswith("PreArm")
@@ -93,9 +94,9 @@ def test_invalid_setpoints_reinitialise_guided() -> None:
 
 def test_brake_stops_and_holds() -> None:
     emu = make("ardupilot")
-    _armed_guided(emu, 4)
+    _armed_guided(emu, "GUIDED")
     run(emu, 3.0, rates_sp(0.8))
-    assert emu.ap.switch_number(17, emu.t)[0] == Result.ACCEPTED
+    assert emu.ap.switch_number(MODES["BRAKE"], emu.t)[0] == Result.ACCEPTED
     run(emu, 3.0)
     z1 = z(emu)
     run(emu, 3.0)
@@ -104,9 +105,9 @@ def test_brake_stops_and_holds() -> None:
 
 def test_loiter_without_rc_follows_the_low_stick_down_and_disarms() -> None:
     emu = make("ardupilot", params={"DISARM_DELAY": 2})
-    _armed_guided(emu, 4)
+    _armed_guided(emu, "GUIDED")
     run(emu, 3.0, rates_sp(0.9))
-    assert emu.ap.switch_number(5, emu.t)[0] == Result.ACCEPTED
+    assert emu.ap.switch_number(MODES["LOITER"], emu.t)[0] == Result.ACCEPTED
     run(emu, 1.5)
     assert vz(emu) == pytest.approx(2.5, abs=0.3)  # PILOT_SPEED_DN 0 -> PILOT_SPEED_UP 2.5 m/s down
     run(emu, 8.0)
@@ -134,7 +135,7 @@ def test_auto_disarm_without_positive_thrust() -> None:
 def test_attitude_targets_after_takeoff_take_over() -> None:
     """GUIDED switches from the takeoff to angle control on the first SET_ATTITUDE_TARGET."""
     emu = make("ardupilot")
-    _armed_guided(emu, 4)
+    _armed_guided(emu, "GUIDED")
     assert emu.ap.takeoff(3.0, emu.home[2], emu.t)[0] == Result.ACCEPTED
     run(emu, 8.0)
     assert z(emu) == pytest.approx(-3.0, abs=0.3)

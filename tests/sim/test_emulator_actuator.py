@@ -8,7 +8,7 @@ import pytest
 from offboard.config.airframe import load_airframe
 from offboard.link.mavlink import px4_custom_mode
 from sim.rotors import QuadRotors
-from tests.sim.emu_harness import Client, Truth, emulator, speed, tilt_deg
+from tests.e2e.harness import Client, Truth, set_mode_command, speed, start_emulator, tilt_deg
 
 pytestmark = pytest.mark.e2e
 
@@ -34,9 +34,9 @@ class ActuatorStream:
 @pytest.mark.parametrize("version", ["1.13", "1.15"])
 async def test_actuator_control_hover(version: str) -> None:
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--px4-version", version, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                        "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "5") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--px4-version", version, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
+                              "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "5") as emu:
+        tr = await Truth.open(emu.truth_url)
         try:
             await c.wait("HEARTBEAT")
             av = c.expect("AUTOPILOT_VERSION")
@@ -49,7 +49,7 @@ async def test_actuator_control_hover(version: str) -> None:
             s = await tr.wait(lambda t: t["t"] > s["t"] + 3.0)  # settled in Hold
             ActuatorStream(c, exact_hover())
             await tr.wait(lambda t: t["t"] > s["t"] + 1.0)
-            result = await c.command(176, 1, 6, 0)
+            result = await c.command(*set_mode_command("OFFBOARD"))
             if version == "1.15":
                 assert result == 1  # no offboard signal: the message is dropped
                 return

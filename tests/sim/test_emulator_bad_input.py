@@ -9,7 +9,7 @@ import struct
 import pytest
 from pymavlink.generator.mavcrc import x25crc
 
-from tests.sim.emu_harness import Client, Truth, emulator
+from tests.e2e.harness import MAV_CMD_DO_SET_MODE, Client, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e
 NAN, INF = float("nan"), float("inf")
@@ -25,9 +25,9 @@ def _unknown_id_frame() -> bytes:
 
 async def test_bad_input_is_counted_and_harmless() -> None:
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
+                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
+        tr = await Truth.open(emu.truth_url)
         raw = c.conn.link  # raw bytes from the client's own socket (the emulator's udpout accepts only it)
         try:
             await c.wait("HEARTBEAT")
@@ -54,7 +54,7 @@ async def test_bad_input_is_counted_and_harmless() -> None:
             c.send(c.mav.set_attitude_target_encode(0, 1, 1, 0, [NAN, 0, 0, 0], 0, 0, 0, 0.5))
             # 6) bad commands: NaN where a value is needed, Inf, arm with param1 = 3, unknown command
             assert await c.command(400, NAN) == 2
-            assert await c.command(176, 1, INF, 0) == 2
+            assert await c.command(MAV_CMD_DO_SET_MODE, 1, INF, 0) == 2
             assert await c.command(400, 3) == 2
             assert await c.command(42424) == 3
             assert await c.command(511, 9999, 1000) == 3  # a message we cannot stream

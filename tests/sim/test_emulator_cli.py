@@ -10,7 +10,7 @@ import pytest
 
 from sim.emulator import load_world
 from sim.emulator_bench import ROOT, run_emulator_for_stats
-from tests.sim.emu_harness import Client, Truth, emulator
+from tests.e2e.harness import Client, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e
 
@@ -38,10 +38,10 @@ def test_duration_exits_with_stats() -> None:
 
 async def test_tcp_server_link_with_two_clients_and_gcs_forwarding() -> None:
     gcs = await Client.open("udpin://127.0.0.1:0", sysid=255, compid=190)
-    async with emulator("--api", "tcpin://127.0.0.1:0", "--gcs", f"udpout://127.0.0.1:{gcs.conn.link.local_port}",
-                        "--speedup", "4") as emu:
-        port = emu.info["api_local_port"]
-        assert emu.info["api"] == "tcpin://127.0.0.1:0" and port > 0
+    async with start_emulator("--api", "tcpin://127.0.0.1:0", "--gcs", f"udpout://127.0.0.1:{gcs.conn.link.local_port}",
+                              "--speedup", "4", truth=False) as emu:
+        port = emu.ready["api_local_port"]
+        assert emu.ready["api"] == "tcpin://127.0.0.1:0" and port > 0
         a = await Client.open(f"tcpout://127.0.0.1:{port}", sysid=200, compid=191)
         b = await Client.open(f"tcpout://127.0.0.1:{port}", sysid=201, compid=191)
         try:
@@ -84,9 +84,10 @@ async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
     w = tmp_path / "ceiling.toml"
     w.write_text('[ceiling]\nheight = -0.19\nk_wall = 2000\nmu = 0.1\n[tool]\noffset = [0.2, 0.0, -0.2]\n')
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none", "--world", str(w),
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--ft-rate", "50") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
+                              "--world", str(w), "--truth", "udpin://127.0.0.1:0", "--speedup", "4",
+                              "--ft-rate", "50") as emu:
+        tr = await Truth.open(emu.truth_url)
         try:
             s = await tr.wait(lambda s: s["t"] > 1.0)
             ft = await c.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "FT_SENSOR"
@@ -113,8 +114,8 @@ async def test_tool_wrench_is_applied_at_the_tip_and_measured(tmp_path) -> None:
     w = tmp_path / "tool.toml"
     w.write_text('[[tool_wrench]]\nkind = "pulse"\nstart = 1.0\nduration = 1.0\ntorque_body = [1.0, 0.0, 0.0]\n')
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none", "--world", str(w),
-                        "--speedup", "4", "--ft-rate", "50"):
+    async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
+                              "--world", str(w), "--speedup", "4", "--ft-rate", "50", truth=False):
         try:
             def ft(pred):
                 return c.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.name == "FT_SENSOR" and pred(m))
@@ -137,8 +138,8 @@ def test_offboard_emulate_is_the_same_entry_point() -> None:
 
 
 async def test_udpin_api_serves_several_clients_at_once() -> None:
-    async with emulator("--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup", "4") as emu:
-        port = emu.info["api_local_port"]
+    async with start_emulator("--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup", "4", truth=False) as emu:
+        port = emu.ready["api_local_port"]
         clients = [await Client.open(f"udpout://127.0.0.1:{port}", sysid=210 + i) for i in range(3)]
         try:
             for c in clients:  # a udpin link answers whoever spoke to it

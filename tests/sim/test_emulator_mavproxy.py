@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from tests.sim.emu_harness import emulator, read_until
+from tests.e2e.harness import read_until, start_emulator
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps defusedxml")
 pytestmark = pytest.mark.e2e
@@ -20,9 +20,9 @@ pytestmark = pytest.mark.e2e
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", b"Mode LOITER"), ("ardupilot", b"STABILIZE")])
 async def test_mavproxy_shows_mode_and_arming(autopilot: str, mode: bytes, tmp_path) -> None:
     # the emulator binds port 0 (no free-port race) and reports it; MAVProxy connects to it
-    async with emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
-                        "--speedup", "1") as emu:
-        port = emu.info["api_local_port"]
+    async with start_emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
+                              "--speedup", "1", truth=False) as emu:
+        port = emu.ready["api_local_port"]
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{port}", "--nowait",
             cwd=str(tmp_path), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,

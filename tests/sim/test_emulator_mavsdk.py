@@ -11,8 +11,8 @@ import math
 
 import pytest
 
-from offboard.link.mavlink import px4_custom_mode
-from tests.sim.emu_harness import Truth, emulator, speed
+from offboard.link.mavlink import ARDUCOPTER_MODES, px4_custom_mode
+from tests.e2e.harness import Truth, speed, start_emulator
 
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -45,10 +45,10 @@ async def _first(gen, pred=lambda x: True, timeout: float = 30.0):
 
 async def _fly(autopilot: str, thrust: float) -> None:
     # the emulator binds port 0 (no free-port race) and reports it; MAVSDK connects to it
-    async with emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", SPEEDUP) as emu:
-        port = emu.info["api_local_port"]
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
+                              "--truth", "udpin://127.0.0.1:0", "--speedup", SPEEDUP) as emu:
+        port = emu.ready["api_local_port"]
+        tr = await Truth.open(emu.truth_url)
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         try:
             async with Mavsdk(cfg) as m:
@@ -87,7 +87,7 @@ async def _fly(autopilot: str, thrust: float) -> None:
                 assert s["vz"] < -0.5
                 # offboard.stop() holds (PX4: Hold; ArduPilot: BRAKE with MAVSDK 4.1)
                 await off.stop()
-                hold_mode = px4_custom_mode("AUTO.LOITER") if autopilot == "px4" else 17
+                hold_mode = px4_custom_mode("AUTO.LOITER") if autopilot == "px4" else ARDUCOPTER_MODES["BRAKE"]
                 s0 = await tr.wait(lambda s: s["custom_mode"] == hold_mode)
                 s1 = await tr.wait(lambda s: s["t"] > s0["t"] + 5.0)
                 s2 = await tr.wait(lambda s: s["t"] > s1["t"] + 1.0)
@@ -98,7 +98,7 @@ async def _fly(autopilot: str, thrust: float) -> None:
                 await off.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.5 if autopilot == "ardupilot" else 0.49))
                 await tr.wait(lambda s: s["t"] > s2["t"] + 1.0)
                 await off.start()
-                offboard_mode = px4_custom_mode("OFFBOARD") if autopilot == "px4" else 4
+                offboard_mode = px4_custom_mode("OFFBOARD") if autopilot == "px4" else ARDUCOPTER_MODES["GUIDED"]
                 s3 = await tr.wait(lambda s: s["custom_mode"] == offboard_mode)
                 await tr.wait(lambda s: s["last_setpoint_time"] > s3["t"])  # setpoints flowing in the mode
                 timeout = 1.0 if autopilot == "px4" else 3.0
@@ -108,7 +108,8 @@ async def _fly(autopilot: str, thrust: float) -> None:
                 if autopilot == "px4":
                     await tr.wait(lambda s: s["custom_mode"] == px4_custom_mode("AUTO.LOITER"))
                 else:
-                    assert s["custom_mode"] == 4.0  # GUID_TIMEOUT keeps GUIDED, levels and holds altitude
+                    # GUID_TIMEOUT keeps GUIDED, levels and holds altitude
+                    assert s["custom_mode"] == ARDUCOPTER_MODES["GUIDED"]
         finally:
             tr.close()
 

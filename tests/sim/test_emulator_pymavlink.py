@@ -11,8 +11,8 @@ import math
 
 import pytest
 
-from offboard.link.mavlink import px4_custom_mode
-from tests.sim.emu_harness import Client, Truth, emulator, speed, tilt_deg
+from offboard.link.mavlink import ARDUCOPTER_MODES, px4_custom_mode
+from tests.e2e.harness import PX4_HOLD_COMMAND, Client, Truth, set_mode_command, speed, start_emulator, tilt_deg
 
 pytestmark = pytest.mark.e2e
 
@@ -56,9 +56,9 @@ async def _sim_wait(c: Client, seconds: float) -> float:
 async def test_px4_end_to_end() -> None:
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
     port = c.conn.link.local_port
-    async with emulator("--api", f"udpout://127.0.0.1:{port}", "--gcs", "none", "--truth", "udpin://127.0.0.1:0",
-                        "--speedup", "5") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--api", f"udpout://127.0.0.1:{port}", "--gcs", "none", "--truth", "udpin://127.0.0.1:0",
+                              "--speedup", "5") as emu:
+        tr = await Truth.open(emu.truth_url)
         try:
             hb = await c.wait("HEARTBEAT")
             assert (hb.autopilot, hb.type, hb.get_srcSystem(), hb.get_srcComponent()) == (12, 2, 1, 1)
@@ -86,13 +86,13 @@ async def test_px4_end_to_end() -> None:
             c.messages.clear()
             # OFFBOARD without a setpoint stream: TEMPORARILY_REJECTED with a STATUSTEXT
             txt_task = c.expect("STATUSTEXT")
-            assert await c.command(176, 1, 6, 0) == 1
+            assert await c.command(*set_mode_command("OFFBOARD")) == 1
             txt = await txt_task
             assert "Offboard" in (txt.text if isinstance(txt.text, str) else txt.text.decode())
             # stream, switch, arm, lift
             sp = SetpointStream(c, 0.0)
             await _sim_wait(c, 1.0)
-            assert await c.command(176, 1, 6, 0) == 0
+            assert await c.command(*set_mode_command("OFFBOARD")) == 0
             assert await c.command(400, 1) == 0
             hb = await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & 128)
             assert hb.custom_mode == px4_custom_mode("OFFBOARD")
@@ -107,7 +107,7 @@ async def test_px4_end_to_end() -> None:
             assert (await c.wait("EXTENDED_SYS_STATE")).landed_state == 2  # in air
             # Hold: stop streaming and switch, as MAVSDK's offboard.stop() does
             sp.on = False
-            assert await c.command(176, 1, 4, 3) == 0
+            assert await c.command(*PX4_HOLD_COMMAND) == 0
             engaged = tr.now()
             s = await tr.wait(lambda s: s["t"] > engaged["t"] + 6.0)
             assert abs(s["z"] - engaged["z"]) < 2.5 and speed(s) < 0.3 and s["armed"] == 1.0
@@ -119,7 +119,7 @@ async def test_px4_end_to_end() -> None:
             assert pv.param_value == pytest.approx(0.5)
             sp.thrust, sp.on = 0.4905, True
             await _sim_wait(c, 1.0)
-            assert await c.command(176, 1, 6, 0) == 0
+            assert await c.command(*set_mode_command("OFFBOARD")) == 0
             await _sim_wait(c, 1.0)
             sp.on = False
             s = await tr.wait(lambda s: not math.isnan(s["failsafe_time"]))
@@ -146,20 +146,20 @@ async def test_px4_end_to_end() -> None:
 async def test_ardupilot_end_to_end() -> None:
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
     port = c.conn.link.local_port
-    async with emulator("--autopilot", "ardupilot", "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", "5", "--boot", "mode_ignore=1.5") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--autopilot", "ardupilot", "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
+                              "--truth", "udpin://127.0.0.1:0", "--speedup", "5", "--boot", "mode_ignore=1.5") as emu:
+        tr = await Truth.open(emu.truth_url)
         try:
             hb = await c.wait("HEARTBEAT")
-            assert (hb.autopilot, hb.type, hb.custom_mode) == (3, 2, 0)
+            assert (hb.autopilot, hb.type, hb.custom_mode) == (3, 2, ARDUCOPTER_MODES["STABILIZE"])
             # a mode change in the first window is acknowledged but not applied
-            assert await c.command(176, 1, 20) == 0
+            assert await c.command(*set_mode_command("GUIDED_NOGPS", "ardupilot")) == 0
             await tr.wait(lambda s: s["t"] > 1.4)
             types = {m.get_type() for m in c.messages if m.get_srcComponent() == 1}
             assert types <= {"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT"}  # the autopilot streams nothing until asked
             ft = [m for m in c.messages if m.get_type() == "DEBUG_FLOAT_ARRAY"]
             assert ft and all(m.get_srcComponent() == 158 and m.name == "FT_SENSOR" for m in ft)  # the tool's sensor
-            assert tr.now()["custom_mode"] == 0.0
+            assert tr.now()["custom_mode"] == ARDUCOPTER_MODES["STABILIZE"]
             # ask: SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM; no ODOMETRY on ArduPilot
             assert await c.command(511, 331, 20000) == 3
             c.send(c.mav.request_data_stream_encode(1, 1, 10, 50, 1))  # EXTRA1 -> ATTITUDE 50 Hz
@@ -174,8 +174,8 @@ async def test_ardupilot_end_to_end() -> None:
             assert not any(m.get_type() == "ODOMETRY" for m in c.messages)
             c.keep = False
             # GUIDED_NOGPS now applies; arm; climb-rate thrust 0.7 -> 1 m/s
-            assert await c.command(176, 1, 20) == 0
-            await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == 20)
+            assert await c.command(*set_mode_command("GUIDED_NOGPS", "ardupilot")) == 0
+            await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == ARDUCOPTER_MODES["GUIDED_NOGPS"])
             assert await c.command(400, 1) == 0
             sp = SetpointStream(c, 0.7)
             s0 = await tr.wait(lambda s: s["z"] < -1.0)
@@ -183,21 +183,21 @@ async def test_ardupilot_end_to_end() -> None:
             assert -s["vz"] == pytest.approx(1.0, abs=0.15)
             # BRAKE holds
             sp.on = False
-            assert await c.command(176, 1, 17) == 0
-            await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == 17)
+            assert await c.command(*set_mode_command("BRAKE", "ardupilot")) == 0
+            await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == ARDUCOPTER_MODES["BRAKE"])
             t_brake = tr.now()["t"]
             s1 = await tr.wait(lambda s: s["t"] > t_brake + 2.0)
             s2 = await tr.wait(lambda s: s["t"] > s1["t"] + 3.0)
-            assert abs(s2["z"] - s1["z"]) < 0.2 and speed(s2) < 0.2 and s2["custom_mode"] == 17.0
+            assert abs(s2["z"] - s1["z"]) < 0.2 and speed(s2) < 0.2 and s2["custom_mode"] == ARDUCOPTER_MODES["BRAKE"]
             # GUID_TIMEOUT: stale setpoint -> level, hold altitude, stay in the mode
-            assert await c.command(176, 1, 20) == 0
+            assert await c.command(*set_mode_command("GUIDED_NOGPS", "ardupilot")) == 0
             sp.thrust, sp.on = 0.5, True
             await _sim_wait(c, 1.0)
             sp.on = False
             s = await tr.wait(lambda s: not math.isnan(s["failsafe_time"]))
             assert s["failsafe_time"] - s["last_setpoint_time"] == pytest.approx(3.0, abs=0.005)
             s = await tr.wait(lambda s: s["t"] > s["failsafe_time"] + 2.0)
-            assert s["custom_mode"] == 20.0 and tilt_deg(s) < 2.0 and abs(s["vz"]) < 0.2
+            assert s["custom_mode"] == ARDUCOPTER_MODES["GUIDED_NOGPS"] and tilt_deg(s) < 2.0 and abs(s["vz"]) < 0.2
         finally:
             tr.close()
             c.close()

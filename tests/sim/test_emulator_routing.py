@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import pytest
 
-from tests.sim.emu_harness import Client, emulator
+from tests.e2e.harness import Client, start_emulator
 
 pytestmark = pytest.mark.e2e
 
 
 async def test_gcs_messages_for_a_companion_component_reach_the_api_link() -> None:
     api = await Client.open("udpin://127.0.0.1:0", sysid=1, compid=191, keep=True)
-    async with emulator("--api", f"udpout://127.0.0.1:{api.conn.link.local_port}", "--gcs", "udpin://127.0.0.1:0",
-                        "--speedup", "4") as emu:
-        gcs = await Client.open(f"udpout://127.0.0.1:{emu.info['gcs_local_port']}", sysid=255, compid=190)
+    async with start_emulator("--api", f"udpout://127.0.0.1:{api.conn.link.local_port}", "--gcs", "udpin://127.0.0.1:0",
+                              "--speedup", "4", truth=False) as emu:
+        gcs = await Client.open(f"udpout://127.0.0.1:{emu.ready['gcs_local_port']}", sysid=255, compid=190)
         try:
             await api.wait("HEARTBEAT")
             gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))  # register as a peer of the udpin GCS link

@@ -9,7 +9,7 @@ import tty
 import pytest
 
 from offboard.link.mavlink import MavlinkCodec
-from tests.sim.emu_harness import emulator
+from tests.e2e.harness import start_emulator
 
 pytestmark = pytest.mark.e2e
 
@@ -41,8 +41,9 @@ async def test_emulator_over_serial() -> None:
 
     loop.add_reader(master, readable)
     try:
-        async with emulator("--api", f"serial://{path}:115200", "--gcs", "none", "--speedup", "4") as emu:
-            assert emu.info["api"] == f"serial://{path}:115200"
+        async with start_emulator("--api", f"serial://{path}:115200", "--gcs", "none", "--speedup", "4",
+                                  truth=False) as emu:
+            assert emu.ready["api"] == f"serial://{path}:115200"
             hb = await wait_for(lambda m: m.get_type() == "HEARTBEAT")
             assert hb.autopilot == 12 and hb.get_srcSystem() == 1
             os.write(master, codec.encode(codec.mav.command_long_encode(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)))

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from offboard.link.mavlink import px4_custom_mode
+from offboard.link.mavlink import ARDUCOPTER_MODES, PX4_MODES, px4_custom_mode
 from sim.emulator import config_dir
-from tests.sim.emu_harness import Client, Truth, emulator
+from tests.e2e.harness import MAV_CMD_DO_SET_MODE, Client, Truth, set_mode_command, start_emulator
 
 pytestmark = pytest.mark.e2e
 
@@ -35,21 +35,22 @@ async def _command_int(c: Client, cmd: int, p1: float, p2: float, p3: float = 0.
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_command_int_do_set_mode(autopilot: str) -> None:
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                        "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
+                              "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
+        tr = await Truth.open(emu.truth_url)
         try:
             await c.wait("HEARTBEAT")
             await tr.wait(lambda s: s["t"] > 1.2)  # past the boot windows
             if autopilot == "px4":
-                assert await _command_int(c, 176, 1, 4, 6, acks=2) == 0  # AUTO.LAND
+                assert await _command_int(c, *set_mode_command("AUTO.LAND"), acks=2) == 0
                 want = px4_custom_mode("AUTO.LAND")
-                assert await _command_int(c, 176, 1, 1, 0, acks=2) == 1  # MANUAL without RC: TEMPORARILY_REJECTED
-                assert await _command_int(c, 176, 0, 4, 3, acks=2) == 2  # no custom-mode flag: DENIED
+                # MANUAL without RC: TEMPORARILY_REJECTED; no custom-mode flag: DENIED
+                assert await _command_int(c, *set_mode_command("MANUAL"), acks=2) == 1
+                assert await _command_int(c, MAV_CMD_DO_SET_MODE, 0, *PX4_MODES["AUTO.LOITER"], acks=2) == 2
             else:
-                assert await _command_int(c, 176, 1, 20) == 0  # GUIDED_NOGPS
-                want = 20
-                assert await _command_int(c, 176, 1, 99) == 4  # unknown mode: FAILED
+                assert await _command_int(c, *set_mode_command("GUIDED_NOGPS", "ardupilot")) == 0
+                want = ARDUCOPTER_MODES["GUIDED_NOGPS"]
+                assert await _command_int(c, MAV_CMD_DO_SET_MODE, 1, 99) == 4  # unknown mode: FAILED
             hb = await c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == want)
             assert hb.get_srcSystem() == 1
             assert (await tr.wait(lambda s: True))["custom_mode"] == float(want)
@@ -61,8 +62,8 @@ async def test_command_int_do_set_mode(autopilot: str) -> None:
 async def test_lossy_link_world_loses_packets_on_the_api_stream() -> None:
     world = config_dir() / "emulator" / "lossy_link.toml"
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
-    async with emulator("--world", str(world), "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                        "--gcs", "none", "--rate", "api:ATTITUDE=100", "--speedup", "5"):
+    async with start_emulator("--world", str(world), "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
+                              "--gcs", "none", "--rate", "api:ATTITUDE=100", "--speedup", "5", truth=False):
         try:
             await c.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 1000)
             t0 = c.sim_time()

@@ -9,7 +9,7 @@ import statistics
 import pytest
 
 from sim.faults import FaultInjector, FaultSpec, parse_fault_spec
-from tests.sim.emu_harness import Client, Truth, emulator
+from tests.e2e.harness import Client, Truth, start_emulator
 
 
 def inj(**kw) -> FaultInjector:
@@ -55,10 +55,10 @@ async def _collect(fault: str, seconds: float = 3.0) -> tuple[list, Truth, dict]
     """Run an emulator with ``--fault api:<fault>``; return the ATTITUDE messages received (with arrival truth)."""
     c = await Client.open("udpin://127.0.0.1:0")
     got: list = []
-    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", f"api:{fault}",
-                        "--rate", "api:ATTITUDE=100", "--seed", "3") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
+                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", f"api:{fault}",
+                              "--rate", "api:ATTITUDE=100", "--seed", "3") as emu:
+        tr = await Truth.open(emu.truth_url)
 
         def on(m) -> None:
             if m.get_type() == "ATTITUDE":
@@ -109,9 +109,9 @@ async def test_scheduled_cut_on_a_real_link() -> None:
 @pytest.mark.e2e
 async def test_inbound_loss_drops_setpoints() -> None:
     c = await Client.open("udpin://127.0.0.1:0")
-    async with emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                        "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", "api:loss=0.5") as emu:
-        tr = await Truth.open(emu.info["truth_local_port"])
+    async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
+                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", "api:loss=0.5") as emu:
+        tr = await Truth.open(emu.truth_url)
         sent = 0
 
         def on(m) -> None:

@@ -1,7 +1,8 @@
 """Outer loops against the plant: hover with thrust-model error, slide on the ceiling, abort, land.
 
-The loop here is the real controller (offboard.physics.idapbc) applied to the plant's rigid body (sim.rigid_body),
-with the tool contact of sim.contact; the task sees the true state (the emulator tests add the MAVLink path).
+The loop here is the app's control cycle (offboard.flight.cycle with the ideal output adapter, the task and the
+real controller of offboard.physics.idapbc) applied to the plant's rigid body (sim.rigid_body), with the tool
+contact of sim.contact; the cycle sees the true state (the emulator tests add the MAVLink path).
 """
 
 from __future__ import annotations
@@ -15,15 +16,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from offboard.config.airframe import load_airframe
+from offboard.config.fly import FlyOptions
+from offboard.flight.cycle import ControlCycle
+from offboard.output.adapters import IdealOutput
 from offboard.physics.idapbc import IdaPbcController
 from offboard.physics.params import DesiredPhysics, ParameterError
 from offboard.physics.rotations import rotation_matrix
-from offboard.tasks.base import TaskInput
+from offboard.records.record import CycleRecord
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.land import LandTask
 from offboard.tasks.position_loop import PositionLoop, attitude_for_force
 from offboard.tasks.slide import SlideParams, SlideTask, tip_position
-from offboard.telemetry.state import tool_wrench_to_cog
+from offboard.telemetry.state import HEARTBEAT, POSITION, WRENCH, Attitude, LocalPosition, TelemetryState, ToolWrench
+from offboard.telemetry.wrench import NoWrench, SensorWrench
 from sim.contact import ContactParams, FlatCeiling, ToolContact
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 
@@ -58,7 +63,8 @@ def test_attitude_for_force_signs_and_tilt_limit():
 
 
 class Harness:
-    """Controller + task + rigid body at 250 Hz, optional ground at home_z = 0 and a tool contact."""
+    """The app's control cycle (ideal output adapter) + task + rigid body at 250 Hz, optional ground at home_z = 0
+    and a tool contact (its force/torque sensor fed to the law when ``sensor``, else only read for contact)."""
 
     def __init__(self, task_factory, thrust_error=1.0, start=(0.0, 0.0, 0.0), contact=None, sensor=True,
                  desired=DESIRED):
@@ -66,31 +72,40 @@ class Harness:
         self.loop = PositionLoop(AF.mass, AF.gravity, AF.mass * desired.damping_thrust / desired.mass,
                                  4 * AF.max_thrust)
         self.task = task_factory(self.loop)
+        # what the app would command: its ControlCycle, with the task started and the app's default tilt limit
+        wrench = SensorWrench() if sensor and contact is not None else NoWrench()
+        self.cycle = ControlCycle(self.ctrl, IdealOutput(), wrench, max_tilt=FlyOptions.max_tilt,
+                                  tool_offset=contact.params.tool_offset if contact is not None else (0.0, 0.0, 0.0),
+                                  position_name="simulated position")
+        self.cycle.task = self.task
+        self.cycle.start_task()
+        self.state = TelemetryState({POSITION: 0.004, HEARTBEAT: 1.0, WRENCH: 0.004})
         self.body = RigidBody(RigidBodyParams.from_airframe(AF), BodyState.from_euler(start))
         self.thrust_error = thrust_error
         self.contact = contact
-        self.sensor = sensor
         self.t = 0.0
         self.log = []
 
     def run(self, seconds, dt=0.004, stop_when_done=True):
         out = None
+        state = self.state
         for _ in range(round(seconds / dt)):
             s = self.body.state
-            eta = s.euler()
-            fe, te, fz = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), None
             if self.contact is not None:
+                self.cycle.tool_offset = self.contact.params.tool_offset
                 r = self.contact.reading(s.position, s.velocity, s.quaternion, s.rates)
-                fz = r.force_tip_world[2]
-                if self.sensor:
-                    fe, te = tool_wrench_to_cog(r.force_tip_body, (0, 0, 0), self.contact.params.tool_offset,
-                                                rotation_matrix(eta))
-            landed = s.position[2] >= -1e-3 and abs(s.velocity[2]) < 0.05
-            out = self.task.update(TaskInput(self.t, s.position, s.velocity, eta, fz, landed))
-            self.ctrl.set_attitude(out.attitude)
-            u = self.ctrl.step(s.position, s.velocity, eta, s.rates, fe, te, out.z)
+                state.wrench = ToolWrench(self.t, r.force_tip_body, (0.0, 0.0, 0.0))  # the sensor, at the tip
+                state.stamp(WRENCH, self.t)
+            state.position = LocalPosition(self.t, s.position, s.velocity)
+            state.stamp(POSITION, self.t)
+            state.stamp(HEARTBEAT, self.t)
+            state.landed = s.position[2] >= -1e-3 and abs(s.velocity[2]) < 0.05
+            eta = s.euler()
+            out = self.cycle.step(Attitude(self.t, eta, s.rates), state)
+            assert isinstance(out, CycleRecord), f"the cycle answered {out!r} at t = {self.t:.3f} s"
             self.log.append((self.t, s.position, s.velocity, eta, out))
-            self.body.step(dt, max(0.0, u.thrust * self.thrust_error), u.torque, self.contact)
+            sp = out.setpoint  # (ρ [N], τ̄ [N m]) of the ideal adapter: what the app would command
+            self.body.step(dt, max(0.0, sp[0] * self.thrust_error), (sp[1], sp[2], sp[3]), self.contact)
             self._ground()
             self.t += dt
             if stop_when_done and out.done:
