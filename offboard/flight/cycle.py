@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 
 from offboard.output.adapters import OutputAdapter, OutputRefusedError, Setpoint
-from offboard.physics.idapbc import IdaPbcController
+from offboard.physics.idapbc import ControlOutput, IdaPbcController
 from offboard.physics.rotations import Vec3
 from offboard.records.record import CycleRecord
 from offboard.tasks.base import Task, TaskInput
@@ -64,6 +64,9 @@ class ControlCycle:
         Flown before the task starts (in the air before the mode is ours: hold where we are).
     max_tilt_seen : float
         Largest tilt [rad] of any sample seen.
+    last_output : ControlOutput or None
+        The law's output at the last step (None when that step ended before the law), e.g. for τ of (40), which
+        the record does not hold.
     """
 
     def __init__(self, controller: IdaPbcController, output: OutputAdapter, wrench: WrenchSource, *,
@@ -79,6 +82,7 @@ class ControlCycle:
         self.pre_task: Task | None = None
         self.task_started = False
         self.max_tilt_seen = 0.0
+        self.last_output: ControlOutput | None = None
 
     @property
     def flying(self) -> Task | None:
@@ -96,8 +100,11 @@ class ControlCycle:
                     f"{state.limit(POSITION) * 1e3:.0f} ms)")
         if state.is_stale(HEARTBEAT, now):
             return f"no autopilot HEARTBEAT for {state.age(HEARTBEAT, now):.1f} s (limit 3 s)"
-        tilt = tilt_of(att.euler)
-        self.max_tilt_seen = max(self.max_tilt_seen, tilt)
+        euler = att.euler
+        c = math.cos(euler[0]) * math.cos(euler[1])  # tilt_of, inlined (once per sample)
+        tilt = math.acos(c if -1.0 <= c <= 1.0 else max(-1.0, min(1.0, c)))
+        if tilt > self.max_tilt_seen:
+            self.max_tilt_seen = tilt
         if tilt > 1.5 * self.max_tilt and self.task_started:
             return f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(self.max_tilt):.0f}"
         return None
@@ -110,43 +117,52 @@ class ControlCycle:
         (:class:`~offboard.physics.idapbc.ControllerInputError`, ``ParameterError``, ``SetpointError``): the
         supervisor fails safe on those too.
         """
+        self.last_output = None
         reason = self._pre_checks(att, state)
         if reason is not None:
             return Failsafe(reason)
         now = att.t
         pos = state.position
         assert pos is not None
-        w = self.wrench.read(att, state, self.tool_offset)
+        wrench = self.wrench
+        output = self.output
+        w = wrench.read(att, state, self.tool_offset)
         if isinstance(w, str):
             return Failsafe(w)
         euler, rates = att.euler, att.rates
-        task = self.flying
+        started = self.task_started
+        task = self.task if started else self.pre_task  # self.flying
         if task is None:  # pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust)
-            sp = self.output.neutral(now)
-            self.wrench.commanded(self.output.applied(sp))
+            sp = output.neutral(now)
+            wrench.commanded(output.applied(sp))
             return sp
-        out = task.update(TaskInput(now, pos.position, pos.velocity, euler, w.contact_force, state.landed, rates))
-        if self.task_started:
-            self.wrench.after_task(now, out)
+        position, velocity = pos.position, pos.velocity
+        out = task.update(TaskInput(now, position, velocity, euler, w.contact_force, state.landed, rates))
+        if started:
+            wrench.after_task(now, out)
         eta = out.attitude
-        self.controller.set_attitude(eta)  # η* changes every cycle (~1 µs, gains kept)
-        u = self.controller.step(pos.position, pos.velocity, euler, rates, w.force, w.torque, out.z)
-        if u.in_guard:
+        controller = self.controller
+        controller.set_attitude(eta)  # η* changes every cycle (~1 µs, gains kept)
+        u = self.last_output = controller.step(position, velocity, euler, rates, w.force, w.torque, out.z)
+        # ControlOutput's fields in one unpacking (a NamedTuple's attribute lookups cost ~0.2 µs for the nine)
+        thrust, torque, _, _, hamiltonian, kinetic, potential, power_z, power_ext, dissipation, in_guard = u
+        if in_guard:
             return Failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
         try:
-            sp = self.output.convert(u, rates, now, out)
+            sp = output.convert(u, rates, now, out)
         except OutputRefusedError as exc:
             return Failsafe(str(exc))
-        self.wrench.commanded(self.output.applied(sp))
+        wrench.commanded(output.applied(sp))
         if not sp.finite:
             return Failsafe(f"non-finite setpoint {sp.values} refused")
         est = w.estimate
         ws = state.wrench
         return CycleRecord(
-            now, out.phase, pos.position, pos.velocity, euler, rates, out.target, eta, out.z, w.force, w.torque,
-            u.thrust, u.torque, sp.values, sp.saturated, u.hamiltonian, u.kinetic, u.potential, u.power_z,
-            u.power_ext, u.dissipation, math.nan, out.in_contact,
+            now, out.phase, position, velocity, euler, rates, out.target, eta, out.z, w.force, w.torque,
+            thrust, torque, sp.values, sp.saturated, hamiltonian, kinetic, potential, power_z, power_ext,
+            dissipation, math.nan, out.in_contact,
             (*est[0], *est[1], est[2], w.used) if est is not None else None, w.sensor,
-            hover_reached=out.hover_reached, done=out.done, reason=out.reason, contact_force=w.contact_force,
-            sources=(att.src, pos.src, ws.src if ws is not None else None),
+            # param_set, hover_reached, done, reason, contact_force, sources (positional: ~0.2 µs less than keywords)
+            "", out.hover_reached, out.done, out.reason, w.contact_force,
+            (att.src, pos.src, ws.src if ws is not None else None),
         )

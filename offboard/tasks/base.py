@@ -14,9 +14,12 @@ __all__ = ["Task", "TaskInput", "TaskOutput"]
 
 
 # ---------------------------------------------------------------------------------------------------- I/O types
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TaskInput:
     """What an outer loop sees at one control cycle.
+
+    Built once per cycle, so a plain slots dataclass rather than a frozen one (~0.2 µs to build instead of ~0.9 µs
+    on CPython 3.11); immutable by convention: tasks read it, nothing assigns its fields (not hashable).
 
     Attributes
     ----------

@@ -109,6 +109,12 @@ class VehicleClock:
             if math.isfinite(r) and r > 0.0:
                 self.rate = r
 
+    @property
+    def latest(self) -> float:
+        """Vehicle time [s] of the newest stamped message (``nan`` before the first): the vehicle clock as the
+        vehicle itself has said it, with no local-time extrapolation."""
+        return self._last[1] if self._last is not None else math.nan
+
     def now(self, local_time: float) -> float:
         """Vehicle time [s] now (``nan`` before the first stamped message)."""
         if self._last is None:
@@ -126,11 +132,16 @@ class VehicleClock:
 
 Source = tuple[int, int, str]  # (system id, component id, message name) a sample came from
 
+# The four sample types are built at every message (ATTITUDE at up to 1 kHz, one per control cycle): plain slots
+# dataclasses, not frozen ones (a frozen dataclass's __init__ goes through object.__setattr__ per field, ~0.5 µs
+# a sample on CPython 3.11 against ~0.15 µs). They are immutable by convention: nothing assigns their fields
+# after construction (build a new sample instead). Being mutable they are not hashable.
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(slots=True)
 class Attitude:
     """ATTITUDE: t [s] vehicle time, euler (φ, θ, ψ) ZYX [rad], rates ω body FRD [rad/s]; ``src`` where it came
-    from (system, component, message), None when the backend does not say."""
+    from (system, component, message), None when the backend does not say. Immutable by convention (see above)."""
 
     t: float
     euler: Vec3
@@ -138,9 +149,10 @@ class Attitude:
     src: Source | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class LocalPosition:
-    """LOCAL_POSITION_NED: t [s] vehicle time, position and velocity in the local NED frame [m, m/s]; ``src``."""
+    """LOCAL_POSITION_NED: t [s] vehicle time, position and velocity in the local NED frame [m, m/s]; ``src``.
+    Immutable by convention (see above)."""
 
     t: float
     position: Vec3
@@ -148,9 +160,10 @@ class LocalPosition:
     src: Source | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ToolWrench:
-    """Force/torque sensor at the tool tip: t [s], force [N] and torque [N m] on the tool, body FRD; ``src``."""
+    """Force/torque sensor at the tool tip: t [s], force [N] and torque [N m] on the tool, body FRD; ``src``.
+    Immutable by convention (see above)."""
 
     t: float
     force: Vec3
@@ -158,10 +171,10 @@ class ToolWrench:
     src: Source | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class MotorReport:
     """The wrench the reported motor outputs imply (through the vehicle's motor model): t [s] vehicle time,
-    thrust ρ [N] along −z body, torque τ̄ [N m] body FRD; ``src``."""
+    thrust ρ [N] along −z body, torque τ̄ [N m] body FRD; ``src``. Immutable by convention (see above)."""
 
     t: float
     thrust: float
@@ -197,6 +210,9 @@ def tool_wrench_to_cog(
         torque_tip_body[2] + d[0] * f[1] - d[1] * f[0],
     )
     return fw, te  # type: ignore[return-value]
+
+
+_isfinite = math.isfinite
 
 
 def _all_finite(*groups: Iterable[float]) -> bool:
@@ -282,8 +298,16 @@ class TelemetryState:
         return max(0.0, now - t)
 
     def is_stale(self, source: str, now: float) -> bool:
-        """True when ``source`` was never seen or its newest sample is older than :meth:`limit`."""
-        return self.age(source, now) > self.limit(source)
+        """True when ``source`` was never seen or its newest sample is older than :meth:`limit`.
+
+        The same as ``age(source, now) > limit(source)``, inlined (the control cycle asks twice per sample)."""
+        t = self._stamp.get(source)
+        limit = 3.0 * self.periods.get(source, 0.0)
+        if not limit > 0.05:  # staleness_limit: max(0.05, 3 period)
+            limit = 0.05
+        if t is None or not _isfinite(now):  # never seen, or now not finite: the age is inf
+            return limit < math.inf
+        return now - t > limit  # max(0, now - t) > limit: the limit is >= 0.05
 
     def stale_sources(self, now: float, sources: Iterable[str]) -> list[str]:
         """The subset of ``sources`` that is stale at vehicle time ``now`` [s]."""

@@ -251,6 +251,18 @@ def test_the_ideal_adapter_commands_the_law_and_the_record_holds_its_inputs():
     assert math.isnan(rec.latency_ms) and rec.param_set == ""  # filled by the supervisor
 
 
+def test_last_output_is_the_laws_output_of_the_last_step():
+    c = _cycle()
+    assert c.last_output is None
+    att = _att(10.0, (0.05, -0.1, 0.2), (0.1, 0.0, -0.2))
+    rec = c.step(att, _state())
+    u = IdaPbcController(VEHICLE, DESIRED).step(POS, (0.0, 0.0, 0.0), att.euler, att.rates, (0.0, 0.0, 0.0),
+                                                 (0.0, 0.0, 0.0), HOVER_Z)
+    assert isinstance(rec, CycleRecord) and c.last_output == u
+    assert isinstance(c.step(_att(10.2), _state(t_pos=10.0)), Failsafe)  # stopped before the law
+    assert c.last_output is None
+
+
 # ---------------------------------------------------------------------------------------------------- guards
 def test_the_euler_guard_band_fails_safe():
     c = _cycle(max_tilt=1.2)  # 1.5 x 1.2 rad: the tilt check lets 83 deg through, the guard band does not

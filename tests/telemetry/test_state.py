@@ -65,6 +65,24 @@ def test_staleness_per_source_on_vehicle_clock():
     assert s.stale_sources(1.06, [ATTITUDE, POSITION]) == [ATTITUDE]
 
 
+@given(st.sampled_from([0.0, 0.004, 1 / 30, 1.0, 2, math.inf, math.nan]),
+       st.one_of(st.none(), st.floats(-10.0, 10.0)),
+       st.one_of(st.floats(-10.0, 10.0), st.sampled_from([math.nan, math.inf, -math.inf])))
+def test_is_stale_is_age_beyond_limit(period, stamped, now):
+    """is_stale is inlined for the control cycle: it must stay ``age > limit`` (never seen, a non-finite now, a
+    sample from the future, an int, infinite or NaN period)."""
+    s = TelemetryState({POSITION: period})
+    if stamped is not None:
+        s.stamp(POSITION, stamped)
+    assert s.is_stale(POSITION, now) == (s.age(POSITION, now) > s.limit(POSITION))
+    assert s.is_stale(WRENCH, now) == (s.age(WRENCH, now) > s.limit(WRENCH))  # no period requested
+
+
+def test_samples_compare_by_value():
+    assert Attitude(1.0, (0.0, 0.1, 0.2), (0.0, 0.0, 0.0)) == Attitude(1.0, (0.0, 0.1, 0.2), (0.0, 0.0, 0.0))
+    assert LocalPosition(1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) != LocalPosition(2.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
 def test_non_finite_samples_are_refused_and_reported(bad):
     s = TelemetryState({ATTITUDE: 0.01})
