@@ -104,6 +104,7 @@ class KnownWrench:
     """
 
     name = "known"
+    uses_commands = False
 
     def __init__(self, wrench: WrenchFunction | None) -> None:
         self.wrench = wrench

@@ -134,7 +134,8 @@ class ControlCycle:
         task = self.task if started else self.pre_task  # self.flying
         if task is None:  # pre-arm streaming on the ground: neutral setpoint (zero rates, zero thrust)
             sp = output.neutral(now)
-            wrench.commanded(output.applied(sp))
+            if wrench.uses_commands:
+                wrench.commanded(output.applied(sp))
             return sp
         position, velocity = pos.position, pos.velocity
         out = task.update(TaskInput(now, position, velocity, euler, w.contact_force, state.landed, rates))
@@ -152,7 +153,8 @@ class ControlCycle:
             sp = output.convert(u, rates, now, out)
         except OutputRefusedError as exc:
             return Failsafe(str(exc))
-        wrench.commanded(output.applied(sp))
+        if wrench.uses_commands:
+            wrench.commanded(output.applied(sp))
         if not sp.finite:
             return Failsafe(f"non-finite setpoint {sp.values} refused")
         est = w.estimate

@@ -533,11 +533,11 @@ class FlightSupervisor:
         time); ``dry_duration`` [s] ends a dry run."""
         backend = self.backend
         dur = self.cfg.task.duration
-        t0 = backend.now()
+        dry = backend.deadline(dry_duration) if dry_duration is not None else None
         done = self.end.done
         while not done.is_set():
             await backend.wait_for(done.is_set, 0.25)
-            if dry_duration is not None and backend.now() - t0 >= dry_duration:
+            if dry is not None and dry.expired:
                 break
             reached = self.task.reached_at if self.task is not None else None
             if dur is not None and reached is not None and backend.now() - reached >= dur:

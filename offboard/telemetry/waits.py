@@ -17,7 +17,7 @@ from typing import Any
 
 from offboard.telemetry.state import VehicleClock
 
-__all__ = ["SILENCE_S", "STALL_FACTOR", "VehicleWaits"]
+__all__ = ["SILENCE_S", "STALL_FACTOR", "VehicleDeadline", "VehicleWaits"]
 
 SILENCE_S = 3.0  # local time [s] without any message after which a wait on the vehicle clock gives up
 STALL_FACTOR = 20.0  # a wait also ends after this many times its span of local time (a stalled vehicle clock)
@@ -25,6 +25,52 @@ STALL_FACTOR = 20.0  # a wait also ends after this many times its span of local 
 
 def _never() -> bool:
     return False
+
+
+class VehicleDeadline:
+    """A span of vehicle time from the moment it is made (see the module docstring).
+
+    It has expired once ``timeout`` [s] of vehicle time has passed, or nothing was heard for ``silence`` [s] of
+    local time, or — a vehicle whose clock stalls while it talks — :data:`STALL_FACTOR` × ``timeout`` +
+    ``silence`` of local time has passed. Vehicle time is summed from the stamps' forward steps, so a clock that
+    goes back (a reboot) counts nothing and is followed from its new value; before the vehicle clock exists local
+    time counts. Every loop that retries until a deadline uses one, so a silent vehicle ends it too.
+    """
+
+    def __init__(self, waits: VehicleWaits, timeout: float, silence: float = SILENCE_S) -> None:
+        self._waits = waits
+        self.timeout = float(timeout)
+        self.silence = float(silence)
+        self._l0 = waits._local()
+        self._v_last = waits.now()
+        self._elapsed = 0.0
+
+    def _update(self) -> float:
+        w = self._waits
+        v, now_l = w.now(), w._local()
+        if math.isnan(v) or math.isnan(self._v_last):  # no vehicle clock (yet): local time counts
+            self._elapsed = now_l - self._l0
+        elif v > self._v_last:
+            self._elapsed += v - self._v_last
+        self._v_last = v
+        return now_l
+
+    @property
+    def elapsed(self) -> float:
+        """Vehicle time [s] counted so far."""
+        self._update()
+        return self._elapsed
+
+    @property
+    def remaining(self) -> float:
+        """Vehicle time [s] left (≥ 0)."""
+        return max(0.0, self.timeout - self.elapsed)
+
+    @property
+    def expired(self) -> bool:
+        now_l = self._update()
+        return (self._elapsed >= self.timeout or now_l - max(self._waits.last_heard, self._l0) > self.silence
+                or now_l - self._l0 > STALL_FACTOR * self.timeout + self.silence)
 
 
 class VehicleWaits:
@@ -42,11 +88,11 @@ class VehicleWaits:
         self._clock = clock
         self._local = local_clock
         self._waiters: list[asyncio.Future[None]] = []
-        self._last_heard = -math.inf  # local time [s] of the newest message
+        self.last_heard = -math.inf  # local time [s] of the newest message
 
     def heard(self) -> None:
         """A message arrived: wake every waiter to re-check its condition."""
-        self._last_heard = self._local()
+        self.last_heard = self._local()
         waiters, self._waiters = self._waiters, []
         for w in waiters:
             if not w.done():
@@ -60,32 +106,22 @@ class VehicleWaits:
         """Vehicle time [s] of the newest stamped message (``nan`` before the first); never extrapolated."""
         return self._vehicle()[0]
 
-    async def wait_for(self, predicate: Callable[[], bool], timeout: float, silence: float = SILENCE_S) -> bool:
-        """Until ``predicate()`` holds (re-checked at every message): True. False once ``timeout`` [s] of vehicle
-        time has passed, or nothing was heard for ``silence`` [s] of local time, or — a vehicle whose clock stalls
-        while it talks — :data:`STALL_FACTOR` × ``timeout`` + ``silence`` of local time has passed.
+    def deadline(self, timeout: float, silence: float = SILENCE_S) -> VehicleDeadline:
+        """A deadline ``timeout`` [s] of vehicle time from now (see :class:`VehicleDeadline`)."""
+        return VehicleDeadline(self, timeout, silence)
 
-        Vehicle time is summed from the stamps' forward steps: a clock that goes back (a reboot) counts nothing
-        and is followed from its new value; local time counts only before the vehicle clock exists."""
+    async def wait_for(self, predicate: Callable[[], bool], timeout: float, silence: float = SILENCE_S) -> bool:
+        """Until ``predicate()`` holds (re-checked at every message): True; False once the
+        :class:`VehicleDeadline` of ``timeout`` [s] has expired."""
         loop = asyncio.get_running_loop()
-        l0 = self._local()
-        v_last = self.now()
-        elapsed = 0.0
-        local_cap = STALL_FACTOR * timeout + silence
+        dl = self.deadline(timeout, silence)
         while not predicate():
-            (v, rate), now_l = self._vehicle(), self._local()
-            if math.isnan(v) or math.isnan(v_last):
-                elapsed = now_l - l0
-            elif v > v_last:
-                elapsed += v - v_last
-            v_last = v
-            if elapsed >= timeout or now_l - max(self._last_heard, l0) > silence or now_l - l0 > local_cap:
+            if dl.expired:
                 return False
             fut: asyncio.Future[None] = loop.create_future()
             self._waiters.append(fut)
-            hint = (timeout - elapsed) / rate  # a wake-up only: the checks above decide
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fut, max(min(hint, silence), 1e-3))
+            with contextlib.suppress(TimeoutError):  # a wake-up only: the deadline decides
+                await asyncio.wait_for(fut, max(min(dl.remaining / self._vehicle()[1], silence), 1e-3))
         return True
 
     async def sleep(self, seconds: float, silence: float = SILENCE_S) -> None:

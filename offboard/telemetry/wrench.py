@@ -61,10 +61,11 @@ class WrenchReading:
 
 
 class WrenchSource(Protocol):
-    """What the control cycle needs of a wrench source."""
+    """What the control cycle needs of a wrench source (``uses_commands``: it wants :meth:`commanded`)."""
 
     name: str
     notes: list[str]
+    uses_commands: bool
 
     def read(self, att: Attitude, state: TelemetryState, tool_offset: Vec3) -> WrenchReading | str:
         """This cycle's wrench at vehicle time ``att.t``; a str is a failsafe reason."""
@@ -91,6 +92,7 @@ class NoWrench:
     """``--wrench none``: zeros to the law; a sensor reading, when there is one, is logged and detects contact."""
 
     name = "none"
+    uses_commands = False
 
     def __init__(self) -> None:
         self.notes: list[str] = []
@@ -146,6 +148,7 @@ class ObserverWrench:
         self._lag_t = WrenchLag(motor_time_constant)
         self.motor_limit = float(motor_limit)
         self.from_commands = bool(from_commands)
+        self.uses_commands = self.from_commands
         self.calibration_s = float(calibration)
         self._commanded: tuple[float, Vec3] | None = None
         self._pos_t = math.nan

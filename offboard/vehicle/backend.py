@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 from offboard.output.adapters import Setpoint
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, TelemetryState, ToolWrench
+from offboard.telemetry.waits import VehicleDeadline
 from offboard.vehicle.personality import Heartbeat, Personality
 
 __all__ = ["STREAMS", "Capabilities", "SampleSink", "VehicleBackend"]
@@ -126,6 +127,10 @@ class VehicleBackend(Protocol):
 
     async def sleep(self, seconds: float) -> None:
         """``seconds`` of vehicle time."""
+        ...
+
+    def deadline(self, timeout: float) -> VehicleDeadline:
+        """``timeout`` [s] of vehicle time from now; expires early when the vehicle goes silent."""
         ...
 
     async def request_streams(self, streams: list[tuple[str, float]], personality: Personality) -> list[str]:

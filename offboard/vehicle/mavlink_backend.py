@@ -30,6 +30,7 @@ from offboard.output.adapters import Setpoint
 from offboard.records.log import TlogWriter
 from offboard.telemetry.motors import MotorModel
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolWrench
+from offboard.telemetry.waits import VehicleDeadline
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.vehicle.personality import (
@@ -147,6 +148,9 @@ class MavlinkBackend:
 
     async def sleep(self, seconds: float) -> None:
         await self._vlink.sleep(seconds)
+
+    def deadline(self, timeout: float) -> VehicleDeadline:
+        return self._vlink.waits.deadline(timeout)
 
     # ------------------------------------------------------------------ receive
     def _frame_sent(self, frame: bytes) -> None:

@@ -39,7 +39,7 @@ from offboard.config.fly import FlyConfig
 from offboard.output.adapters import Setpoint
 from offboard.output.thrust import SetpointError
 from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition
-from offboard.telemetry.waits import VehicleWaits
+from offboard.telemetry.waits import VehicleDeadline, VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError
 from offboard.vehicle.protocol import MAV_CMD_DO_SET_MODE
@@ -264,6 +264,9 @@ class MavsdkBackend:
     async def sleep(self, seconds: float) -> None:
         await self._waits.sleep(seconds)
 
+    def deadline(self, timeout: float) -> VehicleDeadline:
+        return self._waits.deadline(timeout)
+
     def _wake(self) -> None:
         self._waits.heard()
 
@@ -458,11 +461,10 @@ class MavsdkBackend:
                 await self._command_mode(personality, custom_mode)
             return await self.wait_for(lambda: self._mode_is(custom_mode), timeout)
         # DO_SET_MODE, resent every second (ArduPilot ignores its first second); local time before the clock exists
-        clock = self.now if math.isfinite(self.now()) else self._local
-        t_end = clock() + timeout
-        while clock() < t_end:
+        dl = self._waits.deadline(timeout)
+        while not dl.expired:
             await self._command_mode(personality, custom_mode)
-            if await self.wait_for(lambda: self._mode_is(custom_mode), 1.0):
+            if await self.wait_for(lambda: self._mode_is(custom_mode), min(1.0, dl.remaining)):
                 return True
         return self._mode_is(custom_mode)
 

@@ -218,34 +218,34 @@ class VehicleLink:
 
     async def set_mode(self, personality: Personality, custom_mode: int, timeout: float = 6.0,
                        resend: float = 1.0) -> bool:
-        """DO_SET_MODE until the heartbeat shows ``custom_mode`` (resent every ``resend`` s); False on timeout."""
-        deadline = self.now() + timeout
+        """DO_SET_MODE until the heartbeat shows ``custom_mode`` (resent every ``resend`` s); False once
+        ``timeout`` [s] of vehicle time has passed or the vehicle went silent."""
+        dl = self.waits.deadline(timeout)
         while not self.mode_is(custom_mode):
-            remaining = deadline - self.now()
-            if remaining <= 0.0:
+            if dl.expired:
                 return False
             await self.command(MAV_CMD_DO_SET_MODE, personality.set_mode_params(custom_mode),
-                               timeout=min(0.5, remaining), retries=1)
-            if await self.wait_for(lambda: self.mode_is(custom_mode), min(resend, max(deadline - self.now(), 0.0))):
+                               timeout=min(0.5, dl.remaining), retries=1)
+            if await self.wait_for(lambda: self.mode_is(custom_mode), min(resend, dl.remaining)):
                 return True
         return True
 
     async def arm(self, arm: bool = True, timeout: float = 30.0, retry: float = 1.0) -> tuple[bool, str]:
         """Arm (or disarm) and confirm from the heartbeat, retrying every ``retry`` s while refused (a real
         autopilot is armable only some seconds after its estimate is ready); (ok, explanation of the last refusal).
-        """
-        deadline = self.now() + timeout
+        ``timeout`` [s] is vehicle time; a vehicle that goes silent ends the attempts too."""
+        dl = self.waits.deadline(timeout)
         last = "no answer"
         while self.armed != arm:
-            if self.now() >= deadline:
+            if dl.expired:
                 return False, last
             r = await self.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 0.0), timeout=0.5, retries=1)
             if r is not None and r != MAV_RESULT_ACCEPTED:
                 texts = "; ".join(self.statustexts[-3:])
                 last = f"{MAV_RESULT_NAMES.get(r, r)}" + (f" ({texts})" if texts else "")
-                await self.sleep(min(retry, max(deadline - self.now(), 0.0)))
+                await self.sleep(min(retry, dl.remaining))
                 continue
             if r == MAV_RESULT_ACCEPTED:
                 last = "accepted but the heartbeat does not show it"
-            await self.wait_for(lambda: self.armed == arm, min(retry, max(deadline - self.now(), 0.0)))
+            await self.wait_for(lambda: self.armed == arm, min(retry, dl.remaining))
         return True, ""

@@ -124,6 +124,8 @@ class _Task:
 class _Spy(NoWrench):
     """NoWrench that records what the cycle tells it."""
 
+    uses_commands = True
+
     def __init__(self) -> None:
         super().__init__()
         self.after: list[TaskOutput] = []
