@@ -20,7 +20,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check offboard sim tests bench
 
 test: $(STAMP) lint
-	HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q
+	@mkdir -p out
+	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q; rc=$$?; \
+	  echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; exit $$rc
 
 demo: $(STAMP)
 	$(PY) -m offboard.cli demo --out out/demo

@@ -71,6 +71,11 @@ def main() -> int:
                 continue
             raise
         module.main(emit)
+    wall = ROOT / "out" / "make_test_wall_s"  # written by `make test` (Makefile)
+    if wall.exists():
+        emit("make_test_wall_s", float(wall.read_text().split()[0]), "s")
+    else:
+        print("# make_test_wall_s: run `make test` first (it writes out/make_test_wall_s)", flush=True)
     return 0
 
 

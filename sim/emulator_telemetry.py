@@ -58,7 +58,7 @@ class Telemetry:
             return None
         if name == "ODOMETRY" and ap.name != "px4":
             return None
-        tb = int(t * 1000.0) & 0xFFFFFFFF
+        tb = round(t * 1000.0) & 0xFFFFFFFF  # t = k dt accumulated in floats: int() would give k - 1 at times
         tu = int(t * 1e6)
         e = self.emu.est
         if name == "ATTITUDE":

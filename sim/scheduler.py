@@ -21,7 +21,7 @@ Only the pacing and the lockstep timeout read the wall clock; nothing here draws
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 
 __all__ = ["DEFAULT_CLIENT_DELAY", "LockstepStats", "Scheduler"]
@@ -76,6 +76,7 @@ class Scheduler:
         # ATTITUDE stamp [ms] -> (simulated delivery time [s], held: simulated time waits for its answer)
         self._sent: OrderedDict[int, tuple[float, bool]] = OrderedDict()
         self._held = 0  # entries of _sent with held = True
+        self._answered: deque[int] = deque(maxlen=_RECENT)  # stamps answered (a client answers a stamp once)
         self._wait_start: float | None = None  # wall time [s] the current wait began
 
     # ------------------------------------------------------------------ pacing
@@ -114,8 +115,8 @@ class Scheduler:
 
     def attitude_delivered(self, tb: int, t_sim: float) -> None:
         """An ATTITUDE stamped ``tb`` [ms] was handed to the API link's socket at simulated ``t_sim`` [s]."""
-        if not self.lockstep or tb in self._sent:
-            return
+        if not self.lockstep or tb in self._sent or tb in self._answered:
+            return  # a stamp seen again (a client drops a sample with the time of the last one: never answered)
         held = self.engaged
         self._sent[tb] = (t_sim, held)
         self._held += held
@@ -149,6 +150,7 @@ class Scheduler:
         while self._sent:  # this one and every older one are answered (or skipped by the client)
             k, (_, held) = self._sent.popitem(last=False)
             self._held -= held
+            self._answered.append(k)
             if k == tb:
                 break
         if not self.engaged:

@@ -39,7 +39,7 @@ from offboard.physics.rotations import Vec3
 from offboard.tasks.factory import make_task
 from offboard.tasks.hover import HoverTask
 from offboard.vehicle.backend import VehicleBackend
-from offboard.vehicle.mavlink_backend import MavlinkBackend
+from offboard.vehicle.mavlink_backend import MavlinkBackend, setpoint_stamp
 from offboard.vehicle.mavsdk_backend import MavsdkBackend
 from offboard.vehicle.personality import personality_from_heartbeat
 
@@ -655,10 +655,6 @@ class TlogReplay:
         return [o for o in self.replay.outs if o.sent]
 
 
-def _stamp(kind: str, t: float) -> int:
-    return int(t * 1e6) if kind == "actuator" else int(t * 1e3) & 0xFFFFFFFF  # as MavlinkBackend.send stamps
-
-
 def replay_tlog(path: str | Path, cfg: FlyConfig, csv: str | Path | None = None,
                 out: IO[str] | None = None) -> TlogReplay:
     """Replay a flight's .tlog through :class:`MavlinkReplay` with ``cfg`` (the same or another desired body).
@@ -751,6 +747,6 @@ def replay_tlog(path: str | Path, cfg: FlyConfig, csv: str | Path | None = None,
         mine = [o for o in r.outs if o.sent]
         for o, (stamp, vals) in zip(mine, recorded, strict=False):
             values = (*o.values, 0.0, 0.0, 0.0, 0.0) if kind == "actuator" else o.values
-            if _stamp(kind, o.t) == stamp and float32_bits(values) == float32_bits(vals):
+            if setpoint_stamp(kind, o.t) == stamp and float32_bits(values) == float32_bits(vals):
                 equal += 1
     return TlogReplay(r, ph, received, attitudes, recorded, compared, equal, rows, undecoded)

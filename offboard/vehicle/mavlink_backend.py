@@ -42,7 +42,7 @@ from offboard.vehicle.personality import (
 )
 from offboard.vehicle.protocol import VehicleLink
 
-__all__ = ["MAVLINK_CAPABILITIES", "MavlinkBackend"]
+__all__ = ["MAVLINK_CAPABILITIES", "MavlinkBackend", "setpoint_stamp"]
 
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: body rates and thrust only
 FT_SENSOR_NAME = "FT_SENSOR"
@@ -55,6 +55,12 @@ _STREAM_IDS = {
 }
 
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED")
+
+
+def setpoint_stamp(kind: str, t: float) -> int:
+    """The stamp a setpoint answering the sample of vehicle time ``t`` [s] carries: SET_ACTUATOR_CONTROL_TARGET
+    time_usec [µs], SET_ATTITUDE_TARGET time_boot_ms [ms] (the sample's own, so a lockstep emulator can match it)."""
+    return round(t * 1e6) if kind == "actuator" else round(t * 1e3) & 0xFFFFFFFF
 
 
 class MavlinkBackend:
@@ -314,11 +320,11 @@ class MavlinkBackend:
         v = sp.values
         if sp.kind == "actuator":
             msg = conn.mav.set_actuator_control_target_encode(
-                round(sp.t * 1e6), 0, link.target_system, link.target_component, [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0,
-                                                                               0.0])
+                setpoint_stamp(sp.kind, sp.t), 0, link.target_system, link.target_component,
+                [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0, 0.0])
         elif sp.kind == "rates":
             msg = conn.mav.set_attitude_target_encode(
-                round(sp.t * 1e3) & 0xFFFFFFFF, link.target_system, link.target_component, ATTITUDE_IGNORE,
+                setpoint_stamp(sp.kind, sp.t), link.target_system, link.target_component, ATTITUDE_IGNORE,
                 [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
         else:
             raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")

@@ -25,9 +25,9 @@ TRANSLATION = ("x", "y", "z", "vx", "vy", "vz", "target_z", "rho", "z_rho", "sp_
 
 
 async def _fly(log_dir: Path) -> dict[str, Any]:
-    from tests.e2e.harness import app_for, start_emulator
+    from tests.e2e.harness import app_for, start_vehicle
 
-    async with start_emulator("--speedup", "3") as emu:
+    async with start_vehicle() as emu:
         app = app_for(["--connect", emu.api_url, *FLIGHT, "--arm"], log_dir)
         code = await app.run()
     assert code == 0, app.stats.exit_reason

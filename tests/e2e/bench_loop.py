@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.e2e.harness import fly_subprocess, start_emulator  # noqa: E402
+from tests.e2e.harness import fly_subprocess, start_emulator, start_vehicle  # noqa: E402
 
 
 async def _one(rate: int, seconds: float) -> dict:
@@ -35,8 +35,28 @@ async def _one(rate: int, seconds: float) -> dict:
     return summary
 
 
+async def _lockstep_hover(seconds: float) -> dict:
+    """The summary of a hover of ``seconds`` in lockstep at full speed."""
+    with tempfile.TemporaryDirectory() as d:
+        async with start_vehicle() as emu:
+            code, summary, err = await fly_subprocess(
+                ["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", str(seconds)], Path(d),
+                timeout=seconds + 120.0)
+    if not summary or code != 0:
+        raise RuntimeError(f"lockstep hover exited {code}: {summary.get('exit_reason') if summary else err[-1000:]}")
+    return summary
+
+
+def lockstep_speedup(emit: Callable[[str, float, str], None], seconds: float = 30.0) -> None:
+    """``emulator_lockstep_speedup``: simulated seconds per wall second of a lockstep hover, app and emulator
+    included (the app's cycles on the vehicle clock against the same cycles on the wall clock)."""
+    s = asyncio.run(_lockstep_hover(seconds))
+    emit("emulator_lockstep_speedup", s["loop_rate_hz_wall"] / s["loop_rate_hz_vehicle"], "x")
+
+
 def main(emit: Callable[[str, float, str], None], seconds: float = 60.0) -> None:
     """Emit the loop_* figures (a missing figure is emitted as nan)."""
+    lockstep_speedup(emit)
     for rate in (250, 1000):
         s = asyncio.run(_one(rate, seconds))
         emit(f"loop_{rate}_achieved_hz", s["loop_rate_hz_vehicle"], "Hz")

@@ -136,6 +136,30 @@ async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_T
         pump.cancel()
 
 
+LOCKSTEP_FREE_RUN = "10"  # --speedup outside lockstep (boot, preparation, after a timeout): not a flood of telemetry
+
+
+def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
+    """Emulator ARGS for a flight of the app in lockstep (``--lockstep``, free-running at
+    :data:`LOCKSTEP_FREE_RUN` while the app does not stream): any ``--speedup`` given is dropped. The app keeps its
+    timers on the vehicle clock, so in lockstep the flight's physics and sequence of commands depend on neither the
+    wall clock nor the machine's load."""
+    out: list[str] = []
+    it = iter(args)
+    for a in it:
+        if a == "--speedup":
+            next(it, None)
+        elif not a.startswith("--speedup="):
+            out.append(a)
+    return ("--lockstep", "--speedup", LOCKSTEP_FREE_RUN, *out)
+
+
+def start_vehicle(*args: str, realtime: str | None = None, **kw: Any) -> Any:
+    """:func:`start_emulator` for a flight of the app: in lockstep (:func:`lockstep`) unless ``realtime`` says why
+    the test's subject is real time (pauses of processes, MAVSDK's wall-clock resend, …); then ARGS as given."""
+    return start_emulator(*(args if realtime else lockstep(args)), **kw)
+
+
 # ------------------------------------------------------------------------------------------------ MAVLink
 class Client:
     """A raw pymavlink client (our link layer) that queues every message for awaiting."""

@@ -8,15 +8,14 @@ import math
 import pytest
 
 from offboard.link.mavlink import ARDUCOPTER_MODES
-from tests.e2e.harness import Truth, app_for, start_emulator
+from tests.e2e.harness import Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "3"
 LOITER, BRAKE, LAND, GUIDED_NOGPS = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED_NOGPS"))
 
 
 async def _run(tmp_path, *args):
-    async with start_emulator("--speedup", SPEEDUP, "--autopilot", "ardupilot") as emu:
+    async with start_vehicle("--autopilot", "ardupilot") as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", *args], tmp_path)
         code = await app.run()
@@ -58,7 +57,7 @@ async def test_hover_guided_nogps_with_hover_thrust_parameter(tmp_path):
 
 async def test_waits_for_ekf_origin_and_armability_of_a_real_boot(tmp_path):
     """--real-boot: position from 18 s, armable from 22 s, mode changes ignored in the first second."""
-    async with start_emulator("--speedup", "6", "--autopilot", "ardupilot", "--real-boot") as emu:
+    async with start_vehicle("--autopilot", "ardupilot", "--real-boot") as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "5",
                        "--set-guid-options"], tmp_path)

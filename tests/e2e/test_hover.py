@@ -7,14 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "3"
 
 
 async def _hover(tmp_path, emu_args, app_args, duration=20.0):
-    async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
+    async with start_vehicle(*emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--truth", emu.truth_url, "--task", "hover", "--arm",
                        "--duration", str(duration),

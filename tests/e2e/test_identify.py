@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from offboard.config.airframe import load_airframe
-from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, start_emulator
+from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, start_vehicle
 from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
 from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
 
@@ -40,13 +40,13 @@ AXES = ("roll", "pitch", "yaw")
 STEP_INERTIAS = (1.0,)
 
 
-async def _identify(tmp_path: Path, autopilot: str, *extra: str, speedup: str = "1"):
+async def _identify(tmp_path: Path, autopilot: str, *extra: str):
     """``offboard identify --connect … --arm --vehicle COPY --write --json`` in its own process; (rc, doc, err, …)."""
     d = tmp_path / f"identify-{autopilot}"
     d.mkdir()
     vehicle = d / "vehicle.toml"
     shutil.copy(ROOT / "config/vehicles/quad_x.toml", vehicle)
-    async with start_emulator("--speedup", speedup, "--autopilot", autopilot, "--truth-rate", "100") as emu:
+    async with start_vehicle("--autopilot", autopilot, "--truth-rate", "100") as emu:
         truth = await Truth.open(emu.truth_url)
         cmd = [sys.executable, "-m", "offboard.cli", "identify", "--connect", emu.api_url, "--arm", "--vehicle",
                str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
@@ -70,7 +70,7 @@ async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
         args.append("--set-guid-options")
     d = tmp_path / f"steps-{autopilot}-{n}"
     d.mkdir()
-    async with start_emulator("--speedup", "1", "--autopilot", autopilot, "--truth-rate", "250") as emu:
+    async with start_vehicle("--autopilot", autopilot, "--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
         truth.close()
@@ -141,7 +141,7 @@ async def test_limits_tripped_by_the_first_step_abort_to_hold_and_write_nothing(
     text = (ROOT / "config/tasks/identify.toml").read_text().replace("max_rate = 2.0 ", "max_rate = 0.3 ")
     assert "max_rate = 0.3 " in text
     task.write_text(text)
-    code, doc, err, vehicle, truth = await _identify(tmp_path, "px4", "--task-file", str(task), speedup="3")
+    code, doc, err, vehicle, truth = await _identify(tmp_path, "px4", "--task-file", str(task))
     assert code == 3, err[-2000:]
     reason = doc["flight"]["exit_reason"]
     assert reason.startswith("task identify: abort: roll rate") and "beyond the limit 0.3 rad/s" in reason

@@ -39,7 +39,6 @@ from __future__ import annotations
 import bisect
 import csv
 import math
-import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,7 +64,7 @@ from offboard.telemetry.wrench import SensorWrench
 from sim.autopilot.control import Mixer
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
-from tests.e2e.harness import ROOT, Truth, fly_subprocess, start_emulator
+from tests.e2e.harness import ROOT, Truth, fly_subprocess, start_vehicle
 
 KP, KP_YAW = 16.0, 4.0
 WORLD = "tests/e2e/worlds/roll_impulse_tool.toml"
@@ -275,7 +274,7 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     kr, kry = desired.damping_rot[0][0], desired.damping_rot[2][2]
     d = tmp_path / f"n{n}"
     d.mkdir()
-    async with start_emulator("--speedup", str(speedup), "--truth-rate", "200", "--px4-version", "1.13",
+    async with start_vehicle("--truth-rate", "200", "--px4-version", "1.13",
                               "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
         truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(
@@ -351,20 +350,14 @@ async def test_fast_motors_fall_in_the_lag_inclusive_band(tmp_path):
 
 
 @pytest.mark.e2e
-@pytest.mark.skipif(os.environ.get("IDAPBC_REALTIME_TESTS") != "1",
-                    reason="the acceptance as written needs ≲ 2 ms of total delay at 1 kHz, real time: on a shared "
-                           "CI machine N = 3 sits at its limit (passed 3 of 5 runs here; docs/impulse.md). Run with "
-                           "IDAPBC_REALTIME_TESTS=1 on an idle machine")
 async def test_roll_impulse_follows_desired_inertia(tmp_path):
-    # The issue's acceptance as written: peaks within 25 % of N φ̈ + K̄_R φ̇ + K_P φ = τ_e and bigger N → smaller
-    # peak, with the 20 ms motors. It needs every delay small (docs/impulse.md): sensor and loop at 1 kHz, the
-    # impulse-conserving motor lead, and the emulator reading its links every 1 ms of wall time at speedup 1
-    # (at speedup K its I/O waits K times longer in simulated time). Measured with the patch applied (local,
-    # 5 runs): N = 0.3 0.0620-0.0621, N = 1 0.0563-0.0584, N = 3 0.0435 / 0.0493 / 0.0491 / 0.0594 (limit
-    # 0.0545) and once a 50 ms ATTITUDE gap (app failsafe) at 1 kHz, against 0.0622 / 0.0569 / 0.0436.
+    # The paper's acceptance as written: peaks within 25 % of N φ̈ + K̄_R φ̇ + K_P φ = τ_e and bigger N → smaller
+    # peak, with the 20 ms motors. It needs every delay small (docs/impulse.md): sensor and loop at 1 kHz and the
+    # impulse-conserving motor lead. In lockstep the delays are those of the latency model (docs/lockstep.md: the
+    # client's compute time, the rate loop at 1 kHz), in simulated time, whatever the machine's load.
     peaks = {}
     for n in (0.3, 1.0, 3.0):
-        got, _, _ = await _flight(tmp_path, n, speedup=1, emulator_args=("--rate-loop-hz", "1000", "--tick", "0.001"),
+        got, _, _ = await _flight(tmp_path, n, emulator_args=("--rate-loop-hz", "1000"),
                                   app_args=("--rate", "1000", "--sensor-rate", "1000", "--motor-lead", "200"))
         want = model_peak_roll(n, desired_body(n).damping_rot[0][0], KP)
         print(f"N = {n}: peak roll {got:.4f} rad (model {want:.4f})")

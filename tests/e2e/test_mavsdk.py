@@ -1,7 +1,8 @@
 """Acceptance of ``offboard fly --backend mavsdk`` against the real emulator, through MAVSDK-Python 4.x.
 
-MAVSDK paces its command retransmissions and its 20 Hz setpoint resend on the wall clock, so these runs use a
-small speedup (2x, as tests/sim/test_emulator_mavsdk.py); every figure asserted is on the simulated clock or in
+Real time, not lockstep: MAVSDK stamps its setpoints with its own clock and paces its command retransmissions and
+its 20 Hz setpoint resend on the wall clock (docs/lockstep.md), so these runs use a small speedup (2x, as
+tests/sim/test_emulator_mavsdk.py); every figure asserted is on the simulated clock or in
 metres (truth link). Hover from the ground within 0.15 m (issue #5), PX4 and ArduPilot; ArduPilot is left through
 BRAKE then LAND by the app's own DO_SET_MODE (never LOITER); a GCS mode change makes it yield; a link cut fails
 safe to Hold; GUID_OPTIONS bit 3 clear is refused before anything is armed.

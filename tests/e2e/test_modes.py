@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
 
 
 async def test_dry_run_computes_without_sending(tmp_path):
-    async with start_emulator("--speedup", "3") as emu:
+    async with start_vehicle() as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--dry-run", "--duration", "3"],
                       tmp_path)
@@ -24,7 +24,7 @@ async def test_dry_run_computes_without_sending(tmp_path):
 
 
 async def test_land_task_lands_a_hovering_vehicle(tmp_path):
-    async with start_emulator("--speedup", "3") as emu:
+    async with start_vehicle() as emu:
         truth = await Truth.open(emu.truth_url)
         hover = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "2"], tmp_path / "a")
         assert await hover.run() == 0

@@ -28,13 +28,12 @@ from offboard.records.energy import (
 )
 from offboard.tasks.slide import tip_position
 from sim.emulator_world import load_world
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
 # Real time: the slide's first contact is an impact whose absorption depends on the loop's timing; at 2x on this
 # shared 2-core machine under other work (load 4) the push phase ran past the slide-speed bound (0.88 m/s, observer,
 # rough) or the app missed ATTITUDE for 50 ms of vehicle time, where at 1x the same load passed.
-SPEEDUP = "1"
 SEED = "7"
 # Force residual at the default 10 rad/s, torque residual at 50 rad/s. With the torque at 10 rad/s too the estimate
 # lags the impact of the contact by 1/K = 0.1 s, the contact torque (d x f, ~1 N m) pitches the vehicle nose down
@@ -71,7 +70,7 @@ async def _slide(tmp_path, world_task, wrench, *extra):
     ceiling = load_world(world).ceiling
     assert ceiling is not None
     task = ["--task-file", task_file] if task_file else []
-    async with start_emulator("--speedup", SPEEDUP, "--seed", SEED, "--world", world) as emu:
+    async with start_vehicle("--seed", SEED, "--world", world) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", wrench, "--arm",
                        "--desired", "config/desired/slide.toml", *task, *extra], tmp_path / wrench)

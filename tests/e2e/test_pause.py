@@ -1,7 +1,7 @@
 """A pause of the companion computer is not a silent link; a silent vehicle still is (offboard.telemetry.deadline).
 
-The app and the emulator run as their own processes and are paused for real with SIGSTOP / SIGCONT while the
-vehicle hovers:
+Real time, not lockstep: the subject is wall-clock silence. The app and the emulator run as their own processes
+and are paused for real with SIGSTOP / SIGCONT while the vehicle hovers:
 
 * the app paused 150 ms of wall time, three times: the vehicle kept sending, the backlog waits in the app's
   socket, and the app reads it when its ATTITUDE deadline runs instead of failing safe on a "stale" link. The

@@ -34,12 +34,11 @@ from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.tasks.factory import make_task
 from offboard.vehicle.personality import personality_from_heartbeat
-from tests.e2e.harness import Client, app_for, fly_subprocess, read_until, start_emulator
+from tests.e2e.harness import Client, app_for, fly_subprocess, read_until, start_vehicle
 from tests.e2e.test_steps import measured_rise_time, model_rise_time
 
 pytestmark = pytest.mark.e2e
 
-SPEEDUP = "2"  # > 1.5: the app's stale-ATTITUDE deadline gets its 150 ms local floor (robust on a loaded machine)
 APP = (1, 191)
 REAL32 = 9
 KP = (16.0, 16.0, 4.0)
@@ -185,7 +184,7 @@ async def test_ground_station_reshapes_the_body_in_flight(tmp_path):
     task.write_text(TASK)
     args = ["--task", "step", "--task-file", str(task), "--arm", "--output", "rates", "--desired-inertia", "1,1,1",
             "--stiffness", ",".join(map(str, KP)), "--damping-rot", ",".join(map(str, KR_OLD))]
-    async with start_emulator("--speedup", SPEEDUP, "--gcs", "udpin://127.0.0.1:0") as emu:
+    async with start_vehicle("--gcs", "udpin://127.0.0.1:0") as emu:
         client = await Client.open(f"udpout://127.0.0.1:{emu.ready['gcs_local_port']}", sysid=255, compid=190,
                                    keep=True)
         log_dir = tmp_path / "app"
@@ -237,7 +236,9 @@ async def test_ground_station_reshapes_the_body_in_flight(tmp_path):
             assert _matches(after, rows[i]), f"{s['name']}: first step after the set {_error(after, rows[i])}"
             assert _matches(before, rows[i - 1]), f"{s['name']}: step before the set {_error(before, rows[i - 1])}"
             if "param_set" in rows[i]:  # the CSV marker column, once offboard/log.py has it
-                assert s["name"] in rows[i]["param_set"].split(";") and not rows[i - 1]["param_set"]
+                # in force from row i exactly (the row before may carry the set just before this one)
+                assert s["name"] in rows[i]["param_set"].split(";")
+                assert s["name"] not in rows[i - 1]["param_set"].split(";")
     starts = np.array([b[0] for b in bodies]) - 5e-5  # the CSV's times have 6 significant digits
     old_law_differs = {1: 0, len(bodies) - 1: 0}  # mass segment vs the start body; final body vs N = I
     for r in rows:
@@ -319,7 +320,7 @@ async def test_ardupilot_routes_the_parameter_protocol_to_the_app(tmp_path):
     """ArduPilot personality, app in process: the list to (1, 0) (every component) gets the app's 14 parameters
     from 191 beside the autopilot's own; in flight, IDA_MASS is in force in the controller and the position loop,
     IDA_ATT_Y turns the hover's heading, a set violating eq. 36 is refused."""
-    async with start_emulator("--speedup", "3", "--autopilot", "ardupilot", "--gcs", "udpin://127.0.0.1:0") as emu:
+    async with start_vehicle("--autopilot", "ardupilot", "--gcs", "udpin://127.0.0.1:0") as emu:
         client = await Client.open(f"udpout://127.0.0.1:{emu.ready['gcs_local_port']}", sysid=255, compid=190,
                                    keep=True)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "3",
@@ -364,7 +365,7 @@ async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
     gets the 14 parameters, ``param set IDA_MASS 0.6`` is applied in flight, a refused value stays unchanged."""
     pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps "
                                            "defusedxml")
-    async with start_emulator("--speedup", "2", "--gcs", "udpin://127.0.0.1:0") as emu:
+    async with start_vehicle("--gcs", "udpin://127.0.0.1:0") as emu:
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         flight = asyncio.create_task(app.run())
         proc = await asyncio.create_subprocess_exec(

@@ -20,11 +20,10 @@ from tests.e2e.harness import (
     Truth,
     app_for,
     gcs_command,
-    start_emulator,
+    start_vehicle,
 )
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "3"
 
 
 async def _until(app, predicate, timeout=60.0):
@@ -44,7 +43,7 @@ def _hovering(app):
 
 async def _fly_and(tmp_path, action, *emu_args):
     """Take off and hover, run ``action(app, truth, emu)`` once hovering, let the app end; return the run."""
-    async with start_emulator("--speedup", SPEEDUP, *emu_args) as emu:
+    async with start_vehicle(*emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         run = asyncio.create_task(app.run())
@@ -149,7 +148,7 @@ async def test_nan_telemetry_fails_safe(tmp_path):
 
 
 async def test_ctrl_c_leaves_cleanly_to_hold(tmp_path):
-    async with start_emulator("--speedup", SPEEDUP) as emu:
+    async with start_vehicle() as emu:
         truth = await Truth.open(emu.truth_url)
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "offboard.cli", "fly", "--connect", emu.api_url, "--task", "hover", "--arm",

@@ -7,15 +7,14 @@ import math
 import pytest
 
 from offboard.tasks.slide import tip_position
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_emulator
+from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "2"
 
 
 async def _slide(tmp_path, world):
-    emu_args = ["--speedup", SPEEDUP] + (["--world", world] if world else [])
-    async with start_emulator(*emu_args) as emu:
+    emu_args = ["--world", world] if world else []
+    async with start_vehicle(*emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm",
                        "--desired", "config/desired/slide.toml"], tmp_path)

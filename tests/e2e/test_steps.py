@@ -13,11 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from tests.e2e.harness import Truth, fly_subprocess, start_emulator
+from tests.e2e.harness import Truth, fly_subprocess, start_vehicle
 
 pytestmark = pytest.mark.e2e
 EXTRA: list[str] = []
-SPEEDUP = "1"  # the emulator advances in 4 ms wall ticks: at speedup K a setpoint waits up to 4K ms of sim time
 
 
 def model_rise_time(n: float, d: float, k: float) -> float:
@@ -59,7 +58,7 @@ async def _flight(tmp_path, n):
     kr = tuple(2.0 * math.sqrt(k) for k in kp)
     args = ["--task", "step", "--arm", "--output", "rates", *EXTRA, "--desired-inertia", f"{n},{n},{n}",
             "--stiffness", ",".join(map(str, kp)), "--damping-rot", ",".join(map(str, kr))]
-    async with start_emulator("--speedup", SPEEDUP, "--truth-rate", "250") as emu:
+    async with start_vehicle("--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
         d = tmp_path / f"n{n}"
         d.mkdir()
