@@ -41,7 +41,6 @@ from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.output.adapters import IdealOutput, Setpoint
 from offboard.physics.idapbc import ControllerInputError, ControlOutput, IdaPbcController
 from offboard.physics.rotations import Quat, Vec3, euler_from_quat
-from offboard.records.record import CycleRecord
 from offboard.tasks.base import TaskOutput
 from offboard.tasks.fixed import FixedInputTask, ZInput
 from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition, TelemetryState
@@ -303,8 +302,10 @@ def _sampled(
                          position_name="simulated position")
     cycle.task = task
     cycle.start_task()
-    # Stamped at every sample, so nothing is ever stale (limits: 50 ms for the position, 3 s for the heartbeat).
-    state = TelemetryState({POSITION: control_dt, HEARTBEAT: 1.0})
+    # The position is stamped at every sample, so it is never stale (limit 50 ms); the heartbeat, stamped once,
+    # has no limit (the simulated autopilot is always there).
+    state = TelemetryState({POSITION: control_dt, HEARTBEAT: math.inf})
+    state.stamp(HEARTBEAT, body.time)
     stamp = state.stamp
     cycle_step = cycle.step
     sample = source.sample
@@ -326,18 +327,17 @@ def _sampled(
         fe_te = sample(t, s)
         state.position = LocalPosition(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]))
         stamp(POSITION, t)
-        stamp(HEARTBEAT, t)
-        rec = cycle_step(Attitude(t, euler_from_quat((s[6], s[7], s[8], s[9])), (s[10], s[11], s[12])), state)
-        if not isinstance(rec, CycleRecord):
-            raise _stopped(t, rec, cycle.last_output)
+        sp = cycle_step(Attitude(t, euler_from_quat((s[6], s[7], s[8], s[9])), (s[10], s[11], s[12])), state, False)
+        if not isinstance(sp, Setpoint) or sp.neutral:
+            raise _stopped(t, sp, cycle.last_output)
         times.append(t)
         states.append(s)
         outs.append(cycle.last_output)  # type: ignore[arg-type]
         wrenches.append(fe_te)
         if k == n:
             break  # the final state: its sample is recorded, not applied
-        sp = rec.setpoint  # (ρ [N], τ̄ [N m]) of the ideal adapter: what the app would command
-        rho, tq = sp[0], (sp[1], sp[2], sp[3])
+        v = sp.values  # (ρ [N], τ̄ [N m]) of the ideal adapter: what the app would command
+        rho, tq = v[0], (v[1], v[2], v[3])
         if reuse:
             step(h, rho, tq, wrench, fe_te)
         else:

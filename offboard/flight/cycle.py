@@ -82,6 +82,9 @@ class ControlCycle:
         self.pre_task: Task | None = None
         self.task_started = False
         self.max_tilt_seen = 0.0
+        self._cos_seen = 1.0  # cos of max_tilt_seen
+        limit = 1.5 * self.max_tilt  # [rad]; at or beyond π no attitude exceeds it
+        self._cos_limit = math.cos(limit) if limit < math.pi else -2.0
         self.last_output: ControlOutput | None = None
 
     @property
@@ -101,19 +104,23 @@ class ControlCycle:
         if state.is_stale(HEARTBEAT, now):
             return f"no autopilot HEARTBEAT for {state.age(HEARTBEAT, now):.1f} s (limit 3 s)"
         euler = att.euler
-        c = math.cos(euler[0]) * math.cos(euler[1])  # tilt_of, inlined (once per sample)
-        tilt = math.acos(c if -1.0 <= c <= 1.0 else max(-1.0, min(1.0, c)))
-        if tilt > self.max_tilt_seen:
-            self.max_tilt_seen = tilt
-        if tilt > 1.5 * self.max_tilt and self.task_started:
+        # tilt_of compared through its cosine (acos is decreasing): acos only for a new largest tilt or a failsafe
+        c = math.cos(euler[0]) * math.cos(euler[1])
+        if c < self._cos_seen:
+            self._cos_seen = c
+            self.max_tilt_seen = math.acos(max(-1.0, min(1.0, c)))
+        if c < self._cos_limit and self.task_started:
+            tilt = math.acos(max(-1.0, min(1.0, c)))
             return f"tilt {math.degrees(tilt):.0f} deg beyond 1.5 x the limit {math.degrees(self.max_tilt):.0f}"
         return None
 
-    def step(self, att: Attitude, state: TelemetryState) -> CycleRecord | Setpoint | Failsafe:
+    def step(self, att: Attitude, state: TelemetryState, record: bool = True) -> CycleRecord | Setpoint | Failsafe:
         """One cycle for the ATTITUDE sample ``att`` with the latest telemetry ``state``.
 
         Returns the cycle's record (its ``setpoint`` values are what to send, always finite), the neutral setpoint
-        (on the ground before the task), or a failsafe. Raises what the law raises on bad input
+        (on the ground before the task), or a failsafe. With ``record=False`` (a caller with no sinks, such as the
+        simulator's closed loop) the task's setpoint itself is returned instead of its record (``neutral`` False),
+        the law's output being :attr:`last_output`. Raises what the law raises on bad input
         (:class:`~offboard.physics.idapbc.ControllerInputError`, ``ParameterError``, ``SetpointError``): the
         supervisor fails safe on those too.
         """
@@ -157,6 +164,8 @@ class ControlCycle:
             wrench.commanded(output.applied(sp))
         if not sp.finite:
             return Failsafe(f"non-finite setpoint {sp.values} refused")
+        if not record:
+            return sp
         est = w.estimate
         ws = state.wrench
         return CycleRecord(
