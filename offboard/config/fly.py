@@ -189,6 +189,10 @@ class FlyOptions:
     motor_lead : float or None
         ``--output actuator``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
         (offboard/motor_lead.py) between the law and the mixer; None: off. At least 1 / (2 T_m).
+    link_silence : float
+        Least local time [s] without ATTITUDE that counts as a lost link, in [0, 2]; 0 (default): the staleness
+        limit, max(50 ms, 3 loop periods). Raise it only against an emulator in lockstep on a shared machine,
+        whose telemetry pauses whenever its process is descheduled.
     arm : bool
         Arm the vehicle (never done without it).
     dry_run : bool
@@ -237,6 +241,7 @@ class FlyOptions:
     observer_calibration: float = 1.0
     sensor_hz: float | None = None
     motor_lead: float | None = None
+    link_silence: float = 0.0
     arm: bool = False
     dry_run: bool = False
     rate_hz: float = 250.0
@@ -291,6 +296,9 @@ class FlyOptions:
                 raise ParameterError("--motor-lead needs --output actuator (it shapes the torque the app mixes)")
             if not (isinstance(ml, int | float) and math.isfinite(ml) and 1.0 <= ml <= 2000.0):
                 raise ParameterError(f"motor_lead must be in [1, 2000] rad/s, got {ml!r}")
+        if not (isinstance(self.link_silence, int | float) and math.isfinite(self.link_silence)
+                and 0.0 <= self.link_silence <= 2.0):
+            raise ParameterError(f"link_silence must be in [0, 2] s, got {self.link_silence!r}")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
         if self.truth is not None:
@@ -408,6 +416,9 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                    help="FT_SENSOR rate to request [Hz] (default: min(loop rate, 100))")
     f.add_argument("--motor-lead", dest="motor_lead", type=float, default=None, metavar="RAD_S",
                    help="--output actuator: impulse-conserving motor-lag lead of this bandwidth [rad/s]")
+    f.add_argument("--link-silence", type=float, default=None, metavar="S",
+                   help="least local time [s] without ATTITUDE that is a lost link (default: the staleness limit; "
+                        "raise it only for an emulator in lockstep on a shared machine)")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
     f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
     f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")

@@ -287,7 +287,7 @@ class FlightSupervisor:
         # there the deadline gets a floor of EMULATED_SILENCE_FLOOR of local time; at 1x it is exactly the limit.
         lim = self.state.limit(ATTITUDE)
         rate = max(self.state.clock.rate, 1e-3)
-        floor = EMULATED_SILENCE_FLOOR if rate > 1.5 else lim
+        floor = max(EMULATED_SILENCE_FLOOR if rate > 1.5 else lim, self.opts.link_silence)
         if self._deadline is not None:
             self._deadline.arm(max(lim / rate, lim, floor))
         if self.phase not in (Phase.STREAMING, Phase.ACTIVE, Phase.LEAVING) or self.cycle is None:

@@ -154,10 +154,34 @@ def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
     return ("--lockstep", "--speedup", LOCKSTEP_FREE_RUN, *out)
 
 
-def start_vehicle(*args: str, realtime: str | None = None, **kw: Any) -> Any:
+LOCKSTEP_LINK_SILENCE = "0.5"  # s: the app's lost-link limit against a lockstep emulator (see start_vehicle)
+_LOCKSTEP_URLS: set[str] = set()
+
+
+@contextlib.asynccontextmanager
+async def start_vehicle(*args: str, realtime: str | None = None, **kw: Any) -> AsyncIterator[Emulator]:
     """:func:`start_emulator` for a flight of the app: in lockstep (:func:`lockstep`) unless ``realtime`` says why
-    the test's subject is real time (pauses of processes, MAVSDK's wall-clock resend, …); then ARGS as given."""
-    return start_emulator(*(args if realtime else lockstep(args)), **kw)
+    the test's subject is real time (pauses of processes, MAVSDK's wall-clock resend, …); then ARGS as given.
+
+    A lockstep emulator's telemetry pauses whenever its process is descheduled (it waits for the app, and the app
+    for it), which a loaded 2-core machine does for more than the app's 50–150 ms lost-link limit: :func:`app_for`
+    and :func:`fly_subprocess` give an app connected to it ``--link-silence`` :data:`LOCKSTEP_LINK_SILENCE`."""
+    async with start_emulator(*(args if realtime else lockstep(args)), **kw) as emu:
+        url = emu.api_url
+        if not realtime:
+            _LOCKSTEP_URLS.add(url)
+        try:
+            yield emu
+        finally:
+            _LOCKSTEP_URLS.discard(url)
+
+
+def lockstep_app_args(argv: Sequence[str]) -> list[str]:
+    """``argv`` of an app, with ``--link-silence`` when its ``--connect`` names a lockstep emulator."""
+    argv = list(argv)
+    if "--connect" in argv and argv[argv.index("--connect") + 1] in _LOCKSTEP_URLS and "--link-silence" not in argv:
+        argv += ["--link-silence", LOCKSTEP_LINK_SILENCE]
+    return argv
 
 
 # ------------------------------------------------------------------------------------------------ MAVLink
@@ -397,8 +421,8 @@ def speed(s: dict[str, float]) -> float:
 async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0) -> tuple[int, dict, str]:
     """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr)."""
     summary = log_dir / "summary.json"
-    cmd = [sys.executable, "-m", "offboard.cli", "fly", *argv, "--log-dir", str(log_dir), "--no-status",
-           "--summary-json", str(summary)]
+    cmd = [sys.executable, "-m", "offboard.cli", "fly", *lockstep_app_args(argv), "--log-dir", str(log_dir),
+           "--no-status", "--summary-json", str(summary)]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
                                                 stderr=asyncio.subprocess.PIPE)
     try:
@@ -415,5 +439,5 @@ def app_for(argv: Sequence[str], log_dir: Path) -> FlightSupervisor:
     """An app configured exactly as ``offboard fly ARGV --log-dir LOG_DIR --no-status`` would be."""
     p = argparse.ArgumentParser()
     add_config_arguments(p)
-    ns = p.parse_args([*argv, "--log-dir", str(log_dir), "--no-status"])
+    ns = p.parse_args([*lockstep_app_args(argv), "--log-dir", str(log_dir), "--no-status"])
     return make_app(build_config(ns), out=sys.stderr)

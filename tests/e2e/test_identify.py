@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from offboard.config.airframe import load_airframe
-from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, start_vehicle
+from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, lockstep_app_args, start_vehicle
 from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
 from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
 
@@ -48,8 +48,8 @@ async def _identify(tmp_path: Path, autopilot: str, *extra: str):
     shutil.copy(ROOT / "config/vehicles/quad_x.toml", vehicle)
     async with start_vehicle("--autopilot", autopilot, "--truth-rate", "100") as emu:
         truth = await Truth.open(emu.truth_url)
-        cmd = [sys.executable, "-m", "offboard.cli", "identify", "--connect", emu.api_url, "--arm", "--vehicle",
-               str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
+        cmd = [sys.executable, "-m", "offboard.cli", "identify", *lockstep_app_args(["--connect", emu.api_url]),
+               "--arm", "--vehicle", str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
         if autopilot == "ardupilot":
             cmd.append("--set-guid-options")
         proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,

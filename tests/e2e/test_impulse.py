@@ -36,6 +36,7 @@ order; the motor lead at 1 kHz with 2 ms of link meets the ideal model) complete
 
 from __future__ import annotations
 
+import asyncio
 import bisect
 import csv
 import math
@@ -301,8 +302,10 @@ ONSET_RMS_MAX = 0.06  # of the edge's largest |p|: the fitted edge must really m
 @pytest.mark.e2e
 async def test_roll_impulse_follows_the_lag_inclusive_prediction(tmp_path):
     peaks, pred, ideal = {}, {}, {}
-    for n in (0.3, 1.0, 3.0):
-        peaks[n], tlog, log = await _flight(tmp_path, n)
+    ns = (0.3, 1.0, 3.0)
+    flights = await asyncio.gather(*(_flight(tmp_path, n) for n in ns))  # lockstep: concurrency changes nothing
+    for n, (peak, tlog, log) in zip(ns, flights, strict=True):
+        peaks[n] = peak
         sensor, loop = flight_sample_times(tlog)
         onset, offset = flight_edges(log)
         delays, rms = fit_link_delay(n, sensor, loop, onset, offset)
@@ -356,7 +359,7 @@ async def test_roll_impulse_follows_desired_inertia(tmp_path):
     # impulse-conserving motor lead. In lockstep the delays are those of the latency model (docs/lockstep.md: the
     # client's compute time, the rate loop at 1 kHz), in simulated time, whatever the machine's load.
     peaks = {}
-    for n in (0.3, 1.0, 3.0):
+    for n in (0.3, 1.0, 3.0):  # one after the other: three 1 kHz lockstep flights at once starve a 2-core machine
         got, _, _ = await _flight(tmp_path, n, emulator_args=("--rate-loop-hz", "1000"),
                                   app_args=("--rate", "1000", "--sensor-rate", "1000", "--motor-lead", "200"))
         want = model_peak_roll(n, desired_body(n).damping_rot[0][0], KP)

@@ -20,6 +20,7 @@ from tests.e2e.harness import (
     Truth,
     app_for,
     gcs_command,
+    lockstep_app_args,
     start_vehicle,
 )
 
@@ -41,9 +42,9 @@ def _hovering(app):
     return app.phase == Phase.ACTIVE and app.task is not None and app.task.reach.reached_at is not None
 
 
-async def _fly_and(tmp_path, action, *emu_args):
+async def _fly_and(tmp_path, action, *emu_args, realtime: str | None = None):
     """Take off and hover, run ``action(app, truth, emu)`` once hovering, let the app end; return the run."""
-    async with start_vehicle(*emu_args) as emu:
+    async with start_vehicle(*(emu_args if not realtime else ("--speedup", "3", *emu_args)), realtime=realtime) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         run = asyncio.create_task(app.run())
@@ -112,7 +113,9 @@ async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
         await truth.cut(0, 2.0)
         await _until(app, lambda: app.stop_reason is not None, 20.0)
 
-    app, code, truth, t_action = await _fly_and(tmp_path, cut)
+    # real time: a cut link is silence in wall time (in lockstep the emulator free-runs through a cut at its
+    # free-run speed, so how long the app hears nothing would depend on that speed, not on the cut)
+    app, code, truth, t_action = await _fly_and(tmp_path, cut, realtime="the silence of a cut link is in wall time")
     assert code == 3
     assert app.stats.exit_reason.startswith("failsafe: stale ATTITUDE")
     _assert_held_safely(truth, t_action, app.task.target[2])
@@ -151,8 +154,8 @@ async def test_ctrl_c_leaves_cleanly_to_hold(tmp_path):
     async with start_vehicle() as emu:
         truth = await Truth.open(emu.truth_url)
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "offboard.cli", "fly", "--connect", emu.api_url, "--task", "hover", "--arm",
-            "--no-status", "--log-dir", str(tmp_path), cwd=str(ROOT), stderr=asyncio.subprocess.PIPE)
+            sys.executable, "-m", "offboard.cli", "fly", *lockstep_app_args(["--connect", emu.api_url]), "--task",
+            "hover", "--arm", "--no-status", "--log-dir", str(tmp_path), cwd=str(ROOT), stderr=asyncio.subprocess.PIPE)
         assert proc.stderr is not None
         lines = []
         while True:  # wait for the app to say it is flying, then for the truth to show it in the air
