@@ -141,6 +141,7 @@ class FlightSupervisor:
                           if watch_silence else None)
         self._pending_setpoint = False
         self._last_att_t = math.nan
+        self._heartbeat_undated = False  # a heartbeat came before the vehicle clock existed
         self.arming = ArmWatch()
 
     @property
@@ -259,7 +260,11 @@ class FlightSupervisor:
             self.home_z = float(z)
 
     def on_heartbeat(self, hb: Heartbeat) -> None:
-        self.state.stamp(HEARTBEAT, self.backend.now())
+        t = self.backend.waits.now()
+        if math.isnan(t):  # no vehicle clock yet (ArduPilot streams nothing until asked): dated at the first sample
+            self._heartbeat_undated = True
+        else:
+            self.state.stamp(HEARTBEAT, t)
         if self.expected_mode is None or self.phase != Phase.ACTIVE:
             return
         if hb.custom_mode != self.expected_mode:
@@ -280,6 +285,9 @@ class FlightSupervisor:
             return
         if att.t == self._last_att_t:
             return  # duplicate
+        if self._heartbeat_undated and math.isinf(self.state.age(HEARTBEAT, att.t)):
+            self.state.stamp(HEARTBEAT, att.t)
+        self._heartbeat_undated = False
         self._last_att_t = att.t
         # The vehicle clock cannot be observed while the link is silent: the deadline extrapolates it at the
         # measured rate, but never fires sooner than the same span of local time. A vehicle emulated faster than
@@ -450,21 +458,21 @@ class FlightSupervisor:
         for wng in rate_loop_warnings(self.params.table.desired, self.cfg.airframe.rate_time_constants(pers.name)):
             self.say(f"warning: {wng.message}")
         state = self.state
-        ok = await backend.wait_for(lambda: self.stop_reason is not None or (
+        ok = await backend.waits.wait_for(lambda: self.stop_reason is not None or (
             state.position is not None and state.attitude is not None
-            and not state.is_stale(POSITION, backend.now())), 90.0)
+            and not state.is_stale(POSITION, backend.waits.now())), 90.0)
         if self.stop_reason is not None:  # Ctrl-C while preparing: nothing was commanded
             return
         if not ok:
             raise VehicleError("no local position from the vehicle within 90 s (ArduPilot: no EKF origin yet? "
                                "PX4: no estimate?)")
-        if o.wrench == "sensor" and not await backend.wait_for(lambda: state.wrench is not None, 5.0):
+        if o.wrench == "sensor" and not await backend.waits.wait_for(lambda: state.wrench is not None, 5.0):
             raise VehicleError("--wrench sensor: no DEBUG_FLOAT_ARRAY named FT_SENSOR from the vehicle")
         if o.wrench == "observer" and o.output == "rates" and \
-                not await backend.wait_for(lambda: state.motors is not None, 5.0):
+                not await backend.waits.wait_for(lambda: state.motors is not None, 5.0):
             raise VehicleError("--wrench observer: the vehicle reports no motor outputs (PX4 ACTUATOR_OUTPUT_STATUS, "
                                "ArduPilot SERVO_OUTPUT_RAW); use --output actuator or --wrench sensor/none")
-        await backend.wait_for(lambda: state.landed is not None, 2.0)
+        await backend.waits.wait_for(lambda: state.landed is not None, 2.0)
         pos = state.position
         assert pos is not None
         if self.home_z is None:
@@ -502,7 +510,7 @@ class FlightSupervisor:
         if not self.on_ground:  # in the air: stream "hold here" until the mode is ours, then start the task fresh
             cycle.pre_task = HoverTask(self.new_position_loop(), self.home_z or 0.0, self.cfg.task.altitude,
                                        pos.position, att.euler[2] if att else None)
-        await backend.sleep(1.2)
+        await backend.waits.sleep(1.2)
         if not self.sending or self.stop_reason is not None:
             self._stop_sending()
             return
@@ -533,14 +541,14 @@ class FlightSupervisor:
         time); ``dry_duration`` [s] ends a dry run."""
         backend = self.backend
         dur = self.cfg.task.duration
-        dry = backend.deadline(dry_duration) if dry_duration is not None else None
+        dry = backend.waits.deadline(dry_duration) if dry_duration is not None else None
         done = self.end.done
         while not done.is_set():
-            await backend.wait_for(done.is_set, 0.25)
+            await backend.waits.wait_for(done.is_set, 0.25)
             if dry is not None and dry.expired:
                 break
             reached = self.task.reached_at if self.task is not None else None
-            if dur is not None and reached is not None and backend.now() - reached >= dur:
+            if dur is not None and reached is not None and backend.waits.now() - reached >= dur:
                 self.request_stop(f"duration {dur:g} s reached")
 
     async def _leave(self) -> None:
@@ -562,7 +570,7 @@ class FlightSupervisor:
             self.say(f"vehicle in {name}" if ok else f"warning: {name} not confirmed by the heartbeat within 8 s")
             self._stop_sending()  # the autopilot flies now
             if name == "BRAKE" and i + 1 < len(names):
-                await backend.sleep(2.0)
+                await backend.waits.sleep(2.0)
         self.phase = Phase.STOPPED
 
     # ------------------------------------------------------------------ preparation checks

@@ -12,13 +12,12 @@ rad/s).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from offboard.output.adapters import Setpoint
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, TelemetryState, ToolWrench
-from offboard.telemetry.waits import VehicleDeadline
+from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.personality import Heartbeat, Personality
 
 __all__ = ["STREAMS", "Capabilities", "SampleSink", "VehicleBackend"]
@@ -117,20 +116,11 @@ class VehicleBackend(Protocol):
     @property
     def armed(self) -> bool: ...
 
-    def now(self) -> float:
-        """Vehicle time [s] now."""
-        ...
-
-    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        """Until ``predicate()`` (checked at every message) or ``timeout`` [s] of vehicle time; False on timeout."""
-        ...
-
-    async def sleep(self, seconds: float) -> None:
-        """``seconds`` of vehicle time."""
-        ...
-
-    def deadline(self, timeout: float) -> VehicleDeadline:
-        """``timeout`` [s] of vehicle time from now; expires early when the vehicle goes silent."""
+    @property
+    def waits(self) -> VehicleWaits:
+        """Waits on the vehicle clock (:class:`~offboard.telemetry.waits.VehicleWaits`): ``now()`` (the newest
+        stamp), ``wait_for(predicate, timeout)``, ``sleep(seconds)``, ``deadline(timeout)`` — vehicle time, a
+        silent vehicle ending them."""
         ...
 
     async def request_streams(self, streams: list[tuple[str, float]], personality: Personality) -> list[str]:

@@ -30,7 +30,7 @@ from offboard.output.adapters import Setpoint
 from offboard.records.log import TlogWriter
 from offboard.telemetry.motors import MotorModel
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolWrench
-from offboard.telemetry.waits import VehicleDeadline
+from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.vehicle.personality import (
@@ -146,17 +146,10 @@ class MavlinkBackend:
         return self.link is not None and self.link.armed
 
     # ------------------------------------------------------------------ time
-    def now(self) -> float:
-        return self._vlink.now()
-
-    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        return await self._vlink.wait_for(predicate, timeout)
-
-    async def sleep(self, seconds: float) -> None:
-        await self._vlink.sleep(seconds)
-
-    def deadline(self, timeout: float) -> VehicleDeadline:
-        return self._vlink.waits.deadline(timeout)
+    @property
+    def waits(self) -> VehicleWaits:
+        """Waits on the vehicle clock (the link's)."""
+        return self._vlink.waits
 
     # ------------------------------------------------------------------ receive
     def _frame_sent(self, frame: bytes) -> None:

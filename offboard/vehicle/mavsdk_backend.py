@@ -39,7 +39,7 @@ from offboard.config.fly import FlyConfig
 from offboard.output.adapters import Setpoint
 from offboard.output.thrust import SetpointError
 from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, LocalPosition
-from offboard.telemetry.waits import VehicleDeadline, VehicleWaits
+from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError
 from offboard.vehicle.protocol import MAV_CMD_DO_SET_MODE
@@ -155,7 +155,7 @@ class MavsdkBackend:
         self._local = local_clock
         self._sink: SampleSink | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._waits = VehicleWaits(lambda: self._sink.state.clock if self._sink is not None else None, local_clock)
+        self.waits = VehicleWaits(lambda: self._sink.state.clock if self._sink is not None else None, local_clock)
         self._heartbeat: Heartbeat | None = None
         self._armed: bool | None = None  # the telemetry plugin's armed flag (None: not reported yet)
         self._statustexts: list[str] = []
@@ -238,7 +238,7 @@ class MavsdkBackend:
         tel.subscribe_home(self._cb_home)
         tel.subscribe_status_text(self._cb_statustext)
         self._direct.subscribe_message("HEARTBEAT", self._cb_heartbeat)
-        if not await self.wait_for(lambda: self._heartbeat is not None, 5.0):
+        if not await self.waits.wait_for(lambda: self._heartbeat is not None, 5.0):
             raise VehicleError("MAVSDK saw the autopilot but no HEARTBEAT reached the app within 5 s")
         assert self._heartbeat is not None
         return self._heartbeat
@@ -254,21 +254,8 @@ class MavsdkBackend:
         return self._heartbeat is not None and self._heartbeat.armed
 
     # ------------------------------------------------------------------ time (vehicle clock; wakes on every event)
-    def now(self) -> float:
-        """Vehicle time [s] of the newest ATTITUDE stamp (``nan`` before the first); never extrapolated."""
-        return self._waits.now()
-
-    async def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        return await self._waits.wait_for(predicate, timeout)
-
-    async def sleep(self, seconds: float) -> None:
-        await self._waits.sleep(seconds)
-
-    def deadline(self, timeout: float) -> VehicleDeadline:
-        return self._waits.deadline(timeout)
-
     def _wake(self) -> None:
-        self._waits.heard()
+        self.waits.heard()
 
     async def _call(self, fn: Callable[..., Any], *args: Any) -> Any:
         """A blocking MAVSDK call, off the event loop."""
@@ -446,7 +433,9 @@ class MavsdkBackend:
         except Exception as exc:
             raise VehicleError(f"offboard.start() refused: {exc}" + self._texts()) from None
         want = (personality.offboard_mode,) if personality.name == "px4" else _ARDUPILOT_OFFBOARD
-        if not await self.wait_for(lambda: self._heartbeat is not None and self._heartbeat.custom_mode in want, 6.0):
+        shown = await self.waits.wait_for(lambda: self._heartbeat is not None and self._heartbeat.custom_mode in want,
+                                          6.0)
+        if not shown:
             raise VehicleError("the offboard mode was not shown by the heartbeat within 6 s" + self._texts())
         assert self._heartbeat is not None
         return self._heartbeat.custom_mode
@@ -459,12 +448,12 @@ class MavsdkBackend:
                 if self._sink is not None:
                     self._sink.say(f"warning: offboard.stop() failed ({exc}); commanding Hold directly")
                 await self._command_mode(personality, custom_mode)
-            return await self.wait_for(lambda: self._mode_is(custom_mode), timeout)
+            return await self.waits.wait_for(lambda: self._mode_is(custom_mode), timeout)
         # DO_SET_MODE, resent every second (ArduPilot ignores its first second); local time before the clock exists
-        dl = self._waits.deadline(timeout)
+        dl = self.waits.deadline(timeout)
         while not dl.expired:
             await self._command_mode(personality, custom_mode)
-            if await self.wait_for(lambda: self._mode_is(custom_mode), min(1.0, dl.remaining)):
+            if await self.waits.wait_for(lambda: self._mode_is(custom_mode), min(1.0, dl.remaining)):
                 return True
         return self._mode_is(custom_mode)
 

@@ -62,7 +62,7 @@ async def _fly(tmp_path, emu_args, app_args, action=None):
         if action is not None:
             while app.backend._loop is None and not run.done():  # the backend takes its loop when it opens
                 await asyncio.sleep(0.01)
-            assert await asyncio.wait_for(app.backend.wait_for(lambda: _hovering(app) or run.done(), 60.0), 120.0)
+            assert await asyncio.wait_for(app.backend.waits.wait_for(lambda: _hovering(app) or run.done(), 60.0), 120.0)
             assert not run.done(), app.stats.exit_reason
             await action(app, truth, emu)
         code = await asyncio.wait_for(run, 180.0)
@@ -130,7 +130,7 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
 async def test_gcs_mode_change_makes_it_yield(tmp_path):
     async def gcs_commands_hold(app, truth, emu):
         await gcs_command(emu.api_url, *PX4_HOLD_COMMAND)
-        assert await app.backend.wait_for(lambda: app.phase == "stopped", 20.0)
+        assert await app.backend.waits.wait_for(lambda: app.phase == "stopped", 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_commands_hold)
@@ -145,7 +145,7 @@ async def test_gcs_mode_change_makes_it_yield(tmp_path):
 async def test_disarm_in_flight_stops_it_at_once(tmp_path):
     async def gcs_force_disarms(app, truth, emu):
         await gcs_command(emu.api_url, *FORCE_DISARM_COMMAND)
-        assert await app.backend.wait_for(lambda: app.phase == "stopped", 20.0)
+        assert await app.backend.waits.wait_for(lambda: app.phase == "stopped", 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   gcs_force_disarms)
@@ -159,7 +159,7 @@ async def test_disarm_in_flight_stops_it_at_once(tmp_path):
 async def test_link_cut_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         await truth.cut(0, 2.0)
-        assert await app.backend.wait_for(lambda: app.stop_reason is not None, 20.0)
+        assert await app.backend.waits.wait_for(lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   cut)
@@ -230,7 +230,7 @@ async def test_stall_of_mavsdks_callback_thread_fails_safe_to_hold(tmp_path):
                 time.sleep(0.25)
 
         app.backend._direct.subscribe_message("HEARTBEAT", hold_up_mavsdk)
-        assert await app.backend.wait_for(lambda: app.stop_reason is not None, 20.0)
+        assert await app.backend.waits.wait_for(lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth = await _fly(tmp_path, ("--autopilot", "px4"), ["--task", "hover", "--arm", "--duration", "60"],
                                   stall)

@@ -288,7 +288,7 @@ async def test_position_is_dated_by_the_vehicle_clock_at_arrival_and_never_feeds
     local[0] = 10.03
     backend._on_euler(5.01, (0.0, 0.0, 0.0), 0.0)  # a stamp behind the position's date still moves the clock
     backend._on_rates((0.0, 0.0, 0.0))
-    assert backend.now() == pytest.approx(5.01)
+    assert backend.waits.now() == pytest.approx(5.01)
 
 
 async def test_the_sample_pairs_the_euler_with_the_next_rates_and_skips_duplicates(tmp_path):
