@@ -547,6 +547,33 @@ class Phases:
     setpoint_type: str = "SET_ATTITUDE_TARGET"
 
 
+def _task_start(frames: Sequence[TlogFrame], app: tuple[int, int], ap: tuple[int, int], sps: Sequence[int],
+                stream: int, answered: Callable[[int], int], mode: int) -> int | None:
+    """The frame before which the task started: the ATTITUDE answered by the first non-neutral setpoint, or, when
+    the first setpoint is already one (in the air), the frame after the first armed heartbeat in offboard mode."""
+    first_active = next((i for i in sps if not _neutral_setpoint(frames[i].msg)), None)
+    if first_active is None:
+        return None
+    if first_active != sps[0]:
+        return answered(first_active)
+    hb = next((i for i in range(stream, len(frames)) if frames[i].src == ap
+               and _is_autopilot_heartbeat(frames[i].msg) and frames[i].msg.custom_mode == mode
+               and frames[i].msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), None)
+    return hb + 1 if hb is not None and hb + 1 < len(frames) else None
+
+
+def _hover_param_frame(frames: Sequence[TlogFrame], ap: tuple[int, int], first: int, stream: int, name: str
+                       ) -> int | None:
+    """The autopilot's PARAM_VALUE ``name`` (its hover thrust) before streaming began, or None."""
+    for i in range(first, stream):
+        f = frames[i]
+        if f.src == ap and f.type == "PARAM_VALUE":
+            pid = f.msg.param_id if isinstance(f.msg.param_id, str) else f.msg.param_id.decode(errors="replace")
+            if pid.rstrip("\x00") == name:
+                return i
+    return None
+
+
 def infer_phases(frames: Sequence[TlogFrame], app: tuple[int, int], offboard_mode: Callable[[Any], int],
                  hover_param: Callable[[Any], str] | None = None) -> Phases:
     """Where the phases of a recorded flight began, from the frames the app sent (see :class:`Phases`).
@@ -586,30 +613,13 @@ def infer_phases(frames: Sequence[TlogFrame], app: tuple[int, int], offboard_mod
         return j
 
     stream = answered(sps[0])
-    task: int | None = None
-    first_active = next((i for i in sps if not _neutral_setpoint(frames[i].msg)), None)
-    if first_active is not None and first_active != sps[0]:
-        task = answered(first_active)
-    elif first_active is not None:  # in the air: the task starts once the heartbeat shows the offboard mode
-        mode = offboard_mode(frames[first_hb].msg)
-        hb = next((i for i in range(stream, len(frames)) if frames[i].src == ap
-                   and _is_autopilot_heartbeat(frames[i].msg) and frames[i].msg.custom_mode == mode
-                   and frames[i].msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), None)
-        task = hb + 1 if hb is not None and hb + 1 < len(frames) else None
+    task = _task_start(frames, app, ap, sps, stream, answered, offboard_mode(frames[first_hb].msg))
     leave = None
     if task is not None:
         leave = next((i for i in range(task, len(frames)) if frames[i].src == app and frames[i].type == "COMMAND_LONG"
                       and frames[i].msg.command == MAV_CMD_DO_SET_MODE), None)
-    hover = None
-    if hover_param is not None:
-        name = hover_param(frames[first_hb].msg)
-        for i in range(first_hb, stream):
-            f = frames[i]
-            if f.src == ap and f.type == "PARAM_VALUE":
-                pid = f.msg.param_id if isinstance(f.msg.param_id, str) else f.msg.param_id.decode(errors="replace")
-                if pid.rstrip("\x00") == name:
-                    hover = i
-                    break
+    hover = _hover_param_frame(frames, ap, first_hb, stream, hover_param(frames[first_hb].msg)) \
+        if hover_param is not None else None
     return Phases(first_hb, hover, stream, task, leave, sps[-1], sps, max(kinds, key=lambda k: kinds[k]))
 
 
@@ -685,6 +695,21 @@ def replay_tlog(path: str | Path, cfg: FlyConfig, csv: str | Path | None = None,
     """
     frames, undecoded = read_tlog_frames(path)
     app = (cfg.link.sysid, cfg.link.compid)
+    pers, ph = _tlog_phases(path, frames, app, cfg)
+    r = MavlinkReplay(cfg, out=out)
+    if csv is not None:
+        r.open_csv(csv)
+    received, attitudes, rows = _feed_tlog(r, frames, app, ph, pers)
+    recorded = [_recorded_setpoint(frames[i].msg) for i in ph.setpoints]
+    kind = "actuator" if cfg.options.output == "actuator" else "rates"
+    compared = SETPOINT_MESSAGES[kind == "actuator"] == ph.setpoint_type
+    equal = _equal_setpoints(r, recorded, kind) if compared else 0
+    return TlogReplay(r, ph, received, attitudes, recorded, compared, equal, rows, undecoded)
+
+
+def _tlog_phases(path: str | Path, frames: Sequence[TlogFrame], app: tuple[int, int], cfg: FlyConfig
+                 ) -> tuple[Any, Phases]:
+    """The autopilot's personality and the supervisor's steps of a recorded flight (raises ReplayError)."""
     wanted = cfg.options.autopilot
 
     def personality(hb: Any) -> Any:
@@ -705,11 +730,13 @@ def replay_tlog(path: str | Path, cfg: FlyConfig, csv: str | Path | None = None,
     if cfg.options.thrust_source == "autopilot" and ph.hover_param is None:
         raise ReplayError(f"{path}: --thrust-source autopilot, but the autopilot's hover-thrust parameter is not in "
                           "it; use --thrust-source vehicle (or the flight's own setting)")
-    r = MavlinkReplay(cfg, out=out)
-    if csv is not None:
-        r.open_csv(csv)
-    pers = personality(frames[ph.autopilot].msg)
-    received = attitudes = rows = 0
+    return personality(frames[ph.autopilot].msg), ph
+
+
+def _feed_tlog(r: MavlinkReplay, frames: Sequence[TlogFrame], app: tuple[int, int], ph: Phases, pers: Any
+               ) -> tuple[int, int, int]:
+    """Every received frame in file order, the supervisor's steps at their places; (received, ATTITUDE, CSV rows)."""
+    received = attitudes = 0
     try:
         for i, f in enumerate(frames):
             if i == ph.stream:
@@ -733,20 +760,22 @@ def replay_tlog(path: str | Path, cfg: FlyConfig, csv: str | Path | None = None,
         log = r.sup.recorder.csv
         rows = log.rows if log is not None else 0
         r.close()
-    recorded = []
-    for i in ph.setpoints:
-        m = frames[i].msg
-        if m.get_type() == "SET_ATTITUDE_TARGET":
-            recorded.append((int(m.time_boot_ms), (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)))
-        else:
-            recorded.append((int(m.time_usec), tuple(m.controls)))
-    kind = "actuator" if cfg.options.output == "actuator" else "rates"
-    compared = SETPOINT_MESSAGES[kind == "actuator"] == ph.setpoint_type
+    return received, attitudes, rows
+
+
+def _recorded_setpoint(m: Any) -> tuple[int, tuple[float, ...]]:
+    """(stamp, values) of a setpoint the app sent: SET_ATTITUDE_TARGET (ms; rates, thrust) or
+    SET_ACTUATOR_CONTROL_TARGET (µs; the 8 controls)."""
+    if m.get_type() == "SET_ATTITUDE_TARGET":
+        return int(m.time_boot_ms), (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
+    return int(m.time_usec), tuple(m.controls)
+
+
+def _equal_setpoints(r: MavlinkReplay, recorded: Sequence[tuple[int, tuple[float, ...]]], kind: str) -> int:
+    """How many replayed setpoints that left the app equal the recorded one at the same position (float32)."""
     equal = 0
-    if compared:
-        mine = [o for o in r.outs if o.sent]
-        for o, (stamp, vals) in zip(mine, recorded, strict=False):
-            values = (*o.values, 0.0, 0.0, 0.0, 0.0) if kind == "actuator" else o.values
-            if setpoint_stamp(kind, o.t) == stamp and float32_bits(values) == float32_bits(vals):
-                equal += 1
-    return TlogReplay(r, ph, received, attitudes, recorded, compared, equal, rows, undecoded)
+    for o, (stamp, vals) in zip((o for o in r.outs if o.sent), recorded, strict=False):
+        values = (*o.values, 0.0, 0.0, 0.0, 0.0) if kind == "actuator" else o.values
+        if setpoint_stamp(kind, o.t) == stamp and float32_bits(values) == float32_bits(vals):
+            equal += 1
+    return equal
