@@ -23,26 +23,13 @@ from typing import IO, Any
 
 import numpy as np
 
+from offboard.records.record import CSV_COLUMNS
+
 __all__ = ["CSV_COLUMNS", "RunStats", "StepLog", "TlogWriter", "status_line"]
 
 _TS = struct.Struct(">Q")
 
-CSV_COLUMNS: tuple[str, ...] = (
-    "t", "phase", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r",
-    "target_x", "target_y", "target_z", "att_roll", "att_pitch", "att_yaw",
-    "z_rho", "z_tau_r", "z_tau_p", "z_tau_y", "f_ex", "f_ey", "f_ez", "t_ex", "t_ey", "t_ez",
-    "rho", "tau_bar_x", "tau_bar_y", "tau_bar_z",
-    "sp_0", "sp_1", "sp_2", "sp_3", "saturated",
-    "hamiltonian", "kinetic", "potential", "power_z", "power_ext", "dissipation",
-    "latency_ms", "in_contact",
-    # --wrench observer: the estimate (f̂_e world [N], τ̂_e body [N m], raw, bias removed), its validity and whether it
-    # was fed to (38)/(8); beside it the tool's FT sensor reading moved to the CoG (same frames), when there is one.
-    # Empty cells where a value does not exist (no observer, no sensor reading).
-    "obs_fx", "obs_fy", "obs_fz", "obs_tx", "obs_ty", "obs_tz", "obs_valid", "obs_used",
-    "ft_fx", "ft_fy", "ft_fz", "ft_tx", "ft_ty", "ft_tz",
-    # in-flight reconfiguration: the ids (";"-joined) of the PARAM_SETs first in force at this row; empty otherwise
-    "param_set",
-)
+# the CSV's columns are the control cycle's record (offboard/records/record.py): one definition
 
 
 class TlogWriter:
