@@ -10,7 +10,7 @@ from typing import Protocol
 
 from offboard.physics.rotations import Vec3
 
-__all__ = ["Task", "TaskInput", "TaskOutput"]
+__all__ = ["Task", "TaskInput", "TaskOutput", "YawHeading"]
 
 
 # ---------------------------------------------------------------------------------------------------- I/O types
@@ -144,3 +144,19 @@ class Task(Protocol):
     def set_heading(self, yaw: float) -> str:
         """Hold heading ``yaw`` [rad] from the next cycle; "" when accepted, else the reason it is refused."""
         ...
+
+
+class YawHeading:
+    """For a task whose heading target is its ``yaw`` [rad] (None until it has begun), turnable in flight."""
+
+    yaw: float | None
+
+    @property
+    def heading(self) -> float | None:
+        """ψ* [rad] the task holds."""
+        return self.yaw
+
+    def set_heading(self, yaw: float) -> str:
+        """Hold heading ``yaw`` [rad] from the next cycle; "" (accepted)."""
+        self.yaw = yaw
+        return ""

@@ -7,14 +7,14 @@ import math
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3
-from offboard.tasks.base import TaskInput, TaskOutput, _Reach
+from offboard.tasks.base import TaskInput, TaskOutput, YawHeading, _Reach
 from offboard.tasks.position_loop import PositionLoop, _ramp
 
 __all__ = ["HoverTask"]
 
 
 # ---------------------------------------------------------------------------------------------------- hover
-class HoverTask:
+class HoverTask(YawHeading):
     """Hold a position; first take off to ``altitude`` when started on the ground.
 
     Parameters
@@ -62,16 +62,6 @@ class HoverTask:
         self.airborne = False
 
     hover_figures = True  # the run's hover error is measured while this task holds its point
-
-    @property
-    def heading(self) -> float | None:
-        """ψ* [rad] the task holds (None until it has begun)."""
-        return self.yaw
-
-    def set_heading(self, yaw: float) -> str:
-        """Hold heading ``yaw`` [rad] from the next cycle; "" (accepted)."""
-        self.yaw = yaw
-        return ""
 
     @property
     def reached_at(self) -> float | None:

@@ -7,14 +7,14 @@ import math
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3
-from offboard.tasks.base import TaskInput, TaskOutput
+from offboard.tasks.base import TaskInput, TaskOutput, YawHeading
 from offboard.tasks.position_loop import PositionLoop
 
 __all__ = ["LandTask"]
 
 
 # ---------------------------------------------------------------------------------------------------- land
-class LandTask:
+class LandTask(YawHeading):
     """Descend at ``speed`` [m/s] from where it starts, detect touch-down, ramp the thrust to zero.
 
     Touch-down: the autopilot says landed, or the vertical speed stays below 0.1 m/s for 1 s while the reference
@@ -35,16 +35,6 @@ class LandTask:
         self._touch: tuple[float, float] | None = None  # (time, z_rho at touch-down)
 
     hover_figures = False
-
-    @property
-    def heading(self) -> float | None:
-        """ψ* [rad] held on the way down."""
-        return self.yaw
-
-    def set_heading(self, yaw: float) -> str:
-        """Hold heading ``yaw`` [rad] on the way down; "" (accepted)."""
-        self.yaw = yaw
-        return ""
 
     @property
     def reached_at(self) -> float | None:
