@@ -36,7 +36,6 @@ order; the motor lead at 1 kHz with 2 ms of link meets the ideal model) complete
 
 from __future__ import annotations
 
-import asyncio
 import bisect
 import csv
 import math
@@ -302,10 +301,10 @@ ONSET_RMS_MAX = 0.06  # of the edge's largest |p|: the fitted edge must really m
 @pytest.mark.e2e
 async def test_roll_impulse_follows_the_lag_inclusive_prediction(tmp_path):
     peaks, pred, ideal = {}, {}, {}
-    ns = (0.3, 1.0, 3.0)
-    flights = await asyncio.gather(*(_flight(tmp_path, n) for n in ns))  # lockstep: concurrency changes nothing
-    for n, (peak, tlog, log) in zip(ns, flights, strict=True):
-        peaks[n] = peak
+    # one after the other: flown at once, the three preparations (free-running until the app streams) pushed a
+    # take-off past the pulse's hold in one CI run
+    for n in (0.3, 1.0, 3.0):
+        peaks[n], tlog, log = await _flight(tmp_path, n)
         sensor, loop = flight_sample_times(tlog)
         onset, offset = flight_edges(log)
         delays, rms = fit_link_delay(n, sensor, loop, onset, offset)
