@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# pytest-xdist workers: lockstep flights repeat bit for bit whatever the load (docs/lockstep.md), so two at once
+TEST_WORKERS ?= 2
 
 .PHONY: venv test lint demo bench clean
 
@@ -21,7 +23,7 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	@mkdir -p out
-	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q; rc=$$?; \
+	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS); rc=$$?; \
 	  echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; exit $$rc
 
 demo: $(STAMP)

@@ -100,6 +100,8 @@ __all__ = ["BOOT_PROFILES", "DEFAULT_RATES", "Emulator", "EmulatorConfig", "Worl
 
 # ------------------------------------------------------------------------------------------------ config
 _MAX_CHUNK_S = 0.02  # s of simulated time advanced between two looks at the links
+BOOT_HOLD_S = 30.0  # s of wall time --lockstep-at-boot holds simulated time for a client at most
+_BOOT_POLL_S = 0.02  # s of wall time between two looks at a boot hold (a client's message ends it at once)
 
 
 @dataclass
@@ -250,6 +252,10 @@ class Emulator:
         self._done: asyncio.Future | None = None
         self._handle: asyncio.Handle | None = None
         self._in_tick = False
+        self._boot_hold = cfg.lockstep_at_boot  # simulated time waits for the client (see _boot_holds)
+        self._hold_to_first_wait = cfg.lockstep_at_boot  # the client's messages act at the first wait (client_heard)
+        self._client_heard = False
+        self._held_links: list[EmuLink] = []
         self.scheduler = Scheduler(cfg.speedup, cfg.tick_s, cfg.lockstep, cfg.lockstep_timeout, cfg.client_delay,
                                    engaged=cfg.lockstep_at_boot)
         self.protocol = Protocol(self)
@@ -403,9 +409,18 @@ class Emulator:
         self._drain_links()
         sched = self.scheduler
         now_w = loop.time()
-        if sched.blocked:
-            sched.check_timeout(self.t, now_w)
-        target = sched.target(self.t, now_w, _MAX_CHUNK_S)
+        if self._boot_hold and self._boot_holds(now_w):
+            self._handle = loop.call_at(now_w + _BOOT_POLL_S, self._tick)
+            return
+        if sched.blocked and sched.check_timeout(self.t, now_w):
+            self._hold_to_first_wait = False
+            self._release_input()
+        if not sched.engaged:
+            self._release_input()
+        # --lockstep-at-boot, from the client's first message to the first wait (PX4: its telemetry starts 0.2 s
+        # after boot): as fast as possible, so the client's first commands meet their answers before any timeout
+        # of its own that counts local time (there is no vehicle clock before the first stamped message)
+        target = self.t + _MAX_CHUNK_S if self._hold_to_first_wait else sched.target(self.t, now_w, _MAX_CHUNK_S)
         # Advance at most one chunk of simulated time before letting the loop read the links again: a catch-up
         # after a stall must not run past a setpoint or command that is already waiting in a socket.
         end = min(target, self.t + _MAX_CHUNK_S)
@@ -422,18 +437,73 @@ class Emulator:
             return
         if sched.blocked:  # lockstep: wait for the stamped setpoint (it wakes us) or the timeout
             sched.begin_wait(loop.time())
+            self._hold_to_first_wait = False
+            self._release_input()  # what came after the last answer acts now, at this wait's simulated time
+        if sched.blocked:
             self._handle = loop.call_at(sched.deadline, self._tick)
-        elif sched.unpaced or self.t + 0.5 * self.dt <= target:
+        elif sched.unpaced or self._hold_to_first_wait or self.t + 0.5 * self.dt <= target:
             self._handle = loop.call_soon(self._tick)  # more to do: after the pending I/O
         else:
             self._handle = loop.call_at(now_w + self.cfg.tick_s, self._tick)
+
+    def _boot_holds(self, now_w: float) -> bool:
+        """``--lockstep-at-boot``: True while simulated time waits for the client, so that a client answering every
+        ATTITUDE (the app's ``--lockstep``) meets the same vehicle at the same simulated time in every run.
+
+        Simulated time holds until the client's first message on the API link; then, where the autopilot streams
+        no ATTITUDE until asked (ArduPilot), after the first step (its first HEARTBEAT) until the client asks for
+        ATTITUDE. At most :data:`BOOT_HOLD_S` of wall time (counted ``lockstep_boot_timeouts``, then free-run)."""
+        api = next((lk for lk in self.links if lk.role == "api"), None)
+        if api is None or (self._client_heard and "ATTITUDE" in api.streams):
+            released = True
+        elif now_w - self.scheduler.t0_wall > BOOT_HOLD_S:
+            self.scheduler.stats.lockstep_boot_timeouts += 1
+            print(f"emulator: --lockstep-at-boot: no client on the API link streaming ATTITUDE within "
+                  f"{BOOT_HOLD_S:g} s of wall time; free-running", file=sys.stderr)
+            self._hold_to_first_wait = False
+            self._release_input()
+            released = True
+        else:
+            released = False
+        if released:
+            self._boot_hold = False
+            self.scheduler.start(self.t, now_w)  # the pacing starts with the client
+            return False
+        if self._client_heard and self.k == 0:
+            return False  # one chunk, for the first HEARTBEAT
+        self._release_input()  # simulated time stands still: what the client asks is handled at once
+        return True
+
+    def client_heard(self, link: EmuLink) -> None:
+        """A message from a client on the API link: it ends a boot hold at once. With ``--lockstep-at-boot`` what
+        the client sends next, until the first lockstep wait, acts at that wait (or, while simulated time stands
+        still for an ATTITUDE stream to be asked for, at the next wake-up): not at whatever simulated time the
+        emulator happened to reach meanwhile (PX4's telemetry starts 0.2 s after boot)."""
+        self._client_heard = True
+        if self._hold_to_first_wait:
+            self.hold_input(link)
+        if self._boot_hold:
+            self.wake()
+
+    def hold_input(self, link: EmuLink) -> None:
+        """Keep what ``link`` receives from now on until the next lockstep wait (:meth:`_release_input`)."""
+        if link.conn is not None and link not in self._held_links:
+            link.conn.hold()
+            self._held_links.append(link)
+
+    def _release_input(self) -> None:
+        """Hand over, at the current simulated time, what the held links received since the client's answer."""
+        while self._held_links:
+            link = self._held_links.pop(0)
+            if link.conn is not None:
+                link.conn.release()
 
     def wall_time(self) -> float:
         """Wall (event-loop) time [s]; read only for pacing and the lockstep timeout."""
         return self._loop.time() if self._loop is not None else time.monotonic()
 
     def wake(self) -> None:
-        """A lockstep wait ended outside :meth:`_tick` (a datagram callback): step again at once."""
+        """A lockstep wait (or a boot hold) ended outside :meth:`_tick` (a datagram callback): step again at once."""
         if self._in_tick or self._loop is None or self._done is None or self._done.done():
             return
         if self._handle is not None:

@@ -67,6 +67,16 @@ def setpoint_stamp(msg: Any) -> int | None:
     return None
 
 
+NOOP_TYPE_MASK = 1 | 2 | 4 | 64 | 128  # SET_ATTITUDE_TARGET: body rates, throttle and attitude all ignored
+
+
+def is_noop_setpoint(msg: Any) -> bool:
+    """A SET_ATTITUDE_TARGET with every field ignored: the app's ``--lockstep`` answer to an ATTITUDE it sends no
+    setpoint for. Under lockstep it only answers the wait (``lockstep_noops``); without lockstep it goes to the
+    autopilot like any setpoint (PX4 takes nothing from it; ArduPilot re-initialises GUIDED)."""
+    return msg.get_type() == "SET_ATTITUDE_TARGET" and (int(msg.type_mask) & NOOP_TYPE_MASK) == NOOP_TYPE_MASK
+
+
 class Protocol:
     """What the clients send, handled for one emulator.
 
@@ -83,6 +93,7 @@ class Protocol:
         t_sent = self.emu.t  # simulated time the message left the client
         sched = self.emu.scheduler
         if sched.lockstep and link.role == "api":
+            self.emu.client_heard(link)
             tb = setpoint_stamp(msg)
             if tb is not None:
                 was_blocked = sched.blocked
@@ -90,7 +101,12 @@ class Protocol:
                 if ts is not None:
                     t_sent = ts
                     if was_blocked and not sched.blocked:
+                        # what the client sends after its answer acts at the next wait (docs/lockstep.md)
+                        self.emu.hold_input(link)
                         self.emu.wake()
+                if is_noop_setpoint(msg):  # a lockstep answer only: not a setpoint for the autopilot
+                    sched.stats.lockstep_noops += 1
+                    return
         fi = link.fault_in
         if fi is None or (not fi.spec.active and not fi.extra_cuts):
             if t_sent <= self.emu.t:

@@ -177,6 +177,7 @@ class Telemetry:
         "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
         "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
         "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
+        "lockstep_noops", "lockstep_boot_timeouts",
     )
 
     def stats_vector(self) -> list[float]:

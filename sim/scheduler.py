@@ -29,7 +29,8 @@ __all__ = ["DEFAULT_CLIENT_DELAY", "LockstepStats", "Scheduler"]
 # The app's measured loop latency p50 at 250 Hz (ATTITUDE in -> setpoint out), README's benchmark table
 # (``loop_250_p50_ms`` = 0.23 ms): the default simulated compute time of the client.
 DEFAULT_CLIENT_DELAY = 0.00023  # s
-_RECENT = 64  # ATTITUDE stamps remembered for matching a setpoint that engages lockstep
+_RECENT = 1024  # ATTITUDE stamps remembered for matching a setpoint that engages lockstep (4 s at 250 Hz:
+# a client that lags behind a free-running emulator at --speedup max still engages it)
 
 
 @dataclass
@@ -40,6 +41,8 @@ class LockstepStats:
     lockstep_answers: int = 0  # of those, released by the stamped setpoint
     lockstep_timeouts: int = 0  # released by the wall-time timeout (then free-running)
     lockstep_engagements: int = 0  # free-run -> lockstep transitions (a stamped setpoint came)
+    lockstep_noops: int = 0  # answers that were no-op setpoints (every field ignored: the app's --lockstep)
+    lockstep_boot_timeouts: int = 0  # --lockstep-at-boot: no client within BOOT_HOLD_S of wall time
     lockstep_wait_s: float = 0.0  # wall time spent waiting [s]
 
 

@@ -193,6 +193,12 @@ class FlyOptions:
         Least local time [s] without ATTITUDE that counts as a lost link, in [0, 2]; 0 (default): the staleness
         limit, max(50 ms, 3 loop periods). Raise it only against an emulator in lockstep on a shared machine,
         whose telemetry pauses whenever its process is descheduled.
+    lockstep : bool
+        Answer every ATTITUDE from the first: where no setpoint goes out (before streaming, after a failsafe,
+        while leaving) a no-op SET_ATTITUDE_TARGET (every field ignored) stamped with it, so that a lockstep
+        emulator (``python -m sim --lockstep-at-boot``) advances with the app from boot and the whole flight
+        repeats bit for bit (docs/lockstep.md). For the emulator only: ArduPilot re-initialises GUIDED on such a
+        message. The mavlink backend only.
     arm : bool
         Arm the vehicle (never done without it).
     dry_run : bool
@@ -242,6 +248,7 @@ class FlyOptions:
     sensor_hz: float | None = None
     motor_lead: float | None = None
     link_silence: float = 0.0
+    lockstep: bool = False
     arm: bool = False
     dry_run: bool = False
     rate_hz: float = 250.0
@@ -299,6 +306,8 @@ class FlyOptions:
         if not (isinstance(self.link_silence, int | float) and math.isfinite(self.link_silence)
                 and 0.0 <= self.link_silence <= 2.0):
             raise ParameterError(f"link_silence must be in [0, 2] s, got {self.link_silence!r}")
+        if self.lockstep and self.backend != "mavlink":
+            raise ParameterError("--lockstep needs --backend mavlink (MAVSDK stamps and resends setpoints itself)")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
             raise ParameterError(f"max_thrust_fraction must be in [0.3, 1], got {self.max_thrust_fraction!r}")
         if self.truth is not None:
@@ -419,6 +428,9 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--link-silence", type=float, default=None, metavar="S",
                    help="least local time [s] without ATTITUDE that is a lost link (default: the staleness limit; "
                         "raise it only for an emulator in lockstep on a shared machine)")
+    f.add_argument("--lockstep", action="store_true", default=None,
+                   help="answer every ATTITUDE (a no-op setpoint where none goes out), for python -m sim "
+                        "--lockstep-at-boot: the whole flight repeats bit for bit; never against a real vehicle")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
     f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
     f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")

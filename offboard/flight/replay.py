@@ -39,7 +39,7 @@ from offboard.physics.rotations import Vec3
 from offboard.tasks.factory import make_task
 from offboard.tasks.hover import HoverTask
 from offboard.vehicle.backend import VehicleBackend
-from offboard.vehicle.mavlink_backend import MavlinkBackend, setpoint_stamp
+from offboard.vehicle.mavlink_backend import NOOP_TYPE_MASK, MavlinkBackend, setpoint_stamp
 from offboard.vehicle.mavsdk_backend import MavsdkBackend
 from offboard.vehicle.personality import personality_from_heartbeat
 
@@ -504,6 +504,11 @@ def _is_autopilot_heartbeat(msg: Any) -> bool:
             and msg.type not in (_MAV_TYPE_GCS, _MAV_TYPE_ONBOARD_CONTROLLER))
 
 
+def _is_noop(msg: Any) -> bool:
+    """The ``--lockstep`` no-op answer (SET_ATTITUDE_TARGET with every field ignored): no setpoint."""
+    return msg.get_type() == "SET_ATTITUDE_TARGET" and msg.type_mask == NOOP_TYPE_MASK
+
+
 def _neutral_setpoint(msg: Any) -> bool:
     if msg.get_type() == "SET_ATTITUDE_TARGET":
         vals = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
@@ -597,7 +602,7 @@ def infer_phases(frames: Sequence[TlogFrame], app: tuple[int, int], offboard_mod
     if first_hb is None:
         raise ReplayError("no HEARTBEAT of an autopilot in it (is it a flight's .tlog?)")
     ap = frames[first_hb].src
-    sps = [i for i, f in enumerate(frames) if f.src == app and f.type in SETPOINT_MESSAGES]
+    sps = [i for i, f in enumerate(frames) if f.src == app and f.type in SETPOINT_MESSAGES and not _is_noop(f.msg)]
     if not sps:
         raise ReplayError(f"no setpoint (SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET) from the app "
                           f"(system {app[0]}, component {app[1]}) in it: a dry run, or another --link?")

@@ -37,6 +37,7 @@ from offboard.identification.fit import (
 
 __all__ = ["RateRecord", "identify", "load_rate_record", "load_step_windows", "main", "write_vehicle_rate_loop"]
 
+THROTTLE_IGNORE = 64  # SET_ATTITUDE_TARGET type_mask bit: thrust ignored
 ATTITUDE_IGNORE = 128
 AXES = ("roll", "pitch", "yaw")
 MAV_AUTOPILOT_PX4 = 12
@@ -160,7 +161,8 @@ def load_rate_record(path: str | Path) -> RateRecord:
         if m is None:
             break
         kind = m.get_type()
-        if kind == "SET_ATTITUDE_TARGET" and m.type_mask & ATTITUDE_IGNORE:
+        # body rates and thrust (type_mask 128); not the --lockstep no-op (throttle ignored too: no setpoint)
+        if kind == "SET_ATTITUDE_TARGET" and m.type_mask & ATTITUDE_IGNORE and not m.type_mask & THROTTLE_IGNORE:
             v = (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust)
             if all(math.isfinite(x) for x in v):
                 sp_t.append(m.time_boot_ms * 1e-3)

@@ -282,6 +282,19 @@ class MavlinkConnection:
         :meth:`offboard.link.transport.Link.drain`); returns the number of chunks read."""
         return self.link.drain() if self.link is not None else 0
 
+    def hold(self) -> None:
+        """Keep what arrives until :meth:`release` (:meth:`offboard.link.transport.Link.hold`)."""
+        if self.link is not None:
+            self.link.hold()
+
+    def release(self) -> int:
+        """Hand over, in order, what arrived while held; returns the number of chunks."""
+        return self.link.release() if self.link is not None else 0
+
+    @property
+    def held(self) -> bool:
+        return self.link is not None and self.link.held
+
     def close(self) -> None:
         if self.link is not None:
             self.link.close()

@@ -8,6 +8,7 @@ One interface for every kind::
     link.local_port               # bound port (udpin/tcpin with port 0; udpout/tcpout: the local ephemeral port)
     link.drain()                  # deliver now every chunk already waiting in the OS buffer (UDP, serial)
     link.set_receive_buffer(n)    # ask the OS for an n-byte receive buffer (UDP); the size granted, or None
+    link.hold(); link.release()   # keep what arrives (in order) until released: see :meth:`Link.hold`
     link.close()
 
 Everything runs on the caller's asyncio loop: receives are callbacks (datagram_received / data_received /
@@ -30,6 +31,7 @@ import asyncio
 import contextlib
 import os
 import socket
+from collections import deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 
@@ -65,6 +67,8 @@ class Link:
         self._on_bytes = on_bytes
         self.stats = LinkStats()
         self._closed = False
+        self._held = False
+        self._backlog: deque[tuple[bytes, Peer]] = deque()
 
     # --- interface -------------------------------------------------------------------------------------------
     def send(self, data: bytes, peer: Peer | None = None) -> None:
@@ -95,6 +99,30 @@ class Link:
         """
         return None
 
+    def hold(self) -> None:
+        """From now on keep what arrives, in order, instead of handing it over, until :meth:`release`.
+
+        The user's reaction to one message then leaves before the next message is handed over, whatever the OS
+        had already queued: the app settles its supervisor after a message that woke it, and a lockstep emulator
+        keeps what a client sent after its answer for the next wait (docs/lockstep.md)."""
+        self._held = True
+
+    def release(self) -> int:
+        """Hand over what arrived while held, oldest first, until there is none or a handler holds again;
+        returns the number handed over."""
+        self._held = False
+        n = 0
+        while self._backlog and not self._held and not self._closed:
+            data, peer = self._backlog.popleft()
+            self._on_bytes(data, peer)
+            n += 1
+        return n
+
+    @property
+    def held(self) -> bool:
+        """True between :meth:`hold` and :meth:`release`."""
+        return self._held
+
     @property
     def local_address(self) -> tuple[str, int] | None:
         """Bound local (host, port), or None (serial)."""
@@ -114,6 +142,9 @@ class Link:
     def _deliver(self, data: bytes, peer: Peer) -> None:
         self.stats.rx_bytes += len(data)
         self.stats.rx_chunks += 1
+        if self._held:
+            self._backlog.append((data, peer))
+            return
         self._on_bytes(data, peer)
 
     def __repr__(self) -> str:

@@ -32,6 +32,7 @@ __all__ = ["CHECKS_PER_SPAN", "MAX_PAUSE_S", "StalenessDeadline", "pause_message
 
 CHECKS_PER_SPAN = 5  # checks of a silent source per span
 MAX_PAUSE_S = 0.5  # s of local time the app's own pauses may add to a silence, at most
+SETTLE_RECHECK_S = 0.001  # s: a check deferred while the link keeps a backlog (see StalenessDeadline)
 
 
 def silence_message(source: str, limit: float, after_pause: bool) -> str:
@@ -56,7 +57,9 @@ class StalenessDeadline:
         the app itself was held up during the silence (the message should say so).
     drain : callable, optional
         Reads and handles everything already waiting on the link now (returns the count); its handlers re-arm
-        the deadline through :meth:`arm` when a sample of the source is among them.
+        the deadline through :meth:`arm` when a sample of the source is among them. A negative count means the
+        link keeps a backlog for a moment (it settles the app after a message, ``MavlinkBackend._settle``): the
+        check is then made again 1 ms later instead of judging without it.
     on_held_up : callable, optional
         ``on_held_up(ms)``: the app was found held up for about ``ms`` [ms] while the source was silent.
     on_pause : callable, optional
@@ -132,8 +135,9 @@ class StalenessDeadline:
         self._paused += pause
         if pause > 0.0 and self._on_held_up is not None:
             self._on_held_up(pause * 1e3)
-        if self._drain is not None:
-            self._drain()
+        if self._drain is not None and self._drain() < 0:
+            self._handle = loop.call_later(SETTLE_RECHECK_S, self._check)
+            return
         if self._handle is not handle:  # a sample in the backlog re-armed it (or the flight ended: cancelled)
             return
         if first_pause and self._on_pause is not None:

@@ -10,7 +10,6 @@ message (it wakes the waiters), the protocol and the supervisor :meth:`~VehicleW
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 from collections.abc import Callable
 from typing import Any
@@ -25,6 +24,11 @@ STALL_FACTOR = 20.0  # a wait also ends after this many times its span of local 
 
 def _never() -> bool:
     return False
+
+
+def _wake(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 class VehicleDeadline:
@@ -90,13 +94,30 @@ class VehicleWaits:
         self._waiters: list[asyncio.Future[None]] = []
         self.last_heard = -math.inf  # local time [s] of the newest message
 
-    def heard(self) -> None:
-        """A message arrived: wake every waiter to re-check its condition."""
+    def heard(self) -> int:
+        """A message arrived: wake every waiter to re-check its condition; returns how many waiters there were
+        (woken now, or woken by their local timer and not yet resumed: either resumes next and sees this
+        message)."""
         self.last_heard = self._local()
         waiters, self._waiters = self._waiters, []
         for w in waiters:
             if not w.done():
                 w.set_result(None)
+        return len(waiters)
+
+    async def _woken(self, loop: asyncio.AbstractEventLoop, local_s: float) -> None:
+        """Until the next message (:meth:`heard`) or ``local_s`` [s] of local time, whichever is first.
+
+        The waiting task resumes in the event-loop iteration right after the message's callback (one hop: the
+        future's result wakes the task directly, not through ``asyncio.wait_for``'s inner task), so what it sends
+        in answer leaves before the link hands over its next message (:meth:`woke` and the backends' settling)."""
+        fut: asyncio.Future[None] = loop.create_future()
+        self._waiters.append(fut)
+        timer = loop.call_later(local_s, _wake, fut)
+        try:
+            await fut
+        finally:
+            timer.cancel()
 
     def _vehicle(self) -> tuple[float, float]:
         c = self._clock()
@@ -118,10 +139,7 @@ class VehicleWaits:
         while not predicate():
             if dl.expired:
                 return False
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append(fut)
-            with contextlib.suppress(TimeoutError):  # a wake-up only: the deadline decides
-                await asyncio.wait_for(fut, max(min(dl.remaining / self._vehicle()[1], silence), 1e-3))
+            await self._woken(loop, max(min(dl.remaining / self._vehicle()[1], silence), 1e-3))
         return True
 
     async def sleep(self, seconds: float, silence: float = SILENCE_S) -> None:
@@ -136,10 +154,7 @@ class VehicleWaits:
             remaining = deadline - self._local()
             if remaining <= 0.0:
                 return False
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append(fut)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(fut, remaining)
+            await self._woken(loop, remaining)
         return True
 
     async def answer(self, fut: asyncio.Future[Any], timeout: float) -> Any:

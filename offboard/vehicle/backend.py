@@ -166,7 +166,8 @@ class VehicleBackend(Protocol):
         ...
 
     def drain(self) -> int:
-        """Read what waits in the receive buffer now (messages handled); 0 when the backend cannot."""
+        """Read what waits in the receive buffer now (messages handled); 0 when the backend cannot; negative
+        while the backend keeps a backlog for a moment (ask again shortly)."""
         ...
 
     def statustexts(self) -> list[str]:

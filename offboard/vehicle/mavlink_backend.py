@@ -42,9 +42,14 @@ from offboard.vehicle.personality import (
 )
 from offboard.vehicle.protocol import VehicleLink
 
-__all__ = ["MAVLINK_CAPABILITIES", "MavlinkBackend", "setpoint_stamp"]
+__all__ = ["MAVLINK_CAPABILITIES", "NOOP_TYPE_MASK", "MavlinkBackend", "setpoint_stamp"]
 
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: body rates and thrust only
+# Every field ignored (rates, throttle, attitude): the no-op setpoint of --lockstep (FlyOptions.lockstep)
+NOOP_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                  | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                  | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+                  | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE | ATTITUDE_IGNORE)
 FT_SENSOR_NAME = "FT_SENSOR"
 _STREAM_IDS = {
     "attitude": mavlink.MAVLINK_MSG_ID_ATTITUDE,
@@ -91,6 +96,9 @@ class MavlinkBackend:
         self._param_requests: dict[str, int] = {}
         self._timesync_rtt: list[float] = []
         self._px4 = False
+        self._setpoints = 0  # setpoints sent (a --lockstep no-op answers an ATTITUDE that got none)
+        self.noop_setpoints = 0
+        self._settling = False
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -177,8 +185,11 @@ class MavlinkBackend:
         if t == "ATTITUDE":
             if not link.target_system or src[0] == link.target_system:
                 arrival = time.perf_counter()
+                sent = self._setpoints
                 sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
                                           (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
+                if self._setpoints == sent and self.cfg.options.lockstep:
+                    self._noop(int(msg.time_boot_ms))
         elif t == "LOCAL_POSITION_NED":
             sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
                                            src), local)
@@ -202,7 +213,38 @@ class MavlinkBackend:
             self._on_param(msg)
         elif t == "TIMESYNC":
             self._on_timesync(msg)
-        link.handle(msg)
+        if link.handle(msg):
+            self._settle()
+
+    def _settle(self) -> None:
+        """A message woke the supervisor (or a task): hold the link's next messages for two event-loop
+        iterations, so the woken code runs — and sends its commands — before the next message is handed over.
+
+        What the app sends is then a function of the sequence of messages received alone, not of how the OS
+        happened to batch them (a lockstep flight repeats bit for bit, docs/lockstep.md). The waiters resume one
+        iteration after the message (:meth:`~offboard.telemetry.waits.VehicleWaits.heard`); the release comes one
+        later, then the backlog is handed over in order."""
+        conn = self.conn
+        if conn is None or conn.link is None or self._settling:
+            return
+        self._settling = True
+        conn.hold()
+        loop = asyncio.get_running_loop()
+        loop.call_soon(loop.call_soon, self._unsettle)
+
+    def _unsettle(self) -> None:
+        self._settling = False
+        if self.conn is not None:
+            self.conn.release()
+
+    def _noop(self, time_boot_ms: int) -> None:
+        """The --lockstep answer to an ATTITUDE that got no setpoint (see ``NOOP_TYPE_MASK``)."""
+        link, conn = self._vlink, self.conn
+        assert conn is not None
+        link.send(conn.mav.set_attitude_target_encode(time_boot_ms & 0xFFFFFFFF, link.target_system,
+                                                      link.target_component, NOOP_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
+                                                      0.0, 0.0, 0.0, 0.0))
+        self.noop_setpoints += 1
 
     def _motors(self, t: float, wrench: tuple[float, tuple[float, float, float]], src: Any) -> None:
         assert self._sink is not None
@@ -261,7 +303,12 @@ class MavlinkBackend:
             await link.sleep(1.0, silence=1.0)  # keeps announcing us at 1 Hz while the vehicle is silent
 
     def drain(self) -> int:
-        return self.conn.drain() if self.conn is not None else 0
+        """Read what waits on the link now; -1 while settling (:meth:`_settle`: it is kept, in order, for the
+        release, so the caller asks again a moment later)."""
+        if self.conn is None:
+            return 0
+        n = self.conn.drain()
+        return -1 if self._settling else n
 
     def statustexts(self) -> list[str]:
         return list(self.link.statustexts) if self.link is not None else []
@@ -322,6 +369,7 @@ class MavlinkBackend:
         else:
             raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")
         link.send(msg)
+        self._setpoints += 1
 
     def neutralise(self, thrust: float | None) -> None:
         return None  # nothing is resent: a silent app trips the autopilot's offboard-loss failsafe
@@ -336,6 +384,8 @@ class MavlinkBackend:
             out["timesync_rtt_ms"] = list(self._timesync_rtt)
         if self._param_requests:
             out["param_requests"] = dict(self._param_requests)
+        if self.cfg.options.lockstep:
+            out["noop_setpoints"] = self.noop_setpoints
         if self.param_server is not None:
             out["param_requests_for_others"] = self.param_server.ignored
         if self.conn is not None:

@@ -96,8 +96,9 @@ class VehicleLink:
         return await self.waits.wait_local(predicate, timeout)
 
     # ------------------------------------------------------------------ receive
-    def handle(self, msg: Any) -> None:
-        """Feed one received message (called by the app for every message)."""
+    def handle(self, msg: Any) -> int:
+        """Feed one received message (called by the app for every message); returns the number of waiters it
+        woke (:meth:`offboard.telemetry.waits.VehicleWaits.heard`)."""
         t = msg.get_type()
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         if t == "HEARTBEAT":
@@ -134,7 +135,7 @@ class VehicleLink:
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
             self.statustexts.append(text.rstrip("\x00"))
             del self.statustexts[:-50]
-        self.waits.heard()
+        return self.waits.heard()
 
     # ------------------------------------------------------------------ send
     def send(self, msg: Any) -> None:

@@ -140,10 +140,11 @@ LOCKSTEP_FREE_RUN = "10"  # --speedup outside lockstep (boot, preparation, after
 
 
 def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
-    """Emulator ARGS for a flight of the app in lockstep (``--lockstep``, free-running at
-    :data:`LOCKSTEP_FREE_RUN` while the app does not stream): any ``--speedup`` given is dropped. The app keeps its
-    timers on the vehicle clock, so in lockstep the flight's physics and sequence of commands depend on neither the
-    wall clock nor the machine's load."""
+    """Emulator ARGS for a flight of the app in lockstep from boot (``--lockstep-at-boot``: simulated time waits for
+    the app, which answers every ATTITUDE with ``--lockstep``; free-running at :data:`LOCKSTEP_FREE_RUN` only after
+    a timeout, e.g. once the app has left): any ``--speedup`` given is dropped. The app keeps its timers on the
+    vehicle clock, so the flight — physics and the sequence of commands — repeats bit for bit, whatever the wall
+    clock and the machine's load (docs/lockstep.md)."""
     out: list[str] = []
     it = iter(args)
     for a in it:
@@ -151,7 +152,7 @@ def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
             next(it, None)
         elif not a.startswith("--speedup="):
             out.append(a)
-    return ("--lockstep", "--speedup", LOCKSTEP_FREE_RUN, *out)
+    return ("--lockstep-at-boot", "--speedup", LOCKSTEP_FREE_RUN, *out)
 
 
 LOCKSTEP_LINK_SILENCE = "0.5"  # s: the app's lost-link limit against a lockstep emulator (see start_vehicle)
@@ -177,10 +178,14 @@ async def start_vehicle(*args: str, realtime: str | None = None, **kw: Any) -> A
 
 
 def lockstep_app_args(argv: Sequence[str]) -> list[str]:
-    """``argv`` of an app, with ``--link-silence`` when its ``--connect`` names a lockstep emulator."""
+    """``argv`` of an app, with ``--lockstep`` and ``--link-silence`` when its ``--connect`` names a lockstep
+    emulator (the MAVSDK backend cannot answer every ATTITUDE: it gets the silence limit only)."""
     argv = list(argv)
-    if "--connect" in argv and argv[argv.index("--connect") + 1] in _LOCKSTEP_URLS and "--link-silence" not in argv:
-        argv += ["--link-silence", LOCKSTEP_LINK_SILENCE]
+    if "--connect" in argv and argv[argv.index("--connect") + 1] in _LOCKSTEP_URLS:
+        if "--link-silence" not in argv:
+            argv += ["--link-silence", LOCKSTEP_LINK_SILENCE]
+        if "mavsdk" not in argv and "--backend=mavsdk" not in argv and "--lockstep" not in argv:
+            argv.append("--lockstep")
     return argv
 
 

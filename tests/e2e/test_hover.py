@@ -64,10 +64,14 @@ def _check_logs(app, output):
     """The .tlog is readable by pymavlink and holds both directions; the CSV has one row per setpoint."""
     from pymavlink import mavutil
 
+    from offboard.vehicle.mavlink_backend import NOOP_TYPE_MASK
+
     mlog = mavutil.mavlink_connection(str(app.backend.tlog.path))
     counts: dict[str, int] = {}
     while (m := mlog.recv_match()) is not None:
-        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+        kind = "noop" if m.get_type() == "SET_ATTITUDE_TARGET" and m.type_mask == NOOP_TYPE_MASK else m.get_type()
+        counts[kind] = counts.get(kind, 0) + 1
+    assert counts.get("noop", 0) == app.backend.noop_setpoints  # --lockstep (harness): the answers with no setpoint
     sp = "SET_ACTUATOR_CONTROL_TARGET" if output == "actuator" else "SET_ATTITUDE_TARGET"
     assert counts.get(sp, 0) == app.stats.sent
     assert counts.get("ATTITUDE", 0) >= app.stats.cycles

@@ -1,15 +1,17 @@
-"""Lockstep flights repeat (issue: lockstep emulation): two hovers against ``python -m sim --lockstep-at-boot
---seed 5``, each with the app in its own process, run concurrently.
+"""Lockstep flights repeat bit for bit (issue: lockstep emulation): two hovers against ``python -m sim
+--lockstep-at-boot --seed 5 --noise`` (the harness's default emulator for an app flight), the app in its own process
+with ``--lockstep``, flown at the same time on a shared machine.
 
-What repeats, and to what tolerance (docs/lockstep.md): the physics and every setpoint are in lockstep, but a
-command the app sends from its supervisor (mode change, arming) reaches the emulator either before or after it
-stepped its next chunk, so it takes effect within one ATTITUDE period (4 ms) of the same simulated time. The
-take-off therefore starts within 4 ms, and the hover figures agree within a few per cent — not bit for bit.
+Why they repeat (docs/lockstep.md): simulated time waits for the app from boot; every wait of the app counts vehicle
+time; the app settles after each message that woke its supervisor, so what it sends is a function of what it
+received; the emulator applies what the app sent after an answer at its next wait. So every CSV row, every
+setpoint and every summary figure is the same — the wall-clock ones (latencies, wall times) aside.
 """
 
 from __future__ import annotations
 
 import asyncio
+import csv
 from pathlib import Path
 
 import pytest
@@ -17,27 +19,40 @@ import pytest
 from tests.e2e.harness import fly_subprocess, start_vehicle
 
 pytestmark = pytest.mark.e2e
-PERIOD = 0.004  # s, one ATTITUDE period at the app's 250 Hz
+WALL_COLUMNS = {"latency_ms"}  # the only CSV columns that read the wall clock
+# summary entries that read the wall clock (or name files): all others must be equal
+WALL_KEYS = {"loop_rate_hz_wall", "cpu_share", "latency_ms_p50", "latency_ms_p90", "latency_ms_p99", "latency_ms_max",
+             "app_held_up", "stopped_sending_wall", "clock_rate", "timesync_rtt_ms", "csv", "tlog",
+             "link", "codec"}  # link/codec: counts of what arrived until the app closed its socket (wall time)
 
 
-async def _hover(tmp_path: Path, name: str) -> dict:
-    async with start_vehicle("--lockstep-at-boot", "--seed", "5") as emu:
+async def _hover(tmp_path: Path, name: str, *world: str) -> tuple[dict, list[dict]]:
+    async with start_vehicle("--seed", "5", *world) as emu:
         d = tmp_path / name
         d.mkdir()
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, "--task", "hover", "--arm",
                                                    "--duration", "3"], d)
     assert code == 0, summary.get("exit_reason", err[-2000:])
-    return summary
+    (path,) = d.glob("*.csv")
+    with path.open() as f:
+        rows = [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in csv.DictReader(f)]
+    return summary, rows
 
 
-async def test_two_lockstep_hovers_with_one_seed_give_the_same_figures(tmp_path):
-    a, b = await asyncio.gather(_hover(tmp_path, "a"), _hover(tmp_path, "b"))
-    print({k: (a[k], b[k]) for k in ("cycles", "position_error_max_m", "position_error_rms_m", "phases")})
+def _figures(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in WALL_KEYS}
+
+
+@pytest.mark.parametrize("world", [(), ("--noise",)], ids=["clean", "noise"])
+async def test_two_lockstep_hovers_with_one_seed_are_the_same_flight(tmp_path, world):
+    (a, rows_a), (b, rows_b) = await asyncio.gather(_hover(tmp_path, "a", *world), _hover(tmp_path, "b", *world))
+    print({k: (a.get(k), b.get(k)) for k in ("cycles", "position_error_max_m", "position_error_rms_m", "phases")})
     assert a["exit_reason"] == b["exit_reason"] == "duration 3 s reached"
-    assert [p for _, p in a["phases"]] == [p for _, p in b["phases"]] == ["takeoff", "hold"]
-    assert abs(a["phases"][0][0] - b["phases"][0][0]) <= PERIOD + 1e-9  # the take-off within one period
-    assert a["missed_cycles"] == b["missed_cycles"] == 0
-    assert abs(a["cycles"] - b["cycles"]) <= 0.01 * a["cycles"]
-    assert a["position_error_max_m"] == pytest.approx(b["position_error_max_m"], rel=0.15)
-    assert a["position_error_rms_m"] == pytest.approx(b["position_error_rms_m"], rel=0.20)
-    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 0.05
+    assert [p for _, p in a["phases"]] == ["takeoff", "hold"]
+    assert len(rows_a) == len(rows_b) > 500
+    for i, (ra, rb) in enumerate(zip(rows_a, rows_b, strict=True)):
+        assert ra == rb, f"row {i} differs: { {k: (ra[k], rb[k]) for k in ra if ra[k] != rb[k]} }"
+    fa, fb = _figures(a), _figures(b)
+    assert fa == fb, {k: (fa.get(k), fb.get(k)) for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k)}
+    assert a["missed_cycles"] == 0
+    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 0.05 + 0.1 * bool(world)

@@ -67,14 +67,17 @@ def _assert_held_safely(truth, t_from, z_hover):
 
 
 def _setpoints_after_stop(app):
-    """SET_ATTITUDE_TARGET frames in the app's .tlog after it stopped sending (wall-clock stamps)."""
+    """SET_ATTITUDE_TARGET setpoints in the app's .tlog after it stopped sending (wall-clock stamps); the
+    ``--lockstep`` no-op answers (every field ignored: no setpoint) do not count."""
     from pymavlink import mavutil
+
+    from offboard.vehicle.mavlink_backend import NOOP_TYPE_MASK
 
     t_stop = app.stats.extra["stopped_sending_wall"]
     mlog = mavutil.mavlink_connection(str(app.backend.tlog.path))
     n = 0
     while (m := mlog.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
-        n += m._timestamp > t_stop
+        n += m._timestamp > t_stop and m.type_mask != NOOP_TYPE_MASK
     return n
 
 
