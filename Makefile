@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[mavsdk,plot,test,dev]"
+	$(PY) -m pip install --quiet -e ".[mavsdk,plot,test,dev,sweep]"
 	# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
 	$(PY) -m pip install --quiet --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
 	touch $(STAMP)

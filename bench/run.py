@@ -63,7 +63,7 @@ def main() -> int:
     emit("cpu_cores", os.cpu_count() or 0, "cores")
     bench_controller()
     bench_observer()
-    for extra in ("bench.physics", "bench.emulator", "bench.loop"):
+    for extra in ("bench.physics", "bench.sweep", "bench.emulator", "bench.loop"):
         try:
             module = __import__(extra, fromlist=["main"])
         except ModuleNotFoundError as exc:

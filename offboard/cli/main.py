@@ -9,6 +9,8 @@ Subcommands and the modules that implement them (each has ``main(argv) -> int``)
   steps flown in a steady hover, or from a flight's .tlog.
 * ``replay``     — :mod:`offboard.cli.replay`: a flight's .tlog through the control cycle (the same or another
   desired body): the CSV and plot it would have produced.
+* ``sweep``      — :mod:`offboard.cli.sweep`: sweeps of desired physics over the scenarios (simulator, imported only
+  then) or over emulator flights, on Ray.
 * ``scenario``   — :mod:`sim.scenarios`: the paper's experiments (simulator; not needed on a companion computer).
 * ``emulate``    — :mod:`sim.emulator`: the MAVLink PX4 / ArduPilot emulator.
 * ``demo``       — the README's ``make demo`` job.
@@ -32,6 +34,8 @@ _COMMANDS: dict[str, tuple[str, str]] = {
                  "the autopilot's rate-loop time constants and hover thrust"),
     "replay": ("offboard.cli.replay", "replay a flight's .tlog through the control cycle (the same or another desired "
                "body): the CSV and plot it would have produced"),
+    "sweep": ("offboard.cli.sweep", "sweep desired physics (or any input) over a scenario or emulator flights, on Ray: "
+              "one table, resumable, plots"),
     "scenario": ("sim.scenarios", "run one of the paper's experiments (fig3, fig4, fig6, fig7) in the simulator"),
     "emulate": ("sim.emulator", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
     "demo": ("offboard.cli.demo", "the README's demo: simulator / emulator runs that write figures"),

@@ -1,0 +1,216 @@
+"""Where a sweep's tasks run: in this process (``local``) or on Ray (a local Ray on this machine's cores, or an
+existing cluster by ``--address``).
+
+A task is a list of cases handed to :meth:`Runner.run <offboard.sweep.case.Runner.run>` in one process (the
+scenario runner batches them). A task that raises (a crashed worker, a bug) is recorded as an error of each of
+its cases; it never ends the sweep.
+
+Ray is the optional extra ``sweep`` (``pip install 'idapbc-offboard[sweep]'``). A local Ray is started for the
+sweep and stopped after it: ``num_cpus`` = the workers asked for, no dashboard, a small object store (the tasks
+exchange a few kB), its session files in a fresh temporary directory, usage statistics off. On a cluster
+(``--address``) each worker's package version and source fingerprint (:mod:`offboard.sweep.provenance`) must
+equal this machine's, or the sweep is refused: their results would not be this code's.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from offboard.sweep.case import CaseOutcome, Runner, SweepCase
+from offboard.sweep.provenance import package_version, source_fingerprint
+from offboard.sweep.table import SweepError
+
+__all__ = ["RAY_OBJECT_STORE_BYTES", "Executor", "chunks_of", "ray_available"]
+
+RAY_OBJECT_STORE_BYTES = 100 * 1024 * 1024
+"""Object store of a local Ray [bytes]: its minimum is about 75 MB; the tasks' arguments and results are small."""
+
+DoneFn = Callable[[int, list[CaseOutcome]], None]
+"""``done(task_index, outcomes)`` as each task finishes."""
+ProgressFn = Callable[[float], None]
+"""``progress(cases_done)``: cases done so far, fractional within running tasks."""
+
+
+def ray_available() -> bool:
+    """True when Ray can be imported (the ``sweep`` extra is installed)."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def chunks_of(cases: Sequence[SweepCase], workers: int, chunk_size: int) -> list[list[SweepCase]]:
+    """Split the cases into tasks: at most ``chunk_size`` each, at least one per worker, sizes within one."""
+    n = len(cases)
+    if n == 0:
+        return []
+    count = max(math.ceil(n / max(1, chunk_size)), min(n, max(1, workers)))
+    base, extra = divmod(n, count)
+    out, start = [], 0
+    for i in range(count):
+        size = base + (1 if i < extra else 0)
+        out.append(list(cases[start:start + size]))
+        start += size
+    return out
+
+
+def _failed(cases: Sequence[SweepCase], why: str) -> list[CaseOutcome]:
+    return [CaseOutcome(c.key, "error", error=why) for c in cases]
+
+
+def _run_task(runner: Runner, cases: Sequence[SweepCase], progress: Callable[[float], None]) -> list[CaseOutcome]:
+    """The task in this process; an exception becomes an error of each case."""
+    try:
+        out = runner.run(cases, progress)
+        if len(out) != len(cases):
+            raise RuntimeError(f"the runner returned {len(out)} outcomes for {len(cases)} cases")
+        return out
+    except Exception as exc:  # a task must never end the sweep: record it
+        tb = traceback.format_exc(limit=3).strip().splitlines()
+        return _failed(cases, f"the task failed: {type(exc).__name__}: {exc} ({tb[-1] if tb else ''})")
+
+
+def _worker_identity() -> tuple[str, str]:
+    return package_version(), source_fingerprint()
+
+
+@dataclass
+class Executor:
+    """Runs a sweep's tasks.
+
+    Parameters
+    ----------
+    kind : str
+        ``"local"`` (this process, one task after another) or ``"ray"``.
+    workers : int
+        Parallel tasks (a local Ray's ``num_cpus``; ignored with ``address``: the cluster's CPUs count).
+    address : str or None
+        An existing Ray cluster (``ray://host:10001``, ``host:6379`` or ``auto``); None: a local Ray.
+    """
+
+    kind: str = "ray"
+    workers: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("local", "ray"):
+            raise SweepError(f"executor must be 'local' or 'ray', got {self.kind!r}")
+        if self.workers < 1:
+            raise SweepError(f"--workers must be >= 1, got {self.workers}")
+        if self.address is not None and self.kind != "ray":
+            raise SweepError("--address is a Ray cluster: use it with --executor ray")
+        if self.kind == "ray" and not ray_available():
+            raise SweepError("Ray is not installed: pip install 'idapbc-offboard[sweep]' (or run with --executor "
+                             "local, in this process)")
+
+    def run(self, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
+            progress: ProgressFn | None = None) -> None:
+        """Run every task; ``done`` is called in this process as each finishes (in any order)."""
+        if not tasks:
+            return
+        if self.kind == "local":
+            finished = 0
+            for i, task in enumerate(tasks):
+                def step(frac: float, base: int = finished, size: int = len(task)) -> None:
+                    if progress is not None:
+                        progress(base + frac * size)
+                done(i, _run_task(runner, task, step))
+                finished += len(task)
+            return
+        self._run_ray(runner, tasks, done, progress)
+
+    # ------------------------------------------------------------------ Ray
+    def _run_ray(self, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
+                 progress: ProgressFn | None) -> None:
+        import ray  # the optional extra
+
+        temp = None
+        started = False
+        try:
+            if self.address is None:
+                os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+                temp = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp" if os.path.isdir("/tmp") else None)
+                ray.init(num_cpus=self.workers, include_dashboard=False, object_store_memory=RAY_OBJECT_STORE_BYTES,
+                         _temp_dir=temp, log_to_driver=False, configure_logging=False)
+            else:
+                ray.init(address=self.address, log_to_driver=False, configure_logging=False)
+            started = True
+            if self.address is not None:
+                self._check_cluster(ray)
+            self._drive(ray, runner, tasks, done, progress)
+        finally:
+            if started:
+                ray.shutdown()
+            if temp is not None:
+                shutil.rmtree(temp, ignore_errors=True)
+
+    def _check_cluster(self, ray: Any) -> None:
+        """Refuse a cluster whose workers run another version (or other sources) of the package."""
+        ident = ray.remote(num_cpus=0)(_worker_identity)
+        nodes = max(1, len([n for n in ray.nodes() if n.get("Alive")]))
+        theirs = set(ray.get([ident.remote() for _ in range(nodes)], timeout=120))
+        ours = _worker_identity()
+        if theirs != {ours}:
+            other = ", ".join(f"version {v} (sources {f})" for v, f in sorted(theirs))
+            raise SweepError(f"the Ray cluster at {self.address} runs {other}; this is version {ours[0]} (sources "
+                             f"{ours[1]}): install this version on the cluster (or sweep with a local Ray)")
+
+    def _drive(self, ray: Any, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
+               progress: ProgressFn | None) -> None:
+        board = ray.remote(num_cpus=0)(_Board).remote()
+        remote = ray.remote(num_cpus=1, max_retries=0)(_remote_task)
+        runner_ref = ray.put(runner)
+        refs = {remote.remote(runner_ref, list(t), i, board): i for i, t in enumerate(tasks)}
+        sizes = [len(t) for t in tasks]
+        finished: set[int] = set()
+        last_poll = 0.0
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
+            for ref in ready:
+                i = refs.pop(ref)
+                try:
+                    out = ray.get(ref)
+                except Exception as exc:  # a worker died, a task could not be unpickled ...
+                    out = _failed(tasks[i], f"the Ray task failed: {type(exc).__name__}: {str(exc)[:400]}")
+                finished.add(i)
+                done(i, out)
+            now = time.monotonic()
+            if progress is not None and now - last_poll > 0.5:
+                last_poll = now
+                fracs = ray.get(board.get.remote())
+                progress(sum(sizes[i] * (1.0 if i in finished else fracs.get(i, 0.0)) for i in range(len(tasks))))
+
+
+class _Board:
+    """A Ray actor: the share of each running task done (for the progress bar)."""
+
+    def __init__(self) -> None:
+        self.fracs: dict[int, float] = {}
+
+    def report(self, task: int, frac: float) -> None:
+        self.fracs[task] = frac
+
+    def get(self) -> dict[int, float]:
+        return dict(self.fracs)
+
+
+def _remote_task(runner: Runner, cases: list[SweepCase], task: int, board: Any) -> list[CaseOutcome]:
+    """A task on a Ray worker: progress reported to the board at most twice a second."""
+    last = [0.0]
+
+    def progress(frac: float) -> None:
+        now = time.monotonic()
+        if now - last[0] > 0.5 or frac >= 1.0:
+            last[0] = now
+            board.report.remote(task, frac)
+
+    return _run_task(runner, cases, progress)
