@@ -28,7 +28,7 @@ from offboard.sweep.case import CaseOutcome, Runner, SweepCase
 from offboard.sweep.provenance import package_version, source_fingerprint
 from offboard.sweep.table import SweepError
 
-__all__ = ["RAY_OBJECT_STORE_BYTES", "Executor", "chunks_of", "ray_available"]
+__all__ = ["RAY_OBJECT_STORE_BYTES", "Executor", "chunks_of", "compare_identities", "ray_available"]
 
 RAY_OBJECT_STORE_BYTES = 100 * 1024 * 1024
 """Object store of a local Ray [bytes]: its minimum is about 75 MB; the tasks' arguments and results are small."""
@@ -81,6 +81,14 @@ def _run_task(runner: Runner, cases: Sequence[SweepCase], progress: Callable[[fl
 
 def _worker_identity() -> tuple[str, str]:
     return package_version(), source_fingerprint()
+
+
+def compare_identities(theirs: set[tuple[str, str]], ours: tuple[str, str], address: str) -> None:
+    """Raise SweepError unless every (version, source fingerprint) the cluster's workers reported is ours."""
+    if theirs != {ours}:
+        other = ", ".join(f"version {v} (sources {f})" for v, f in sorted(theirs - {ours}))
+        raise SweepError(f"the Ray cluster at {address} runs {other}; this is version {ours[0]} (sources "
+                         f"{ours[1]}): install this version on the cluster (or sweep with a local Ray)")
 
 
 @dataclass
@@ -158,11 +166,7 @@ class Executor:
         ident = ray.remote(num_cpus=0)(_worker_identity)
         nodes = max(1, len([n for n in ray.nodes() if n.get("Alive")]))
         theirs = set(ray.get([ident.remote() for _ in range(nodes)], timeout=120))
-        ours = _worker_identity()
-        if theirs != {ours}:
-            other = ", ".join(f"version {v} (sources {f})" for v, f in sorted(theirs))
-            raise SweepError(f"the Ray cluster at {self.address} runs {other}; this is version {ours[0]} (sources "
-                             f"{ours[1]}): install this version on the cluster (or sweep with a local Ray)")
+        compare_identities(theirs, _worker_identity(), str(self.address))
 
     def _drive(self, ray: Any, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
                progress: ProgressFn | None) -> None:
