@@ -1,7 +1,7 @@
 """Plots of one metric of a sweep table (``offboard sweep ... --plot METRIC``; needs the ``plot`` extra).
 
 * a grid over two or more numeric inputs: a heat map over the first two (mean over the others, said in the title);
-  cases that failed or were refused are hatched grey and counted;
+  cases that failed or were refused, and metrics without a value (null), are grey and counted in the title;
 * one numeric input: the metric against it (a line per value of a second, non-numeric or short, input);
 * a random design: the first two inputs as a scatter coloured by the metric.
 
@@ -11,6 +11,7 @@ Log-spaced inputs (``log:A:B:N``) get log axes.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -56,11 +57,15 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
     rows = [r for r in table.ordered() if any(a.path in r for a in axes)]
     ok = [r["status"] == "ok" for r in rows]
     z = np.array([_num(v) if good else math.nan for v, good in zip(table.values(metric, rows), ok, strict=True)])
+    failed = ok.count(False)
+    nulls = int(np.sum(~np.isfinite(z))) - failed  # ran, and the metric has no value (e.g. never settled)
+    unit = _unit(docs.get(metric, "") if docs else "")
+    zlabel = f"{metric} [{unit}]" if unit else metric
     numeric = [a for a in axes if all(not math.isnan(_num(v)) for v in table.values(a.path, rows))]
     if not numeric:
         raise ValueError("--plot needs at least one numeric swept input")
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
-    bad = int(np.sum(~np.isfinite(z)))
+    ax.set_facecolor("0.85")  # cells / points without a value show grey
     head = title or metric
     if random:
         x = np.array([_num(v) for v in table.values(numeric[0].path, rows)])
@@ -69,16 +74,16 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
             sc = ax.scatter(x, y, c=z, cmap="viridis", s=18)
             ax.scatter(x[~np.isfinite(z)], y[~np.isfinite(z)], marker="x", color="0.5", s=18,
                        label="failed / refused")
-            fig.colorbar(sc, ax=ax, label=metric)
+            fig.colorbar(sc, ax=ax, label=zlabel)
             ax.set_ylabel(_label(numeric[1].path, units))
             if numeric[1].log:
-                ax.set_yscale("log")
+                _log(ax.yaxis, ax.set_yscale)
         else:
             ax.plot(x, z, "o", ms=3)
-            ax.set_ylabel(metric)
+            ax.set_ylabel(zlabel)
         ax.set_xlabel(_label(numeric[0].path, units))
         if numeric[0].log:
-            ax.set_xscale("log")
+            _log(ax.xaxis, ax.set_xscale)
     elif len(numeric) >= 2:
         a0, a1 = numeric[0], numeric[1]
         xs = sorted({_num(v) for v in table.values(a0.path, rows)})
@@ -95,17 +100,13 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
             grid = acc / cnt
         mesh = ax.pcolormesh(_edges(xs, a0.log), _edges(ys, a1.log), np.ma.masked_invalid(grid), cmap="viridis",
                              shading="flat")
-        holes = ~np.isfinite(grid)
-        if holes.any():
-            ax.pcolor(_edges(xs, a0.log), _edges(ys, a1.log), np.ma.masked_where(~holes, np.ones_like(grid)),
-                      hatch="xx", alpha=0.0, shading="flat")
-        fig.colorbar(mesh, ax=ax, label=metric)
+        fig.colorbar(mesh, ax=ax, label=zlabel)
         ax.set_xlabel(_label(a0.path, units))
         ax.set_ylabel(_label(a1.path, units))
         if a0.log:
-            ax.set_xscale("log")
+            _log(ax.xaxis, ax.set_xscale)
         if a1.log:
-            ax.set_yscale("log")
+            _log(ax.yaxis, ax.set_yscale)
         if len(axes) > 2:
             head += f" (mean over {', '.join(a.path for a in axes if a not in (a0, a1))})"
     else:
@@ -123,11 +124,13 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
             order = np.argsort(x)
             ax.plot(x[order], z[order], "o-", ms=3)
         ax.set_xlabel(_label(a0.path, units))
-        ax.set_ylabel(metric)
+        ax.set_ylabel(zlabel)
         if a0.log:
-            ax.set_xscale("log")
-    if bad:
-        head += f"; {bad} failed or refused"
+            _log(ax.xaxis, ax.set_xscale)
+    if failed:
+        head += f"; {failed} failed or refused (grey)"
+    if nulls:
+        head += f"; {nulls} without a value (null, grey)"
     ax.set_title(head, fontsize=9)
     if docs and metric in docs:
         fig.text(0.01, 0.01, f"{metric}: {docs[metric]}"[:160], fontsize=6, color="0.3")
@@ -136,6 +139,22 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _unit(doc: str) -> str:
+    """The first ``[unit]`` of a metric's definition ('' if none)."""
+    m = re.search(r"\[([^\]]+)\]", doc)
+    return m.group(1) if m else ""
+
+
+def _log(axis: Any, set_scale: Any) -> None:
+    """A log axis labelled 0.2, 0.3, 0.5, 1, 2, 3, 5 ... (plain numbers, no overlapping powers of ten)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    set_scale("log")
+    axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 3.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _edges(vals: Sequence[float], log: bool) -> np.ndarray:
