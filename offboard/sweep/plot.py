@@ -61,11 +61,11 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
     nulls = int(np.sum(~np.isfinite(z))) - failed  # ran, and the metric has no value (e.g. never settled)
     unit = _unit(docs.get(metric, "") if docs else "")
     zlabel = f"{metric} [{unit}]" if unit else metric
-    numeric = [a for a in axes if all(not math.isnan(_num(v)) for v in table.values(a.path, rows))]
+    numeric = [a for a in axes if all(isinstance(v, int | float) and not isinstance(v, bool)
+                                      for v in table.values(a.path, rows))]
     if not numeric:
         raise ValueError("--plot needs at least one numeric swept input")
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
-    ax.set_facecolor("0.85")  # cells / points without a value show grey
     head = title or metric
     if random:
         x = np.array([_num(v) for v in table.values(numeric[0].path, rows)])
@@ -98,6 +98,7 @@ def plot_metric(table: ResultTable, metric: str, axes: Sequence[Axis], path: Pat
             cnt[i, j] += 1
         with np.errstate(invalid="ignore"):
             grid = acc / cnt
+        ax.set_facecolor("0.85")  # cells without a value show grey
         mesh = ax.pcolormesh(_edges(xs, a0.log), _edges(ys, a1.log), np.ma.masked_invalid(grid), cmap="viridis",
                              shading="flat")
         fig.colorbar(mesh, ax=ax, label=zlabel)

@@ -50,3 +50,20 @@ def test_a_plot_of_an_unknown_metric_lists_the_metrics(tmp_path, capsys):
     assert main(["fig6", "--grid", "desired.mass=0.5,1", "--set", "duration=0.2", "--executor", "local", "--out",
                  str(tmp_path), "--plot", "max_penetrashun", "--no-progress"]) == 2
     assert "its metrics: max_penetration, final_penetration" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("design", [
+    ["--random", "5", "--seed", "4", "--grid", "desired.mass=log:0.3:3", "--grid", "desired.damping_thrust=lin:2:50"],
+    ["--grid", "desired.mass=0.5,1,2", "--grid", "known_wrench=true,false"],  # lines: one per known_wrench
+])
+def test_random_designs_and_single_inputs_plot_too(design, tmp_path, capsys):
+    assert main([*design, "fig6", "--set", "duration=0.2", "--executor", "local", "--out", str(tmp_path),
+                 "--plot", "min_pitch", "--no-progress"]) == 0
+    assert (tmp_path / "min_pitch.png").stat().st_size > 10_000
+    with (tmp_path / "results.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    if "--random" in design:
+        assert len(rows) == 5 and all(0.3 <= float(r["desired.mass"]) <= 3 for r in rows)
+        assert len({r["desired.mass"] for r in rows}) == 5
+    else:
+        assert [r["known_wrench"] for r in rows] == ["True", "False"] * 3
