@@ -6,7 +6,8 @@ scenario runner batches them). A task that raises (a crashed worker, a bug) is r
 its cases; it never ends the sweep.
 
 Ray is the optional extra ``sweep`` (``pip install 'idapbc-offboard[sweep]'``). A local Ray is started for the
-sweep and stopped after it: ``num_cpus`` = the workers asked for, no dashboard, a small object store (the tasks
+sweep and stopped after it (``address="local"``: never another user's Ray on a shared machine, whatever
+``RAY_ADDRESS`` says): ``num_cpus`` = the workers asked for, no dashboard, a small object store (the tasks
 exchange a few kB), its session files in a fresh temporary directory, usage statistics off. On a cluster
 (``--address``) each worker's package version and source fingerprint (:mod:`offboard.sweep.provenance`) must
 equal this machine's, or the sweep is refused: their results would not be this code's.
@@ -147,7 +148,9 @@ class Executor:
             if self.address is None:
                 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
                 temp = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp" if os.path.isdir("/tmp") else None)
-                ray.init(num_cpus=self.workers, include_dashboard=False, object_store_memory=RAY_OBJECT_STORE_BYTES,
+                # address "local": a new Ray of our own, even if another user's `ray start` or RAY_ADDRESS is there
+                ray.init(address="local", num_cpus=self.workers, include_dashboard=False,
+                         object_store_memory=RAY_OBJECT_STORE_BYTES,
                          _temp_dir=temp, log_to_driver=False, configure_logging=False)
             else:
                 ray.init(address=self.address, log_to_driver=False, configure_logging=False)
