@@ -402,11 +402,13 @@ def _run_group(items: Sequence[tuple[Scenario, Case]], progress: ProgressFn, kee
                 states[k] = X
             if k == n:
                 break
-            if not alive.all():  # a stopped case is held where it stopped, with no input: the others go on
+            if alive.all():
+                rho, u = out.thrust, list(out.torque)
+            else:  # a stopped case is held where it stopped, with no input: the others go on
                 X[:, ~alive] = last[:, ~alive]
+                rho = np.where(alive, out.thrust, 0.0)
+                u = [np.where(alive, v, 0.0) for v in out.torque]
             last[:] = X
-            rho = np.where(alive, out.thrust, 0.0)
-            u = [np.where(alive, v, 0.0) for v in out.torque]
             ts = t
             for j in range(nsub):
                 if j:
