@@ -21,7 +21,7 @@ from typing import Any, TextIO
 
 from offboard.sweep.case import CaseOutcome, Runner, SweepCase
 from offboard.sweep.design import Axis, grid, random_design
-from offboard.sweep.document import PathError, case_key, with_values
+from offboard.sweep.document import PathError, case_key, get_path, with_values
 from offboard.sweep.executor import Executor, chunks_of
 from offboard.sweep.progress import ProgressBar
 from offboard.sweep.provenance import git_commit, package_version
@@ -105,6 +105,7 @@ def plan(runner: Runner, axes: Sequence[Axis], *, random_n: int | None = None, s
     invalid: list[tuple[SweepCase, str]] = []
     for i, values in enumerate(combos):
         case_seed = int(values.get(SEED_PATH, seed))
+        values = {p: v if p == SEED_PATH else _like(base, p, v) for p, v in values.items()}
         doc_values = {**fixed, **{p: v for p, v in values.items() if p != SEED_PATH}}
         try:
             doc = with_values(base, doc_values, known)
@@ -125,6 +126,23 @@ def plan(runner: Runner, axes: Sequence[Axis], *, random_n: int | None = None, s
         raise SweepError(f"{len(invalid)} of {len(combos)} cases are invalid (--strict); the first: "
                          f"{_values_text(invalid[0][0].values)}: {invalid[0][1]}")
     return Plan(axes, random_n is not None, cases, invalid)
+
+
+def _like(base: Mapping[str, Any], path: str, value: Any) -> Any:
+    """``value`` with the number type of the base document's value at ``path``: an integer where the base holds a
+    float becomes that float (``1`` and ``1.0`` then give the same case and key), also inside arrays."""
+    try:
+        ref = get_path(base, path)
+    except PathError:
+        return value
+    if isinstance(ref, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(ref, list) and isinstance(value, list) and ref and all(isinstance(r, float) for r in ref):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+    if isinstance(ref, float | int) and not isinstance(ref, bool) and isinstance(value, list) and \
+            all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+        return [float(v) for v in value]  # a matrix given as numbers where the base has one number
+    return value
 
 
 def _values_text(values: Mapping[str, Any]) -> str:

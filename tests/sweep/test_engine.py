@@ -141,3 +141,12 @@ def test_parquet_beside_the_csv_when_pyarrow_is_installed(tmp_path):
     _sweep(ScenarioRunner("fig6"), ["desired.mass=0.5,1"], tmp_path / "s")
     t = pq.read_table(tmp_path / "s" / table.PARQUET_NAME)
     assert t.num_rows == 2 and "max_penetration" in t.column_names
+
+
+def test_an_integer_where_the_file_has_a_float_is_the_same_case():
+    runner = ScenarioRunner("fig6")
+    a = plan(runner, [parse_axis("desired.mass=1,2"), parse_axis("desired.damping_rot=[60, 60, 60]")])
+    b = plan(runner, [parse_axis("desired.mass=lin:1:2:2"), parse_axis("desired.damping_rot=[60.0, 60.0, 60.0]")])
+    assert [c.key for c in a.cases] == [c.key for c in b.cases]
+    assert a.cases[0].values == {"desired.mass": 1.0, "desired.damping_rot": [60.0, 60.0, 60.0]}
+    assert isinstance(plan(runner, [parse_axis("seed=int:1:2")]).cases[0].seed, int)
