@@ -22,7 +22,7 @@ from typing import Any, TextIO
 from offboard.sweep.case import CaseOutcome, Runner, SweepCase
 from offboard.sweep.design import Axis, grid, random_design
 from offboard.sweep.document import PathError, case_key, get_path, with_values
-from offboard.sweep.executor import Executor, chunks_of
+from offboard.sweep.executor import Executor
 from offboard.sweep.progress import ProgressBar
 from offboard.sweep.provenance import git_commit, package_version
 from offboard.sweep.table import ResultTable, SweepError
@@ -193,8 +193,7 @@ def run_sweep(runner: Runner, the_plan: Plan, out_dir: Path, executor: Executor,
         if bar is not None:
             bar.update(cases_done)
 
-    tasks = chunks_of(todo, executor.workers, runner.chunk_size)
-    executor.run(runner, tasks, done, progress)
+    executor.run(runner, todo, done, progress)
     if bar is not None:
         bar.close()
     table.write()

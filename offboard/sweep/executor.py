@@ -101,7 +101,8 @@ class Executor:
     kind : str
         ``"local"`` (this process, one task after another) or ``"ray"``.
     workers : int
-        Parallel tasks (a local Ray's ``num_cpus``; ignored with ``address``: the cluster's CPUs count).
+        Parallel tasks (a local Ray's ``num_cpus``); with ``address`` the cases are split into at least as many
+        tasks as the cluster has CPUs (or ``workers``, if more).
     address : str or None
         An existing Ray cluster (``ray://host:10001``, ``host:6379`` or ``auto``); None: a local Ray.
     """
@@ -121,12 +122,15 @@ class Executor:
             raise SweepError("Ray is not installed: pip install 'idapbc-offboard[sweep]' (or run with --executor "
                              "local, in this process)")
 
-    def run(self, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
+    def run(self, runner: Runner, cases: Sequence[SweepCase], done: DoneFn,
             progress: ProgressFn | None = None) -> None:
-        """Run every task; ``done`` is called in this process as each finishes (in any order)."""
-        if not tasks:
+        """Run the cases in tasks (:func:`chunks_of`: at most the runner's ``chunk_size`` each, at least one per
+        worker, or per CPU of a cluster); ``done`` is called in this process as each task finishes (in any
+        order)."""
+        if not cases:
             return
         if self.kind == "local":
+            tasks = chunks_of(cases, 1, runner.chunk_size)
             finished = 0
             for i, task in enumerate(tasks):
                 def step(frac: float, base: int = finished, size: int = len(task)) -> None:
@@ -135,10 +139,10 @@ class Executor:
                 done(i, _run_task(runner, task, step))
                 finished += len(task)
             return
-        self._run_ray(runner, tasks, done, progress)
+        self._run_ray(runner, cases, done, progress)
 
     # ------------------------------------------------------------------ Ray
-    def _run_ray(self, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
+    def _run_ray(self, runner: Runner, cases: Sequence[SweepCase], done: DoneFn,
                  progress: ProgressFn | None) -> None:
         import ray  # the optional extra
 
@@ -155,9 +159,11 @@ class Executor:
             else:
                 ray.init(address=self.address, log_to_driver=False, configure_logging=False)
             started = True
+            workers = self.workers
             if self.address is not None:
                 self._check_cluster(ray)
-            self._drive(ray, runner, tasks, done, progress)
+                workers = max(workers, int(ray.cluster_resources().get("CPU", 1)))
+            self._drive(ray, runner, chunks_of(cases, workers, runner.chunk_size), done, progress)
         finally:
             if started:
                 ray.shutdown()
