@@ -332,7 +332,7 @@ class FlightRunner:
                     await app.wait()
                     return CaseOutcome(case.key, "error", error=f"the flight did not end within {self.timeout:g} s "
                                                                 "of wall time (killed)")
-                emu.send_signal(2)  # SIGINT: the emulator prints its stats line and exits
+                emu.terminate()  # SIGTERM: the emulator prints its stats line and exits
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(emu.wait(), 10.0)
             summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
