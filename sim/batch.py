@@ -2,8 +2,9 @@
 
 :func:`run_batch` runs many single cases of :mod:`sim.scenarios` (each a :class:`~sim.scenarios.Scenario` and
 one of its :class:`~sim.scenarios.Case`) as one vectorised closed loop: every numpy array holds one value per
-case, so a step costs about as much for 500 cases as for one (fig6: about 3 s of wall time for 10 s at 1 kHz of
-250 cases on this machine, against about 0.25 s for *one* case through :func:`sim.scenarios.run_case`).
+case, so a step of 500 cases costs less than twice a step of 8 (fig6, 10 s at 1 kHz, on the shared 2-core machine
+of docs/sweep.md: 6.7 s for 250 cases and 7.7 s for 500 in one process, against 0.24 s for *one* case through
+:func:`sim.scenarios.run_case`).
 
 What it computes is what :func:`sim.closed_loop.simulate` computes in sampled mode for the scenario runner, case
 by case:
