@@ -70,7 +70,7 @@ def _toml_value(text: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.\-]*", text):
+        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.:=\-]*", text):
             return text  # a bare word: a string
         raise DesignError(f"cannot read {text!r} as a value: write a number, true/false, \"text\" or [a, b, c]") \
             from None

@@ -14,6 +14,8 @@ def test_specs_give_lists_ranges_logs_and_integers():
     assert parse_axis("desired.inertia=[1, 1, 1],2.0").values == ([1, 1, 1], 2.0)
     assert parse_axis("known_wrench=true,false").values == (True, False)
     assert parse_axis("contact.ceiling.kind=flat,rough").values == ("flat", "rough")
+    fault = parse_axis('emulator.fault=loss=0.1,"loss=0.2,latency=0.01"')  # several items of one value: quoted
+    assert fault.path == "emulator.fault" and fault.values == ("loss=0.1", "loss=0.2,latency=0.01")
     lin = parse_axis("desired.damping_thrust=lin:2:50:25")
     assert lin.kind == "lin" and len(lin.values) == 25 and lin.values[0] == 2 and lin.values[-1] == 50
     assert lin.values[1] == pytest.approx(4.0)
