@@ -6,6 +6,7 @@ emulator flights, on Ray or in this process.
     offboard sweep SCENARIO [--case I] [--desired FILE] (--grid NAME=SPEC ... | --random N --grid NAME=RANGE ...)
                             [--seed S] [--set NAME=VALUE ...] [--out DIR] [--executor ray|local] [--workers N]
                             [--address ADDR] [--plot METRIC ...] [--yes] [--max-cases N] [--strict]
+                            [--retry-failed]
     offboard sweep flight --task-file FILE [--world FILE] [--desired FILE] [--vehicle FILE] [--duration S] ...
 
 ``SCENARIO`` is ``fig3``, ``fig4``, ``fig6``, ``fig7`` or a scenario file (the simulator, :mod:`sim.sweep_scenario`;
@@ -72,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"cases a design may have without --yes (default {DEFAULT_MAX_CASES})")
     p.add_argument("--strict", action="store_true", help="refuse the sweep if any case is invalid (default: list "
                                                           "and skip them)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="resuming: run again the cases the table holds as failed (status error)")
     p.add_argument("--no-batch", action="store_true", help="scenario: every case through the single-case runner")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     f = p.add_argument_group("flight (SCENARIO = flight)")
@@ -152,7 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{kind}" + (f" at {ns.address}" if ns.address else f" with {workers} workers" if kind == "ray" else ""),
               file=sys.stderr)
         out = Path(ns.out)
-        summary, table = run_sweep(runner, the_plan, out, executor, show_progress=not ns.no_progress)
+        summary, table = run_sweep(runner, the_plan, out, executor, show_progress=not ns.no_progress,
+                                   retry_failed=ns.retry_failed)
     except _ArgError as exc:
         return _error(str(exc))
     except (SweepError, DesignError, ParameterError) as exc:

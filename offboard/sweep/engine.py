@@ -150,9 +150,10 @@ def _values_text(values: Mapping[str, Any]) -> str:
 
 
 def run_sweep(runner: Runner, the_plan: Plan, out_dir: Path, executor: Executor, *,
-              stream: TextIO | None = None, show_progress: bool = True,
+              stream: TextIO | None = None, show_progress: bool = True, retry_failed: bool = False,
               on_table: Callable[[ResultTable], None] | None = None) -> tuple[SweepSummary, ResultTable]:
-    """Run the plan's cases not yet in ``out_dir``'s table; write the table; return what was done and the table.
+    """Run the plan's cases not yet in ``out_dir``'s table (``retry_failed``: and those that failed there); write
+    the table; return what was done and the table.
 
     Raises
     ------
@@ -169,7 +170,7 @@ def run_sweep(runner: Runner, the_plan: Plan, out_dir: Path, executor: Executor,
         table.add(case, None, why)
         print(f"offboard sweep: invalid, skipped: case {case.index} ({_values_text(case.values)}): {why}",
               file=stream)
-    todo = [c for c in the_plan.cases if not table.done(c.key)]
+    todo = [c for c in the_plan.cases if not table.done(c.key, retry_failed)]
     resumed = len(the_plan.cases) - len(todo)
     if resumed:
         print(f"offboard sweep: {resumed} case(s) already in {table.csv_path}, not run again", file=stream)

@@ -141,10 +141,11 @@ class ResultTable:
             return {}
         return doc if isinstance(doc, dict) else {}
 
-    def done(self, key: str) -> bool:
-        """True when the case ran (``ok`` or ``error``): a resumed sweep does not run it again."""
+    def done(self, key: str, retry_failed: bool = False) -> bool:
+        """True when the case ran (``ok``, or ``error`` unless ``retry_failed``): a resumed sweep does not run it
+        again."""
         r = self.rows.get(key)
-        return r is not None and r["status"] in ("ok", "error")
+        return r is not None and r["status"] in (("ok",) if retry_failed else ("ok", "error"))
 
     def add(self, case: SweepCase, outcome: CaseOutcome | None, invalid: str | None = None) -> None:
         """Record a case: its outcome, or (``outcome`` None) the reason it was refused before running."""

@@ -64,6 +64,11 @@ def test_a_failing_case_is_recorded_and_the_sweep_goes_on(tmp_path):
     bad, good = _rows(tmp_path / "s" / "results.csv")
     assert bad["status"] == "error" and "diverged" in bad["error"] and bad["max_penetration"] == ""
     assert good["status"] == "ok" and float(good["max_penetration"]) > 0
+    runner = ScenarioRunner("fig6")
+    p = plan(runner, [parse_axis("desired.mass=0.004,0.5")], fixed=SHORT)
+    again, _ = run_sweep(runner, p, tmp_path / "s", Executor("local"), stream=io.StringIO(), retry_failed=True)
+    assert (again.ran, again.resumed, again.failed) == (1, 1, 1)  # only the failed one, and it fails the same way
+    assert _rows(tmp_path / "s" / "results.csv")[0]["error"] == bad["error"]
 
 
 def test_resuming_runs_only_the_new_cases_and_refuses_another_sweep(tmp_path, monkeypatch):
