@@ -10,7 +10,7 @@ The inputs document of a flight case (every value a sweep path)::
     flight    the app's flags: duration [s], rate [Hz], wrench (none/sensor/observer), output (rates/actuator)
     emulator  autopilot (px4/ardupilot), noise (bool), wander [m], latency [s], fault (the API link's faults,
               e.g. "loss=0.1,latency=0.02"), ft_rate [Hz], speedup ("max"), lockstep_timeout [s]
-    vehicle   file (the vehicle TOML, app and emulator)
+    vehicle   file (the vehicle TOML, app and emulator; relative to the shipped config/ when it lies there)
 
 A case writes its task, desired-physics and world files into a temporary directory, starts the emulator there
 (its ``--seed`` the case's seed; UDP ports chosen by the system), waits for its ``EMULATOR READY`` line, runs
@@ -80,6 +80,12 @@ def _read(path: Path, what: str) -> dict[str, Any]:
         raise ParameterError(f"cannot read the {what} {path}: {exc}") from None
 
 
+def _vehicle_path(doc: Mapping[str, Any]) -> Path:
+    """The case's vehicle file: ``vehicle.file`` as given if absolute, else relative to the shipped config."""
+    p = Path(str(doc.get("vehicle", {}).get("file", "vehicles/quad_x.toml")))
+    return p if p.is_absolute() else config_dir() / p
+
+
 def emulator_args(doc: Mapping[str, Any], seed: int, world: Path | None) -> list[str]:
     """``python -m sim`` arguments of a case (links excluded).
 
@@ -114,9 +120,8 @@ def emulator_args(doc: Mapping[str, Any], seed: int, world: Path | None) -> list
         raise ValueError(f"emulator.fault must be text such as \"loss=0.1,latency=0.02\", got {fault!r}")
     if fault:
         args += ["--fault", f"api:{fault}"]
-    veh = doc.get("vehicle", {}).get("file")
-    if veh:
-        args += ["--vehicle", str(veh)]
+    if doc.get("vehicle", {}).get("file"):
+        args += ["--vehicle", str(_vehicle_path(doc))]
     if world is not None:
         args += ["--world", str(world)]
     return args
@@ -249,8 +254,13 @@ class FlightRunner:
         kind = task.get("task", {}).get("kind", tpath.stem)
         self.kind = f"flight:{kind}"
         self.timeout = float(timeout)
+        vres = vpath.resolve()
+        try:  # relative to the shipped config where it lies there: the same key on every machine and checkout
+            vfile = str(vres.relative_to(cfg.resolve()))
+        except ValueError:
+            vfile = str(vres)
         self._base = {"task": task, "desired": dtable, "world": world_doc, "flight": flight, "emulator": {},
-                      "vehicle": {"file": str(vpath.resolve())}}
+                      "vehicle": {"file": vfile}}
         self.known_keys = {"": {"task", "desired", "world", "flight", "emulator", "vehicle"},
                            "emulator": _EMULATOR_KEYS, "flight": _FLIGHT_KEYS, "vehicle": {"file"},
                            "desired": {"mass", "inertia", "stiffness", "damping_thrust", "damping_rot", "attitude"}}
@@ -275,7 +285,7 @@ class FlightRunner:
         if unknown:
             raise ValueError(f"flight.{sorted(unknown)[0]} is not a flight setting; valid: "
                              f"{', '.join(sorted(_FLIGHT_KEYS))}")
-        args = ["--task-file", str(task), "--desired", str(desired), "--vehicle", str(doc["vehicle"]["file"])]
+        args = ["--task-file", str(task), "--desired", str(desired), "--vehicle", str(_vehicle_path(doc))]
         for key, flag in (("duration", "--duration"), ("rate", "--rate"), ("wrench", "--wrench"),
                           ("output", "--output")):
             if key in f:

@@ -39,7 +39,9 @@ def test_emulator_settings_are_checked_and_passed_as_flags():
     args = emulator_args(doc, 7, None)
     assert args[:4] == ["--lockstep", "--speedup", "max", "--seed"] and args[4] == "7"
     assert "--noise" in args and args[args.index("--wander") + 1] == "0.5"
-    assert args[args.index("--fault") + 1] == "api:loss=0.1" and args[args.index("--vehicle") + 1] == "v.toml"
+    assert args[args.index("--fault") + 1] == "api:loss=0.1"
+    assert args[args.index("--vehicle") + 1] == str(config_dir() / "v.toml")  # relative: to the shipped config
+    assert FlightRunner(config_dir() / "tasks" / "hover.toml").base()["vehicle"]["file"] == "vehicles/quad_x.toml"
     with pytest.raises(ValueError, match=r"emulator\.autopilot must be"):
         emulator_args({"emulator": {"autopilot": "betaflight"}}, 0, None)
     with pytest.raises(ValueError, match=r"emulator\.wander must be a finite number"):
