@@ -8,20 +8,22 @@ its cases; it never ends the sweep.
 Ray is the optional extra ``sweep`` (``pip install 'idapbc-offboard[sweep]'``). A local Ray is started for the
 sweep and stopped after it (``address="local"``: never another user's Ray on a shared machine, whatever
 ``RAY_ADDRESS`` says): ``num_cpus`` = the workers asked for, no dashboard, a small object store (the tasks
-exchange a few kB), its session files in a fresh temporary directory, usage statistics off. On a cluster
-(``--address``) each worker's package version and source fingerprint (:mod:`offboard.sweep.provenance`) must
+exchange a few kB), its session files in a fresh temporary directory, usage statistics off. A Ray this process
+already runs (a notebook) is used as it is and left running. On a cluster (``--address``, or one this process
+is connected to) each node's package version and source fingerprint (:mod:`offboard.sweep.provenance`) must
 equal this machine's, or the sweep is refused: their results would not be this code's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,7 +31,7 @@ from offboard.sweep.case import CaseOutcome, Runner, SweepCase
 from offboard.sweep.provenance import package_version, source_fingerprint
 from offboard.sweep.table import SweepError
 
-__all__ = ["RAY_OBJECT_STORE_BYTES", "Executor", "chunks_of", "compare_identities", "ray_available"]
+__all__ = ["RAY_OBJECT_STORE_BYTES", "Executor", "chunks_of", "compare_identities", "local_ray", "ray_available"]
 
 RAY_OBJECT_STORE_BYTES = 100 * 1024 * 1024
 """Object store of a local Ray [bytes]: its minimum is about 75 MB; the tasks' arguments and results are small."""
@@ -78,6 +80,30 @@ def _run_task(runner: Runner, cases: Sequence[SweepCase], progress: Callable[[fl
     except Exception as exc:  # a task must never end the sweep: record it
         tb = traceback.format_exc(limit=3).strip().splitlines()
         return _failed(cases, f"the task failed: {type(exc).__name__}: {exc} ({tb[-1] if tb else ''})")
+
+
+@contextlib.contextmanager
+def local_ray(workers: int) -> Iterator[Any]:
+    """A local Ray of our own for the block (see the module docstring), stopped and its files removed after.
+
+    ``address="local"``: a new instance even if another user's ``ray start`` or ``RAY_ADDRESS`` is there on a
+    shared machine; ``num_cpus`` = ``workers``; no dashboard; a small object store; session files in a fresh
+    temporary directory; usage statistics off; workers' logs not forwarded.
+    """
+    import ray  # the optional extra
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    temp = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp" if os.path.isdir("/tmp") else None)
+    try:
+        ray.init(address="local", num_cpus=workers, include_dashboard=False,
+                 object_store_memory=RAY_OBJECT_STORE_BYTES, _temp_dir=temp, log_to_driver=False,
+                 configure_logging=False)
+        try:
+            yield ray
+        finally:
+            ray.shutdown()
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def _worker_identity() -> tuple[str, str]:
@@ -146,35 +172,35 @@ class Executor:
                  progress: ProgressFn | None) -> None:
         import ray  # the optional extra
 
-        temp = None
-        started = False
-        try:
-            if self.address is None:
-                os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-                temp = tempfile.mkdtemp(prefix="ray-sweep-", dir="/tmp" if os.path.isdir("/tmp") else None)
-                # address "local": a new Ray of our own, even if another user's `ray start` or RAY_ADDRESS is there
-                ray.init(address="local", num_cpus=self.workers, include_dashboard=False,
-                         object_store_memory=RAY_OBJECT_STORE_BYTES,
-                         _temp_dir=temp, log_to_driver=False, configure_logging=False)
-            else:
-                ray.init(address=self.address, log_to_driver=False, configure_logging=False)
-            started = True
-            workers = self.workers
-            if self.address is not None:
-                self._check_cluster(ray)
-                workers = max(workers, int(ray.cluster_resources().get("CPU", 1)))
-            self._drive(ray, runner, chunks_of(cases, workers, runner.chunk_size), done, progress)
-        finally:
-            if started:
+        if ray.is_initialized():  # a Ray this process already runs (a notebook, a test): used, and left running
+            self._on_ray(ray, runner, cases, done, progress, check=True)
+        elif self.address is None:
+            with local_ray(self.workers):
+                self._on_ray(ray, runner, cases, done, progress, check=False)
+        else:
+            ray.init(address=self.address, log_to_driver=False, configure_logging=False)
+            try:
+                self._on_ray(ray, runner, cases, done, progress, check=True)
+            finally:
                 ray.shutdown()
-            if temp is not None:
-                shutil.rmtree(temp, ignore_errors=True)
+
+    def _on_ray(self, ray: Any, runner: Runner, cases: Sequence[SweepCase], done: DoneFn,
+                progress: ProgressFn | None, check: bool) -> None:
+        workers = self.workers
+        if check:
+            self._check_cluster(ray)
+            workers = max(workers, int(ray.cluster_resources().get("CPU", 1)))
+        self._drive(ray, runner, chunks_of(cases, workers, runner.chunk_size), done, progress)
 
     def _check_cluster(self, ray: Any) -> None:
         """Refuse a cluster whose workers run another version (or other sources) of the package."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
         ident = ray.remote(num_cpus=0)(_worker_identity)
-        nodes = max(1, len([n for n in ray.nodes() if n.get("Alive")]))
-        theirs = set(ray.get([ident.remote() for _ in range(nodes)], timeout=120))
+        nodes = [n["NodeID"] for n in ray.nodes() if n.get("Alive")]
+        refs = [ident.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=n, soft=False)).remote()
+                for n in nodes]  # one check on every node
+        theirs = set(ray.get(refs, timeout=120))
         compare_identities(theirs, _worker_identity(), str(self.address))
 
     def _drive(self, ray: Any, runner: Runner, tasks: Sequence[Sequence[SweepCase]], done: DoneFn,
