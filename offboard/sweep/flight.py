@@ -1,6 +1,6 @@
-"""The sweep runner of emulator flights: each case one flight of the app against the emulator, in lockstep at
-full speed (``python -m sim --lockstep --speedup max``, docs/lockstep.md), for the noise and fault robustness of a
-desired body.
+"""The sweep runner of emulator flights: each case one flight of the app against the emulator, in lockstep from
+boot at full speed (``python -m sim --lockstep-at-boot --speedup max`` and ``offboard fly --lockstep``, which
+repeats bit for bit: docs/lockstep.md), for the noise and fault robustness of a desired body.
 
 The inputs document of a flight case (every value a sweep path)::
 
@@ -99,7 +99,7 @@ def emulator_args(doc: Mapping[str, Any], seed: int, world: Path | None) -> list
     if unknown:
         raise ValueError(f"emulator.{sorted(unknown)[0]} is not an emulator setting; valid: "
                          f"{', '.join(sorted(_EMULATOR_KEYS))}")
-    args = ["--lockstep", "--speedup", str(e.get("speedup", "max")), "--seed", str(int(seed))]
+    args = ["--lockstep-at-boot", "--speedup", str(e.get("speedup", "max")), "--seed", str(int(seed))]
     autopilot = e.get("autopilot", "px4")
     if autopilot not in ("px4", "ardupilot"):
         raise ValueError(f"emulator.autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
@@ -331,8 +331,9 @@ class FlightRunner:
             async with start_emulator(emulator_args(case.doc, case.seed, world), d) as (emu, ready, errs):
                 summary_path = d / "summary.json"
                 cmd = [sys.executable, "-m", "offboard.cli", "fly", "--connect",
-                       f"udpout://127.0.0.1:{ready['api_local_port']}", *app_args, "--arm", "--link-silence",
-                       LINK_SILENCE, "--log-dir", str(d / "log"), "--no-status", "--summary-json", str(summary_path)]
+                       f"udpout://127.0.0.1:{ready['api_local_port']}", *app_args, "--arm", "--lockstep",
+                       "--link-silence", LINK_SILENCE, "--log-dir", str(d / "log"), "--no-status",
+                       "--summary-json", str(summary_path)]
                 app = await asyncio.create_subprocess_exec(*cmd, cwd=str(d), stdout=asyncio.subprocess.DEVNULL,
                                                            stderr=asyncio.subprocess.PIPE)
                 try:
