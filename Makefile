@@ -23,7 +23,7 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	@mkdir -p out
-	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS); rc=$$?; \
+	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15; rc=$$?; \
 	  echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; exit $$rc
 
 demo: $(STAMP)
