@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -71,7 +72,17 @@ class LinkConfig:
     sysid, compid : int
         The app's own MAVLink ids (an onboard computer: the vehicle's system id, component 191).
     target_system, target_component : int
-        The autopilot's ids (0 = the first autopilot heard).
+        The autopilot's ids (target_system 0 = the first autopilot heard; see :mod:`offboard.vehicle.binding`).
+    vehicle_address : str
+        ``host:port`` the autopilot must send from ("" = the peer of its first heartbeat).
+    sensor_system, sensor_component : int
+        The (system, component) the force/torque sensor's DEBUG_FLOAT_ARRAY "FT_SENSOR" must come from
+        (sensor_system 0 = the bound autopilot's system; component 158 = MAV_COMP_ID_PERIPHERAL).
+    param_writers : tuple of int
+        Systems whose PARAM_SET may change the desired physics in flight (default 255, the usual ground
+        station). Without signing this is no security: anyone on the link can send with any system id.
+    signing_key : str
+        MAVLink 2 signing key file ("" = no signing; see :mod:`offboard.link.signing` for its format; mode 0600).
     """
 
     url: str = "udpin://0.0.0.0:14540"
@@ -79,16 +90,31 @@ class LinkConfig:
     compid: int = 191
     target_system: int = 0
     target_component: int = 1
+    vehicle_address: str = ""
+    sensor_system: int = 0
+    sensor_component: int = 158
+    param_writers: tuple[int, ...] = (255,)
+    signing_key: str = ""
 
     def __post_init__(self) -> None:
         try:
             parse_url(self.url)
         except ValueError as exc:
             raise ParameterError(f"link url: {exc}") from None
-        for name, lo in (("sysid", 1), ("compid", 0), ("target_system", 0), ("target_component", 0)):
+        for name, lo in (("sysid", 1), ("compid", 0), ("target_system", 0), ("target_component", 0),
+                         ("sensor_system", 0), ("sensor_component", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or not lo <= v <= 255:
                 raise ParameterError(f"link {name} must be an integer in {lo}..255, got {v!r}")
+        va = self.vehicle_address
+        if not isinstance(va, str) or (va and not re.fullmatch(r"[A-Za-z0-9.\-:\[\]]+:\d{1,5}", va)):
+            raise ParameterError(f"link vehicle_address must be HOST:PORT (e.g. 127.0.0.1:14580) or \"\", got {va!r}")
+        pw = self.param_writers
+        if isinstance(pw, int) or not all(isinstance(x, int) and 1 <= x <= 255 for x in pw):
+            raise ParameterError(f"link param_writers must be a list of system ids in 1..255, got {pw!r}")
+        object.__setattr__(self, "param_writers", tuple(pw))
+        if not isinstance(self.signing_key, str):
+            raise ParameterError(f"link signing_key must be a file path, got {self.signing_key!r}")
 
 
 @dataclass(frozen=True)
@@ -404,6 +430,9 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     t.add_argument("--yaw", type=float, default=None, help="yaw to hold [rad]")
     f = p.add_argument_group("flight")
     f.add_argument("--connect", default=None, help="MAVSDK-style URL, e.g. udpin://0.0.0.0:14540")
+    f.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (mode 0600: 32 bytes, 64 hex characters or an ASCII passphrase "
+                        "as MAVProxy's 'signing setup'); docs/signing.md")
     f.add_argument("--output", choices=OUTPUTS, default=None, help="rates (default) or actuator")
     f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
     f.add_argument("--observer-bandwidth", type=float, default=None,
@@ -555,6 +584,8 @@ def _link_config(ns: argparse.Namespace, sources: list[str]) -> LinkConfig:
         sources.append(str(lpath))
     if ns.connect:
         ltable["url"] = ns.connect
+    if getattr(ns, "signing_key", None):
+        ltable["signing_key"] = ns.signing_key
     return _dataclass_from(LinkConfig, ltable, "link")
 
 

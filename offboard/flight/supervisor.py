@@ -95,6 +95,9 @@ def refusals(cfg: FlyConfig, backend: VehicleBackend) -> list[str]:
     if o.wrench != "none" and not caps.wrench_inputs:
         out.append(f"--wrench {o.wrench} is not available with --backend {name} (the FT sensor's DEBUG_FLOAT_ARRAY "
                    "and the motor outputs are not read through MAVSDK); use --wrench none or --backend mavlink")
+    if cfg.link.signing_key and not caps.signing:
+        out.append(f"--signing-key is not available with --backend {name} (it can neither sign nor filter sources: "
+                   "no MAVLink 2 signing, no binding to one autopilot); use --backend mavlink")
     if caps.tasks is not None and cfg.task.kind not in caps.tasks:
         out.append(f"--task {cfg.task.kind} is not available with --backend {name} "
                    f"({', '.join(sorted(caps.tasks))} are); use --backend mavlink")

@@ -1,7 +1,11 @@
 """MAVLink 2 over a :class:`~offboard.link.transport.Link`, with pymavlink's generated codec.
 
-Framing, CRC and (optional) signing are pymavlink's (``pymavlink.dialects.v20.common`` by default,
-``ardupilotmega`` on request); nothing here builds frames by hand.
+Framing, CRC and signing are pymavlink's (``pymavlink.dialects.v20.common`` by default, ``ardupilotmega`` on
+request); nothing here builds frames by hand. With :meth:`MavlinkCodec.enable_signing` every frame sent is signed
+by pymavlink, and every frame received is checked by :class:`offboard.link.signing.SigningVerifier` (signature
+before timestamp; pymavlink's own receive check is never used, see that module): what it refuses is counted in
+:attr:`MavlinkCodec.signing` and never reaches ``on_message``; an accepted signed message answers True to
+:func:`is_signed`.
 
 Typical use (app side or emulator side)::
 
@@ -31,6 +35,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
+from offboard.link.signing import SigningClock, SigningKey, SigningVerifier
 from offboard.link.transport import Link, Peer, open_link
 from offboard.link.urls import LinkUrl, parse_url
 
@@ -43,6 +48,7 @@ __all__ = [
     "attitude_target_thrust_body",
     "dialect",
     "is_for",
+    "is_signed",
     "open_mavlink",
     "px4_custom_mode",
     "px4_mode_name",
@@ -139,6 +145,23 @@ class MavlinkCodec:
         self.mav = self.module.MAVLink(None, srcSystem=int(sysid), srcComponent=int(compid))
         self.stats = CodecStats()
         self._parsers: dict[Peer, Any] = {}
+        self.signing: SigningVerifier | None = None
+        self._clock: SigningClock | None = None
+
+    def enable_signing(self, key: SigningKey, clock: SigningClock, unsigned_allowed: frozenset[int] = frozenset(),
+                       link_id: int = 0) -> SigningVerifier:
+        """Sign every frame sent with ``key`` (timestamps from ``clock``, ``link_id`` 0..255) and drop every
+        received frame the verifier refuses (unsigned ones except ``unsigned_allowed`` message ids)."""
+        if not 0 <= int(link_id) <= 255:
+            raise ValueError(f"signing link_id must be in 0..255, got {link_id}")
+        sg = self.mav.signing
+        sg.secret_key = key.secret
+        sg.link_id = int(link_id)
+        sg.sign_outgoing = True
+        sg.timestamp = clock.value
+        self._clock = clock
+        self.signing = SigningVerifier(key, clock, unsigned_allowed)
+        return self.signing
 
     @property
     def sysid(self) -> int:
@@ -184,6 +207,12 @@ class MavlinkCodec:
                     self.stats.garbage += 1
             elif t.startswith("UNKNOWN_"):
                 self.stats.unknown_id += 1
+            elif self.signing is not None:
+                verdict = self.signing.check(m.get_msgbuf(), m.get_msgId())
+                if verdict in ("signed", "allowed"):
+                    m._offboard_signed = verdict == "signed"
+                    self.stats.received += 1
+                    out.append(m)
             else:
                 self.stats.received += 1
                 out.append(m)
@@ -196,11 +225,21 @@ class MavlinkCodec:
 
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` (from ``mav.<name>_encode``) as a MAVLink 2 frame with our ids and the next sequence."""
+        clock = self._clock
+        if clock is not None:
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, clock.value)
         buf = msg.pack(self.mav)
+        if clock is not None:
+            self.mav.signing.timestamp = clock.tick(self.mav.signing.timestamp)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.sent += 1
         self.stats.bytes_sent += len(buf)
         return bytes(buf)
+
+
+def is_signed(msg: Any) -> bool:
+    """True if ``msg`` came with a signature that our :class:`SigningVerifier` verified."""
+    return bool(getattr(msg, "_offboard_signed", False))
 
 
 def is_for(msg: Any, sysid: int, compid: int | None = None) -> bool:

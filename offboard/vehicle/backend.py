@@ -48,6 +48,9 @@ class Capabilities:
     actuator_output, wrench_inputs, parameter_server, signing : bool
         ``--output actuator``; the FT sensor and the motor outputs; answering the parameter protocol for in-flight
         reconfiguration; MAVLink 2 signing.
+    filters_sources : bool
+        The backend binds to one autopilot (peer, system, component) and uses no input from any other
+        (:mod:`offboard.vehicle.binding`). MAVSDK picks its system by id alone and exposes neither peer nor source.
     tasks : frozenset of str or None
         The tasks it can fly (None: all).
     position_name : str
@@ -64,6 +67,7 @@ class Capabilities:
     wrench_inputs: bool = True
     parameter_server: bool = True
     signing: bool = False
+    filters_sources: bool = True
     tasks: frozenset[str] | None = None
 
 

@@ -25,13 +25,15 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.config.fly import FlyConfig
-from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, open_mavlink
+from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, is_signed, open_mavlink
+from offboard.link.signing import SigningClock, SigningError, SigningVerifier, key_store_path, load_key
 from offboard.output.adapters import Setpoint
 from offboard.records.log import TlogWriter
 from offboard.telemetry.motors import MotorModel
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolWrench
 from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
+from offboard.vehicle.binding import VehicleBinding, peer_text
 from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.vehicle.personality import (
     MAV_PARAM_TYPE_INT32,
@@ -45,7 +47,6 @@ from offboard.vehicle.protocol import VehicleLink
 __all__ = ["MAVLINK_CAPABILITIES", "MavlinkBackend", "setpoint_stamp"]
 
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: body rates and thrust only
-FT_SENSOR_NAME = "FT_SENSOR"
 _STREAM_IDS = {
     "attitude": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "position": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -54,7 +55,9 @@ _STREAM_IDS = {
     "ft_sensor": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
 }
 
-MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED")
+MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
+CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
+RIVAL_WINDOW_S = 3.0  # local time for the bound autopilot's second heartbeat, while rivals are listened for
 
 
 def setpoint_stamp(kind: str, t: float) -> int:
@@ -91,6 +94,11 @@ class MavlinkBackend:
         self._param_requests: dict[str, int] = {}
         self._timesync_rtt: list[float] = []
         self._px4 = False
+        lk = cfg.link
+        self.binding = VehicleBinding(lk.target_system, lk.target_component, lk.vehicle_address, lk.sensor_system,
+                                      lk.sensor_component)
+        self.signing: SigningVerifier | None = None
+        self.param_sets_refused: dict[str, int] = {}
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -99,6 +107,16 @@ class MavlinkBackend:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog")
         self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message)
+        if link.signing_key:
+            try:
+                key = load_key(link.signing_key)
+            except SigningError as exc:
+                conn.close()
+                raise VehicleError(str(exc)) from None
+            clock = SigningClock(key_store_path(link.signing_key))
+            self.signing = conn.codec.enable_signing(key, clock)
+            sink.say(f"MAVLink 2 signing on: {key}; timestamp {clock.value} (10 us since 2015)"
+                     + (f", restarted from the saved {clock.restarted_from}" if clock.restarted_from else ""))
         if conn.link is not None:
             # 1 MiB: a burst of telemetry while the app is held up must not be dropped by the kernel (the
             # default ~200 kB holds ~200 small datagrams); the OS caps it (rmem_max).
@@ -125,9 +143,20 @@ class MavlinkBackend:
         self._on_message(msg, None)
 
     async def connect(self) -> Heartbeat:
-        link = self._vlink
-        if not await link.wait_local(lambda: link.heartbeat is not None, 15.0):
-            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within 15 s")
+        """The first matching autopilot heartbeat binds the app to its (peer, system, component); until that
+        autopilot's second heartbeat (one heartbeat period, every autopilot sends at 1 Hz) the app listens for
+        others: two candidates are refused (VehicleError naming both, exit code 2)."""
+        link, bind = self._vlink, self.binding
+        if not await link.wait_local(lambda: link.heartbeat is not None, CONNECT_TIMEOUT_S):
+            extra = " (with signing on, an unsigned or differently keyed vehicle is not heard)" if self.signing else ""
+            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within {CONNECT_TIMEOUT_S:g} s"
+                               + extra)
+        await link.wait_local(lambda: bind.bound_heartbeats >= 2 or bool(bind.rivals()), RIVAL_WINDOW_S)
+        rivals = bind.rivals()
+        if rivals:
+            raise VehicleError(f"two autopilots on {self.cfg.link.url}: {bind.bound} and "
+                               f"{'; '.join(str(r) for r in rivals)}; name one in the link file (target_system, "
+                               "target_component, vehicle_address)")
         assert link.heartbeat is not None
         return link.heartbeat
 
@@ -173,20 +202,34 @@ class MavlinkBackend:
         if link is None or sink is None:
             return
         t = msg.get_type()
+        bind = self.binding
+        if t == "HEARTBEAT" and bind.heartbeat(msg, peer) and link.peer is None and bind.bound is not None:
+            link.peer = bind.bound.peer
+            link.target_system, link.target_component = bind.bound.sysid, bind.bound.compid
+        if bind.is_vehicle(msg, peer):
+            self._from_vehicle(msg, t, local, link, sink)
+        elif bind.is_sensor(msg, peer):
+            d = list(msg.data)
+            sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]),
+                                      (msg.get_srcSystem(), msg.get_srcComponent(), t)), local)
+        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET") and bind.bound is not None:
+            self._on_param(msg, peer)
+        elif bind.refuse(msg):
+            rival = " (another autopilot)" if any(
+                (r.sysid, r.compid) == (msg.get_srcSystem(), msg.get_srcComponent()) for r in bind.rivals()) else ""
+            sink.say(f"ignoring system {msg.get_srcSystem()} component {msg.get_srcComponent()} at "
+                     f"{peer_text(peer)}{rival}: not the bound autopilot ({bind.bound}); counted in the summary")
+
+    def _from_vehicle(self, msg: Any, t: str, local: float, link: VehicleLink, sink: SampleSink) -> None:
+        """A message of the bound autopilot: telemetry becomes samples; then the protocol part sees it."""
         src = (msg.get_srcSystem(), msg.get_srcComponent(), t)
         if t == "ATTITUDE":
-            if not link.target_system or src[0] == link.target_system:
-                arrival = time.perf_counter()
-                sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
-                                          (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
+            arrival = time.perf_counter()
+            sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
+                                      (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
         elif t == "LOCAL_POSITION_NED":
             sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
                                            src), local)
-        elif t == "DEBUG_FLOAT_ARRAY":
-            name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-            if name.rstrip("\x00") == FT_SENSOR_NAME:
-                d = list(msg.data)
-                sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), src), local)
         elif t == "ACTUATOR_OUTPUT_STATUS" and self.motor_model is not None:
             n = self.motor_model.rotors
             if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
@@ -198,8 +241,6 @@ class MavlinkBackend:
             sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
         elif t == "HOME_POSITION":
             sink.on_home(float(msg.z))
-        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            self._on_param(msg)
         elif t == "TIMESYNC":
             self._on_timesync(msg)
         link.handle(msg)
@@ -215,13 +256,33 @@ class MavlinkBackend:
             self._timesync_rtt.append(round((time.monotonic_ns() - msg.ts1) * 1e-6, 3))
             del self._timesync_rtt[:-20]
 
-    def _on_param(self, msg: Any) -> None:
+    def _param_set_refusal(self, msg: Any) -> str | None:
+        """Why a PARAM_SET addressed to us is not accepted from its sender (None: it may write)."""
+        src = msg.get_srcSystem()
+        if src not in self.cfg.link.param_writers:
+            return f"system {src} is not in the link's param_writers {list(self.cfg.link.param_writers)}"
+        if self.signing is not None and not is_signed(msg):
+            return "unsigned (signing is on)"
+        return None
+
+    def _on_param(self, msg: Any, peer: Any = None) -> None:
         """A parameter request: answered at once, between two control steps (this callback never runs inside one).
 
-        Answered in ``--dry-run`` too; each answered PARAM_SET is handed to ``on_param_set``."""
+        Reads are answered to anyone; a PARAM_SET only from a system of the link's ``param_writers`` (with signing
+        on, signed ones only): any other is dropped with no answer, counted, and reported once per sender.
+        Answered in ``--dry-run`` too; each answered PARAM_SET is handed to ``on_param_set``. Replies go to the
+        peer the request came from."""
         srv, link, sink = self.param_server, self._vlink, self._sink
         if srv is None or sink is None:
             return
+        if msg.get_type() == "PARAM_SET" and srv.is_ours(msg):
+            why = self._param_set_refusal(msg)
+            if why is not None:
+                key = (msg.get_srcSystem(), msg.get_srcComponent())
+                self.param_sets_refused[f"{key[0]}/{key[1]}"] = self.param_sets_refused.get(f"{key[0]}/{key[1]}", 0) + 1
+                if self.param_sets_refused[f"{key[0]}/{key[1]}"] == 1:
+                    sink.say(f"PARAM_SET from system {key[0]} component {key[1]} ignored: {why}")
+                return
         try:
             reply = srv.handle(msg)
         except Exception as exc:  # a malformed request must never stop the app
@@ -230,11 +291,11 @@ class MavlinkBackend:
         if reply is None:
             return
         for m in reply.messages:
-            link.send(m)
+            link.send(m, peer)
         warnings = sink.params.apply_warnings
         for text in warnings:  # the accepted body is faster than the rate loop: tell the GCS too
             for m in srv.statustext(MAV_SEVERITY_WARNING, text):
-                link.send(m)
+                link.send(m, peer)
         warnings.clear()
         if reply.kind != "set":
             self._param_requests[reply.kind] = self._param_requests.get(reply.kind, 0) + 1
@@ -338,6 +399,13 @@ class MavlinkBackend:
             out["param_requests"] = dict(self._param_requests)
         if self.param_server is not None:
             out["param_requests_for_others"] = self.param_server.ignored
+        if self.param_sets_refused:
+            out["param_sets_refused"] = dict(self.param_sets_refused)
+        out["binding"] = self.binding.summary()
+        if self.signing is not None:
+            out["signing"] = {**vars(self.signing.stats), "dropped": self.signing.stats.dropped,
+                              "key": self.signing.key.fingerprint, "timestamp": self.signing.clock.value}
+            self.signing.clock.save()
         if self.conn is not None:
             cs = self.conn.codec.stats
             out["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,

@@ -14,19 +14,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard.link.mavlink import MavlinkConnection
 from offboard.telemetry.state import VehicleClock
 from offboard.telemetry.waits import SILENCE_S, VehicleWaits
+from offboard.vehicle.binding import AUTOPILOT_TYPES
 from offboard.vehicle.personality import MAV_AUTOPILOT_PX4, Heartbeat, Personality, VehicleError
 
 __all__ = ["VehicleLink"]
 
 
-# vehicle types that are autopilots (not a GCS, an onboard computer, a gimbal …)
-_VEHICLE_TYPES = {
-    mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_TYPE_HELICOPTER,
-    mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_TYPE_SUBMARINE,
-    mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_TYPE_TRICOPTER,
-    mavlink.MAV_TYPE_VTOL_DUOROTOR, mavlink.MAV_TYPE_VTOL_QUADROTOR,
-    mavlink.MAV_TYPE_VTOL_TILTROTOR, mavlink.MAV_TYPE_VTOL_RESERVED2, mavlink.MAV_TYPE_DODECAROTOR,
-}
+_VEHICLE_TYPES = AUTOPILOT_TYPES
 MAV_RESULT_NAMES = {k: v.name.removeprefix("MAV_RESULT_") for k, v in mavlink.enums["MAV_RESULT"].items()
                     if not v.name.endswith("_ENUM_END")}
 MAV_RESULT_NAMES.setdefault(6, "CANCELLED")  # in MAVLink's common.xml; pymavlink's bundled dialect may predate it
@@ -63,6 +57,7 @@ class VehicleLink:
         self.clock = clock
         self.target_system = target_system
         self.target_component = target_component
+        self.peer: Any = None  # the bound vehicle's peer: every frame goes there once bound (None: to every peer)
         self.heartbeat: Heartbeat | None = None
         self.heartbeat_time = math.nan  # vehicle time of the last autopilot heartbeat
         self.autopilot_version: Any = None
@@ -137,9 +132,10 @@ class VehicleLink:
         self.waits.heard()
 
     # ------------------------------------------------------------------ send
-    def send(self, msg: Any) -> None:
-        """Send a message (and log the frame)."""
-        frame = self.conn.send(msg)
+    def send(self, msg: Any, peer: Any = None) -> None:
+        """Send a message (and log the frame) to ``peer``, by default the bound vehicle's (:attr:`peer`): never to
+        whoever spoke last on a ``udpin`` link."""
+        frame = self.conn.send(msg, peer if peer is not None else self.peer)
         if self._send_hook is not None:
             self._send_hook(frame)
 
