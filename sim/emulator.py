@@ -61,6 +61,7 @@ from typing import Any, ClassVar
 from offboard.config.airframe import Airframe, load_airframe
 from offboard.config.paths import config_dir
 from offboard.link.mavlink import MavlinkCodec, open_mavlink
+from offboard.link.signing import ARDUPILOT_UNSIGNED, SigningClock, load_key
 from offboard.link.transport import Peer
 from offboard.link.urls import parse_url
 from offboard.physics.params import ParameterError
@@ -131,6 +132,7 @@ class EmulatorConfig:
     lockstep_timeout: float = 1.0  # wall time [s] one lockstep wait may last
     client_delay: float = DEFAULT_CLIENT_DELAY  # simulated compute time [s] of the client in lockstep
     lockstep_at_boot: bool = False  # engaged from the first ATTITUDE (a client answering from its first one)
+    signing_key: str | None = None  # MAVLink 2 signing key file (offboard.link.signing); ArduPilot only
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -151,6 +153,9 @@ class EmulatorConfig:
             raise ValueError(f"--lockstep-timeout must be in [0.01, 60] s, got {self.lockstep_timeout}")
         if not (math.isfinite(self.client_delay) and 0.0 <= self.client_delay <= 1.0):
             raise ValueError(f"--client-delay must be in [0, 1] s, got {self.client_delay}")
+        if self.signing_key is not None and self.autopilot == "px4":
+            raise ValueError(f"--signing-key: PX4 {self.px4_version} has no MAVLink 2 signing (PX4 1.13 and 1.15 "
+                             "do not sign; use --autopilot ardupilot)")
         for role in ("api", "gcs", "truth"):
             url = getattr(self, role)
             if url is not None:
@@ -256,6 +261,7 @@ class Emulator:
         self.telemetry = Telemetry(self)
         self.wall_start = 0.0
         self.cpu_start = 0.0
+        self.signing_key = load_key(cfg.signing_key) if cfg.signing_key else None  # SigningError: a ValueError
 
     # ------------------------------------------------------------------ the parts, by their usual names
     @property
@@ -322,12 +328,18 @@ class Emulator:
         info: dict[str, Any] = {"autopilot": cfg.autopilot}
         if cfg.autopilot == "px4":
             info["px4_version"] = cfg.px4_version
+        if self.signing_key is not None:
+            info["signing"] = self.signing_key.fingerprint
         for index, (role, url) in enumerate(roles):
             if url is None:
                 continue
             link = EmuLink(role, index, parse_url(url))
             await self._open(link)
             link.sensor_codec = MavlinkCodec(SYSID, FT_COMPID)
+            if self.signing_key is not None:  # signed telemetry; unsigned input dropped but ArduPilot's allow-list
+                link.conn.codec.enable_signing(self.signing_key, SigningClock(None),  # type: ignore[union-attr]
+                                               ARDUPILOT_UNSIGNED, link_id=link.index)
+                link.sensor_codec.enable_signing(self.signing_key, SigningClock(None), link_id=link.index)
             self.links.append(link)
             info[role] = str(link.url)
             info[f"{role}_local_port"] = link.conn.link.local_port  # type: ignore[union-attr]
@@ -605,6 +617,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep engaged from the first ATTITUDE (for a client that answers every ATTITUDE from the "
                    "first one: the whole run is then bit for bit)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (mode 0600; 32 bytes, 64 hex characters or an ASCII passphrase): "
+                   "telemetry signed, unsigned / badly signed / replayed input dropped and counted (ArduPilot only)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
 
@@ -653,6 +668,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
         duration=a.duration, tick_s=a.tick, lockstep=a.lockstep or a.lockstep_at_boot,
         lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
+        signing_key=a.signing_key,
     )
 
 

@@ -161,6 +161,10 @@ class Telemetry:
             cs = link.conn.codec.stats  # type: ignore[union-attr]
             for k in ("received", "bad_crc", "garbage", "unknown_id"):
                 out[k] = out.get(k, 0) + getattr(cs, k)
+            sg = link.conn.codec.signing  # type: ignore[union-attr]
+            if sg is not None:  # MAVLink 2 signing: what was dropped (offboard.link.signing)
+                for k, v in vars(sg.stats).items():
+                    out[f"signing_{k}"] = out.get(f"signing_{k}", 0) + v
             for fi, d in ((link.fault_out, "out"), (link.fault_in, "in")):
                 if fi is not None:
                     for k, v in fi.stats.__dict__.items():
@@ -177,6 +181,8 @@ class Telemetry:
         "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
         "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
         "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
+        "signing_signed_ok", "signing_unsigned", "signing_unsigned_allowed", "signing_bad_signature",
+        "signing_replayed", "signing_stale_stream", "fault_out_delayed", "fault_in_delayed",
     )
 
     def stats_vector(self) -> list[float]:

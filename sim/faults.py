@@ -9,6 +9,8 @@ Specification string (command line ``--fault ROLE:SPEC``, or a scenario file's `
 * ``dup`` probability that a packet is delivered twice;
 * ``reorder`` probability that a packet is held back by ``reorder_gap`` [s] (default 20 ms) so later ones
   overtake it;
+* ``inorder=1``: the delays never reorder packets (each is released no earlier than the one before it): jitter
+  as a varying delay only, as on a link that keeps order;
 * ``cut=A-B`` drops everything while the simulated time is in [A, B) [s]; :meth:`FaultInjector.cut` adds a cut
   at run time.
 
@@ -37,6 +39,7 @@ class FaultSpec:
     duplicate: float = 0.0
     reorder: float = 0.0
     reorder_gap: float = 0.02
+    in_order: bool = False
     cuts: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
@@ -58,7 +61,7 @@ class FaultSpec:
 
 
 _KEYS = {"loss": "loss", "latency": "latency", "jitter": "jitter", "dup": "duplicate", "duplicate": "duplicate",
-         "reorder": "reorder", "reorder_gap": "reorder_gap"}
+         "reorder": "reorder", "reorder_gap": "reorder_gap", "inorder": "in_order"}
 
 
 def parse_fault_spec(spec: str | Mapping[str, Any]) -> FaultSpec:
@@ -94,6 +97,10 @@ def parse_fault_spec(spec: str | Mapping[str, Any]) -> FaultSpec:
                 cuts.append((float(a), float(b)))
             except (ValueError, TypeError):
                 raise ValueError(f"fault cut must be START-END in seconds, got {v!r}") from None
+        elif k == "inorder":
+            if str(v).strip().lower() not in ("0", "1", "true", "false"):
+                raise ValueError(f"fault inorder must be 0 or 1, got {v!r}")
+            kw["in_order"] = str(v).strip().lower() in ("1", "true")
         elif k in _KEYS:
             try:
                 kw[_KEYS[k]] = float(v)
@@ -113,6 +120,7 @@ class FaultStats:
     cut: int = 0
     duplicated: int = 0
     reordered: int = 0
+    delayed: int = 0  # released later than sent (latency, jitter, reordering)
 
 
 @dataclass
@@ -123,6 +131,7 @@ class FaultInjector:
     rng: random.Random
     stats: FaultStats = field(default_factory=FaultStats)
     extra_cuts: list[tuple[float, float]] = field(default_factory=list)
+    _last_release: float = -math.inf
 
     def cut(self, start: float, end: float) -> None:
         """Add a link cut over [start, end) [s] at run time."""
@@ -147,6 +156,11 @@ class FaultInjector:
         if s.reorder and r.random() < s.reorder:
             t += s.reorder_gap
             self.stats.reordered += 1
+        if s.in_order:
+            t = max(t, self._last_release)
+            self._last_release = t
+        if t > now:
+            self.stats.delayed += 1
         out = [t]
         if s.duplicate and r.random() < s.duplicate:
             out.append(t + (r.uniform(0.0, s.jitter) if s.jitter else 0.0))

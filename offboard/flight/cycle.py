@@ -25,6 +25,8 @@ from offboard.tasks.base import Task, TaskInput
 from offboard.telemetry.state import HEARTBEAT, POSITION, Attitude, TelemetryState
 from offboard.telemetry.wrench import WrenchSource
 
+_isfinite = math.isfinite
+
 __all__ = ["ControlCycle", "Failsafe", "tilt_of"]
 
 
@@ -97,6 +99,10 @@ class ControlCycle:
         self.task_started = True
 
     def _pre_checks(self, att: Attitude, state: TelemetryState) -> str | None:
+        e, w = att.euler, att.rates
+        if not (_isfinite(att.t) and _isfinite(e[0]) and _isfinite(e[1]) and _isfinite(e[2]) and _isfinite(w[0])
+                and _isfinite(w[1]) and _isfinite(w[2])):  # the state refuses these; never trust that it did
+            return f"non-finite ATTITUDE (t {att.t}, euler {e}, rates {w})"
         now = att.t
         if state.position is None or state.is_stale(POSITION, now):
             return (f"stale {self.position_name} ({state.age(POSITION, now) * 1e3:.0f} ms old, limit "

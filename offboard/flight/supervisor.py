@@ -286,8 +286,8 @@ class FlightSupervisor:
         if not self.state.update_attitude(att, local):
             self.on_failsafe(self.state.fault or "bad attitude")
             return
-        if att.t == self._last_att_t:
-            return  # duplicate
+        if att.t <= self._last_att_t:
+            return  # a duplicate, or overtaken on the link (older than the last one used): no cycle on old data
         if self._heartbeat_undated and math.isinf(self.state.age(HEARTBEAT, att.t)):
             self.state.stamp(HEARTBEAT, att.t)
         self._heartbeat_undated = False
@@ -407,6 +407,8 @@ class FlightSupervisor:
         extra["csv_schema"] = CSV_SCHEMA_VERSION
         extra["autopilot"] = self.personality.name if self.personality else None
         extra["clock_rate"] = self.state.clock.rate
+        if self.state.reordered:
+            extra["telemetry_reordered"] = dict(self.state.reordered)
         extra["params_final"] = {n: self.params.table.value(n) for n in self.params.table.names}
         if self.cycle is not None:
             self.recorder.task_figures(self.cycle.task)

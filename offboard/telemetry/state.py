@@ -59,6 +59,9 @@ def truth_position(msg: Any) -> Vec3 | None:
     return (float(d[0]), float(d[1]), float(d[2]))
 
 
+REBOOT_JUMP_S = 1.0  # s: an ATTITUDE this much older than the newest one means the autopilot rebooted
+
+
 def staleness_limit(period: float) -> float:
     """Age [s] beyond which a source requested every ``period`` [s] is stale: ``max(0.05, 3 period)``."""
     return max(0.05, 3.0 * float(period))
@@ -238,11 +241,21 @@ class TelemetryState:
     clock: VehicleClock = field(default_factory=VehicleClock)
     fault: str | None = None
     fault_count: int = 0
+    reordered: dict[str, int] = field(default_factory=dict)  # samples older than the newest of their kind, dropped
     _stamp: dict[str, float] = field(default_factory=dict)
 
     def limit(self, source: str) -> float:
         """Staleness limit [s] of ``source`` (max(50 ms, 3 × its requested period))."""
         return staleness_limit(self.periods.get(source, 0.0))
+
+    def _older(self, source: str, t: float) -> bool:
+        """True (and counted) when a sample stamped ``t`` is older than the newest of ``source``: a datagram
+        overtaken on the link. It is dropped: the newest sample stays, and so does its staleness."""
+        last = self._stamp.get(source)
+        if last is None or t >= last:
+            return False
+        self.reordered[source] = self.reordered.get(source, 0) + 1
+        return True
 
     def _refuse(self, what: str) -> bool:
         self.fault = what
@@ -250,9 +263,17 @@ class TelemetryState:
         return False
 
     def update_attitude(self, sample: Attitude, local_time: float) -> bool:
-        """Store an ATTITUDE sample; refuse (False, :attr:`fault` set) if any value is not finite."""
+        """Store an ATTITUDE sample; refuse (False, :attr:`fault` set) if any value is not finite, or if its time
+        is more than :data:`REBOOT_JUMP_S` behind the newest one (the autopilot rebooted: its time_boot_ms went
+        back; nothing from it is trusted again in this run)."""
         if not _all_finite((sample.t,), sample.euler, sample.rates):
             return self._refuse(f"non-finite ATTITUDE (euler {sample.euler}, rates {sample.rates})")
+        last = self.attitude
+        if last is not None and sample.t < last.t - REBOOT_JUMP_S:
+            return self._refuse(f"the vehicle clock went back from {last.t:.3f} s to {sample.t:.3f} s "
+                                "(the autopilot rebooted?)")
+        if self._older(ATTITUDE, sample.t):
+            return True  # kept the newest; the caller sees ``attitude`` unchanged
         self.clock.observe(sample.t, local_time)
         self.attitude = sample
         self._stamp[ATTITUDE] = sample.t
@@ -264,6 +285,8 @@ class TelemetryState:
             return self._refuse(
                 f"non-finite LOCAL_POSITION_NED (position {sample.position}, velocity {sample.velocity})"
             )
+        if self._older(POSITION, sample.t):
+            return True
         self.clock.observe(sample.t, local_time)
         self.position = sample
         self._stamp[POSITION] = sample.t
@@ -273,6 +296,8 @@ class TelemetryState:
         """Store a force/torque sensor sample; refuse (False, :attr:`fault` set) if any value is not finite."""
         if not _all_finite((sample.t,), sample.force, sample.torque):
             return self._refuse(f"non-finite force/torque sensor reading ({sample.force}, {sample.torque})")
+        if self._older(WRENCH, sample.t):
+            return True
         self.clock.observe(sample.t, local_time)
         self.wrench = sample
         self._stamp[WRENCH] = sample.t

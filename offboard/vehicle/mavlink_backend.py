@@ -97,7 +97,6 @@ class MavlinkBackend:
         lk = cfg.link
         self.binding = VehicleBinding(lk.target_system, lk.target_component, lk.vehicle_address, lk.sensor_system,
                                       lk.sensor_component)
-        self.signing: SigningVerifier | None = None
         self.param_sets_refused: dict[str, int] = {}
 
     # ------------------------------------------------------------------ open / connect
@@ -114,7 +113,7 @@ class MavlinkBackend:
                 conn.close()
                 raise VehicleError(str(exc)) from None
             clock = SigningClock(key_store_path(link.signing_key))
-            self.signing = conn.codec.enable_signing(key, clock)
+            conn.codec.enable_signing(key, clock)
             sink.say(f"MAVLink 2 signing on: {key}; timestamp {clock.value} (10 us since 2015)"
                      + (f", restarted from the saved {clock.restarted_from}" if clock.restarted_from else ""))
         if conn.link is not None:
@@ -159,6 +158,11 @@ class MavlinkBackend:
                                "target_component, vehicle_address)")
         assert link.heartbeat is not None
         return link.heartbeat
+
+    @property
+    def signing(self) -> SigningVerifier | None:
+        """The signing check of the link (None: signing off)."""
+        return self.conn.codec.signing if self.conn is not None else None
 
     @property
     def _vlink(self) -> VehicleLink:
@@ -212,7 +216,7 @@ class MavlinkBackend:
             d = list(msg.data)
             sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]),
                                       (msg.get_srcSystem(), msg.get_srcComponent(), t)), local)
-        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET") and bind.bound is not None:
+        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(msg, peer)
         elif bind.refuse(msg):
             rival = " (another autopilot)" if any(
@@ -402,10 +406,11 @@ class MavlinkBackend:
         if self.param_sets_refused:
             out["param_sets_refused"] = dict(self.param_sets_refused)
         out["binding"] = self.binding.summary()
-        if self.signing is not None:
-            out["signing"] = {**vars(self.signing.stats), "dropped": self.signing.stats.dropped,
-                              "key": self.signing.key.fingerprint, "timestamp": self.signing.clock.value}
-            self.signing.clock.save()
+        sg = self.signing
+        if sg is not None:
+            out["signing"] = {**vars(sg.stats), "dropped": sg.stats.dropped, "key": sg.key.fingerprint,
+                              "timestamp": sg.clock.value}
+            sg.clock.save()
         if self.conn is not None:
             cs = self.conn.codec.stats
             out["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,

@@ -1,0 +1,106 @@
+"""Closed-loop cells of the fault matrix: one short lockstep flight of the app against the real emulator with a
+link fault (:mod:`sim.faults`) on the API link, both directions.
+
+Each flight is the app in process (:func:`tests.e2e.harness.app_for`) and the emulator as a subprocess in
+lockstep (:func:`tests.e2e.harness.start_vehicle`); the truth link gives the physical figures. Every setpoint the
+app hands to the link is checked finite on its way out (:class:`SetpointWatch`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from offboard.tasks.slide import tip_position
+from tests.e2e.harness import Truth, app_for, start_vehicle
+
+HOVER_ARGS = ("--task", "hover", "--arm", "--duration", "2", "--altitude", "1")
+SLIDE_ARGS = ("--task", "slide", "--wrench", "sensor", "--arm", "--desired", "config/desired/slide.toml",
+              "--task-file", "tests/golden/inputs/slide_short.toml")
+SLIDE_WORLD = ("--world", "tests/e2e/worlds/ceiling.toml")
+
+
+@dataclass
+class SetpointWatch:
+    """Counts the setpoints the app sends and the non-finite ones among them (there must be none)."""
+
+    sent: int = 0
+    nonfinite: int = 0
+
+    def wrap(self, backend: Any) -> None:
+        send = backend.send
+
+        def checked(sp: Any) -> None:
+            self.sent += 1
+            if not all(math.isfinite(v) for v in sp.values):
+                self.nonfinite += 1
+            send(sp)
+
+        backend.send = checked
+
+
+@dataclass
+class FlightResult:
+    """What one cell's flight gave: exit code and reason, the figures, the counters of what was refused."""
+
+    code: int
+    reason: str
+    summary: dict[str, Any]
+    emu_stats: dict[str, float]
+    watch: SetpointWatch
+    figures: dict[str, float] = field(default_factory=dict)
+
+
+async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, ...] = (),
+              app_extra: tuple[str, ...] = (), realtime: str | None = None) -> FlightResult:
+    """Fly ``task`` ("hover" or "slide") with ``fault`` (a :func:`sim.faults.parse_fault_spec` string, "" none);
+    ``realtime`` (why) flies free-running at ``--speedup 2`` instead of in lockstep."""
+    emu_args = [*(SLIDE_WORLD if task == "slide" else ()), *emu_extra]
+    if fault:
+        emu_args += ["--fault", f"api:{fault}"]
+    if realtime:  # a loaded 2-core machine deschedules either process for more than the 150 ms lost-link floor
+        emu_args += ["--speedup", "2"]
+        app_extra = (*app_extra, "--link-silence", "0.5")
+    async with start_vehicle(*emu_args, realtime=realtime) as emu:
+        truth = await Truth.open(emu.truth_url)
+        argv = ["--connect", emu.api_url, "--truth", emu.truth_url, *(HOVER_ARGS if task == "hover" else SLIDE_ARGS),
+                *app_extra]
+        app = app_for(argv, tmp_path)
+        watch = SetpointWatch()
+        orig_open = app.backend.open
+
+        async def open_and_watch(sink: Any) -> None:
+            await orig_open(sink)
+            watch.wrap(app.backend)
+
+        app.backend.open = open_and_watch  # type: ignore[method-assign]
+        code = await app.run()
+        stats = await truth.stats()
+        truth.close()
+    s = app.stats.summary()
+    figures: dict[str, float] = {}
+    if s.get("truth_error_max_m") is not None:
+        figures["truth_error_max_m"] = s["truth_error_max_m"]
+    if s.get("position_error_max_m") is not None:
+        figures["position_error_max_m"] = s["position_error_max_m"]
+    if task == "slide" and app.task is not None and app.task.name == "slide":
+        figures.update(_slide_figures(app, truth))
+    figures["max_tilt_rad"] = app.stats.max_tilt
+    return FlightResult(code, app.stats.exit_reason, s, stats, watch, figures)
+
+
+def _slide_figures(app: Any, truth: Truth) -> dict[str, float]:
+    phases = dict((ph, t) for t, ph in reversed(app.stats.extra.get("phases", [])))
+    if "slide" not in phases or "release" not in phases:
+        return {}
+    during = [s for s in truth.samples if phases["slide"] <= s.t < phases["release"]]
+    if not during:
+        return {}
+    d = app.cfg.task.slide.tool_offset
+    ceiling = app.task.home_z - app.cfg.task.slide.ceiling_height
+    return {"slide_length_m": during[-1].position[0] - during[0].position[0],
+            "slide_speed_max_mps": max(s.velocity[0] for s in during),
+            "contact_force_min_n": min(s.contact_force_body[2] for s in during),
+            "penetration_max_m": max(-(tip_position(s.position, truth.euler(s), d)[2] - ceiling) for s in during)}

@@ -1,0 +1,75 @@
+"""The flight cells of the fault matrix (:data:`tests.faults.cells.FLIGHT_CELLS`): the app against the real
+emulator in lockstep with a link fault on the API link, hover (1 m, 2 s hold) and slide (the short slide of the
+golden recordings on the ceiling world).
+
+Each asserts: no crash (the run ends with a reason, not an error); no non-finite setpoint; its expected outcome
+(complete within the task's bounds, fail safe naming the stale source, yield to the autopilot's own failsafe);
+the fault really happened (the emulator's fault counters); the app never re-engaged (one "entering" only).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.faults.cells import FLIGHT_CELLS, Cell, record
+from tests.faults.flights import FlightResult, fly
+
+pytestmark = pytest.mark.e2e
+
+HOVER_BOUND_M = 0.10  # m, max truth error in the hold (tests/e2e/test_hover.py's bound)
+
+
+def outcome_of(r: FlightResult) -> str:
+    """complete / failsafe / yield / refused / error, from the exit code."""
+    return {0: "complete", 3: "failsafe", 4: "yield", 2: "refused"}.get(r.code, "error")
+
+
+def _within_bounds(cell: Cell, r: FlightResult) -> list[str]:
+    """Why a completed flight is out of its bounds (empty: within)."""
+    f, bad = r.figures, []
+    if cell.task == "hover":
+        if not r.reason.startswith("duration"):
+            bad.append(f"ended {r.reason!r}")
+        if not f.get("truth_error_max_m", 1e9) < HOVER_BOUND_M:
+            bad.append(f"truth error {f.get('truth_error_max_m')} m")
+    else:
+        if r.reason != "task slide: complete":
+            bad.append(f"ended {r.reason!r}")
+        if not 0.8 * 0.3 <= f.get("slide_length_m", 0.0) <= 1.3 * 0.3:
+            bad.append(f"slid {f.get('slide_length_m')} m of 0.3")
+        if not f.get("slide_speed_max_mps", 1e9) <= 0.5:
+            bad.append(f"speed {f.get('slide_speed_max_mps')} m/s")
+        if not f.get("contact_force_min_n", 0.0) > 0.3:
+            bad.append(f"contact lost ({f.get('contact_force_min_n')} N)")
+        if not f.get("penetration_max_m", 1e9) < 0.01:
+            bad.append(f"tip {f.get('penetration_max_m')} m into the ceiling")
+    return bad
+
+
+@pytest.mark.parametrize("cell", FLIGHT_CELLS, ids=lambda c: c.id)
+async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
+    r = await fly(tmp_path, cell.task, cell.spec, realtime=cell.realtime or None)
+    outcome = outcome_of(r)
+    st = r.emu_stats
+    faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
+    entering = sum(1 for m in r.summary.get("messages", []) if m.startswith("entering "))
+    record(cell, outcome, outcome in cell.expect, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent,
+           nonfinite=r.watch.nonfinite, **r.figures, **faults,
+           codec_bad_crc=r.summary.get("codec", {}).get("bad_crc", 0),
+           refused=r.summary.get("binding", {}).get("refused_total", 0))
+    assert r.watch.nonfinite == 0
+    assert outcome in cell.expect, f"{cell.id}: {outcome} ({r.reason}); expected {cell.expect}"
+    assert entering <= 1, "the app re-engaged"
+    if cell.spec:
+        assert faults, f"the fault {cell.spec} never acted: {st}"
+    if outcome == "complete":
+        bad = _within_bounds(cell, r)
+        assert not bad, f"{cell.id} completed out of bounds: {bad}"
+    elif outcome == "failsafe":
+        assert any(w in r.reason for w in ("stale", "ATTITUDE", "tilt")), r.reason
+    elif outcome == "yield":
+        assert "mode changed to AUTO.LOITER" in r.reason, r.reason
+    elif outcome == "refused":
+        assert r.watch.sent == 0 or "refused" in r.reason
