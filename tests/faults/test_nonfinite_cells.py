@@ -53,12 +53,10 @@ CELLS = [Cell(f"nonfinite-{msg.replace(' ', '-').lower()}", task, "cycle",
 
 
 def _sup(tmp_path: Path, task: str) -> Any:
-    root = Path(__file__).resolve().parents[2]
     app = app_for(["--connect", "udpout://127.0.0.1:9", *TASK_ARGS[task]], tmp_path / task)
     app.cycle = app.make_cycle(personality_from_heartbeat(12))
     app.cycle.task = make_task(app.cfg.task, app.cfg.airframe, app.new_position_loop(), 0.0)
     app.cycle.start_task()
-    del root
     st = app.state
     assert st.update_position(LocalPosition(T0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (1, 1, "LOCAL_POSITION_NED")), 0)
     assert st.update_wrench(ToolWrench(T0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1, 158, "DEBUG_FLOAT_ARRAY")), 0)
@@ -111,7 +109,7 @@ def test_nonfinite_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPa
                 assert not st.update_attitude(sample, 0.0) and "non-finite ATTITUDE" in (st.fault or "")
                 refused += 1
                 assert st.attitude is not None and st.attitude.t == T0
-                forced = _forced(app, lambda s=sample, c=cycle: c.step(s, st))
+                forced = _forced(app, lambda s=sample, c=cycle, x=st: c.step(s, x))
             elif msg == "LOCAL_POSITION_NED":
                 p, v = [0.0, 0.0, -1.0], [0.0] * 3
                 (p if i < 3 else v)[i % 3] = bad
@@ -120,7 +118,7 @@ def test_nonfinite_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPa
                 refused += 1
                 assert _finite(cycle.step(_att(t), st))
                 st.position = pos  # forced past the state's guard
-                forced = _forced(app, lambda c=cycle: c.step(_att(t + 0.004), st))
+                forced = _forced(app, lambda c=cycle, x=st, tt=t: c.step(_att(tt + 0.004), x))
             elif msg == "FT_SENSOR":
                 f, tq = [0.0] * 3, [0.0] * 3
                 (f if i < 3 else tq)[i % 3] = bad
@@ -129,7 +127,7 @@ def test_nonfinite_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPa
                 refused += 1
                 assert _finite(cycle.step(_att(t), st))
                 st.wrench = w
-                forced = _forced(app, lambda c=cycle: c.step(_att(t + 0.004), st))
+                forced = _forced(app, lambda c=cycle, x=st, tt=t: c.step(_att(tt + 0.004), x))
             elif msg == "HOME_POSITION":
                 app.cycle = None  # home is taken only before the task exists
                 app.home_z = -0.5
