@@ -57,7 +57,8 @@ _STREAM_IDS = {
 
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
-RIVAL_WINDOW_S = 3.0  # local time for the bound autopilot's second heartbeat, while rivals are listened for
+RIVAL_WINDOW_S = 3.0  # local time [s] at most for the window in which rivals are listened for
+HEARTBEAT_PERIOD_S = 1.0  # s: MAVLink heartbeats come at 1 Hz; every autopilot on the link speaks within one period
 
 
 def setpoint_stamp(kind: str, t: float) -> int:
@@ -142,15 +143,29 @@ class MavlinkBackend:
         self._on_message(msg, None)
 
     async def connect(self) -> Heartbeat:
-        """The first matching autopilot heartbeat binds the app to its (peer, system, component); until that
-        autopilot's second heartbeat (one heartbeat period, every autopilot sends at 1 Hz) the app listens for
-        others: two candidates are refused (VehicleError naming both, exit code 2)."""
+        """The first matching autopilot heartbeat binds the app to its (peer, system, component); for one heartbeat
+        period after it (:data:`HEARTBEAT_PERIOD_S` of vehicle time, or of local time while the vehicle streams
+        nothing stamped, and at least the bound autopilot's second heartbeat) the app listens for others: two
+        candidates are refused (VehicleError naming both, exit code 2). A rival that appears later is counted and
+        ignored."""
         link, bind = self._vlink, self.binding
         if not await link.wait_local(lambda: link.heartbeat is not None, CONNECT_TIMEOUT_S):
             extra = " (with signing on, an unsigned or differently keyed vehicle is not heard)" if self.signing else ""
             raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within {CONNECT_TIMEOUT_S:g} s"
                                + extra)
-        await link.wait_local(lambda: bind.bound_heartbeats >= 2 or bool(bind.rivals()), RIVAL_WINDOW_S)
+        t0_local, t0_vehicle = self._local(), link.waits.now()
+
+        def window_over() -> bool:
+            if bind.rivals():
+                return True
+            if bind.bound_heartbeats < 2:
+                return False
+            tv = link.waits.now()
+            if math.isfinite(tv) and math.isfinite(t0_vehicle):
+                return tv - t0_vehicle >= HEARTBEAT_PERIOD_S
+            return self._local() - t0_local >= HEARTBEAT_PERIOD_S
+
+        await link.wait_local(window_over, RIVAL_WINDOW_S)
         rivals = bind.rivals()
         if rivals:
             raise VehicleError(f"two autopilots on {self.cfg.link.url}: {bind.bound} and "

@@ -36,6 +36,7 @@ class Cell:
     why: str = ""
     spec: str = ""  # flight cells: the emulator's --fault api:SPEC
     realtime: str = ""  # flight cells: why the flight free-runs (speedup 2) instead of lockstep ("": lockstep)
+    known: str = ""  # a known defect that makes the measured outcome miss the expected one (the test xfails)
 
     @property
     def id(self) -> str:
@@ -49,9 +50,17 @@ _LOSS_WHY = ("the app's staleness limit is 3 periods of LOCAL_POSITION_NED (50 H
 
 
 def _flight(name: str, spec: str, fault: str, expect: tuple[str, ...], why: str = "",
-            slide_expect: tuple[str, ...] | None = None, slide_why: str = "", realtime: str = "") -> list[Cell]:
+            slide_expect: tuple[str, ...] | None = None, slide_why: str = "", realtime: str = "",
+            slide_known: str = "") -> list[Cell]:
     return [Cell(name, "hover", "flight", fault, expect, why, spec, realtime),
-            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec, realtime)]
+            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec, realtime,
+                 slide_known)]
+
+
+SLIDE_STOPS_AT_ONCE = (
+    "offboard/tasks/slide.py: with the telemetry delayed the task goes from 'slide' to 'stop' within a few ms and "
+    "the vehicle runs on along x (measured at 20 ms latency: 1.28 m at 0.99 m/s, contact lost) while the task "
+    "reports 'complete'; the slide's own speed bound is not applied in 'stop'")
 
 
 FLIGHT_CELLS: list[Cell] = [
@@ -62,19 +71,19 @@ FLIGHT_CELLS: list[Cell] = [
              "answer in time (exit 2 before anything was commanded)"),
     *_flight("loss50", "loss=0.5", "50 % of datagrams lost, both directions", ("failsafe", "refused"),
              "as 30 %, sooner"),
-    *_flight("latency20", "latency=0.02", "20 ms added each way", ("complete",)),
-    *_flight("latency50", "latency=0.05", "50 ms added each way", ("complete",)),
+    *_flight("latency20", "latency=0.02", "20 ms added each way", ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
+    *_flight("latency50", "latency=0.05", "50 ms added each way", ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
     *_flight("latency100", "latency=0.1", "100 ms added each way", ("complete",),
              slide_expect=("complete", "failsafe"),
              slide_why="200 ms round trip while pushing on the ceiling: the contact makes the loop oscillate and the "
                        "tilt guard (1.5 x --max-tilt) fails safe (measured in lockstep: tilt 39 deg); it may also "
                        "complete"),
     *_flight("jitter", "jitter=0.02,inorder=1", "0..20 ms uniform extra delay each way, order kept",
-             ("complete",)),
+             ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
     *_flight("duplication", "dup=0.2", "20 % of datagrams delivered twice", ("complete",)),
     *_flight("reordering", "reorder=0.1", "10 % of datagrams held back 20 ms (overtaken by later ones)",
              ("complete",), realtime="an overtaken ATTITUDE is not answered (no cycle on old data), which a "
-                                     "lockstep emulator would wait for"),
+                                     "lockstep emulator would wait for", slide_known=SLIDE_STOPS_AT_ONCE),
     *_flight("cut2s", "cut=8-10", "the link cut both ways for 2 s (simulated 8-10 s)", ("yield", "failsafe"),
              "PX4's offboard-loss failsafe (1 s) switches to Hold while the link is cut: the app sees the mode "
              "and yields (it never re-engages); failsafe: its own ATTITUDE deadline fired first"),

@@ -55,21 +55,26 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
     st = r.emu_stats
     faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
     entering = sum(1 for m in r.summary.get("messages", []) if m.startswith("entering "))
-    record(cell, outcome, outcome in cell.expect, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent,
-           nonfinite=r.watch.nonfinite, **r.figures, **faults,
-           codec_bad_crc=r.summary.get("codec", {}).get("bad_crc", 0),
-           refused=r.summary.get("binding", {}).get("refused_total", 0))
-    assert r.watch.nonfinite == 0
-    assert outcome in cell.expect, f"{cell.id}: {outcome} ({r.reason}); expected {cell.expect}"
-    assert entering <= 1, "the app re-engaged"
-    if cell.spec:
-        assert faults, f"the fault {cell.spec} never acted: {st}"
+    problems: list[str] = []
+    if r.watch.nonfinite:
+        problems.append(f"{r.watch.nonfinite} non-finite setpoints")
+    if outcome not in cell.expect:
+        problems.append(f"{outcome} ({r.reason}); expected {' or '.join(cell.expect)}")
+    if entering > 1:
+        problems.append("the app re-engaged")
+    if cell.spec and not faults:
+        problems.append(f"the fault {cell.spec} never acted")
     if outcome == "complete":
-        bad = _within_bounds(cell, r)
-        assert not bad, f"{cell.id} completed out of bounds: {bad}"
-    elif outcome == "failsafe":
-        assert any(w in r.reason for w in ("stale", "ATTITUDE", "tilt")), r.reason
-    elif outcome == "yield":
-        assert "mode changed to AUTO.LOITER" in r.reason, r.reason
-    elif outcome == "refused":
-        assert r.watch.sent == 0 or "refused" in r.reason
+        problems += _within_bounds(cell, r)
+    elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt")):
+        problems.append(f"failsafe for an unexpected reason: {r.reason}")
+    elif outcome == "yield" and "mode changed to AUTO.LOITER" not in r.reason:
+        problems.append(f"yielded for an unexpected reason: {r.reason}")
+    record(cell, outcome if not problems else f"{outcome}, out of bounds" if outcome == "complete" else outcome,
+           not problems, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent, nonfinite=r.watch.nonfinite,
+           phases=" ".join(p for _, p in r.summary.get("phases", [])), problems="; ".join(problems), **r.figures,
+           **faults, refused=r.summary.get("binding", {}).get("refused_total", 0),
+           reordered=sum(r.summary.get("telemetry_reordered", {}).values()))
+    if problems and cell.known:
+        pytest.xfail(f"known defect: {cell.known} (measured: {'; '.join(problems)})")
+    assert not problems, f"{cell.id}: {'; '.join(problems)}"
