@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo bench faults clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,12 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+
+# The fault matrix: every cell (also in make test), its measured outcome written to docs/faults.md.
+faults: $(STAMP)
+	rm -rf out/faults
+	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -rxX tests/faults
+	$(PY) -m tests.faults.report out/faults docs/faults.md
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -127,3 +127,18 @@ async def test_inbound_loss_drops_setpoints() -> None:
         c.close()
     # the client answers each ATTITUDE that arrived; the inbound direction then loses about half of those
     assert 0.3 < st["setpoints_accepted"] / sent < 0.7 and st["fault_in_lost"] > 20
+
+
+def test_inorder_jitter_delays_without_reordering():
+    spec = parse_fault_spec("jitter=0.02,inorder=1")
+    assert spec.in_order and spec.jitter == 0.02
+    fi = FaultInjector(spec, random.Random(3))
+    releases = [fi.process(k * 0.004)[0] for k in range(2000)]
+    assert releases == sorted(releases)  # never overtaken
+    assert max(r - k * 0.004 for k, r in enumerate(releases)) > 0.015  # but delayed by up to the jitter
+    assert fi.stats.delayed > 1900
+    free = FaultInjector(parse_fault_spec("jitter=0.02"), random.Random(3))
+    plain = [free.process(k * 0.004)[0] for k in range(2000)]
+    assert plain != sorted(plain)  # without inorder, jitter reorders
+    with pytest.raises(ValueError, match="inorder"):
+        parse_fault_spec("inorder=2")
