@@ -11,6 +11,7 @@ summary counts them.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +41,8 @@ async def _rogues(gcs_url: str, stop: asyncio.Event) -> int:
                 c.conn.send_frame(fr)  # type: ignore[union-attr]
             sent += len(frames)
             k += 1
-            try:
+            with contextlib.suppress(TimeoutError):  # paced by the stop event's wait, not a bare sleep
                 await asyncio.wait_for(stop.wait(), 0.005)
-            except TimeoutError:
-                pass
     finally:
         c.close()
     return sent
