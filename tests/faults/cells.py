@@ -39,6 +39,11 @@ class Cell:
     known: str = ""  # a known defect that makes the measured outcome miss the expected one (the test xfails)
 
     @property
+    def cut_s(self) -> float:
+        """Seconds of link cut at run time (the cut cell), else 0."""
+        return 2.0 if self.name == "cut2s" else 0.0
+
+    @property
     def id(self) -> str:
         return f"{self.kind}-{self.name}-{self.task}"
 
@@ -84,7 +89,8 @@ FLIGHT_CELLS: list[Cell] = [
     *_flight("reordering", "reorder=0.1", "10 % of datagrams held back 20 ms (overtaken by later ones)",
              ("complete",), realtime="an overtaken ATTITUDE is not answered (no cycle on old data), which a "
                                      "lockstep emulator would wait for", slide_known=SLIDE_STOPS_AT_ONCE),
-    *_flight("cut2s", "cut=8-10", "the link cut both ways for 2 s (simulated 8-10 s)", ("yield", "failsafe"),
+    *_flight("cut2s", "", "the link cut both ways for 2 s once the hover holds / the slide slides (the truth "
+                          "link's cut command)", ("yield", "failsafe"),
              "PX4's offboard-loss failsafe (1 s) switches to Hold while the link is cut: the app sees the mode "
              "and yields (it never re-engages); failsafe: its own ATTITUDE deadline fired first"),
 ]

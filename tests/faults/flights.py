@@ -8,6 +8,7 @@ app hands to the link is checked finite on its way out (:class:`SetpointWatch`).
 
 from __future__ import annotations
 
+import asyncio
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,9 +55,10 @@ class FlightResult:
 
 
 async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, ...] = (),
-              app_extra: tuple[str, ...] = (), realtime: str | None = None) -> FlightResult:
+              app_extra: tuple[str, ...] = (), realtime: str | None = None, cut_s: float = 0.0) -> FlightResult:
     """Fly ``task`` ("hover" or "slide") with ``fault`` (a :func:`sim.faults.parse_fault_spec` string, "" none);
-    ``realtime`` (why) flies free-running at ``--speedup 2`` instead of in lockstep."""
+    ``realtime`` (why) flies free-running at ``--speedup 2`` instead of in lockstep; ``cut_s`` > 0 cuts the API
+    link both ways for that long (simulated seconds) once the task is in its hold (hover) or slide phase."""
     emu_args = [*(SLIDE_WORLD if task == "slide" else ()), *emu_extra]
     if fault:
         emu_args += ["--fault", f"api:{fault}"]
@@ -76,7 +78,16 @@ async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, 
             watch.wrap(app.backend)
 
         app.backend.open = open_and_watch  # type: ignore[method-assign]
-        code = await app.run()
+        flight = asyncio.ensure_future(app.run())
+        if cut_s > 0:
+            phase = "hold" if task == "hover" else "slide"
+            waiting = asyncio.ensure_future(truth.wait(
+                lambda s: app.last_record is not None and app.last_record.phase == phase))
+            await asyncio.wait([flight, waiting], return_when=asyncio.FIRST_COMPLETED)
+            if waiting.done() and not flight.done():
+                await truth.cut(0, cut_s)
+            waiting.cancel()
+        code = await flight
         stats = await truth.stats()
         truth.close()
     s = app.stats.summary()

@@ -48,9 +48,18 @@ def _within_bounds(cell: Cell, r: FlightResult) -> list[str]:
     return bad
 
 
+def _held_up(r: FlightResult) -> bool:
+    """The emulator gave up waiting for the app in mid-flight (a lockstep timeout besides the one at the end: the
+    app was descheduled for over 1 s of wall time on a loaded machine) and free-ran meanwhile."""
+    return r.emu_stats.get("lockstep_timeouts", 0) >= 2
+
+
 @pytest.mark.parametrize("cell", FLIGHT_CELLS, ids=lambda c: c.id)
 async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
-    r = await fly(tmp_path, cell.task, cell.spec, realtime=cell.realtime or None)
+    r = await fly(tmp_path / "1", cell.task, cell.spec, realtime=cell.realtime or None, cut_s=cell.cut_s)
+    retried = outcome_of(r) not in cell.expect and not cell.realtime and _held_up(r)
+    if retried:  # not the fault's doing: the machine held the app up and the lockstep free-ran; fly it again
+        r = await fly(tmp_path / "2", cell.task, cell.spec, cut_s=cell.cut_s)
     outcome = outcome_of(r)
     st = r.emu_stats
     faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
@@ -62,8 +71,8 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
         problems.append(f"{outcome} ({r.reason}); expected {' or '.join(cell.expect)}")
     if entering > 1:
         problems.append("the app re-engaged")
-    if cell.spec and not faults:
-        problems.append(f"the fault {cell.spec} never acted")
+    if (cell.spec or cell.cut_s) and not faults:
+        problems.append(f"the fault {cell.spec or 'cut'} never acted")
     if outcome == "complete":
         problems += _within_bounds(cell, r)
     elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt")):
@@ -74,7 +83,8 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
            not problems, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent, nonfinite=r.watch.nonfinite,
            phases=" ".join(p for _, p in r.summary.get("phases", [])), problems="; ".join(problems), **r.figures,
            **faults, refused=r.summary.get("binding", {}).get("refused_total", 0),
-           reordered=sum(r.summary.get("telemetry_reordered", {}).values()))
+           reordered=sum(r.summary.get("telemetry_reordered", {}).values()),
+           lockstep_timeouts=int(r.emu_stats.get("lockstep_timeouts", 0)), retried_after_held_up=retried)
     if problems and cell.known:
         pytest.xfail(f"known defect: {cell.known} (measured: {'; '.join(problems)})")
     assert not problems, f"{cell.id}: {'; '.join(problems)}"
