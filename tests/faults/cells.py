@@ -91,8 +91,10 @@ FLIGHT_CELLS: list[Cell] = [
                                      "lockstep emulator would wait for", slide_known=SLIDE_STOPS_AT_ONCE),
     *_flight("cut2s", "", "the link cut both ways for 2 s once the hover holds / the slide slides (the truth "
                           "link's cut command)", ("yield", "failsafe"),
-             "PX4's offboard-loss failsafe (1 s) switches to Hold while the link is cut: the app sees the mode "
-             "and yields (it never re-engages); failsafe: its own ATTITUDE deadline fired first"),
+             "nothing stale is ever commanded: the app fails safe at the first sample after the cut (its position "
+             "is then 2 s old; in lockstep the emulator runs through the cut faster than the app's 0.5 s lost-link "
+             "limit of local time, which on a real link fires first), or PX4's offboard-loss failsafe (1 s) has "
+             "switched to Hold and the app yields; it never re-engages"),
 ]
 
 _SAME = ("same",)

@@ -64,6 +64,11 @@ def _events(task: str) -> list[dict[str, Any]]:
     return load(GOLDEN / f"{RECORDINGS[task]}.jsonl.gz")
 
 
+def last_setpoint_time(task: str) -> float:
+    """Vehicle time [s] of the recording's last setpoint (its task flies until then)."""
+    return max(ev["t"] for ev in _events(task) if ev["kind"] == "out")
+
+
 def replay(tmp_path: Path, task: str, inject: Injector | None = None, key: SigningKey | None = None,
            monkeypatch: Any = None) -> ReplayResult:
     """Replay the ``task`` recording with ``inject``'s frames after each recorded one; with ``key``, the vehicle

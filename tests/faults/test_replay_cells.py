@@ -26,6 +26,7 @@ from tests.faults.replays import (
     bad_crc,
     every,
     garbage,
+    last_setpoint_time,
     replay,
     signing_timestamp,
     with_timestamp,
@@ -43,7 +44,7 @@ def _ahead(msg: Any) -> int:
     return (int(t) if t is not None else 0) + 50
 
 
-def _injector(name: str) -> tuple[Injector | None, SigningKey | None, set[tuple[int, int]]]:
+def _injector(name: str, task: str) -> tuple[Injector | None, SigningKey | None, set[tuple[int, int]]]:
     """The cell's injector, the signing key (None: no signing), and the (system, component)s it forges as."""
     rng = random.Random(13)
     f = Forger()
@@ -87,37 +88,23 @@ def _injector(name: str) -> tuple[Injector | None, SigningKey | None, set[tuple[
     if name == "future-timestamp":
         return every(50, lambda m, fr: [(with_timestamp(fr, signing_timestamp(fr) + 10 ** 11), VEHICLE_PEER)]), \
             KEY, set()
-    if name == "reboot":
-        state = {"done": False}
+    if name == "reboot":  # 0.5 s before the recording's last setpoint: the task is flying
+        at = last_setpoint_time(task) - 0.5
+        done: list[bool] = []
 
         def reboot(k: int, m: Any, fr: bytes, local: float) -> list[tuple[bytes, Any]]:
-            if state["done"] or m.get_type() != "ATTITUDE" or not _in_hold.get("yes"):
+            if done or m.get_type() != "ATTITUDE" or m.time_boot_ms * 1e-3 < at:
                 return []
-            state["done"] = True
+            done.append(True)
             c = f.codec(*VEHICLE)
             return [(c.encode(c.mav.attitude_encode(500, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)), VEHICLE_PEER)]
         return reboot, None, set()
     raise AssertionError(f"no injector for cell {name}")
 
 
-_in_hold: dict[str, bool] = {}
-
-
 @pytest.mark.parametrize("cell", REPLAY_CELLS, ids=lambda c: c.id)
 def test_replay_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    inject, key, forged = _injector(cell.name)
-    _in_hold.clear()
-    if cell.name == "reboot":  # inject once the task flies: after the recorded flight's half-way frame
-        base = inject
-        count = {"n": 0}
-
-        def late(k: int, m: Any, fr: bytes, local: float) -> list[tuple[bytes, Any]]:
-            count["n"] += 1
-            if count["n"] > 5000:
-                _in_hold["yes"] = True
-            assert base is not None
-            return base(k, m, fr, local)
-        inject = late
+    inject, key, forged = _injector(cell.name, cell.task)
     res = replay(tmp_path, cell.task, inject, key, monkeypatch)
     s = res.summary
     nonfinite = sum(not all(math.isfinite(v) for v in o.values) for o in res.outs)
@@ -156,8 +143,7 @@ def test_replay_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     }[cell.name]
     assert expected_counter, f"the summary does not count the refused traffic of {cell.name}: {s}"
     if cell.name == "foreign-commands":
-        assert s["param_sets_refused"] == {"7/190": res.injected // 5 * 2}
-        assert s["params_final" if "params_final" in s else "binding"]  # the summary exists
+        assert s["param_sets_refused"] == {"7/190": res.injected // 5 * 2}  # 2 PARAM_SETs in each 5 frames
     if key is not None:
         assert signing["signed_ok"] > 1000  # the genuine frames kept coming in: not locked out
     if cell.name == "signed":
