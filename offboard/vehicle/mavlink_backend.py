@@ -144,26 +144,27 @@ class MavlinkBackend:
 
     async def connect(self) -> Heartbeat:
         """The first matching autopilot heartbeat binds the app to its (peer, system, component); for one heartbeat
-        period after it (:data:`HEARTBEAT_PERIOD_S` of vehicle time, or of local time while the vehicle streams
-        nothing stamped, and at least the bound autopilot's second heartbeat) the app listens for others: two
-        candidates are refused (VehicleError naming both, exit code 2). A rival that appears later is counted and
-        ignored."""
+        period after it (its second heartbeat, and :data:`HEARTBEAT_PERIOD_S` of vehicle time from its first
+        stamped message when it streams one; at most :data:`RIVAL_WINDOW_S` of local time) the app listens for
+        others: two candidates are refused (VehicleError naming both, exit code 2). A rival that appears later is
+        counted and ignored. Without signing this cannot tell a rogue that speaks first from the vehicle."""
         link, bind = self._vlink, self.binding
         if not await link.wait_local(lambda: link.heartbeat is not None, CONNECT_TIMEOUT_S):
             extra = " (with signing on, an unsigned or differently keyed vehicle is not heard)" if self.signing else ""
             raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within {CONNECT_TIMEOUT_S:g} s"
                                + extra)
-        t0_local, t0_vehicle = self._local(), link.waits.now()
+        t0 = [link.waits.now()]  # vehicle time the window opened (nan until a stamped message of the autopilot)
 
         def window_over() -> bool:
+            tv = link.waits.now()
+            if math.isnan(t0[0]):
+                t0[0] = tv
             if bind.rivals():
                 return True
             if bind.bound_heartbeats < 2:
                 return False
-            tv = link.waits.now()
-            if math.isfinite(tv) and math.isfinite(t0_vehicle):
-                return tv - t0_vehicle >= HEARTBEAT_PERIOD_S
-            return self._local() - t0_local >= HEARTBEAT_PERIOD_S
+            # one period of the vehicle clock once it is known; else the bound autopilot's own two heartbeats
+            return math.isnan(tv) or tv - t0[0] >= HEARTBEAT_PERIOD_S
 
         await link.wait_local(window_over, RIVAL_WINDOW_S)
         rivals = bind.rivals()
