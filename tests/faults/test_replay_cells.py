@@ -127,6 +127,7 @@ def test_replay_cell(cell: Cell, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
         n = len(res.outs)  # nothing is sent after the failsafe; every setpoint before it is the recorded one
         assert 0 < n < len(res.want_outs)
         assert not any(mavlink_differs(g, w) for g, w in zip(res.outs, res.want_outs[:n], strict=True))
+        del measured["mismatches"]  # fewer setpoints by design: the ones before the failsafe are all the recording's
         measured["setpoints_not_sent"] = len(res.want_outs) - n
         record(cell, "failsafe", True, reason=res.failsafes[0], **measured)
         return
