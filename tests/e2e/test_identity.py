@@ -3,9 +3,12 @@
 A ground-station link of the emulator carries a second vehicle (system 2: heartbeats armed in another mode and
 its own ATTITUDE / LOCAL_POSITION_NED / EXTENDED_SYS_STATE / HOME_POSITION / motor outputs, 1.8 m off) and a
 rogue force/torque sensor (system 1, component 159); the emulator routes them to the app's link as a real
-autopilot forwards other systems. The same-seed hover flies the same figures as without them (within what two
-clean lockstep hovers differ by, tests/e2e/test_lockstep.py) and no CycleRecord holds an input from them; the
-summary counts them.
+autopilot forwards other systems. The same-seed hover flies the same figures as without them and no CycleRecord
+holds an input from them; the summary counts them. "The same figures": lockstep flights of the app repeat only
+to about 0.02 m here (clean 2 s hovers of the fault matrix measured 0.028-0.046 m max error on a loaded machine),
+so the two must agree to 0.03 m — against the 1.8 m the other vehicle's position would pull them — and both stay
+within the hover bound; bit for bit equality with the traffic injected is what the fault matrix's replay cells
+show (tests/faults/test_replay_cells.py).
 """
 
 from __future__ import annotations
@@ -83,9 +86,9 @@ async def test_another_vehicle_and_a_rogue_sensor_change_nothing(tmp_path):
     assert [p for _, p in clean.stats.extra["phases"]] == [p for _, p in dirty.stats.extra["phases"]]
     print(f"position error max {a['position_error_max_m']:.4f} / {b['position_error_max_m']:.4f} m, rms "
           f"{a['position_error_rms_m']:.4f} / {b['position_error_rms_m']:.4f} m; rogue frames sent {sent}")
-    assert b["position_error_max_m"] == pytest.approx(a["position_error_max_m"], rel=0.15)
-    assert b["position_error_rms_m"] == pytest.approx(a["position_error_rms_m"], rel=0.20)
-    assert b["position_error_max_m"] < 0.10
+    assert abs(b["position_error_max_m"] - a["position_error_max_m"]) < 0.03
+    assert abs(b["position_error_rms_m"] - a["position_error_rms_m"]) < 0.02
+    assert a["position_error_max_m"] < 0.10 and b["position_error_max_m"] < 0.10
     assert {(s, c) for s, c, _ in src_b} == {(s, c) for s, c, _ in src_a} == {(1, 1), (1, 158)}
     refused = dirty.stats.extra["binding"]["refused"]
     assert sent > 100 and refused.get("2/1", {}).get("LOCAL_POSITION_NED", 0) > 10

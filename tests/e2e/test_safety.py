@@ -141,7 +141,8 @@ async def test_nan_telemetry_fails_safe(tmp_path):
 
         forger = common.MAVLink(None, srcSystem=1, srcComponent=1)
         msg = forger.attitude_encode(int(app.state.attitude.t * 1e3) + 1, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)
-        app.backend.conn.feed(bytes(msg.pack(forger)), None)
+        # from the bound vehicle's address: the app trusts no other peer (offboard/vehicle/binding.py)
+        app.backend.conn.feed(bytes(msg.pack(forger)), app.backend.binding.bound.peer)
         await _until(app, lambda: app.stop_reason is not None, 20.0)
 
     app, code, truth, t_action = await _fly_and(tmp_path, inject_nan_attitude)
