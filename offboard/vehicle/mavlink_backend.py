@@ -57,8 +57,6 @@ _STREAM_IDS = {
 
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
-RIVAL_WINDOW_S = 3.0  # local time [s] at most for the window in which rivals are listened for
-HEARTBEAT_PERIOD_S = 1.0  # s: MAVLink heartbeats come at 1 Hz; every autopilot on the link speaks within one period
 
 
 def setpoint_stamp(kind: str, t: float) -> int:
@@ -143,37 +141,28 @@ class MavlinkBackend:
         self._on_message(msg, None)
 
     async def connect(self) -> Heartbeat:
-        """The first matching autopilot heartbeat binds the app to its (peer, system, component); for one heartbeat
-        period after it (its second heartbeat, and :data:`HEARTBEAT_PERIOD_S` of vehicle time from its first
-        stamped message when it streams one; at most :data:`RIVAL_WINDOW_S` of local time) the app listens for
-        others: two candidates are refused (VehicleError naming both, exit code 2). A rival that appears later is
-        counted and ignored. Without signing this cannot tell a rogue that speaks first from the vehicle."""
-        link, bind = self._vlink, self.binding
+        """The first matching autopilot heartbeat binds the app to its (peer, system, component). Until the app
+        engages (:meth:`enter_offboard`, after the preparation's seconds of vehicle time: several heartbeat periods,
+        in which every autopilot on the link speaks at 1 Hz) a second candidate autopilot is an error
+        (:meth:`refuse_rivals`: VehicleError naming both, exit code 2); one that appears later is counted and
+        ignored. Without signing this cannot tell a rogue that speaks first from the vehicle."""
+        link = self._vlink
         if not await link.wait_local(lambda: link.heartbeat is not None, CONNECT_TIMEOUT_S):
             extra = " (with signing on, an unsigned or differently keyed vehicle is not heard)" if self.signing else ""
             raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within {CONNECT_TIMEOUT_S:g} s"
                                + extra)
-        t0 = [link.waits.now()]  # vehicle time the window opened (nan until a stamped message of the autopilot)
+        self.refuse_rivals()
+        assert link.heartbeat is not None
+        return link.heartbeat
 
-        def window_over() -> bool:
-            tv = link.waits.now()
-            if math.isnan(t0[0]):
-                t0[0] = tv
-            if bind.rivals():
-                return True
-            if bind.bound_heartbeats < 2:
-                return False
-            # one period of the vehicle clock once it is known; else the bound autopilot's own two heartbeats
-            return math.isnan(tv) or tv - t0[0] >= HEARTBEAT_PERIOD_S
-
-        await link.wait_local(window_over, RIVAL_WINDOW_S)
+    def refuse_rivals(self) -> None:
+        """Raise VehicleError naming the bound autopilot and every other candidate heard (none: return)."""
+        bind = self.binding
         rivals = bind.rivals()
         if rivals:
             raise VehicleError(f"two autopilots on {self.cfg.link.url}: {bind.bound} and "
                                f"{'; '.join(str(r) for r in rivals)}; name one in the link file (target_system, "
                                "target_component, vehicle_address)")
-        assert link.heartbeat is not None
-        return link.heartbeat
 
     @property
     def signing(self) -> SigningVerifier | None:
@@ -374,6 +363,7 @@ class MavlinkBackend:
         return int(v.flight_sw_version) if v is not None else None
 
     async def enter_offboard(self, personality: Personality) -> int:
+        self.refuse_rivals()  # the last moment before the vehicle obeys: a rival heard while preparing is refused
         link = self._vlink
         mode = personality.offboard_mode
         if not await link.set_mode(personality, mode):

@@ -65,8 +65,8 @@ async def _hover(tmp_path: Path, rogue: bool) -> tuple[Any, int, set[tuple[int, 
         stop = asyncio.Event()
         flight = asyncio.ensure_future(app.run())
         sender = None
-        if rogue:  # they appear once the app is bound (two autopilots at connect: refused, tests/vehicle)
-            while app.personality is None and not flight.done():
+        if rogue:  # they appear in flight (a second autopilot before engaging is refused: tests/vehicle)
+            while app.phase != "active" and not flight.done():
                 await asyncio.wait([flight], timeout=0.01)
             sender = asyncio.ensure_future(_rogues(emu.gcs_url, stop))
         try:

@@ -19,7 +19,7 @@ from offboard.link.mavlink import MavlinkCodec, open_mavlink
 from offboard.physics.params import ParameterError
 from offboard.vehicle.backend import Capabilities
 from offboard.vehicle.binding import Identity, VehicleBinding, peer_text
-from offboard.vehicle.personality import VehicleError
+from offboard.vehicle.personality import VehicleError, personality_from_heartbeat
 from tests.e2e.harness import app_for
 
 A, B = ("127.0.0.1", 40001), ("127.0.0.1", 40002)
@@ -135,16 +135,21 @@ async def _until(pred: Any, timeout: float = 10.0) -> None:
         await asyncio.sleep(0.01)
 
 
-async def test_two_autopilots_at_connect_are_refused_naming_both(tmp_path):
+async def test_two_autopilots_before_engaging_are_refused_naming_both(tmp_path):
     app, port = await _open_app(tmp_path)
     first, second = await Autopilot().open(port), await Autopilot().open(port)  # both 1/1, two host ports
     try:
         connecting = asyncio.ensure_future(app.backend.connect())
         first.heartbeat()
-        await _until(lambda: app.backend.binding.bound is not None)
-        second.heartbeat()
+        await connecting  # bound to the first
+        second.heartbeat()  # heard while preparing
+        await _until(lambda: app.backend.binding.rivals())
+        sent = app.backend.conn.codec.stats.sent
         with pytest.raises(VehicleError) as err:
-            await connecting
+            await app.backend.enter_offboard(personality_from_heartbeat(12))
+        assert app.backend.conn.codec.stats.sent == sent  # no mode command went out
+        with pytest.raises(VehicleError):
+            await app.backend.connect()  # and a connect that hears both refuses at once
     finally:
         first.close()
         second.close()
@@ -159,8 +164,6 @@ async def test_udpin_sends_to_the_bound_vehicle_never_to_the_last_speaker(tmp_pa
     vehicle, rogue = await Autopilot().open(port), await Autopilot(2, 1).open(port)
     try:
         connecting = asyncio.ensure_future(app.backend.connect())
-        vehicle.heartbeat()
-        await _until(lambda: app.backend.binding.bound is not None)
         vehicle.heartbeat()
         await connecting
         rogue.heartbeat()  # speaks last, after the binding
@@ -184,8 +187,6 @@ async def test_param_writes_only_from_the_allow_list(tmp_path):
     gcs, rogue = await Autopilot(255, 190).open(port), await Autopilot(7, 190).open(port)
     try:
         connecting = asyncio.ensure_future(app.backend.connect())
-        vehicle.heartbeat()
-        await _until(lambda: app.backend.binding.bound is not None)
         vehicle.heartbeat()
         await connecting
         mass = app.params.table.value("IDA_MASS")
