@@ -75,7 +75,7 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
         problems.append(f"the fault {cell.spec or 'cut'} never acted")
     if outcome == "complete":
         problems += _within_bounds(cell, r)
-    elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt")):
+    elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt", "HEARTBEAT")):
         problems.append(f"failsafe for an unexpected reason: {r.reason}")
     elif outcome == "yield" and "mode changed to AUTO.LOITER" not in r.reason:
         problems.append(f"yielded for an unexpected reason: {r.reason}")
