@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # pytest-xdist workers: lockstep flights repeat bit for bit whatever the load (docs/lockstep.md), so two at once
 TEST_WORKERS ?= 2
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo bench faults clean
 
 venv: $(STAMP)
 
@@ -31,6 +31,12 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+
+# The fault matrix: every cell (also in make test), its measured outcome written to docs/faults.md.
+faults: $(STAMP)
+	rm -rf out/faults
+	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -rxX tests/faults
+	$(PY) -m tests.faults.report out/faults docs/faults.md
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -25,13 +25,15 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.config.fly import FlyConfig
-from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, open_mavlink
+from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, is_signed, open_mavlink
+from offboard.link.signing import SigningClock, SigningError, SigningVerifier, key_store_path, load_key
 from offboard.output.adapters import Setpoint
 from offboard.records.log import TlogWriter
 from offboard.telemetry.motors import MotorModel
 from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolWrench
 from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
+from offboard.vehicle.binding import VehicleBinding, peer_text
 from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.vehicle.personality import (
     MAV_PARAM_TYPE_INT32,
@@ -50,7 +52,6 @@ NOOP_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE | ATTITUDE_IGNORE)
-FT_SENSOR_NAME = "FT_SENSOR"
 _STREAM_IDS = {
     "attitude": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "position": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -59,7 +60,8 @@ _STREAM_IDS = {
     "ft_sensor": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
 }
 
-MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED")
+MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
+CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
 
 
 def setpoint_stamp(kind: str, t: float) -> int:
@@ -99,6 +101,10 @@ class MavlinkBackend:
         self._setpoints = 0  # setpoints sent (a --lockstep no-op answers an ATTITUDE that got none)
         self.noop_setpoints = 0
         self._settling = False
+        lk = cfg.link
+        self.binding = VehicleBinding(lk.target_system, lk.target_component, lk.vehicle_address, lk.sensor_system,
+                                      lk.sensor_component)
+        self.param_sets_refused: dict[str, int] = {}
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -107,6 +113,16 @@ class MavlinkBackend:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog")
         self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message)
+        if link.signing_key:
+            try:
+                key = load_key(link.signing_key)
+            except SigningError as exc:
+                conn.close()
+                raise VehicleError(str(exc)) from None
+            clock = SigningClock(key_store_path(link.signing_key))
+            conn.codec.enable_signing(key, clock)
+            sink.say(f"MAVLink 2 signing on: {key}; timestamp {clock.value} (10 us since 2015)"
+                     + (f", restarted from the saved {clock.restarted_from}" if clock.restarted_from else ""))
         if conn.link is not None:
             # 1 MiB: a burst of telemetry while the app is held up must not be dropped by the kernel (the
             # default ~200 kB holds ~200 small datagrams); the OS caps it (rmem_max).
@@ -133,11 +149,33 @@ class MavlinkBackend:
         self._on_message(msg, None)
 
     async def connect(self) -> Heartbeat:
+        """The first matching autopilot heartbeat binds the app to its (peer, system, component). Until the app
+        engages (:meth:`enter_offboard`, after the preparation's seconds of vehicle time: several heartbeat periods,
+        in which every autopilot on the link speaks at 1 Hz) a second candidate autopilot is an error
+        (:meth:`refuse_rivals`: VehicleError naming both, exit code 2); one that appears later is counted and
+        ignored. Without signing this cannot tell a rogue that speaks first from the vehicle."""
         link = self._vlink
-        if not await link.wait_local(lambda: link.heartbeat is not None, 15.0):
-            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within 15 s")
+        if not await link.wait_local(lambda: link.heartbeat is not None, CONNECT_TIMEOUT_S):
+            extra = " (with signing on, an unsigned or differently keyed vehicle is not heard)" if self.signing else ""
+            raise VehicleError(f"no autopilot heartbeat on {self.cfg.link.url} within {CONNECT_TIMEOUT_S:g} s"
+                               + extra)
+        self.refuse_rivals()
         assert link.heartbeat is not None
         return link.heartbeat
+
+    def refuse_rivals(self) -> None:
+        """Raise VehicleError naming the bound autopilot and every other candidate heard (none: return)."""
+        bind = self.binding
+        rivals = bind.rivals()
+        if rivals:
+            raise VehicleError(f"two autopilots on {self.cfg.link.url}: {bind.bound} and "
+                               f"{'; '.join(str(r) for r in rivals)}; name one in the link file (target_system, "
+                               "target_component, vehicle_address)")
+
+    @property
+    def signing(self) -> SigningVerifier | None:
+        """The signing check of the link (None: signing off)."""
+        return self.conn.codec.signing if self.conn is not None else None
 
     @property
     def _vlink(self) -> VehicleLink:
@@ -181,23 +219,37 @@ class MavlinkBackend:
         if link is None or sink is None:
             return
         t = msg.get_type()
+        bind = self.binding
+        if t == "HEARTBEAT" and bind.heartbeat(msg, peer) and link.peer is None and bind.bound is not None:
+            link.peer = bind.bound.peer
+            link.target_system, link.target_component = bind.bound.sysid, bind.bound.compid
+        if bind.is_vehicle(msg, peer):
+            self._from_vehicle(msg, t, local, link, sink)
+        elif bind.is_sensor(msg, peer):
+            d = list(msg.data)
+            sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]),
+                                      (msg.get_srcSystem(), msg.get_srcComponent(), t)), local)
+        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._on_param(msg, peer)
+        elif bind.refuse(msg):
+            rival = " (another autopilot)" if any(
+                (r.sysid, r.compid) == (msg.get_srcSystem(), msg.get_srcComponent()) for r in bind.rivals()) else ""
+            sink.say(f"ignoring system {msg.get_srcSystem()} component {msg.get_srcComponent()} at "
+                     f"{peer_text(peer)}{rival}: not the bound autopilot ({bind.bound}); counted in the summary")
+
+    def _from_vehicle(self, msg: Any, t: str, local: float, link: VehicleLink, sink: SampleSink) -> None:
+        """A message of the bound autopilot: telemetry becomes samples; then the protocol part sees it."""
         src = (msg.get_srcSystem(), msg.get_srcComponent(), t)
         if t == "ATTITUDE":
-            if not link.target_system or src[0] == link.target_system:
-                arrival = time.perf_counter()
-                sent = self._setpoints
-                sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
-                                          (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
-                if self._setpoints == sent and self.cfg.options.lockstep:
-                    self._noop(int(msg.time_boot_ms))
+            arrival = time.perf_counter()
+            sent = self._setpoints
+            sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
+                                      (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
+            if self._setpoints == sent and self.cfg.options.lockstep:
+                self._noop(int(msg.time_boot_ms))
         elif t == "LOCAL_POSITION_NED":
             sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
                                            src), local)
-        elif t == "DEBUG_FLOAT_ARRAY":
-            name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
-            if name.rstrip("\x00") == FT_SENSOR_NAME:
-                d = list(msg.data)
-                sink.on_wrench(ToolWrench(msg.time_usec * 1e-6, (d[0], d[1], d[2]), (d[3], d[4], d[5]), src), local)
         elif t == "ACTUATOR_OUTPUT_STATUS" and self.motor_model is not None:
             n = self.motor_model.rotors
             if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
@@ -209,8 +261,6 @@ class MavlinkBackend:
             sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
         elif t == "HOME_POSITION":
             sink.on_home(float(msg.z))
-        elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            self._on_param(msg)
         elif t == "TIMESYNC":
             self._on_timesync(msg)
         if link.handle(msg):
@@ -257,13 +307,33 @@ class MavlinkBackend:
             self._timesync_rtt.append(round((time.monotonic_ns() - msg.ts1) * 1e-6, 3))
             del self._timesync_rtt[:-20]
 
-    def _on_param(self, msg: Any) -> None:
+    def _param_set_refusal(self, msg: Any) -> str | None:
+        """Why a PARAM_SET addressed to us is not accepted from its sender (None: it may write)."""
+        src = msg.get_srcSystem()
+        if src not in self.cfg.link.param_writers:
+            return f"system {src} is not in the link's param_writers {list(self.cfg.link.param_writers)}"
+        if self.signing is not None and not is_signed(msg):
+            return "unsigned (signing is on)"
+        return None
+
+    def _on_param(self, msg: Any, peer: Any = None) -> None:
         """A parameter request: answered at once, between two control steps (this callback never runs inside one).
 
-        Answered in ``--dry-run`` too; each answered PARAM_SET is handed to ``on_param_set``."""
+        Reads are answered to anyone; a PARAM_SET only from a system of the link's ``param_writers`` (with signing
+        on, signed ones only): any other is dropped with no answer, counted, and reported once per sender.
+        Answered in ``--dry-run`` too; each answered PARAM_SET is handed to ``on_param_set``. Replies go to the
+        peer the request came from."""
         srv, link, sink = self.param_server, self._vlink, self._sink
         if srv is None or sink is None:
             return
+        if msg.get_type() == "PARAM_SET" and srv.is_ours(msg):
+            why = self._param_set_refusal(msg)
+            if why is not None:
+                key = (msg.get_srcSystem(), msg.get_srcComponent())
+                self.param_sets_refused[f"{key[0]}/{key[1]}"] = self.param_sets_refused.get(f"{key[0]}/{key[1]}", 0) + 1
+                if self.param_sets_refused[f"{key[0]}/{key[1]}"] == 1:
+                    sink.say(f"PARAM_SET from system {key[0]} component {key[1]} ignored: {why}")
+                return
         try:
             reply = srv.handle(msg)
         except Exception as exc:  # a malformed request must never stop the app
@@ -272,11 +342,11 @@ class MavlinkBackend:
         if reply is None:
             return
         for m in reply.messages:
-            link.send(m)
+            link.send(m, peer)
         warnings = sink.params.apply_warnings
         for text in warnings:  # the accepted body is faster than the rate loop: tell the GCS too
             for m in srv.statustext(MAV_SEVERITY_WARNING, text):
-                link.send(m)
+                link.send(m, peer)
         warnings.clear()
         if reply.kind != "set":
             self._param_requests[reply.kind] = self._param_requests.get(reply.kind, 0) + 1
@@ -340,6 +410,7 @@ class MavlinkBackend:
         return int(v.flight_sw_version) if v is not None else None
 
     async def enter_offboard(self, personality: Personality) -> int:
+        self.refuse_rivals()  # the last moment before the vehicle obeys: a rival heard while preparing is refused
         link = self._vlink
         mode = personality.offboard_mode
         if not await link.set_mode(personality, mode):
@@ -388,6 +459,14 @@ class MavlinkBackend:
             out["noop_setpoints"] = self.noop_setpoints
         if self.param_server is not None:
             out["param_requests_for_others"] = self.param_server.ignored
+        if self.param_sets_refused:
+            out["param_sets_refused"] = dict(self.param_sets_refused)
+        out["binding"] = self.binding.summary()
+        sg = self.signing
+        if sg is not None:
+            out["signing"] = {**vars(sg.stats), "dropped": sg.stats.dropped, "key": sg.key.fingerprint,
+                              "timestamp": sg.clock.value}
+            sg.clock.save()
         if self.conn is not None:
             cs = self.conn.codec.stats
             out["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,

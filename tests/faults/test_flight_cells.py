@@ -1,0 +1,90 @@
+"""The flight cells of the fault matrix (:data:`tests.faults.cells.FLIGHT_CELLS`): the app against the real
+emulator in lockstep with a link fault on the API link, hover (1 m, 2 s hold) and slide (the short slide of the
+golden recordings on the ceiling world).
+
+Each asserts: no crash (the run ends with a reason, not an error); no non-finite setpoint; its expected outcome
+(complete within the task's bounds, fail safe naming the stale source, yield to the autopilot's own failsafe);
+the fault really happened (the emulator's fault counters); the app never re-engaged (one "entering" only).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.faults.cells import FLIGHT_CELLS, Cell, record
+from tests.faults.flights import FlightResult, fly
+
+pytestmark = pytest.mark.e2e
+
+HOVER_BOUND_M = 0.10  # m, max truth error in the hold (tests/e2e/test_hover.py's bound)
+
+
+def outcome_of(r: FlightResult) -> str:
+    """complete / failsafe / yield / refused / error, from the exit code."""
+    return {0: "complete", 3: "failsafe", 4: "yield", 2: "refused"}.get(r.code, "error")
+
+
+def _within_bounds(cell: Cell, r: FlightResult) -> list[str]:
+    """Why a completed flight is out of its bounds (empty: within)."""
+    f, bad = r.figures, []
+    if cell.task == "hover":
+        if not r.reason.startswith("duration"):
+            bad.append(f"ended {r.reason!r}")
+        if not f.get("truth_error_max_m", 1e9) < HOVER_BOUND_M:
+            bad.append(f"truth error {f.get('truth_error_max_m')} m")
+    else:
+        if r.reason != "task slide: complete":
+            bad.append(f"ended {r.reason!r}")
+        if not 0.8 * 0.3 <= f.get("slide_length_m", 0.0) <= 1.3 * 0.3:
+            bad.append(f"slid {f.get('slide_length_m')} m of 0.3")
+        if not f.get("slide_speed_max_mps", 1e9) <= 0.5:
+            bad.append(f"speed {f.get('slide_speed_max_mps')} m/s")
+        if not f.get("contact_force_min_n", 0.0) > 0.3:
+            bad.append(f"contact lost ({f.get('contact_force_min_n')} N)")
+        if not f.get("penetration_max_m", 1e9) < 0.01:
+            bad.append(f"tip {f.get('penetration_max_m')} m into the ceiling")
+    return bad
+
+
+def _held_up(r: FlightResult) -> bool:
+    """The emulator gave up waiting for the app in mid-flight (a lockstep timeout besides the one at the end: the
+    app was descheduled for over 1 s of wall time on a loaded machine) and free-ran meanwhile."""
+    return r.emu_stats.get("lockstep_timeouts", 0) >= 2
+
+
+@pytest.mark.parametrize("cell", FLIGHT_CELLS, ids=lambda c: c.id)
+async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
+    r = await fly(tmp_path / "1", cell.task, cell.spec, realtime=cell.realtime or None, cut_s=cell.cut_s)
+    retried = outcome_of(r) not in cell.expect and not cell.realtime and _held_up(r)
+    if retried:  # not the fault's doing: the machine held the app up and the lockstep free-ran; fly it again
+        r = await fly(tmp_path / "2", cell.task, cell.spec, cut_s=cell.cut_s)
+    outcome = outcome_of(r)
+    st = r.emu_stats
+    faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
+    entering = sum(1 for m in r.summary.get("messages", []) if m.startswith("entering "))
+    problems: list[str] = []
+    if r.watch.nonfinite:
+        problems.append(f"{r.watch.nonfinite} non-finite setpoints")
+    if outcome not in cell.expect:
+        problems.append(f"{outcome} ({r.reason}); expected {' or '.join(cell.expect)}")
+    if entering > 1:
+        problems.append("the app re-engaged")
+    if (cell.spec or cell.cut_s) and not faults:
+        problems.append(f"the fault {cell.spec or 'cut'} never acted")
+    if outcome == "complete":
+        problems += _within_bounds(cell, r)
+    elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt", "HEARTBEAT")):
+        problems.append(f"failsafe for an unexpected reason: {r.reason}")
+    elif outcome == "yield" and "mode changed to AUTO.LOITER" not in r.reason:
+        problems.append(f"yielded for an unexpected reason: {r.reason}")
+    record(cell, outcome if not problems else f"{outcome}, out of bounds" if outcome == "complete" else outcome,
+           not problems, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent, nonfinite=r.watch.nonfinite,
+           phases=" ".join(p for _, p in r.summary.get("phases", [])), problems="; ".join(problems), **r.figures,
+           **faults, refused=r.summary.get("binding", {}).get("refused_total", 0),
+           reordered=sum(r.summary.get("telemetry_reordered", {}).values()),
+           lockstep_timeouts=int(r.emu_stats.get("lockstep_timeouts", 0)), retried_after_held_up=retried)
+    if problems and cell.known:
+        pytest.xfail(f"known defect: {cell.known} (measured: {'; '.join(problems)})")
+    assert not problems, f"{cell.id}: {'; '.join(problems)}"
