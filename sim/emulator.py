@@ -91,7 +91,7 @@ from sim.ground import Ground
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
 from sim.scheduler import DEFAULT_CLIENT_DELAY, Scheduler
-from sim.sensors import Estimator, ForceTorqueSensor, SensorParams
+from sim.sensors import Estimator, ForceTorqueSensor, RealisticEstimator, SensorParams, load_real_world
 from sim.wrenches import sum_wrenches, wrenches_from_tables
 
 __all__ = ["BOOT_PROFILES", "DEFAULT_RATES", "Emulator", "EmulatorConfig", "World", "load_world", "main"]
@@ -131,6 +131,9 @@ class EmulatorConfig:
     lockstep_timeout: float = 1.0  # wall time [s] one lockstep wait may last
     client_delay: float = DEFAULT_CLIENT_DELAY  # simulated compute time [s] of the client in lockstep
     lockstep_at_boot: bool = False  # engaged from the first ATTITUDE (a client answering from its first one)
+    ideal: bool = False  # the clean world of before issue 12: exact estimate, no jitter, rate loop without dead time
+    real_world: str | None = None  # realistic-world file (default config/realworld/<autopilot>.toml)
+    legacy_sensors: bool = False  # --noise / --wander / --latency given: their estimate model instead
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -220,10 +223,14 @@ class Emulator:
             if unknown:
                 raise ValueError(f"--boot: unknown stage(s) {sorted(unknown)}; stages: {sorted(boot.__dict__)}")
             boot = BootProfile(**{**boot.__dict__, **cfg.boot})
+        rw_file = None if cfg.ideal else load_real_world(
+            cfg.real_world or config_dir() / "realworld" / f"{cfg.autopilot}.toml")
+        rate_loop = (rw_file.lag, rw_file.rate_loop_dead_time()) if rw_file is not None and rw_file.lag else None
         if cfg.autopilot == "px4":
-            self.ap: Autopilot = PX4(self.airframe, boot, self.dt, self.n_ctrl, version=cfg.px4_version)
+            self.ap: Autopilot = PX4(self.airframe, boot, self.dt, self.n_ctrl, version=cfg.px4_version,
+                                     rate_loop=rate_loop)
         else:
-            self.ap = ArduCopter(self.airframe, boot, self.dt, self.n_ctrl)
+            self.ap = ArduCopter(self.airframe, boot, self.dt, self.n_ctrl, rate_loop=rate_loop)
         for name, value in cfg.params.items():
             why = self.ap.params.set(name, value)
             if why:
@@ -231,11 +238,17 @@ class Emulator:
         self.home = HOMES[cfg.autopilot]
         self.plant = Plant.build(self.airframe, self.world)
         start = self.plant.body.state
-        self.estimator = Estimator(cfg.sensors, random.Random(cfg.seed + 1))
+        self.real_world = rw_file
+        rw = rw_file
+        if rw is not None and not cfg.legacy_sensors:
+            self.estimator: Estimator | RealisticEstimator = RealisticEstimator(rw, random.Random(cfg.seed + 1))
+        else:
+            self.estimator = Estimator(cfg.sensors, random.Random(cfg.seed + 1))
         self.ft = ForceTorqueSensor(cfg.sensors.ft_noise, random.Random(cfg.seed + 2))
         self.t = 0.0
         self.k = 0
         self.est = Estimate(start.position, start.velocity, start.quaternion, start.rates)
+        self.est_reported = self.est  # what MAVLink reports (the realistic world's latency behind ``est``)
         self._v_prev = start.velocity
         self.accel_world = (0.0, 0.0, 0.0)
         self.commands = [0.0, 0.0, 0.0, 0.0]
@@ -464,6 +477,7 @@ class Emulator:
             self.accel_world = ((vel[0] - vp[0]) / h, (vel[1] - vp[1]) / h, (vel[2] - vp[2]) / h)
             self._v_prev = vel
             self.est = self.estimator.update(self.t, pos, vel, q, w)
+            self.est_reported = self.estimator.reported or self.est
             cmds = self.ap.control(self.t, self.est, self.ground.in_contact(pos))
             if not all(math.isfinite(u) for u in cmds):  # last guard before the motors: zero thrust, counted
                 self.counters.nonfinite_motor_commands += 1
@@ -485,7 +499,7 @@ class Emulator:
         for link in self._all_links():
             for name, st in list(link.streams.items()):
                 if st.next_t <= t:
-                    st.next_t += st.interval
+                    st.next_t += self.telemetry.interval(name, st.interval)
                     if st.next_t <= t:
                         st.next_t = t + st.interval
                     self.telemetry._emit(link, name)
@@ -585,6 +599,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream rate override, e.g. api:ATTITUDE=250 (0 disables)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",
                    help="link faults, e.g. api:loss=0.1,latency=0.05,cut=10-12 (see sim.faults)")
+    p.add_argument("--ideal", action="store_true",
+                   help="the clean world: exact estimate, no telemetry jitter, rate loop without dead time (default: "
+                   "the realistic world of config/realworld/<autopilot>.toml, docs/realworld.md)")
+    p.add_argument("--real-world", default=None, metavar="FILE",
+                   help="realistic-world file (estimate error, telemetry jitter, rate loop); ignored with --ideal")
     p.add_argument("--noise", action="store_true", help="typical sensor noise on the reported state")
     p.add_argument("--wander", type=float, default=0.0, help="position estimate wander std [m] (PX4 SIH: ~0.7)")
     p.add_argument("--latency", type=float, default=0.0, help="estimate latency [s]")
@@ -645,6 +664,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
     speed = math.inf if a.speedup == "max" else float(a.speedup)
     sensors = SensorParams.noisy() if a.noise else SensorParams()
     sensors = SensorParams(**{**sensors.__dict__, "wander": a.wander, "latency": a.latency})
+    legacy = bool(a.noise or a.wander or a.latency)
     return EmulatorConfig(
         autopilot=a.autopilot, px4_version=a.px4_version, api=a.api,
         gcs=None if a.gcs.lower() == "none" else a.gcs, truth=a.truth, vehicle=a.vehicle, world=a.world,
@@ -653,6 +673,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
         duration=a.duration, tick_s=a.tick, lockstep=a.lockstep or a.lockstep_at_boot,
         lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
+        ideal=a.ideal, real_world=a.real_world, legacy_sensors=legacy,
     )
 
 

@@ -7,7 +7,10 @@ is given (``ap``, ``t``, ``est``, the plant's ``body`` and ``contact``, ``ft``, 
 from __future__ import annotations
 
 import math
+import random
 from typing import TYPE_CHECKING, Any, ClassVar
+
+from pymavlink.dialects.v20 import ardupilotmega as _APM
 
 from offboard.physics.rotations import euler_from_quat
 from sim.emulator_defs import _NAN, _NEEDS_POSITION, EmuLink
@@ -27,6 +30,20 @@ class Telemetry:
 
     def __init__(self, emu: Emulator) -> None:
         self.emu = emu
+        rw = emu.real_world
+        self.jitter = rw.jitter if rw is not None else 0.0
+        self._jitter_rng = random.Random(emu.cfg.seed + 3)
+        self._offsets: dict[str, float] = {}
+
+    def interval(self, name: str, interval: float) -> float:
+        """Simulated time [s] to the next ``name`` of a stream of period ``interval`` [s]: the period, moved by
+        the realistic world's telemetry jitter (each message a seeded uniform 0..jitter after its slot)."""
+        if self.jitter <= 0.0 or name in ("HEARTBEAT", "TRUTH", "EMUSTATS"):
+            return interval
+        new = self._jitter_rng.uniform(0.0, self.jitter)
+        old = self._offsets.get(name, 0.0)
+        self._offsets[name] = new
+        return interval + new - old
 
     def _emit(self, link: EmuLink, name: str) -> None:
         msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
@@ -56,11 +73,15 @@ class Telemetry:
             return None
         if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
             return None
-        if name == "ODOMETRY" and ap.name != "px4":
+        if name in ("ODOMETRY", "ESTIMATOR_STATUS") and ap.name != "px4":
+            return None
+        if name == "EKF_STATUS_REPORT" and ap.name != "ardupilot":
             return None
         tb = round(t * 1000.0) & 0xFFFFFFFF  # t = k dt accumulated in floats: int() would give k - 1 at times
         tu = int(t * 1e6)
-        e = self.emu.est
+        e = self.emu.est_reported
+        if name in ("ESTIMATOR_STATUS", "EKF_STATUS_REPORT"):
+            return self._accuracy(m, name, tu)
         if name == "ATTITUDE":
             r, p, y = euler_from_quat(e.quaternion)
             return m.attitude_encode(tb, r, p, y, *e.rates)
@@ -103,6 +124,19 @@ class Telemetry:
             return self._ft_msg(m, tu)
         return None
 
+    def _accuracy(self, m: Any, name: str, tu: int) -> Any:
+        """PX4 ESTIMATOR_STATUS / ArduPilot EKF_STATUS_REPORT from the estimate model's accuracy and test ratios."""
+        est = self.emu.estimator
+        acc_h, acc_v, _ = est.accuracy()
+        r_vel, r_h, r_v = est.test_ratios()
+        if name == "ESTIMATOR_STATUS":
+            flags = 895  # attitude, velocity h/v, position rel/abs h, abs v, pred h rel/abs (as recorded on SIH)
+            return m.estimator_status_encode(tu, flags, r_vel, r_h, r_v, 0.05, 0.0, _NAN, acc_h, acc_v)
+        flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200  # EKF_* healthy estimate flags
+        # EKF_STATUS_REPORT (#193) is ArduPilot's own message (ardupilotmega dialect), framed by the link's codec
+        return _APM.MAVLink_ekf_status_report_message(flags, math.sqrt(r_vel), math.sqrt(r_h), math.sqrt(r_v),
+                                                      0.05, 0.0, 0.0)
+
     def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
         lat0, lon0, alt0 = self.emu.home
         R = 6378137.0
@@ -119,7 +153,7 @@ class Telemetry:
         fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
         fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
         fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
-        e = self.emu.est
+        e = self.emu.est_reported
         alt = self.emu.home[2] - e.position[2]
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)

@@ -1,4 +1,17 @@
-"""What the emulated autopilot measures and reports: optional noise, latency, estimator wander; the F/T sensor.
+"""What the emulated autopilot measures and reports: the realistic estimate error, or optional noise, latency,
+estimator wander; the F/T sensor.
+
+* :class:`RealWorld` / :class:`RealisticEstimator` (the emulator's default, ``--ideal`` turns it off): the
+  estimate of a GPS-aided autopilot, per personality (``config/realworld/<autopilot>.toml``, every
+  figure's source in docs/realworld.md). Per world axis the position error (estimate − truth) is the response of
+  a second-order fusion filter (natural frequency ``bandwidth``, damping ``damping``) to a GPS error that changes
+  only at the GPS fixes (``fix_rate``): a slow wander (Gauss–Markov, ``wander``, ``wander_tau``) plus a faster
+  fix error (Gauss–Markov, ``fix_noise``, ``fix_tau``). The velocity error is the derivative of that position
+  error (the filter's second state: integrating the estimated velocity gives the estimated position), not an
+  independent noise. Attitude error: a small Gauss–Markov rotation; rate noise: white. The autopilot's own loops
+  see this estimate at once; what it reports on MAVLink is ``latency`` older. It also gives the accuracy the
+  autopilot reports (ESTIMATOR_STATUS / EKF_STATUS_REPORT). Every draw comes from the emulator's seeded
+  generator, once per control-loop period of simulated time, so a lockstep flight repeats bit for bit.
 
 * :class:`Estimator` turns the true state into the *estimate* the autopilot controls with and reports on MAVLink
   (ATTITUDE, LOCAL_POSITION_NED, ODOMETRY, ...): Gaussian noise on attitude [rad], rates [rad/s], position [m]
@@ -18,13 +31,16 @@ from __future__ import annotations
 
 import math
 import random
+import tomllib
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
 
 from offboard.physics.rotations import Quat, Vec3, quat_multiply
 from sim.autopilot.core import Estimate
 
-__all__ = ["Estimator", "ForceTorqueSensor", "SensorParams"]
+__all__ = ["Estimator", "ForceTorqueSensor", "RealWorld", "RealisticEstimator", "SensorParams", "load_real_world"]
 
 
 @dataclass(frozen=True)
@@ -73,9 +89,24 @@ class Estimator:
         self._last_t: float | None = None
         self.exact = not (params.attitude_noise or params.rate_noise or params.position_noise
                           or params.velocity_noise or params.latency or params.wander)
+        self.reported: Estimate | None = None  # what MAVLink reports: here the same as the autopilot's estimate
+
+    def accuracy(self) -> tuple[float, float, float]:
+        """(horizontal position [m], vertical position [m], velocity [m/s]) accuracy the autopilot reports."""
+        p = self.p
+        return (math.hypot(p.wander, p.position_noise), math.hypot(0.3 * p.wander, p.position_noise),
+                p.velocity_noise)
+
+    def test_ratios(self) -> tuple[float, float, float]:
+        """(velocity, horizontal position, vertical position) innovation test ratios (0 with no error model)."""
+        return (0.0, 0.0, 0.0)
 
     def update(self, t: float, pos: Vec3, vel: Vec3, q: Quat, rates: Vec3) -> Estimate:
         """Estimate at time ``t`` [s] from the true state (call at the control rate)."""
+        self.reported = self._update(t, pos, vel, q, rates)
+        return self.reported
+
+    def _update(self, t: float, pos: Vec3, vel: Vec3, q: Quat, rates: Vec3) -> Estimate:
         if self.exact:
             return Estimate(pos, vel, q, rates)
         p, g = self.p, self.rng.gauss
@@ -107,6 +138,218 @@ class Estimator:
         while self._hist and self._hist[0][0] <= t - p.latency:
             out = self._hist.popleft()[1]
         return out
+
+
+def _vec(name: str, v: Any, lo: float, hi: float) -> tuple[float, float, float]:
+    vals = [v] * 3 if isinstance(v, int | float) and not isinstance(v, bool) else v
+    try:
+        t = tuple(float(x) for x in vals)
+    except (TypeError, ValueError):
+        raise ValueError(f"real world {name} must be a number or 3 numbers, got {v!r}") from None
+    if len(t) != 3 or not all(math.isfinite(x) and lo <= x <= hi for x in t):
+        raise ValueError(f"real world {name} must be 3 numbers in [{lo:g}, {hi:g}], got {v!r}")
+    return (t[0], t[1], t[2])
+
+
+@dataclass(frozen=True)
+class RealWorld:
+    """The realistic world of one personality (``config/realworld/<autopilot>.toml``; SI units).
+
+    Estimate (``[estimate]``; per world axis x, y, z NED where 3 numbers are given):
+
+    fix_rate : float
+        GPS fixes per second [Hz]: the GPS error changes only then.
+    wander, wander_tau : 3 floats [m], float [s]
+        Slow GPS error: Gauss–Markov standard deviation and correlation time.
+    fix_noise, fix_tau : 3 floats [m], float [s]
+        Faster GPS error between fixes: standard deviation and correlation time.
+    bandwidth : 3 floats [rad/s]
+        Natural frequency of the fusion filter per axis; ``damping`` its damping ratio.
+    attitude_noise, attitude_tau : float [rad], float [s]
+        Gauss–Markov error of each attitude axis.
+    rate_noise : 3 floats [rad/s]
+        White noise on the body rates (body FRD).
+    latency : float [s]
+        Age of what MAVLink reports (ATTITUDE …) against the estimate the autopilot flies on.
+    accuracy_h, accuracy_v : float [m]
+        The horizontal / vertical position accuracy the autopilot reports (ESTIMATOR_STATUS).
+
+    Telemetry (``[telemetry]``): ``jitter`` [s], the largest offset of a streamed message from its slot (uniform).
+
+    Rate loop (``[rate_loop]``; roll, pitch, yaw): ``lag`` [s] and ``dead_time`` [s] *end to end*, as the app's
+    ``offboard identify`` fits them (setpoint stamp → reported rate); the emulator subtracts ``latency`` and its
+    own sampling (``pipeline`` [s]) from the dead time, so no delay is counted twice (docs/realworld.md).
+    """
+
+    name: str = "ideal"
+    fix_rate: float = 5.0
+    wander: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wander_tau: float = 30.0
+    fix_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fix_tau: float = 1.0
+    bandwidth: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    damping: float = 0.8
+    attitude_noise: float = 0.0
+    attitude_tau: float = 1.0
+    rate_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency: float = 0.0
+    accuracy_h: float = 0.0
+    accuracy_v: float = 0.0
+    jitter: float = 0.0
+    lag: tuple[float, float, float] | None = None
+    dead_time: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pipeline: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("wander", "fix_noise", "rate_noise", "dead_time"):
+            object.__setattr__(self, name, _vec(name, getattr(self, name), 0.0, 10.0))
+        object.__setattr__(self, "bandwidth", _vec("bandwidth", self.bandwidth, 0.01, 100.0))
+        if self.lag is not None:
+            object.__setattr__(self, "lag", _vec("lag", self.lag, 0.005, 2.0))
+        for name, lo, hi in (("fix_rate", 0.1, 100.0), ("wander_tau", 0.1, 1e4), ("fix_tau", 0.01, 1e3),
+                             ("damping", 0.05, 5.0), ("attitude_noise", 0.0, 0.5), ("attitude_tau", 0.01, 100.0),
+                             ("latency", 0.0, 0.2), ("accuracy_h", 0.0, 100.0), ("accuracy_v", 0.0, 100.0),
+                             ("jitter", 0.0, 0.05), ("pipeline", 0.0, 0.1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"real world {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    def rate_loop_dead_time(self) -> tuple[float, float, float]:
+        """Dead time [s] per axis the emulated rate loop itself adds: end to end minus latency and pipeline."""
+        d = self.dead_time
+        off = self.latency + self.pipeline
+        return (max(d[0] - off, 0.0), max(d[1] - off, 0.0), max(d[2] - off, 0.0))
+
+
+_SECTIONS = {"estimate": ("fix_rate", "wander", "wander_tau", "fix_noise", "fix_tau", "bandwidth", "damping",
+                          "attitude_noise", "attitude_tau", "rate_noise", "latency", "accuracy_h", "accuracy_v"),
+             "telemetry": ("jitter",), "rate_loop": ("lag", "dead_time", "pipeline")}
+
+
+def load_real_world(path: str | Path) -> RealWorld:
+    """Read a realistic-world file (sections ``[estimate]``, ``[telemetry]``, ``[rate_loop]``; see :class:`RealWorld`).
+
+    Raises
+    ------
+    ValueError
+        Missing file, bad TOML, an unknown section or key, or a value out of range (the message names it).
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"real world file {p} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"real world file {p} is not valid TOML: {exc}") from None
+    kw: dict[str, Any] = {"name": str(data.pop("name", p.stem))}
+    data.pop("description", None)
+    for sec, table in data.items():
+        if sec not in _SECTIONS or not isinstance(table, dict):
+            raise ValueError(f"real world file {p}: unknown section [{sec}]; known: {sorted(_SECTIONS)}")
+        for k, v in table.items():
+            if k not in _SECTIONS[sec]:
+                raise ValueError(f"real world file {p} [{sec}]: unknown key {k!r}; known: {_SECTIONS[sec]}")
+            kw[k] = v
+    assert {f.name for f in fields(RealWorld)} >= set(kw)
+    try:
+        return RealWorld(**kw)
+    except ValueError as exc:
+        raise ValueError(f"real world file {p}: {exc}") from None
+
+
+class _GaussMarkov:
+    """First-order Gauss–Markov process of standard deviation ``sigma`` and correlation time ``tau`` [s]."""
+
+    def __init__(self, sigma: float, tau: float, rng: random.Random) -> None:
+        self.sigma, self.tau, self.rng = sigma, tau, rng
+        self.x = rng.gauss(0.0, sigma) if sigma > 0.0 else 0.0
+
+    def advance(self, h: float) -> float:
+        if self.sigma > 0.0:
+            a = math.exp(-h / self.tau)
+            self.x = a * self.x + self.sigma * math.sqrt(1.0 - a * a) * self.rng.gauss(0.0, 1.0)
+        return self.x
+
+
+class RealisticEstimator:
+    """The estimate of a GPS-aided autopilot (see the module docstring and :class:`RealWorld`).
+
+    Parameters
+    ----------
+    world : RealWorld
+    rng : random.Random
+        The emulator's seeded generator for the estimate.
+    """
+
+    def __init__(self, world: RealWorld, rng: random.Random) -> None:
+        self.w = world
+        self.rng = rng
+        self.exact = False
+        self._slow = [_GaussMarkov(world.wander[i], world.wander_tau, rng) for i in range(3)]
+        self._fast = [_GaussMarkov(world.fix_noise[i], world.fix_tau, rng) for i in range(3)]
+        self._att = [_GaussMarkov(world.attitude_noise, world.attitude_tau, rng) for _ in range(3)]
+        self.gps = [self._slow[i].x + self._fast[i].x for i in range(3)]  # GPS error of the last fix [m]
+        self.p_err = list(self.gps)  # position error of the estimate [m], world NED
+        self.v_err = [0.0, 0.0, 0.0]  # its derivative [m/s]
+        self._t: float | None = None
+        self._next_fix = 0.0
+        self._hist: deque[tuple[float, Estimate]] = deque()
+        self.reported: Estimate | None = None
+
+    def update(self, t: float, pos: Vec3, vel: Vec3, q: Quat, rates: Vec3) -> Estimate:
+        """The autopilot's estimate at ``t`` [s] (call once per control-loop period); sets :attr:`reported`."""
+        w, g = self.w, self.rng.gauss
+        h = 0.0 if self._t is None else min(max(t - self._t, 0.0), 0.1)
+        self._t = t
+        if t >= self._next_fix:  # a GPS fix: the GPS error moves on
+            dt_fix = 1.0 / w.fix_rate
+            self.gps = [self._slow[i].advance(dt_fix) + self._fast[i].advance(dt_fix) for i in range(3)]
+            self._next_fix = t + dt_fix if self._next_fix <= t - dt_fix else self._next_fix + dt_fix
+        for i in range(3):  # the fusion filter: p'' = wn² (gps − p) − 2 ζ wn p'; the velocity error is p'
+            wn = w.bandwidth[i]
+            acc = wn * wn * (self.gps[i] - self.p_err[i]) - 2.0 * w.damping * wn * self.v_err[i]
+            self.v_err[i] += acc * h
+            self.p_err[i] += self.v_err[i] * h
+        pe, ve = self.p_err, self.v_err
+        pos_e = (pos[0] + pe[0], pos[1] + pe[1], pos[2] + pe[2])
+        vel_e = (vel[0] + ve[0], vel[1] + ve[1], vel[2] + ve[2])
+        if w.attitude_noise:
+            a = [m.advance(h) for m in self._att]
+            qe = quat_multiply(q, (1.0, 0.5 * a[0], 0.5 * a[1], 0.5 * a[2]))
+            n = math.sqrt(sum(v * v for v in qe))
+            q_e: Quat = (qe[0] / n, qe[1] / n, qe[2] / n, qe[3] / n)
+        else:
+            q_e = q
+        rn = w.rate_noise
+        rates_e = (rates[0] + g(0.0, rn[0]), rates[1] + g(0.0, rn[1]), rates[2] + g(0.0, rn[2])) if max(rn) > 0.0 \
+            else rates
+        est = Estimate(pos_e, vel_e, q_e, rates_e)
+        if w.latency <= 0.0:
+            self.reported = est
+            return est
+        self._hist.append((t, est))
+        out = self._hist[0][1]
+        while self._hist and self._hist[0][0] <= t - w.latency + 1e-9:
+            out = self._hist.popleft()[1]
+        self.reported = out
+        return est
+
+    def accuracy(self) -> tuple[float, float, float]:
+        """(horizontal position [m], vertical position [m], velocity [m/s]) accuracy the autopilot reports."""
+        w = self.w
+        return (w.accuracy_h, w.accuracy_v, math.hypot(*(w.bandwidth[i] * w.fix_noise[i] for i in range(2))))
+
+    def test_ratios(self) -> tuple[float, float, float]:
+        """(velocity, horizontal position, vertical position) innovation test ratios: (innovation / (5 σ))²,
+        σ the fix error (PX4's gate is 5 σ; ArduPilot reports the same kind of normalised ratio, < 1 passes)."""
+        w, gp, pe = self.w, self.gps, self.p_err
+        sh = max(math.hypot(w.fix_noise[0], w.fix_noise[1]), 1e-3)
+        sv = max(w.fix_noise[2], 1e-3)
+        rh = (math.hypot(gp[0] - pe[0], gp[1] - pe[1]) / (5.0 * sh)) ** 2
+        rv = (abs(gp[2] - pe[2]) / (5.0 * sv)) ** 2
+        vel = math.sqrt(sum(v * v for v in self.v_err)) / max(5.0 * self.accuracy()[2], 1e-3)
+        return (vel * vel, rh, rv)
 
 
 class ForceTorqueSensor:

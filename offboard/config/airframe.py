@@ -8,8 +8,9 @@ the offboard app (controller, setpoint conversion). Sections and units::
     [rotors]      positions 4x3 [m] (body FRD, PX4 quad-X order), spin 4 (+1 CCW seen from above, -1 CW),
                   max_thrust [N] per rotor, torque_coefficient [m] (drag torque = coefficient * thrust),
                   time_constant [s] (first-order motor lag), thrust_model_factor (PX4 THR_MDL_FAC, 0..1)
-    [rate_loop]   time_constants_px4 3 [s], time_constants_ardupilot 3 [s] (closed-loop body-rate time
-                  constants per axis roll, pitch, yaw)
+    [rate_loop]   time_constants_px4 3 [s], time_constants_ardupilot 3 [s] (closed-loop body-rate lag per axis
+                  roll, pitch, yaw), dead_times_px4 3 [s], dead_times_ardupilot 3 [s] (optional, default 0: the
+                  dead time in front of that lag, end to end as `offboard identify` measures it; docs/dead-time.md)
     [controller]  k_d [1/s] (precompensation gain of eq. 8)
 """
 
@@ -69,9 +70,13 @@ class Airframe:
     thrust_model_factor : float
         PX4 THR_MDL_FAC f in [0, 1]: thrust fraction = f x² + (1 − f) x for command x in [0, 1].
     rate_time_constants_px4, rate_time_constants_ardupilot : Vec3
-        Closed-loop body-rate time constants [s] (roll, pitch, yaw) of each autopilot's rate loop.
+        Closed-loop body-rate time constants [s] (roll, pitch, yaw) of each autopilot's rate loop: the lag of a
+        first order plus dead time model (with no dead time, the 63 % rise time).
     k_d : float
         Precompensation gain [1/s] of eq. (8).
+    rate_dead_times_px4, rate_dead_times_ardupilot : Vec3
+        Dead time [s] per axis (roll, pitch, yaw) in front of that lag, end to end (setpoint stamp to the
+        reported rate), in [0, 0.5]; 0 turns the rate conversion's dead-time compensation off on that axis.
     """
 
     name: str
@@ -88,6 +93,8 @@ class Airframe:
     rate_time_constants_px4: Vec3
     rate_time_constants_ardupilot: Vec3
     k_d: float = 1.0
+    rate_dead_times_px4: Vec3 = (0.0, 0.0, 0.0)
+    rate_dead_times_ardupilot: Vec3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         # Reuse the controller's validation for m, J, k_d, g.
@@ -130,6 +137,11 @@ class Airframe:
             if min(tc) <= 0.0:
                 raise ParameterError(f"rate_loop.{attr[5:]} must be > 0 [s] on every axis, got {tc}")
             object.__setattr__(self, attr, tc)
+        for attr in ("rate_dead_times_px4", "rate_dead_times_ardupilot"):
+            dt = as_vector3(f"rate_loop.{attr[5:]}", getattr(self, attr))
+            if not all(0.0 <= x <= 0.5 for x in dt):
+                raise ParameterError(f"rate_loop.{attr[5:]} must be in [0, 0.5] s on every axis, got {dt}")
+            object.__setattr__(self, attr, dt)
         if 4.0 * self.max_thrust <= self.mass * self.gravity:
             raise ParameterError(
                 f"4 x rotors.max_thrust = {4 * self.max_thrust:g} N cannot lift m g = {self.mass * self.gravity:g} N: "
@@ -146,6 +158,14 @@ class Airframe:
             return self.rate_time_constants_px4
         if autopilot == "ardupilot":
             return self.rate_time_constants_ardupilot
+        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+
+    def rate_dead_times(self, autopilot: str) -> Vec3:
+        """Rate-loop dead times [s] (roll, pitch, yaw) for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
+        if autopilot == "px4":
+            return self.rate_dead_times_px4
+        if autopilot == "ardupilot":
+            return self.rate_dead_times_ardupilot
         raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
 
     @classmethod
@@ -168,6 +188,8 @@ class Airframe:
                 rate_time_constants_px4=rate["time_constants_px4"],
                 rate_time_constants_ardupilot=rate["time_constants_ardupilot"],
                 k_d=ctrl.get("k_d", 1.0),
+                rate_dead_times_px4=rate.get("dead_times_px4", (0.0, 0.0, 0.0)),
+                rate_dead_times_ardupilot=rate.get("dead_times_ardupilot", (0.0, 0.0, 0.0)),
             )
         except KeyError as exc:
             raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None

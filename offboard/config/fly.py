@@ -33,6 +33,7 @@ from offboard.config.paths import config_dir
 from offboard.link.urls import parse_url
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, check_compatible
 from offboard.physics.rotations import Vec3
+from offboard.tasks.base import ReachParams
 from offboard.tasks.identify import IdentifyParams
 from offboard.tasks.position_loop import PositionGains
 from offboard.tasks.slide import SlideParams
@@ -119,6 +120,9 @@ class TaskConfig:
         Step task: seconds after the last step before hovering again.
     identify : IdentifyParams
         Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
+    reach : ReachParams
+        When the hover point counts as reached (filtered distance and speed, settle time) and how long reaching it
+        may take (``[reach]``; :class:`offboard.tasks.base.ReachParams`).
     """
 
     kind: str = "hover"
@@ -134,6 +138,7 @@ class TaskConfig:
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
     step_hold: float = 5.0
     identify: IdentifyParams = field(default_factory=IdentifyParams)
+    reach: ReachParams = field(default_factory=ReachParams)
 
     def __post_init__(self) -> None:
         if self.kind not in TASKS:
@@ -494,7 +499,7 @@ def _desired_overrides(ns: argparse.Namespace) -> dict[str, Any]:
 
 # (TaskConfig field, task-file table, class) of the task's sub-tables.
 _TASK_PARTS = (("slide", "slide", SlideParams), ("gains", "position_loop", PositionGains),
-               ("identify", "identify", IdentifyParams))
+               ("identify", "identify", IdentifyParams), ("reach", "reach", ReachParams))
 
 
 def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:
@@ -604,11 +609,11 @@ def _plain(v: Any) -> Any:
 def to_toml(cfg: FlyConfig) -> str:
     """The effective configuration as TOML.
 
-    Tables: vehicle, desired, task, slide, position_loop, identify, link, options.
+    Tables: vehicle, desired, task, slide, position_loop, identify, reach, link, options.
     """
     a = cfg.airframe
     task = asdict(cfg.task)
-    slide, gains, ident = task.pop("slide"), task.pop("gains"), task.pop("identify")
+    slide, gains, ident, reach = task.pop("slide"), task.pop("gains"), task.pop("identify"), task.pop("reach")
     doc = {
         "sources": list(cfg.sources),
         "vehicle": {
@@ -622,6 +627,7 @@ def to_toml(cfg: FlyConfig) -> str:
         "slide": slide,
         "position_loop": gains,
         "identify": ident,
+        "reach": reach,
         "link": asdict(cfg.link),
         "options": asdict(cfg.options),
     }

@@ -65,7 +65,7 @@ class CycleAssembly:
         tr = af.rate_time_constants(pers.name)
         k = o.rate_integral_factor
         rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in tr) if k > 0 else None,
-                                    1.0 / o.rate_hz, o.rate_integral_limit)
+                                    1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
         return RatesOutput(self.thrust_model, rate_model, self.max_thrust)
 
     def wrench(self, controller: IdaPbcController) -> WrenchSource:

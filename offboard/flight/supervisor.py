@@ -340,7 +340,11 @@ class FlightSupervisor:
         res.param_set = self.params.first_step(res.t)
         self.recorder.record(res, cycle.task, self.truth.position)
         if res.done and self.stop_reason is None:
-            self.request_stop(f"task {cycle.task.name if cycle.task else ''}: {res.reason}")
+            name = cycle.task.name if cycle.task else ""
+            if res.reason.startswith("timeout"):  # a phase timed out (vehicle time): exit code 3, what was not met
+                self._end("timeout", f"task {name}: {res.reason}", f"task {name}: {res.reason}")
+            else:
+                self.request_stop(f"task {name}: {res.reason}")
             if res.reason.startswith("abort"):
                 self.say(f"task {res.reason}")
         self.recorder.status(res.t, self._mode_name(), self.phase)

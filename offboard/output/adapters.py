@@ -111,6 +111,7 @@ class RatesOutput:
         if out.body_rates is not None:
             self.rate_model.reset()
             body = out.body_rates
+            self.rate_model.record(now, body)
         else:
             r = self.rate_model.rate_setpoint(u.torque, rates, now)
             body = r.rates

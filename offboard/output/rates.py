@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, 
 from offboard.physics.rotations import Mat3, Vec3
 
 __all__ = [
+    "DeadTimePredictor",
     "PiRateSetpoint",
     "RateLoopWarning",
     "RateSetpoint",
@@ -123,6 +125,80 @@ class RateSetpointModel:
         return (ja[0] + c[0], ja[1] + c[1], ja[2] + c[2])
 
 
+class DeadTimePredictor:
+    """The body rate [rad/s] one dead time ahead, from the rate setpoints already sent (docs/dead-time.md).
+
+    Model per axis (the one ``offboard identify`` fits, end to end from the setpoint's stamp to the reported rate):
+    ``T ω̇(t) = ω_sp(t − D) − ω(t)``. A setpoint stamped t acts from t + D, so by then the rate has moved under the
+    setpoints sent in (t − D, t], which are known: with each held until the next,
+    ω̂(t + D) = the exact first-order response from ω(t) to that sequence. Commanding the acceleration from ω̂(t + D)
+    instead of ω(t) keeps the delay a pure delay of the commanded torque instead of a loss of damping.
+
+    Parameters
+    ----------
+    dead_times : 3 floats
+        D [s] per axis, in [0, 0.5]; 0 on an axis returns the measured rate unchanged.
+    time_constants : 3 floats
+        T [s] per axis, > 0.
+    """
+
+    def __init__(self, dead_times: Sequence[float], time_constants: Sequence[float]) -> None:
+        d = as_vector3("rate-loop dead times", dead_times)
+        if not all(0.0 <= x <= 0.5 for x in d):
+            raise ParameterError(f"rate-loop dead times must be in [0, 0.5] s per axis, got {d}")
+        tc = as_vector3("rate-loop time constants T_r", time_constants)
+        if min(tc) <= 0.0:
+            raise ParameterError(f"rate-loop time constants T_r must be > 0 [s] per axis, got {tc}")
+        self.dead_times: Vec3 = d
+        self.time_constants: Vec3 = tc
+        self.active = max(d) > 0.0
+        self._sent: deque[tuple[float, Vec3]] = deque()  # (stamp [s], rate setpoint [rad/s]) in send order
+
+    def reset(self) -> None:
+        """Forget the setpoints sent (the autopilot's loop starts afresh, or the stream was interrupted)."""
+        self._sent.clear()
+
+    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
+        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time)."""
+        sent = self._sent
+        if sent and t < sent[-1][0]:
+            sent.clear()  # the clock went back: nothing sent before is known to act after now
+        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2]))))
+        horizon = t - max(self.dead_times)
+        while len(sent) > 1 and sent[1][0] <= horizon:  # keep the one in force at t − D_max
+            sent.popleft()
+
+    def predict(self, t: float, rates: Sequence[float]) -> Vec3:
+        """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``.
+
+        An axis without a setpoint in force at t − D (just after a reset) keeps the measured rate: with nothing
+        known to act, the best guess is no change.
+        """
+        out = [float(rates[0]), float(rates[1]), float(rates[2])]
+        sent = self._sent
+        if not self.active or not sent:
+            return (out[0], out[1], out[2])
+        for i in range(3):
+            d, tau = self.dead_times[i], self.time_constants[i]
+            if d <= 0.0:
+                continue
+            start = t - d
+            k = 0
+            while k + 1 < len(sent) and sent[k + 1][0] <= start:
+                k += 1
+            if sent[k][0] > start:
+                continue  # nothing known in force at t − D
+            w, s, cur = out[i], t, sent[k][1][i]
+            for tk, uk in list(sent)[k + 1:]:
+                if tk >= t:
+                    break
+                sw = tk + d
+                w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                s, cur = sw, uk[i]
+            out[i] = cur + (w - cur) * math.exp(-(t + d - s) / tau)
+        return (out[0], out[1], out[2])
+
+
 class PiRateSetpoint:
     """τ̄ → ω_sp for a PI rate loop: the first-order model plus a replica of the loop's integrator.
 
@@ -142,11 +218,18 @@ class PiRateSetpoint:
     integral_limit : float or None
         Largest torque [N m] the autopilot's integrator may hold (its anti-windup clamp); the replica is clamped
         the same way (|E| ≤ limit T_i T_r / J), so a steady torque beyond it is asked from the proportional part.
+    dead_times : 3 floats or None
+        The rate loop's dead time D [s] per axis (vehicle file); None or zeros: no compensation (the conversion
+        is then exactly the one without dead time). With D the acceleration is asked from the rate predicted
+        one dead time ahead (:class:`DeadTimePredictor`), and the replica integrates that predicted error.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
-                 sample_period: float = 0.0, integral_limit: float | None = None) -> None:
+                 sample_period: float = 0.0, integral_limit: float | None = None,
+                 dead_times: Sequence[float] | None = None) -> None:
         self.model = model
+        self.predictor = DeadTimePredictor(dead_times if dead_times is not None else (0.0, 0.0, 0.0),
+                                           model.time_constants)
         h = float(sample_period)
         if not (math.isfinite(h) and 0.0 <= h <= 0.1):
             raise ParameterError(f"sample_period must be in [0, 0.1] s, got {sample_period!r}")
@@ -177,6 +260,12 @@ class PiRateSetpoint:
         self.integral = [0.0, 0.0, 0.0]
         self._t = None
         self._last_e = (0.0, 0.0, 0.0)
+        self.predictor.reset()
+
+    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
+        """A rate setpoint [rad/s] sent at ``t`` [s] without this conversion (the identification's own steps)."""
+        if self.predictor.active:
+            self.predictor.record(t, rate_setpoint)
 
     def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
         """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
@@ -187,6 +276,8 @@ class PiRateSetpoint:
                 lim = self.e_limit[i]
                 self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
         self._t = t
+        if self.predictor.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
+            rates = self.predictor.predict(t, _finite("body rates", rates))
         base = self.model.rate_setpoint(torque, rates)
         w = tuple(float(x) for x in rates)
         mr = self.model.max_rate
@@ -197,6 +288,8 @@ class PiRateSetpoint:
         if not all(math.isfinite(v) for v in req):
             raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
         self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
+        if self.predictor.active:
+            self.predictor.record(t, out)
         clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
         return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
 

@@ -8,9 +8,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from offboard.physics.params import ParameterError
+
 from offboard.physics.rotations import Vec3
 
-__all__ = ["Task", "TaskInput", "TaskOutput", "YawHeading"]
+__all__ = ["LEGACY_REACH", "ReachParams", "Task", "TaskInput", "TaskOutput", "YawHeading"]
 
 
 # ---------------------------------------------------------------------------------------------------- I/O types
@@ -86,30 +88,113 @@ class TaskOutput:
     body_rates: Vec3 | None = None
 
 
-@dataclass
-class _Reach:
-    """Tracks when a point has been held within a tolerance for a settling time."""
+@dataclass(frozen=True)
+class ReachParams:
+    """When a task's point counts as reached, and how long it may take (``[reach]`` of a task file).
 
-    tolerance: float = 0.1
-    speed: float = 0.2
+    The rule judges a *filtered* estimate: the position error (estimate − target, world NED) and the velocity
+    estimate each pass through a first-order low-pass of time constant ``filter_time``; the point is reached
+    once the filtered distance stays below ``tolerance`` and the filtered speed below ``speed`` for ``settle``
+    seconds without a break. A GPS-aided estimate (PX4 SIH: position spread 0.10 / 0.28 / 0.05 m, velocity
+    spread 0.09 / 0.24 / 0.09 m/s in a hover, docs/realworld.md) jumps at each GPS fusion: the raw 0.1 m /
+    0.2 m/s rule of the clean emulator held there in 1.3 % of the samples and a flight waited 94 s or for ever.
+    The defaults are met by such an estimate (measured in docs/realworld.md) and by ArduPilot's (7 cm) at once.
+
+    Parameters
+    ----------
+    tolerance : float
+        Largest filtered distance [m] from the target, in (0, 20].
+    speed : float
+        Largest filtered speed [m/s], in (0, 5].
+    settle : float
+        Time [s] both must hold without a break, in [0, 30].
+    filter_time : float
+        Time constant [s] of the low-pass, in [0, 10]; 0 judges each raw sample (the rule before issue 12).
+    timeout : float
+        Longest time [s, vehicle clock] from the task's start to reach the point, in [1, 3600]; beyond it the
+        task ends with "timeout: …" (exit code 3) saying which limit was not met.
+    """
+
+    tolerance: float = 0.5
+    speed: float = 0.3
     settle: float = 1.0
-    since: float | None = None
-    reached_at: float | None = None
+    filter_time: float = 1.0
+    timeout: float = 60.0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi, open_lo in (("tolerance", 0.0, 20.0, True), ("speed", 0.0, 5.0, True),
+                                      ("settle", 0.0, 30.0, False), ("filter_time", 0.0, 10.0, False),
+                                      ("timeout", 1.0, 3600.0, False)):
+            v = getattr(self, name)
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            if not ok or v > hi or v < lo or (open_lo and v <= lo):
+                raise ParameterError(f"reach {name} must be a number in {'(' if open_lo else '['}{lo:g}, {hi:g}], "
+                                     f"got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+
+LEGACY_REACH = ReachParams(tolerance=0.1, speed=0.2, settle=1.0, filter_time=0.0, timeout=3600.0)
+"""The raw-sample rule of the clean emulator (0.1 m, 0.2 m/s for 1 s), as flown before issue 12."""
+
+
+class _Reach:
+    """Tracks when a point has been held within a tolerance for a settling time (rule: :class:`ReachParams`)."""
+
+    def __init__(self, params: ReachParams | None = None) -> None:
+        self.p = params or ReachParams()
+        self.since: float | None = None
+        self.reached_at: float | None = None
+        self._t: float | None = None
+        self._err: list[float] | None = None  # filtered position error [m], world NED
+        self._vel: list[float] | None = None  # filtered velocity [m/s], world NED
+        self.distance = math.inf  # last judged distance [m] and speed [m/s]
+        self.speed_seen = math.inf
+        self.best_distance = math.inf  # smallest judged distance and speed since the start
+        self.best_speed = math.inf
+
+    @property
+    def tolerance(self) -> float:
+        return self.p.tolerance
 
     def update(self, t: float, pos: Sequence[float], vel: Sequence[float], target: Sequence[float]) -> bool:
         if self.reached_at is not None:
             return True
-        err = math.dist(pos, target)
-        ok = err < self.tolerance and math.sqrt(sum(v * v for v in vel)) < self.speed
+        p = self.p
+        if p.filter_time <= 0.0:  # the raw rule, exactly as before (golden flights replay it bit for bit)
+            err = math.dist(pos, target)
+            spd = math.sqrt(sum(v * v for v in vel))
+        else:
+            e = [float(pos[i]) - float(target[i]) for i in range(3)]
+            v = [float(x) for x in vel]
+            if self._err is None or self._vel is None or self._t is None:
+                self._err, self._vel = e, v
+            else:
+                a = 1.0 - math.exp(-min(max(t - self._t, 0.0), 1.0) / p.filter_time)
+                self._err = [x + a * (y - x) for x, y in zip(self._err, e, strict=True)]
+                self._vel = [x + a * (y - x) for x, y in zip(self._vel, v, strict=True)]
+            self._t = t
+            err = math.sqrt(sum(x * x for x in self._err))
+            spd = math.sqrt(sum(x * x for x in self._vel))
+        self.distance, self.speed_seen = err, spd
+        self.best_distance = min(self.best_distance, err)
+        self.best_speed = min(self.best_speed, spd)
+        ok = err < p.tolerance and spd < p.speed
         if not ok:
             self.since = None
             return False
         if self.since is None:
             self.since = t
-        if t - self.since >= self.settle:
+        if t - self.since >= p.settle:
             self.reached_at = t
             return True
         return False
+
+    def why_not(self) -> str:
+        """What the rule has not met, for a timeout message."""
+        p = self.p
+        return (f"filtered distance {self.distance:.2f} m (limit {p.tolerance:g} m, best {self.best_distance:.2f} m), "
+                f"filtered speed {self.speed_seen:.2f} m/s (limit {p.speed:g} m/s, best {self.best_speed:.2f} m/s), "
+                f"for {p.settle:g} s")
 
 
 class Task(Protocol):

@@ -53,12 +53,13 @@ def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
     """The task ``task.kind`` around ``loop``; ``home_z`` [m] is home's NED z (the ground the task knows)."""
 
     def hover() -> HoverTask:
-        return HoverTask(loop, home_z, task.altitude, task.target, task.yaw, None, task.climb_speed)
+        return HoverTask(loop, home_z, task.altitude, task.target, task.yaw, None, task.climb_speed,
+                         reach=task.reach)
 
     if task.kind == "hover":
         return hover()
     if task.kind == "slide":
-        return SlideTask(loop, task.slide, home_z, task.yaw, drag=airframe.drag[0])
+        return SlideTask(loop, task.slide, home_z, task.yaw, drag=airframe.drag[0], reach=task.reach)
     if task.kind == "step":
         return StepTask(hover(), task.steps, task.step_hold)
     if task.kind == "identify":  # rate steps in a hover (offboard identify)

@@ -7,7 +7,7 @@ import math
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3
-from offboard.tasks.base import TaskInput, TaskOutput, YawHeading, _Reach
+from offboard.tasks.base import ReachParams, TaskInput, TaskOutput, YawHeading, _Reach
 from offboard.tasks.position_loop import PositionLoop, _ramp
 
 __all__ = ["HoverTask"]
@@ -35,6 +35,9 @@ class HoverTask(YawHeading):
         Speed [m/s] of the reference towards the hover point.
     on_ground_height : float
         The vehicle counts as on the ground when less than this [m] above home (or the autopilot says landed).
+    reach : ReachParams or None
+        When the hover point counts as reached and how long that may take (None: the defaults); not reached
+        within ``reach.timeout`` of the first update → done, "timeout: …" (exit code 3).
     """
 
     name = "hover"
@@ -42,7 +45,7 @@ class HoverTask(YawHeading):
     def __init__(
         self, loop: PositionLoop, home_z: float = 0.0, altitude: float = 2.0, target: Vec3 | None = None,
         yaw: float | None = None, duration: float | None = None, climb_speed: float = 1.0,
-        on_ground_height: float = 0.3,
+        on_ground_height: float = 0.3, reach: ReachParams | None = None,
     ) -> None:
         if not (math.isfinite(altitude) and 0.3 <= altitude <= 100.0):
             raise ParameterError(f"--altitude must be between 0.3 and 100 m, got {altitude}")
@@ -56,7 +59,7 @@ class HoverTask(YawHeading):
         self.duration = duration
         self.climb_speed = float(climb_speed)
         self.on_ground_height = float(on_ground_height)
-        self.reach = _Reach()
+        self.reach = _Reach(reach)
         self._start: tuple[float, Vec3] | None = None
         self.took_off = False
         self.airborne = False
@@ -96,4 +99,13 @@ class HoverTask(YawHeading):
             and inp.t - self.reach.reached_at >= self.duration
         )
         phase = "takeoff" if not reached and self.took_off else ("hold" if reached else "goto")
+        if not reached and inp.t - t0 > self.reach.p.timeout:
+            return TaskOutput((zr, 0.0, 0.0, 0.0), eta, phase, ref, False, True, self.timeout_reason(inp.t - t0))
         return TaskOutput((zr, 0.0, 0.0, 0.0), eta, phase, ref, reached, done, "complete" if done else "")
+
+    def timeout_reason(self, elapsed: float) -> str:
+        """The reason of a reach timeout after ``elapsed`` [s]: what the reach rule has not met."""
+        assert self.target is not None
+        where = "take-off" if self.took_off else "goto"
+        return (f"timeout: the hover point {tuple(round(x, 2) for x in self.target)} was not reached within "
+                f"{self.reach.p.timeout:g} s ({where}, {elapsed:.1f} s): {self.reach.why_not()}")

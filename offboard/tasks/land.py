@@ -18,14 +18,19 @@ class LandTask(YawHeading):
     """Descend at ``speed`` [m/s] from where it starts, detect touch-down, ramp the thrust to zero.
 
     Touch-down: the autopilot says landed, or the vertical speed stays below 0.1 m/s for 1 s while the reference
-    is at least 0.3 m below the vehicle.
+    is at least 0.3 m below the vehicle. No touch-down within ``timeout`` [s, vehicle clock] of the start (None:
+    twice the time the descent from the start height above home needs, plus 10 s) → done, "timeout: …" (exit 3).
     """
 
     name = "land"
 
-    def __init__(self, loop: PositionLoop, home_z: float = 0.0, speed: float = 0.5, yaw: float | None = None) -> None:
+    def __init__(self, loop: PositionLoop, home_z: float = 0.0, speed: float = 0.5, yaw: float | None = None,
+                 timeout: float | None = None) -> None:
         if not (math.isfinite(speed) and 0.05 <= speed <= 2.0):
             raise ParameterError(f"land speed must be in [0.05, 2] m/s, got {speed}")
+        if timeout is not None and not (math.isfinite(timeout) and 1.0 <= timeout <= 3600.0):
+            raise ParameterError(f"land timeout must be in [1, 3600] s, got {timeout}")
+        self.timeout = timeout
         self.loop = loop
         self.home_z = float(home_z)
         self.speed = float(speed)
@@ -47,6 +52,8 @@ class LandTask(YawHeading):
             self._start = (inp.t, inp.position)
             if self.yaw is None:
                 self.yaw = inp.euler[2]
+            if self.timeout is None:
+                self.timeout = 2.0 * max(self.home_z - inp.position[2], 0.0) / self.speed + 10.0
         t0, p0 = self._start
         assert self.yaw is not None
         zref = p0[2] + self.speed * (inp.t - t0)
@@ -68,4 +75,9 @@ class LandTask(YawHeading):
             self._still_since = None
         if inp.landed or (self._still_since is not None and inp.t - self._still_since >= 1.0):
             self._touch = (inp.t, min(zr, self.loop.mass * self.loop.gravity))
+        elif self.timeout is not None and inp.t - t0 > self.timeout:
+            return TaskOutput((zr, 0.0, 0.0, 0.0), eta, "descend", ref, True, True, (
+                f"timeout: no touch-down within {self.timeout:.3g} s (height {self.home_z - inp.position[2]:.2f} m "
+                f"above home, vertical speed {inp.velocity[2]:+.2f} m/s; touch-down needs the autopilot's landed "
+                "state or < 0.1 m/s for 1 s)"))
         return TaskOutput((zr, 0.0, 0.0, 0.0), eta, "descend", ref, True)

@@ -9,7 +9,7 @@ from typing import ClassVar
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3, rotation_matrix
-from offboard.tasks.base import TaskInput, TaskOutput
+from offboard.tasks.base import ReachParams, TaskInput, TaskOutput, _Reach
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.position_loop import PositionLoop
 
@@ -184,11 +184,13 @@ class SlideTask:
 
     def __init__(
         self, loop: PositionLoop, params: SlideParams, home_z: float = 0.0, yaw: float | None = None,
-        duration: float | None = None, drag: float = 0.0,
+        duration: float | None = None, drag: float = 0.0, reach: ReachParams | None = None,
     ) -> None:
         if not (math.isfinite(drag) and drag >= 0.0):
             raise ParameterError(f"slide task drag feed-forward must be >= 0 N s/m, got {drag}")
         self.drag = float(drag)
+        self.reach_params = reach or ReachParams()
+        self._release_reach = _Reach(self.reach_params)
         self.loop = loop
         self.p = params
         self.home_z = float(home_z)
@@ -298,11 +300,19 @@ class SlideTask:
         return TaskOutput((z_rho, 0.0, 0.0, 0.0), eta, self.phase, target, self.phase != "start", done, reason,
                           contact)
 
+    def phase_timeout(self, phase: str) -> float:
+        """Longest time [s, vehicle clock] of the approach or the slide: twice its nominal length plus 5 s."""
+        p = self.p
+        if phase == "approach":
+            return 2.0 * (p.approach_gap + p.abort_distance) / p.approach_speed + 5.0
+        return 2.0 * p.slide_length / p.slide_speed + 5.0
+
     # ------------------------------------------------------------------ phases
     def _start(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:
         """First cycle: a hover task to the approach point straight above (below the ceiling)."""
         target = (inp.position[0], inp.position[1], self.approach_z)
-        self.hover = HoverTask(self.loop, self.home_z, self.p.ceiling_height, target, self.yaw)
+        self.hover = HoverTask(self.loop, self.home_z, self.p.ceiling_height, target, self.yaw,
+                               reach=self.reach_params)
         self._set("goto", inp.t)
         return None
 
@@ -326,6 +336,10 @@ class SlideTask:
         if tip[2] < self.ceiling_z - p.abort_distance:
             return self._abort(inp, f"abort: no contact within {p.abort_distance:g} m past the expected ceiling "
                                f"at {p.ceiling_height:g} m above home")
+        limit = self.phase_timeout("approach")
+        if inp.t - self._t_phase > limit:
+            return self._abort(inp, f"timeout: no contact within {limit:.3g} s of approach at {p.approach_speed:g} m/s "
+                               f"(tip {self.ceiling_z - tip[2]:+.2f} m from the expected ceiling)")
         x0, y0, z0 = self._anchor
         ref = (x0, y0, z0 - p.approach_speed * (inp.t - self._t_phase))
         zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref,
@@ -341,6 +355,9 @@ class SlideTask:
         self.slid = inp.position[0] - self._push_state.x_start
         if self.phase == "push" and inp.t - self._t_phase >= p.settle_time:
             self._set("slide", inp.t)
+        if self.phase == "slide" and inp.t - self._t_phase > self.phase_timeout("slide"):
+            return self._abort(inp, f"timeout: slid {self.slid:.2f} m of {p.slide_length:g} m within "
+                               f"{self.phase_timeout('slide'):.3g} s")
         if self.phase == "slide":
             aborted = self._watch_slide(inp)
             if aborted is not None:
@@ -368,9 +385,16 @@ class SlideTask:
         """Back to the approach height; complete once held there (0.1 m, 0.2 m/s) for more than 1 s."""
         ref = self._anchor
         zr, eta = self.loop.update(inp.t, inp.position, inp.velocity, inp.euler, ref, (0.0, 0.0, 0.0), self.yaw)
-        held = math.dist(inp.position, ref) < 0.1 and math.sqrt(sum(v * v for v in inp.velocity)) < 0.2
+        if self.reach_params.filter_time <= 0.0:  # the raw rule flown before issue 12 (golden flights)
+            held = math.dist(inp.position, ref) < 0.1 and math.sqrt(sum(v * v for v in inp.velocity)) < 0.2
+        else:
+            held = self._release_reach.update(inp.t, inp.position, inp.velocity, ref)
         if held and inp.t - self._t_phase > 1.0:
             return self._out(zr, eta, ref, contact, True, "complete")
+        if inp.t - self._t_phase > self.reach_params.timeout:
+            return self._out(zr, eta, ref, contact, True, (
+                f"timeout: released, but the approach height was not held within {self.reach_params.timeout:g} s: "
+                f"{self._release_reach.why_not()}"))
         return self._out(zr, eta, ref, contact)
 
     def _hold(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:

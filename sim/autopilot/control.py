@@ -33,11 +33,18 @@ ardupilot    0.031 (0.030)   0.031 (0.030)   0.151 (0.15)
 (targets in brackets; the extra ~1 ms is the step arriving within the 2 ms control period). ArduPilot's real loop
 integrates body-rate inputs into an attitude target; the emulator feeds them to the rate loop directly, with the
 time constants measured on ArduPilot SITL.
+
+Realistic world (the emulator's default, :class:`sim.sensors.RealWorld`): the loop is given a *lag* and a *dead
+time* per axis instead. The gain is calibrated so that the loop's own step response, read as a first order plus
+dead time by the two-point method (T = 1.5 (t₆₃ − t₂₈), d = t₆₃ − T), has that lag (:func:`calibrate_fopdt`);
+what the loop's shape (motor lag, sampling) shows as dead time, d_shape, is then taken off the dead time of a
+delay line on the rate setpoint, so that the end-to-end response is the requested one (docs/realworld.md).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -46,7 +53,8 @@ import numpy as np
 from offboard.config.airframe import Airframe
 from offboard.physics.rotations import Quat, Vec3, quat_from_euler
 
-__all__ = ["AttitudeController", "Mixer", "PositionController", "RateController", "calibrate_rate_gain"]
+__all__ = ["AttitudeController", "Mixer", "PositionController", "RateController", "calibrate_fopdt",
+           "calibrate_rate_gain"]
 
 
 class Mixer:
@@ -146,6 +154,55 @@ def _rise_time(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: 
     return math.inf
 
 
+def _step_response(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: int,
+                   horizon: float) -> list[float]:
+    """Unit-step response (rate [rad/s] at each physics step) of the one-axis loop of :func:`_rise_time`."""
+    a = math.exp(-dt / tau_m) if tau_m > 0.0 else 0.0
+    w = tau = cmd = integ = 0.0
+    hc = dt * n_ctrl
+    out = []
+    for k in range(int(horizon / dt)):
+        if k % n_ctrl == 0:
+            e = 1.0 - w
+            integ += ki * e * hc
+            cmd = kp * e + integ
+        tau = cmd + (tau - cmd) * a
+        w += tau / J * dt
+        out.append(w)
+    return out
+
+
+def _two_point(resp: list[float], dt: float) -> tuple[float, float]:
+    """(lag T, dead time d) [s] of a unit-step response by the two-point method (28.3 % and 63.2 % times)."""
+    def cross(level: float) -> float:
+        prev = 0.0
+        for k, y in enumerate(resp):
+            if y >= level:
+                return (k + (level - prev) / (y - prev)) * dt if y != prev else (k + 1) * dt
+            prev = y
+        return math.inf
+    t28, t63 = cross(0.283), cross(0.632)
+    lag = 1.5 * (t63 - t28)
+    return lag, t63 - lag
+
+
+@lru_cache(maxsize=64)
+def calibrate_fopdt(J: float, tau_m: float, lag: float, dt: float, n_ctrl: int) -> tuple[float, float]:
+    """(Kp [N m s/rad], d_shape [s]): the gain whose loop reads as a first order of lag ``lag`` [s] by the
+    two-point method, and the dead time that reading shows (Ki = Kp / (10 · 63 % rise time))."""
+    lo, hi = 1e-4 * J / lag, 1e3 * J / lag
+    for _ in range(50):
+        mid = math.sqrt(lo * hi)
+        resp = _step_response(mid, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2)
+        if _two_point(resp, dt)[0] > lag:
+            lo = mid
+        else:
+            hi = mid
+    kp = math.sqrt(lo * hi)
+    t_lag, d = _two_point(_step_response(kp, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2), dt)
+    return kp, max(d, 0.0)
+
+
 @lru_cache(maxsize=64)
 def calibrate_rate_gain(J: float, tau_m: float, time_constant: float, dt: float, n_ctrl: int) -> float:
     """Proportional rate gain Kp [N m s/rad] whose 63 % rise time equals ``time_constant`` [s].
@@ -187,17 +244,31 @@ class RateController:
         The loop runs every ``n_ctrl`` physics steps.
     """
 
-    def __init__(self, airframe: Airframe, time_constants: Vec3, dt: float, n_ctrl: int) -> None:
+    def __init__(self, airframe: Airframe, time_constants: Vec3, dt: float, n_ctrl: int,
+                 dead_times: Vec3 | None = None) -> None:
         J = airframe.inertia
-        self.axes = [
-            _Axis(kp, kp / (10.0 * tc), limit=0.3)
-            for kp, tc in (
-                (calibrate_rate_gain(J[i][i], airframe.motor_time_constant, tc, dt, n_ctrl), tc)
-                for i, tc in enumerate(time_constants)
-            )
-        ]
-        self.time_constants = tuple(time_constants)
         self.hc = dt * n_ctrl
+        self.time_constants = tuple(time_constants)
+        self.delay_lines: list[deque[float]] = []
+        if dead_times is None:  # the ideal loop: a 63 % rise time per axis, no dead time
+            self.axes = [
+                _Axis(kp, kp / (10.0 * tc), limit=0.3)
+                for kp, tc in (
+                    (calibrate_rate_gain(J[i][i], airframe.motor_time_constant, tc, dt, n_ctrl), tc)
+                    for i, tc in enumerate(time_constants)
+                )
+            ]
+            self.shape_dead_times: Vec3 = (0.0, 0.0, 0.0)
+            return
+        axes, shape = [], []
+        for i, lag in enumerate(time_constants):  # realistic: lag by the two-point reading, then a delay line
+            kp, d_shape = calibrate_fopdt(J[i][i], airframe.motor_time_constant, lag, dt, n_ctrl)
+            axes.append(_Axis(kp, kp / (10.0 * (lag + d_shape)), limit=0.3))
+            shape.append(d_shape)
+            n = max(round((dead_times[i] - d_shape) / self.hc), 0)
+            self.delay_lines.append(deque([0.0] * n))
+        self.axes = axes
+        self.shape_dead_times = (shape[0], shape[1], shape[2])
 
     def reset(self) -> None:
         """Zero the integrators (on the ground, at arming)."""
@@ -206,6 +277,14 @@ class RateController:
 
     def update(self, sp: Vec3, rates: Vec3, integrate: bool = True) -> Vec3:
         """Body torque [N m] (FRD) for rate setpoint ``sp`` and measured ``rates`` [rad/s]."""
+        if self.delay_lines:  # the setpoint each axis's loop acts on: the one of its dead time ago
+            delayed = []
+            for line, x in zip(self.delay_lines, sp, strict=True):
+                if line:
+                    line.append(x)
+                    x = line.popleft()
+                delayed.append(x)
+            sp = (delayed[0], delayed[1], delayed[2])
         out = []
         h = self.hc
         for a, s, w in zip(self.axes, sp, rates, strict=True):

@@ -153,7 +153,10 @@ class Autopilot:
     rate_limits: Vec3 = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
     max_setpoint_rate = math.radians(2000.0)  # rad/s: anything larger is refused as out of range
 
-    def __init__(self, airframe: Airframe, boot: BootProfile, dt: float, n_ctrl: int) -> None:
+    def __init__(self, airframe: Airframe, boot: BootProfile, dt: float, n_ctrl: int,
+                 rate_loop: tuple[Vec3, Vec3] | None = None) -> None:
+        """``rate_loop``: (lag [s], dead time [s]) per axis of a realistic rate loop (:class:`RateController`);
+        None: the vehicle file's time constants as the 63 % rise times, no dead time."""
         self.airframe = airframe
         self.boot = boot
         self.dt = dt
@@ -162,7 +165,10 @@ class Autopilot:
         self.mixer = Mixer(airframe)
         self.true_hover = self.mixer.hover_thrust(airframe.mass, airframe.gravity)
         self.params = ParamTable(self.param_specs())
-        self.rate_ctrl = RateController(airframe, airframe.rate_time_constants(self.name), dt, n_ctrl)
+        if rate_loop is None:
+            self.rate_ctrl = RateController(airframe, airframe.rate_time_constants(self.name), dt, n_ctrl)
+        else:
+            self.rate_ctrl = RateController(airframe, rate_loop[0], dt, n_ctrl, dead_times=rate_loop[1])
         self.att_ctrl = AttitudeController(self.rate_gains_att, self.rate_limits)
         self.pos_ctrl = PositionController(airframe.mass, airframe.gravity, self.hover_param(), PositionGains())
         self.armed = False

@@ -12,6 +12,7 @@ its values (MAVSDK: the deg/s fields handed to the offboard plugin), whether it 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gzip
 import json
 import struct
@@ -22,6 +23,7 @@ import pytest
 
 from offboard.config.fly import FlyConfig, add_config_arguments, build_config
 from offboard.flight.replay import Marks, MavlinkReplay, MavsdkReplay, Out, Replay
+from offboard.tasks.base import LEGACY_REACH
 from offboard.vehicle.mavsdk_backend import attitude_rate_deg
 
 HERE = Path(__file__).resolve().parent
@@ -42,9 +44,22 @@ def bits(values: list[float] | tuple[float, ...]) -> bytes:
 
 
 def config(header: dict[str, Any], tmp: Path) -> FlyConfig:
+    """The flight's configuration as recorded: its argv over the shipped files *of the recording commit*.
+
+    Two defaults of those files changed since (issue 12) and are put back as they were: the reach rule (raw
+    samples within 0.1 m and 0.2 m/s for 1 s, no timeout: :data:`~offboard.tasks.base.LEGACY_REACH`) and the
+    vehicle file's rate loop, which had no dead time (so the rate conversion's dead-time compensation is off).
+    """
     p = argparse.ArgumentParser()
     add_config_arguments(p)
-    return build_config(p.parse_args(["--connect", "udpout://127.0.0.1:9", *header["argv"], "--log-dir", str(tmp)]))
+    cfg = build_config(p.parse_args(["--connect", "udpout://127.0.0.1:9", *header["argv"], "--log-dir", str(tmp)]))
+    return dataclasses.replace(cfg, task=dataclasses.replace(cfg.task, reach=LEGACY_REACH),
+                               airframe=dataclasses.replace(cfg.airframe, **RECORDED_RATE_LOOP))
+
+
+RECORDED_RATE_LOOP = {"rate_time_constants_px4": (0.075, 0.075, 0.4), "rate_time_constants_ardupilot": (0.03, 0.03, 0.15),
+                      "rate_dead_times_px4": (0.0, 0.0, 0.0), "rate_dead_times_ardupilot": (0.0, 0.0, 0.0)}
+"""config/vehicles/quad_x.toml's [rate_loop] at the recording commit 2baab24 (lag only, no dead time)."""
 
 
 def marks(ev: dict[str, Any]) -> Marks:

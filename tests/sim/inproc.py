@@ -8,6 +8,8 @@ from sim.emulator import Emulator, EmulatorConfig, World
 
 
 def make(autopilot: str = "px4", world: World | None = None, **cfg) -> Emulator:
+    """An in-process emulator; the ideal world unless ``ideal=False`` (these tests check the personalities)."""
+    cfg.setdefault("ideal", True)
     return Emulator(EmulatorConfig(autopilot=autopilot, gcs=None, **cfg), world=world or World())
 
 

@@ -41,8 +41,9 @@ def test_mixer_saturation_keeps_roll_and_gives_yaw_what_is_left() -> None:
     assert x0 == [0.0, 0.0, 0.0, 0.0]
 
 
-def _hovering(autopilot: str) -> Emulator:
-    emu = Emulator(EmulatorConfig(autopilot=autopilot, gcs=None), world=World(start_position=(0.0, 0.0, -5.0)))
+def _hovering(autopilot: str, ideal: bool = True) -> Emulator:
+    emu = Emulator(EmulatorConfig(autopilot=autopilot, gcs=None, ideal=ideal),
+                   world=World(start_position=(0.0, 0.0, -5.0)))
     ap = emu.ap
     ap.boot = type(ap.boot)(0.0, 0.0, 0.0)
     if autopilot == "ardupilot":
@@ -67,9 +68,9 @@ def _drive(emu: Emulator, rates: tuple[float, float, float], until: float, recor
     return out
 
 
-def rise_time(autopilot: str, axis: int, step: float = 0.2) -> float:
+def rise_time(autopilot: str, axis: int, step: float = 0.2, ideal: bool = True) -> float:
     """63 % rise time [s] of body rate ``axis`` for a ``step`` [rad/s] from hover (the emulator's ground truth)."""
-    emu = _hovering(autopilot)
+    emu = _hovering(autopilot, ideal)
     _drive(emu, (0.0, 0.0, 0.0), 1.0)
     w0 = emu.body.flat[10 + axis]
     t0 = emu.t
@@ -96,3 +97,19 @@ def test_rate_step_rise_time_matches_the_personality(autopilot: str, axis: int) 
 
 def test_yaw_is_about_five_times_slower_than_roll_on_px4() -> None:
     assert 3.5 < rise_time("px4", 2) / rise_time("px4", 0) < 7.0
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@pytest.mark.parametrize("axis", [0, 2])
+def test_the_realistic_loop_rises_after_its_dead_time_and_lag(autopilot: str, axis: int) -> None:
+    """The realistic world's true rate (the plant's) reaches 63 % after the end-to-end dead time and lag of
+    config/realworld/<autopilot>.toml, less what is added after the plant (report latency, sampling)."""
+    from offboard.config.paths import config_dir
+    from sim.sensors import load_real_world
+
+    rw = load_real_world(config_dir() / "realworld" / f"{autopilot}.toml")
+    assert rw.lag is not None
+    tr = rise_time(autopilot, axis, ideal=False)
+    expected = rw.lag[axis] + rw.dead_time[axis] - rw.latency - rw.pipeline
+    print(f"{autopilot} axis {'rpy'[axis]}: realistic 63 % rise {tr:.4f} s (expected {expected:.4f} s)")
+    assert tr == pytest.approx(expected, rel=0.12)

@@ -17,7 +17,8 @@ from sim.emulator_world import World
 
 
 async def test_every_waiting_setpoint_is_read_before_the_next_step():
-    emu = Emulator(EmulatorConfig(autopilot="px4", px4_version="1.13", api="udpin://127.0.0.1:0", gcs=None),
+    emu = Emulator(EmulatorConfig(autopilot="px4", px4_version="1.13", api="udpin://127.0.0.1:0", gcs=None,
+                                  ideal=True),
                    world=World())
     info = await emu.start()
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
