@@ -225,7 +225,7 @@ class Emulator:
             boot = BootProfile(**{**boot.__dict__, **cfg.boot})
         rw_file = None if cfg.ideal else load_real_world(
             cfg.real_world or config_dir() / "realworld" / f"{cfg.autopilot}.toml")
-        rate_loop = (rw_file.lag, rw_file.rate_loop_dead_time()) if rw_file is not None and rw_file.lag else None
+        rate_loop = rw_file.rate_loop() if rw_file is not None else None
         if cfg.autopilot == "px4":
             self.ap: Autopilot = PX4(self.airframe, boot, self.dt, self.n_ctrl, version=cfg.px4_version,
                                      rate_loop=rate_loop)

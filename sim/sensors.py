@@ -177,8 +177,12 @@ class RealWorld:
     Telemetry (``[telemetry]``): ``jitter`` [s], the largest offset of a streamed message from its slot (uniform).
 
     Rate loop (``[rate_loop]``; roll, pitch, yaw): ``lag`` [s] and ``dead_time`` [s] *end to end*, as the app's
-    ``offboard identify`` fits them (setpoint stamp → reported rate); the emulator subtracts ``latency`` and its
-    own sampling (``pipeline`` [s]) from the dead time, so no delay is counted twice (docs/realworld.md).
+    ``offboard identify`` fits them (setpoint stamp → reported rate). The emulator builds its loop from
+    ``loop_lag`` [s] (the lag of the loop's own step response by the two-point method; default ``lag``) and a delay
+    line on the rate setpoint of ``dead_time − pipeline``: ``pipeline`` [s] is the dead time the least-squares
+    fit reads end to end with no delay line at all (the loop's shape: motor lag, PID, sampling; the report
+    latency; the client's compute time), measured by ``make realworld`` — so no delay is counted twice
+    (docs/realworld.md).
     """
 
     name: str = "ideal"
@@ -198,33 +202,40 @@ class RealWorld:
     jitter: float = 0.0
     lag: tuple[float, float, float] | None = None
     dead_time: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    pipeline: float = 0.0
+    loop_lag: tuple[float, float, float] | None = None
+    pipeline: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        for name in ("wander", "fix_noise", "rate_noise", "dead_time"):
+        for name in ("wander", "fix_noise", "rate_noise", "dead_time", "pipeline"):
             object.__setattr__(self, name, _vec(name, getattr(self, name), 0.0, 10.0))
         object.__setattr__(self, "bandwidth", _vec("bandwidth", self.bandwidth, 0.01, 100.0))
         if self.lag is not None:
             object.__setattr__(self, "lag", _vec("lag", self.lag, 0.005, 2.0))
+        if self.loop_lag is not None:
+            object.__setattr__(self, "loop_lag", _vec("loop_lag", self.loop_lag, 0.005, 2.0))
         for name, lo, hi in (("fix_rate", 0.1, 100.0), ("wander_tau", 0.1, 1e4), ("fix_tau", 0.01, 1e3),
                              ("damping", 0.05, 5.0), ("attitude_noise", 0.0, 0.5), ("attitude_tau", 0.01, 100.0),
                              ("latency", 0.0, 0.2), ("accuracy_h", 0.0, 100.0), ("accuracy_v", 0.0, 100.0),
-                             ("jitter", 0.0, 0.05), ("pipeline", 0.0, 0.1)):
+                             ("jitter", 0.0, 0.05)):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"real world {name} must be in [{lo:g}, {hi:g}], got {v!r}")
             object.__setattr__(self, name, float(v))
 
-    def rate_loop_dead_time(self) -> tuple[float, float, float]:
-        """Dead time [s] per axis the emulated rate loop itself adds: end to end minus latency and pipeline."""
-        d = self.dead_time
-        off = self.latency + self.pipeline
-        return (max(d[0] - off, 0.0), max(d[1] - off, 0.0), max(d[2] - off, 0.0))
+    def rate_loop(self) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """(two-point lag [s], delay line [s]) per axis the emulated rate loop is built with; None without ``lag``.
+
+        The delay line is the end-to-end dead time less what the fit reads without one (``pipeline``)."""
+        if self.lag is None:
+            return None
+        d, p = self.dead_time, self.pipeline
+        line = (max(d[0] - p[0], 0.0), max(d[1] - p[1], 0.0), max(d[2] - p[2], 0.0))
+        return (self.loop_lag or self.lag, line)
 
 
 _SECTIONS = {"estimate": ("fix_rate", "wander", "wander_tau", "fix_noise", "fix_tau", "bandwidth", "damping",
                           "attitude_noise", "attitude_tau", "rate_noise", "latency", "accuracy_h", "accuracy_v"),
-             "telemetry": ("jitter",), "rate_loop": ("lag", "dead_time", "pipeline")}
+             "telemetry": ("jitter",), "rate_loop": ("lag", "dead_time", "loop_lag", "pipeline")}
 
 
 def load_real_world(path: str | Path) -> RealWorld:

@@ -42,7 +42,7 @@ AXES = ("roll", "pitch", "yaw")
 MAV_AUTOPILOT_PX4 = 12
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 WHOLE_RECORD_MAX_DELAY = 0.05  # s: dead-time search of the whole-record fit (smooth IDA-PBC setpoints)
-WINDOW_MAX_DELAY = 0.1  # s: dead-time search within step windows (PX4's yaw loop needs more than 0.05 s)
+WINDOW_MAX_DELAY = 0.25  # s: dead-time search within step windows (ArduPilot SITL yaw: 0.10 s end to end)
 _STEP_PHASE = re.compile(r"^step_(roll|pitch|yaw)_\d+$")
 
 _DESCRIPTION = """``offboard identify``: the autopilot's rate loop and hover thrust, flown or from a flight's record.
@@ -121,7 +121,8 @@ class AxisResult:
     Attributes
     ----------
     fit : FirstOrderFit
-        The first order plus dead time fitted to the axis (its ``rise_time_63`` [s] is what ``--write`` writes).
+        The first order plus dead time fitted to the axis (``--write`` writes its lag ``time_constant`` and its
+        dead time ``delay`` [s]).
     windows : int
         Number of step windows used (0: the whole record).
     edge_rise_63 : float or None
@@ -322,12 +323,14 @@ def identify(record: RateRecord, gravity: float = 9.81,
 
 
 # ---------------------------------------------------------------------------------------------------- vehicle file
-def write_vehicle_rate_loop(path: str | Path, autopilot: str, rise_times: dict[str, float]) -> tuple[float, ...]:
-    """Put the rise times [s] of the fitted axes into ``[rate_loop] time_constants_<autopilot>`` of a vehicle file.
+def write_vehicle_rate_loop(path: str | Path, autopilot: str, lags: dict[str, float],
+                            dead_times: dict[str, float] | None = None) -> tuple[float, ...]:
+    """Put the fitted lags [s] into ``[rate_loop] time_constants_<autopilot>`` of a vehicle file and, when given,
+    the fitted dead times [s] into ``dead_times_<autopilot>``.
 
-    Only that entry changes (its line is rewritten in place, its trailing comment kept; if it is missing it is
-    added at the top of ``[rate_loop]``); axes missing from ``rise_times`` keep their value. The result is
-    validated as a vehicle file before it replaces the old one. Returns the three values written.
+    Only those entries change (each line is rewritten in place, its trailing comment kept; a missing one is added
+    at the top of ``[rate_loop]``); axes missing from a dict keep their value (a missing dead time is 0). The
+    result is validated as a vehicle file before it replaces the old one. Returns the three lags written.
 
     Raises
     ------
@@ -341,8 +344,17 @@ def write_vehicle_rate_loop(path: str | Path, autopilot: str, rise_times: dict[s
     p = Path(path)
     text = p.read_text(encoding="utf-8")
     key = f"time_constants_{autopilot}"
-    vals = _rate_loop_values(p, tomllib.loads(text), key, rise_times)
+    data = tomllib.loads(text)
+    vals = _rate_loop_values(p, data, key, lags)
     new_text = _with_rate_loop_entry(text, key, "[" + ", ".join(f"{v:g}" for v in vals) + "]")
+    if dead_times is not None:
+        dkey = f"dead_times_{autopilot}"
+        old = list(data.get("rate_loop", {}).get(dkey, [0.0, 0.0, 0.0]))
+        if len(old) != 3:
+            raise ValueError(f"{p}: rate_loop.{dkey} must have 3 entries, has {len(old)}")
+        dvals = [round(float(dead_times[a]), 5) if a in dead_times else float(old[i]) for i, a in enumerate(AXES)]
+        new_text = _with_rate_loop_entry(new_text, dkey, "[" + ", ".join(f"{v:g}" for v in dvals) + "]")
+        _check_vehicle_text(p, new_text, dkey)
     _check_vehicle_text(p, new_text, key)
     tmp = p.with_name(p.name + ".tmp")
     tmp.write_text(new_text, encoding="utf-8")
@@ -607,8 +619,9 @@ def _report(result: dict[str, Any], autopilot: str, as_json: bool) -> None:
         return
     _print_text(result)
     if result["written"]:
-        print(f"wrote rate_loop.time_constants_{autopilot} = {result['written']['values']} into "
-              f"{result['written']['file']}")
+        w = result["written"]
+        print(f"wrote rate_loop.time_constants_{autopilot} = {w['values']} and dead_times_{autopilot} = "
+              f"{w['dead_times']} into {w['file']}")
 
 
 def _write(result: dict[str, Any], fits: dict[str, AxisResult], autopilot: str, vehicle: Path | None,
@@ -624,11 +637,14 @@ def _write(result: dict[str, Any], fits: dict[str, AxisResult], autopilot: str, 
         print("offboard identify: not written: the autopilot is unknown in this record", file=sys.stderr)
         return 1
     try:
-        vals = write_vehicle_rate_loop(vehicle, autopilot, {a: r.fit.rise_time_63 for a, r in fits.items()})
+        vals = write_vehicle_rate_loop(vehicle, autopilot, {a: r.fit.time_constant for a, r in fits.items()},
+                                       {a: r.fit.delay for a, r in fits.items()})
     except (OSError, ValueError, tomllib.TOMLDecodeError) as exc:
         print(f"offboard identify: cannot update {vehicle}: {exc}", file=sys.stderr)
         return 2
-    result["written"] = {"file": str(vehicle), "key": f"rate_loop.time_constants_{autopilot}", "values": list(vals)}
+    result["written"] = {"file": str(vehicle), "key": f"rate_loop.time_constants_{autopilot}", "values": list(vals),
+                         "dead_times_key": f"rate_loop.dead_times_{autopilot}",
+                         "dead_times": [round(fits[a].fit.delay, 5) if a in fits else None for a in AXES]}
     return 0
 
 

@@ -93,13 +93,20 @@ class IdentifyParams:
     reach_timeout : float
         Longest time [s] from the start for the hover task to reach its hover point, in [5, 600].
     settle_speed : float
-        Largest speed [m/s] of a steady hover.
+        Largest filtered speed [m/s] of a steady hover: the drift bound (over one excitation the vehicle moves
+        about speed × 3 L, which must stay inside ``max_excursion``), not a precision figure.
     settle_tilt : float
-        Largest tilt [rad] of a steady hover.
+        Largest filtered tilt [rad] of a steady hover (the fit wants each axis excited from near level).
     settle_rate : float
-        Largest body rate [rad/s] (any axis) of a steady hover.
+        Largest filtered body rate [rad/s] (any axis) of a steady hover (each window starts near rest; the fit
+        simulates from the first measured rate, so a small rate does not bias it).
     settle_position : float
-        Largest distance [m] from the hover point of a steady hover.
+        Largest filtered distance [m] from the hover point of a steady hover (the excursion limits keep their
+        margin).
+    settle_filter : float
+        Time constant [s] of the first-order low-pass each settle figure is judged through, in [0, 5]: a GPS-aided
+        estimate jumps at every fix (PX4 SIH: 0.24 m/s velocity spread), and the raw figures of such an estimate
+        never held the old 0.15 m/s / 0.2 m limits for 0.5 s (identify refused on SITL). 0: raw samples.
     max_tilt : float
         Abort limit [rad] on the tilt (angle of the thrust axis from vertical), in (0, 0.8].
     max_rate : float
@@ -123,10 +130,11 @@ class IdentifyParams:
     settle_hold: float = 0.5
     settle_timeout: float = 10.0
     reach_timeout: float = 120.0
-    settle_speed: float = 0.15
-    settle_tilt: float = 0.05
-    settle_rate: float = 0.1
-    settle_position: float = 0.2
+    settle_speed: float = 0.4
+    settle_tilt: float = 0.06
+    settle_rate: float = 0.12
+    settle_position: float = 0.4
+    settle_filter: float = 0.5
     max_tilt: float = 0.35
     max_rate: float = 2.0
     max_excursion: float = 1.0
@@ -163,6 +171,7 @@ class IdentifyParams:
         chk("settle_timeout", 1.0, 120.0, "s")
         chk("reach_timeout", 5.0, 600.0, "s")
         chk("settle_speed", 0.01, 2.0, "m/s")
+        chk("settle_filter", 0.0, 5.0, "s")
         tilt = chk("settle_tilt", 0.005, 0.5, "rad")
         rate = chk("settle_rate", 0.005, 2.0, "rad/s")
         pos = chk("settle_position", 0.01, 5.0, "m")
@@ -239,6 +248,8 @@ class IdentifyTask:
         self.windows: list[tuple[str, float, float]] = []  # (phase, start, end) [s] of the excitations flown
         self.reason = ""
         self._prev: tuple[float, Vec3] | None = None
+        self._figures: tuple[float, float, float, float] | None = None  # filtered (speed, tilt, rate, distance)
+        self._fig_t: float | None = None
         self._rates: Vec3 = (0.0, 0.0, 0.0)
 
     hover_figures = False
@@ -269,13 +280,30 @@ class IdentifyTask:
         return math.acos(max(-1.0, min(1.0, math.cos(euler[0]) * math.cos(euler[1]))))
 
     def _steady(self, inp: TaskInput, rates: Vec3) -> bool:
-        """Speed, tilt, body rate and position error all within the settle limits."""
+        """Filtered speed, tilt, body rate and position error all within the settle limits."""
         p = self.p
         assert self.hover_point is not None
-        speed = math.sqrt(sum(v * v for v in inp.velocity))
-        return (speed < p.settle_speed and self._tilt(inp.euler) < p.settle_tilt
-                and max(abs(w) for w in rates) < p.settle_rate
-                and math.dist(inp.position, self.hover_point) < p.settle_position)
+        raw = (math.sqrt(sum(v * v for v in inp.velocity)), self._tilt(inp.euler), max(abs(w) for w in rates),
+               math.dist(inp.position, self.hover_point))
+        if self._figures is None or self._fig_t is None or p.settle_filter <= 0.0:
+            self._figures = raw
+        else:
+            a = 1.0 - math.exp(-min(max(inp.t - self._fig_t, 0.0), 1.0) / p.settle_filter)
+            f = self._figures
+            self._figures = (f[0] + a * (raw[0] - f[0]), f[1] + a * (raw[1] - f[1]), f[2] + a * (raw[2] - f[2]),
+                             f[3] + a * (raw[3] - f[3]))
+        self._fig_t = inp.t
+        speed, tilt, rate, dist = self._figures
+        return speed < p.settle_speed and tilt < p.settle_tilt and rate < p.settle_rate and dist < p.settle_position
+
+    def _why_unsteady(self) -> str:
+        """The filtered settle figures last seen, each with its limit."""
+        p = self.p
+        if self._figures is None:
+            return "no figures yet"
+        s, t, r, d = self._figures
+        return (f"seen speed {s:.2f} m/s (< {p.settle_speed:g}), tilt {t:.3f} rad (< {p.settle_tilt:g}), rate "
+                f"{r:.3f} rad/s (< {p.settle_rate:g}), position {d:.2f} m (< {p.settle_position:g})")
 
     def _excursion(self, inp: TaskInput, rates: Vec3) -> str | None:
         """The first abort limit exceeded, as a message; None when all hold."""
@@ -350,8 +378,10 @@ class IdentifyTask:
                     return self._end(out, inp.t, (
                         f"abort: refused: not in a steady hover within settle_timeout {p.settle_timeout:g} s "
                         f"(limits: speed {p.settle_speed:g} m/s, tilt {p.settle_tilt:g} rad, rate "
-                        f"{p.settle_rate:g} rad/s, position {p.settle_position:g} m, for {p.settle_hold:g} s)"))
-                return self._end(out, inp.t, f"abort: not steady again within {p.settle_timeout:g} s in {self.phase}")
+                        f"{p.settle_rate:g} rad/s, position {p.settle_position:g} m, for {p.settle_hold:g} s, "
+                        f"filtered {p.settle_filter:g} s; {self._why_unsteady()})"))
+                return self._end(out, inp.t, f"abort: not steady again within {p.settle_timeout:g} s in {self.phase} "
+                                             f"({self._why_unsteady()})")
             else:
                 return replace(out, phase=self.phase)
         # an excitation

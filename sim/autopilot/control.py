@@ -36,9 +36,9 @@ time constants measured on ArduPilot SITL.
 
 Realistic world (the emulator's default, :class:`sim.sensors.RealWorld`): the loop is given a *lag* and a *dead
 time* per axis instead. The gain is calibrated so that the loop's own step response, read as a first order plus
-dead time by the two-point method (T = 1.5 (t₆₃ − t₂₈), d = t₆₃ − T), has that lag (:func:`calibrate_fopdt`);
-what the loop's shape (motor lag, sampling) shows as dead time, d_shape, is then taken off the dead time of a
-delay line on the rate setpoint, so that the end-to-end response is the requested one (docs/realworld.md).
+dead time by the two-point method (T = 1.5 (t₆₃ − t₂₈), d = t₆₃ − T), has that lag (:func:`calibrate_fopdt`),
+behind a delay line on the rate setpoint of the given dead time (the realistic world's file sets both so that
+the end-to-end response is the measured one, docs/realworld.md).
 """
 
 from __future__ import annotations
@@ -265,7 +265,7 @@ class RateController:
             kp, d_shape = calibrate_fopdt(J[i][i], airframe.motor_time_constant, lag, dt, n_ctrl)
             axes.append(_Axis(kp, kp / (10.0 * (lag + d_shape)), limit=0.3))
             shape.append(d_shape)
-            n = max(round((dead_times[i] - d_shape) / self.hc), 0)
+            n = max(round(dead_times[i] / self.hc), 0)
             self.delay_lines.append(deque([0.0] * n))
         self.axes = axes
         self.shape_dead_times = (shape[0], shape[1], shape[2])

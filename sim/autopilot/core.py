@@ -156,7 +156,7 @@ class Autopilot:
     def __init__(self, airframe: Airframe, boot: BootProfile, dt: float, n_ctrl: int,
                  rate_loop: tuple[Vec3, Vec3] | None = None) -> None:
         """``rate_loop``: (lag [s], dead time [s]) per axis of a realistic rate loop (:class:`RateController`);
-        None: the vehicle file's time constants as the 63 % rise times, no dead time."""
+        None: a loop without dead time whose 63 % rise times are the vehicle file's dead time + lag."""
         self.airframe = airframe
         self.boot = boot
         self.dt = dt
@@ -165,8 +165,10 @@ class Autopilot:
         self.mixer = Mixer(airframe)
         self.true_hover = self.mixer.hover_thrust(airframe.mass, airframe.gravity)
         self.params = ParamTable(self.param_specs())
-        if rate_loop is None:
-            self.rate_ctrl = RateController(airframe, airframe.rate_time_constants(self.name), dt, n_ctrl)
+        if rate_loop is None:  # the ideal loop: a first order whose 63 % rise is the file's dead time + lag
+            tc, dead = airframe.rate_time_constants(self.name), airframe.rate_dead_times(self.name)
+            rise = (tc[0] + dead[0], tc[1] + dead[1], tc[2] + dead[2])
+            self.rate_ctrl = RateController(airframe, rise, dt, n_ctrl)
         else:
             self.rate_ctrl = RateController(airframe, rate_loop[0], dt, n_ctrl, dead_times=rate_loop[1])
         self.att_ctrl = AttitudeController(self.rate_gains_att, self.rate_limits)
