@@ -138,8 +138,8 @@ class EmulatorConfig:
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"--autopilot must be px4 or ardupilot, got {self.autopilot!r}")
-        if self.px4_version not in ("1.13", "1.15"):
-            raise ValueError(f"--px4-version must be 1.13 or 1.15, got {self.px4_version!r}")
+        if self.px4_version not in ("1.13", "1.15", "main"):
+            raise ValueError(f"--px4-version must be 1.13, 1.15 or main, got {self.px4_version!r}")
         if not (self.speedup > 0.0):
             raise ValueError(f"--speedup must be > 0 (or 'max'), got {self.speedup}")
         if not 200.0 <= self.physics_hz <= 20000.0:
@@ -580,8 +580,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Prints one line 'EMULATOR READY {json}' once serving. Stop with Ctrl-C / SIGTERM.",
     )
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--px4-version", choices=("1.13", "1.15"), default="1.15",
-                   help="reported in AUTOPILOT_VERSION; 1.13 obeys SET_ACTUATOR_CONTROL_TARGET, 1.15 drops it")
+    p.add_argument("--px4-version", choices=("1.13", "1.15", "main"), default="1.15",
+                   help="reported in AUTOPILOT_VERSION; 1.13 obeys SET_ACTUATOR_CONTROL_TARGET, 1.15 drops it; main "
+                   "drops it and reports 0.0.0 (PX4 built from a tree without git tags)")
     p.add_argument("--api", default="udpout://127.0.0.1:14540", help="API (companion) link URL")
     p.add_argument("--gcs", default="udpout://127.0.0.1:14550", help="GCS link URL, or 'none'")
     p.add_argument("--truth", default=None, help="truth link URL for tests (e.g. udpin://127.0.0.1:0)")

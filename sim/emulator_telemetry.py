@@ -10,7 +10,7 @@ import math
 import random
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from pymavlink.dialects.v20 import ardupilotmega as _APM
+from pymavlink.dialects.v20 import ardupilotmega as apm_dialect
 
 from offboard.physics.rotations import euler_from_quat
 from sim.emulator_defs import _NAN, _NEEDS_POSITION, EmuLink
@@ -134,7 +134,7 @@ class Telemetry:
             return m.estimator_status_encode(tu, flags, r_vel, r_h, r_v, 0.05, 0.0, _NAN, acc_h, acc_v)
         flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200  # EKF_* healthy estimate flags
         # EKF_STATUS_REPORT (#193) is ArduPilot's own message (ardupilotmega dialect), framed by the link's codec
-        return _APM.MAVLink_ekf_status_report_message(flags, math.sqrt(r_vel), math.sqrt(r_h), math.sqrt(r_v),
+        return apm_dialect.MAVLink_ekf_status_report_message(flags, math.sqrt(r_vel), math.sqrt(r_h), math.sqrt(r_v),
                                                       0.05, 0.0, 0.0)
 
     def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:

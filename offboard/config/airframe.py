@@ -160,6 +160,11 @@ class Airframe:
             return self.rate_time_constants_ardupilot
         raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
 
+    def rate_rise_times(self, autopilot: str) -> Vec3:
+        """63 % rise times [s] (roll, pitch, yaw) of ``autopilot``'s rate loop: dead time + lag per axis."""
+        tc, d = self.rate_time_constants(autopilot), self.rate_dead_times(autopilot)
+        return (tc[0] + d[0], tc[1] + d[1], tc[2] + d[2])
+
     def rate_dead_times(self, autopilot: str) -> Vec3:
         """Rate-loop dead times [s] (roll, pitch, yaw) for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
         if autopilot == "px4":

@@ -237,6 +237,9 @@ class FlyOptions:
     backend : str
         "mavlink" (the app's own pymavlink link, default) or "mavsdk" (MAVSDK-Python's telemetry and offboard
         plugins; the ``mavsdk`` extra).
+    mavsdk_log_console : bool
+        With the MAVSDK backend, print MAVSDK's own log lines on the console too (default: they go only to
+        ``<log_dir>/mavsdk-<time>.log``, so they do not interleave with the app's output).
     """
 
     output: str = "rates"
@@ -264,6 +267,7 @@ class FlyOptions:
     status: bool = True
     truth: str | None = None
     backend: str = "mavlink"
+    mavsdk_log_console: bool = False
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -444,6 +448,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")
+    f.add_argument("--mavsdk-log-console", action="store_true", default=None,
+                   help="--backend mavsdk: also print MAVSDK's own log lines (default: only into the log directory)")
     f.add_argument("--truth", default=None,
                    help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT")
 

@@ -82,7 +82,7 @@ class InFlightParams:
         for loop in self.loops:
             loop.ff = m * desired.damping_thrust / desired.mass
         if sup.personality is not None:
-            for wng in rate_loop_warnings(desired, self._cfg.airframe.rate_time_constants(sup.personality.name)):
+            for wng in rate_loop_warnings(desired, self._cfg.airframe.rate_rise_times(sup.personality.name)):
                 sup.say(f"warning: {wng.message}")
                 self.apply_warnings.append(wng.message)
 
@@ -105,7 +105,7 @@ class InFlightParams:
             raise ParameterError(f"in flight k_T_bar / m_d = {desired.damping_thrust / desired.mass:g} 1/s is "
                                  f"faster than the rotors (limit 1/(2 T_m) = {0.5 / tm:g} 1/s)")
         if self._cfg.options.output == "rates" and sup.personality is not None:
-            w = rate_loop_warnings(desired, af.rate_time_constants(sup.personality.name))
+            w = rate_loop_warnings(desired, af.rate_rise_times(sup.personality.name))
             if w:
                 raise ParameterError(f"in flight: {w[0].message}")
 

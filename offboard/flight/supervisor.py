@@ -133,6 +133,7 @@ class FlightSupervisor:
         self.cycle: ControlCycle | None = None
         self.truth = TruthListener()
         self.sending = False  # setpoints leave the app only while True
+        self.actuator_version_unknown = False  # PX4 reported 0.0.0 or nothing: --output actuator judged by its answer
         self.home_z: float | None = None
         self.expected_mode: int | None = None
         self.end = RunEnd()
@@ -408,6 +409,7 @@ class FlightSupervisor:
         extra["csv_schema"] = CSV_SCHEMA_VERSION
         extra["autopilot"] = self.personality.name if self.personality else None
         extra["clock_rate"] = self.state.clock.rate
+        extra["autopilot_accuracy"] = getattr(self.backend, "accuracy", None)  # the estimator's own report, if sent
         extra["params_final"] = {n: self.params.table.value(n) for n in self.params.table.names}
         if self.cycle is not None:
             self.recorder.task_figures(self.cycle.task)
@@ -459,7 +461,7 @@ class FlightSupervisor:
                 raise VehicleError(f"{pers.hover_param} could not be read; use --thrust-source vehicle")
             self.parts.use_hover_thrust(hover)
             self.say(f"thrust model from {pers.hover_param} = {hover:.3f}: {self.thrust_model.max_thrust:.2f} N/rotor")
-        for wng in rate_loop_warnings(self.params.table.desired, self.cfg.airframe.rate_time_constants(pers.name)):
+        for wng in rate_loop_warnings(self.params.table.desired, self.cfg.airframe.rate_rise_times(pers.name)):
             self.say(f"warning: {wng.message}")
         state = self.state
         ok = await backend.waits.wait_for(lambda: self.stop_reason is not None or (
@@ -522,14 +524,17 @@ class FlightSupervisor:
         # a backend that resends setpoints by itself may be in the mode even when the confirmation fails: leave
         entered = backend.capabilities.resends_setpoints
         try:
-            self.expected_mode = await backend.enter_offboard(pers)
+            try:
+                self.expected_mode = await backend.enter_offboard(pers)
+            except VehicleError as exc:
+                raise VehicleError(f"{exc}{self._actuator_hint()}") from None
             entered = True
             self.stats.extra["offboard_mode"] = pers.mode_name(self.expected_mode)
             if not backend.armed and self.stop_reason is None:
                 self.say("arming")
                 ok_arm, why = await backend.arm()
                 if not ok_arm:
-                    raise VehicleError(f"arming refused: {why}")
+                    raise VehicleError(f"arming refused: {why}{self._actuator_hint()}")
             if self.stop_reason is None:
                 self.arming.armed_in_task = backend.armed  # a disarm before the task's next heartbeat is seen too
                 cycle.start_task()
@@ -578,14 +583,26 @@ class FlightSupervisor:
         self.phase = Phase.STOPPED
 
     # ------------------------------------------------------------------ preparation checks
+    def _actuator_hint(self) -> str:
+        """What a refusal means when actuator setpoints went to a PX4 of unknown version ("" otherwise)."""
+        if not (self.actuator_version_unknown and self.opts.output == "actuator"):
+            return ""
+        return ("; the vehicle did not take the SET_ACTUATOR_CONTROL_TARGET stream as an offboard signal: this PX4 "
+                "is >= 1.14 (its version is unknown), which ignores that message; use --output rates")
+
     async def _check_actuator_output(self, pers: Personality) -> None:
         if pers.name == "ardupilot":
             raise VehicleError("--output actuator: ArduPilot has no torque/actuator setpoint over MAVLink; "
                                "use --output rates")
         sw = await self.backend.flight_sw_version()
-        if sw is None:
-            raise VehicleError("--output actuator needs PX4 <= 1.13, but the vehicle did not report its version "
-                               "(AUTOPILOT_VERSION); use --output rates")
+        major, minor = ((sw >> 24) & 0xFF, (sw >> 16) & 0xFF) if sw is not None else (0, 0)
+        if sw is None or (major, minor) == (0, 0):  # PX4 built from a tree without git tags says 0.0.0: unknown
+            self.actuator_version_unknown = True
+            said = "did not report its version" if sw is None else "reports firmware 0.0.0 (a build without git tags)"
+            self.say(f"warning: PX4 {said}: its version is unknown, so whether it obeys SET_ACTUATOR_CONTROL_TARGET "
+                     "(PX4 <= 1.13) is judged from its answer: PX4 >= 1.14 ignores the message and then refuses "
+                     "OFFBOARD")
+            return
         major, minor = (sw >> 24) & 0xFF, (sw >> 16) & 0xFF
         if (major, minor) >= (1, 14):
             raise VehicleError(f"--output actuator: PX4 {major}.{minor} silently drops SET_ACTUATOR_CONTROL_TARGET "

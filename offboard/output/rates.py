@@ -5,8 +5,8 @@ warnings.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np

@@ -123,6 +123,9 @@ class RunStats:
     cpu_last: float | None = None
     held_up: int = 0
     held_up_max_ms: float = 0.0
+    est_pos: list[tuple[float, ...]] = field(default_factory=list)
+    est_vel: list[tuple[float, ...]] = field(default_factory=list)
+    est_err: list[float] = field(default_factory=list)
 
     def app_held_up(self, ms: float) -> None:
         """Record that the app itself was held up (descheduled, paused) for about ``ms`` [ms] of local time
@@ -148,6 +151,37 @@ class RunStats:
         self.yaw_err.append(abs(yaw_err))
         if truth_err is not None:
             self.truth_err.append(truth_err)
+
+    def hover_estimate(self, position: Sequence[float], velocity: Sequence[float],
+                       truth: Sequence[float] | None = None) -> None:
+        """The estimate (world NED: position [m], velocity [m/s]) at one hover sample, and the truth's position."""
+        self.est_pos.append(tuple(float(x) for x in position))
+        self.est_vel.append(tuple(float(x) for x in velocity))
+        if truth is not None:
+            self.est_err.append(math.dist(position, truth))
+
+    def estimate_quality(self) -> dict[str, Any] | None:
+        """The estimate seen while hovering: its spread (standard deviation per world axis x, y, z of the position
+        [m] and velocity [m/s] estimates), its distance from the truth [m] when the truth was known, and the last
+        accuracy the autopilot reported (``autopilot_accuracy``, from ESTIMATOR_STATUS; None when not sent)."""
+        if len(self.est_pos) < 2:
+            return None
+
+        def std(rows: list[tuple[float, ...]]) -> list[float]:
+            n = len(rows)
+            out = []
+            for i in range(3):
+                m = sum(r[i] for r in rows) / n
+                out.append(round(math.sqrt(sum((r[i] - m) ** 2 for r in rows) / n), 4))
+            return out
+
+        q: dict[str, Any] = {"samples": len(self.est_pos), "position_std_m": std(self.est_pos),
+                             "velocity_std_m_s": std(self.est_vel)}
+        if self.est_err:
+            q["truth_distance_max_m"] = round(max(self.est_err), 4)
+            q["truth_distance_rms_m"] = round(math.sqrt(sum(x * x for x in self.est_err) / len(self.est_err)), 4)
+        q["autopilot_accuracy"] = self.extra.get("autopilot_accuracy")
+        return q
 
     def summary(self) -> dict[str, Any]:
         """The ``--summary-json`` document."""
@@ -179,6 +213,7 @@ class RunStats:
             "truth_error_max_m": mx(self.truth_err),
             "truth_error_rms_m": rms(self.truth_err),
             "yaw_error_max_deg": math.degrees(mx(self.yaw_err)) if self.yaw_err else None,
+            "estimate_quality": self.estimate_quality(),
             "saturated_cycles": self.saturated,
             "max_tilt_deg": math.degrees(self.max_tilt),
             "contact_time_s": self.contact_time,

@@ -65,6 +65,7 @@ class FlightRecorder:
         if rec.hover_reached and task is not None and task.hover_figures:
             truth_err = math.dist(truth, rec.target) if truth is not None else None
             st.hover_error(err, wrap_angle(rec.euler[2] - rec.attitude_sp[2]), truth_err)
+            st.hover_estimate(rec.position, rec.velocity, truth)
         if self.last is None or self.last.phase != rec.phase:
             st.extra.setdefault("phases", []).append([round(rec.t, 4), rec.phase])
         if rec.in_contact:

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from offboard.physics.params import ParameterError
-
 from offboard.physics.rotations import Vec3
 
 __all__ = ["LEGACY_REACH", "ReachParams", "Task", "TaskInput", "TaskOutput", "YawHeading"]

@@ -91,6 +91,7 @@ class MavlinkBackend:
         self._param_requests: dict[str, int] = {}
         self._timesync_rtt: list[float] = []
         self._px4 = False
+        self.accuracy: dict[str, float] | None = None  # last ESTIMATOR_STATUS (PX4): the estimator's accuracy
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -196,6 +197,10 @@ class MavlinkBackend:
             self._motors(msg.time_usec * 1e-6, self.motor_model.wrench_from_pwm(pwm), src)
         elif t == "EXTENDED_SYS_STATE":
             sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+        elif t == "ESTIMATOR_STATUS":
+            self.accuracy = {"message": "ESTIMATOR_STATUS", "pos_horiz_accuracy_m": float(msg.pos_horiz_accuracy),
+                             "pos_vert_accuracy_m": float(msg.pos_vert_accuracy), "vel_ratio": float(msg.vel_ratio),
+                             "pos_horiz_ratio": float(msg.pos_horiz_ratio), "pos_vert_ratio": float(msg.pos_vert_ratio)}
         elif t == "HOME_POSITION":
             sink.on_home(float(msg.z))
         elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):

@@ -31,8 +31,10 @@ import asyncio
 import contextlib
 import json
 import math
+import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from offboard.config.fly import FlyConfig
@@ -168,6 +170,7 @@ class MavsdkBackend:
         self._sent = 0
         self._mavsdk: Any = None
         self._system: Any = None
+        self.mavsdk_log: Path | None = None  # where MAVSDK's own log lines go (None: not captured)
         self._telemetry: Any = None
         self._offboard: Any = None
         self._action: Any = None
@@ -204,11 +207,35 @@ class MavsdkBackend:
         self._loop = asyncio.get_running_loop()
         self._AttitudeRate, self._MavlinkMessage = AttitudeRate, MavlinkMessage
         link = self.cfg.link
+        self._capture_mavsdk_log()
         self._mavsdk = Mavsdk(Configuration.create_manual(link.sysid, link.compid, True))
         try:
             await self._call(self._mavsdk.add_any_connection_with_handle, link.url)
         except Exception as exc:  # MAVSDK's ConnectionError: bad URL, port in use, no serial device
             raise OSError(f"MAVSDK could not open {link.url}: {exc}") from None
+
+    def _capture_mavsdk_log(self) -> None:
+        """MAVSDK's own log lines (colour-coded debug output of libcmavsdk) go into ``<log_dir>/mavsdk-<time>.log``
+        instead of interleaving with the app's output; ``--mavsdk-log-console`` prints them as well."""
+        try:
+            from mavsdk import log_subscribe
+        except ImportError:  # an older MAVSDK without the log API: its lines stay on the console
+            return
+        o = self.cfg.options
+        path = Path(o.log_dir) / f"mavsdk-{time.strftime('%Y%m%d-%H%M%S')}.log"
+        console = o.mavsdk_log_console
+        self.mavsdk_log = path
+        lock = threading.Lock()
+
+        def on_log(level: Any, message: str, file: str | None, line: int) -> bool:
+            with lock:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with path.open("a", encoding="utf-8") as fh:
+                    fh.write(f"{time.time():.3f} [{getattr(level, 'name', level)}] {message}"
+                             f"{f' ({file}:{line})' if file else ''}\n")
+            return not console  # True: MAVSDK does not print it itself
+
+        log_subscribe(on_log)
 
     async def connect(self) -> Heartbeat:
         from mavsdk.plugins.action import Action
@@ -505,7 +532,7 @@ class MavsdkBackend:
     # ------------------------------------------------------------------ end
     def summary(self) -> dict[str, Any]:
         return {
-            "tlog": None, "tlog_note": TLOG_NOTE,
+            "tlog": None, "tlog_note": TLOG_NOTE, "mavsdk_log": str(self.mavsdk_log) if self.mavsdk_log else None,
             **self._gaps.summary(),
             "missed_cycles_note": ("one setpoint is handed to MAVSDK inside every cycle, so no cycle is missed in the "
                                    "main backend's sense; samples MAVSDK never delivered count in "

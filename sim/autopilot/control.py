@@ -199,7 +199,7 @@ def calibrate_fopdt(J: float, tau_m: float, lag: float, dt: float, n_ctrl: int) 
         else:
             hi = mid
     kp = math.sqrt(lo * hi)
-    t_lag, d = _two_point(_step_response(kp, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2), dt)
+    _, d = _two_point(_step_response(kp, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2), dt)
     return kp, max(d, 0.0)
 
 

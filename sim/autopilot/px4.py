@@ -40,7 +40,7 @@ _BEHAVIOUR = {
 
 
 class PX4(Autopilot):
-    """Emulated PX4; ``version`` is ``"1.13"`` or ``"1.15"``."""
+    """Emulated PX4; ``version`` is ``"1.13"``, ``"1.15"`` or ``"main"`` (behaves as 1.15, reports 0.0.0)."""
 
     name = "px4"
     mav_autopilot = 12
@@ -48,14 +48,17 @@ class PX4(Autopilot):
     rate_limits = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 
     def __init__(self, *args, version: str = "1.15", **kwargs) -> None:
-        if version not in ("1.13", "1.15"):
-            raise ValueError(f"PX4 version must be '1.13' or '1.15', got {version!r}")
+        if version not in ("1.13", "1.15", "main"):
+            raise ValueError(f"PX4 version must be '1.13', '1.15' or 'main', got {version!r}")
         self.version = version
         super().__init__(*args, **kwargs)
 
     # ------------------------------------------------------------------ identity
     @property
     def flight_sw_version(self) -> int:
+        """AUTOPILOT_VERSION.flight_sw_version; ``"main"`` is PX4 built from a tree without git tags: 0.0.0."""
+        if self.version == "main":
+            return 0
         minor, patch = (13, 3) if self.version == "1.13" else (15, 0)
         return (1 << 24) | (minor << 16) | (patch << 8) | 255
 

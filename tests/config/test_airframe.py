@@ -19,7 +19,11 @@ DATA = tomllib.loads(FILE.read_text())
 def test_shipped_vehicle_file_loads():
     af = load_airframe(FILE)
     assert af.mass == 1.0 and af.rotor_spin == (1, 1, -1, -1)
-    assert af.rate_time_constants("px4") == (0.075, 0.075, 0.4)
+    assert af.rate_time_constants("px4") == (0.045, 0.045, 0.35)
+    assert af.rate_dead_times("px4") == (0.03, 0.03, 0.05)
+    assert af.rate_rise_times("ardupilot") == pytest.approx((0.059, 0.059, 0.254))
+    ideal = load_airframe(FILE.with_name("quad_x_ideal.toml"))
+    assert ideal.rate_rise_times("px4") == (0.075, 0.075, 0.4) and ideal.rate_dead_times("ardupilot") == (0, 0, 0)
     assert af.vehicle_params().inertia[2][2] == 0.03
     with pytest.raises(ParameterError, match="px4' or 'ardupilot"):
         af.rate_time_constants("inav")

@@ -92,8 +92,11 @@ def test_identify_from_a_tlog_and_write_the_vehicle_file(tmp_path, capsys):
     from offboard.config.airframe import load_airframe
 
     af = load_airframe(vehicle)
-    assert af.rate_time_constants_px4 == pytest.approx([0.062, 0.062, 0.32], rel=0.05)
-    assert af.rate_time_constants_ardupilot == (0.03, 0.03, 0.15)  # the other autopilot's values are kept
+    for i, (tau, delay) in enumerate(TRUE.values()):  # the lag and the dead time, each into its own entry
+        assert af.rate_time_constants_px4[i] == pytest.approx(tau, rel=0.1, abs=0.004)
+        assert af.rate_dead_times_px4[i] == pytest.approx(delay, abs=0.004)
+    assert af.rate_time_constants_ardupilot == (0.029, 0.029, 0.154)  # the other autopilot's values are kept
+    assert af.rate_dead_times_ardupilot == (0.03, 0.03, 0.1)
     assert af.max_thrust == 5.0
 
 
@@ -201,12 +204,13 @@ def test_write_changes_only_the_rate_loop_line(tmp_path):
     vehicle = tmp_path / "v.toml"
     shutil.copy(ROOT / "config" / "vehicles" / "quad_x.toml", vehicle)
     before = vehicle.read_text().splitlines()
-    vals = write_vehicle_rate_loop(vehicle, "ardupilot", {"roll": 0.0331, "yaw": 0.1612})
-    assert vals == (0.0331, 0.03, 0.1612)  # pitch had no fit: kept
+    vals = write_vehicle_rate_loop(vehicle, "ardupilot", {"roll": 0.0331, "yaw": 0.1612}, {"roll": 0.021})
+    assert vals == (0.0331, 0.029, 0.1612)  # pitch had no fit: kept
     after = vehicle.read_text().splitlines()
     changed = [(a, b) for a, b in zip(before, after, strict=True) if a != b]
     assert len(before) == len(after) and changed == [
-        ("time_constants_ardupilot = [0.03, 0.03, 0.15]", "time_constants_ardupilot = [0.0331, 0.03, 0.1612]")]
+        ("time_constants_ardupilot = [0.029, 0.029, 0.154]", "time_constants_ardupilot = [0.0331, 0.029, 0.1612]"),
+        ("dead_times_ardupilot = [0.03, 0.03, 0.1]", "dead_times_ardupilot = [0.021, 0.03, 0.1]")]
     # an entry that is missing is added to [rate_loop]
     text = "\n".join(line for line in before if not line.startswith("time_constants_px4")) + "\n"
     vehicle.write_text(text)
@@ -216,8 +220,9 @@ def test_write_changes_only_the_rate_loop_line(tmp_path):
     from offboard.config.airframe import load_airframe
 
     af = load_airframe(vehicle)
-    assert af.rate_time_constants_px4 == (0.08, 0.081, 0.41) and af.rate_time_constants_ardupilot == (0.03, 0.03, 0.15)
-    assert "# Closed-loop time constants [s]" in vehicle.read_text()
+    assert af.rate_time_constants_px4 == (0.08, 0.081, 0.41)
+    assert af.rate_time_constants_ardupilot == (0.029, 0.029, 0.154)
+    assert "# The autopilot's body-rate loop per axis" in vehicle.read_text()
     with pytest.raises(ValueError, match="px4 or ardupilot"):
         write_vehicle_rate_loop(vehicle, "unknown", {"roll": 0.08})
 

@@ -17,7 +17,7 @@ from offboard.output.thrust import SetpointError, ThrustModel
 from offboard.physics.params import DesiredPhysics, ParameterError
 
 ROOT = Path(__file__).resolve().parents[2]
-AIRFRAME = load_airframe(ROOT / "config/vehicles/quad_x.toml")
+AIRFRAME = load_airframe(ROOT / "config/vehicles/quad_x_ideal.toml")  # the 63 % rise times, no dead time
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 rates = st.tuples(*(st.floats(-5, 5),) * 3)

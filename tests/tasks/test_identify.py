@@ -269,7 +269,7 @@ def test_not_steady_again_after_a_step_aborts():
             v.euler[0] = 0.08 * math.sin(math.pi * (v.t - t_ret))  # keeps rocking (tilt above settle_tilt)
         if out.done:
             break
-    assert out.reason == "abort: not steady again within 2 s in return_roll_1"
+    assert out.reason.startswith("abort: not steady again within 2 s in return_roll_1 (seen ")
 
 
 # ---------------------------------------------------------------------------------------------------- config
