@@ -64,7 +64,9 @@ class CycleAssembly:
             return ActuatorOutput(self.mixer, self.max_thrust, lead)
         tr = af.rate_time_constants(pers.name)
         k = o.rate_integral_factor
-        rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in tr) if k > 0 else None,
+        # the integrator's time is k times the loop's 63 % rise time (dead time + lag): with no dead time, k T_r
+        rise = af.rate_rise_times(pers.name)
+        rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in rise) if k > 0 else None,
                                     1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
         return RatesOutput(self.thrust_model, rate_model, self.max_thrust)
 

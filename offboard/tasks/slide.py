@@ -41,6 +41,9 @@ class SlideParams:
         Slide speed [m/s] in +x, 0 < v ≤ max_slide_speed.
     slide_length : float
         Slide distance [m] in +x.
+    speed_filter : float
+        Time constant [s] of the low-pass the ``max_slide_speed`` abort judges the x speed through (0: raw):
+        a GPS-aided velocity estimate jumps by 0.1–0.3 m/s at its fixes, which is not the vehicle running away.
     max_slide_speed : float
         Upper bound [m/s] allowed for slide_speed (default 0.5).
     contact_loss_timeout : float
@@ -61,7 +64,7 @@ class SlideParams:
     approach_gap: float = 0.25
     approach_speed: float = 0.15
     contact_force: float = 0.5
-    abort_distance: float = 0.15
+    abort_distance: float = 0.4
     push_thrust: float = 1.3
     slide_speed: float = 0.2
     slide_length: float = 1.0
@@ -72,6 +75,7 @@ class SlideParams:
     speed_gain: float = 0.6
     speed_integral: float = 0.2
     pitch_integral: float = 0.5
+    speed_filter: float = 0.3
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -98,6 +102,7 @@ class SlideParams:
         chk("max_pitch", 0.01, 0.6)
         chk("speed_gain", 0.0, 20.0)
         chk("speed_integral", 0.0, 20.0)
+        chk("speed_filter", 0.0, 5.0)
         chk("pitch_integral", 0.0, 50.0)
         d = tuple(float(x) for x in self.tool_offset)
         if len(d) != 3 or not all(math.isfinite(x) for x in d):
@@ -208,6 +213,8 @@ class SlideTask:
         self._reason = ""
         self.max_slide_speed_seen = 0.0
         self.slid = 0.0
+        self._vx = 0.0  # the x speed [m/s] the abort judges (low-passed), and its time [s]
+        self._vx_t: float | None = None
 
     hover_figures = False
 
@@ -373,10 +380,15 @@ class SlideTask:
     def _watch_slide(self, inp: TaskInput) -> TaskOutput | None:
         """While sliding: abort above ``max_slide_speed`` [m/s]; stop ~0.5 s before the slide length [m] is reached."""
         p = self.p
-        self.max_slide_speed_seen = max(self.max_slide_speed_seen, inp.velocity[0])
-        if inp.velocity[0] > p.max_slide_speed:
-            return self._abort(inp, f"abort: slide speed {inp.velocity[0]:.2f} m/s above the bound "
-                               f"{p.max_slide_speed:g} m/s")
+        vx = inp.velocity[0]
+        if p.speed_filter > 0.0 and self._vx_t is not None:
+            a = 1.0 - math.exp(-min(max(inp.t - self._vx_t, 0.0), 1.0) / p.speed_filter)
+            vx = self._vx + a * (vx - self._vx)
+        self._vx, self._vx_t = vx, inp.t
+        self.max_slide_speed_seen = max(self.max_slide_speed_seen, vx)
+        if vx > p.max_slide_speed:
+            return self._abort(inp, f"abort: slide speed {vx:.2f} m/s above the bound {p.max_slide_speed:g} m/s"
+                               + (f" (filtered {p.speed_filter:g} s)" if p.speed_filter > 0.0 else ""))
         if self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):  # ~0.5 s to stop
             self._set("stop", inp.t)
         return None
