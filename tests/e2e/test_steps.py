@@ -36,10 +36,16 @@ def model_rise_time(n: float, d: float, k: float) -> float:
     raise AssertionError("model never reached 90 %")
 
 
-def measured_rise_time(t: np.ndarray, y: np.ndarray, t_step: float, amplitude: float) -> float:
-    """10–90 % rise time [s] of y after a step of ``amplitude`` at ``t_step`` (y relative to its pre-step value)."""
+def measured_rise_time(t: np.ndarray, y: np.ndarray, t_step: float, amplitude: float,
+                       target: float | None = None) -> float:
+    """10–90 % rise time [s] of y after a step of ``amplitude`` at ``t_step`` (y relative to its pre-step value).
+
+    With ``target`` (the value η* steps to) the step is taken from the pre-step value to it: on a GPS-aided
+    estimate the hover's attitude before the step is not η*'s, and the body moves from where it is."""
     pre = y[(t < t_step) & (t > t_step - 0.3)]
     base = float(np.mean(pre)) if pre.size else float(y[0])
+    if target is not None:
+        amplitude = target - base
     r = (y - base) / amplitude
     after = t >= t_step
     i10 = np.argmax(after & (r >= 0.1))
@@ -77,7 +83,7 @@ def _rise_times(n, kp, kr, app, truth):
     eul = np.array([truth.euler(s) for s in truth.samples])
     yaw = np.unwrap(eul[:, 2])
     (t_roll, d_roll), _, (t_yaw, d_yaw), _ = STEPS  # config/tasks/step.toml
-    got = (measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0]),
+    got = (measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0], target=d_roll[0]),  # η*_φ = 0 + the offset
            measured_rise_time(t, yaw, t0 + t_yaw, d_yaw[2]))
     want = (model_rise_time(n, kr[0], kp[0]), model_rise_time(n, kr[2], kp[2]))
     late = (t > t0 + t_yaw + 5.0) & (t < t0 + 15.0)
