@@ -12,12 +12,15 @@ import asyncio
 import bisect
 import contextlib
 import csv
+import gzip
 import json
 import math
 import os
 import re
+import shutil
 import signal
 import sys
+import tempfile
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -150,6 +153,12 @@ def load_rate_record(path: str | Path) -> RateRecord:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no such .tlog: {p}")
+    if p.suffix == ".gz":  # a compressed record (as the recorded SITL flights are kept): read it from a copy
+        with tempfile.TemporaryDirectory() as tmp:
+            plain = Path(tmp) / p.stem
+            with gzip.open(p, "rb") as src, plain.open("wb") as dst:
+                shutil.copyfileobj(src, dst)
+            return load_rate_record(plain)
     mlog = mavutil.mavlink_connection(str(p), dialect="common")
     sp_t: list[float] = []
     sp_v: list[tuple[float, float, float, float]] = []
@@ -213,7 +222,8 @@ def load_step_windows(path: str | Path) -> list[tuple[str, float, float]]:
     if not p.is_file():
         raise FileNotFoundError(f"no such CSV: {p}")
     windows: list[tuple[str, float, float]] = []
-    with p.open(newline="", encoding="utf-8") as fh:
+    opener = gzip.open if p.suffix == ".gz" else open
+    with opener(p, "rt", newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None or "t" not in reader.fieldnames or "phase" not in reader.fieldnames:
             raise ValueError(f"{p}: not a flight CSV (no t and phase columns)")
@@ -570,7 +580,13 @@ def _given_record(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[P
     if ns.write and ns.vehicle is None:
         p.error("--write needs --vehicle FILE")
     tlog = Path(ns.from_tlog)
-    csv_path = Path(ns.csv) if ns.csv else tlog.with_suffix(".csv")
+    if ns.csv:
+        csv_path = Path(ns.csv)
+    elif tlog.name.endswith(".tlog.gz"):  # FLIGHT.tlog.gz: its CSV is FLIGHT.csv.gz (or FLIGHT.csv)
+        base = tlog.with_name(tlog.name[: -len(".tlog.gz")])
+        csv_path = base.with_suffix(".csv.gz") if base.with_suffix(".csv.gz").is_file() else base.with_suffix(".csv")
+    else:
+        csv_path = tlog.with_suffix(".csv")
     return tlog, csv_path, Path(ns.vehicle) if ns.vehicle else None
 
 

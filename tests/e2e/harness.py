@@ -158,6 +158,13 @@ LOCKSTEP_LINK_SILENCE = "0.5"  # s: the app's lost-link limit against a lockstep
 _LOCKSTEP_URLS: set[str] = set()
 
 
+IDEAL = ("--ideal",)
+"""Emulator ARGS of the clean world (exact estimate, no jitter, a rate loop without dead time): only for the
+paper-like flights whose figures assume it (docs/realworld.md); every other flight flies the realistic default."""
+IDEAL_VEHICLE = ("--vehicle", "config/vehicles/quad_x_ideal.toml")
+"""App ARGS of the vehicle file that matches the ideal world's rate loop (its 63 % rise times, no dead time)."""
+
+
 @contextlib.asynccontextmanager
 async def start_vehicle(*args: str, realtime: str | None = None, **kw: Any) -> AsyncIterator[Emulator]:
     """:func:`start_emulator` for a flight of the app: in lockstep (:func:`lockstep`) unless ``realtime`` says why

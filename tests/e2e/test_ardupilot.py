@@ -45,8 +45,10 @@ async def test_hover_guided_nogps_with_hover_thrust_parameter(tmp_path):
     yaw_err = max(abs(math.remainder(truth.euler(s)[2] - app.task.yaw, 2 * math.pi)) for s in window)
     print(f"ardupilot: max position error {err:.4f} m, late altitude error {z_err:.4f} m, "
           f"yaw {math.degrees(yaw_err):.3f} deg")
-    assert err < 0.10
-    assert z_err < 0.03  # the integral removed the offset an 8 % hover-thrust error would leave
+    # the realistic ArduPilot-like world (estimate within ~7 cm of the truth): the acceptance's 0.15 m, on the truth
+    assert err < 0.15
+    assert app.stats.summary()["position_error_max_m"] < 0.15  # and against the estimate
+    assert z_err < 0.06  # the integral removed the offset an 8 % hover-thrust error would leave
     assert math.degrees(yaw_err) < 2.0
     # left through BRAKE then LAND, never LOITER
     modes = [s.custom_mode for s in truth.samples if s.t > reached]

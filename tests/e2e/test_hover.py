@@ -33,10 +33,12 @@ def _hold_window(app, truth, duration):
 
 
 @pytest.mark.parametrize(("output", "emu_args", "bound"), [
-    ("rates", (), 0.10),
-    ("actuator", ("--px4-version", "1.13"), 0.05),
+    ("rates", (), 1.0),
+    ("actuator", ("--px4-version", "1.13"), 1.0),
 ])
 async def test_hover_takes_off_and_holds(tmp_path, output, emu_args, bound):
+    """On the realistic PX4-like estimate (docs/realworld.md): within 1 m of the target against the estimate the
+    controller flies on (the acceptance of issue 12), within 1.5 m against the truth (the estimate wanders 0.5–1 m)."""
     app, code, truth = await _hover(tmp_path, emu_args, ["--output", output])
     assert code == 0, app.stats.exit_reason
     assert app.stats.exit_reason.startswith("duration")
@@ -45,14 +47,17 @@ async def test_hover_takes_off_and_holds(tmp_path, output, emu_args, bound):
     assert abs(app.task.home_z) < 0.05
     assert app.task.took_off
     window = _hold_window(app, truth, 20.0)
-    err = max(math.dist(s.position, target) for s in window)
+    err = max(math.dist(s.position, target) for s in window)  # the truth
     yaw_err = max(abs(math.remainder(truth.euler(s)[2] - app.task.yaw, 2 * math.pi)) for s in window)
     print(f"{output}: max position error {err:.4f} m, max yaw error {math.degrees(yaw_err):.3f} deg")
-    assert err < bound
+    assert err < 1.5 * bound
     assert math.degrees(yaw_err) < 2.0
     s = app.stats.summary()
     assert s["position_error_max_m"] < bound
-    assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < bound  # --truth: the emulator's truth
+    assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < 1.5 * bound  # --truth: the emulator's
+    q = s["estimate_quality"]  # the estimate seen, and PX4's own accuracy report (ESTIMATOR_STATUS)
+    assert q is not None and max(q["position_std_m"]) > 0.01 and q["truth_distance_max_m"] > 0.05
+    assert q["autopilot_accuracy"]["pos_horiz_accuracy_m"] == pytest.approx(0.29, abs=1e-6)
     assert s["missed_cycles"] <= 0.01 * s["cycles"]
     # the vehicle was handed back to Hold at the end
     assert truth.samples[-1].custom_mode == PX4_HOLD

@@ -1,10 +1,10 @@
-"""Acceptance of ``offboard identify`` (issue #5, item 1) against the emulator, both personalities.
+"""Acceptance of ``offboard identify`` (issues #5 and #12) against the realistic emulator, both personalities.
 
-* The identification flight (take off, steady hover, body-rate doublets per axis, back to hover between them)
-  recovers the emulator's own 63 % rise times (measured in process by ``tests/sim/test_autopilot_rate_loop``,
-  documented as PX4 0.076 / 0.076 / 0.401 s, ArduPilot 0.031 / 0.031 / 0.151 s) within 15 %, writes them into a
-  copy of the vehicle file, and the η* step flight of ``test_e2e_steps`` flown with the PX4 file meets the 10 %
-  rise-time bound of the desired body (N = I; ``STEP_INERTIAS``).
+* The identification flight (take off, steady hover on the GPS-like estimate, body-rate doublets per axis, back to
+  hover between them) recovers the realistic world's end-to-end dead time and lag per axis
+  (config/realworld/<autopilot>.toml: the SITL figures, docs/realworld.md) within 10 %, writes both into a copy of
+  the vehicle file, and the η* step flight of ``test_steps`` flown with the PX4 file meets the 10 % rise-time
+  bound of the desired body (N = I; ``STEP_INERTIAS``).
 * Limits so tight that the first step trips them: the task aborts, the app leaves to the autopilot's hold and
   nothing is written.
 
@@ -28,9 +28,10 @@ import numpy as np
 import pytest
 
 from offboard.config.airframe import load_airframe
+from offboard.config.paths import config_dir
+from sim.sensors import load_real_world
 from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, lockstep_app_args, start_vehicle
 from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
-from tests.sim.test_autopilot_rate_loop import rise_time as emulator_rise_time
 
 pytestmark = pytest.mark.e2e
 AXES = ("roll", "pitch", "yaw")
@@ -81,22 +82,27 @@ def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicl
     assert code == 0, f"{autopilot}: exit {code}: {err[-2000:]}"
     assert doc["flight"]["exit_reason"] == "task identify: complete"
     assert doc["autopilot"] == autopilot and doc["method"] == "step windows"
-    written = doc["written"]["values"]
+    written = doc["written"]
+    rw = load_real_world(config_dir() / "realworld" / f"{autopilot}.toml")  # the realistic world's own figures
+    assert rw.lag is not None
     for i, axis in enumerate(AXES):
-        want = emulator_rise_time(autopilot, i)  # the emulator's own 63 % rise time, measured in process
         f = doc["rate_loop"][axis]
-        got = f["rise_time_63_s"]
-        print(f"{autopilot} {axis}: identified 63 % rise {got:.4f} s vs emulator {want:.4f} s "
-              f"({100 * (got / want - 1):+.1f} %), R^2 {f['r_squared']:.3f}, first edges {f['edge_rise_63_s']:.4f} s")
-        assert got == pytest.approx(want, rel=0.15), axis
+        print(f"{autopilot} {axis}: dead time {f['delay_s']:.4f} s (world {rw.dead_time[i]:.3f}), lag "
+              f"{f['time_constant_s']:.4f} s (world {rw.lag[i]:.3f}), R^2 {f['r_squared']:.3f}")
+        assert f["delay_s"] == pytest.approx(rw.dead_time[i], rel=0.10), axis
+        assert f["time_constant_s"] == pytest.approx(rw.lag[i], rel=0.10), axis
         assert f["r_squared"] > 0.9 and f["windows"] == 2
-        assert written[i] == pytest.approx(got, abs=1e-5)
+        assert written["values"][i] == pytest.approx(f["time_constant_s"], abs=1e-5)
+        assert written["dead_times"][i] == pytest.approx(f["delay_s"], abs=1e-5)
     af = load_airframe(vehicle)  # still a valid vehicle file, the other autopilot's constants untouched
-    other = af.rate_time_constants_ardupilot if autopilot == "px4" else af.rate_time_constants_px4
-    assert other == ((0.03, 0.03, 0.15) if autopilot == "px4" else (0.075, 0.075, 0.4))
-    assert tuple(af.rate_time_constants(autopilot)) == pytest.approx(written)
+    shipped = load_airframe(ROOT / "config/vehicles/quad_x.toml")
+    other = "ardupilot" if autopilot == "px4" else "px4"
+    assert af.rate_time_constants(other) == shipped.rate_time_constants(other)
+    assert af.rate_dead_times(other) == shipped.rate_dead_times(other)
+    assert tuple(af.rate_time_constants(autopilot)) == pytest.approx(written["values"])
+    assert tuple(af.rate_dead_times(autopilot)) == pytest.approx(written["dead_times"])
     text = vehicle.read_text()
-    assert "# kg  (paper Sec. V: m = 1 kg)" in text and "# Closed-loop time constants [s]" in text  # comments kept
+    assert "# kg  (paper Sec. V: m = 1 kg)" in text and "# The autopilot's body-rate loop" in text  # comments kept
     hover, r2 = doc["hover_thrust"]["value"], doc["hover_thrust"]["r_squared"]
     print(f"{autopilot}: hover thrust {hover:.4f} (true 0.4905), R^2 {r2:.3f}")
     assert hover == pytest.approx(0.4905, rel=0.01)  # Mixer.hover_thrust of quad_x.toml
@@ -126,7 +132,7 @@ async def test_identify_both_personalities_then_fly_steps_with_the_written_file(
         eul = np.array([truth.euler(s) for s in truth.samples])
         yaw = np.unwrap(eul[:, 2])
         (t_roll, d_roll), _, (t_yaw, d_yaw), _ = STEPS
-        roll_rise = measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0])
+        roll_rise = measured_rise_time(t, eul[:, 0], t0 + t_roll, d_roll[0], target=d_roll[0])
         yaw_rise = measured_rise_time(t, yaw, t0 + t_yaw, d_yaw[2])
         roll_m, yaw_m = model_rise_time(n, kr[0], kp[0]), model_rise_time(n, kr[2], kp[2])
         print(f"px4 with identified T_r, N = {n}: roll rise {roll_rise:.3f} s (model {roll_m:.3f}, "

@@ -64,7 +64,7 @@ from offboard.telemetry.wrench import SensorWrench
 from sim.autopilot.control import Mixer
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
-from tests.e2e.harness import ROOT, Truth, fly_subprocess, start_vehicle
+from tests.e2e.harness import IDEAL, ROOT, Truth, fly_subprocess, start_vehicle
 
 KP, KP_YAW = 16.0, 4.0
 WORLD = "tests/e2e/worlds/roll_impulse_tool.toml"
@@ -274,7 +274,7 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     kr, kry = desired.damping_rot[0][0], desired.damping_rot[2][2]
     d = tmp_path / f"n{n}"
     d.mkdir()
-    async with start_vehicle("--truth-rate", "200", "--px4-version", "1.13",
+    async with start_vehicle(*IDEAL, "--truth-rate", "200", "--px4-version", "1.13",  # paper-like: the ideal world
                               "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
         truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(

@@ -40,4 +40,5 @@ async def test_two_lockstep_hovers_with_one_seed_give_the_same_figures(tmp_path)
     assert abs(a["cycles"] - b["cycles"]) <= 0.01 * a["cycles"]
     assert a["position_error_max_m"] == pytest.approx(b["position_error_max_m"], rel=0.15)
     assert a["position_error_rms_m"] == pytest.approx(b["position_error_rms_m"], rel=0.20)
-    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 0.05
+    # the realistic PX4-like estimate (docs/realworld.md): the hover error against it stays below the acceptance's 1 m
+    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 1.0

@@ -37,7 +37,8 @@ pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip insta
 pytestmark = pytest.mark.e2e
 SPEEDUP = "2"
 LOITER, BRAKE, LAND, GUIDED = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED"))
-BOUND = 0.15  # m, issue #5 acceptance
+BOUND = 0.15  # m, issue #5 acceptance (the ArduPilot-like estimate of the realistic world)
+BOUNDS = {"px4": 1.5, "ardupilot": BOUND}  # m on the truth: the PX4-like estimate wanders 0.5-1 m (docs/realworld.md)
 
 
 def _app(argv, tmp_path) -> FlightSupervisor:
@@ -108,9 +109,10 @@ async def test_hover_from_the_ground_within_bound(tmp_path, autopilot, extra):
     yaw_err = max(abs(math.remainder(truth.euler(s)[2] - app.task.yaw, 2 * math.pi)) for s in window)
     s = _report(f"mavsdk {autopilot}", app)
     print(f"mavsdk {autopilot}: max position error {err:.4f} m (truth), yaw {math.degrees(yaw_err):.3f} deg")
-    assert err < BOUND
+    assert err < BOUNDS[autopilot]
     assert math.degrees(yaw_err) < 2.0
-    assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < BOUND
+    assert s["truth_error_max_m"] is not None and s["truth_error_max_m"] < BOUNDS[autopilot]
+    assert s["position_error_max_m"] < (1.0 if autopilot == "px4" else BOUND)  # against the estimate
     # the loop ran at the ATTITUDE rate asked (250 Hz) on the vehicle clock, one setpoint per cycle
     assert s["loop_rate_hz_vehicle"] == pytest.approx(250.0, rel=0.02)
     assert s["setpoints_sent"] == s["cycles"]

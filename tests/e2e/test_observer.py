@@ -28,7 +28,7 @@ from offboard.records.energy import (
 )
 from offboard.tasks.slide import tip_position
 from sim.emulator_world import load_world
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
 # Real time: the slide's first contact is an impact whose absorption depends on the loop's timing; at 2x on this
@@ -70,9 +70,9 @@ async def _slide(tmp_path, world_task, wrench, *extra):
     ceiling = load_world(world).ceiling
     assert ceiling is not None
     task = ["--task-file", task_file] if task_file else []
-    async with start_vehicle("--seed", SEED, "--world", world) as emu:
+    async with start_vehicle(*IDEAL, "--seed", SEED, "--world", world) as emu:  # the paper's contact: ideal world
         truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", wrench, "--arm",
+        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", wrench, "--arm", *IDEAL_VEHICLE,
                        "--desired", "config/desired/slide.toml", *task, *extra], tmp_path / wrench)
         code = await app.run()
         truth.close()

@@ -34,7 +34,7 @@ from offboard.physics import DesiredPhysics, IdaPbcController, VehicleParams
 from offboard.physics.rotations import wrap_angle
 from offboard.tasks.factory import make_task
 from offboard.vehicle.personality import personality_from_heartbeat
-from tests.e2e.harness import Client, app_for, fly_subprocess, read_until, start_vehicle
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, Client, app_for, fly_subprocess, read_until, start_vehicle
 from tests.e2e.test_steps import measured_rise_time, model_rise_time
 
 pytestmark = pytest.mark.e2e
@@ -183,8 +183,8 @@ async def test_ground_station_reshapes_the_body_in_flight(tmp_path):
     task = tmp_path / "roll_steps.toml"
     task.write_text(TASK)
     args = ["--task", "step", "--task-file", str(task), "--arm", "--output", "rates", "--desired-inertia", "1,1,1",
-            "--stiffness", ",".join(map(str, KP)), "--damping-rot", ",".join(map(str, KR_OLD))]
-    async with start_vehicle("--gcs", "udpin://127.0.0.1:0") as emu:
+            "--stiffness", ",".join(map(str, KP)), "--damping-rot", ",".join(map(str, KR_OLD)), *IDEAL_VEHICLE]
+    async with start_vehicle(*IDEAL, "--gcs", "udpin://127.0.0.1:0") as emu:  # rise-time figures: the ideal world
         client = await Client.open(f"udpout://127.0.0.1:{emu.ready['gcs_local_port']}", sysid=255, compid=190,
                                    keep=True)
         log_dir = tmp_path / "app"

@@ -7,16 +7,16 @@ import math
 import pytest
 
 from offboard.tasks.slide import tip_position
-from tests.e2e.harness import PX4_HOLD, Truth, app_for, start_vehicle
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e
 
 
 async def _slide(tmp_path, world):
     emu_args = ["--world", world] if world else []
-    async with start_vehicle(*emu_args) as emu:
+    async with start_vehicle(*IDEAL, *emu_args) as emu:  # the paper's Sec. V contact task: the ideal world
         truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm",
+        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *IDEAL_VEHICLE,
                        "--desired", "config/desired/slide.toml"], tmp_path)
         code = await app.run()
         truth.close()

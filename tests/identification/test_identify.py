@@ -266,3 +266,28 @@ def test_hover_thrust_from_the_first_climb_on_with_the_known_drag():
     assert hover.hover_thrust == pytest.approx(hover_true, rel=0.005) and hover.r_squared > 0.95
     whole = fit_hover_thrust(t, thrust, np.ones_like(t), vz, g, drag)  # the ground included
     assert whole.r_squared < hover.r_squared
+
+
+def test_identify_from_the_recorded_ardupilot_sitl_flight(tmp_path, capsys):
+    """``--from-tlog`` on the real ArduPilot Copter SITL flight (tests/data/sitl, gzip'd .tlog and its CSV): the
+    figures of docs/realworld.md, dead time and lag per axis, and both written."""
+    tlog = ROOT / "tests" / "data" / "sitl" / "ardupilot-identify.tlog.gz"
+    vehicle = tmp_path / "vehicle.toml"
+    shutil.copy(ROOT / "config" / "vehicles" / "ardupilot_sitl_quad_plus.toml", vehicle)
+    assert cli(["identify", "--from-tlog", str(tlog), "--vehicle", str(vehicle), "--write", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["autopilot"] == "ardupilot" and doc["method"] == "step windows"
+    f = doc["rate_loop"]
+    for axis in ("roll", "pitch"):  # SITL: 0.030 s dead time + 0.029 s lag
+        assert f[axis]["delay_s"] == pytest.approx(0.030, rel=0.1), axis
+        assert f[axis]["time_constant_s"] == pytest.approx(0.029, rel=0.1), axis
+        assert f[axis]["r_squared"] > 0.95
+    # yaw: 63 % rise 0.275 s = 0.18 s + 0.09 s (the 0.10 + 0.154 s of the first report sat on the old 0.1 s bound)
+    assert f["yaw"]["rise_time_63_s"] == pytest.approx(0.275, rel=0.05)
+    assert f["yaw"]["delay_s"] > 0.1
+    assert doc["hover_thrust"]["value"] == pytest.approx(0.368, abs=0.005)  # SITL's hover throttle
+    from offboard.config.airframe import load_airframe
+
+    af = load_airframe(vehicle)
+    assert af.rate_dead_times_ardupilot[0] == pytest.approx(f["roll"]["delay_s"], abs=1e-5)
+    assert af.rate_time_constants_ardupilot[2] == pytest.approx(f["yaw"]["time_constant_s"], abs=1e-5)
