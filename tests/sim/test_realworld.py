@@ -38,7 +38,7 @@ def test_the_velocity_error_is_the_derivative_of_the_position_error():
                                                       ("ardupilot", (0.005, 0.06), (0.02, 0.2))])
 def test_the_estimate_spreads_and_wanders_like_the_autopilot(ap, spread, wander):
     w = load_real_world(config_dir() / "realworld" / f"{ap}.toml")
-    p, v, _ = _errors(w, 1, 200.0)
+    p, _, _ = _errors(w, 1, 200.0)
     n = round(20.0 / 0.002)
     windows = [p[i:i + n].std(axis=0) for i in range(0, len(p) - n, n)]
     horiz = float(np.mean([np.hypot(s[0], s[1]) for s in windows]))
