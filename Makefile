@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo bench realworld clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,11 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+
+# issue 12's acceptance on the realistic emulator, 5 seeds per personality (long: ~80 flights); writes
+# docs/realworld-figures.md
+realworld: $(STAMP)
+	$(PY) bench/realworld.py --seeds 5
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -146,12 +146,15 @@ async def main(argv: list[str] | None = None) -> int:
                     r.update(ap=ap, seed=seed, wall_s=round(time.time() - t0, 1))
                     results.setdefault(f"{ap}:{name}", []).append(r)
                     print(json.dumps(r, default=str), flush=True)
+                    _write(Path(a.out), results, a, time.time() - t_start, partial=True)  # a long run shows progress
     _write(Path(a.out), results, a, time.time() - t_start)
     return 0
 
 
-def _write(path: Path, results: dict[str, list[dict[str, Any]]], a: argparse.Namespace, wall: float) -> None:
+def _write(path: Path, results: dict[str, list[dict[str, Any]]], a: argparse.Namespace, wall: float,
+           partial: bool = False) -> None:
     lines = ["# Realistic-world acceptance figures (`make realworld`)", "",
+             *(["**Partial: the run was still going when this was written.**", ""] if partial else []),
              f"Written by `python bench/realworld.py --seeds {a.seeds} --autopilots {a.autopilots} --tasks {a.tasks}`"
              f" on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} ({wall / 60:.1f} min of wall time). "
              "Each flight against its own emulator in lockstep, default realistic world (config/realworld/), "
@@ -202,7 +205,8 @@ def _write(path: Path, results: dict[str, list[dict[str, Any]]], a: argparse.Nam
             lines += ["", f"The realistic world's own (end to end): dead time {list(rw.dead_time)} s, lag "
                       f"{list(rw.lag or ())} s.", ""]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {path}")
+    if not partial:
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -50,6 +50,11 @@ kind = "step"
 altitude = 2.0
 steps = [[1.0, [0.15, 0.0, 0.0]], [5.0, [0.0, 0.0, 0.0]]]
 step_hold = 3.0
+
+[reach]  # the ideal world's raw rule: the steps' rise times assume a vehicle at rest before the first step
+tolerance = 0.1
+speed = 0.2
+filter_time = 0.0
 """
 RHO_TOL, TAU_TOL = 2e-4, 2e-5  # N, N m: the CSV keeps 6 significant digits of every input
 
