@@ -14,8 +14,8 @@ pytestmark = pytest.mark.e2e
 LOITER, BRAKE, LAND, GUIDED_NOGPS = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED_NOGPS"))
 
 
-async def _run(tmp_path, *args):
-    async with start_vehicle("--autopilot", "ardupilot") as emu:
+async def _run(tmp_path, *args, emu_args=()):
+    async with start_vehicle("--autopilot", "ardupilot", *emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", *args], tmp_path)
         code = await app.run()
@@ -76,3 +76,17 @@ async def test_actuator_output_is_refused_on_ardupilot(tmp_path):
     assert code == 2
     assert "ArduPilot has no torque/actuator setpoint over MAVLink" in app.stats.exit_reason
     assert app.stats.sent == 0 and not any(s.armed for s in truth.samples)
+
+
+async def test_the_sitl_quad_plus_vehicle_file_flies(tmp_path):
+    """config/vehicles/ardupilot_sitl_quad_plus.toml (ArduPilot's SITL `--model +`, 3 kg, plus layout, thrust curve
+    from MOT_THST_HOVER and MOT_THST_EXPO) for both the emulator's plant and the app, on the realistic world."""
+    vehicle = ("--vehicle", "config/vehicles/ardupilot_sitl_quad_plus.toml")
+    app, code, truth = await _run(tmp_path, "--duration", "10", "--set-guid-options", "--thrust-source", "autopilot",
+                                  *vehicle, emu_args=vehicle)
+    assert code == 0, app.stats.exit_reason
+    reached = app.task.reach.reached_at
+    window = [s for s in truth.samples if reached <= s.t <= reached + 10.0]
+    err = max(math.dist(s.position, app.task.target) for s in window)
+    print(f"ardupilot SITL quad +: max position error {err:.4f} m (truth)")
+    assert err < 0.15 and app.stats.summary()["position_error_max_m"] < 0.15

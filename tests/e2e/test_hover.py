@@ -90,3 +90,26 @@ async def test_actuator_output_is_refused_on_px4_1_15(tmp_path):
     assert code == 2
     assert "silently drops SET_ACTUATOR_CONTROL_TARGET" in app.stats.exit_reason
     assert not any(s.armed for s in truth.samples)
+
+
+async def test_unknown_firmware_version_is_judged_from_the_vehicles_answer(tmp_path):
+    """PX4 built from a tree without git tags reports 0.0.0 (``--px4-version main``): unknown, not ≤ 1.13. The app
+    tries ``--output actuator``, PX4 ≥ 1.14 refuses OFFBOARD, and the refusal says why and what to use."""
+    app, code, truth = await _hover(tmp_path, ("--px4-version", "main"), ["--output", "actuator"])
+    assert code == 2, app.stats.exit_reason
+    assert any("reports firmware 0.0.0" in m and "version is unknown" in m for m in app.stats.messages)
+    assert "did not take the SET_ACTUATOR_CONTROL_TARGET stream as an offboard signal" in app.stats.exit_reason
+    assert "use --output rates" in app.stats.exit_reason
+    assert not any(s.armed for s in truth.samples)
+
+
+async def test_a_hover_point_not_reached_times_out_with_exit_3_and_the_reason(tmp_path):
+    task = tmp_path / "tight.toml"
+    task.write_text('[task]\nkind = "hover"\naltitude = 2.0\n\n[reach]\ntolerance = 0.001\nspeed = 0.001\n'
+                    'timeout = 4.0\n')
+    app, code, truth = await _hover(tmp_path, (), ["--task-file", str(task)], duration=5.0)
+    assert code == 3, app.stats.exit_reason
+    reason = app.stats.exit_reason
+    assert reason.startswith("task hover: timeout: the hover point") and "was not reached within 4 s" in reason
+    assert "filtered distance" in reason and "(limit 0.001 m" in reason
+    assert truth.samples[-1].custom_mode == PX4_HOLD and truth.samples[-1].armed  # handed back, still flying
