@@ -22,7 +22,7 @@ import pytest
 from offboard.cli.main import main as offboard_main
 from offboard.records import plot
 from offboard.records.log import CSV_COLUMNS, StepLog, TlogWriter
-from tests.e2e.harness import app_for, start_vehicle
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, app_for, start_vehicle
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 WALL0 = 1_797_000_000.0  # Unix time [s] of vehicle time 0 in the synthetic .tlog
@@ -125,8 +125,8 @@ def slide_logs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     log_dir = tmp_path_factory.mktemp("slide")
 
     async def fly() -> tuple[Path, Path]:
-        async with start_vehicle("--world", "tests/e2e/worlds/ceiling.toml") as emu:
-            app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm",
+        async with start_vehicle(*IDEAL, "--world", "tests/e2e/worlds/ceiling.toml") as emu:  # the paper's slide
+            app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *IDEAL_VEHICLE,
                            "--desired", "config/desired/slide.toml"], log_dir)
             code = await app.run()
         assert code == 0, app.stats.exit_reason
