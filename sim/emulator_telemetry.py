@@ -32,15 +32,20 @@ class Telemetry:
         self.emu = emu
         rw = emu.real_world
         self.jitter = rw.jitter if rw is not None else 0.0
-        self._jitter_rng = random.Random(emu.cfg.seed + 3)
+        self._seed = emu.cfg.seed
+        self._jitter_rngs: dict[str, random.Random] = {}  # one per message: its draws do not depend on the others
         self._offsets: dict[str, float] = {}
 
     def interval(self, name: str, interval: float) -> float:
         """Simulated time [s] to the next ``name`` of a stream of period ``interval`` [s]: the period, moved by
-        the realistic world's telemetry jitter (each message a seeded uniform 0..jitter after its slot)."""
+        the realistic world's telemetry jitter (each message a seeded uniform 0..jitter after its slot; each message
+        name has its own generator, so a stream's offsets do not depend on when the others were requested)."""
         if self.jitter <= 0.0 or name in ("HEARTBEAT", "TRUTH", "EMUSTATS"):
             return interval
-        new = self._jitter_rng.uniform(0.0, self.jitter)
+        rng = self._jitter_rngs.get(name)
+        if rng is None:
+            rng = self._jitter_rngs[name] = random.Random(f"{self._seed}:{name}")
+        new = rng.uniform(0.0, self.jitter)
         old = self._offsets.get(name, 0.0)
         self._offsets[name] = new
         return interval + new - old

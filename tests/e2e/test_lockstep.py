@@ -14,18 +14,33 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.harness import fly_subprocess, start_vehicle
+from tests.e2e.harness import IDEAL, fly_subprocess, start_vehicle
 
 pytestmark = pytest.mark.e2e
 PERIOD = 0.004  # s, one ATTITUDE period at the app's 250 Hz
 
 
+HOVER_RAW_REACH = """[task]
+kind = "hover"
+altitude = 2.0
+
+[reach]  # the raw rule (no low-pass): the figures compared below then start from the same sample in both runs
+tolerance = 0.1
+speed = 0.2
+filter_time = 0.0
+"""
+
+
 async def _hover(tmp_path: Path, name: str) -> dict:
-    async with start_vehicle("--lockstep-at-boot", "--seed", "5") as emu:
+    # the scheduler's determinism in the clean world: the realistic world's telemetry jitter moves the app's arming
+    # and mode confirmations by whole retries when the app's start meets the free-running boot differently
+    async with start_vehicle(*IDEAL, "--lockstep-at-boot", "--seed", "5") as emu:
         d = tmp_path / name
         d.mkdir()
+        task = d / "hover.toml"
+        task.write_text(HOVER_RAW_REACH)
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, "--task", "hover", "--arm",
-                                                   "--duration", "3"], d)
+                                                   "--task-file", str(task), "--duration", "3"], d)
     assert code == 0, summary.get("exit_reason", err[-2000:])
     return summary
 
@@ -40,5 +55,4 @@ async def test_two_lockstep_hovers_with_one_seed_give_the_same_figures(tmp_path)
     assert abs(a["cycles"] - b["cycles"]) <= 0.01 * a["cycles"]
     assert a["position_error_max_m"] == pytest.approx(b["position_error_max_m"], rel=0.15)
     assert a["position_error_rms_m"] == pytest.approx(b["position_error_rms_m"], rel=0.20)
-    # the realistic PX4-like estimate (docs/realworld.md): the hover error against it stays below the acceptance's 1 m
-    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 1.0
+    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 0.05

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+from pathlib import Path
 import sys
 
 import pytest
@@ -213,7 +214,10 @@ async def test_cli_dispatches_to_mavsdk(tmp_path):
         truth.close()
     assert code == 0, err[-2000:]
     assert doc["backend"] == "mavsdk" and doc["exit_reason"] == "duration 3 s reached"
-    assert doc["truth_error_max_m"] < BOUND
+    assert doc["truth_error_max_m"] < BOUNDS["px4"]  # the realistic PX4-like estimate
+    assert doc["mavsdk_log"] and Path(doc["mavsdk_log"]).is_file()  # MAVSDK's own lines: in the log directory
+    assert "MAVSDK version" in Path(doc["mavsdk_log"]).read_text()
+    assert "MAVSDK version" not in err  # and not between the app's lines
     assert truth.samples[-1].custom_mode == PX4_HOLD
 
 
