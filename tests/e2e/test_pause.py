@@ -24,7 +24,7 @@ import time
 
 import pytest
 
-from tests.e2e.harness import PX4_HOLD, PX4_OFFBOARD, ROOT, Truth, start_emulator
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, PX4_OFFBOARD, ROOT, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e
 SPEEDUP = "3"
@@ -57,11 +57,13 @@ async def _pause(pids: list[int], seconds: float) -> None:
 
 
 async def _flight(tmp_path, who: str, pause_s: float, pauses: int):
-    async with start_emulator("--speedup", SPEEDUP) as emu:
+    # the ideal world: the subject is wall-clock silence, judged from a hover held within 5 cm of its altitude
+    async with start_emulator(*IDEAL, "--speedup", SPEEDUP) as emu:
         truth = await Truth.open(emu.truth_url)
         summary = tmp_path / f"{who}.json"
         cmd = [sys.executable, "-m", "offboard.cli", "fly", "--connect", emu.api_url, "--truth", emu.truth_url,
-               "--task", "hover", "--arm", "--duration", "12", "--log-dir", str(tmp_path / who), "--no-status",
+               "--task", "hover", "--arm", "--duration", "12", *IDEAL_VEHICLE, "--log-dir", str(tmp_path / who),
+               "--no-status",
                "--summary-json", str(summary)]
         app = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.DEVNULL,
                                                    stderr=asyncio.subprocess.PIPE)
