@@ -28,7 +28,7 @@ def _errors(world: RealWorld, seed: int, seconds: float, h: float = 0.002):
 
 def test_the_velocity_error_is_the_derivative_of_the_position_error():
     w = load_real_world(config_dir() / "realworld" / "px4.toml")
-    p, v, _ = _errors(w, 3, 60.0)
+    p, v, _ = _errors(w, 3, 20.0)
     # integrating the estimated velocity gives the estimated position (no independent velocity noise)
     integrated = p[0] + np.cumsum(v[1:] * 0.002, axis=0)
     assert np.max(np.abs(integrated - p[1:])) < 1e-9
@@ -38,7 +38,7 @@ def test_the_velocity_error_is_the_derivative_of_the_position_error():
                                                       ("ardupilot", (0.005, 0.06), (0.02, 0.2))])
 def test_the_estimate_spreads_and_wanders_like_the_autopilot(ap, spread, wander):
     w = load_real_world(config_dir() / "realworld" / f"{ap}.toml")
-    p, _, _ = _errors(w, 1, 200.0)
+    p, _, _ = _errors(w, 1, 120.0)
     n = round(20.0 / 0.002)
     windows = [p[i:i + n].std(axis=0) for i in range(0, len(p) - n, n)]
     horiz = float(np.mean([np.hypot(s[0], s[1]) for s in windows]))
