@@ -26,6 +26,7 @@ from offboard.config.paths import config_dir
 SCENARIOS = ("fig3", "fig4", "fig6", "fig7")
 ROOT = Path(__file__).resolve().parents[2]
 WORLD = config_dir() / "emulator" / "ceiling_flat.toml"
+IDEAL_VEHICLE = ("--vehicle", str(config_dir() / "vehicles" / "quad_x_ideal.toml"))  # matches the ideal rate loop
 READY = "EMULATOR READY "
 
 
@@ -40,8 +41,9 @@ def _run_scenarios(out: Path) -> list[str]:
 
 
 def _start_emulator(speedup: float, world: Path) -> tuple[subprocess.Popen[str], dict]:
-    cmd = [sys.executable, "-m", "sim", "--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup", str(speedup),
-           "--world", str(world)]
+    # the paper's contact task (Sec. V): the emulator's clean world, not its realistic default (docs/realworld.md)
+    cmd = [sys.executable, "-m", "sim", "--ideal", "--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup",
+           str(speedup), "--world", str(world)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     for line in proc.stdout:  # blocks until the emulator prints its ready line (or exits)
@@ -76,8 +78,8 @@ def _flights(out: Path, speedup: float) -> list[str]:
     url = f"udpout://127.0.0.1:{ready['api_local_port']}"
     try:
         flights = (
-            ("hover", ["--task", "hover", "--altitude", "1.0", "--duration", "10"]),
-            ("slide", ["--task", "slide", "--wrench", "sensor",
+            ("hover", ["--task", "hover", "--altitude", "1.0", "--duration", "10", *IDEAL_VEHICLE]),
+            ("slide", ["--task", "slide", "--wrench", "sensor", *IDEAL_VEHICLE,
                        "--desired", str(config_dir() / "desired" / "slide.toml")]),
         )
         for name, extra in flights:

@@ -16,7 +16,7 @@ from sim.autopilot.control import Mixer
 from sim.emulator import Emulator, EmulatorConfig, World
 
 AF = load_airframe("config/vehicles/quad_x.toml")
-TARGETS = {"px4": AF.rate_time_constants_px4, "ardupilot": AF.rate_time_constants_ardupilot}
+TARGETS = {"px4": AF.rate_rise_times("px4"), "ardupilot": AF.rate_rise_times("ardupilot")}  # ideal: dead + lag
 
 
 def test_mixer_is_px4_4001_mix() -> None:
@@ -102,14 +102,17 @@ def test_yaw_is_about_five_times_slower_than_roll_on_px4() -> None:
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("axis", [0, 2])
 def test_the_realistic_loop_rises_after_its_dead_time_and_lag(autopilot: str, axis: int) -> None:
-    """The realistic world's true rate (the plant's) reaches 63 % after the end-to-end dead time and lag of
-    config/realworld/<autopilot>.toml, less what is added after the plant (report latency, sampling)."""
+    """The realistic world's true rate (the plant's) reaches 63 % after its delay line (config/realworld: dead time
+    − pipeline) and its loop's two-point dead time and lag (what identify sees end to end is tested in e2e)."""
     from offboard.config.paths import config_dir
     from sim.sensors import load_real_world
 
     rw = load_real_world(config_dir() / "realworld" / f"{autopilot}.toml")
-    assert rw.lag is not None
+    built = rw.rate_loop()
+    assert built is not None
+    loop_lag, line = built
     tr = rise_time(autopilot, axis, ideal=False)
-    expected = rw.lag[axis] + rw.dead_time[axis] - rw.latency - rw.pipeline
+    shape = _hovering(autopilot, ideal=False).ap.rate_ctrl.shape_dead_times[axis]  # the loop's own two-point dead time
+    expected = line[axis] + shape + loop_lag[axis]  # the plant's 63 % rise: delay line + the loop's dead time + lag
     print(f"{autopilot} axis {'rpy'[axis]}: realistic 63 % rise {tr:.4f} s (expected {expected:.4f} s)")
     assert tr == pytest.approx(expected, rel=0.12)
