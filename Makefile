@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # pytest-xdist workers: lockstep flights repeat bit for bit whatever the load (docs/lockstep.md), so two at once
 TEST_WORKERS ?= 2
 
-.PHONY: venv test lint demo bench faults clean
+.PHONY: venv test lint demo bench faults realworld clean
 
 venv: $(STAMP)
 
@@ -37,6 +37,10 @@ faults: $(STAMP)
 	rm -rf out/faults
 	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -rxX tests/faults
 	$(PY) -m tests.faults.report out/faults docs/faults.md
+# issue 12's acceptance on the realistic emulator, 5 seeds per personality (long: ~80 flights); writes
+# docs/realworld-figures.md
+realworld: $(STAMP)
+	$(PY) bench/realworld.py --seeds 5
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

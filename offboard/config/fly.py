@@ -34,6 +34,7 @@ from offboard.config.paths import config_dir
 from offboard.link.urls import parse_url
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, check_compatible
 from offboard.physics.rotations import Vec3
+from offboard.tasks.base import ReachParams
 from offboard.tasks.identify import IdentifyParams
 from offboard.tasks.position_loop import PositionGains
 from offboard.tasks.slide import SlideParams
@@ -145,6 +146,9 @@ class TaskConfig:
         Step task: seconds after the last step before hovering again.
     identify : IdentifyParams
         Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
+    reach : ReachParams
+        When the hover point counts as reached (filtered distance and speed, settle time) and how long reaching it
+        may take (``[reach]``; :class:`offboard.tasks.base.ReachParams`).
     """
 
     kind: str = "hover"
@@ -160,6 +164,7 @@ class TaskConfig:
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
     step_hold: float = 5.0
     identify: IdentifyParams = field(default_factory=IdentifyParams)
+    reach: ReachParams = field(default_factory=ReachParams)
 
     def __post_init__(self) -> None:
         if self.kind not in TASKS:
@@ -264,6 +269,9 @@ class FlyOptions:
     backend : str
         "mavlink" (the app's own pymavlink link, default) or "mavsdk" (MAVSDK-Python's telemetry and offboard
         plugins; the ``mavsdk`` extra).
+    mavsdk_log_console : bool
+        With the MAVSDK backend, print MAVSDK's own log lines on the console too (default: they go only to
+        ``<log_dir>/mavsdk-<time>.log``, so they do not interleave with the app's output).
     """
 
     output: str = "rates"
@@ -292,6 +300,7 @@ class FlyOptions:
     status: bool = True
     truth: str | None = None
     backend: str = "mavlink"
+    mavsdk_log_console: bool = False
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -480,6 +489,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")
+    f.add_argument("--mavsdk-log-console", action="store_true", default=None,
+                   help="--backend mavsdk: also print MAVSDK's own log lines (default: only into the log directory)")
     f.add_argument("--truth", default=None,
                    help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT")
 
@@ -535,7 +546,7 @@ def _desired_overrides(ns: argparse.Namespace) -> dict[str, Any]:
 
 # (TaskConfig field, task-file table, class) of the task's sub-tables.
 _TASK_PARTS = (("slide", "slide", SlideParams), ("gains", "position_loop", PositionGains),
-               ("identify", "identify", IdentifyParams))
+               ("identify", "identify", IdentifyParams), ("reach", "reach", ReachParams))
 
 
 def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:
@@ -647,11 +658,11 @@ def _plain(v: Any) -> Any:
 def to_toml(cfg: FlyConfig) -> str:
     """The effective configuration as TOML.
 
-    Tables: vehicle, desired, task, slide, position_loop, identify, link, options.
+    Tables: vehicle, desired, task, slide, position_loop, identify, reach, link, options.
     """
     a = cfg.airframe
     task = asdict(cfg.task)
-    slide, gains, ident = task.pop("slide"), task.pop("gains"), task.pop("identify")
+    slide, gains, ident, reach = task.pop("slide"), task.pop("gains"), task.pop("identify"), task.pop("reach")
     doc = {
         "sources": list(cfg.sources),
         "vehicle": {
@@ -665,6 +676,7 @@ def to_toml(cfg: FlyConfig) -> str:
         "slide": slide,
         "position_loop": gains,
         "identify": ident,
+        "reach": reach,
         "link": asdict(cfg.link),
         "options": asdict(cfg.options),
     }

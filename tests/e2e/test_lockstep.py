@@ -1,6 +1,6 @@
 """Lockstep flights repeat bit for bit (issue: lockstep emulation): two hovers against ``python -m sim
---lockstep-at-boot --seed 5 --noise`` (the harness's default emulator for an app flight), the app in its own process
-with ``--lockstep``, flown at the same time on a shared machine.
+--lockstep-at-boot --seed 5`` (the harness's default emulator for an app flight), in the realistic world and in
+the ``--ideal`` one, the app in its own process with ``--lockstep``, flown at the same time on a shared machine.
 
 Why they repeat (docs/lockstep.md): simulated time waits for the app from boot; every wait of the app counts vehicle
 time; the app settles after each message that woke its supervisor, so what it sends is a function of what it
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.harness import fly_subprocess, start_vehicle
+from tests.e2e.harness import IDEAL, fly_subprocess, start_vehicle
 
 pytestmark = pytest.mark.e2e
 WALL_COLUMNS = {"latency_ms"}  # the only CSV columns that read the wall clock
@@ -43,7 +43,7 @@ def _figures(summary: dict) -> dict:
     return {k: v for k, v in summary.items() if k not in WALL_KEYS}
 
 
-@pytest.mark.parametrize("world", [(), ("--noise",)], ids=["clean", "noise"])
+@pytest.mark.parametrize("world", [IDEAL, ()], ids=["ideal", "realistic"])
 async def test_two_lockstep_hovers_with_one_seed_are_the_same_flight(tmp_path, world):
     (a, rows_a), (b, rows_b) = await asyncio.gather(_hover(tmp_path, "a", *world), _hover(tmp_path, "b", *world))
     print({k: (a.get(k), b.get(k)) for k in ("cycles", "position_error_max_m", "position_error_rms_m", "phases")})
@@ -55,4 +55,5 @@ async def test_two_lockstep_hovers_with_one_seed_are_the_same_flight(tmp_path, w
     fa, fb = _figures(a), _figures(b)
     assert fa == fb, {k: (fa.get(k), fb.get(k)) for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k)}
     assert a["missed_cycles"] == 0
-    assert max(a["position_error_max_m"], b["position_error_max_m"]) < 0.05 + 0.1 * bool(world)
+    # the clean world holds within 5 cm; the realistic one (PX4's GPS-aided estimate, docs/realworld.md) within 1 m
+    assert max(a["position_error_max_m"], b["position_error_max_m"]) < (0.05 if world else 1.0)

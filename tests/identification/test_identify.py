@@ -92,8 +92,11 @@ def test_identify_from_a_tlog_and_write_the_vehicle_file(tmp_path, capsys):
     from offboard.config.airframe import load_airframe
 
     af = load_airframe(vehicle)
-    assert af.rate_time_constants_px4 == pytest.approx([0.062, 0.062, 0.32], rel=0.05)
-    assert af.rate_time_constants_ardupilot == (0.03, 0.03, 0.15)  # the other autopilot's values are kept
+    for i, (tau, delay) in enumerate(TRUE.values()):  # the lag and the dead time, each into its own entry
+        assert af.rate_time_constants_px4[i] == pytest.approx(tau, rel=0.1, abs=0.004)
+        assert af.rate_dead_times_px4[i] == pytest.approx(delay, abs=0.004)
+    assert af.rate_time_constants_ardupilot == (0.029, 0.029, 0.154)  # the other autopilot's values are kept
+    assert af.rate_dead_times_ardupilot == (0.03, 0.03, 0.1)
     assert af.max_thrust == 5.0
 
 
@@ -201,12 +204,13 @@ def test_write_changes_only_the_rate_loop_line(tmp_path):
     vehicle = tmp_path / "v.toml"
     shutil.copy(ROOT / "config" / "vehicles" / "quad_x.toml", vehicle)
     before = vehicle.read_text().splitlines()
-    vals = write_vehicle_rate_loop(vehicle, "ardupilot", {"roll": 0.0331, "yaw": 0.1612})
-    assert vals == (0.0331, 0.03, 0.1612)  # pitch had no fit: kept
+    vals = write_vehicle_rate_loop(vehicle, "ardupilot", {"roll": 0.0331, "yaw": 0.1612}, {"roll": 0.021})
+    assert vals == (0.0331, 0.029, 0.1612)  # pitch had no fit: kept
     after = vehicle.read_text().splitlines()
     changed = [(a, b) for a, b in zip(before, after, strict=True) if a != b]
     assert len(before) == len(after) and changed == [
-        ("time_constants_ardupilot = [0.03, 0.03, 0.15]", "time_constants_ardupilot = [0.0331, 0.03, 0.1612]")]
+        ("time_constants_ardupilot = [0.029, 0.029, 0.154]", "time_constants_ardupilot = [0.0331, 0.029, 0.1612]"),
+        ("dead_times_ardupilot = [0.03, 0.03, 0.1]", "dead_times_ardupilot = [0.021, 0.03, 0.1]")]
     # an entry that is missing is added to [rate_loop]
     text = "\n".join(line for line in before if not line.startswith("time_constants_px4")) + "\n"
     vehicle.write_text(text)
@@ -216,8 +220,9 @@ def test_write_changes_only_the_rate_loop_line(tmp_path):
     from offboard.config.airframe import load_airframe
 
     af = load_airframe(vehicle)
-    assert af.rate_time_constants_px4 == (0.08, 0.081, 0.41) and af.rate_time_constants_ardupilot == (0.03, 0.03, 0.15)
-    assert "# Closed-loop time constants [s]" in vehicle.read_text()
+    assert af.rate_time_constants_px4 == (0.08, 0.081, 0.41)
+    assert af.rate_time_constants_ardupilot == (0.029, 0.029, 0.154)
+    assert "# The autopilot's body-rate loop per axis" in vehicle.read_text()
     with pytest.raises(ValueError, match="px4 or ardupilot"):
         write_vehicle_rate_loop(vehicle, "unknown", {"roll": 0.08})
 
@@ -261,3 +266,28 @@ def test_hover_thrust_from_the_first_climb_on_with_the_known_drag():
     assert hover.hover_thrust == pytest.approx(hover_true, rel=0.005) and hover.r_squared > 0.95
     whole = fit_hover_thrust(t, thrust, np.ones_like(t), vz, g, drag)  # the ground included
     assert whole.r_squared < hover.r_squared
+
+
+def test_identify_from_the_recorded_ardupilot_sitl_flight(tmp_path, capsys):
+    """``--from-tlog`` on the real ArduPilot Copter SITL flight (tests/data/sitl, gzip'd .tlog and its CSV): the
+    figures of docs/realworld.md, dead time and lag per axis, and both written."""
+    tlog = ROOT / "tests" / "data" / "sitl" / "ardupilot-identify.tlog.gz"
+    vehicle = tmp_path / "vehicle.toml"
+    shutil.copy(ROOT / "config" / "vehicles" / "ardupilot_sitl_quad_plus.toml", vehicle)
+    assert cli(["identify", "--from-tlog", str(tlog), "--vehicle", str(vehicle), "--write", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["autopilot"] == "ardupilot" and doc["method"] == "step windows"
+    f = doc["rate_loop"]
+    for axis in ("roll", "pitch"):  # SITL: 0.030 s dead time + 0.029 s lag
+        assert f[axis]["delay_s"] == pytest.approx(0.030, rel=0.1), axis
+        assert f[axis]["time_constant_s"] == pytest.approx(0.029, rel=0.1), axis
+        assert f[axis]["r_squared"] > 0.95
+    # yaw: 63 % rise 0.275 s = 0.18 s + 0.09 s (the 0.10 + 0.154 s of the first report sat on the old 0.1 s bound)
+    assert f["yaw"]["rise_time_63_s"] == pytest.approx(0.275, rel=0.05)
+    assert f["yaw"]["delay_s"] > 0.1
+    assert doc["hover_thrust"]["value"] == pytest.approx(0.368, abs=0.005)  # SITL's hover throttle
+    from offboard.config.airframe import load_airframe
+
+    af = load_airframe(vehicle)
+    assert af.rate_dead_times_ardupilot[0] == pytest.approx(f["roll"]["delay_s"], abs=1e-5)
+    assert af.rate_time_constants_ardupilot[2] == pytest.approx(f["yaw"]["time_constant_s"], abs=1e-5)
