@@ -40,7 +40,10 @@ async def _hover(tmp_path: Path, name: str, *world: str) -> tuple[dict, list[dic
 
 
 def _figures(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k not in WALL_KEYS}
+    out = {k: v for k, v in summary.items() if k not in WALL_KEYS}
+    if "binding" in out:  # the bound autopilot's address names the emulator's UDP port, chosen by the system
+        out["binding"] = {k: v for k, v in out["binding"].items() if k != "bound"}
+    return out
 
 
 @pytest.mark.parametrize("world", [IDEAL, ()], ids=["ideal", "realistic"])
