@@ -8,7 +8,8 @@ The inputs document of a flight case (every value a sweep path)::
     desired   the desired body ([desired] of config/desired/*.toml): desired.mass, desired.damping_rot[2] ...
     world     the emulator's world file (config/emulator/*.toml), {} for none: world.ceiling.height ...
     flight    the app's flags: duration [s], rate [Hz], wrench (none/sensor/observer), output (rates/actuator)
-    emulator  autopilot (px4/ardupilot), noise (bool), wander [m], latency [s], fault (the API link's faults,
+    emulator  autopilot (px4/ardupilot), ideal (bool: the clean world instead of the realistic default), noise
+              (bool), wander [m], latency [s], fault (the API link's faults,
               e.g. "loss=0.1,latency=0.02"), ft_rate [Hz], speedup ("max"), lockstep_timeout [s]
     vehicle   file (the vehicle TOML, app and emulator; relative to the shipped config/ when it lies there)
 
@@ -55,7 +56,8 @@ __all__ = ["FLIGHT_METRIC_DOCS", "FlightRunner", "emulator_args", "start_emulato
 
 READY = "EMULATOR READY "
 LINK_SILENCE = "0.5"  # s, the app's lost-link limit against a lockstep emulator (tests/e2e/harness.py)
-_EMULATOR_KEYS = {"autopilot", "noise", "wander", "latency", "fault", "ft_rate", "speedup", "lockstep_timeout"}
+_EMULATOR_KEYS = {"autopilot", "ideal", "noise", "wander", "latency", "fault", "ft_rate", "speedup",
+                  "lockstep_timeout"}
 _FLIGHT_KEYS = {"duration", "rate", "wrench", "output"}
 FLIGHT_METRIC_DOCS = {
     "exit_code": "the app's exit code (0: the task ran to its end)",
@@ -104,8 +106,11 @@ def emulator_args(doc: Mapping[str, Any], seed: int, world: Path | None) -> list
     if autopilot not in ("px4", "ardupilot"):
         raise ValueError(f"emulator.autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
     args += ["--autopilot", autopilot]
-    if not isinstance(e.get("noise", False), bool):
-        raise ValueError(f"emulator.noise must be true or false, got {e['noise']!r}")
+    for key in ("ideal", "noise"):
+        if not isinstance(e.get(key, False), bool):
+            raise ValueError(f"emulator.{key} must be true or false, got {e[key]!r}")
+    if e.get("ideal", False):
+        args.append("--ideal")  # the clean world (the realistic one is the emulator's default)
     if e.get("noise", False):
         args.append("--noise")
     for key, flag in (("wander", "--wander"), ("latency", "--latency"), ("ft_rate", "--ft-rate"),
