@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from offboard.tasks.slide import tip_position
-from tests.e2e.harness import Truth, app_for, start_vehicle
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, Truth, app_for, start_vehicle
 
 HOVER_ARGS = ("--task", "hover", "--arm", "--duration", "2", "--altitude", "1")
 SLIDE_ARGS = ("--task", "slide", "--wrench", "sensor", "--arm", "--desired", "config/desired/slide.toml",
@@ -59,7 +59,9 @@ async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, 
     """Fly ``task`` ("hover" or "slide") with ``fault`` (a :func:`sim.faults.parse_fault_spec` string, "" none);
     ``realtime`` (why) flies free-running at ``--speedup 2`` instead of in lockstep; ``cut_s`` > 0 cuts the API
     link both ways for that long (simulated seconds) once the task is in its hold (hover) or slide phase."""
-    emu_args = [*(SLIDE_WORLD if task == "slide" else ()), *emu_extra]
+    # the clean world (docs/realworld.md): a cell's subject is the link fault, and its bounds those of the clean
+    # flight (the realistic world's estimate alone wanders up to ~1 m from the truth)
+    emu_args = [*IDEAL, *(SLIDE_WORLD if task == "slide" else ()), *emu_extra]
     if fault:
         emu_args += ["--fault", f"api:{fault}"]
     if realtime:  # a loaded 2-core machine deschedules either process for more than the 150 ms lost-link floor
@@ -68,7 +70,7 @@ async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, 
     async with start_vehicle(*emu_args, realtime=realtime) as emu:
         truth = await Truth.open(emu.truth_url)
         argv = ["--connect", emu.api_url, "--truth", emu.truth_url, *(HOVER_ARGS if task == "hover" else SLIDE_ARGS),
-                *app_extra]
+                *IDEAL_VEHICLE, *app_extra]
         app = app_for(argv, tmp_path)
         watch = SetpointWatch()
         orig_open = app.backend.open
