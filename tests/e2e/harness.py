@@ -137,6 +137,10 @@ async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_T
 
 
 LOCKSTEP_FREE_RUN = "10"  # --speedup outside lockstep (boot, preparation, after a timeout): not a flood of telemetry
+# s of wall time one lockstep wait may last: a loaded 2-core machine deschedules an app for more than the default
+# 1 s (a timeout then free-runs the emulator and the flight is no longer the same); a test in which the app leaves
+# before the vehicle's behaviour is checked waits this long once
+LOCKSTEP_TIMEOUT = "3"
 
 
 def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
@@ -152,7 +156,7 @@ def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
             next(it, None)
         elif not a.startswith("--speedup="):
             out.append(a)
-    return ("--lockstep-at-boot", "--speedup", LOCKSTEP_FREE_RUN, *out)
+    return ("--lockstep-at-boot", "--speedup", LOCKSTEP_FREE_RUN, "--lockstep-timeout", LOCKSTEP_TIMEOUT, *out)
 
 
 LOCKSTEP_LINK_SILENCE = "0.5"  # s: the app's lost-link limit against a lockstep emulator (see start_vehicle)

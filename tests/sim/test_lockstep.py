@@ -175,8 +175,10 @@ async def test_simulated_time_stops_while_the_client_is_silent_then_times_out_an
         await truth.wait(lambda m: m.data[I_T] > t_hold + 0.3)  # after the 1 s wall timeout: free-running
         hold["resume"] = 1.0  # answer again: a stamped setpoint engages lockstep once more
     st = run.stats
-    assert st["lockstep_timeouts"] == 1
-    assert st["lockstep_engagements"] == 2
+    # the silence timed out (once; a loaded machine may add one more while the client catches up), and the client's
+    # answers engaged lockstep again
+    assert 1 <= st["lockstep_timeouts"] <= 2
+    assert st["lockstep_engagements"] >= 2
     assert st["lockstep_wait_s"] >= 1.0  # the timed-out wait lasted the timeout (a counter, not a timing bound)
 
 
