@@ -29,7 +29,7 @@ def test_two_hovers_with_and_without_noise_and_an_invalid_body(tmp_path):
         quiet, _, noisy, _ = list(csv.DictReader(fh))
     for r in (quiet, noisy):
         assert r["exit_code"] == "0" and r["exit_reason"] == "duration 1 s reached" and r["seed"] == "3"
-        assert int(r["lockstep_engagements"]) >= 1  # the flight ran in lockstep
+        assert int(r["lockstep_waits"]) > 500  # the flight ran in lockstep (from boot: no engagement to count)
         assert 0.0 < float(r["position_error_max_m"]) < 0.1  # m: a hover, not a crash
     assert float(noisy["position_error_rms_m"]) > float(quiet["position_error_rms_m"])  # the noise shows
 
@@ -37,7 +37,7 @@ def test_two_hovers_with_and_without_noise_and_an_invalid_body(tmp_path):
 def test_emulator_settings_are_checked_and_passed_as_flags():
     doc = {"emulator": {"noise": True, "wander": 0.5, "fault": "loss=0.1"}, "vehicle": {"file": "v.toml"}}
     args = emulator_args(doc, 7, None)
-    assert args[:4] == ["--lockstep", "--speedup", "max", "--seed"] and args[4] == "7"
+    assert args[:4] == ["--lockstep-at-boot", "--speedup", "max", "--seed"] and args[4] == "7"
     assert "--noise" in args and args[args.index("--wander") + 1] == "0.5"
     assert args[args.index("--fault") + 1] == "api:loss=0.1"
     assert args[args.index("--vehicle") + 1] == str(config_dir() / "v.toml")  # relative: to the shipped config
