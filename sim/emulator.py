@@ -474,6 +474,11 @@ class Emulator:
         self._release_input()  # simulated time stands still: what the client asks is handled at once
         return True
 
+    @property
+    def boot_holding(self) -> bool:
+        """True while ``--lockstep-at-boot`` holds simulated time for the API client (see :meth:`_boot_holds`)."""
+        return self._boot_hold
+
     def client_heard(self, link: EmuLink) -> None:
         """A message from a client on the API link: it ends a boot hold at once. With ``--lockstep-at-boot`` what
         the client sends next, until the first lockstep wait, acts at that wait (or, while simulated time stands

@@ -132,6 +132,10 @@ class Protocol:
         if link.role == "truth":
             if mtype == "COMMAND_LONG" and msg.command == EMU_CMD_CUT_LINK:
                 self._truth_command(link, msg, peer)
+            elif mtype == "HEARTBEAT" and self.emu.boot_holding:
+                # a truth client's hello while simulated time waits for the API client (--lockstep-at-boot):
+                # the truth as it stands, at once, so a test need not wait for the clock to start
+                self.emu.telemetry._emit(link, "TRUTH")
             return
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
             return  # our own frames looped back
