@@ -450,7 +450,8 @@ class Emulator:
         """``--lockstep-at-boot``: True while simulated time waits for the client, so that a client answering every
         ATTITUDE (the app's ``--lockstep``) meets the same vehicle at the same simulated time in every run.
 
-        Simulated time holds until the client's first message on the API link; then, where the autopilot streams
+        Simulated time holds until the client's first message on the API link (a ``udpout`` API link first steps one
+        chunk, so its first HEARTBEAT tells a listening client where to speak); then, where the autopilot streams
         no ATTITUDE until asked (ArduPilot), after the first step (its first HEARTBEAT) until the client asks for
         ATTITUDE. At most :data:`BOOT_HOLD_S` of wall time (counted ``lockstep_boot_timeouts``, then free-run)."""
         api = next((lk for lk in self.links if lk.role == "api"), None)
@@ -469,8 +470,8 @@ class Emulator:
             self._boot_hold = False
             self.scheduler.start(self.t, now_w)  # the pacing starts with the client
             return False
-        if self._client_heard and self.k == 0:
-            return False  # one chunk, for the first HEARTBEAT
+        if self.k == 0 and (self._client_heard or (api is not None and api.url.scheme == "udpout")):
+            return False  # one chunk, for the first HEARTBEAT (udpout: to the fixed address, so the client can speak)
         self._release_input()  # simulated time stands still: what the client asks is handled at once
         return True
 

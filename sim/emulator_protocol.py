@@ -135,7 +135,7 @@ class Protocol:
             elif mtype == "HEARTBEAT" and self.emu.boot_holding:
                 # a truth client's hello while simulated time waits for the API client (--lockstep-at-boot):
                 # the truth as it stands, at once, so a test need not wait for the clock to start
-                self.emu.telemetry._emit(link, "TRUTH")
+                self.emu.telemetry.send_truth_now(link)
             return
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
             return  # our own frames looped back

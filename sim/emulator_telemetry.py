@@ -124,8 +124,10 @@ class Telemetry:
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
 
-    def _ft_reading(self) -> tuple[float, float, float, float, float, float]:
-        """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool)."""
+    def _ft_reading(self, noisy: bool = True) -> tuple[float, float, float, float, float, float]:
+        """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool); with
+        ``noisy`` False the exact value (no draw from the sensor's noise, whose sequence stays that of the
+        streams)."""
         s = self.emu.body.flat
         pos, vel, q, w = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12])
         f = (0.0, 0.0, 0.0)
@@ -135,7 +137,7 @@ class Telemetry:
         if self.emu.tool_load is not None:
             ft, c = self.emu.tool_load.at_tip(self.emu.t, pos, vel, q, w)
             f = (f[0] + ft[0], f[1] + ft[1], f[2] + ft[2])
-        return self.emu.ft.measure(f, c)
+        return self.emu.ft.measure(f, c) if noisy else (*f, *c)
 
     def _ft_msg(self, m: Any, tu: int) -> Any:
         data = list(self._ft_reading()) + [0.0] * 52
@@ -185,14 +187,20 @@ class Telemetry:
         st = self.stats()
         return [float(st.get(k, 0)) for k in self.STATS_ORDER]
 
-    def _truth_msg(self, m: Any, name: str) -> Any:
+    def send_truth_now(self, link: EmuLink) -> None:
+        """One TRUTH sample now, outside the stream (a truth client's hello during a boot hold): drawing no random
+        number, so it changes nothing else of the run."""
+        link_msg = self._truth_msg(link.conn.mav, "TRUTH", noisy=False)  # type: ignore[union-attr]
+        self.emu._send(link, link_msg)
+
+    def _truth_msg(self, m: Any, name: str, noisy: bool = True) -> Any:
         tu = int(self.emu.t * 1e6)
         if name == "EMUSTATS":
             v = self.stats_vector()
             return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
         s = self.emu.body.flat
         ap = self.emu.ap
-        ft = self._ft_reading()
+        ft = self._ft_reading(noisy)
         data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
                 ap.setpoint.t if ap.setpoint is not None else _NAN,
                 ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.emu.t]

@@ -50,8 +50,14 @@ class Answerer:
     received: list[int] = field(default_factory=list)  # time_boot_ms of every ATTITUDE [ms]
     answered: int = 0
     commanded: bool = False
+    spoke: bool = False
 
     def on_message(self, msg: Any, peer: Any) -> None:
+        if self.conn is not None and not self.spoke:
+            # say hello on the first message, as the app's heartbeat does: a --lockstep-at-boot emulator holds
+            # simulated time until its client speaks (at most 30 s of wall time, then it free-runs)
+            self.spoke = True
+            self.conn.send(self.conn.mav.heartbeat_encode(18, 8, 0, 0, 4))
         if msg.get_type() != "ATTITUDE" or self.conn is None:
             return
         tb = int(msg.time_boot_ms)
