@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import copy
 import time
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from offboard.physics.params import ParameterError
 from offboard.sweep.case import CaseOutcome, ProgressFn, SweepCase
+from offboard.sweep.document import read_toml
 from sim import scenarios as _scn
 from sim.batch import run_batch, unbatchable
 from sim.closed_loop import ClosedLoopDivergedError
@@ -42,15 +42,6 @@ _UNITS = {
     "vehicle.mass": "kg", "vehicle.k_d": "1/s", "duration": "s", "control_dt": "s",
 }
 
-
-def _read_toml(path: Path, what: str) -> dict[str, Any]:
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"{what} {path} not found") from None
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read the {what} {path}: {exc}") from None
 
 
 class ScenarioRunner:
@@ -82,7 +73,7 @@ class ScenarioRunner:
         p = Path(scenario)
         if str(scenario) in SCENARIO_NAMES or (p.suffix == "" and not p.exists()):
             p = SCENARIO_DIR / f"{scenario}.toml"
-        raw = _read_toml(p, "scenario file")
+        raw = read_toml(p, "scenario file")
         load_scenario(p)  # the file itself must be valid
         cases = raw.get("case", [])
         if not (isinstance(case, int) and 0 <= case < len(cases)):
@@ -94,7 +85,7 @@ class ScenarioRunner:
             doc["known_wrench"] = chosen.pop("known_wrench")
         doc["desired"] = {**doc.get("desired", {}), **chosen}
         if desired_file is not None:
-            dfile = _read_toml(Path(desired_file), "desired-physics file")
+            dfile = read_toml(Path(desired_file), "desired-physics file")
             table = dfile.get("desired")
             if not isinstance(table, dict):
                 raise ParameterError(f"desired-physics file {desired_file}: needs a [desired] table")

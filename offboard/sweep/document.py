@@ -14,10 +14,14 @@ import hashlib
 import json
 import math
 import re
+import tomllib
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
-__all__ = ["PathError", "canonical_json", "case_key", "get_path", "set_path", "with_values"]
+from offboard.physics.params import ParameterError
+
+__all__ = ["PathError", "canonical_json", "case_key", "get_path", "read_toml", "set_path", "with_values"]
 
 _STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
 
@@ -123,3 +127,14 @@ def case_key(kind: str, doc: Mapping[str, Any], seed: int, version: str) -> str:
     """The case's key: 16 hex digits of SHA-256 over the sweep kind, the resolved document, the seed, the version."""
     text = canonical_json({"kind": kind, "inputs": doc, "seed": int(seed), "version": version})
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """A sweep's input file ``path`` as a dict; :class:`ParameterError` naming ``what`` when it is missing or bad."""
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"{what} {path} not found") from None
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read the {what} {path}: {exc}") from None

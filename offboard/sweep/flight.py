@@ -39,7 +39,6 @@ import os
 import sys
 import tempfile
 import time
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -50,6 +49,7 @@ from offboard.config.fly import add_config_arguments, build_config
 from offboard.config.paths import config_dir
 from offboard.physics.params import ParameterError
 from offboard.sweep.case import CaseOutcome, ProgressFn, SweepCase
+from offboard.sweep.document import read_toml
 
 __all__ = ["FLIGHT_METRIC_DOCS", "FlightRunner", "emulator_args", "start_emulator"]
 
@@ -69,15 +69,6 @@ FLIGHT_METRIC_DOCS = {
     "lockstep_timeouts": "emulator waits for the app that timed out (0: the flight was in lockstep throughout)",
 }
 
-
-def _read(path: Path, what: str) -> dict[str, Any]:
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"{what} {path} not found") from None
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read the {what} {path}: {exc}") from None
 
 
 def _vehicle_path(doc: Mapping[str, Any]) -> Path:
@@ -241,13 +232,13 @@ class FlightRunner:
                  vehicle: str | Path | None = None, duration: float | None = None, timeout: float = 300.0) -> None:
         cfg = config_dir()
         tpath = Path(task_file)
-        task = _read(tpath, "task file")
+        task = read_toml(tpath, "task file")
         dpath = Path(desired) if desired else cfg / "desired" / "default.toml"
-        dtable = _read(dpath, "desired-physics file").get("desired")
+        dtable = read_toml(dpath, "desired-physics file").get("desired")
         if not isinstance(dtable, dict):
             raise ParameterError(f"desired-physics file {dpath}: needs a [desired] table")
         vpath = Path(vehicle) if vehicle else cfg / "vehicles" / "quad_x.toml"
-        world_doc = _read(Path(world), "world file") if world else {}
+        world_doc = read_toml(Path(world), "world file") if world else {}
         flight: dict[str, Any] = {}
         if duration is not None:
             flight["duration"] = float(duration)
