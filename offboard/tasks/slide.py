@@ -45,7 +45,10 @@ class SlideParams:
         Time constant [s] of the low-pass the ``max_slide_speed`` abort judges the x speed through (0: raw):
         a GPS-aided velocity estimate jumps by 0.1–0.3 m/s at its fixes, which is not the vehicle running away.
     max_slide_speed : float
-        Upper bound [m/s] allowed for slide_speed (default 0.5).
+        Bound [m/s] of slide_speed, and of the (low-passed) x speed in every phase in contact (push, slide,
+        stop): beyond it the task aborts to the hold (default 0.5).
+    overrun : float
+        Distance [m] past ``slide_length`` at which a slide that does not stop aborts to the hold.
     contact_loss_timeout : float
         Abort when contact is lost for longer than this [s].
     settle_time : float
@@ -76,6 +79,7 @@ class SlideParams:
     speed_integral: float = 0.2
     pitch_integral: float = 0.5
     speed_filter: float = 0.3
+    overrun: float = 0.2
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -103,6 +107,7 @@ class SlideParams:
         chk("speed_gain", 0.0, 20.0)
         chk("speed_integral", 0.0, 20.0)
         chk("speed_filter", 0.0, 5.0)
+        chk("overrun", 0.01, 10.0)
         chk("pitch_integral", 0.0, 50.0)
         d = tuple(float(x) for x in self.tool_offset)
         if len(d) != 3 or not all(math.isfinite(x) for x in d):
@@ -365,10 +370,14 @@ class SlideTask:
         if self.phase == "slide" and inp.t - self._t_phase > self.phase_timeout("slide"):
             return self._abort(inp, f"timeout: slid {self.slid:.2f} m of {p.slide_length:g} m within "
                                f"{self.phase_timeout('slide'):.3g} s")
-        if self.phase == "slide":
-            aborted = self._watch_slide(inp)
-            if aborted is not None:
-                return aborted
+        aborted = self._watch_speed(inp)  # push, slide and stop alike: a vehicle running away in contact
+        if aborted is not None:
+            return aborted
+        if self.phase == "slide" and self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):
+            self._set("stop", inp.t)  # ~0.5 s to stop
+        if self.phase == "stop" and self.slid > p.slide_length + p.overrun:
+            return self._abort(inp, f"abort: slid {self.slid:.2f} m, past the slide length {p.slide_length:g} m "
+                               f"by more than {p.overrun:g} m")
         if self.phase == "stop" and inp.t - self._t_phase >= 1.5:
             self._set("release", inp.t)
             self._anchor = (inp.position[0], self._push_state.y_hold, self.approach_z)
@@ -377,8 +386,8 @@ class SlideTask:
         v_ref = p.slide_speed if self.phase == "slide" else 0.0
         return self._push(inp, v_ref, dt, contact)
 
-    def _watch_slide(self, inp: TaskInput) -> TaskOutput | None:
-        """While sliding: abort above ``max_slide_speed`` [m/s]; stop ~0.5 s before the slide length [m] is reached."""
+    def _watch_speed(self, inp: TaskInput) -> TaskOutput | None:
+        """In contact (push, slide, stop): abort above ``max_slide_speed`` [m/s] of the low-passed x speed."""
         p = self.p
         vx = inp.velocity[0]
         if p.speed_filter > 0.0 and self._vx_t is not None:
@@ -386,11 +395,10 @@ class SlideTask:
             vx = self._vx + a * (vx - self._vx)
         self._vx, self._vx_t = vx, inp.t
         self.max_slide_speed_seen = max(self.max_slide_speed_seen, vx)
-        if vx > p.max_slide_speed:
-            return self._abort(inp, f"abort: slide speed {vx:.2f} m/s above the bound {p.max_slide_speed:g} m/s"
-                               + (f" (filtered {p.speed_filter:g} s)" if p.speed_filter > 0.0 else ""))
-        if self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):  # ~0.5 s to stop
-            self._set("stop", inp.t)
+        if abs(vx) > p.max_slide_speed:
+            return self._abort(inp, f"abort: x speed {vx:+.2f} m/s in {self.phase} beyond the bound "
+                               f"{p.max_slide_speed:g} m/s" + (f" (filtered {p.speed_filter:g} s)"
+                                                                if p.speed_filter > 0.0 else ""))
         return None
 
     def _release(self, inp: TaskInput, tip: Vec3, dt: float, contact: bool) -> TaskOutput | None:

@@ -2,7 +2,8 @@
 
 A cell is a fault, a task (hover or slide) and its expected outcome: **same** (the app's setpoints are bit for
 bit those of the recording without the fault: a replay cell), **complete** (the flight completes within its
-bounds), **failsafe** (the app stops commanding with a named reason, exit code 3), **yield** (the autopilot's
+bounds), **abort** (the slide task aborted to its hold at a bound of its own and says which; exit code 0),
+**failsafe** (the app stops commanding with a named reason, exit code 3), **yield** (the autopilot's
 own offboard-loss failsafe takes the vehicle and the app yields, exit code 4, never re-engaging), or a set of
 those when the fault's random draws decide between two safe outcomes (stated per cell, with why).
 
@@ -36,7 +37,6 @@ class Cell:
     why: str = ""
     spec: str = ""  # flight cells: the emulator's --fault api:SPEC
     realtime: str = ""  # flight cells: why the flight free-runs (speedup 2) instead of lockstep ("": lockstep)
-    known: str = ""  # a known defect that makes the measured outcome miss the expected one (the test xfails)
 
     @property
     def cut_s(self) -> float:
@@ -55,17 +55,17 @@ _LOSS_WHY = ("the app's staleness limit is 3 periods of LOCAL_POSITION_NED (50 H
 
 
 def _flight(name: str, spec: str, fault: str, expect: tuple[str, ...], why: str = "",
-            slide_expect: tuple[str, ...] | None = None, slide_why: str = "", realtime: str = "",
-            slide_known: str = "") -> list[Cell]:
+            slide_expect: tuple[str, ...] | None = None, slide_why: str = "", realtime: str = "") -> list[Cell]:
     return [Cell(name, "hover", "flight", fault, expect, why, spec, realtime),
-            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec, realtime,
-                 slide_known)]
+            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec, realtime)]
 
 
-SLIDE_STOPS_AT_ONCE = (
-    "offboard/tasks/slide.py: with the telemetry delayed the task goes from 'slide' to 'stop' within a few ms and "
-    "the vehicle runs on along x (measured at 20 ms latency: 1.28 m at 0.99 m/s, contact lost) while the task "
-    "reports 'complete'; the slide's own speed bound is not applied in 'stop'")
+SLIDE_BOUNCES = (
+    "the added delay (40 ms round trip at 20 ms each way) comes into the thrust-axis damping of the stiff contact "
+    "(2000 N/m on the 1 kg body: ~44 rad/s, damping ratio ~0.1) past its phase margin: the tip bounces on the "
+    "ceiling, the contact torque pitches the compliant body nose down under the push thrust and it runs off in x; "
+    "the task aborts to its hold at the x-speed bound (0.5 m/s, filtered 0.3 s), which it applies in every phase "
+    "in contact")
 
 
 FLIGHT_CELLS: list[Cell] = [
@@ -76,19 +76,23 @@ FLIGHT_CELLS: list[Cell] = [
              "answer in time (exit 2 before anything was commanded)"),
     *_flight("loss50", "loss=0.5", "50 % of datagrams lost, both directions", ("failsafe", "refused"),
              "as 30 %, sooner"),
-    *_flight("latency20", "latency=0.02", "20 ms added each way", ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
-    *_flight("latency50", "latency=0.05", "50 ms added each way", ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
+    *_flight("latency20", "latency=0.02", "20 ms added each way", ("complete",), slide_expect=("abort",),
+             slide_why=SLIDE_BOUNCES),
+    *_flight("latency50", "latency=0.05", "50 ms added each way", ("complete",), slide_expect=("abort",),
+             slide_why=SLIDE_BOUNCES),
     *_flight("latency100", "latency=0.1", "100 ms added each way", ("complete",),
-             slide_expect=("complete", "failsafe"),
-             slide_why="200 ms round trip while pushing on the ceiling: the contact makes the loop oscillate and the "
-                       "tilt guard (1.5 x --max-tilt) fails safe (measured in lockstep: tilt 39 deg); it may also "
-                       "complete"),
+             slide_expect=("abort", "failsafe"),
+             slide_why="200 ms round trip while pushing on the ceiling: as at 20 ms, sooner; the tilt guard "
+                       "(1.5 x --max-tilt) may fail safe before the x-speed bound aborts"),
     *_flight("jitter", "jitter=0.02,inorder=1", "0..20 ms uniform extra delay each way, order kept",
-             ("complete",), slide_known=SLIDE_STOPS_AT_ONCE),
+             ("complete",), slide_expect=("abort",), slide_why=SLIDE_BOUNCES),
     *_flight("duplication", "dup=0.2", "20 % of datagrams delivered twice", ("complete",)),
     *_flight("reordering", "reorder=0.1", "10 % of datagrams held back 20 ms (overtaken by later ones)",
              ("complete",), realtime="an overtaken ATTITUDE is not answered (no cycle on old data), which a "
-                                     "lockstep emulator would wait for", slide_known=SLIDE_STOPS_AT_ONCE),
+                                     "lockstep emulator would wait for",
+             slide_expect=("complete", "abort"),
+             slide_why="in real time the held-back frames fall where the machine's timing puts them: a held-back "
+                       "ATTITUDE skips a cycle, which adds the delay of " + SLIDE_BOUNCES),
     *_flight("cut2s", "", "the link cut both ways for 2 s once the hover holds / the slide slides (the truth "
                           "link's cut command)", ("yield", "failsafe"),
              "nothing stale is ever commanded: the app fails safe at the first sample after the cut (its position "

@@ -105,10 +105,15 @@ async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, 
 
 
 def _slide_figures(app: Any, truth: Truth) -> dict[str, float]:
+    """The slide's figures from the truth: between 'slide' and 'release' for a completed slide; from 'push' to the
+    end of the flight for one that aborted to its 'hold' (how fast it ran off, how deep the tip went)."""
     phases = dict((ph, t) for t, ph in reversed(app.stats.extra.get("phases", [])))
-    if "slide" not in phases or "release" not in phases:
+    if "slide" in phases and "release" in phases:
+        during = [s for s in truth.samples if phases["slide"] <= s.t < phases["release"]]
+    elif "push" in phases and "hold" in phases:
+        during = [s for s in truth.samples if phases["push"] <= s.t]
+    else:
         return {}
-    during = [s for s in truth.samples if phases["slide"] <= s.t < phases["release"]]
     if not during:
         return {}
     d = app.cfg.task.slide.tool_offset

@@ -26,14 +26,16 @@ refused. Outcomes: **same** = every setpoint bit for bit the recorded flight's (
 recorded hover `px4_hover_rates` / slide `px4_slide_sensor` of tests/golden, through the real codec, binding,
 backend, supervisor and control cycle); **complete** = the flight completed within its bounds (hover: max truth
 error < 0.10 m in the 2 s hold; slide: 0.24..0.39 m slid at <= 0.5 m/s, in contact (> 0.3 N) and < 1 cm into the
-ceiling); **failsafe** = the app stopped commanding with the reason shown (exit code 3); **yield** = the
-autopilot's own failsafe took the vehicle and the app yielded (exit 4) and never re-engaged; **refused** = the
-input was refused (the supervisor fails safe on it) before it could reach a setpoint. Flight cells fly the app
-against the emulator in lockstep (`--fault api:SPEC`, both directions of the API link) unless marked real time.
+ceiling); **abort** = the slide task aborted to its hold at one of its own bounds, named in the reason (x speed
+beyond 0.5 m/s filtered, applied in every phase in contact; contact lost; overrun), the truth's x speed <= 1 m/s
+and the tip < 2 cm into the ceiling; **failsafe** = the app stopped commanding with the reason shown (exit code
+3); **yield** = the autopilot's own failsafe took the vehicle and the app yielded (exit 4) and never re-engaged;
+**refused** = the input was refused (the supervisor fails safe on it) before it could reach a setpoint. Flight
+cells fly the app against the emulator in lockstep (`--fault api:SPEC`, both directions of the API link) unless
+marked real time.
 
-A cell marked **KNOWN DEFECT** measured an outcome other than the expected one; its test is an expected failure
-(xfail) naming the defect, so `make test` stays green while the table says plainly that the expectation is not
-met. See [signing.md](signing.md) for the trust rules these cells check.
+A cell marked **FAILED** measured an outcome other than the expected one (its test failed in that run). See
+[signing.md](signing.md) for the trust rules these cells check.
 """
 
 
@@ -62,7 +64,7 @@ def main(argv: list[str]) -> int:
     sections = (("Link faults (closed loop, the real emulator)", FLIGHT_CELLS),
                 ("Hostile and broken traffic (recorded flights replayed with the traffic injected)", REPLAY_CELLS),
                 ("NaN / Inf in every field the app reads (the pure control cycle)", NONFINITE_CELLS))
-    n_ok = n_known = 0
+    n_ok = 0
     for title, group in sections:
         out.append(f"\n## {title}\n")
         out.append("| cell | task | fault | expected | measured outcome | reason / figures |")
@@ -71,8 +73,7 @@ def main(argv: list[str]) -> int:
             d = docs[c.id]
             ok = d["ok"]
             n_ok += ok
-            mark = "" if ok else (" **KNOWN DEFECT**" if c.known else " **FAILED**")
-            n_known += (not ok) and bool(c.known)
+            mark = "" if ok else " **FAILED**"
             reason = d["measured"].get("reason", "")
             fault = c.fault + (" (real time, speedup 2: " + c.realtime + ")" if c.realtime else "")
             why = f" Why: {c.why}" if c.why else ""
@@ -81,12 +82,11 @@ def main(argv: list[str]) -> int:
             cell_text = "; ".join(x for x in (reason, figures, problems and f"out of bounds: {problems}") if x)
             out.append(f"| {c.name} | {c.task} | {fault} | {' or '.join(c.expect)}.{why} | {d['outcome']}{mark} | "
                        f"{cell_text} |".replace("\n", " "))
-    known = [c for c in cells if not docs[c.id]["ok"] and c.known]
-    out.append(f"\n{n_ok} of {len(cells)} cells met their expected outcome; {n_known} known defects:\n")
-    for c in {c.known: c for c in known}.values():
-        out.append(f"* {c.known}.")
+    failed = [c.id for c in cells if not docs[c.id]["ok"]]
+    out.append(f"\n{n_ok} of {len(cells)} cells met their expected outcome"
+               + (f"; failed: {', '.join(failed)}.\n" if failed else ".\n"))
     dst.write_text("\n".join(out) + "\n")
-    print(f"report: {dst} written ({len(cells)} cells, {n_ok} as expected, {n_known} known defects)")
+    print(f"report: {dst} written ({len(cells)} cells, {n_ok} as expected, {len(failed)} failed)")
     return 0
 
 

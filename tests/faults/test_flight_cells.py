@@ -21,8 +21,14 @@ pytestmark = pytest.mark.e2e
 HOVER_BOUND_M = 0.10  # m, max truth error in the hold (tests/e2e/test_hover.py's bound)
 
 
+ABORT_SPEED_MPS = 1.0  # m/s, fastest x speed (truth) of an aborted slide: twice the bound the task judges filtered
+ABORT_PENETRATION_M = 0.02  # m, deepest the tip may go into the ceiling in an aborted slide (bounced contact)
+
+
 def outcome_of(r: FlightResult) -> str:
-    """complete / failsafe / yield / refused / error, from the exit code."""
+    """complete / abort / failsafe / yield / refused / error, from the exit code (and an abort's reason)."""
+    if r.code == 0 and r.reason.startswith("task slide: abort"):
+        return "abort"
     return {0: "complete", 3: "failsafe", 4: "yield", 2: "refused"}.get(r.code, "error")
 
 
@@ -45,6 +51,18 @@ def _within_bounds(cell: Cell, r: FlightResult) -> list[str]:
             bad.append(f"contact lost ({f.get('contact_force_min_n')} N)")
         if not f.get("penetration_max_m", 1e9) < 0.01:
             bad.append(f"tip {f.get('penetration_max_m')} m into the ceiling")
+    return bad
+
+
+def _abort_bounds(r: FlightResult) -> list[str]:
+    """Why an aborted slide was not a safe abort (empty: safe): it named the bound and stopped the run-off."""
+    f, bad = r.figures, []
+    if not any(w in r.reason for w in ("beyond the bound", "contact lost", "past the slide length")):
+        bad.append(f"aborted for an unexpected reason: {r.reason}")
+    if not f.get("slide_speed_max_mps", 0.0) <= ABORT_SPEED_MPS:
+        bad.append(f"ran off at {f.get('slide_speed_max_mps')} m/s")
+    if not f.get("penetration_max_m", 0.0) < ABORT_PENETRATION_M:
+        bad.append(f"tip {f.get('penetration_max_m')} m into the ceiling")
     return bad
 
 
@@ -75,16 +93,17 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
         problems.append(f"the fault {cell.spec or 'cut'} never acted")
     if outcome == "complete":
         problems += _within_bounds(cell, r)
+    elif outcome == "abort":
+        problems += _abort_bounds(r)
     elif outcome == "failsafe" and not any(w in r.reason for w in ("stale", "ATTITUDE", "tilt", "HEARTBEAT")):
         problems.append(f"failsafe for an unexpected reason: {r.reason}")
     elif outcome == "yield" and "mode changed to AUTO.LOITER" not in r.reason:
         problems.append(f"yielded for an unexpected reason: {r.reason}")
-    record(cell, outcome if not problems else f"{outcome}, out of bounds" if outcome == "complete" else outcome,
+    bounded = outcome in ("complete", "abort")
+    record(cell, outcome if not problems else f"{outcome}, out of bounds" if bounded else outcome,
            not problems, reason=r.reason, exit_code=r.code, setpoints=r.watch.sent, nonfinite=r.watch.nonfinite,
            phases=" ".join(p for _, p in r.summary.get("phases", [])), problems="; ".join(problems), **r.figures,
            **faults, refused=r.summary.get("binding", {}).get("refused_total", 0),
            reordered=sum(r.summary.get("telemetry_reordered", {}).values()),
            lockstep_timeouts=int(r.emu_stats.get("lockstep_timeouts", 0)), retried_after_held_up=retried)
-    if problems and cell.known:
-        pytest.xfail(f"known defect: {cell.known} (measured: {'; '.join(problems)})")
     assert not problems, f"{cell.id}: {'; '.join(problems)}"

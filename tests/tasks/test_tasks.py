@@ -23,6 +23,7 @@ from offboard.physics.idapbc import IdaPbcController
 from offboard.physics.params import DesiredPhysics, ParameterError
 from offboard.physics.rotations import rotation_matrix
 from offboard.records.record import CycleRecord
+from offboard.tasks.base import TaskInput
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.land import LandTask
 from offboard.tasks.position_loop import PositionLoop, attitude_for_force
@@ -195,6 +196,32 @@ def test_slide_contact_loss_aborts():
     out = h.run(5.0)
     assert out.done and "contact lost" in out.reason
     assert SLIDE.contact_loss_timeout < h.t - t_cut < SLIDE.contact_loss_timeout + 0.1
+
+
+@pytest.mark.parametrize("phase", ["push", "stop"])
+def test_slide_running_away_in_contact_aborts_in_every_phase(phase):
+    """The x-speed bound holds in push and stop as in slide: a body running off in x aborts to the hold."""
+    h = _slide_harness(-1.5)
+    while h.task.phase != phase and h.t < 60:
+        h.run(0.004, stop_when_done=False)
+    assert h.task.phase == phase
+    s = h.body.state
+    h.body.state = BodyState(s.position, (1.5, 0.0, s.velocity[2]), s.quaternion, s.rates)  # kicked along +x
+    out = h.run(1.0)
+    assert out.done and out.reason.startswith("abort: x speed +") and f"in {phase} beyond the bound" in out.reason
+    assert h.task.phase == "hold"
+
+
+def test_slide_that_does_not_stop_aborts_past_its_overrun():
+    p = SlideParams(ceiling_height=1.5, slide_speed=0.3, slide_length=0.3, overrun=0.05, max_slide_speed=2.0)
+    task = SlideTask(PositionLoop(AF.mass, AF.gravity, 1.0, 4 * AF.max_thrust), p, home_z=0.0)
+    task.update(TaskInput(t=0.0, position=(0.0, 0.0, -1.2), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                          contact_force=2.0))  # starts the task (goto), then: as if it were stopping after a slide
+    task.phase, task._t_phase, task._seen.last = "stop", 0.0, 0.0
+    inp = TaskInput(t=0.1, position=(0.4, 0.0, -1.2), velocity=(0.3, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                    contact_force=2.0)
+    out = task.update(inp)
+    assert out.done and "past the slide length 0.3 m by more than 0.05 m" in out.reason
 
 
 def test_slide_params_validation():
