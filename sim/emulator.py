@@ -359,6 +359,8 @@ class Emulator:
                 link.conn.codec.enable_signing(self.signing_key, SigningClock(None),  # type: ignore[union-attr]
                                                ARDUPILOT_UNSIGNED, link_id=link.index)
                 link.sensor_codec.enable_signing(self.signing_key, SigningClock(None), link_id=link.index)
+                if role == "api":
+                    link.conn.on_refused = lambda peer, lk=link: self.client_refused(lk)  # type: ignore[union-attr]
             self.links.append(link)
             info[role] = str(link.url)
             info[f"{role}_local_port"] = link.conn.link.local_port  # type: ignore[union-attr]
@@ -514,6 +516,18 @@ class Emulator:
         if self._hold_to_first_wait:
             self.hold_input(link)
         if self._boot_hold:
+            self.wake()
+
+    def client_refused(self, link: EmuLink) -> None:
+        """Frames from a client on the API link that signing refused: a boot hold ends (free-running, as a real
+        autopilot streams to whoever it cannot trust), since that client's answers would never count."""
+        if self._boot_hold:
+            print("emulator: --lockstep-at-boot: the API client's frames fail signing; free-running",
+                  file=sys.stderr)
+            self._boot_hold = False
+            self._hold_to_first_wait = False
+            self._release_input()
+            self.scheduler.start(self.t, self.wall_time())
             self.wake()
 
     def hold_input(self, link: EmuLink) -> None:

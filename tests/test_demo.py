@@ -20,7 +20,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def test_demo_flies_hover_then_slide_and_plots(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "offboard.cli", "demo", "--no-scenarios", "--speedup", "3",
+    out = subprocess.run([sys.executable, "-m", "offboard.cli", "demo", "--no-scenarios", "--speedup", "20",
                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "hover: exit code 0" in out.stdout and "duration 10 s reached" in out.stdout

@@ -27,6 +27,9 @@ SCENARIOS = ("fig3", "fig4", "fig6", "fig7")
 ROOT = Path(__file__).resolve().parents[2]
 WORLD = config_dir() / "emulator" / "ceiling_flat.toml"
 IDEAL_VEHICLE = ("--vehicle", str(config_dir() / "vehicles" / "quad_x_ideal.toml"))  # matches the ideal rate loop
+# lockstep from boot; a wait lasts up to 3 s of wall time (a loaded machine deschedules the app for over 1 s)
+LOCKSTEP_EMULATOR = ("--lockstep-at-boot", "--lockstep-timeout", "3")
+LOCKSTEP_APP = ("--lockstep", "--link-silence", "0.5")  # answer every ATTITUDE; a lockstep vehicle pauses with us
 READY = "EMULATOR READY "
 
 
@@ -41,9 +44,11 @@ def _run_scenarios(out: Path) -> list[str]:
 
 
 def _start_emulator(speedup: float, world: Path) -> tuple[subprocess.Popen[str], dict]:
-    # the paper's contact task (Sec. V): the emulator's clean world, not its realistic default (docs/realworld.md)
+    # the paper's contact task (Sec. V): the emulator's clean world, not its realistic default (docs/realworld.md);
+    # in lockstep (docs/lockstep.md), paced at ``speedup``: the flights do not depend on the machine's load (free
+    # running, a busy machine's scheduling delays, scaled by the speedup, reach the stiff contact's damping)
     cmd = [sys.executable, "-m", "sim", "--ideal", "--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup",
-           str(speedup), "--world", str(world)]
+           str(speedup), "--world", str(world), *LOCKSTEP_EMULATOR]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     for line in proc.stdout:  # blocks until the emulator prints its ready line (or exits)
@@ -57,7 +62,7 @@ def _fly(url: str, name: str, out: Path, extra: Sequence[str]) -> tuple[int, dic
     log_dir = out / name
     summary = log_dir / "summary.json"
     cmd = [sys.executable, "-m", "offboard.cli", "fly", "--connect", url, "--arm", "--log-dir", str(log_dir),
-           "--summary-json", str(summary), *extra]
+           "--summary-json", str(summary), *LOCKSTEP_APP, *extra]
     print(f"== flight {name}: offboard fly {' '.join(cmd[4:])}", flush=True)
     rc = subprocess.run(cmd, cwd=ROOT, check=False).returncode
     doc = json.loads(summary.read_text()) if summary.exists() else {}

@@ -121,6 +121,7 @@ class CodecStats:
     bad_crc: int = 0
     garbage: int = 0  # bytes before a start marker, truncated frames, bad lengths or flags
     unknown_id: int = 0
+    refused: int = 0  # valid frames the signing verifier refused (unsigned, badly signed, replayed)
     sent: int = 0
     bytes_sent: int = 0
 
@@ -213,6 +214,8 @@ class MavlinkCodec:
                     m._offboard_signed = verdict == "signed"
                     self.stats.received += 1
                     out.append(m)
+                else:
+                    self.stats.refused += 1
             else:
                 self.stats.received += 1
                 out.append(m)
@@ -294,11 +297,16 @@ class MavlinkConnection:
         self.link: Link | None = None
         self.url: LinkUrl | None = None
         self.on_frame: Callable[[Any, Peer], None] | None = None  # raw hook for forwarding, optional
+        # called with the peer when a chunk held frames the signing verifier refused (optional)
+        self.on_refused: Callable[[Peer], None] | None = None
 
     def _on_bytes(self, data: bytes, peer: Peer) -> None:
         datagram = self.url is not None and self.url.is_udp
+        refused = self.codec.stats.refused
         for msg in self.codec.decode(data, peer, datagram=datagram):
             self.on_message(msg, peer)
+        if self.on_refused is not None and self.codec.stats.refused != refused:
+            self.on_refused(peer)
 
     def feed(self, data: bytes, peer: Peer) -> None:
         """Feed received bytes by hand (used by fault injection, which delays or reorders them)."""

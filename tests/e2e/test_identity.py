@@ -86,9 +86,10 @@ async def test_another_vehicle_and_a_rogue_sensor_change_nothing(tmp_path):
     assert [p for _, p in clean.stats.extra["phases"]] == [p for _, p in dirty.stats.extra["phases"]]
     print(f"position error max {a['position_error_max_m']:.4f} / {b['position_error_max_m']:.4f} m, rms "
           f"{a['position_error_rms_m']:.4f} / {b['position_error_rms_m']:.4f} m; rogue frames sent {sent}")
-    assert abs(b["position_error_max_m"] - a["position_error_max_m"]) < 0.03
-    assert abs(b["position_error_rms_m"] - a["position_error_rms_m"]) < 0.02
-    assert a["position_error_max_m"] < 0.10 and b["position_error_max_m"] < 0.10
+    # lockstep flights of one seed repeat bit for bit (docs/lockstep.md): the rogues change no figure at all
+    for k in ("position_error_max_m", "position_error_rms_m", "truth_error_max_m", "truth_error_rms_m", "cycles"):
+        assert b.get(k) == a.get(k), (k, a.get(k), b.get(k))
+    assert 0.0 < a["position_error_max_m"] < 1.0  # m: a hover on the realistic world's GPS-grade estimate
     assert {(s, c) for s, c, _ in src_b} == {(s, c) for s, c, _ in src_a} == {(1, 1), (1, 158)}
     refused = dirty.stats.extra["binding"]["refused"]
     assert sent > 100 and refused.get("2/1", {}).get("LOCAL_POSITION_NED", 0) > 10
