@@ -88,11 +88,8 @@ FLIGHT_CELLS: list[Cell] = [
              ("complete",), slide_expect=("abort",), slide_why=SLIDE_BOUNCES),
     *_flight("duplication", "dup=0.2", "20 % of datagrams delivered twice", ("complete",)),
     *_flight("reordering", "reorder=0.1", "10 % of datagrams held back 20 ms (overtaken by later ones)",
-             ("complete",), realtime="an overtaken ATTITUDE is not answered (no cycle on old data), which a "
-                                     "lockstep emulator would wait for",
-             slide_expect=("complete", "abort"),
-             slide_why="in real time the held-back frames fall where the machine's timing puts them: a held-back "
-                       "ATTITUDE skips a cycle, which adds the delay of " + SLIDE_BOUNCES),
+             ("complete",), "an overtaken ATTITUDE gets no cycle (no control on old data) and, in lockstep, the app's "
+             "no-op answer; overtaken position and sensor samples are dropped (counted in telemetry_reordered)"),
     *_flight("cut2s", "", "the link cut both ways for 2 s once the hover holds / the slide slides (the truth "
                           "link's cut command)", ("yield", "failsafe"),
              "nothing stale is ever commanded: the app fails safe at the first sample after the cut (its position "

@@ -68,16 +68,13 @@ def _abort_bounds(r: FlightResult) -> list[str]:
 
 def _held_up(r: FlightResult) -> bool:
     """The emulator gave up waiting for the app in mid-flight (a lockstep timeout besides the one at the end: the
-    app was descheduled for over 1 s of wall time on a loaded machine) and free-ran meanwhile."""
+    app was descheduled for over 3 s of wall time, the e2e harness's lockstep timeout) and free-ran meanwhile."""
     return r.emu_stats.get("lockstep_timeouts", 0) >= 2
 
 
 @pytest.mark.parametrize("cell", FLIGHT_CELLS, ids=lambda c: c.id)
 async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
-    r = await fly(tmp_path / "1", cell.task, cell.spec, realtime=cell.realtime or None, cut_s=cell.cut_s)
-    retried = outcome_of(r) not in cell.expect and not cell.realtime and _held_up(r)
-    if retried:  # not the fault's doing: the machine held the app up and the lockstep free-ran; fly it again
-        r = await fly(tmp_path / "2", cell.task, cell.spec, cut_s=cell.cut_s)
+    r = await fly(tmp_path, cell.task, cell.spec, realtime=cell.realtime or None, cut_s=cell.cut_s)
     outcome = outcome_of(r)
     st = r.emu_stats
     faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
@@ -86,7 +83,9 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
     if r.watch.nonfinite:
         problems.append(f"{r.watch.nonfinite} non-finite setpoints")
     if outcome not in cell.expect:
-        problems.append(f"{outcome} ({r.reason}); expected {' or '.join(cell.expect)}")
+        problems.append(f"{outcome} ({r.reason}); expected {' or '.join(cell.expect)}"
+                        + (" (the emulator gave up waiting for the app in mid-flight and free-ran: a machine that "
+                           "held the app up for over 3 s)" if _held_up(r) else ""))
     if entering > 1:
         problems.append("the app re-engaged")
     if (cell.spec or cell.cut_s) and not faults:
@@ -105,5 +104,5 @@ async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
            phases=" ".join(p for _, p in r.summary.get("phases", [])), problems="; ".join(problems), **r.figures,
            **faults, refused=r.summary.get("binding", {}).get("refused_total", 0),
            reordered=sum(r.summary.get("telemetry_reordered", {}).values()),
-           lockstep_timeouts=int(r.emu_stats.get("lockstep_timeouts", 0)), retried_after_held_up=retried)
+           lockstep_timeouts=int(r.emu_stats.get("lockstep_timeouts", 0)))
     assert not problems, f"{cell.id}: {'; '.join(problems)}"

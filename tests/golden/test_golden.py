@@ -121,6 +121,13 @@ def mavsdk_differs(got: Out, want: dict[str, Any]) -> bool:
             or bits(handed) != bits(want["values"]) or got.sent != want["sent"])
 
 
+# Recordings whose flight a later, deliberate change ends differently: name -> what the app now says instead.
+# px4_113_slide_observer_actuator: the recorded vehicle ran on at 0.54-0.58 m/s (estimate) through push and stop
+# (0.5 m slid of 0.3); the slide's x-speed bound now holds in every phase in contact, so the app aborts to its hold
+# at 9.18 s, where the filtered speed passes 0.5 m/s.
+DIVERGES = {"px4_113_slide_observer_actuator": "abort: x speed"}
+
+
 @pytest.mark.parametrize("path", MAVLINK_FILES, ids=lambda p: p.name.split(".")[0])
 def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(ROOT)  # the recorded argv names repository-relative files (tests/golden/inputs/...)
@@ -130,8 +137,18 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
     r = MavlinkReplay(config(header, tmp_path))
     r.open_csv(tmp_path / "replay.csv")
     want_outs, want_failsafes = run(r, events)
-    assert len(r.outs) == len(want_outs)
-    mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(r.outs, want_outs, strict=True)) if mavlink_differs(g, w)]
+    name = path.name.split(".")[0]
+    if name in DIVERGES:  # a behaviour changed on purpose: bit for bit until the cycle it acts, then its outcome
+        reason = DIVERGES[name]
+        assert reason in (r.sup.stop_reason or ""), r.sup.stop_reason
+        t_new = next(t for t, ph in r.sup.stats.extra["phases"] if ph == "hold")  # the abort's first cycle
+        got = [o for o in r.outs if o.t < t_new]
+        want_outs = want_outs[:len(got)]
+        assert len(got) > 400 and want_outs[-1]["t"] < t_new and r.outs[len(got)].t == t_new
+    else:
+        got = r.outs
+    assert len(got) == len(want_outs)
+    mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(got, want_outs, strict=True)) if mavlink_differs(g, w)]
     assert not mismatches, f"{len(mismatches)} of {len(want_outs)} setpoints differ; first: {mismatches[0]}"
     assert r.failsafes == want_failsafes
     assert len(want_outs) > 400
