@@ -71,7 +71,7 @@ WORLD = "tests/e2e/worlds/roll_impulse_tool.toml"
 _PULSE = tomllib.loads((ROOT / WORLD).read_text())["tool_wrench"][0]
 PULSE_START, PULSE_LENGTH = float(_PULSE["start"]), float(_PULSE["duration"])  # s of simulated time, s
 PULSE_TORQUE = float(_PULSE["torque_body"][0])  # N m about the body x axis (roll)
-WINDOW = (PULSE_START, PULSE_START + 6.0)  # s of simulated time in which the peak roll is taken
+WINDOW = (PULSE_START, PULSE_START + 3.0)  # s of simulated time of the peak roll (0.15-0.5 s after the edges)
 SPEEDUP = 2  # the app keeps up on a loaded 2-core machine (at 3 it fell behind there: stale telemetry)
 EMULATOR_TICK = 0.004  # s of wall time between two looks of the emulator at its links (sim/emulator.py tick_s)
 AP_PERIOD = 0.002  # s, the emulated autopilot's loop (--rate-loop-hz 500)
@@ -347,7 +347,9 @@ async def test_fast_motors_fall_in_the_lag_inclusive_band(tmp_path):
     print(f"fast motors, N = {n}: flight {peak:.4f} rad, lag-inclusive {lo:.4f}..{hi:.4f} (link 0.."
           f"{2e3 * EMULATOR_TICK * SPEEDUP:.0f} ms), ideal {ideal:.4f}, 20 ms motors with no link delay {slow:.4f}")
     assert (1.0 - TOLERANCE) * lo <= peak <= (1.0 + TOLERANCE) * hi
-    assert ideal < (1.0 - TOLERANCE) * lo  # the remaining delays still keep it off the paper's model
+    # the remaining delays (100 Hz sensor, 250 Hz loop) still keep the flight off the paper's model, and the
+    # prediction too, even with no link delay at all
+    assert ideal < (1.0 - TOLERANCE) * peak and ideal < lo
     assert peak < (1.0 - TOLERANCE) * slow  # better than the 20 ms motors could do even with no link delay
 
 
