@@ -557,12 +557,21 @@ class FlightSupervisor:
         dur = self.cfg.task.duration
         dry = backend.waits.deadline(dry_duration) if dry_duration is not None else None
         done = self.end.done
+
+        def duration_reached() -> bool:
+            reached = self.task.reached_at if self.task is not None else None
+            return dur is not None and reached is not None and backend.waits.now() - reached >= dur
+
+        def over() -> bool:
+            return done.is_set() or duration_reached() or (dry is not None and dry.expired)
+
+        # Judged at every message (wait_for re-checks its predicate at each): the run ends at the first sample at
+        # or past the limit, whatever the load, not at the end of whichever 0.25 s window it falls in.
         while not done.is_set():
-            await backend.waits.wait_for(done.is_set, 0.25)
+            await backend.waits.wait_for(over, 0.25)
             if dry is not None and dry.expired:
                 break
-            reached = self.task.reached_at if self.task is not None else None
-            if dur is not None and reached is not None and backend.waits.now() - reached >= dur:
+            if not done.is_set() and duration_reached():
                 self.request_stop(f"duration {dur:g} s reached")
 
     async def _leave(self) -> None:
