@@ -21,10 +21,12 @@ $(STAMP): pyproject.toml Makefile
 lint: $(STAMP)
 	$(VENV)/bin/ruff check offboard sim tests bench
 
+# Every cell of the fault matrix is a test of this run; their measured outcomes become docs/faults.md.
 test: $(STAMP) lint
-	@mkdir -p out
-	@t0=$$(date +%s); HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15; rc=$$?; \
-	  echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; exit $$rc
+	@mkdir -p out; rm -rf out/faults
+	@t0=$$(date +%s); FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15; \
+	  rc=$$?; echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; \
+	  if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults docs/faults.md || rc=$$?; fi; exit $$rc
 
 demo: $(STAMP)
 	$(PY) -m offboard.cli demo --out out/demo
@@ -32,10 +34,10 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
-# The fault matrix: every cell (also in make test), its measured outcome written to docs/faults.md.
+# The fault matrix alone: every cell (make test runs them too), its measured outcome written to docs/faults.md.
 faults: $(STAMP)
 	rm -rf out/faults
-	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -rxX tests/faults
+	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) tests/faults
 	$(PY) -m tests.faults.report out/faults docs/faults.md
 # issue 12's acceptance on the realistic emulator, 5 seeds per personality (long: ~80 flights); writes
 # docs/realworld-figures.md
