@@ -61,7 +61,7 @@ from typing import Any, ClassVar
 from offboard.config.airframe import Airframe, load_airframe
 from offboard.config.paths import config_dir
 from offboard.link.mavlink import MavlinkCodec, open_mavlink
-from offboard.link.signing import ARDUPILOT_UNSIGNED, SigningClock, load_key
+from offboard.link.signing import UNSIGNED_ALLOWED, SigningClock, load_key
 from offboard.link.transport import Peer
 from offboard.link.urls import parse_url
 from offboard.physics.params import ParameterError
@@ -134,7 +134,7 @@ class EmulatorConfig:
     lockstep_timeout: float = 1.0  # wall time [s] one lockstep wait may last
     client_delay: float = DEFAULT_CLIENT_DELAY  # simulated compute time [s] of the client in lockstep
     lockstep_at_boot: bool = False  # engaged from the first ATTITUDE (a client answering from its first one)
-    signing_key: str | None = None  # MAVLink 2 signing key file (offboard.link.signing); ArduPilot only
+    signing_key: str | None = None  # MAVLink 2 signing key file (offboard.link.signing); ArduPilot, PX4 main
     ideal: bool = False  # the clean world of before issue 12: exact estimate, no jitter, rate loop without dead time
     real_world: str | None = None  # realistic-world file (default config/realworld/<autopilot>.toml)
     legacy_sensors: bool = False  # --noise / --wander / --latency given: their estimate model instead
@@ -158,9 +158,9 @@ class EmulatorConfig:
             raise ValueError(f"--lockstep-timeout must be in [0.01, 60] s, got {self.lockstep_timeout}")
         if not (math.isfinite(self.client_delay) and 0.0 <= self.client_delay <= 1.0):
             raise ValueError(f"--client-delay must be in [0, 1] s, got {self.client_delay}")
-        if self.signing_key is not None and self.autopilot == "px4":
+        if self.signing_key is not None and self.autopilot == "px4" and self.px4_version != "main":
             raise ValueError(f"--signing-key: PX4 {self.px4_version} has no MAVLink 2 signing (PX4 1.13 and 1.15 "
-                             "do not sign; use --autopilot ardupilot)")
+                             "do not sign; use --px4-version main or --autopilot ardupilot)")
         for role in ("api", "gcs", "truth"):
             url = getattr(self, role)
             if url is not None:
@@ -355,9 +355,9 @@ class Emulator:
             link = EmuLink(role, index, parse_url(url))
             await self._open(link)
             link.sensor_codec = MavlinkCodec(SYSID, FT_COMPID)
-            if self.signing_key is not None:  # signed telemetry; unsigned input dropped but ArduPilot's allow-list
+            if self.signing_key is not None:  # signed telemetry; unsigned input dropped but the autopilot's allow-list
                 link.conn.codec.enable_signing(self.signing_key, SigningClock(None),  # type: ignore[union-attr]
-                                               ARDUPILOT_UNSIGNED, link_id=link.index)
+                                               UNSIGNED_ALLOWED[cfg.autopilot], link_id=link.index)
                 link.sensor_codec.enable_signing(self.signing_key, SigningClock(None), link_id=link.index)
                 if role == "api":
                     link.conn.on_refused = lambda peer, lk=link: self.client_refused(lk)  # type: ignore[union-attr]
@@ -729,7 +729,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (mode 0600; 32 bytes, 64 hex characters or an ASCII passphrase): "
-                   "telemetry signed, unsigned / badly signed / replayed input dropped and counted (ArduPilot only)")
+                   "telemetry signed, unsigned / badly signed / replayed input dropped and counted, but the "
+                   "autopilot's unsigned allow-list (ArduPilot; PX4 main only: 1.13 and 1.15 have no signing)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
 

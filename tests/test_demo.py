@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 import subprocess
 import sys
@@ -19,12 +20,22 @@ def _png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
-def test_demo_flies_hover_then_slide_and_plots(tmp_path):
+def test_demo_flies_hover_then_slide_signed_and_plots(tmp_path):
+    """The demo's flights, signed end to end (the unsigned flight is every other e2e test's): the emulator's PX4
+    main personality and the app share one MAVLink 2 key; everything the app used was signed and verified."""
+    key = tmp_path / "demo.key"
+    key.write_text("demo-passphrase\n")
+    key.chmod(0o600)
     out = subprocess.run([sys.executable, "-m", "offboard.cli", "demo", "--no-scenarios", "--speedup", "20",
-                          "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=240)
+                          "--signing-key", str(key), "--out", str(tmp_path)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=240)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "hover: exit code 0" in out.stdout and "duration 10 s reached" in out.stdout
     assert "slide: exit code 0" in out.stdout and "task slide: complete" in out.stdout
+    for name in ("hover", "slide"):
+        sg = json.loads((tmp_path / name / "summary.json").read_text())["signing"]
+        assert sg["signed_ok"] > 1000 and sg["dropped"] == 0, sg
+    assert "demo-passphrase" not in out.stdout + out.stderr
     for name in ("hover", "slide"):
         pngs = list((tmp_path / name).glob("*.png"))
         assert len(pngs) == 1

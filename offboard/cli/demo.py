@@ -43,12 +43,14 @@ def _run_scenarios(out: Path) -> list[str]:
     return failed
 
 
-def _start_emulator(speedup: float, world: Path) -> tuple[subprocess.Popen[str], dict]:
+def _start_emulator(speedup: float, world: Path, signing_key: str | None = None) -> tuple[subprocess.Popen[str], dict]:
     # the paper's contact task (Sec. V): the emulator's clean world, not its realistic default (docs/realworld.md);
     # in lockstep (docs/lockstep.md), paced at ``speedup``: the flights do not depend on the machine's load (free
     # running, a busy machine's scheduling delays, scaled by the speedup, reach the stiff contact's damping)
     cmd = [sys.executable, "-m", "sim", "--ideal", "--api", "udpin://127.0.0.1:0", "--gcs", "none", "--speedup",
            str(speedup), "--world", str(world), *LOCKSTEP_EMULATOR]
+    if signing_key is not None:  # PX4 signs from its main branch on (1.13 and 1.15 have no signing)
+        cmd += ["--signing-key", signing_key, "--px4-version", "main"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     for line in proc.stdout:  # blocks until the emulator prints its ready line (or exits)
@@ -58,11 +60,12 @@ def _start_emulator(speedup: float, world: Path) -> tuple[subprocess.Popen[str],
     raise RuntimeError(f"the emulator exited with code {proc.returncode} before it was ready")
 
 
-def _fly(url: str, name: str, out: Path, extra: Sequence[str]) -> tuple[int, dict]:
+def _fly(url: str, name: str, out: Path, extra: Sequence[str], signing_key: str | None = None) -> tuple[int, dict]:
     log_dir = out / name
     summary = log_dir / "summary.json"
     cmd = [sys.executable, "-m", "offboard.cli", "fly", "--connect", url, "--arm", "--log-dir", str(log_dir),
-           "--summary-json", str(summary), *LOCKSTEP_APP, *extra]
+           "--summary-json", str(summary), *LOCKSTEP_APP, *extra,
+           *(("--signing-key", signing_key) if signing_key is not None else ())]
     print(f"== flight {name}: offboard fly {' '.join(cmd[4:])}", flush=True)
     rc = subprocess.run(cmd, cwd=ROOT, check=False).returncode
     doc = json.loads(summary.read_text()) if summary.exists() else {}
@@ -77,9 +80,9 @@ def _plot(log_dir: Path) -> int:
     return importlib.import_module("offboard.records.plot").main([str(csvs[-1])])
 
 
-def _flights(out: Path, speedup: float) -> list[str]:
+def _flights(out: Path, speedup: float, signing_key: str | None = None) -> list[str]:
     failed = []
-    proc, ready = _start_emulator(speedup, WORLD)
+    proc, ready = _start_emulator(speedup, WORLD, signing_key)
     url = f"udpout://127.0.0.1:{ready['api_local_port']}"
     try:
         flights = (
@@ -89,10 +92,10 @@ def _flights(out: Path, speedup: float) -> list[str]:
         )
         for name, extra in flights:
             t0 = time.monotonic()
-            rc, doc = _fly(url, name, out, extra)
+            rc, doc = _fly(url, name, out, extra, signing_key)
             keys = ("exit_reason", "position_error_max_m", "position_error_rms_m", "yaw_error_max_deg",
                     "loop_rate_hz_vehicle", "missed_cycles", "latency_ms_p99", "contact_time_s", "slide_length_m",
-                    "max_slide_speed_mps")
+                    "max_slide_speed_mps", "signing")
             brief = {k: round(doc[k], 4) if isinstance(doc[k], float) else doc[k]
                      for k in keys if doc.get(k) is not None}
             print(f"   {name}: exit code {rc}, {time.monotonic() - t0:.1f} s wall, {json.dumps(brief)}", flush=True)
@@ -118,6 +121,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="emulator time / wall time for the flights (default 2; 1 is real time)")
     p.add_argument("--no-flights", action="store_true", help="only the paper's experiments in the simulator")
     p.add_argument("--no-scenarios", action="store_true", help="only the flights against the emulator")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="fly signed: MAVLink 2 signing in the emulator (PX4 main) and the app with this key file "
+                   "(mode 0600; docs/signing.md)")
     args = p.parse_args(list(argv) if argv is not None else None)
     if not 0.1 <= args.speedup <= 20.0:
         p.error(f"--speedup must be between 0.1 and 20, got {args.speedup}")
@@ -125,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     failed = [] if args.no_scenarios else _run_scenarios(out)
     if not args.no_flights:
-        failed += _flights(out, args.speedup)
+        failed += _flights(out, args.speedup, args.signing_key)
     print(f"demo output in {out.resolve()}" + (f"; FAILED: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
 

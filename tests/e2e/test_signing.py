@@ -1,5 +1,6 @@
-"""MAVLink 2 signing end to end (docs/signing.md): a signed app flies a signed emulator (ArduPilot personality: the
-emulated PX4 1.13 / 1.15 have no signing and refuse the key); an unsigned client gets no answer from it; MAVProxy
+"""MAVLink 2 signing end to end (docs/signing.md): a signed app flies a signed emulator (ArduPilot personality; the
+emulated PX4 1.13 / 1.15 have no signing and refuse the key, PX4 main signs: tests/test_demo.py flies the demo
+signed with it); an unsigned client gets no answer from it; MAVProxy
 with the same passphrase talks to both the emulator and the app; bad key files and backends that cannot sign are
 refused before anything is sent."""
 
