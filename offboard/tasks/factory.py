@@ -7,6 +7,7 @@ configuration names (``hover``, ``slide``, ``step``, ``identify``, ``land``) aro
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 from offboard.tasks.hover import HoverTask
@@ -21,7 +22,7 @@ if TYPE_CHECKING:
     from offboard.physics.params import DesiredPhysics
     from offboard.tasks.identify import IdentifyTask
 
-__all__ = ["make_task", "position_loop"]
+__all__ = ["attitude_frequency", "make_task", "position_loop"]
 
 
 def position_loop(task: TaskConfig, airframe: Airframe, desired: DesiredPhysics, max_thrust: float,
@@ -31,7 +32,8 @@ def position_loop(task: TaskConfig, airframe: Airframe, desired: DesiredPhysics,
     Parameters
     ----------
     task : TaskConfig
-        Its gains; their tilt limit is lowered to ``max_tilt`` when larger.
+        Its gains; their tilt limit is lowered to ``max_tilt`` when larger, and the horizontal gains are slowed
+        for a slow desired attitude (:meth:`PositionGains.for_attitude` with :func:`attitude_frequency`).
     airframe : Airframe
         Mass [kg] and gravity [m/s²] of the vehicle.
     desired : DesiredPhysics
@@ -44,8 +46,15 @@ def position_loop(task: TaskConfig, airframe: Airframe, desired: DesiredPhysics,
     """
     gains = task.gains if task.gains.max_tilt <= max_tilt else \
         type(task.gains)(**{**task.gains.__dict__, "max_tilt": max_tilt})
+    gains, _ = gains.for_attitude(attitude_frequency(desired))
     ff = airframe.mass * desired.damping_thrust / desired.mass
     return PositionLoop(airframe.mass, airframe.gravity, ff, max_thrust, gains)
+
+
+def attitude_frequency(desired: DesiredPhysics) -> float:
+    """ω_att [rad/s]: the slower of the desired body's roll and pitch natural frequencies √(K_P,ii / N_ii)
+    (N η̈ + K̄_R η̇ + K_P (η − η*) = τ_e), which the horizontal position loop runs on."""
+    return min(math.sqrt(desired.stiffness[i][i] / desired.inertia[i][i]) for i in (0, 1))
 
 
 def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3, rotation_matrix, wrap_angle
@@ -76,6 +76,12 @@ class PositionGains:
         Largest tilt [rad] of the thrust axis.
     max_accel : float
         Largest commanded acceleration [m/s²] per axis before the tilt limit.
+    attitude_ratio : float
+        The horizontal loop runs on the desired body's attitude, so its natural frequency √kp_xy [rad/s] is kept
+        at most ω_att / ``attitude_ratio``, ω_att = min √(K_P,ii / N_ii) over roll and pitch [rad/s]: a slow
+        desired body (large N) gets a proportionally slower horizontal loop (:meth:`for_attitude`). The default
+        2.5 leaves the gains as they are down to ω_att = 3.7 rad/s (N = 1 I with K_P = 16 N m/rad: 4 rad/s);
+        0 turns the cap off.
     """
 
     kp_xy: float = 2.2
@@ -87,14 +93,29 @@ class PositionGains:
     integral_limit: float = 2.5
     max_tilt: float = 0.45
     max_accel: float = 5.0
+    attitude_ratio: float = 2.5
 
     def __post_init__(self) -> None:
-        for name in ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z", "ki_z", "integral_limit", "max_tilt", "max_accel"):
+        for name in ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z", "ki_z", "integral_limit", "max_tilt", "max_accel",
+                     "attitude_ratio"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0.0:
                 raise ParameterError(f"position loop {name} must be finite and >= 0, got {getattr(self, name)!r}")
         if not 0.0 < self.max_tilt < 1.2:
             raise ParameterError(f"max_tilt must be in (0, 1.2) rad, got {self.max_tilt}")
+
+    def for_attitude(self, omega_att: float) -> tuple[PositionGains, float]:
+        """These gains with the horizontal ones slowed for a desired attitude of natural frequency ``omega_att``
+        [rad/s] (see ``attitude_ratio``), and the frequency scale s ≤ 1 used: kp_xy·s², kd_xy·s, ki_xy·s³ (the
+        same loop shape, s times slower). Unchanged (s = 1) when ``attitude_ratio`` is 0 or the attitude is fast
+        enough."""
+        w = math.sqrt(self.kp_xy)
+        if self.attitude_ratio <= 0.0 or w <= 0.0 or not math.isfinite(omega_att) or omega_att <= 0.0:
+            return self, 1.0
+        s = min(1.0, omega_att / (self.attitude_ratio * w))
+        if s >= 1.0:
+            return self, 1.0
+        return replace(self, kp_xy=self.kp_xy * s * s, kd_xy=self.kd_xy * s, ki_xy=self.ki_xy * s ** 3), s
 
 
 class PositionLoop:
