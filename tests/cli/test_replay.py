@@ -68,7 +68,10 @@ def test_replay_with_another_desired_inertia_changes_only_the_rotational_channel
                                                                                  monkeypatch) -> None:
     monkeypatch.setattr(replay_cli, "_matplotlib_available", lambda: False)  # without the plot extra
     csv_path = tmp_path / "other.csv"
-    code = replay_cli.main([str(flight["tlog"]), *FLIGHT, "--desired-inertia", "3,3,3", "--csv", str(csv_path)])
+    # N = 0.3 I: a lighter body than the flight's (1 I). A slower one (N = 3 I at K_P = 16) would also slow the
+    # horizontal position loop (PositionGains.attitude_ratio) and so change the thrust too.
+    code = replay_cli.main([str(flight["tlog"]), *FLIGHT, "--desired-inertia", "0.3,0.3,0.3", "--csv",
+                            str(csv_path)])
     out = capsys.readouterr().out
     assert code == 0, out
     n = flight["sent"]
@@ -77,7 +80,7 @@ def test_replay_with_another_desired_inertia_changes_only_the_rotational_channel
     assert "pip install 'idapbc-offboard[plot]'" in out and not csv_path.with_suffix(".png").exists()
     got, want = _rows(csv_path), _rows(flight["csv"])
     assert len(got) == len(want)
-    for col in ROTATION:  # N enters the attitude law only: torques and body-rate setpoints
+    for col in ROTATION:  # N enters the attitude law only (N <= 1 I): torques and body-rate setpoints
         assert sum(a[col] != b[col] for a, b in zip(got, want, strict=True)) > 0.9 * len(want), col
     for col in TRANSLATION:  # the translational channel (thrust, position) is the same
         assert [a[col] for a in got] == [b[col] for b in want], col
