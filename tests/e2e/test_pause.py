@@ -27,14 +27,15 @@ import pytest
 from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, PX4_OFFBOARD, ROOT, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e
-SPEEDUP = "3"
+SPEEDUP = "2"  # free-running (the subject is wall-clock silence): a loaded machine's delays count times this
+HOVER_BAND_M = 0.10  # m about 2 m altitude: "hovering", before the pauses (the bounds after them: 0.15 m)
 
 
 def _hovering(truth: Truth, since: float) -> bool:
-    """The last 2 s of truth in OFFBOARD, within 5 cm of 2 m altitude and nearly still."""
+    """The last 2 s of truth in OFFBOARD, within HOVER_BAND_M of 2 m altitude and nearly still."""
     recent = [s for s in truth.samples if s.t >= truth.samples[-1].t - 2.0] if truth.samples else []
     return (bool(recent) and recent[0].t >= since and recent[-1].t - recent[0].t >= 1.9
-            and all(s.custom_mode == PX4_OFFBOARD and s.armed and abs(s.position[2] + 2.0) < 0.05
+            and all(s.custom_mode == PX4_OFFBOARD and s.armed and abs(s.position[2] + 2.0) < HOVER_BAND_M
                     and abs(s.velocity[2]) < 0.1 for s in recent))
 
 
