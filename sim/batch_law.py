@@ -196,32 +196,8 @@ class BatchLaw:
         t2 = (-(NK[2, 0] * e0 + NK[2, 1] * e1 + NK[2, 2] * e2) - (ND[2, 0] * ed0 + ND[2, 1] * ed1 + ND[2, 2] * ed2)
               + (NI[2, 0] * te0 + NI[2, 1] * te1 + NI[2, 2] * te2) + z2)
 
-        kd = self.k_d
-        sec2 = ict * ict
-        tw0 = (cf * ed0 * tt + sf * ed1 * sec2) * q + (-sf * ed0 * tt + cf * ed1 * sec2) * r
-        tw1 = -sf * ed0 * q - cf * ed0 * r
-        tw2 = (cf * ed0 * ict + sf * stt * ed1 * sec2) * q + (-sf * ed0 * ict + cf * stt * ed1 * sec2) * r
-        a0 = t0 + te0 - kd * ed0 - tw0
-        a1 = t1 + te1 - kd * ed1 - tw1
-        a2 = t2 + te2 - kd * ed2 - tw2
-        w0 = a0 - stt * a2
-        w1 = cf * a1 + sf * ctt * a2
-        w2 = -sf * a1 + cf * ctt * a2
-        J = self.J
-        if self.J_diag:
-            j0, j1, j2 = J[0, 0], J[1, 1], J[2, 2]
-            Jw0, Jw1, Jw2 = j0 * w0, j1 * w1, j2 * w2
-            h0, h1, h2 = j0 * p, j1 * q, j2 * r
-        else:
-            Jw0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
-            Jw1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
-            Jw2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
-            h0 = J[0, 0] * p + J[0, 1] * q + J[0, 2] * r
-            h1 = J[1, 0] * p + J[1, 1] * q + J[1, 2] * r
-            h2 = J[2, 0] * p + J[2, 1] * q + J[2, 2] * r
-        tq0 = Jw0 + q * h2 - r * h1 - te0
-        tq1 = Jw1 + r * h0 - p * h2 - te1
-        tq2 = Jw2 + p * h1 - q * h0 - te2
+        tq0, tq1, tq2 = self._body_torque(t0, t1, t2, te0, te1, te2, ed0, ed1, ed2, p, q, r, sf, cf, stt, ctt, ict,
+                                          tt)
 
         Nm, KP, KR = self.Nm, self.KP, self.KR
         Ned0 = Nm[0, 0] * ed0 + Nm[0, 1] * ed1 + Nm[0, 2] * ed2
@@ -250,22 +226,13 @@ class BatchLaw:
         return BatchOutput(rho, (tq0, tq1, tq2), (t0, t1, t2), (ed0, ed1, ed2), hamiltonian, kinetic, potential,
                            power_z, power_ext, dissipation, in_guard, finite)
 
-    def _diag_tail(self, x0: np.ndarray, x1: np.ndarray, x2: np.ndarray, v0: np.ndarray, v1: np.ndarray,
-                   v2: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray, fe0: np.ndarray, fe1: np.ndarray,
-                   fe2: np.ndarray, te0: np.ndarray, te1: np.ndarray, te2: np.ndarray, rho: np.ndarray,
-                   bv: np.ndarray, bf: np.ndarray, e0: np.ndarray, e1: np.ndarray, e2: np.ndarray,
-                   ed0: np.ndarray, ed1: np.ndarray, ed2: np.ndarray, sf: np.ndarray, cf: np.ndarray,
-                   stt: np.ndarray, ctt: np.ndarray, ict: np.ndarray, tt: np.ndarray, in_guard: np.ndarray,
-                   ) -> BatchOutput:
-        """:meth:`step` from τ on, for diagonal gains N, K_P, K̄_R (the off-diagonal terms dropped)."""
-        zr, z0, z1, z2 = self.z
-        g = self.gravity
-        rm = self.rm
-        NK, ND, NI = self.NK, self.ND, self.NI
-        t0 = -(NK[0, 0] * e0) - (ND[0, 0] * ed0) + (NI[0, 0] * te0) + z0
-        t1 = -(NK[1, 1] * e1) - (ND[1, 1] * ed1) + (NI[1, 1] * te1) + z1
-        t2 = -(NK[2, 2] * e2) - (ND[2, 2] * ed2) + (NI[2, 2] * te2) + z2
-
+    def _body_torque(self, t0: np.ndarray, t1: np.ndarray, t2: np.ndarray, te0: np.ndarray, te1: np.ndarray,
+                     te2: np.ndarray, ed0: np.ndarray, ed1: np.ndarray, ed2: np.ndarray, p: np.ndarray,
+                     q: np.ndarray, r: np.ndarray, sf: np.ndarray, cf: np.ndarray, stt: np.ndarray, ctt: np.ndarray,
+                     ict: np.ndarray, tt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The body torque [N m] (FRD) that realises the law's τ = (t0, t1, t2) on the real body: the Euler-rate
+        dynamics mapped through W(η) and J, with the external torque te and the precompensation k_d (shared by
+        :meth:`step` and :meth:`_diag_tail`)."""
         kd = self.k_d
         sec2 = ict * ict
         tw0 = (cf * ed0 * tt + sf * ed1 * sec2) * q + (-sf * ed0 * tt + cf * ed1 * sec2) * r
@@ -292,6 +259,26 @@ class BatchLaw:
         tq0 = Jw0 + q * h2 - r * h1 - te0
         tq1 = Jw1 + r * h0 - p * h2 - te1
         tq2 = Jw2 + p * h1 - q * h0 - te2
+        return tq0, tq1, tq2
+
+    def _diag_tail(self, x0: np.ndarray, x1: np.ndarray, x2: np.ndarray, v0: np.ndarray, v1: np.ndarray,
+                   v2: np.ndarray, p: np.ndarray, q: np.ndarray, r: np.ndarray, fe0: np.ndarray, fe1: np.ndarray,
+                   fe2: np.ndarray, te0: np.ndarray, te1: np.ndarray, te2: np.ndarray, rho: np.ndarray,
+                   bv: np.ndarray, bf: np.ndarray, e0: np.ndarray, e1: np.ndarray, e2: np.ndarray,
+                   ed0: np.ndarray, ed1: np.ndarray, ed2: np.ndarray, sf: np.ndarray, cf: np.ndarray,
+                   stt: np.ndarray, ctt: np.ndarray, ict: np.ndarray, tt: np.ndarray, in_guard: np.ndarray,
+                   ) -> BatchOutput:
+        """:meth:`step` from τ on, for diagonal gains N, K_P, K̄_R (the off-diagonal terms dropped)."""
+        zr, z0, z1, z2 = self.z
+        g = self.gravity
+        rm = self.rm
+        NK, ND, NI = self.NK, self.ND, self.NI
+        t0 = -(NK[0, 0] * e0) - (ND[0, 0] * ed0) + (NI[0, 0] * te0) + z0
+        t1 = -(NK[1, 1] * e1) - (ND[1, 1] * ed1) + (NI[1, 1] * te1) + z1
+        t2 = -(NK[2, 2] * e2) - (ND[2, 2] * ed2) + (NI[2, 2] * te2) + z2
+
+        tq0, tq1, tq2 = self._body_torque(t0, t1, t2, te0, te1, te2, ed0, ed1, ed2, p, q, r, sf, cf, stt, ctt, ict,
+                                          tt)
 
         Nm, KP, KR = self.Nm, self.KP, self.KR
         Ned0 = Nm[0, 0] * ed0
