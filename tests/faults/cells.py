@@ -36,7 +36,6 @@ class Cell:
     expect: tuple[str, ...]
     why: str = ""
     spec: str = ""  # flight cells: the emulator's --fault api:SPEC
-    realtime: str = ""  # flight cells: why the flight free-runs (speedup 2) instead of lockstep ("": lockstep)
 
     @property
     def cut_s(self) -> float:
@@ -55,9 +54,9 @@ _LOSS_WHY = ("the app's staleness limit is 3 periods of LOCAL_POSITION_NED (50 H
 
 
 def _flight(name: str, spec: str, fault: str, expect: tuple[str, ...], why: str = "",
-            slide_expect: tuple[str, ...] | None = None, slide_why: str = "", realtime: str = "") -> list[Cell]:
-    return [Cell(name, "hover", "flight", fault, expect, why, spec, realtime),
-            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec, realtime)]
+            slide_expect: tuple[str, ...] | None = None, slide_why: str = "") -> list[Cell]:
+    return [Cell(name, "hover", "flight", fault, expect, why, spec),
+            Cell(name, "slide", "flight", fault, slide_expect or expect, slide_why or why, spec)]
 
 
 SLIDE_BOUNCES = (

@@ -55,19 +55,16 @@ class FlightResult:
 
 
 async def fly(tmp_path: Path, task: str, fault: str = "", emu_extra: tuple[str, ...] = (),
-              app_extra: tuple[str, ...] = (), realtime: str | None = None, cut_s: float = 0.0) -> FlightResult:
-    """Fly ``task`` ("hover" or "slide") with ``fault`` (a :func:`sim.faults.parse_fault_spec` string, "" none);
-    ``realtime`` (why) flies free-running at ``--speedup 2`` instead of in lockstep; ``cut_s`` > 0 cuts the API
-    link both ways for that long (simulated seconds) once the task is in its hold (hover) or slide phase."""
+              app_extra: tuple[str, ...] = (), cut_s: float = 0.0) -> FlightResult:
+    """Fly ``task`` ("hover" or "slide") in lockstep with ``fault`` (a :func:`sim.faults.parse_fault_spec` string,
+    "" none); ``cut_s`` > 0 cuts the API link both ways for that long (simulated seconds) once the task is in its
+    hold (hover) or slide phase."""
     # the clean world (docs/realworld.md): a cell's subject is the link fault, and its bounds those of the clean
     # flight (the realistic world's estimate alone wanders up to ~1 m from the truth)
     emu_args = [*IDEAL, *(SLIDE_WORLD if task == "slide" else ()), *emu_extra]
     if fault:
         emu_args += ["--fault", f"api:{fault}"]
-    if realtime:  # a loaded 2-core machine deschedules either process for more than the 150 ms lost-link floor
-        emu_args += ["--speedup", "2"]
-        app_extra = (*app_extra, "--link-silence", "0.5")
-    async with start_vehicle(*emu_args, realtime=realtime) as emu:
+    async with start_vehicle(*emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         argv = ["--connect", emu.api_url, "--truth", emu.truth_url, *(HOVER_ARGS if task == "hover" else SLIDE_ARGS),
                 *IDEAL_VEHICLE, *app_extra]

@@ -31,8 +31,7 @@ beyond 0.5 m/s filtered, applied in every phase in contact; contact lost; overru
 and the tip < 2 cm into the ceiling; **failsafe** = the app stopped commanding with the reason shown (exit code
 3); **yield** = the autopilot's own failsafe took the vehicle and the app yielded (exit 4) and never re-engaged;
 **refused** = the input was refused (the supervisor fails safe on it) before it could reach a setpoint. Flight
-cells fly the app against the emulator in lockstep (`--fault api:SPEC`, both directions of the API link) unless
-marked real time.
+cells fly the app against the emulator in lockstep (`--fault api:SPEC`, both directions of the API link).
 
 A cell marked **FAILED** measured an outcome other than the expected one (its test failed in that run). See
 [signing.md](signing.md) for the trust rules these cells check.
@@ -75,7 +74,7 @@ def main(argv: list[str]) -> int:
             n_ok += ok
             mark = "" if ok else " **FAILED**"
             reason = d["measured"].get("reason", "")
-            fault = c.fault + (" (real time, speedup 2: " + c.realtime + ")" if c.realtime else "")
+            fault = c.fault
             why = f" Why: {c.why}" if c.why else ""
             figures = _measured(d)
             problems = d["measured"].get("problems", "")

@@ -74,7 +74,7 @@ def _held_up(r: FlightResult) -> bool:
 
 @pytest.mark.parametrize("cell", FLIGHT_CELLS, ids=lambda c: c.id)
 async def test_flight_cell(cell: Cell, tmp_path: Path) -> None:
-    r = await fly(tmp_path, cell.task, cell.spec, realtime=cell.realtime or None, cut_s=cell.cut_s)
+    r = await fly(tmp_path, cell.task, cell.spec, cut_s=cell.cut_s)
     outcome = outcome_of(r)
     st = r.emu_stats
     faults = {k: int(v) for k, v in st.items() if k.startswith("fault_") and v}
