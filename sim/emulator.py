@@ -11,8 +11,10 @@ Links (each a MAVSDK-style URL, :mod:`offboard.link.urls`):
 * ``--api`` (default ``udpout://127.0.0.1:14540``, like PX4 SITL's onboard link) and ``--gcs`` (default
   ``udpout://127.0.0.1:14550``; ``none`` disables it). Both carry the vehicle (sysid 1, compid 1), several
   clients at once, and forward MAVLink between each other (a ground station on one reaches the app on the other).
-* ``--truth URL`` (optional, e.g. ``udpin://127.0.0.1:0``): the ground truth for tests and run summaries, never
-  forwarded. It streams DEBUG_FLOAT_ARRAY ``name="TRUTH"``, ``array_id=2`` at ``--truth-rate`` (default 50 Hz),
+* ``--truth URL`` (optional, e.g. ``tcpin://127.0.0.1:0``): the ground truth for tests and run summaries, never
+  forwarded. Use TCP when the reader may be slower than the emulator (lockstep, ``--speedup max``): a UDP reader
+  that is descheduled loses the datagrams its receive buffer cannot hold; TCP holds them. It streams
+  DEBUG_FLOAT_ARRAY ``name="TRUTH"``, ``array_id=2`` at ``--truth-rate`` (default 50 Hz),
   ``time_usec`` = simulated time, data = [x, y, z (m, NED), vx, vy, vz (m/s, NED), qw, qx, qy, qz (body→world),
   p, q, r (rad/s, FRD), armed, landed, custom_mode, last_setpoint_time (s, NaN if none), failsafe_time (s, NaN
   if none), contact force on the tool tip fx, fy, fz (N, body FRD), sim time (s)] and ``name="EMUSTATS"``,
@@ -687,7 +689,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "drops it and reports 0.0.0 (PX4 built from a tree without git tags)")
     p.add_argument("--api", default="udpout://127.0.0.1:14540", help="API (companion) link URL")
     p.add_argument("--gcs", default="udpout://127.0.0.1:14550", help="GCS link URL, or 'none'")
-    p.add_argument("--truth", default=None, help="truth link URL for tests (e.g. udpin://127.0.0.1:0)")
+    p.add_argument("--truth", default=None,
+                   help="truth link URL for tests (e.g. tcpin://127.0.0.1:0: lossless for a slow reader)")
     p.add_argument("--vehicle", default=str(config_dir() / "vehicles" / "quad_x.toml"), help="vehicle file (TOML)")
     p.add_argument("--world", default=None, help="scenario/world file (TOML): ceiling, tool, wrenches, faults")
     p.add_argument("--speedup", default="1", help="simulated time / wall time, or 'max'")

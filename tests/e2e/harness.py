@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from offboard.cli.fly import make_app
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor
@@ -76,7 +78,10 @@ class Emulator:
 
     @property
     def truth_url(self) -> str:
-        return f"udpout://127.0.0.1:{self.ready['truth_local_port']}"
+        """The client end of the truth link: ``tcpout`` to a ``tcpin`` truth (the default, lossless), else
+        ``udpout``."""
+        scheme = "tcpout" if str(self.ready.get("truth", "")).startswith("tcpin") else "udpout"
+        return f"{scheme}://127.0.0.1:{self.ready['truth_local_port']}"
 
 
 async def _pump_stderr(proc: asyncio.subprocess.Process, sink: list[str]) -> None:
@@ -97,12 +102,15 @@ async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_T
     """``python -m sim ARGS`` until the block exits; yields the :class:`Emulator` once it is ready.
 
     The links ARGS does not name get loopback defaults: ``--api udpin://127.0.0.1:0``, ``--gcs none`` and (unless
-    ``truth=False``) ``--truth udpin://127.0.0.1:0``. The emulator's stderr is collected; its tail is printed when
-    the block fails.
+    ``truth=False``) ``--truth tcpin://127.0.0.1:0``. The truth link is TCP so that no sample is lost: a lockstep
+    emulator runs as fast as the app answers, not as fast as the test process reads, and a test process
+    descheduled for half a second on a loaded machine overflowed a UDP receive buffer (3255 truth datagrams lost
+    in one flight, measured; a rise time taken across the gap came out 20 % slow in CI). The emulator's stderr is
+    collected; its tail is printed when the block fails.
     """
     defaults = [("--api", "udpin://127.0.0.1:0"), ("--gcs", "none")]
     if truth:
-        defaults.append(("--truth", "udpin://127.0.0.1:0"))
+        defaults.append(("--truth", "tcpin://127.0.0.1:0"))
     cmd = [sys.executable, "-m", "sim", *(x for o, v in defaults if not _named(args, o) for x in (o, v)), *args]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
@@ -408,8 +416,24 @@ class Truth:
         """Have the emulator cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time; the ACK."""
         return await self.client.command(EMU_CMD_CUT_LINK, link_index, seconds)
 
+    def lost(self) -> int:
+        """Samples missing from :attr:`samples`: the emulator sends one every 1/``--truth-rate`` s of simulated
+        time, so a step between consecutive samples longer than 1.5 of the usual (median) one is a gap."""
+        t = np.array([s.t for s in self.samples])
+        if t.size < 3:
+            return 0
+        dt = np.diff(t)
+        period = float(np.median(dt))
+        gaps = dt[dt > 1.5 * period]
+        return int(np.sum(np.rint(gaps / period) - 1)) if period > 0 else 0
+
     def close(self) -> None:
+        """Close the link; the samples stay. A lost sample (see :meth:`lost`) is an error: every figure a test takes
+        from :attr:`samples` assumes the record is whole."""
         self.client.close()
+        n = self.lost()
+        assert n == 0, (f"{n} truth samples were lost: the record the test measures is not whole (a UDP truth "
+                        "link read by a descheduled test process; the default tcpin one cannot lose them)")
 
     @staticmethod
     def euler(s: TruthSample) -> tuple[float, float, float]:

@@ -8,11 +8,10 @@
 * Limits so tight that the first step trips them: the task aborts, the app leaves to the autopilot's hold and
   nothing is written.
 
-Speed-up: the identification flies at 1× real time. The emulator advances in 4 ms wall ticks, so a setpoint
-waits up to 4 K ms of simulated time at speed-up K, and that wait is part of what the fit sees: measured here,
-PX4 roll / pitch / yaw came out +5 / +6 / +7 % at 1×, +14 / +9 / +10 % at 2×, and ArduPilot (31 ms roll) +6 /
-+12 / +5 % at 1× but +13 / +17 / +11 % at 2× — 2× would eat the 15 % margin. The step flight is at 1× as in
-``test_e2e_steps``; the abort test, which checks a limit and a mode change rather than a timing, runs at 3×.
+Time: every flight here is in lockstep (tests/e2e/harness.py ``start_vehicle``): the emulator's simulated time
+waits for the app's answer to each ATTITUDE, the latency model (link, rate loop, the app's compute time) is in
+simulated time, and a flight repeats bit for bit whatever the machine's load. The figures are taken on the truth
+link, which is TCP so that a descheduled test process loses no sample (``Truth.close`` checks the record is whole).
 """
 
 from __future__ import annotations
@@ -36,8 +35,7 @@ from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
 pytestmark = pytest.mark.e2e
 AXES = ("roll", "pitch", "yaw")
 # N / I of the step flights. N = 1 only: test_e2e_steps flies 0.3, 1 and 3 with the shipped constants, which the
-# identified ones are within 7 % of; three more 1x flights at once would raise the load that makes 1x flights
-# on a shared 2-core machine fail safe on a stalled ATTITUDE stream. (0.3, 1.0, 3.0) runs them all.
+# identified ones are within 7 % of; each more costs ~15 s of a 2-core suite. (0.3, 1.0, 3.0) runs them all.
 STEP_INERTIAS = (1.0,)
 
 
@@ -121,8 +119,6 @@ def _check_identification(autopilot: str, code: int, doc: dict, err: str, vehicl
 
 
 async def test_identify_both_personalities_then_fly_steps_with_the_written_file(tmp_path):
-    # one after the other: two 1x flights at once on a loaded 2-core machine can stall an ATTITUDE stream past
-    # the app's 50 ms staleness limit (it then fails safe, as it should)
     c2, d2, e2, v2, t2 = await _identify(tmp_path, "ardupilot")
     _check_identification("ardupilot", c2, d2, e2, v2, t2)
     c1, d1, e1, v1, t1 = await _identify(tmp_path, "px4")

@@ -35,7 +35,7 @@ class ActuatorStream:
 async def test_actuator_control_hover(version: str) -> None:
     c = await Client.open("udpin://127.0.0.1:0")
     async with start_emulator("--ideal", "--px4-version", version, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                              "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "5") as emu:
+                              "--gcs", "none", "--truth", "tcpin://127.0.0.1:0", "--speedup", "5") as emu:
         tr = await Truth.open(emu.truth_url)
         try:
             await c.wait("HEARTBEAT")

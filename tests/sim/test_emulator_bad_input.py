@@ -26,7 +26,7 @@ def _unknown_id_frame() -> bytes:
 async def test_bad_input_is_counted_and_harmless() -> None:
     c = await Client.open("udpin://127.0.0.1:0")
     async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
+                              "--truth", "tcpin://127.0.0.1:0", "--speedup", "4") as emu:
         tr = await Truth.open(emu.truth_url)
         raw = c.conn.link  # raw bytes from the client's own socket (the emulator's udpout accepts only it)
         try:

@@ -85,7 +85,7 @@ async def test_ceiling_contact_reaches_the_ft_sensor(tmp_path) -> None:
     w.write_text('[ceiling]\nheight = -0.19\nk_wall = 2000\nmu = 0.1\n[tool]\noffset = [0.2, 0.0, -0.2]\n')
     c = await Client.open("udpin://127.0.0.1:0")
     async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                              "--world", str(w), "--truth", "udpin://127.0.0.1:0", "--speedup", "4",
+                              "--world", str(w), "--truth", "tcpin://127.0.0.1:0", "--speedup", "4",
                               "--ft-rate", "50") as emu:
         tr = await Truth.open(emu.truth_url)
         try:

@@ -46,7 +46,7 @@ async def _first(gen, pred=lambda x: True, timeout: float = 30.0):
 async def _fly(autopilot: str, thrust: float) -> None:
     # the emulator binds port 0 (no free-port race) and reports it; MAVSDK connects to it
     async with start_emulator("--autopilot", autopilot, "--api", "udpin://127.0.0.1:0", "--gcs", "none",
-                              "--truth", "udpin://127.0.0.1:0", "--speedup", SPEEDUP) as emu:
+                              "--truth", "tcpin://127.0.0.1:0", "--speedup", SPEEDUP) as emu:
         port = emu.ready["api_local_port"]
         tr = await Truth.open(emu.truth_url)
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)

@@ -56,7 +56,7 @@ async def _sim_wait(c: Client, seconds: float) -> float:
 async def test_px4_end_to_end() -> None:
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
     port = c.conn.link.local_port
-    async with start_emulator("--api", f"udpout://127.0.0.1:{port}", "--gcs", "none", "--truth", "udpin://127.0.0.1:0",
+    async with start_emulator("--api", f"udpout://127.0.0.1:{port}", "--gcs", "none", "--truth", "tcpin://127.0.0.1:0",
                               "--speedup", "5") as emu:
         tr = await Truth.open(emu.truth_url)
         try:
@@ -147,7 +147,7 @@ async def test_ardupilot_end_to_end() -> None:
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
     port = c.conn.link.local_port
     async with start_emulator("--autopilot", "ardupilot", "--api", f"udpout://127.0.0.1:{port}", "--gcs", "none",
-                              "--truth", "udpin://127.0.0.1:0", "--speedup", "5", "--boot", "mode_ignore=1.5") as emu:
+                              "--truth", "tcpin://127.0.0.1:0", "--speedup", "5", "--boot", "mode_ignore=1.5") as emu:
         tr = await Truth.open(emu.truth_url)
         try:
             hb = await c.wait("HEARTBEAT")

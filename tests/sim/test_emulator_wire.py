@@ -36,7 +36,7 @@ async def _command_int(c: Client, cmd: int, p1: float, p2: float, p3: float = 0.
 async def test_command_int_do_set_mode(autopilot: str) -> None:
     c = await Client.open("udpin://127.0.0.1:0")
     async with start_emulator("--autopilot", autopilot, "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                              "--gcs", "none", "--truth", "udpin://127.0.0.1:0", "--speedup", "4") as emu:
+                              "--gcs", "none", "--truth", "tcpin://127.0.0.1:0", "--speedup", "4") as emu:
         tr = await Truth.open(emu.truth_url)
         try:
             await c.wait("HEARTBEAT")

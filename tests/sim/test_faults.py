@@ -56,7 +56,7 @@ async def _collect(fault: str, seconds: float = 3.0) -> tuple[list, Truth, dict]
     c = await Client.open("udpin://127.0.0.1:0")
     got: list = []
     async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", f"api:{fault}",
+                              "--truth", "tcpin://127.0.0.1:0", "--speedup", "4", "--fault", f"api:{fault}",
                               "--rate", "api:ATTITUDE=100", "--seed", "3") as emu:
         tr = await Truth.open(emu.truth_url)
 
@@ -110,7 +110,7 @@ async def test_scheduled_cut_on_a_real_link() -> None:
 async def test_inbound_loss_drops_setpoints() -> None:
     c = await Client.open("udpin://127.0.0.1:0")
     async with start_emulator("--api", f"udpout://127.0.0.1:{c.conn.link.local_port}", "--gcs", "none",
-                              "--truth", "udpin://127.0.0.1:0", "--speedup", "4", "--fault", "api:loss=0.5") as emu:
+                              "--truth", "tcpin://127.0.0.1:0", "--speedup", "4", "--fault", "api:loss=0.5") as emu:
         tr = await Truth.open(emu.truth_url)
         sent = 0
 

@@ -107,7 +107,7 @@ async def emulator(client: Answerer, truth: TruthLog, *args: str) -> AsyncIterat
     api = await open_mavlink("udpin://127.0.0.1:0", 245, 190, client.on_message)
     client.conn = api
     cmd = [sys.executable, "-m", "sim", "--api", f"udpout://127.0.0.1:{api.link.local_port}", "--gcs", "none",  # type: ignore[union-attr]
-           "--truth", "udpin://127.0.0.1:0", "--rate", f"api:ATTITUDE={ATT_HZ:g}", *args]
+           "--truth", "tcpin://127.0.0.1:0", "--rate", f"api:ATTITUDE={ATT_HZ:g}", *args]
     proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                                 stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
     run = Run({})
@@ -120,8 +120,9 @@ async def emulator(client: Answerer, truth: TruthLog, *args: str) -> AsyncIterat
             if line.startswith("EMULATOR READY "):
                 run.ready = json.loads(line[len("EMULATOR READY "):])
                 break
-        tl = await open_mavlink(f"udpout://127.0.0.1:{run.ready['truth_local_port']}", 250, 250, truth.on_message)
-        tl.send(tl.mav.heartbeat_encode(6, 8, 0, 0, 0))  # udpin on the emulator side: say hello
+        # TCP: the emulator at --speedup max outruns this process, and a UDP truth link would lose samples
+        tl = await open_mavlink(f"tcpout://127.0.0.1:{run.ready['truth_local_port']}", 250, 250, truth.on_message)
+        tl.send(tl.mav.heartbeat_encode(6, 8, 0, 0, 0))
         yield run
         _, err = await asyncio.wait_for(proc.communicate(), WALL)  # --duration ends it
         run.stderr = err.decode().splitlines()
