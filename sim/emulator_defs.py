@@ -15,6 +15,10 @@ mav = dialect("common")
 SYSID, COMPID = 1, 1
 FT_COMPID = 158  # MAV_COMP_ID_PERIPHERAL: the force/torque sensor at the tool
 EMU_CMD_CUT_LINK = 31010  # MAV_CMD_USER_1 on the truth link
+# MAV_CMD_USER_2 on the API link: a lockstep client that leaves (``offboard fly --lockstep`` as it closes its link);
+# simulated time free-runs at once instead of after --lockstep-timeout of wall time (the app's own constant:
+# offboard.vehicle.mavlink_backend.LOCKSTEP_RELEASE_COMMAND)
+EMU_CMD_LOCKSTEP_RELEASE = 31011
 
 BOOT_PROFILES: dict[tuple[str, bool], BootProfile] = {
     ("px4", False): BootProfile(telemetry=0.2, position=0.3, armable=0.5),

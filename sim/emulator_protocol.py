@@ -22,6 +22,7 @@ from sim.emulator_defs import (
     DATA_STREAM_GROUPS,
     DEFAULT_RATES,
     EMU_CMD_CUT_LINK,
+    EMU_CMD_LOCKSTEP_RELEASE,
     ID_STREAMS,
     SYSID,
     EmuLink,
@@ -94,6 +95,10 @@ class Protocol:
         sched = self.emu.scheduler
         if sched.lockstep and link.role == "api":
             self.emu.client_heard(link)
+            if msg.get_type() == "COMMAND_LONG" and msg.command == EMU_CMD_LOCKSTEP_RELEASE:
+                sched.release(self.emu.t, self.emu.wall_time())  # the client leaves: free-run now, no ACK
+                self.emu.wake()
+                return
             tb = setpoint_stamp(msg)
             if tb is not None:
                 was_blocked = sched.blocked

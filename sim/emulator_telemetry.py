@@ -224,7 +224,7 @@ class Telemetry:
         "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
         "signing_signed_ok", "signing_unsigned", "signing_unsigned_allowed", "signing_bad_signature",
         "signing_replayed", "signing_stale_stream", "fault_out_delayed", "fault_in_delayed",
-        "lockstep_noops", "lockstep_boot_timeouts",
+        "lockstep_noops", "lockstep_boot_timeouts", "lockstep_releases",
     )
 
     def stats_vector(self) -> list[float]:

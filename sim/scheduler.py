@@ -9,7 +9,7 @@ It serves four clocks with one rule set:
   has been handed to the API link's socket, simulated time stops there (:attr:`Scheduler.blocked`) until the
   client's setpoint stamped ``tb`` arrives (:meth:`Scheduler.answer`) or ``timeout`` seconds of **wall** time
   pass (:meth:`Scheduler.check_timeout`: counted, disengaged, free-running at the speedup until a stamped setpoint
-  engages it again).
+  engages it again); a client that says it leaves (:meth:`Scheduler.release`) disengages it at once.
 
 The answered setpoint is applied at ``t_delivered + client_delay`` of simulated time (then through the link's
 incoming faults), so the client's compute time is a simulated delay, not the wall time it really took. See
@@ -43,6 +43,7 @@ class LockstepStats:
     lockstep_engagements: int = 0  # free-run -> lockstep transitions (a stamped setpoint came)
     lockstep_noops: int = 0  # answers that were no-op setpoints (every field ignored: the app's --lockstep)
     lockstep_boot_timeouts: int = 0  # --lockstep-at-boot: no client within BOOT_HOLD_S of wall time
+    lockstep_releases: int = 0  # the client said it leaves (then free-running, no timeout waited)
     lockstep_wait_s: float = 0.0  # wall time spent waiting [s]
 
 
@@ -176,6 +177,19 @@ class Scheduler:
         self._end_wait(now_wall)
         self.t0_sim, self.t0_wall = t_sim, now_wall
         return True
+
+    def release(self, t_sim: float, now_wall: float) -> None:
+        """The client leaves (it said so): disengage now, as a timeout would, without waiting for one; counted in
+        ``lockstep_releases``. A stamped setpoint engages lockstep again."""
+        if not self.lockstep:
+            return
+        self.stats.lockstep_releases += 1
+        self.engaged = False
+        self._sent = OrderedDict((k, (t, False)) for k, (t, _) in self._sent.items())
+        self._held = 0
+        if self._wait_start is not None:
+            self._end_wait(now_wall)
+        self.t0_sim, self.t0_wall = t_sim, now_wall
 
     def _end_wait(self, now_wall: float) -> None:
         assert self._wait_start is not None

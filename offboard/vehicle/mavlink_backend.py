@@ -44,7 +44,7 @@ from offboard.vehicle.personality import (
 )
 from offboard.vehicle.protocol import VehicleLink
 
-__all__ = ["MAVLINK_CAPABILITIES", "NOOP_TYPE_MASK", "MavlinkBackend", "setpoint_stamp"]
+__all__ = ["LOCKSTEP_RELEASE_COMMAND", "MAVLINK_CAPABILITIES", "NOOP_TYPE_MASK", "MavlinkBackend", "setpoint_stamp"]
 
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128: body rates and thrust only
 # Every field ignored (rates, throttle, attitude): the no-op setpoint of --lockstep (FlyOptions.lockstep)
@@ -52,6 +52,10 @@ NOOP_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
                   | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE | ATTITUDE_IGNORE)
+# MAV_CMD_USER_2 to the vehicle as a --lockstep app closes its link: "this client leaves", so that a lockstep
+# emulator free-runs at once instead of waiting its lockstep timeout of wall time for an answer that will not come
+# (the emulator's EMU_CMD_LOCKSTEP_RELEASE; docs/lockstep.md). Sent only with --lockstep, never to a real vehicle.
+LOCKSTEP_RELEASE_COMMAND = 31011
 _STREAM_IDS = {
     "attitude": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "position": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -485,6 +489,10 @@ class MavlinkBackend:
         if self._hb_task is not None:
             self._hb_task.cancel()
             self._hb_task = None
+        if self.cfg.options.lockstep and self.conn is not None and self.link is not None:
+            link = self.link
+            link.send(self.conn.mav.command_long_encode(link.target_system, link.target_component,
+                                                        LOCKSTEP_RELEASE_COMMAND, 0, 0, 0, 0, 0, 0, 0, 0))
         if self.tlog is not None:
             self.tlog.close()
         if self.conn is not None:

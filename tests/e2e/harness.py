@@ -146,8 +146,9 @@ async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_T
 
 LOCKSTEP_FREE_RUN = "10"  # --speedup outside lockstep (boot, preparation, after a timeout): not a flood of telemetry
 # s of wall time one lockstep wait may last: a loaded 2-core machine deschedules an app for more than the default
-# 1 s (a timeout then free-runs the emulator and the flight is no longer the same); a test in which the app leaves
-# before the vehicle's behaviour is checked waits this long once
+# 1 s (a timeout then free-runs the emulator and the flight is no longer the same). An app that leaves says so
+# (LOCKSTEP_RELEASE_COMMAND as it closes its link), so the emulator free-runs at once; only an app killed without
+# closing (a test of a dead app) makes it wait this long once
 LOCKSTEP_TIMEOUT = "3"
 
 

@@ -265,3 +265,47 @@ def test_scheduler_timeout_disengages_and_a_stamped_setpoint_reengages():
     s.attitude_delivered(300, 0.3)
     assert s.blocked
     assert s.answer(999, 0.3, 11.2) is None and s.blocked  # no such ATTITUDE: an ordinary message
+
+
+def test_scheduler_release_disengages_at_once_and_a_stamped_setpoint_reengages():
+    s = Scheduler(math.inf, 0.004, lockstep=True, timeout=3.0, engaged=True)
+    s.attitude_delivered(200, 0.2)
+    s.begin_wait(10.0)
+    assert s.blocked
+    s.release(0.2, 10.01)  # the client says it leaves: no timeout waited
+    assert not s.blocked and not s.engaged
+    assert s.stats.lockstep_releases == 1 and s.stats.lockstep_timeouts == 0
+    assert s.stats.lockstep_wait_s == pytest.approx(0.01)
+    s.attitude_delivered(204, 0.204)
+    assert not s.blocked  # free-running
+    assert s.answer(204, 0.21, 10.1) is not None and s.engaged  # a client that answers again engages it again
+
+
+def test_the_apps_release_command_is_the_emulators():
+    from offboard.vehicle.mavlink_backend import LOCKSTEP_RELEASE_COMMAND
+    from sim.emulator_defs import EMU_CMD_LOCKSTEP_RELEASE
+
+    assert LOCKSTEP_RELEASE_COMMAND == EMU_CMD_LOCKSTEP_RELEASE == 31011  # MAV_CMD_USER_2
+
+
+# ------------------------------------------------------------------------------------------------ (d) the client leaves
+async def test_a_client_that_says_it_leaves_frees_simulated_time_without_a_timeout():
+    left = asyncio.Event()
+
+    def answering(tb: int) -> bool:
+        if tb < 1000:
+            return True
+        if not left.is_set():
+            assert client.conn is not None
+            client.conn.send(client.conn.mav.command_long_encode(1, 1, 31011, 0, 0, 0, 0, 0, 0, 0, 0))
+            left.set()
+        return False
+
+    client, truth = Answerer(answering), TruthLog()
+    # a 60 s lockstep timeout: only the release can let simulated time reach the 4 s --duration
+    async with emulator(client, truth, "--lockstep", "--speedup", "max", "--lockstep-timeout", "60",
+                        "--duration", "4") as run:
+        await asyncio.wait_for(left.wait(), WALL)
+    st = run.stats
+    assert st["t"] >= 4.0
+    assert st["lockstep_releases"] == 1 and st["lockstep_timeouts"] == 0
