@@ -104,6 +104,7 @@ class KnownWrench:
 
     name = "known"
     uses_commands = False
+    measures_torque = False  # (the conversion's torque trim stays off in the simulator's closed loop)
 
     def __init__(self, wrench: WrenchFunction | None) -> None:
         self.wrench = wrench

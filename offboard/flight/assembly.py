@@ -12,7 +12,7 @@ from offboard.flight.cycle import ControlCycle
 from offboard.output.actuator import ActuatorMixer
 from offboard.output.adapters import ActuatorOutput, OutputAdapter, RatesOutput
 from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
-from offboard.output.rates import PiRateSetpoint, RateSetpointModel
+from offboard.output.rates import PiRateSetpoint, RateSetpointModel, TorqueTrim
 from offboard.output.thrust import ThrustModel
 from offboard.physics.idapbc import IdaPbcController
 from offboard.physics.observer import ObserverParams
@@ -68,7 +68,10 @@ class CycleAssembly:
         rise = af.rate_rise_times(pers.name)
         rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in rise) if k > 0 else None,
                                     1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
-        return RatesOutput(self.thrust_model, rate_model, self.max_thrust)
+        # the steady torque realised is only known with the external torque measured (docs/dead-time.md)
+        trim = (TorqueTrim(af.inertia, af.rate_dead_times(pers.name), o.torque_trim)
+                if o.wrench == "sensor" and o.torque_trim > 0.0 else None)
+        return RatesOutput(self.thrust_model, rate_model, self.max_thrust, trim)
 
     def wrench(self, controller: IdaPbcController) -> WrenchSource:
         """The wrench source of ``--wrench``."""

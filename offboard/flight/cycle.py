@@ -163,7 +163,7 @@ class ControlCycle:
         if in_guard:
             return Failsafe(f"attitude pitch {math.degrees(euler[1]):.0f} deg in the Euler guard band (Remark 2)")
         try:
-            sp = output.convert(u, rates, now, out)
+            sp = output.convert(u, rates, now, out, w.torque if wrench.measures_torque else None)
         except OutputRefusedError as exc:
             return Failsafe(str(exc))
         if wrench.uses_commands:

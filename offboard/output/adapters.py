@@ -20,7 +20,7 @@ from typing import Protocol
 
 from offboard.output.actuator import ActuatorMixer
 from offboard.output.motor_lead import MotorLagCompensator
-from offboard.output.rates import PiRateSetpoint
+from offboard.output.rates import PiRateSetpoint, TorqueTrim
 from offboard.output.thrust import ThrustModel
 from offboard.physics.idapbc import ControlOutput
 from offboard.physics.rotations import Vec3
@@ -70,8 +70,10 @@ class OutputAdapter(Protocol):
 
     kind: str
 
-    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
-        """The setpoint for the law's output ``u`` at vehicle time ``now`` [s], body rates ``rates`` [rad/s] FRD.
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
+                external_torque: Vec3 | None = None) -> Setpoint:
+        """The setpoint for the law's output ``u`` at vehicle time ``now`` [s], body rates ``rates`` [rad/s] FRD;
+        ``external_torque`` [N m] body FRD when the wrench source measures it (else None).
 
         Raises :class:`OutputRefusedError` when the task asks for something this path cannot send."""
         ...
@@ -95,31 +97,49 @@ class RatesOutput:
     rate_model : PiRateSetpoint
     max_thrust : float
         Largest total thrust [N] commanded.
+    trim : TorqueTrim or None
+        The steady-torque trim, used in the cycles that give the measured external torque.
     """
 
     kind = "rates"
 
-    def __init__(self, thrust_model: ThrustModel, rate_model: PiRateSetpoint, max_thrust: float) -> None:
+    def __init__(self, thrust_model: ThrustModel, rate_model: PiRateSetpoint, max_thrust: float,
+                 trim: TorqueTrim | None = None) -> None:
         self.thrust_model = thrust_model
         self.rate_model = rate_model
         self.max_thrust = float(max_thrust)
+        self.trim = trim
+        self._clipped = False  # the last rate setpoint was clipped
 
-    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
+                external_torque: Vec3 | None = None) -> Setpoint:
         rho = min(max(u.thrust, 0.0), self.max_thrust)
         th = self.thrust_model.normalize(rho)
         sat = rho != u.thrust or th.saturated
+        trim = self.trim
         if out.body_rates is not None:
             self.rate_model.reset()
+            if trim is not None:
+                trim.reset()
             body = out.body_rates
-            self.rate_model.record(now, body)
+            self.rate_model.record(now, body, rates)
         else:
-            r = self.rate_model.rate_setpoint(u.torque, rates, now)
+            torque = u.torque
+            if trim is not None:
+                if external_torque is not None:
+                    torque = trim.step(now, torque, rates, external_torque, hold=self._clipped)
+                else:
+                    trim.reset()
+            r = self.rate_model.rate_setpoint(torque, rates, now)
             body = r.rates
             sat = sat or r.saturated
+            self._clipped = r.saturated
         return Setpoint(self.kind, now, (body[0], body[1], body[2], th.normalized), sat)
 
     def neutral(self, now: float) -> Setpoint:
         self.rate_model.reset()
+        if self.trim is not None:
+            self.trim.reset()
         return Setpoint(self.kind, now, (0.0, 0.0, 0.0, 0.0), neutral=True)
 
     def applied(self, sp: Setpoint) -> tuple[float, Vec3] | None:
@@ -146,7 +166,8 @@ class ActuatorOutput:
         self.lead = lead
         self.lead_clamped = 0
 
-    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
+                external_torque: Vec3 | None = None) -> Setpoint:
         rho = min(max(u.thrust, 0.0), self.max_thrust)
         sat = rho != u.thrust
         if out.body_rates is not None:
@@ -177,7 +198,8 @@ class IdealOutput:
 
     kind = "ideal"
 
-    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput) -> Setpoint:
+    def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
+                external_torque: Vec3 | None = None) -> Setpoint:
         t = u.torque
         return Setpoint(self.kind, now, (u.thrust, t[0], t[1], t[2]))
 

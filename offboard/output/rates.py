@@ -21,6 +21,7 @@ __all__ = [
     "RateLoopWarning",
     "RateSetpoint",
     "RateSetpointModel",
+    "TorqueTrim",
     "desired_poles",
     "rate_loop_warnings",
 ]
@@ -126,13 +127,20 @@ class RateSetpointModel:
 
 
 class DeadTimePredictor:
-    """The body rate [rad/s] one dead time ahead, from the rate setpoints already sent (docs/dead-time.md).
+    """The body rate [rad/s] one dead time ahead, from the accelerations already asked (docs/dead-time.md).
 
     Model per axis (the one ``offboard identify`` fits, end to end from the setpoint's stamp to the reported rate):
-    ``T ω̇(t) = ω_sp(t − D) − ω(t)``. A setpoint stamped t acts from t + D, so by then the rate has moved under the
-    setpoints sent in (t − D, t], which are known: with each held until the next,
-    ω̂(t + D) = the exact first-order response from ω(t) to that sequence. Commanding the acceleration from ω̂(t + D)
-    instead of ω(t) keeps the delay a pure delay of the commanded torque instead of a loss of damping.
+    ``T ω̇(t) = ω_sp(t − D) − ω(t)``. A setpoint stamped t acts from t + D; by then the rate has moved under the
+    setpoints sent in (t − D, t], each asking an acceleration a_k (the conversion's J⁻¹(τ̄_k − ω × Jω)) that the loop
+    realises from t_k + D until the next one acts. So
+
+        ω̂(t + D) = ω(t) + Σ_k a_k · |[t_k + D, t_(k+1) + D) ∩ (t, t + D]|
+
+    Commanding the acceleration from ω̂(t + D) instead of ω(t) keeps the delay a pure delay of the commanded torque
+    instead of a loss of damping. In free flight this is the first-order model's own prediction; where the body is
+    held (a contact balancing the asked torque), ω̂ − ω is the part of the rate error the loop must see that a free
+    body would have built by moving, which keeps the torque per rate error the loop's k_p = J/(T + D) rather than the
+    fit's J/T (docs/dead-time.md, "A held body").
 
     Parameters
     ----------
@@ -152,50 +160,65 @@ class DeadTimePredictor:
         self.dead_times: Vec3 = d
         self.time_constants: Vec3 = tc
         self.active = max(d) > 0.0
-        self._sent: deque[tuple[float, Vec3]] = deque()  # (stamp [s], rate setpoint [rad/s]) in send order
+        # (stamp [s], rate setpoint [rad/s], acceleration it asks [rad/s²]) in send order
+        self._sent: deque[tuple[float, Vec3, Vec3]] = deque()
 
     def reset(self) -> None:
         """Forget the setpoints sent (the autopilot's loop starts afresh, or the stream was interrupted)."""
         self._sent.clear()
 
-    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
-        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time)."""
+    def record(self, t: float, rate_setpoint: Sequence[float], acceleration: Sequence[float] | None = None,
+               rates: Sequence[float] | None = None) -> None:
+        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time) and the acceleration [rad/s²] it asks;
+        without ``acceleration``, the first-order model's (ω_sp − ω)/T from the measured ``rates`` (none: zero)."""
         sent = self._sent
         if sent and t < sent[-1][0]:
             sent.clear()  # the clock went back: nothing sent before is known to act after now
-        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2]))))
+        u = (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2]))
+        if acceleration is None:
+            tc = self.time_constants
+            acceleration = (0.0, 0.0, 0.0) if rates is None else tuple(
+                (u[i] - float(rates[i])) / tc[i] for i in range(3))
+        sent.append((float(t), u, (float(acceleration[0]), float(acceleration[1]), float(acceleration[2]))))
         horizon = t - max(self.dead_times)
         while len(sent) > 1 and sent[1][0] <= horizon:  # keep the one in force at t − D_max
             sent.popleft()
 
+    def setpoint_at(self, t: float, i: int) -> float | None:
+        """The rate setpoint [rad/s] on axis ``i`` sent last at or before ``t`` [s] (None: none known)."""
+        v = None
+        for tk, u, _ in self._sent:
+            if tk > t:
+                break
+            v = u[i]
+        return v
+
     def predict(self, t: float, rates: Sequence[float]) -> Vec3:
         """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``.
 
-        An axis without a setpoint in force at t − D (just after a reset) keeps the measured rate: with nothing
-        known to act, the best guess is no change.
+        Only what is known to act counts: just after a reset, the prediction is the measured rate (no change).
         """
         out = [float(rates[0]), float(rates[1]), float(rates[2])]
         sent = self._sent
         if not self.active or not sent:
             return (out[0], out[1], out[2])
+        n = len(sent)
         for i in range(3):
-            d, tau = self.dead_times[i], self.time_constants[i]
+            d = self.dead_times[i]
             if d <= 0.0:
                 continue
-            start = t - d
-            k = 0
-            while k + 1 < len(sent) and sent[k + 1][0] <= start:
-                k += 1
-            if sent[k][0] > start:
-                continue  # nothing known in force at t − D
-            w, s, cur = out[i], t, sent[k][1][i]
-            for tk, uk in list(sent)[k + 1:]:
+            lo, hi = t, t + d
+            acc = 0.0
+            for k in range(n):
+                tk, _, ak = sent[k]
                 if tk >= t:
                     break
-                sw = tk + d
-                w = cur + (w - cur) * math.exp(-(sw - s) / tau)
-                s, cur = sw, uk[i]
-            out[i] = cur + (w - cur) * math.exp(-(t + d - s) / tau)
+                start = tk + d
+                end = sent[k + 1][0] + d if k + 1 < n and sent[k + 1][0] < t else hi
+                a, b = max(start, lo), min(end, hi)
+                if b > a:
+                    acc += ak[i] * (b - a)
+            out[i] += acc
         return (out[0], out[1], out[2])
 
 
@@ -221,7 +244,8 @@ class PiRateSetpoint:
     dead_times : 3 floats or None
         The rate loop's dead time D [s] per axis (vehicle file); None or zeros: no compensation (the conversion
         is then exactly the one without dead time). With D the acceleration is asked from the rate predicted
-        one dead time ahead (:class:`DeadTimePredictor`), and the replica integrates that predicted error.
+        one dead time ahead (:class:`DeadTimePredictor`), and the replica integrates the error the loop sees:
+        the setpoint sent D ago against the measured rate.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
@@ -262,22 +286,29 @@ class PiRateSetpoint:
         self._last_e = (0.0, 0.0, 0.0)
         self.predictor.reset()
 
-    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
-        """A rate setpoint [rad/s] sent at ``t`` [s] without this conversion (the identification's own steps)."""
+    def record(self, t: float, rate_setpoint: Sequence[float], rates: Sequence[float] | None = None) -> None:
+        """A rate setpoint [rad/s] sent at ``t`` [s] without this conversion (the identification's own steps), at
+        measured ``rates`` [rad/s] (the acceleration it asks is the first-order model's from them)."""
         if self.predictor.active:
-            self.predictor.record(t, rate_setpoint)
+            self.predictor.record(t, rate_setpoint, rates=rates)
 
     def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
         """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
+        pred = self.predictor
         if self._t is not None:
             dt = min(max(t - self._t, 0.0), 0.1)
             for i in range(3):
-                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator
+                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator;
+                # with a dead time: the setpoint in force at the loop (sent D ago) against the measured rate
+                e = self._last_e[i]
+                if pred.active and pred.dead_times[i] > 0.0:
+                    u = pred.setpoint_at(t - pred.dead_times[i], i)
+                    e = 0.0 if u is None else u - float(rates[i])
                 lim = self.e_limit[i]
-                self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
+                self.integral[i] = min(max(self.integral[i] + e * dt, -lim), lim)
         self._t = t
-        if self.predictor.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
-            rates = self.predictor.predict(t, _finite("body rates", rates))
+        if pred.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
+            rates = pred.predict(t, _finite("body rates", rates))
         base = self.model.rate_setpoint(torque, rates)
         w = tuple(float(x) for x in rates)
         mr = self.model.max_rate
@@ -288,10 +319,115 @@ class PiRateSetpoint:
         if not all(math.isfinite(v) for v in req):
             raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
         self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
-        if self.predictor.active:
-            self.predictor.record(t, out)
+        if pred.active:  # the acceleration the sent (possibly clipped) setpoint asks under the model
+            tr = self.model.time_constants
+            pred.record(t, out, tuple((out[i] - w[i] + self.integral[i] * self.inv_ti[i]) / (z[i] * tr[i])
+                                      for i in range(3)))
         clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
         return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
+
+
+class TorqueTrim:
+    """Slow trim of the commanded body torque so that the torque the rate loop realises matches it at low frequency,
+    from the measured rigid-body balance (docs/dead-time.md, "The steady torque").
+
+    A PI(D) rate loop's steady torque is set by gains the app does not know in N m: below the integrator's clamp by
+    its integral gain (PX4 MC_ROLLRATE_I × MC_ROLLRATE_K, ArduPilot ATC_RAT_RLL_I), beyond it by the proportional
+    gain (MC_ROLLRATE_P, ATC_RAT_RLL_P), both in normalised units times a torque per unit the app does not know.
+    With the external torque measured (the tool's force/torque sensor), the torque the loop realised is known from
+    the body's equation of motion, J ω̇ = τ_loop + τ_e − ω × Jω. A momentum observer of bandwidth ``bandwidth``
+    gives r ≈ (τ_loop − τ̄(t − D)) low-passed (no differentiation of the noisy rate), and an integral of gain
+    ``gain`` adds c (|c| ≤ ``limit`` per axis) to what the conversion is asked, until r = 0.
+
+    Parameters
+    ----------
+    inertia : 3×3
+        J [kg m²], body FRD.
+    dead_times : 3 floats
+        D [s] per axis: the torque asked at t is realised from t + D (0 without dead time).
+    gain : float
+        Integral gain [1/s] of the trim (> 0); keep it well below the observer's bandwidth and 1/D.
+    bandwidth : float
+        Momentum observer's bandwidth [rad/s] (> 0).
+    limit : float
+        Largest trim [N m] per axis (> 0).
+    """
+
+    def __init__(self, inertia: Mat3, dead_times: Sequence[float], gain: float = 8.0, bandwidth: float = 10.0,
+                 limit: float = 0.5) -> None:
+        J = as_matrix3("vehicle inertia J", inertia)
+        d = as_vector3("rate-loop dead times", dead_times)
+        if not all(0.0 <= x <= 0.5 for x in d):
+            raise ParameterError(f"rate-loop dead times must be in [0, 0.5] s per axis, got {d}")
+        for name, v in (("torque trim gain", gain), ("torque trim bandwidth", bandwidth), ("torque trim limit", limit)):
+            if not (math.isfinite(v) and v > 0.0):
+                raise ParameterError(f"{name} must be > 0, got {v!r}")
+        self.inertia: Mat3 = J
+        self.dead_times: Vec3 = d
+        self.gain = float(gain)
+        self.bandwidth = float(bandwidth)
+        self.limit = float(limit)
+        self.trim = [0.0, 0.0, 0.0]  # c [N m]
+        self.residual: Vec3 = (0.0, 0.0, 0.0)  # r [N m]: realised minus asked, low-passed
+        self._p = [0.0, 0.0, 0.0]  # the observer's momentum [N m s]
+        self._drive: Vec3 = (0.0, 0.0, 0.0)  # τ_e − ω × Jω [N m] measured at the last step
+        self._t: float | None = None
+        self._asked: deque[tuple[float, Vec3]] = deque()  # (stamp, τ̄ asked without the trim)
+
+    def reset(self) -> None:
+        """Start afresh (the rate loop was reset, the stream interrupted, or the torque is not the law's)."""
+        self.trim = [0.0, 0.0, 0.0]
+        self.residual = (0.0, 0.0, 0.0)
+        self._t = None
+        self._asked.clear()
+
+    def _jw(self, w: Sequence[float]) -> Vec3:
+        J = self.inertia
+        return tuple(J[i][0] * w[0] + J[i][1] * w[1] + J[i][2] * w[2] for i in range(3))  # type: ignore[return-value]
+
+    def _asked_at(self, t: float, i: int) -> float:
+        """τ̄_i asked at or before ``t`` (the earliest known when nothing is that old)."""
+        v = self._asked[0][1][i]
+        for tk, a in self._asked:
+            if tk > t:
+                break
+            v = a[i]
+        return v
+
+    def step(self, t: float, torque: Sequence[float], rates: Sequence[float], external_torque: Sequence[float],
+             hold: bool = False) -> Vec3:
+        """τ̄ + c [N m] to ask the conversion for the law's ``torque`` at vehicle time ``t`` [s], measured ``rates``
+        [rad/s] and the measured external torque [N m] (body FRD). ``hold``: do not integrate this cycle (the
+        previous setpoint was clipped, so the loop could not realise what was asked)."""
+        tq = _finite("torque", torque)
+        w = _finite("body rates", rates)
+        te = _finite("external torque", external_torque)
+        h = self._jw(w)
+        if self._t is None or t < self._t:
+            self.reset()
+            self._p = list(h)
+        else:  # p over the last interval under what acted in it, then r = k (Jω − p)
+            dt = min(t - self._t, 0.1)
+            k = self.bandwidth
+            r0 = self.residual
+            for i in range(3):
+                self._p[i] += (self._drive[i] + self._asked_at(t - self.dead_times[i], i) + r0[i]) * dt
+            r = (k * (h[0] - self._p[0]), k * (h[1] - self._p[1]), k * (h[2] - self._p[2]))
+            if not hold:
+                lim = self.limit
+                for i in range(3):
+                    self.trim[i] = min(max(self.trim[i] - self.gain * r[i] * dt, -lim), lim)
+            self.residual = r
+        self._t = t
+        gyro = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        self._drive = (te[0] - gyro[0], te[1] - gyro[1], te[2] - gyro[2])  # held over the next interval
+        asked = self._asked
+        asked.append((t, tq))
+        horizon = t - max(self.dead_times)
+        while len(asked) > 1 and asked[1][0] <= horizon:
+            asked.popleft()
+        c = self.trim
+        return (tq[0] + c[0], tq[1] + c[1], tq[2] + c[2])
 
 
 # ---------------------------------------------------------------------------------------------------- warnings

@@ -66,6 +66,7 @@ class WrenchSource(Protocol):
     name: str
     notes: list[str]
     uses_commands: bool
+    measures_torque: bool  # the torque it reads is measured (not zeros, not estimated from the commands)
 
     def read(self, att: Attitude, state: TelemetryState, tool_offset: Vec3) -> WrenchReading | str:
         """This cycle's wrench at vehicle time ``att.t``; a str is a failsafe reason."""
@@ -93,6 +94,7 @@ class NoWrench:
 
     name = "none"
     uses_commands = False
+    measures_torque = False
 
     def __init__(self) -> None:
         self.notes: list[str] = []
@@ -112,6 +114,7 @@ class SensorWrench(NoWrench):
     """``--wrench sensor``: the tool's FT sensor, at the CoG, fed to the law; stale or missing is a failsafe."""
 
     name = "sensor"
+    measures_torque = True
 
     def read(self, att: Attitude, state: TelemetryState, tool_offset: Vec3) -> WrenchReading | str:
         if state.wrench is None or state.is_stale(WRENCH, att.t):
@@ -139,6 +142,7 @@ class ObserverWrench:
     """
 
     name = "observer"
+    measures_torque = False
 
     def __init__(self, vehicle: VehicleParams, params: ObserverParams, motor_time_constant: float,
                  motor_limit: float, from_commands: bool, calibration: float) -> None:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -60,17 +58,31 @@ def test_without_dead_time_the_conversion_is_unchanged_bit_for_bit(torques, w):
         assert a.rate_setpoint(tq, w, t) == b.rate_setpoint(tq, w, t)
 
 
-def test_prediction_is_the_exact_first_order_response_to_what_was_sent():
+def test_prediction_is_the_rate_change_the_asked_accelerations_make_within_the_dead_time():
     p = DeadTimePredictor((0.03, 0.0, 0.1), (0.03, 0.05, 0.15))
     for k in range(100):
-        p.record(0.004 * k, (1.0, 1.0, -1.0))
+        p.record(0.004 * k, (1.0, 1.0, -1.0), (2.0, 2.0, -3.0))
     t = 0.4
     got = p.predict(t, (0.2, 0.2, 0.3))
-    assert got[0] == pytest.approx(1.0 + (0.2 - 1.0) * math.exp(-0.03 / 0.03))
+    assert got[0] == pytest.approx(0.2 + 2.0 * 0.03)  # acting all through (t, t + D]
     assert got[1] == 0.2  # no dead time on that axis: the measured rate
-    assert got[2] == pytest.approx(-1.0 + (0.3 + 1.0) * math.exp(-0.1 / 0.15))
+    assert got[2] == pytest.approx(0.3 - 3.0 * 0.1)
     p.reset()
     assert p.predict(t, (0.2, 0.2, 0.3)) == (0.2, 0.2, 0.3)  # nothing known to act: no change
+
+
+def test_prediction_counts_each_setpoint_from_its_stamp_plus_the_dead_time():
+    p = DeadTimePredictor((0.03, 0.03, 0.03), (0.03, 0.03, 0.03))
+    p.record(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+    p.record(0.02, (0.0, 0.0, 0.0), (5.0, 0.0, 0.0))
+    # at t = 0.04 the window (0.04, 0.07]: the first acts from 0.03 to 0.05, the second from 0.05 on
+    assert p.predict(0.04, (0.0, 0.0, 0.0))[0] == pytest.approx(1.0 * 0.01 + 5.0 * 0.02)
+
+
+def test_a_rate_setpoint_sent_outside_the_conversion_asks_the_first_order_acceleration():
+    p = DeadTimePredictor((0.03, 0.03, 0.03), (0.05, 0.05, 0.05))
+    p.record(0.0, (0.5, 0.0, 0.0), rates=(0.1, 0.0, 0.0))
+    assert p.predict(0.1, (0.1, 0.0, 0.0))[0] == pytest.approx(0.1 + (0.5 - 0.1) / 0.05 * 0.03)
 
 
 def test_dead_times_are_validated():
