@@ -12,11 +12,18 @@ from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, Truth, app_for, st
 pytestmark = pytest.mark.e2e
 
 
-async def _slide(tmp_path, world):
+async def _slide(tmp_path, world, realistic=None):
+    """The slide on the ideal world (the paper's Sec. V contact task), or on the realistic world of the autopilot
+    ``realistic`` ("px4", "ardupilot"; estimate noise, rate loops with dead time: issue 12) at seed 1."""
     emu_args = ["--world", world] if world else []
-    async with start_vehicle(*IDEAL, *emu_args) as emu:  # the paper's Sec. V contact task: the ideal world
+    if realistic is None:
+        emu_args, app_args = [*IDEAL, *emu_args], list(IDEAL_VEHICLE)
+    else:
+        emu_args = ["--autopilot", realistic, "--seed", "1", *emu_args]
+        app_args = ["--set-guid-options"] if realistic == "ardupilot" else []
+    async with start_vehicle(*emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *IDEAL_VEHICLE,
+        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *app_args,
                        "--desired", "config/desired/slide.toml"], tmp_path)
         code = await app.run()
         truth.close()
@@ -62,3 +69,29 @@ async def test_slide_without_ceiling_aborts_to_hold(tmp_path):
     assert top_tip > home_z - p.ceiling_height - p.abort_distance - 0.1
     assert truth.samples[-1].custom_mode == PX4_HOLD
     assert not math.isnan(truth.samples[-1].position[2])
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_slide_on_the_realistic_world_completes_with_the_pitch_held(tmp_path, autopilot):
+    """Issue 12: with the rate loops' dead time and the estimate's noise. Before the held-body conversion
+    (docs/dead-time.md) every realistic slide ran off in the push, pitched to +0.2..0.4 rad. Bounds from 10
+    flights (bench/realworld.py seeds 1-5): the pitch in contact stayed within -0.10..+0.08 rad; the true x speed
+    peaked at 0.30..0.58 m/s (the task judges the low-passed estimate against 0.5 m/s); PX4's estimate wanders
+    0.35 m, so the true slid length is the estimate's +- that."""
+    app, code, truth = await _slide(tmp_path, "tests/e2e/worlds/ceiling.toml", autopilot)
+    p = app.cfg.task.slide
+    assert code == 0, app.stats.exit_reason
+    assert app.stats.exit_reason == "task slide: complete"
+    phases = dict((ph, t) for t, ph in reversed(app.stats.extra["phases"]))
+    contact = [s for s in truth.samples if phases["push"] <= s.t < phases["release"]]
+    during = [s for s in contact if s.t >= phases["slide"]]
+    pitch = [truth.euler(s)[1] for s in contact]
+    forces = [s.contact_force_body[2] for s in during]
+    vmax = max(s.velocity[0] for s in during)
+    slid = during[-1].position[0] - during[0].position[0]
+    print(f"{autopilot} realistic slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
+          f"length {slid:.3f} m, contact force {min(forces):.2f}..{max(forces):.2f} N")
+    assert max(abs(x) for x in pitch) < 0.15
+    assert min(forces) > 0.3, f"contact lost: min force {min(forces):.2f} N"
+    assert vmax < p.max_slide_speed + 0.1
+    assert 0.6 * p.slide_length <= slid <= 1.5 * p.slide_length
