@@ -122,7 +122,7 @@ class RatesOutput:
             if trim is not None:
                 trim.reset()
             body = out.body_rates
-            self.rate_model.record(now, body, rates)
+            self.rate_model.record(now, body)
         else:
             torque = u.torque
             if trim is not None:
@@ -130,7 +130,7 @@ class RatesOutput:
                     torque = trim.step(now, torque, rates, external_torque, hold=self._clipped)
                 else:
                     trim.reset()
-            r = self.rate_model.rate_setpoint(torque, rates, now)
+            r = self.rate_model.rate_setpoint(torque, rates, now, external_torque)
             body = r.rates
             sat = sat or r.saturated
             self._clipped = r.saturated

@@ -127,20 +127,19 @@ class RateSetpointModel:
 
 
 class DeadTimePredictor:
-    """The body rate [rad/s] one dead time ahead, from the accelerations already asked (docs/dead-time.md).
+    """The body rate [rad/s] one dead time ahead, from the rate setpoints already sent (docs/dead-time.md).
 
     Model per axis (the one ``offboard identify`` fits, end to end from the setpoint's stamp to the reported rate):
-    ``T ω̇(t) = ω_sp(t − D) − ω(t)``. A setpoint stamped t acts from t + D; by then the rate has moved under the
-    setpoints sent in (t − D, t], each asking an acceleration a_k (the conversion's J⁻¹(τ̄_k − ω × Jω)) that the loop
-    realises from t_k + D until the next one acts. So
+    ``T ω̇(t) = ω_sp(t − D) − ω(t)``. A setpoint stamped t acts from t + D, so by then the rate has moved under the
+    setpoints sent in (t − D, t], which are known: with each held until the next,
+    ω̂(t + D) = the exact first-order response from ω(t) to that sequence. Commanding the acceleration from ω̂(t + D)
+    instead of ω(t) keeps the delay a pure delay of the commanded torque instead of a loss of damping.
 
-        ω̂(t + D) = ω(t) + Σ_k a_k · |[t_k + D, t_(k+1) + D) ∩ (t, t + D]|
-
-    Commanding the acceleration from ω̂(t + D) instead of ω(t) keeps the delay a pure delay of the commanded torque
-    instead of a loss of damping. In free flight this is the first-order model's own prediction; where the body is
-    held (a contact balancing the asked torque), ω̂ − ω is the part of the rate error the loop must see that a free
-    body would have built by moving, which keeps the torque per rate error the loop's k_p = J/(T + D) rather than the
-    fit's J/T (docs/dead-time.md, "A held body").
+    With the external torque τ_e measured (``--wrench sensor``), the model is the body's whole balance
+    ``T ω̇ = ω_sp(t − D) + E/T_i − ω + T J⁻¹τ_e``: each setpoint's target is shifted by the loop's integrator
+    term E/T_i it was sent with (the replica's, ``offset``) and by ``bias`` = T J⁻¹τ_e, the sensed torque held over
+    the horizon. Where a contact holds the body against the asked torque, the target is then the measured rate and
+    the prediction no change (docs/dead-time.md, "A held body"); without ``bias`` it is the free-flight model above.
 
     Parameters
     ----------
@@ -160,65 +159,64 @@ class DeadTimePredictor:
         self.dead_times: Vec3 = d
         self.time_constants: Vec3 = tc
         self.active = max(d) > 0.0
-        # (stamp [s], rate setpoint [rad/s], acceleration it asks [rad/s²]) in send order
+        # (stamp [s], rate setpoint [rad/s], integrator term E/T_i [rad/s] it was sent with) in send order
         self._sent: deque[tuple[float, Vec3, Vec3]] = deque()
 
     def reset(self) -> None:
         """Forget the setpoints sent (the autopilot's loop starts afresh, or the stream was interrupted)."""
         self._sent.clear()
 
-    def record(self, t: float, rate_setpoint: Sequence[float], acceleration: Sequence[float] | None = None,
-               rates: Sequence[float] | None = None) -> None:
-        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time) and the acceleration [rad/s²] it asks;
-        without ``acceleration``, the first-order model's (ω_sp − ω)/T from the measured ``rates`` (none: zero)."""
+    def record(self, t: float, rate_setpoint: Sequence[float], offset: Sequence[float] | None = None) -> None:
+        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time), and the loop's integrator term
+        E/T_i [rad/s] the conversion sent it with (None: zero)."""
         sent = self._sent
         if sent and t < sent[-1][0]:
             sent.clear()  # the clock went back: nothing sent before is known to act after now
-        u = (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2]))
-        if acceleration is None:
-            tc = self.time_constants
-            acceleration = (0.0, 0.0, 0.0) if rates is None else tuple(
-                (u[i] - float(rates[i])) / tc[i] for i in range(3))
-        sent.append((float(t), u, (float(acceleration[0]), float(acceleration[1]), float(acceleration[2]))))
+        off = (0.0, 0.0, 0.0) if offset is None else (float(offset[0]), float(offset[1]), float(offset[2]))
+        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2])), off))
         horizon = t - max(self.dead_times)
         while len(sent) > 1 and sent[1][0] <= horizon:  # keep the one in force at t − D_max
             sent.popleft()
 
-    def setpoint_at(self, t: float, i: int) -> float | None:
-        """The rate setpoint [rad/s] on axis ``i`` sent last at or before ``t`` [s] (None: none known)."""
-        v = None
-        for tk, u, _ in self._sent:
-            if tk > t:
-                break
-            v = u[i]
-        return v
+    def predict(self, t: float, rates: Sequence[float], bias: Sequence[float] | None = None) -> Vec3:
+        """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``; ``bias``
+        [rad/s]: T J⁻¹τ_e of the measured external torque (then each target also carries its integrator term).
 
-    def predict(self, t: float, rates: Sequence[float]) -> Vec3:
-        """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``.
-
-        Only what is known to act counts: just after a reset, the prediction is the measured rate (no change).
+        An axis without a setpoint in force at t − D (just after a reset) keeps the measured rate: with nothing
+        known to act, the best guess is no change.
         """
         out = [float(rates[0]), float(rates[1]), float(rates[2])]
         sent = self._sent
         if not self.active or not sent:
             return (out[0], out[1], out[2])
-        n = len(sent)
         for i in range(3):
-            d = self.dead_times[i]
+            d, tau = self.dead_times[i], self.time_constants[i]
             if d <= 0.0:
                 continue
-            lo, hi = t, t + d
-            acc = 0.0
-            for k in range(n):
-                tk, _, ak = sent[k]
-                if tk >= t:
-                    break
-                start = tk + d
-                end = sent[k + 1][0] + d if k + 1 < n and sent[k + 1][0] < t else hi
-                a, b = max(start, lo), min(end, hi)
-                if b > a:
-                    acc += ak[i] * (b - a)
-            out[i] += acc
+            start = t - d
+            k = 0
+            while k + 1 < len(sent) and sent[k + 1][0] <= start:
+                k += 1
+            if sent[k][0] > start:
+                continue  # nothing known in force at t − D
+            if bias is None:
+                w, s, cur = out[i], t, sent[k][1][i]
+                for tk, uk, _ in list(sent)[k + 1:]:
+                    if tk >= t:
+                        break
+                    sw = tk + d
+                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    s, cur = sw, uk[i]
+            else:
+                b = float(bias[i])
+                w, s, cur = out[i], t, sent[k][1][i] + sent[k][2][i] + b
+                for tk, uk, ok in list(sent)[k + 1:]:
+                    if tk >= t:
+                        break
+                    sw = tk + d
+                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    s, cur = sw, uk[i] + ok[i] + b
+            out[i] = cur + (w - cur) * math.exp(-(t + d - s) / tau)
         return (out[0], out[1], out[2])
 
 
@@ -244,8 +242,8 @@ class PiRateSetpoint:
     dead_times : 3 floats or None
         The rate loop's dead time D [s] per axis (vehicle file); None or zeros: no compensation (the conversion
         is then exactly the one without dead time). With D the acceleration is asked from the rate predicted
-        one dead time ahead (:class:`DeadTimePredictor`), and the replica integrates the error the loop sees:
-        the setpoint sent D ago against the measured rate.
+        one dead time ahead (:class:`DeadTimePredictor`; with the measured external torque when given), and the
+        replica integrates that predicted error.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
@@ -286,29 +284,37 @@ class PiRateSetpoint:
         self._last_e = (0.0, 0.0, 0.0)
         self.predictor.reset()
 
-    def record(self, t: float, rate_setpoint: Sequence[float], rates: Sequence[float] | None = None) -> None:
-        """A rate setpoint [rad/s] sent at ``t`` [s] without this conversion (the identification's own steps), at
-        measured ``rates`` [rad/s] (the acceleration it asks is the first-order model's from them)."""
+    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
+        """A rate setpoint [rad/s] sent at ``t`` [s] without this conversion (the identification's own steps)."""
         if self.predictor.active:
-            self.predictor.record(t, rate_setpoint, rates=rates)
+            self.predictor.record(t, rate_setpoint)
 
-    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
-        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
-        pred = self.predictor
+    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float,
+                      external_torque: Sequence[float] | None = None) -> RateSetpoint:
+        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]; ``external_torque``
+        [N m] body FRD when measured (the prediction then includes it, :class:`DeadTimePredictor`)."""
         if self._t is not None:
             dt = min(max(t - self._t, 0.0), 0.1)
             for i in range(3):
-                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator;
-                # with a dead time: the setpoint in force at the loop (sent D ago) against the measured rate
-                e = self._last_e[i]
-                if pred.active and pred.dead_times[i] > 0.0:
-                    u = pred.setpoint_at(t - pred.dead_times[i], i)
-                    e = 0.0 if u is None else u - float(rates[i])
+                # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator
                 lim = self.e_limit[i]
-                self.integral[i] = min(max(self.integral[i] + e * dt, -lim), lim)
+                self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
         self._t = t
+        pred = self.predictor
+        transit = None
         if pred.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
-            rates = pred.predict(t, _finite("body rates", rates))
+            bias = None
+            if external_torque is not None:  # the held body's balance (docs/dead-time.md, "A held body")
+                te = _finite("external torque", external_torque)
+                Ji = self.model._Jinv  # type: ignore[attr-defined]
+                a_e = tuple(Ji[i][0] * te[0] + Ji[i][1] * te[1] + Ji[i][2] * te[2] for i in range(3))
+                tr, dd = self.model.time_constants, pred.dead_times
+                bias = tuple((tr[i] + dd[i]) * a_e[i] for i in range(3))
+                transit = tuple(-dd[i] * a_e[i] for i in range(3))
+            rates = pred.predict(t, _finite("body rates", rates), bias)
+        w_loop = tuple(float(x) for x in rates)  # the rate the loop's error is taken against
+        if transit is not None:
+            rates = tuple(w_loop[i] + transit[i] for i in range(3))
         base = self.model.rate_setpoint(torque, rates)
         w = tuple(float(x) for x in rates)
         mr = self.model.max_rate
@@ -318,11 +324,9 @@ class PiRateSetpoint:
         out = [min(max(req[i], -mr[i]), mr[i]) for i in range(3)]
         if not all(math.isfinite(v) for v in req):
             raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
-        self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
-        if pred.active:  # the acceleration the sent (possibly clipped) setpoint asks under the model
-            tr = self.model.time_constants
-            pred.record(t, out, tuple((out[i] - w[i] + self.integral[i] * self.inv_ti[i]) / (z[i] * tr[i])
-                                      for i in range(3)))
+        self._last_e = (out[0] - w_loop[0], out[1] - w_loop[1], out[2] - w_loop[2])
+        if pred.active:
+            pred.record(t, out, tuple(self.integral[i] * self.inv_ti[i] for i in range(3)))
         clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
         return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -58,33 +60,47 @@ def test_without_dead_time_the_conversion_is_unchanged_bit_for_bit(torques, w):
         assert a.rate_setpoint(tq, w, t) == b.rate_setpoint(tq, w, t)
 
 
-def test_prediction_is_the_rate_change_the_asked_accelerations_make_within_the_dead_time():
+def test_prediction_is_the_exact_first_order_response_to_what_was_sent():
     p = DeadTimePredictor((0.03, 0.0, 0.1), (0.03, 0.05, 0.15))
     for k in range(100):
-        p.record(0.004 * k, (1.0, 1.0, -1.0), (2.0, 2.0, -3.0))
+        p.record(0.004 * k, (1.0, 1.0, -1.0))
     t = 0.4
     got = p.predict(t, (0.2, 0.2, 0.3))
-    assert got[0] == pytest.approx(0.2 + 2.0 * 0.03)  # acting all through (t, t + D]
+    assert got[0] == pytest.approx(1.0 + (0.2 - 1.0) * math.exp(-0.03 / 0.03))
     assert got[1] == 0.2  # no dead time on that axis: the measured rate
-    assert got[2] == pytest.approx(0.3 - 3.0 * 0.1)
+    assert got[2] == pytest.approx(-1.0 + (0.3 + 1.0) * math.exp(-0.1 / 0.15))
     p.reset()
     assert p.predict(t, (0.2, 0.2, 0.3)) == (0.2, 0.2, 0.3)  # nothing known to act: no change
-
-
-def test_prediction_counts_each_setpoint_from_its_stamp_plus_the_dead_time():
-    p = DeadTimePredictor((0.03, 0.03, 0.03), (0.03, 0.03, 0.03))
-    p.record(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
-    p.record(0.02, (0.0, 0.0, 0.0), (5.0, 0.0, 0.0))
-    # at t = 0.04 the window (0.04, 0.07]: the first acts from 0.03 to 0.05, the second from 0.05 on
-    assert p.predict(0.04, (0.0, 0.0, 0.0))[0] == pytest.approx(1.0 * 0.01 + 5.0 * 0.02)
-
-
-def test_a_rate_setpoint_sent_outside_the_conversion_asks_the_first_order_acceleration():
-    p = DeadTimePredictor((0.03, 0.03, 0.03), (0.05, 0.05, 0.05))
-    p.record(0.0, (0.5, 0.0, 0.0), rates=(0.1, 0.0, 0.0))
-    assert p.predict(0.1, (0.1, 0.0, 0.0))[0] == pytest.approx(0.1 + (0.5 - 0.1) / 0.05 * 0.03)
 
 
 def test_dead_times_are_validated():
     with pytest.raises(ParameterError, match="dead times must be in"):
         DeadTimePredictor((0.6, 0.0, 0.0), (0.03, 0.03, 0.15))
+
+
+@pytest.mark.parametrize(("T", "D"), [(0.045, 0.030), (0.029, 0.030)])
+def test_on_a_held_body_the_measured_external_torque_keeps_the_first_order_rate_error(T, D):
+    """A contact holds the body (ω = 0) against the asked torque, and the sensor reads it (docs/dead-time.md, "A held
+    body"): with it in the prediction the rate error asked is the first-order model's T J⁻¹τ̄; without it the model
+    expects the gap to close by 1 − e^(−D/T) within D and asks e^(D/T) times that."""
+    model = RateSetpointModel(J, (T, T, T), max_rate=(50.0, 50.0, 50.0))
+    tq = (0.0, 0.7, 0.0)
+    held = PiRateSetpoint(model, dead_times=(D, D, D))
+    blind = PiRateSetpoint(model, dead_times=(D, D, D))
+    for k in range(200):
+        t = 0.004 * k
+        a = held.rate_setpoint(tq, (0.0, 0.0, 0.0), t, external_torque=(0.0, -0.7, 0.0)).rates[1]
+        b = blind.rate_setpoint(tq, (0.0, 0.0, 0.0), t).rates[1]
+    assert a == pytest.approx((T + D) * 0.7 / J[1][1], rel=1e-9)
+    assert b == pytest.approx(T * 0.7 / J[1][1] * math.exp(D / T), rel=1e-6)
+
+
+@given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=30),
+       st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-2, 2)))
+def test_a_zero_external_torque_without_an_integrator_is_the_free_flight_prediction(torques, w):
+    model = RateSetpointModel(J, (0.045, 0.045, 0.3), max_rate=(50.0, 50.0, 50.0))
+    a = PiRateSetpoint(model, None, 0.004, dead_times=(0.03, 0.03, 0.05))
+    b = PiRateSetpoint(model, None, 0.004, dead_times=(0.03, 0.03, 0.05))
+    for k, tq in enumerate(torques):
+        t = 0.004 * k
+        assert a.rate_setpoint(tq, w, t) == b.rate_setpoint(tq, w, t, external_torque=(0.0, 0.0, 0.0))
