@@ -127,6 +127,36 @@ def mavsdk_differs(got: Out, want: dict[str, Any]) -> bool:
 # at 9.18 s, where the filtered speed passes 0.5 m/s.
 DIVERGES = {"px4_113_slide_observer_actuator": "abort: x speed"}
 
+# Recordings with --wrench sensor and a dead time in the vehicle file, whose torque -> rate conversion changed on
+# purpose (issue 12, docs/dead-time.md "A held body"): the sensed external torque and the replica's E/T_i enter the
+# dead-time prediction, and the steady-torque trim runs. name -> (phase, tolerance [rad/s], outcome). An open-loop
+# replay cannot say whether the new rates are better (the recorded body answered the old ones); it asserts what is
+# unchanged: every stamp, kind, sent flag and thrust bit for bit, the rates bit for bit before the task (the
+# pre-task stream) and within the tolerance until ``phase`` (free flight: the sensor reads no torque and the
+# change is at rounding level, measured 2.4e-15 rad/s in the goto), the same failsafes and the same outcome. From
+# the approach's contact on the rates differ by up to 1.2 rad/s (measured, pitch, in the slide).
+CONVERSION_CHANGED = {"px4_slide_sensor": ("approach", 1e-12, "task slide: complete")}
+
+
+def _assert_conversion_changed(r: MavlinkReplay, want_outs: list[dict[str, Any]], want_failsafes: list[str],
+                               name: str) -> None:
+    phase, tol, outcome = CONVERSION_CHANGED[name]
+    assert r.sup.stop_reason == outcome
+    phases = r.sup.stats.extra["phases"]
+    t_task, t_free = phases[0][0], next(t for t, ph in phases if ph == phase)
+    assert len(r.outs) == len(want_outs)
+    n_before = 0
+    for g, w in zip(r.outs, want_outs, strict=True):
+        assert bits([g.t]) == bits([w["t"]]) and g.type == w["type"] and g.sent == w["sent"]
+        assert bits(g.values[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
+        if g.t < t_task:
+            n_before += 1
+            assert not mavlink_differs(g, w), f"before the task, t = {g.t}"
+        elif g.t < t_free:
+            assert max(abs(a - b) for a, b in zip(g.values[:3], w["values"][:3], strict=True)) <= tol, g.t
+    assert n_before > 400
+    assert r.failsafes == want_failsafes
+
 
 @pytest.mark.parametrize("path", MAVLINK_FILES, ids=lambda p: p.name.split(".")[0])
 def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path, monkeypatch) -> None:
@@ -138,6 +168,9 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
     r.open_csv(tmp_path / "replay.csv")
     want_outs, want_failsafes = run(r, events)
     name = path.name.split(".")[0]
+    if name in CONVERSION_CHANGED:
+        _assert_conversion_changed(r, want_outs, want_failsafes, name)
+        return
     if name in DIVERGES:  # a behaviour changed on purpose: bit for bit until the cycle it acts, then its outcome
         reason = DIVERGES[name]
         assert reason in (r.sup.stop_reason or ""), r.sup.stop_reason
