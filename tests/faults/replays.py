@@ -6,7 +6,8 @@ Injection starts once the app is bound to the recorded autopilot (its first hear
 connecting is refused before anything flies (tests/vehicle/test_binding.py).
 
 What the app must not use cannot change what it computes: such a cell passes when every setpoint of the replay
-is bit for bit the recorded one, the recorded failsafes (none) are the only ones, no CycleRecord names an
+is bit for bit the recorded one (or, for a recording whose conversion changed on purpose, this code's clean replay
+of it), the recorded failsafes (none) are the only ones, no CycleRecord names an
 injected source, and the summary counts what was refused. A cell whose fault must stop the app (the vehicle's
 clock going back: a reboot) instead checks the failsafe and that nothing is sent after it.
 
@@ -28,7 +29,7 @@ from offboard.flight.replay import MavlinkReplay
 from offboard.link.mavlink import MavlinkCodec
 from offboard.link.signing import SigningClock, SigningKey
 from offboard.link.urls import parse_url
-from tests.golden.test_golden import ROOT, config, load, marks, mavlink_differs
+from tests.golden.test_golden import CONVERSION_CHANGED, ROOT, config, load, marks, mavlink_differs
 
 GOLDEN = ROOT / "tests" / "golden" / "data"
 RECORDINGS = {"hover": "px4_hover_rates", "slide": "px4_slide_sensor"}
@@ -119,8 +120,28 @@ def replay(tmp_path: Path, task: str, inject: Injector | None = None, key: Signi
         elif kind == "failsafe":
             want_failsafes.append(ev["reason"])
     r.close()
+    if inject is not None or key is not None:
+        want_outs = _reference(tmp_path, task, want_outs)
     return ReplayResult(list(r.outs), want_outs, list(r.failsafes), want_failsafes, sources, r.backend.summary(),
                         injected, list(r.sup.stats.messages))
+
+
+_CLEAN: dict[str, list[dict[str, Any]]] = {}
+
+
+def _reference(tmp_path: Path, task: str, recorded: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The setpoints a cell is held to: the recording's, or for a recording whose conversion changed on purpose
+    (tests/golden CONVERSION_CHANGED: bit for bit only in part) this code's clean replay of it, which the golden
+    test holds to the recording where the change does not act. The cell's claim is unchanged: the faults do not
+    change one bit of what the app computes."""
+    if RECORDINGS[task] not in CONVERSION_CHANGED:
+        return recorded
+    if task not in _CLEAN:
+        d = tmp_path / "clean"
+        d.mkdir()
+        clean = replay(d, task)
+        _CLEAN[task] = [{"t": o.t, "type": o.type, "values": list(o.values), "sent": o.sent} for o in clean.outs]
+    return _CLEAN[task]
 
 
 def _signer(signers: dict[tuple[int, int], MavlinkCodec], key: SigningKey, msg: Any) -> MavlinkCodec:
