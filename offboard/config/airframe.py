@@ -77,6 +77,12 @@ class Airframe:
     rate_dead_times_px4, rate_dead_times_ardupilot : Vec3
         Dead time [s] per axis (roll, pitch, yaw) in front of that lag, end to end (setpoint stamp to the
         reported rate), in [0, 0.5]; 0 turns the rate conversion's dead-time compensation off on that axis.
+    torque_trim : float
+        Gain [1/s] in [0, 20] of the steady-torque trim of the rate conversion (``[rate_loop] torque_trim``, default
+        8; docs/dead-time.md): it makes the rate loop's steady torque the one asked, where the loop's gain and
+        integrator are not known exactly (a real autopilot: its gains are not in N m). 0 (off) only for a vehicle
+        whose rate loop the model is exactly (the ideal emulator's, ``quad_x_ideal.toml``). ``--torque-trim``
+        overrides it.
     """
 
     name: str
@@ -95,6 +101,7 @@ class Airframe:
     k_d: float = 1.0
     rate_dead_times_px4: Vec3 = (0.0, 0.0, 0.0)
     rate_dead_times_ardupilot: Vec3 = (0.0, 0.0, 0.0)
+    torque_trim: float = 8.0
 
     def __post_init__(self) -> None:
         # Reuse the controller's validation for m, J, k_d, g.
@@ -142,6 +149,10 @@ class Airframe:
             if not all(0.0 <= x <= 0.5 for x in dt):
                 raise ParameterError(f"rate_loop.{attr[5:]} must be in [0, 0.5] s on every axis, got {dt}")
             object.__setattr__(self, attr, dt)
+        trim = self.torque_trim
+        if not (isinstance(trim, int | float) and math.isfinite(trim) and 0.0 <= trim <= 20.0):
+            raise ParameterError(f"rate_loop.torque_trim must be in [0, 20] 1/s (0: off), got {trim!r}")
+        object.__setattr__(self, "torque_trim", float(trim))
         if 4.0 * self.max_thrust <= self.mass * self.gravity:
             raise ParameterError(
                 f"4 x rotors.max_thrust = {4 * self.max_thrust:g} N cannot lift m g = {self.mass * self.gravity:g} N: "
@@ -195,6 +206,7 @@ class Airframe:
                 k_d=ctrl.get("k_d", 1.0),
                 rate_dead_times_px4=rate.get("dead_times_px4", (0.0, 0.0, 0.0)),
                 rate_dead_times_ardupilot=rate.get("dead_times_ardupilot", (0.0, 0.0, 0.0)),
+                torque_trim=rate.get("torque_trim", 8.0),
             )
         except KeyError as exc:
             raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None

@@ -256,9 +256,10 @@ class FlyOptions:
     rate_integral_limit : float
         Torque [N m] the autopilot's rate integrator is clamped to (PX4 MC_RR_INT_LIM, in normalised units, times
         the vehicle's torque per unit); the replica is clamped the same way.
-    torque_trim : float
+    torque_trim : float or None
         Gain [1/s] of the trim that makes the rate loop's steady torque the one asked, from the measured rigid-body
-        balance (``--wrench sensor`` only: it needs the external torque measured; docs/dead-time.md). 0: off.
+        balance (``--wrench sensor`` only: it needs the external torque measured; docs/dead-time.md). 0: off;
+        None: the vehicle file's ``[rate_loop] torque_trim`` (default 8).
     autopilot : str
         "auto" (from the heartbeat), "px4" or "ardupilot".
     log_dir : str
@@ -297,7 +298,7 @@ class FlyOptions:
     max_thrust_fraction: float = 0.9
     rate_integral_factor: float = 10.0
     rate_integral_limit: float = 0.3
-    torque_trim: float = 8.0
+    torque_trim: float | None = None
     autopilot: str = "auto"
     log_dir: str = "logs"
     summary_json: str | None = None
@@ -323,7 +324,7 @@ class FlyOptions:
             raise ParameterError(f"rate_integral_factor must be in [0, 1000] (0: off), got {self.rate_integral_factor}")
         if not (math.isfinite(self.rate_integral_limit) and self.rate_integral_limit > 0.0):
             raise ParameterError(f"rate_integral_limit must be > 0 N m, got {self.rate_integral_limit}")
-        if not (math.isfinite(self.torque_trim) and 0.0 <= self.torque_trim <= 20.0):
+        if self.torque_trim is not None and not (math.isfinite(self.torque_trim) and 0.0 <= self.torque_trim <= 20.0):
             raise ParameterError(f"torque_trim must be in [0, 20] 1/s (0: off), got {self.torque_trim!r}")
         if not (isinstance(self.observer_bandwidth, int | float) and math.isfinite(self.observer_bandwidth)
                 and 0.5 <= self.observer_bandwidth <= 100.0):
@@ -493,7 +494,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--rate-integral-limit", type=float, default=None,
                    help="torque [N m] the autopilot's rate integrator is clamped to (default 0.3)")
     f.add_argument("--torque-trim", type=float, default=None,
-                   help="gain [1/s] of the steady-torque trim with --wrench sensor (default 8; 0: off)")
+                   help="gain [1/s] of the steady-torque trim with --wrench sensor (default: the vehicle "
+                        "file's [rate_loop] torque_trim, 8 unless it says; 0: off)")
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")

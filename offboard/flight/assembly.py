@@ -69,8 +69,9 @@ class CycleAssembly:
         rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in rise) if k > 0 else None,
                                     1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
         # the steady torque realised is only known with the external torque measured (docs/dead-time.md)
-        trim = (TorqueTrim(af.inertia, af.rate_dead_times(pers.name), o.torque_trim)
-                if o.wrench == "sensor" and o.torque_trim > 0.0 else None)
+        gain = o.torque_trim if o.torque_trim is not None else af.torque_trim  # the option, else the vehicle's
+        trim = (TorqueTrim(af.inertia, af.rate_dead_times(pers.name), gain)
+                if o.wrench == "sensor" and gain > 0.0 else None)
         return RatesOutput(self.thrust_model, rate_model, self.max_thrust, trim)
 
     def wrench(self, controller: IdaPbcController) -> WrenchSource:

@@ -16,8 +16,9 @@ async def _slide(tmp_path, world, realistic=None):
     """The slide on the ideal world (the paper's Sec. V contact task), or on the realistic world of the autopilot
     ``realistic`` ("px4", "ardupilot"; estimate noise, rate loops with dead time: issue 12) at seed 1."""
     emu_args = ["--world", world] if world else []
-    if realistic is None:
-        emu_args, app_args = [*IDEAL, *emu_args], list(IDEAL_VEHICLE)
+    if realistic is None:  # the ideal world's task file: its pitch integral (tests/e2e/worlds/slide_ideal_task.toml)
+        emu_args = [*IDEAL, *emu_args]
+        app_args = [*IDEAL_VEHICLE, "--task-file", "tests/e2e/worlds/slide_ideal_task.toml"]
     else:
         emu_args = ["--autopilot", realistic, "--seed", "1", *emu_args]
         app_args = ["--set-guid-options"] if realistic == "ardupilot" else []
