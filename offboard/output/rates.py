@@ -21,6 +21,7 @@ __all__ = [
     "RateLoopWarning",
     "RateSetpoint",
     "RateSetpointModel",
+    "TorqueTrim",
     "desired_poles",
     "rate_loop_warnings",
 ]
@@ -134,6 +135,12 @@ class DeadTimePredictor:
     ω̂(t + D) = the exact first-order response from ω(t) to that sequence. Commanding the acceleration from ω̂(t + D)
     instead of ω(t) keeps the delay a pure delay of the commanded torque instead of a loss of damping.
 
+    With the external torque τ_e measured (``--wrench sensor``), the model is the body's whole balance
+    ``T ω̇ = ω_sp(t − D) + E/T_i − ω + T J⁻¹τ_e``: each setpoint's target is shifted by the loop's integrator
+    term E/T_i it was sent with (the replica's, ``offset``) and by ``bias`` = T J⁻¹τ_e, the sensed torque held over
+    the horizon. Where a contact holds the body against the asked torque, the target is then the measured rate and
+    the prediction no change (docs/dead-time.md, "A held body"); without ``bias`` it is the free-flight model above.
+
     Parameters
     ----------
     dead_times : 3 floats
@@ -152,24 +159,28 @@ class DeadTimePredictor:
         self.dead_times: Vec3 = d
         self.time_constants: Vec3 = tc
         self.active = max(d) > 0.0
-        self._sent: deque[tuple[float, Vec3]] = deque()  # (stamp [s], rate setpoint [rad/s]) in send order
+        # (stamp [s], rate setpoint [rad/s], integrator term E/T_i [rad/s] it was sent with) in send order
+        self._sent: deque[tuple[float, Vec3, Vec3]] = deque()
 
     def reset(self) -> None:
         """Forget the setpoints sent (the autopilot's loop starts afresh, or the stream was interrupted)."""
         self._sent.clear()
 
-    def record(self, t: float, rate_setpoint: Sequence[float]) -> None:
-        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time)."""
+    def record(self, t: float, rate_setpoint: Sequence[float], offset: Sequence[float] | None = None) -> None:
+        """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time), and the loop's integrator term
+        E/T_i [rad/s] the conversion sent it with (None: zero)."""
         sent = self._sent
         if sent and t < sent[-1][0]:
             sent.clear()  # the clock went back: nothing sent before is known to act after now
-        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2]))))
+        off = (0.0, 0.0, 0.0) if offset is None else (float(offset[0]), float(offset[1]), float(offset[2]))
+        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2])), off))
         horizon = t - max(self.dead_times)
         while len(sent) > 1 and sent[1][0] <= horizon:  # keep the one in force at t − D_max
             sent.popleft()
 
-    def predict(self, t: float, rates: Sequence[float]) -> Vec3:
-        """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``.
+    def predict(self, t: float, rates: Sequence[float], bias: Sequence[float] | None = None) -> Vec3:
+        """ω̂(t + D) [rad/s] per axis from ω(t) = ``rates`` and the setpoints recorded before ``t``; ``bias``
+        [rad/s]: T J⁻¹τ_e of the measured external torque (then each target also carries its integrator term).
 
         An axis without a setpoint in force at t − D (just after a reset) keeps the measured rate: with nothing
         known to act, the best guess is no change.
@@ -188,13 +199,23 @@ class DeadTimePredictor:
                 k += 1
             if sent[k][0] > start:
                 continue  # nothing known in force at t − D
-            w, s, cur = out[i], t, sent[k][1][i]
-            for tk, uk in list(sent)[k + 1:]:
-                if tk >= t:
-                    break
-                sw = tk + d
-                w = cur + (w - cur) * math.exp(-(sw - s) / tau)
-                s, cur = sw, uk[i]
+            if bias is None:
+                w, s, cur = out[i], t, sent[k][1][i]
+                for tk, uk, _ in list(sent)[k + 1:]:
+                    if tk >= t:
+                        break
+                    sw = tk + d
+                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    s, cur = sw, uk[i]
+            else:
+                b = float(bias[i])
+                w, s, cur = out[i], t, sent[k][1][i] + sent[k][2][i] + b
+                for tk, uk, ok in list(sent)[k + 1:]:
+                    if tk >= t:
+                        break
+                    sw = tk + d
+                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    s, cur = sw, uk[i] + ok[i] + b
             out[i] = cur + (w - cur) * math.exp(-(t + d - s) / tau)
         return (out[0], out[1], out[2])
 
@@ -221,7 +242,8 @@ class PiRateSetpoint:
     dead_times : 3 floats or None
         The rate loop's dead time D [s] per axis (vehicle file); None or zeros: no compensation (the conversion
         is then exactly the one without dead time). With D the acceleration is asked from the rate predicted
-        one dead time ahead (:class:`DeadTimePredictor`), and the replica integrates that predicted error.
+        one dead time ahead (:class:`DeadTimePredictor`; with the measured external torque when given), and the
+        replica integrates that predicted error.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
@@ -267,8 +289,10 @@ class PiRateSetpoint:
         if self.predictor.active:
             self.predictor.record(t, rate_setpoint)
 
-    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float) -> RateSetpoint:
-        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]."""
+    def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float], t: float,
+                      external_torque: Sequence[float] | None = None) -> RateSetpoint:
+        """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]; ``external_torque``
+        [N m] body FRD when measured (the prediction then includes it, :class:`DeadTimePredictor`)."""
         if self._t is not None:
             dt = min(max(t - self._t, 0.0), 0.1)
             for i in range(3):
@@ -276,8 +300,21 @@ class PiRateSetpoint:
                 lim = self.e_limit[i]
                 self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
         self._t = t
-        if self.predictor.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
-            rates = self.predictor.predict(t, _finite("body rates", rates))
+        pred = self.predictor
+        transit = None
+        if pred.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
+            bias = None
+            if external_torque is not None:  # the held body's balance (docs/dead-time.md, "A held body")
+                te = _finite("external torque", external_torque)
+                Ji = self.model._Jinv  # type: ignore[attr-defined]
+                a_e = tuple(Ji[i][0] * te[0] + Ji[i][1] * te[1] + Ji[i][2] * te[2] for i in range(3))
+                tr, dd = self.model.time_constants, pred.dead_times
+                bias = tuple((tr[i] + dd[i]) * a_e[i] for i in range(3))
+                transit = tuple(-dd[i] * a_e[i] for i in range(3))
+            rates = pred.predict(t, _finite("body rates", rates), bias)
+        w_loop = tuple(float(x) for x in rates)  # the rate the loop's error is taken against
+        if transit is not None:
+            rates = tuple(w_loop[i] + transit[i] for i in range(3))
         base = self.model.rate_setpoint(torque, rates)
         w = tuple(float(x) for x in rates)
         mr = self.model.max_rate
@@ -287,11 +324,114 @@ class PiRateSetpoint:
         out = [min(max(req[i], -mr[i]), mr[i]) for i in range(3)]
         if not all(math.isfinite(v) for v in req):
             raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
-        self._last_e = (out[0] - w[0], out[1] - w[1], out[2] - w[2])
-        if self.predictor.active:
-            self.predictor.record(t, out)
+        self._last_e = (out[0] - w_loop[0], out[1] - w_loop[1], out[2] - w_loop[2])
+        if pred.active:
+            pred.record(t, out, tuple(self.integral[i] * self.inv_ti[i] for i in range(3)))
         clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
         return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
+
+
+class TorqueTrim:
+    """Slow trim of the commanded body torque so that the torque the rate loop realises matches it at low frequency,
+    from the measured rigid-body balance (docs/dead-time.md, "The steady torque").
+
+    A PI(D) rate loop's steady torque is set by gains the app does not know in N m: below the integrator's clamp by
+    its integral gain (PX4 MC_ROLLRATE_I × MC_ROLLRATE_K, ArduPilot ATC_RAT_RLL_I), beyond it by the proportional
+    gain (MC_ROLLRATE_P, ATC_RAT_RLL_P), both in normalised units times a torque per unit the app does not know.
+    With the external torque measured (the tool's force/torque sensor), the torque the loop realised is known from
+    the body's equation of motion, J ω̇ = τ_loop + τ_e − ω × Jω. A momentum observer of bandwidth ``bandwidth``
+    gives r ≈ (τ_loop − τ̄(t − D)) low-passed (no differentiation of the noisy rate), and an integral of gain
+    ``gain`` adds c (|c| ≤ ``limit`` per axis) to what the conversion is asked, until r = 0.
+
+    Parameters
+    ----------
+    inertia : 3×3
+        J [kg m²], body FRD.
+    dead_times : 3 floats
+        D [s] per axis: the torque asked at t is realised from t + D (0 without dead time).
+    gain : float
+        Integral gain [1/s] of the trim (> 0); keep it well below the observer's bandwidth and 1/D.
+    bandwidth : float
+        Momentum observer's bandwidth [rad/s] (> 0).
+    limit : float
+        Largest trim [N m] per axis (> 0).
+    """
+
+    def __init__(self, inertia: Mat3, dead_times: Sequence[float], gain: float = 8.0, bandwidth: float = 10.0,
+                 limit: float = 0.5) -> None:
+        J = as_matrix3("vehicle inertia J", inertia)
+        d = as_vector3("rate-loop dead times", dead_times)
+        if not all(0.0 <= x <= 0.5 for x in d):
+            raise ParameterError(f"rate-loop dead times must be in [0, 0.5] s per axis, got {d}")
+        for name, v in (("torque trim gain", gain), ("torque trim bandwidth", bandwidth), ("torque trim limit", limit)):
+            if not (math.isfinite(v) and v > 0.0):
+                raise ParameterError(f"{name} must be > 0, got {v!r}")
+        self.inertia: Mat3 = J
+        self.dead_times: Vec3 = d
+        self.gain = float(gain)
+        self.bandwidth = float(bandwidth)
+        self.limit = float(limit)
+        self.trim = [0.0, 0.0, 0.0]  # c [N m]
+        self.residual: Vec3 = (0.0, 0.0, 0.0)  # r [N m]: realised minus asked, low-passed
+        self._p = [0.0, 0.0, 0.0]  # the observer's momentum [N m s]
+        self._drive: Vec3 = (0.0, 0.0, 0.0)  # τ_e − ω × Jω [N m] measured at the last step
+        self._t: float | None = None
+        self._asked: deque[tuple[float, Vec3]] = deque()  # (stamp, τ̄ asked without the trim)
+
+    def reset(self) -> None:
+        """Start afresh (the rate loop was reset, the stream interrupted, or the torque is not the law's)."""
+        self.trim = [0.0, 0.0, 0.0]
+        self.residual = (0.0, 0.0, 0.0)
+        self._t = None
+        self._asked.clear()
+
+    def _jw(self, w: Sequence[float]) -> Vec3:
+        J = self.inertia
+        return tuple(J[i][0] * w[0] + J[i][1] * w[1] + J[i][2] * w[2] for i in range(3))  # type: ignore[return-value]
+
+    def _asked_at(self, t: float, i: int) -> float:
+        """τ̄_i asked at or before ``t`` (the earliest known when nothing is that old)."""
+        v = self._asked[0][1][i]
+        for tk, a in self._asked:
+            if tk > t:
+                break
+            v = a[i]
+        return v
+
+    def step(self, t: float, torque: Sequence[float], rates: Sequence[float], external_torque: Sequence[float],
+             hold: bool = False) -> Vec3:
+        """τ̄ + c [N m] to ask the conversion for the law's ``torque`` at vehicle time ``t`` [s], measured ``rates``
+        [rad/s] and the measured external torque [N m] (body FRD). ``hold``: do not integrate this cycle (the
+        previous setpoint was clipped, so the loop could not realise what was asked)."""
+        tq = _finite("torque", torque)
+        w = _finite("body rates", rates)
+        te = _finite("external torque", external_torque)
+        h = self._jw(w)
+        if self._t is None or t < self._t:
+            self.reset()
+            self._p = list(h)
+        else:  # p over the last interval under what acted in it, then r = k (Jω − p)
+            dt = min(t - self._t, 0.1)
+            k = self.bandwidth
+            r0 = self.residual
+            for i in range(3):
+                self._p[i] += (self._drive[i] + self._asked_at(t - self.dead_times[i], i) + r0[i]) * dt
+            r = (k * (h[0] - self._p[0]), k * (h[1] - self._p[1]), k * (h[2] - self._p[2]))
+            if not hold:
+                lim = self.limit
+                for i in range(3):
+                    self.trim[i] = min(max(self.trim[i] - self.gain * r[i] * dt, -lim), lim)
+            self.residual = r
+        self._t = t
+        gyro = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        self._drive = (te[0] - gyro[0], te[1] - gyro[1], te[2] - gyro[2])  # held over the next interval
+        asked = self._asked
+        asked.append((t, tq))
+        horizon = t - max(self.dead_times)
+        while len(asked) > 1 and asked[1][0] <= horizon:
+            asked.popleft()
+        c = self.trim
+        return (tq[0] + c[0], tq[1] + c[1], tq[2] + c[2])
 
 
 # ---------------------------------------------------------------------------------------------------- warnings

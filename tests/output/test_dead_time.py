@@ -76,3 +76,31 @@ def test_prediction_is_the_exact_first_order_response_to_what_was_sent():
 def test_dead_times_are_validated():
     with pytest.raises(ParameterError, match="dead times must be in"):
         DeadTimePredictor((0.6, 0.0, 0.0), (0.03, 0.03, 0.15))
+
+
+@pytest.mark.parametrize(("T", "D"), [(0.045, 0.030), (0.029, 0.030)])
+def test_on_a_held_body_the_measured_external_torque_keeps_the_first_order_rate_error(T, D):
+    """A contact holds the body (ω = 0) against the asked torque, and the sensor reads it (docs/dead-time.md, "A held
+    body"): with it in the prediction the rate error asked is the first-order model's T J⁻¹τ̄; without it the model
+    expects the gap to close by 1 − e^(−D/T) within D and asks e^(D/T) times that."""
+    model = RateSetpointModel(J, (T, T, T), max_rate=(50.0, 50.0, 50.0))
+    tq = (0.0, 0.7, 0.0)
+    held = PiRateSetpoint(model, dead_times=(D, D, D))
+    blind = PiRateSetpoint(model, dead_times=(D, D, D))
+    for k in range(200):
+        t = 0.004 * k
+        a = held.rate_setpoint(tq, (0.0, 0.0, 0.0), t, external_torque=(0.0, -0.7, 0.0)).rates[1]
+        b = blind.rate_setpoint(tq, (0.0, 0.0, 0.0), t).rates[1]
+    assert a == pytest.approx((T + D) * 0.7 / J[1][1], rel=1e-9)
+    assert b == pytest.approx(T * 0.7 / J[1][1] * math.exp(D / T), rel=1e-6)
+
+
+@given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=30),
+       st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-2, 2)))
+def test_a_zero_external_torque_without_an_integrator_is_the_free_flight_prediction(torques, w):
+    model = RateSetpointModel(J, (0.045, 0.045, 0.3), max_rate=(50.0, 50.0, 50.0))
+    a = PiRateSetpoint(model, None, 0.004, dead_times=(0.03, 0.03, 0.05))
+    b = PiRateSetpoint(model, None, 0.004, dead_times=(0.03, 0.03, 0.05))
+    for k, tq in enumerate(torques):
+        t = 0.004 * k
+        assert a.rate_setpoint(tq, w, t) == b.rate_setpoint(tq, w, t, external_torque=(0.0, 0.0, 0.0))
