@@ -501,7 +501,15 @@ class Emulator:
             return False
         if self.k == 0 and (self._client_heard or (api is not None and api.url.scheme == "udpout")):
             return False  # one chunk, for the first HEARTBEAT (udpout: to the fixed address, so the client can speak)
-        self._release_input()  # simulated time stands still: what the client asks is handled at once
+        # simulated time stands still: what the client asks is handled at once, one message at a time (the API link
+        # holds again after each, client_heard), and no further once ATTITUDE is asked for: what comes after that
+        # acts at the first wait. Else whether the client's next request (sent on the answer to the ATTITUDE one)
+        # was still handled here or at the first wait would depend on when its datagram came (ArduPilot's stream
+        # requests: two lockstep flights differed from t = 0.203 s on)
+        while self._held_links and not (self._client_heard and "ATTITUDE" in api.streams):
+            link = self._held_links.pop(0)
+            if link.conn is not None:
+                link.conn.release()
         return True
 
     @property

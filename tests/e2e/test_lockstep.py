@@ -1,6 +1,7 @@
 """Lockstep flights repeat bit for bit (issue: lockstep emulation): two hovers against ``python -m sim
 --lockstep-at-boot --seed 5`` (the harness's default emulator for an app flight), in the realistic world and in
-the ``--ideal`` one, the app in its own process with ``--lockstep``, flown at the same time on a shared machine.
+the ``--ideal`` one, and an ArduPilot pair on its realistic world, the app in its own process with ``--lockstep``,
+flown at the same time on a shared machine.
 
 Why they repeat (docs/lockstep.md): simulated time waits for the app from boot; every wait of the app counts vehicle
 time; the app settles after each message that woke its supervisor, so what it sends is a function of what it
@@ -27,11 +28,13 @@ WALL_KEYS = {"loop_rate_hz_wall", "cpu_share", "latency_ms_p50", "latency_ms_p90
 
 
 async def _hover(tmp_path: Path, name: str, *world: str) -> tuple[dict, list[dict]]:
+    ardupilot = "ardupilot" in world
     async with start_vehicle("--seed", "5", *world) as emu:
         d = tmp_path / name
         d.mkdir()
         code, summary, err = await fly_subprocess(["--connect", emu.api_url, "--task", "hover", "--arm",
-                                                   "--duration", "3"], d)
+                                                   "--duration", "3", *(["--set-guid-options"] if ardupilot else [])],
+                                                  d)
     assert code == 0, summary.get("exit_reason", err[-2000:])
     (path,) = d.glob("*.csv")
     with path.open() as f:
@@ -46,7 +49,8 @@ def _figures(summary: dict) -> dict:
     return out
 
 
-@pytest.mark.parametrize("world", [IDEAL, ()], ids=["ideal", "realistic"])
+@pytest.mark.parametrize("world", [IDEAL, (), ("--autopilot", "ardupilot")],
+                         ids=["ideal", "realistic", "ardupilot-realistic"])
 async def test_two_lockstep_hovers_with_one_seed_are_the_same_flight(tmp_path, world):
     (a, rows_a), (b, rows_b) = await asyncio.gather(_hover(tmp_path, "a", *world), _hover(tmp_path, "b", *world))
     print({k: (a.get(k), b.get(k)) for k in ("cycles", "position_error_max_m", "position_error_rms_m", "phases")})
@@ -59,4 +63,5 @@ async def test_two_lockstep_hovers_with_one_seed_are_the_same_flight(tmp_path, w
     assert fa == fb, {k: (fa.get(k), fb.get(k)) for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k)}
     assert a["missed_cycles"] == 0
     # the clean world holds within 5 cm; the realistic one (PX4's GPS-aided estimate, docs/realworld.md) within 1 m
-    assert max(a["position_error_max_m"], b["position_error_max_m"]) < (0.05 if world else 1.0)
+    assert max(a["position_error_max_m"], b["position_error_max_m"]) < (0.05 if world == IDEAL else
+                                                                        0.15 if world else 1.0)
