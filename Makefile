@@ -5,6 +5,9 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 # pytest-xdist workers: lockstep flights repeat bit for bit whatever the load (docs/lockstep.md), so two at once
 TEST_WORKERS ?= 2
+# worksteal: an idle worker takes tests queued for the other (the flights' lengths differ by 100x); measured on a
+# fresh clone, quiet machine: 315 s of pytest against 343 s with the default "load" distribution
+TEST_DIST ?= worksteal
 
 .PHONY: venv test lint demo bench faults realworld clean
 
@@ -24,7 +27,7 @@ lint: $(STAMP)
 # Every cell of the fault matrix is a test of this run; their measured outcomes become docs/faults.md.
 test: $(STAMP) lint
 	@mkdir -p out; rm -rf out/faults
-	@t0=$$(date +%s); FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15; \
+	@t0=$$(date +%s); FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --dist $(TEST_DIST) --durations=15; \
 	  rc=$$?; echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; \
 	  if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults docs/faults.md || rc=$$?; fi; exit $$rc
 
@@ -37,7 +40,7 @@ bench: $(STAMP)
 # The fault matrix alone: every cell (make test runs them too), its measured outcome written to docs/faults.md.
 faults: $(STAMP)
 	rm -rf out/faults
-	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) tests/faults
+	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --dist $(TEST_DIST) tests/faults
 	$(PY) -m tests.faults.report out/faults docs/faults.md
 # issue 12's acceptance on the realistic emulator, 5 seeds per personality (long: ~80 flights); writes
 # docs/realworld-figures.md
