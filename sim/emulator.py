@@ -612,7 +612,11 @@ class Emulator:
             for name, st in list(link.streams.items()):
                 if st.next_t <= t:
                     st.next_t += self.telemetry.interval(name, st.interval)
-                    if st.next_t <= t:
+                    # A slot already past by less than the telemetry jitter (a stream faster than its jitter:
+                    # ATTITUDE at 1 kHz, 2 ms) goes out at the next step, after this one: messages bunch, as a
+                    # real autopilot's queue does, instead of vanishing (29 % were dropped: 708 of 1000 Hz).
+                    # Further behind (the stream was just asked for, or simulated time jumped): from now on.
+                    if st.next_t <= t - st.interval - self.telemetry.jitter:
                         st.next_t = t + st.interval
                     self.telemetry._emit(link, name)
         self._drain_texts()

@@ -22,8 +22,12 @@ from tests.e2e.harness import fly_subprocess, start_emulator, start_vehicle  # n
 
 
 async def _one(rate: int, seconds: float) -> dict:
-    # the emulator's estimate (ATTITUDE) updates at its autopilot-loop rate: at least the loop rate asked for
-    emu_args = ["--speedup", "1"] + (["--physics-hz", "2000", "--rate-loop-hz", "1000"] if rate > 500 else [])
+    # the emulator's estimate (ATTITUDE) updates at its autopilot-loop rate: at least the loop rate asked for. At
+    # 1 kHz the clean world (--ideal): the realistic one's telemetry jitter (PX4-like: up to 2 ms after the slot)
+    # bunches a 1 ms stream, and ATTITUDE's millisecond stamps then repeat (measured: 766 Hz of distinct stamps);
+    # the figure is the app's loop, not the link's
+    emu_args = ["--speedup", "1"] + (["--ideal", "--physics-hz", "2000", "--rate-loop-hz", "1000"] if rate > 500
+                                     else [])
     with tempfile.TemporaryDirectory() as d:
         async with start_emulator(*emu_args) as emu:
             code, summary, err = await fly_subprocess(
