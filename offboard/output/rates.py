@@ -27,6 +27,17 @@ __all__ = [
 ]
 
 
+def _mat_vec(M: Sequence[Sequence[float]], v: Sequence[float]) -> Vec3:
+    """M v for a 3×3 M (rows) and a 3-vector."""
+    return (M[0][0] * v[0] + M[0][1] * v[1] + M[0][2] * v[2], M[1][0] * v[0] + M[1][1] * v[1] + M[1][2] * v[2],
+            M[2][0] * v[0] + M[2][1] * v[1] + M[2][2] * v[2])
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    """a × b."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 # ---------------------------------------------------------------------------------------------------- rates
 @dataclass(frozen=True)
 class RateSetpoint:
@@ -82,8 +93,11 @@ class RateSetpointModel:
         object.__setattr__(self, "_Jinv", tuple(tuple(float(x) for x in r) for r in np.linalg.inv(Jm)))
 
     def _jw(self, w: Sequence[float]) -> Vec3:
-        J = self.inertia
-        return tuple(J[i][0] * w[0] + J[i][1] * w[1] + J[i][2] * w[2] for i in range(3))  # type: ignore[return-value]
+        return _mat_vec(self.inertia, w)
+
+    def acceleration(self, torque: Sequence[float]) -> Vec3:
+        """J⁻¹τ [rad/s²]: the angular acceleration a body torque ``torque`` [N m] alone gives (body FRD)."""
+        return _mat_vec(self._Jinv, torque)  # type: ignore[attr-defined]
 
     def rate_setpoint(self, torque: Sequence[float], rates: Sequence[float]) -> RateSetpoint:
         """ω_sp = ω + T_r ∘ J⁻¹(τ̄ − ω × Jω), clipped per axis to ±max_rate.
@@ -102,12 +116,10 @@ class RateSetpointModel:
         """
         tq = _finite("torque", torque)
         w = _finite("body rates", rates)
-        h = self._jw(w)
-        c = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
-        d = (tq[0] - c[0], tq[1] - c[1], tq[2] - c[2])
-        Ji = self._Jinv  # type: ignore[attr-defined]
+        c = _cross(w, self._jw(w))
+        a = self.acceleration((tq[0] - c[0], tq[1] - c[1], tq[2] - c[2]))
         tc = self.time_constants
-        req = [w[i] + tc[i] * (Ji[i][0] * d[0] + Ji[i][1] * d[1] + Ji[i][2] * d[2]) for i in range(3)]
+        req = [w[i] + tc[i] * a[i] for i in range(3)]
         out = [min(max(req[i], -self.max_rate[i]), self.max_rate[i]) for i in range(3)]
         clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
         if not all(math.isfinite(v) for v in req):
@@ -121,8 +133,7 @@ class RateSetpointModel:
         tc = self.time_constants
         acc = ((sp[0] - w[0]) / tc[0], (sp[1] - w[1]) / tc[1], (sp[2] - w[2]) / tc[2])
         ja = self._jw(acc)
-        h = self._jw(w)
-        c = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        c = _cross(w, self._jw(w))
         return (ja[0] + c[0], ja[1] + c[1], ja[2] + c[2])
 
 
@@ -305,9 +316,7 @@ class PiRateSetpoint:
         if pred.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
             bias = None
             if external_torque is not None:  # the held body's balance (docs/dead-time.md, "A held body")
-                te = _finite("external torque", external_torque)
-                Ji = self.model._Jinv  # type: ignore[attr-defined]
-                a_e = tuple(Ji[i][0] * te[0] + Ji[i][1] * te[1] + Ji[i][2] * te[2] for i in range(3))
+                a_e = self.model.acceleration(_finite("external torque", external_torque))
                 tr, dd = self.model.time_constants, pred.dead_times
                 bias = tuple((tr[i] + dd[i]) * a_e[i] for i in range(3))
                 transit = tuple(-dd[i] * a_e[i] for i in range(3))
@@ -316,7 +325,7 @@ class PiRateSetpoint:
         if transit is not None:
             rates = tuple(w_loop[i] + transit[i] for i in range(3))
         base = self.model.rate_setpoint(torque, rates)
-        w = tuple(float(x) for x in rates)
+        w = rates if transit is not None else w_loop  # floats either way
         mr = self.model.max_rate
         z = self.zoh
         req = [w[i] + z[i] * (base.rates[i] + base.clipped[i] - w[i]) - self.integral[i] * self.inv_ti[i]
@@ -385,10 +394,6 @@ class TorqueTrim:
         self._t = None
         self._asked.clear()
 
-    def _jw(self, w: Sequence[float]) -> Vec3:
-        J = self.inertia
-        return tuple(J[i][0] * w[0] + J[i][1] * w[1] + J[i][2] * w[2] for i in range(3))  # type: ignore[return-value]
-
     def _asked_at(self, t: float, i: int) -> float:
         """τ̄_i asked at or before ``t`` (the earliest known when nothing is that old)."""
         v = self._asked[0][1][i]
@@ -406,7 +411,7 @@ class TorqueTrim:
         tq = _finite("torque", torque)
         w = _finite("body rates", rates)
         te = _finite("external torque", external_torque)
-        h = self._jw(w)
+        h = _mat_vec(self.inertia, w)
         if self._t is None or t < self._t:
             self.reset()
             self._p = list(h)
@@ -423,7 +428,7 @@ class TorqueTrim:
                     self.trim[i] = min(max(self.trim[i] - self.gain * r[i] * dt, -lim), lim)
             self.residual = r
         self._t = t
-        gyro = (w[1] * h[2] - w[2] * h[1], w[2] * h[0] - w[0] * h[2], w[0] * h[1] - w[1] * h[0])
+        gyro = _cross(w, h)
         self._drive = (te[0] - gyro[0], te[1] - gyro[1], te[2] - gyro[2])  # held over the next interval
         asked = self._asked
         asked.append((t, tq))
