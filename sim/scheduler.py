@@ -171,11 +171,7 @@ class Scheduler:
         if self._wait_start is None or now_wall < self._wait_start + self.timeout:
             return False
         self.stats.lockstep_timeouts += 1
-        self.engaged = False
-        self._sent = OrderedDict((k, (t, False)) for k, (t, _) in self._sent.items())
-        self._held = 0
-        self._end_wait(now_wall)
-        self.t0_sim, self.t0_wall = t_sim, now_wall
+        self._disengage(t_sim, now_wall)
         return True
 
     def release(self, t_sim: float, now_wall: float) -> None:
@@ -184,6 +180,11 @@ class Scheduler:
         if not self.lockstep:
             return
         self.stats.lockstep_releases += 1
+        self._disengage(t_sim, now_wall)
+
+    def _disengage(self, t_sim: float, now_wall: float) -> None:
+        """Free-run from (``t_sim``, ``now_wall``): nothing sent is awaited any more, the current wait (if any)
+        ends, and the pacing restarts from now."""
         self.engaged = False
         self._sent = OrderedDict((k, (t, False)) for k, (t, _) in self._sent.items())
         self._held = 0
