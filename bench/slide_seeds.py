@@ -1,9 +1,9 @@
 """The slide of bench/realworld.py on the realistic world, per seed, with the truth's pitch and x speed in contact.
 
 Each flight against its own emulator in lockstep (``python -m sim --autopilot AP --seed S`` with the ceiling
-world), the app in-process (tests/e2e/harness.py ``app_for``) so that its phases are at hand: one line per flight
-with the outcome, the true pitch range and x-speed range from push to release (or the hold of an abort) and the
-true length slid from the slide phase on. Usage:
+world), the app in-process (tests/e2e/harness.py ``fly_slide``, the flight of test_slide) so that its phases are
+at hand: one line per flight with the outcome, the true pitch range and x-speed range from push to release (or the
+hold of an abort) and the true length slid from the slide phase on. Usage:
 ``python bench/slide_seeds.py [--autopilots px4,ardupilot] [--seeds 1,2,3,4,5] [-- extra fly arguments]``.
 """
 
@@ -18,19 +18,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.e2e.harness import Truth, app_for, start_vehicle  # noqa: E402
+from tests.e2e.harness import fly_slide  # noqa: E402
 
 
 async def one(ap: str, seed: int, extra: list[str]) -> str:
     d = Path(tempfile.mkdtemp(prefix=f"slide_{ap}{seed}_"))
-    emu_args = ["--autopilot", ap, "--seed", str(seed), "--world", "tests/e2e/worlds/ceiling.toml"]
-    app_args = ["--set-guid-options"] if ap == "ardupilot" else []
-    async with start_vehicle(*emu_args) as emu:
-        truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *app_args,
-                       "--desired", "config/desired/slide.toml", *extra], d)
-        await app.run()
-        truth.close()
+    app, _, truth = await fly_slide(d, "tests/e2e/worlds/ceiling.toml", ap, seed, extra)
     ph: dict[str, float] = {}
     for t, p in app.stats.extra["phases"]:
         ph.setdefault(p, t)

@@ -482,3 +482,25 @@ def app_for(argv: Sequence[str], log_dir: Path) -> FlightSupervisor:
     add_config_arguments(p)
     ns = p.parse_args([*lockstep_app_args(argv), "--log-dir", str(log_dir), "--no-status"])
     return make_app(build_config(ns), out=sys.stderr)
+
+
+async def fly_slide(log_dir: Path, world: str | None, realistic: str | None = None, seed: int = 1,
+                    extra: Sequence[str] = ()) -> tuple[FlightSupervisor, int, Truth]:
+    """``--task slide --wrench sensor`` in process against a lockstep emulator with ``world`` (None: no ceiling):
+    the ideal world (the paper's Sec. V contact task, with tests/e2e/worlds/slide_ideal_task.toml's pitch
+    integral), or the realistic world of the autopilot ``realistic`` ("px4", "ardupilot") at ``seed``; ``extra``
+    more app arguments. Returns (app, exit code, truth)."""
+    emu_args = ["--world", world] if world else []
+    if realistic is None:
+        emu_args = [*IDEAL, *emu_args]
+        app_args = [*IDEAL_VEHICLE, "--task-file", "tests/e2e/worlds/slide_ideal_task.toml"]
+    else:
+        emu_args = ["--autopilot", realistic, "--seed", str(seed), *emu_args]
+        app_args = ["--set-guid-options"] if realistic == "ardupilot" else []
+    async with start_vehicle(*emu_args) as emu:
+        truth = await Truth.open(emu.truth_url)
+        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *app_args,
+                       "--desired", "config/desired/slide.toml", *extra], log_dir)
+        code = await app.run()
+        truth.close()
+    return app, code, truth

@@ -7,32 +7,13 @@ import math
 import pytest
 
 from offboard.tasks.slide import tip_position
-from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, Truth, app_for, start_vehicle
+from tests.e2e.harness import PX4_HOLD, fly_slide
 
 pytestmark = pytest.mark.e2e
 
 
-async def _slide(tmp_path, world, realistic=None):
-    """The slide on the ideal world (the paper's Sec. V contact task), or on the realistic world of the autopilot
-    ``realistic`` ("px4", "ardupilot"; estimate noise, rate loops with dead time: issue 12) at seed 1."""
-    emu_args = ["--world", world] if world else []
-    if realistic is None:  # the ideal world's task file: its pitch integral (tests/e2e/worlds/slide_ideal_task.toml)
-        emu_args = [*IDEAL, *emu_args]
-        app_args = [*IDEAL_VEHICLE, "--task-file", "tests/e2e/worlds/slide_ideal_task.toml"]
-    else:
-        emu_args = ["--autopilot", realistic, "--seed", "1", *emu_args]
-        app_args = ["--set-guid-options"] if realistic == "ardupilot" else []
-    async with start_vehicle(*emu_args) as emu:
-        truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "slide", "--wrench", "sensor", "--arm", *app_args,
-                       "--desired", "config/desired/slide.toml"], tmp_path)
-        code = await app.run()
-        truth.close()
-    return app, code, truth
-
-
 async def test_slide_keeps_contact_within_speed_and_length(tmp_path):
-    app, code, truth = await _slide(tmp_path, "tests/e2e/worlds/ceiling.toml")
+    app, code, truth = await fly_slide(tmp_path, "tests/e2e/worlds/ceiling.toml")
     p = app.cfg.task.slide
     assert code == 0, app.stats.exit_reason
     assert app.stats.exit_reason == "task slide: complete"
@@ -60,7 +41,7 @@ async def test_slide_keeps_contact_within_speed_and_length(tmp_path):
 
 
 async def test_slide_without_ceiling_aborts_to_hold(tmp_path):
-    app, code, truth = await _slide(tmp_path, None)
+    app, code, truth = await fly_slide(tmp_path, None)
     p = app.cfg.task.slide
     assert code == 0
     assert app.stats.exit_reason.startswith("task slide: abort: no contact within")
@@ -79,7 +60,7 @@ async def test_slide_on_the_realistic_world_completes_with_the_pitch_held(tmp_pa
     flights (bench/realworld.py seeds 1-5): the pitch in contact stayed within -0.10..+0.08 rad; the true x speed
     peaked at 0.30..0.58 m/s (the task judges the low-passed estimate against 0.5 m/s); PX4's estimate wanders
     0.35 m, so the true slid length is the estimate's +- that."""
-    app, code, truth = await _slide(tmp_path, "tests/e2e/worlds/ceiling.toml", autopilot)
+    app, code, truth = await fly_slide(tmp_path, "tests/e2e/worlds/ceiling.toml", autopilot)
     p = app.cfg.task.slide
     assert code == 0, app.stats.exit_reason
     assert app.stats.exit_reason == "task slide: complete"
