@@ -57,7 +57,7 @@ from offboard.telemetry.state import (
 )
 from offboard.telemetry.truth import TruthListener
 from offboard.telemetry.wrench import ObserverWrench
-from offboard.vehicle.backend import VehicleBackend
+from offboard.vehicle.backend import ARRIVAL_STAMPED_LIMIT_S, VehicleBackend
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
 
 __all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
@@ -129,7 +129,8 @@ class FlightSupervisor:
         periods = {ATTITUDE: 1.0 / o.rate_hz, POSITION: 1.0 / o.position_hz, HEARTBEAT: 1.0}
         if o.wrench == "sensor":
             periods[WRENCH] = 1.0 / self.sensor_hz
-        self.state = TelemetryState(periods)
+        floors = {POSITION: ARRIVAL_STAMPED_LIMIT_S} if backend.capabilities.stamps_position_on_arrival else {}
+        self.state = TelemetryState(periods, floors)
         self.recorder = FlightRecorder(out or sys.stderr, o.status, o.rate_hz)
         self.phase = Phase.CONNECTING
         self.personality: Personality | None = None

@@ -230,9 +230,13 @@ class TelemetryState:
     ----------
     periods : dict
         Requested period [s] per source name (``"attitude"``, ``"position"``, ``"wrench"``, …).
+    floors : dict
+        Least staleness limit [s] per source name, above :func:`staleness_limit` of its period. For a source dated
+        on arrival rather than by the vehicle (MAVSDK's position), whose age then includes the host's delivery lag.
     """
 
     periods: dict[str, float]
+    floors: dict[str, float] = field(default_factory=dict)
     attitude: Attitude | None = None
     position: LocalPosition | None = None
     wrench: ToolWrench | None = None
@@ -245,8 +249,8 @@ class TelemetryState:
     _stamp: dict[str, float] = field(default_factory=dict)
 
     def limit(self, source: str) -> float:
-        """Staleness limit [s] of ``source`` (max(50 ms, 3 × its requested period))."""
-        return staleness_limit(self.periods.get(source, 0.0))
+        """Staleness limit [s] of ``source``: max(50 ms, 3 × its requested period, its floor)."""
+        return max(staleness_limit(self.periods.get(source, 0.0)), self.floors.get(source, 0.0))
 
     def _older(self, source: str, t: float) -> bool:
         """True (and counted) when a sample stamped ``t`` is older than the newest of ``source``: a datagram
@@ -330,6 +334,8 @@ class TelemetryState:
         limit = 3.0 * self.periods.get(source, 0.0)
         if not limit > 0.05:  # staleness_limit: max(0.05, 3 period)
             limit = 0.05
+        if self.floors:
+            limit = max(limit, self.floors.get(source, 0.0))
         if t is None or not _isfinite(now):  # never seen, or now not finite: the age is inf
             return limit < math.inf
         return now - t > limit  # max(0, now - t) > limit: the limit is >= 0.05

@@ -20,7 +20,16 @@ from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, Telem
 from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.personality import Heartbeat, Personality
 
-__all__ = ["STREAMS", "Capabilities", "SampleSink", "VehicleBackend"]
+__all__ = ["ARRIVAL_STAMPED_LIMIT_S", "STREAMS", "Capabilities", "SampleSink", "VehicleBackend"]
+
+ARRIVAL_STAMPED_LIMIT_S = 0.25
+"""Least staleness limit [s of vehicle time] of a position dated on arrival (``stamps_position_on_arrival``).
+
+Its age is not the vehicle's: it includes the host's delivery lag (MAVSDK: mavsdk_server's thread, then a gRPC
+stream of its own, separate from the attitude's), which on a loaded computer reaches tens of ms of wall time, more
+at a speedup (at 2x, CI once saw 111 ms of vehicle time against the 3-period limit of 60 ms). At 0.25 s a hold's
+position loop (about 1 rad/s) would lose 14° of phase, were every sample that late; the attitude, stamped by the
+vehicle, keeps its 3-period limit and stays the link-loss failsafe."""
 
 STREAMS = ("attitude", "position", "landed", "home", "ft_sensor", "motors")
 """The telemetry streams the supervisor may ask a backend for (:meth:`VehicleBackend.request_streams`)."""
@@ -40,7 +49,8 @@ class Capabilities:
         not trip the autopilot's offboard-loss failsafe: the supervisor neutralises the resent setpoint and leaves
         the mode itself on every failsafe, and stops streaming as soon as it starts leaving.
     stamps_position_on_arrival : bool
-        The position has no time stamp of its own (it is dated with the vehicle clock at arrival).
+        The position has no time stamp of its own (it is dated with the vehicle clock at arrival); its staleness
+        limit is at least :data:`ARRIVAL_STAMPED_LIMIT_S`.
     own_thread : bool
         Callbacks arrive on the backend's own thread (posted to the event loop); a stalled thread drops samples.
     raw_traffic : bool

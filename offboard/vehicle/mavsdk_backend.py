@@ -10,7 +10,8 @@ event loop (``call_soon_threadsafe``); every blocking MAVSDK call runs in the lo
 * **Telemetry**: ATTITUDE arrives as ``attitude_euler`` (degrees, ``timestamp_us`` = time_boot_ms) then
   ``attitude_angular_velocity_body`` (rad/s, no stamp), queued in that order (``TelemetryImpl::process_attitude``);
   the sample is handed over at the second, paired with the first. ``position_velocity_ned`` has no stamp: it is
-  dated with the vehicle clock at arrival.
+  dated with the vehicle clock at arrival, so its staleness limit is at least
+  :data:`~offboard.vehicle.backend.ARRIVAL_STAMPED_LIMIT_S` (its age includes the delivery lag).
 * **Setpoints**: ``offboard.set_attitude_rate`` in **deg/s** (MAVSDK converts back to rad/s, SET_ATTITUDE_TARGET
   type_mask 128), thrust 0..1. MAVSDK resends the last one every 50 ms of wall time (``OffboardImpl``), so a silent
   app does not trip the offboard-loss failsafe (``resends_setpoints``: the supervisor neutralises and leaves).

@@ -65,13 +65,24 @@ def test_staleness_per_source_on_vehicle_clock():
     assert s.stale_sources(1.06, [ATTITUDE, POSITION]) == [ATTITUDE]
 
 
+def test_a_floor_raises_one_source_limit_only():
+    s = TelemetryState({ATTITUDE: 0.004, POSITION: 0.02}, {POSITION: 0.25})
+    s.update_attitude(Attitude(1.0, (0, 0, 0), (0, 0, 0)), 0.0)
+    s.update_position(LocalPosition(1.0, (0, 0, 0), (0, 0, 0)), 0.0)
+    assert s.limit(POSITION) == 0.25 and s.limit(ATTITUDE) == 0.05
+    assert not s.is_stale(POSITION, 1.249) and s.is_stale(POSITION, 1.251)
+    assert s.is_stale(ATTITUDE, 1.051)
+    assert TelemetryState({POSITION: 1.0}, {POSITION: 0.25}).limit(POSITION) == 3.0  # a floor, not a cap
+
+
 @given(st.sampled_from([0.0, 0.004, 1 / 30, 1.0, 2, math.inf, math.nan]),
        st.one_of(st.none(), st.floats(-10.0, 10.0)),
-       st.one_of(st.floats(-10.0, 10.0), st.sampled_from([math.nan, math.inf, -math.inf])))
-def test_is_stale_is_age_beyond_limit(period, stamped, now):
+       st.one_of(st.floats(-10.0, 10.0), st.sampled_from([math.nan, math.inf, -math.inf])),
+       st.one_of(st.none(), st.sampled_from([0.0, 0.25, 5.0])))
+def test_is_stale_is_age_beyond_limit(period, stamped, now, floor):
     """is_stale is inlined for the control cycle: it must stay ``age > limit`` (never seen, a non-finite now, a
-    sample from the future, an int, infinite or NaN period)."""
-    s = TelemetryState({POSITION: period})
+    sample from the future, an int, infinite or NaN period, with and without a floor)."""
+    s = TelemetryState({POSITION: period}, {} if floor is None else {POSITION: floor})
     if stamped is not None:
         s.stamp(POSITION, stamped)
     assert s.is_stale(POSITION, now) == (s.age(POSITION, now) > s.limit(POSITION))

@@ -23,7 +23,8 @@ from offboard.flight.supervisor import FlightSupervisor, Phase, refusals
 from offboard.output.adapters import Setpoint
 from offboard.output.thrust import SetpointError
 from offboard.tasks.factory import make_task
-from offboard.telemetry.state import HEARTBEAT, POSITION, LocalPosition
+from offboard.telemetry.state import ATTITUDE, HEARTBEAT, POSITION, LocalPosition
+from offboard.vehicle.backend import ARRIVAL_STAMPED_LIMIT_S
 from offboard.vehicle.mavsdk_backend import (
     MAVSDK_CAPABILITIES,
     MAVSDK_INSTALL_HINT,
@@ -97,6 +98,14 @@ def test_capabilities_say_how_mavsdk_differs():
     assert c.name == "mavsdk" and c.resends_setpoints and c.stamps_position_on_arrival and c.own_thread
     assert not (c.raw_traffic or c.actuator_output or c.wrench_inputs or c.parameter_server or c.signing)
     assert c.tasks == frozenset({"hover", "land", "step"}) and c.position_name == "position_velocity_ned"
+
+
+def test_a_position_dated_on_arrival_gets_the_arrival_floor():
+    """Its age includes mavsdk_server's and gRPC's delivery lag; the vehicle-stamped attitude keeps 3 periods."""
+    cfg = _cfg("--task", "hover")
+    app = FlightSupervisor(cfg, MavsdkBackend(cfg), out=sys.stderr)
+    assert app.state.limit(POSITION) == ARRIVAL_STAMPED_LIMIT_S
+    assert app.state.limit(ATTITUDE) == 0.05  # 250 Hz: the 50 ms floor
 
 
 def test_hover_land_step_are_served():
