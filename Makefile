@@ -16,9 +16,11 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[mavsdk,plot,test,dev,sweep]"
+	# --no-compile: no .pyc for all of pymavlink's dialects, ray and scipy at install (26 s of 40 s measured on
+	# the 2-core machine); Python compiles and caches what is imported, once, when it is first imported
+	$(PY) -m pip install --quiet --no-compile -e ".[mavsdk,plot,test,dev,sweep]"
 	# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
-	$(PY) -m pip install --quiet --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
+	$(PY) -m pip install --quiet --no-compile --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
 	touch $(STAMP)
 
 lint: $(STAMP)
