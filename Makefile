@@ -16,11 +16,12 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# --no-compile: no .pyc for all of pymavlink's dialects, ray and scipy at install (26 s of 40 s measured on
-	# the 2-core machine); Python compiles and caches what is imported, once, when it is first imported
+	# --no-compile, then compileall on every core: pip byte-compiles one file at a time (26 s of its 40 s on the
+	# 2-core machine); the same .pyc files, 29 s in all. Compiling lazily in the tests instead cost more than that.
 	$(PY) -m pip install --quiet --no-compile -e ".[mavsdk,plot,test,dev,sweep]"
 	# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
 	$(PY) -m pip install --quiet --no-compile --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 lint: $(STAMP)

@@ -22,14 +22,14 @@ from offboard.vehicle.personality import Heartbeat, Personality
 
 __all__ = ["ARRIVAL_STAMPED_LIMIT_S", "STREAMS", "Capabilities", "SampleSink", "VehicleBackend"]
 
-ARRIVAL_STAMPED_LIMIT_S = 0.25
+ARRIVAL_STAMPED_LIMIT_S = 0.5
 """Least staleness limit [s of vehicle time] of a position dated on arrival (``stamps_position_on_arrival``).
 
 Its age is not the vehicle's: it includes the host's delivery lag (MAVSDK: mavsdk_server's thread, then a gRPC
 stream of its own, separate from the attitude's), which on a loaded computer reaches tens of ms of wall time, more
-at a speedup (at 2x, CI once saw 111 ms of vehicle time against the 3-period limit of 60 ms). At 0.25 s a hold's
-position loop (about 1 rad/s) would lose 14° of phase, were every sample that late; the attitude, stamped by the
-vehicle, keeps its 3-period limit and stays the link-loss failsafe."""
+at a speedup (at 2x on a loaded CI machine: 111 ms of vehicle time against the 3-period limit of 60 ms, and once
+296 ms). A hovering vehicle moves a few cm in 0.5 s; the attitude, stamped by the vehicle, keeps its 3-period limit
+and stays the link-loss failsafe, so a cut link still fails safe within 50 ms of vehicle time."""
 
 STREAMS = ("attitude", "position", "landed", "home", "ft_sensor", "motors")
 """The telemetry streams the supervisor may ask a backend for (:meth:`VehicleBackend.request_streams`)."""

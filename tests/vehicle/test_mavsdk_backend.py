@@ -273,10 +273,11 @@ async def test_non_finite_position_fails_safe(tmp_path):
 
 async def test_stale_position_fails_safe_before_any_setpoint(tmp_path):
     app, backend, off = _active(tmp_path)
-    app.state.position = LocalPosition(0.5, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0))
-    app.state.stamp(POSITION, 0.5)
+    app.state.position = LocalPosition(0.3, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0))
+    app.state.stamp(POSITION, 0.3)
     _attitude(backend, 1.0)
-    assert app.exit_kind == "failsafe" and "stale position_velocity_ned (500 ms old" in app.stop_reason
+    assert app.exit_kind == "failsafe"
+    assert "stale position_velocity_ned (700 ms old, limit 500 ms)" in app.stop_reason
     assert app.stats.sent == 0 and off.sent == []
 
 
