@@ -96,10 +96,13 @@ class IdentifyParams:
         Largest filtered speed [m/s] of a steady hover: the drift bound (over one excitation the vehicle moves
         about speed × 3 L, which must stay inside ``max_excursion``), not a precision figure.
     settle_tilt : float
-        Largest filtered tilt [rad] of a steady hover (the fit wants each axis excited from near level).
+        Largest filtered tilt [rad] of a steady hover. The stepped axis gets no attitude hold during its
+        excitation, so a tilt at its start is held for the whole excitation and accelerates the vehicle sideways
+        (g × tilt: at 0.08 rad and 0.9 s of roll doublet, 0.7 m/s and 0.3 m); 0.12 let one PX4-like run leave
+        the excursion limit, 0.06 refused one in five (docs/realworld.md).
     settle_rate : float
         Largest filtered body rate [rad/s] (any axis) of a steady hover (each window starts near rest; the fit
-        simulates from the first measured rate, so a small rate does not bias it).
+        simulates from the first measured rate, so a rate at the start does not bias it).
     settle_position : float
         Largest filtered distance [m] from the hover point of a steady hover (the excursion limits keep their
         margin).
@@ -112,7 +115,8 @@ class IdentifyParams:
     max_rate : float
         Abort limit [rad/s] on any body rate, above the largest amplitude.
     max_excursion : float
-        Abort limit [m] on the horizontal distance from the hover point.
+        Abort limit [m] on the horizontal distance from the hover point: a hover on a GPS-aided estimate swings
+        0.5–0.7 m (PX4 SIH: 0.68 m from the estimate), and an excitation adds its own drift.
     max_vertical : float
         Abort limit [m] on the height difference from the hover point.
     hold_gain : Vec3
@@ -128,16 +132,16 @@ class IdentifyParams:
     repeats: int = 2
     settle_time: float = 1.5
     settle_hold: float = 0.5
-    settle_timeout: float = 10.0
+    settle_timeout: float = 20.0
     reach_timeout: float = 120.0
     settle_speed: float = 0.4
-    settle_tilt: float = 0.06
-    settle_rate: float = 0.12
+    settle_tilt: float = 0.08
+    settle_rate: float = 0.2
     settle_position: float = 0.4
     settle_filter: float = 0.5
     max_tilt: float = 0.35
     max_rate: float = 2.0
-    max_excursion: float = 1.0
+    max_excursion: float = 1.5
     max_vertical: float = 0.5
     hold_gain: Vec3 = (4.0, 4.0, 1.5)
     hold_rate: float = 0.5

@@ -197,10 +197,10 @@ def test_abort_on_position_excursion_during_a_step():
         out = task.update(v.inp())
         v.t += DT
         if out.phase == "step_roll_1":
-            v.position = np.array((1.2, 0.0, -2.0))  # pushed 1.2 m off the hover point (limit 1 m)
+            v.position = np.array((1.7, 0.0, -2.0))  # pushed 1.7 m off the hover point (limit 1.5 m)
         if out.done:
             break
-    assert out.done and out.reason.startswith("abort: 1.20 m from the hover point horizontally"), out.reason
+    assert out.done and out.reason.startswith("abort: 1.70 m from the hover point horizontally"), out.reason
     assert "during step_roll_1" in out.reason and out.body_rates is None and out.phase == "abort"
     assert task.windows[-1][0] == "step_roll_1" and math.isfinite(task.windows[-1][2])
     again = task.update(v.inp())  # stays ended
@@ -210,7 +210,7 @@ def test_abort_on_position_excursion_during_a_step():
 @pytest.mark.parametrize(
     ("kw", "msg"),
     [
-        ({"max_tilt": 0.08}, "abort: tilt"),  # the doublet tilts 0.5 rad/s x 0.3 s = 0.15 rad
+        ({"max_tilt": 0.1}, "abort: tilt"),  # the doublet tilts 0.5 rad/s x 0.3 s = 0.15 rad
         ({"max_rate": 0.3}, "abort: roll rate +0.50 rad/s beyond the limit 0.3 rad/s"),
     ],
 )
@@ -266,7 +266,7 @@ def test_not_steady_again_after_a_step_aborts():
         v.t += DT
         if out.phase == "return_roll_1":
             t_ret = v.t if t_ret is None else t_ret
-            v.euler[0] = 0.08 * math.sin(math.pi * (v.t - t_ret))  # keeps rocking (tilt above settle_tilt)
+            v.euler[0] = 0.12 * math.sin(math.pi * (v.t - t_ret))  # keeps rocking (tilt above settle_tilt)
         if out.done:
             break
     assert out.reason.startswith("abort: not steady again within 2 s in return_roll_1 (seen ")
