@@ -49,6 +49,10 @@ class SlideParams:
         stop): beyond it the task aborts to the hold (default 0.5).
     overrun : float
         Distance [m] past ``slide_length`` at which a slide that does not stop aborts to the hold.
+    stop_lead : float
+        The stop starts when the slid distance plus ``stop_lead`` [s] × the x speed reaches ``slide_length``, in
+        [0, 5]: the time the speed loop takes to stop a body the contact holds (0.5 s, the default, on the ideal
+        emulator; about 1 s on a GPS-aided estimate, where the slides ran 0.10–0.20 m past 1 m with 0.5 s).
     contact_loss_timeout : float
         Abort when contact is lost for longer than this [s].
     settle_time : float
@@ -80,6 +84,7 @@ class SlideParams:
     pitch_integral: float = 0.5
     speed_filter: float = 0.3
     overrun: float = 0.2
+    stop_lead: float = 0.5
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -108,6 +113,7 @@ class SlideParams:
         chk("speed_integral", 0.0, 20.0)
         chk("speed_filter", 0.0, 5.0)
         chk("overrun", 0.01, 10.0)
+        chk("stop_lead", 0.0, 5.0)
         chk("pitch_integral", 0.0, 50.0)
         d = tuple(float(x) for x in self.tool_offset)
         if len(d) != 3 or not all(math.isfinite(x) for x in d):
@@ -373,8 +379,8 @@ class SlideTask:
         aborted = self._watch_speed(inp)  # push, slide and stop alike: a vehicle running away in contact
         if aborted is not None:
             return aborted
-        if self.phase == "slide" and self.slid >= p.slide_length - 0.5 * max(inp.velocity[0], 0.0):
-            self._set("stop", inp.t)  # ~0.5 s to stop
+        if self.phase == "slide" and self.slid >= p.slide_length - p.stop_lead * max(inp.velocity[0], 0.0):
+            self._set("stop", inp.t)
         if self.phase == "stop" and self.slid > p.slide_length + p.overrun:
             return self._abort(inp, f"abort: slid {self.slid:.2f} m, past the slide length {p.slide_length:g} m "
                                f"by more than {p.overrun:g} m")

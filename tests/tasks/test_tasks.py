@@ -27,7 +27,7 @@ from offboard.tasks.base import TaskInput
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.land import LandTask
 from offboard.tasks.position_loop import PositionLoop, attitude_for_force
-from offboard.tasks.slide import SlideParams, SlideTask, tip_position
+from offboard.tasks.slide import SlideParams, SlideTask, _PushState, tip_position
 from offboard.telemetry.state import HEARTBEAT, POSITION, WRENCH, Attitude, LocalPosition, TelemetryState, ToolWrench
 from offboard.telemetry.wrench import NoWrench, SensorWrench
 from sim.contact import ContactParams, FlatCeiling, ToolContact
@@ -222,6 +222,23 @@ def test_slide_that_does_not_stop_aborts_past_its_overrun():
                     contact_force=2.0)
     out = task.update(inp)
     assert out.done and "past the slide length 0.3 m by more than 0.05 m" in out.reason
+
+
+@pytest.mark.parametrize(("lead", "x_stop"), [(0.5, 0.85), (1.0, 0.70)])
+def test_slide_stop_starts_stop_lead_times_the_speed_before_the_length(lead, x_stop):
+    """At 0.3 m/s the stop starts at slide_length − stop_lead × 0.3 m/s, not later and not earlier."""
+    p = SlideParams(ceiling_height=1.5, slide_speed=0.3, slide_length=1.0, stop_lead=lead)
+    task = SlideTask(PositionLoop(AF.mass, AF.gravity, 1.0, 4 * AF.max_thrust), p, home_z=0.0)
+    task.update(TaskInput(t=0.0, position=(0.0, 0.0, -1.2), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                          contact_force=2.0))
+    task.phase, task._t_phase, task._seen.last = "slide", 0.0, 0.0
+    task._push_state = _PushState(x_start=0.0, y_hold=0.0)  # as set at first contact, at x = 0
+    for k, x in enumerate((x_stop - 0.02, x_stop + 0.001)):
+        task.update(TaskInput(t=0.1 * (k + 1), position=(x, 0.0, -1.2), velocity=(0.3, 0.0, 0.0),
+                              euler=(0.0, 0.0, 0.0), contact_force=2.0))
+        assert task.phase == ("slide" if k == 0 else "stop"), (x, task.phase)
+    with pytest.raises(ParameterError, match="stop_lead"):
+        SlideParams(stop_lead=-1.0)
 
 
 def test_slide_params_validation():
