@@ -83,6 +83,12 @@ class Airframe:
         integrator are not known exactly (a real autopilot: its gains are not in N m). 0 (off) only for a vehicle
         whose rate loop the model is exactly (the ideal emulator's, ``quad_x_ideal.toml``). ``--torque-trim``
         overrides it.
+    torque_trim_free_flight : float
+        The same trim's gain [1/s] in [0, 20] without a wrench source (``--wrench none``: the external torque taken
+        as zero, as the law takes it; ``[rate_loop] torque_trim_free_flight``, default 2). Lower than with the
+        sensor: in free flight it need only remove the loop's steady torque error, and at 8 1/s it read the
+        loop's transient lag as gain and made N = 3 I steps 13 % fast on the PX4-like world (docs/dead-time.md).
+        ``--torque-trim`` overrides it.
     """
 
     name: str
@@ -102,6 +108,7 @@ class Airframe:
     rate_dead_times_px4: Vec3 = (0.0, 0.0, 0.0)
     rate_dead_times_ardupilot: Vec3 = (0.0, 0.0, 0.0)
     torque_trim: float = 8.0
+    torque_trim_free_flight: float = 2.0
 
     def __post_init__(self) -> None:
         # Reuse the controller's validation for m, J, k_d, g.
@@ -149,10 +156,12 @@ class Airframe:
             if not all(0.0 <= x <= 0.5 for x in dt):
                 raise ParameterError(f"rate_loop.{attr[5:]} must be in [0, 0.5] s on every axis, got {dt}")
             object.__setattr__(self, attr, dt)
-        trim = self.torque_trim
-        if not (isinstance(trim, int | float) and math.isfinite(trim) and 0.0 <= trim <= 20.0):
-            raise ParameterError(f"rate_loop.torque_trim must be in [0, 20] 1/s (0: off), got {trim!r}")
-        object.__setattr__(self, "torque_trim", float(trim))
+        for key in ("torque_trim", "torque_trim_free_flight"):
+            trim = getattr(self, key)
+            if isinstance(trim, bool) or not (isinstance(trim, int | float) and math.isfinite(trim)
+                                              and 0.0 <= trim <= 20.0):
+                raise ParameterError(f"rate_loop.{key} must be in [0, 20] 1/s (0: off), got {trim!r}")
+            object.__setattr__(self, key, float(trim))
         if 4.0 * self.max_thrust <= self.mass * self.gravity:
             raise ParameterError(
                 f"4 x rotors.max_thrust = {4 * self.max_thrust:g} N cannot lift m g = {self.mass * self.gravity:g} N: "
@@ -207,6 +216,7 @@ class Airframe:
                 rate_dead_times_px4=rate.get("dead_times_px4", (0.0, 0.0, 0.0)),
                 rate_dead_times_ardupilot=rate.get("dead_times_ardupilot", (0.0, 0.0, 0.0)),
                 torque_trim=rate.get("torque_trim", 8.0),
+                torque_trim_free_flight=rate.get("torque_trim_free_flight", 2.0),
             )
         except KeyError as exc:
             raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None

@@ -258,8 +258,9 @@ class FlyOptions:
         the vehicle's torque per unit); the replica is clamped the same way.
     torque_trim : float or None
         Gain [1/s] of the trim that makes the rate loop's steady torque the one asked, from the measured rigid-body
-        balance (``--wrench sensor`` only: it needs the external torque measured; docs/dead-time.md). 0: off;
-        None: the vehicle file's ``[rate_loop] torque_trim`` (default 8).
+        balance (``--wrench sensor``: the external torque measured; ``--wrench none``: taken as zero, as the law
+        takes it; not with the observer; docs/dead-time.md). 0: off; None: the vehicle file's ``[rate_loop]
+        torque_trim`` (default 8) with the sensor, ``torque_trim_free_flight`` (default 2) without.
     autopilot : str
         "auto" (from the heartbeat), "px4" or "ardupilot".
     log_dir : str
@@ -494,8 +495,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--rate-integral-limit", type=float, default=None,
                    help="torque [N m] the autopilot's rate integrator is clamped to (default 0.3)")
     f.add_argument("--torque-trim", type=float, default=None,
-                   help="gain [1/s] of the steady-torque trim with --wrench sensor (default: the vehicle "
-                        "file's [rate_loop] torque_trim, 8 unless it says; 0: off)")
+                   help="gain [1/s] of the steady-torque trim with --wrench sensor or none (default: the "
+                        "vehicle file's [rate_loop] torque_trim, 8, or torque_trim_free_flight, 2; 0: off)")
     f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
     f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")

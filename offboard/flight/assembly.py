@@ -68,11 +68,14 @@ class CycleAssembly:
         rise = af.rate_rise_times(pers.name)
         rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in rise) if k > 0 else None,
                                     1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
-        # the steady torque realised is only known with the external torque measured (docs/dead-time.md)
-        gain = o.torque_trim if o.torque_trim is not None else af.torque_trim  # the option, else the vehicle's
+        # the steady torque realised is known from the body's balance once the external torque is: measured
+        # (--wrench sensor), or zero as the law itself takes it (--wrench none); not from the observer, whose
+        # estimate is made from the same balance (docs/dead-time.md, "The steady torque")
+        vehicle_gain = af.torque_trim_free_flight if o.wrench == "none" else af.torque_trim
+        gain = o.torque_trim if o.torque_trim is not None else vehicle_gain  # the option, else the vehicle's
         trim = (TorqueTrim(af.inertia, af.rate_dead_times(pers.name), gain)
-                if o.wrench == "sensor" and gain > 0.0 else None)
-        return RatesOutput(self.thrust_model, rate_model, self.max_thrust, trim)
+                if o.wrench in ("sensor", "none") and gain > 0.0 else None)
+        return RatesOutput(self.thrust_model, rate_model, self.max_thrust, trim, free_flight=o.wrench == "none")
 
     def wrench(self, controller: IdaPbcController) -> WrenchSource:
         """The wrench source of ``--wrench``."""

@@ -28,6 +28,8 @@ from offboard.tasks.base import TaskOutput
 
 __all__ = ["ActuatorOutput", "IdealOutput", "OutputAdapter", "OutputRefusedError", "RatesOutput", "Setpoint"]
 
+_ZERO: Vec3 = (0.0, 0.0, 0.0)  # the external torque [N m] the law takes without a wrench source
+
 
 @dataclass(slots=True)
 class Setpoint:
@@ -98,17 +100,22 @@ class RatesOutput:
     max_thrust : float
         Largest total thrust [N] commanded.
     trim : TorqueTrim or None
-        The steady-torque trim, used in the cycles that give the measured external torque.
+        The steady-torque trim, used in the cycles that give the measured external torque (and in every cycle
+        with ``free_flight``).
+    free_flight : bool
+        No wrench source (``--wrench none``): the trim takes the external torque as zero, as the law does; the
+        rate conversion keeps its free-flight prediction.
     """
 
     kind = "rates"
 
     def __init__(self, thrust_model: ThrustModel, rate_model: PiRateSetpoint, max_thrust: float,
-                 trim: TorqueTrim | None = None) -> None:
+                 trim: TorqueTrim | None = None, free_flight: bool = False) -> None:
         self.thrust_model = thrust_model
         self.rate_model = rate_model
         self.max_thrust = float(max_thrust)
         self.trim = trim
+        self.free_flight = free_flight
         self._clipped = False  # the last rate setpoint was clipped
 
     def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
@@ -128,6 +135,8 @@ class RatesOutput:
             if trim is not None:
                 if external_torque is not None:
                     torque = trim.step(now, torque, rates, external_torque, hold=self._clipped)
+                elif self.free_flight:
+                    torque = trim.step(now, torque, rates, _ZERO, hold=self._clipped)
                 else:
                     trim.reset()
             r = self.rate_model.rate_setpoint(torque, rates, now, external_torque)

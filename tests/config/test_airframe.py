@@ -26,6 +26,7 @@ def test_shipped_vehicle_file_loads():
     assert ideal.rate_rise_times("px4") == (0.075, 0.075, 0.4) and ideal.rate_dead_times("ardupilot") == (0, 0, 0)
     assert af.vehicle_params().inertia[2][2] == 0.03
     assert af.torque_trim == 8.0 and ideal.torque_trim == 0.0  # real loops trimmed; the ideal loop is the model
+    assert af.torque_trim_free_flight == 2.0 and ideal.torque_trim_free_flight == 0.0
     with pytest.raises(ParameterError, match="px4' or 'ardupilot"):
         af.rate_time_constants("inav")
 
@@ -37,6 +38,8 @@ def test_shipped_vehicle_file_loads():
         ("rate_loop", "torque_trim", -1.0, "torque_trim must be in"),
         ("rate_loop", "torque_trim", float("nan"), "torque_trim must be in"),
         ("rate_loop", "torque_trim", "8", "torque_trim must be in"),
+        ("rate_loop", "torque_trim_free_flight", 21.0, "torque_trim_free_flight must be in"),
+        ("rate_loop", "torque_trim_free_flight", True, "torque_trim_free_flight must be in"),
         ("body", "inertia", [0.02, 0.02, -0.03], "vehicle inertia J must be positive definite"),
         ("body", "drag", [0.5, -0.1, 0.5], "body.drag must be >= 0"),
         ("rotors", "spin", [1, 1, 1, -1], "two of each"),

@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import gzip
 import json
+import math
 import struct
 from pathlib import Path
 from typing import Any
@@ -137,13 +138,40 @@ DIVERGES = {"px4_113_slide_observer_actuator": "abort: x speed"}
 # the approach's contact on the rates differ by up to 1.2 rad/s (measured, pitch, in the slide).
 CONVERSION_CHANGED = {"px4_slide_sensor": ("approach", 1e-12, "task slide: complete")}
 
+# Recordings in rates mode without a wrench source and with a steady-torque trim in the vehicle file
+# (``torque_trim_free_flight``, 2 1/s, issue 12, docs/dead-time.md "The steady torque"): the trim now runs in free
+# flight too, from the task's first cycle on. Asserted as for CONVERSION_CHANGED: every stamp, kind, sent flag and
+# thrust bit for bit, the rates bit for bit before the task, the same failsafes and outcome; and the rates from the
+# task on within the bound [rad/s], about twice the difference measured: at rounding level in the hovers (the
+# recorded loop delivered what was asked), 0.022 rad/s in the steps, 0.046 rad/s with the in-flight parameter
+# changes. name -> (bound, outcome).
+FREE_FLIGHT_TRIM: dict[str, tuple[float, str | None]] = {
+    "ardupilot_hover_rates": (1e-12, None),
+    "px4_failsafe_nan_attitude": (1e-12, "failsafe: non-finite ATTITUDE (euler (nan, 0.0, 0.0), "
+                                         "rates (0.0, 0.0, 0.0))"),
+    "px4_failsafe_stale_position": (1e-12, "failsafe: stale LOCAL_POSITION_NED (64 ms old, limit 60 ms)"),
+    "px4_hover_param_sets": (0.1, None),
+    "px4_hover_rates": (1e-12, None),
+    "px4_land_from_air": (1e-12, "task land: landed"),
+    "px4_step": (0.05, "task step: complete"),
+    "mavsdk_ardupilot_hover": (1e-12, None),
+    "mavsdk_px4_hover": (1e-12, None),
+    "mavsdk_px4_step": (0.05, "task step: complete"),
+}
 
-def _assert_conversion_changed(r: MavlinkReplay, want_outs: list[dict[str, Any]], want_failsafes: list[str],
-                               name: str) -> None:
-    phase, tol, outcome = CONVERSION_CHANGED[name]
-    assert r.sup.stop_reason == outcome
+
+def _assert_conversion_changed(r: MavlinkReplay | MavsdkReplay, want_outs: list[dict[str, Any]],
+                               want_failsafes: list[str], name: str) -> None:
+    if name in FREE_FLIGHT_TRIM:
+        bound, outcome = FREE_FLIGHT_TRIM[name]
+        phase, tol = None, bound
+    else:
+        phase, tol, outcome = CONVERSION_CHANGED[name]
+    assert r.sup.stop_reason == outcome, (name, r.sup.stop_reason)
     phases = r.sup.stats.extra["phases"]
-    t_task, t_free = phases[0][0], next(t for t, ph in phases if ph == phase)
+    t_task = phases[0][0] if phases else math.inf
+    t_free = math.inf if phase is None else next(t for t, ph in phases if ph == phase)
+    worst = 0.0
     assert len(r.outs) == len(want_outs)
     n_before = 0
     for g, w in zip(r.outs, want_outs, strict=True):
@@ -153,8 +181,11 @@ def _assert_conversion_changed(r: MavlinkReplay, want_outs: list[dict[str, Any]]
             n_before += 1
             assert not mavlink_differs(g, w), f"before the task, t = {g.t}"
         elif g.t < t_free:
-            assert max(abs(a - b) for a, b in zip(g.values[:3], w["values"][:3], strict=True)) <= tol, g.t
-    assert n_before > 400
+            d = max(abs(a - b) for a, b in zip(g.values[:3], w["values"][:3], strict=True))
+            worst = max(worst, d)
+            assert d <= tol, g.t
+    print(f"{name}: largest rate difference in the task {worst:.3g} rad/s")
+    assert n_before > 400 or (name in FREE_FLIGHT_TRIM and len(want_outs) > 400)  # a flight begun in the air
     assert r.failsafes == want_failsafes
 
 
@@ -168,7 +199,7 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
     r.open_csv(tmp_path / "replay.csv")
     want_outs, want_failsafes = run(r, events)
     name = path.name.split(".")[0]
-    if name in CONVERSION_CHANGED:
+    if name in CONVERSION_CHANGED or name in FREE_FLIGHT_TRIM:
         _assert_conversion_changed(r, want_outs, want_failsafes, name)
         return
     if name in DIVERGES:  # a behaviour changed on purpose: bit for bit until the cycle it acts, then its outcome
@@ -197,6 +228,24 @@ def test_mavsdk_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path, 
     r.open_csv(tmp_path / "replay.csv")
     want_outs, want_failsafes = run(r, events)
     assert len(r.outs) == len(want_outs)
+    name = path.name.split(".")[0]
+    if name in FREE_FLIGHT_TRIM:  # as _assert_conversion_changed, in MAVSDK's deg/s
+        bound, outcome = FREE_FLIGHT_TRIM[name]
+        assert r.sup.stop_reason == outcome, (name, r.sup.stop_reason)
+        phases = r.sup.stats.extra["phases"]
+        t_task, worst = (phases[0][0] if phases else math.inf), 0.0
+        for g, w in zip(r.outs, want_outs, strict=True):
+            handed = g.handed if g.handed is not None else attitude_rate_deg(g.values[:3], g.values[3])
+            assert bits([g.t]) == bits([w["t"]]) and g.type == MAVSDK_TYPES[w["type"]] and g.sent == w["sent"]
+            assert bits(handed[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
+            d = max(abs(a - b) for a, b in zip(handed[:3], w["values"][:3], strict=True))
+            if g.t < t_task:
+                assert d == 0.0, f"before the task, t = {g.t}"
+            worst = max(worst, d)
+            assert d <= math.degrees(bound), g.t
+        print(f"{name}: largest rate difference in the task {worst:.3g} deg/s")
+        assert r.failsafes == want_failsafes
+        return
     mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(r.outs, want_outs, strict=True)) if mavsdk_differs(g, w)]
     assert not mismatches, f"{len(mismatches)} of {len(want_outs)} setpoints differ; first: {mismatches[0]}"
     assert r.failsafes == want_failsafes

@@ -87,3 +87,35 @@ def test_trim_parameters_are_validated():
         TorqueTrim(J, (0.03, 0.03, 0.05), gain=0.0)
     with pytest.raises(ParameterError, match="dead times"):
         TorqueTrim(J, (0.6, 0.03, 0.05))
+
+
+@pytest.mark.parametrize("trimmed", [True, False])
+def test_free_flight_trim_removes_a_loop_gain_error_with_zero_external_torque(trimmed):
+    """--wrench none: RatesOutput trims with τ_e = 0 (as the law takes it) and keeps the free-flight prediction."""
+    from offboard.output.adapters import RatesOutput
+    from offboard.output.rates import PiRateSetpoint, RateSetpointModel, TorqueTrim
+    from offboard.output.thrust import ThrustModel
+    from offboard.physics.idapbc import ControlOutput
+    from offboard.tasks.base import TaskOutput
+
+    J = ((0.025, 0.0, 0.0), (0.0, 0.025, 0.0), (0.0, 0.0, 0.03))
+    tm = ThrustModel(4.0, 0.0)
+    out = RatesOutput(tm, PiRateSetpoint(RateSetpointModel(J, (0.03, 0.03, 0.1)), None, 0.004, 0.3),
+                      tm.total_max, TorqueTrim(J, (0.0, 0.0, 0.0), 8.0) if trimmed else None, free_flight=True)
+    task_out = TaskOutput(z=(9.81, 0.0, 0.0, 0.0), attitude=(0.0, 0.0, 0.0), phase="hold", target=(0.0, 0.0, -2.0))
+    # a loop that delivers 60 % of what the conversion asks, on a body with no external torque: J ω̇ = 0.6 τ_asked
+    w, dt, asked = [0.0, 0.0, 0.0], 0.004, 0.01  # N m about roll, what the law wants
+    n = int(2.0 / dt)
+    for k in range(n):  # the body spins up (0.4 rad/s², no rate limit reached)
+        if k == n - 125:
+            w_half = w[0]  # 0.5 s before the end
+        z3 = (0.0, 0.0, 0.0)
+        u = ControlOutput(9.81, (asked, 0.0, 0.0), z3, z3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+        sp = out.convert(u, tuple(w), k * dt, task_out)
+        tau = 0.6 * J[0][0] * (sp.values[0] - w[0]) / 0.03  # the loop's torque: 0.6 × J/T (ω_sp − ω)
+        w[0] += tau / J[0][0] * dt
+    delivered = J[0][0] * (w[0] - w_half) / 0.5  # J ω̇ over the last 0.5 s
+    if trimmed:
+        assert delivered == pytest.approx(asked, rel=0.03)
+    else:
+        assert delivered < 0.7 * asked  # the loop's 60 % (and the conversion's hold correction)

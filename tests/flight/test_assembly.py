@@ -1,0 +1,41 @@
+"""offboard/flight/assembly.py: which steady-torque trim the rates output gets, per wrench source and vehicle."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from offboard.config.fly import add_config_arguments, build_config
+from offboard.flight.assembly import CycleAssembly
+from offboard.output.adapters import RatesOutput
+from offboard.vehicle.personality import PX4
+
+
+def _output(*argv: str) -> RatesOutput:
+    p = argparse.ArgumentParser()
+    add_config_arguments(p)
+    cfg = build_config(p.parse_args(["--output", "rates", *argv]))
+    out = CycleAssembly(cfg).output(PX4)
+    assert isinstance(out, RatesOutput)
+    return out
+
+
+@pytest.mark.parametrize(("argv", "gain", "free"), [
+    ((), 2.0, True),  # no wrench source: the external torque taken as zero, the free-flight gain
+    (("--wrench", "sensor"), 8.0, False),  # the sensor's torque, its own gain
+    (("--torque-trim", "5"), 5.0, True),  # the option overrides either
+])
+def test_the_trim_follows_the_wrench_source(argv, gain, free):
+    out = _output(*argv)
+    assert out.trim is not None and out.trim.gain == gain and out.free_flight is free
+
+
+@pytest.mark.parametrize("argv", [
+    ("--wrench", "observer"),  # its estimate comes from the same balance: no trim on top of it
+    ("--torque-trim", "0"),
+    ("--vehicle", "config/vehicles/quad_x_ideal.toml"),  # the ideal loop is the model: nothing to trim
+])
+def test_no_trim(argv, monkeypatch):
+    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[2])
+    assert _output(*argv).trim is None
