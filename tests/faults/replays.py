@@ -29,7 +29,7 @@ from offboard.flight.replay import MavlinkReplay
 from offboard.link.mavlink import MavlinkCodec
 from offboard.link.signing import SigningClock, SigningKey
 from offboard.link.urls import parse_url
-from tests.golden.test_golden import CONVERSION_CHANGED, ROOT, config, load, marks, mavlink_differs
+from tests.golden.test_golden import CONVERSION_CHANGED, FREE_FLIGHT_TRIM, ROOT, config, load, marks, mavlink_differs
 
 GOLDEN = ROOT / "tests" / "golden" / "data"
 RECORDINGS = {"hover": "px4_hover_rates", "slide": "px4_slide_sensor"}
@@ -131,10 +131,10 @@ _CLEAN: dict[str, list[dict[str, Any]]] = {}
 
 def _reference(tmp_path: Path, task: str, recorded: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The setpoints a cell is held to: the recording's, or for a recording whose conversion changed on purpose
-    (tests/golden CONVERSION_CHANGED: bit for bit only in part) this code's clean replay of it, which the golden
-    test holds to the recording where the change does not act. The cell's claim is unchanged: the faults do not
-    change one bit of what the app computes."""
-    if RECORDINGS[task] not in CONVERSION_CHANGED:
+    (tests/golden CONVERSION_CHANGED and FREE_FLIGHT_TRIM: bit for bit only in part) this code's clean replay of
+    it, which the golden test holds to the recording where the change does not act. The cell's claim is unchanged:
+    the faults do not change one bit of what the app computes."""
+    if RECORDINGS[task] not in CONVERSION_CHANGED and RECORDINGS[task] not in FREE_FLIGHT_TRIM:
         return recorded
     if task not in _CLEAN:
         d = tmp_path / "clean"
