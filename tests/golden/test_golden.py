@@ -161,13 +161,16 @@ FREE_FLIGHT_TRIM: dict[str, tuple[float, str | None]] = {
 
 
 def _assert_conversion_changed(r: MavlinkReplay | MavsdkReplay, want_outs: list[dict[str, Any]],
-                               want_failsafes: list[str], name: str) -> None:
+                               want_failsafes: list[str], name: str, mavsdk: bool = False) -> None:
+    """CONVERSION_CHANGED and FREE_FLIGHT_TRIM's assertions; with ``mavsdk`` on what MAVSDK was handed (deg/s)."""
     if name in FREE_FLIGHT_TRIM:
         bound, outcome = FREE_FLIGHT_TRIM[name]
         phase, tol = None, bound
     else:
         phase, tol, outcome = CONVERSION_CHANGED[name]
     assert r.sup.stop_reason == outcome, (name, r.sup.stop_reason)
+    if mavsdk:
+        tol = math.degrees(tol)
     phases = r.sup.stats.extra["phases"]
     t_task = phases[0][0] if phases else math.inf
     t_free = math.inf if phase is None else next(t for t, ph in phases if ph == phase)
@@ -175,16 +178,21 @@ def _assert_conversion_changed(r: MavlinkReplay | MavsdkReplay, want_outs: list[
     assert len(r.outs) == len(want_outs)
     n_before = 0
     for g, w in zip(r.outs, want_outs, strict=True):
-        assert bits([g.t]) == bits([w["t"]]) and g.type == w["type"] and g.sent == w["sent"]
-        assert bits(g.values[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
+        if mavsdk:
+            sent = g.handed if g.handed is not None else attitude_rate_deg(g.values[:3], g.values[3])
+            want_type = MAVSDK_TYPES[w["type"]]
+        else:
+            sent, want_type = g.values, w["type"]
+        assert bits([g.t]) == bits([w["t"]]) and g.type == want_type and g.sent == w["sent"]
+        assert bits(sent[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
         if g.t < t_task:
             n_before += 1
-            assert not mavlink_differs(g, w), f"before the task, t = {g.t}"
+            assert bits(sent[:3]) == bits(w["values"][:3]), f"before the task, t = {g.t}"
         elif g.t < t_free:
-            d = max(abs(a - b) for a, b in zip(g.values[:3], w["values"][:3], strict=True))
+            d = max(abs(a - b) for a, b in zip(sent[:3], w["values"][:3], strict=True))
             worst = max(worst, d)
             assert d <= tol, g.t
-    print(f"{name}: largest rate difference in the task {worst:.3g} rad/s")
+    print(f"{name}: largest rate difference in the task {worst:.3g} {'deg/s' if mavsdk else 'rad/s'}")
     assert n_before > 400 or (name in FREE_FLIGHT_TRIM and len(want_outs) > 400)  # a flight begun in the air
     assert r.failsafes == want_failsafes
 
@@ -229,22 +237,8 @@ def test_mavsdk_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path, 
     want_outs, want_failsafes = run(r, events)
     assert len(r.outs) == len(want_outs)
     name = path.name.split(".")[0]
-    if name in FREE_FLIGHT_TRIM:  # as _assert_conversion_changed, in MAVSDK's deg/s
-        bound, outcome = FREE_FLIGHT_TRIM[name]
-        assert r.sup.stop_reason == outcome, (name, r.sup.stop_reason)
-        phases = r.sup.stats.extra["phases"]
-        t_task, worst = (phases[0][0] if phases else math.inf), 0.0
-        for g, w in zip(r.outs, want_outs, strict=True):
-            handed = g.handed if g.handed is not None else attitude_rate_deg(g.values[:3], g.values[3])
-            assert bits([g.t]) == bits([w["t"]]) and g.type == MAVSDK_TYPES[w["type"]] and g.sent == w["sent"]
-            assert bits(handed[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
-            d = max(abs(a - b) for a, b in zip(handed[:3], w["values"][:3], strict=True))
-            if g.t < t_task:
-                assert d == 0.0, f"before the task, t = {g.t}"
-            worst = max(worst, d)
-            assert d <= math.degrees(bound), g.t
-        print(f"{name}: largest rate difference in the task {worst:.3g} deg/s")
-        assert r.failsafes == want_failsafes
+    if name in FREE_FLIGHT_TRIM:
+        _assert_conversion_changed(r, want_outs, want_failsafes, name, mavsdk=True)
         return
     mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(r.outs, want_outs, strict=True)) if mavsdk_differs(g, w)]
     assert not mismatches, f"{len(mismatches)} of {len(want_outs)} setpoints differ; first: {mismatches[0]}"
