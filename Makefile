@@ -30,9 +30,9 @@ lint: $(STAMP)
 # Every cell of the fault matrix is a test of this run; their measured outcomes become docs/faults.md.
 test: $(STAMP) lint
 	@mkdir -p out; rm -rf out/faults
-	@t0=$$(date +%s); FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --dist $(TEST_DIST) --durations=15; \
-	  rc=$$?; echo "$$(( $$(date +%s) - t0 )) s of pytest in the last make test" > out/make_test_wall_s; \
-	  if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults docs/faults.md || rc=$$?; fi; exit $$rc
+	@# the lockstep pool on TEST_WORKERS workers, the wall_time tests beside it (tests/suite.py)
+	@FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m tests.suite --workers $(TEST_WORKERS) --dist $(TEST_DIST); \
+	  rc=$$?; if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults docs/faults.md || rc=$$?; fi; exit $$rc
 
 demo: $(STAMP)
 	$(PY) -m offboard.cli demo --out out/demo

@@ -62,5 +62,11 @@ LONG_TESTS: dict[str, float] = {
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Longest tests first (:data:`LONG_TESTS`), the rest in collection order (a stable sort)."""
+    """Longest tests first (:data:`LONG_TESTS`), the rest in collection order (a stable sort); every ``wall_time``
+    mark says why the test cannot run in lockstep (tests/suite.py runs those beside the lockstep pool)."""
+    for item in items:
+        for mark in item.iter_markers("wall_time"):
+            if len(mark.args) != 1 or not isinstance(mark.args[0], str) or not mark.args[0].strip():
+                raise pytest.UsageError(f"{item.nodeid}: pytest.mark.wall_time needs one reason, e.g. "
+                                        f'pytest.mark.wall_time("MAVProxy runs in wall time"), got {mark.args!r}')
     items.sort(key=lambda item: -LONG_TESTS.get(item.nodeid, 0.0))

@@ -35,7 +35,8 @@ from tests.e2e.harness import (
 
 pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e,
+              pytest.mark.wall_time("mavsdk_server resends setpoints at 20 Hz of wall time: no lockstep")]
 SPEEDUP = "2"
 LOITER, BRAKE, LAND, GUIDED = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED"))
 BOUND = 0.15  # m, issue #5 acceptance (the ArduPilot-like estimate of the realistic world)

@@ -111,6 +111,7 @@ async def test_disarm_in_flight_makes_the_app_stop_at_once(tmp_path):
     assert not truth.samples[-1].armed
 
 
+@pytest.mark.wall_time("the silence of a cut link is in wall time")
 async def test_link_cut_for_2_s_fails_safe_to_hold(tmp_path):
     async def cut(app, truth, emu):
         await truth.cut(0, 2.0)

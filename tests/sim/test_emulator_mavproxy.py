@@ -14,7 +14,7 @@ import pytest
 from tests.e2e.harness import read_until, start_emulator
 
 pytest.importorskip("MAVProxy", reason="MAVProxy not installed: pip install --no-deps mavproxy pynmeagps defusedxml")
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.wall_time("MAVProxy runs in wall time")]
 
 
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", b"Mode LOITER"), ("ardupilot", b"STABILIZE")])

@@ -20,7 +20,7 @@ from mavsdk.asyncio.plugins.action.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard.offboard import AttitudeRate, OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.wall_time("MAVSDK's native client runs in wall time")]
 SPEEDUP = "2"
 
 

@@ -16,6 +16,8 @@ from offboard.sweep.executor import Executor, compare_identities, local_ray
 from offboard.sweep.table import SweepError
 from sim.sweep_scenario import ScenarioRunner
 
+pytestmark = pytest.mark.wall_time("a local Ray's processes start and answer in wall time")
+
 
 def _rows(path):
     with path.open(newline="") as fh:

@@ -37,6 +37,8 @@ from offboard.vehicle.mavsdk_backend import (
 from offboard.vehicle.personality import ARDUPILOT, PX4, VehicleError
 from tests.e2e.harness import ROOT
 
+pytestmark = pytest.mark.wall_time("mavsdk_server's answers are waited for in wall time")
+
 NAN, INF = math.nan, math.inf
 PX4_OFFBOARD, PX4_HOLD = 6 << 16, (4 << 16) | (3 << 24)
 

@@ -1,0 +1,64 @@
+"""The whole suite as ``make test`` runs it: two pytest runs at once, every test in exactly one of them.
+
+* **The lockstep pool**: every test not marked ``wall_time``, on ``--workers`` pytest-xdist workers. Lockstep flights
+  compute all the time (app and emulator take turns) and repeat bit for bit whatever the load (docs/lockstep.md).
+* **The wall-time run**: the tests marked ``wall_time`` (MAVSDK, MAVProxy, Ray, a cut link's silence), one after the
+  other in one process beside the pool. They wait in wall time far more than they compute (measured on the 2-core
+  machine: 114 s of wall time for 52 CPU-s), so a pool worker running one sat mostly idle; beside the pool they
+  fill the cores' idle time instead. They are the real-time tests that pass beside two busy loops.
+
+The pool's output streams; the wall-time run's is written to ``out/wall-time-tests.log`` and printed when both
+have ended. The exit code is the pool's, or the wall-time run's when the pool passed. The selection is by marker
+(``-m wall_time`` and ``-m "not wall_time"``), so the two runs together are the whole suite by construction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+MARKER = "wall_time"
+
+
+def _pytest(*args: str) -> list[str]:
+    return [sys.executable, "-m", "pytest", "-q", *args]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tests.suite", description=__doc__.splitlines()[0])
+    p.add_argument("--workers", type=int, default=2, help="pytest-xdist workers of the lockstep pool (default 2)")
+    p.add_argument("--dist", default="worksteal", help="pytest-xdist distribution of the pool (default worksteal)")
+    p.add_argument("--out", type=Path, default=Path("out"), help="directory of the wall-time run's log and the "
+                   "suite's wall time (default out)")
+    args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error(f"--workers must be at least 1, got {args.workers}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    log_path = args.out / "wall-time-tests.log"
+    env = os.environ.copy()
+    t0 = time.monotonic()
+    with log_path.open("w") as log:
+        side = subprocess.Popen(_pytest("-m", MARKER, "-p", "no:xdist", "-p", "no:cacheprovider", "--durations=5"),
+                                stdout=log, stderr=subprocess.STDOUT, env=env)
+        try:
+            pool = subprocess.run(_pytest("-m", f"not {MARKER}", "-n", str(args.workers), "--dist", args.dist,
+                                          "--durations=15"), check=False, env=env).returncode
+        except BaseException:  # Ctrl-C: the side run goes too
+            side.terminate()
+            side.wait()
+            raise
+        side_rc = side.wait()
+    wall = time.monotonic() - t0
+    print(f"\n---- the {MARKER} tests, run beside the pool ({log_path}) ----")
+    print(log_path.read_text(), end="")
+    (args.out / "make_test_wall_s").write_text(f"{wall:.0f} s of pytest in the last make test\n")
+    print(f"{wall:.1f} s of pytest in all (pool exit {pool}, {MARKER} run exit {side_rc})")
+    return pool if pool != 0 else side_rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
