@@ -155,8 +155,10 @@ def _rise_time(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: 
 
 
 def _step_response(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: int,
-                   horizon: float) -> list[float]:
-    """Unit-step response (rate [rad/s] at each physics step) of the one-axis loop of :func:`_rise_time`."""
+                   horizon: float, until: float = math.inf) -> list[float]:
+    """Unit-step response (rate [rad/s] at each physics step) of the one-axis loop of :func:`_rise_time`, over
+    ``horizon`` [s] or up to the first sample ≥ ``until`` (what a crossing of any level up to it needs: the
+    two-point method stops at 63.2 %, a tenth of the horizon its bisection used to simulate)."""
     a = math.exp(-dt / tau_m) if tau_m > 0.0 else 0.0
     w = tau = cmd = integ = 0.0
     hc = dt * n_ctrl
@@ -169,7 +171,12 @@ def _step_response(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ct
         tau = cmd + (tau - cmd) * a
         w += tau / J * dt
         out.append(w)
+        if w >= until:
+            break
     return out
+
+
+_T28, _T63 = 0.283, 0.632  # the two-point method's levels, of the final value
 
 
 def _two_point(resp: list[float], dt: float) -> tuple[float, float]:
@@ -181,7 +188,7 @@ def _two_point(resp: list[float], dt: float) -> tuple[float, float]:
                 return (k + (level - prev) / (y - prev)) * dt if y != prev else (k + 1) * dt
             prev = y
         return math.inf
-    t28, t63 = cross(0.283), cross(0.632)
+    t28, t63 = cross(_T28), cross(_T63)
     lag = 1.5 * (t63 - t28)
     return lag, t63 - lag
 
@@ -193,13 +200,13 @@ def calibrate_fopdt(J: float, tau_m: float, lag: float, dt: float, n_ctrl: int) 
     lo, hi = 1e-4 * J / lag, 1e3 * J / lag
     for _ in range(50):
         mid = math.sqrt(lo * hi)
-        resp = _step_response(mid, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2)
+        resp = _step_response(mid, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2, _T63)
         if _two_point(resp, dt)[0] > lag:
             lo = mid
         else:
             hi = mid
     kp = math.sqrt(lo * hi)
-    _, d = _two_point(_step_response(kp, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2), dt)
+    _, d = _two_point(_step_response(kp, 0.0, J, tau_m, dt, n_ctrl, 20.0 * lag + 0.2, _T63), dt)
     return kp, max(d, 0.0)
 
 
