@@ -2,8 +2,8 @@
 
 Each flight against its own emulator in lockstep (``python -m sim --autopilot AP --seed S`` with the ceiling
 world), the app in-process (tests/e2e/harness.py ``fly_slide``, the flight of test_slide) so that its phases are
-at hand: one line per flight with the outcome, the true pitch range and x-speed range from push to release (or the
-hold of an abort) and the true length slid from the slide phase on. Usage:
+at hand: one line per flight with the outcome, the true pitch, yaw and x-speed ranges and y span from push to release
+(or the hold of an abort) and the true length slid from the slide phase on. Usage:
 ``python bench/slide_seeds.py [--autopilots px4,ardupilot] [--seeds 1,2,3,4,5] [-- extra fly arguments]``.
 """
 
@@ -33,8 +33,10 @@ async def one(ap: str, seed: int, extra: list[str]) -> str:
         contact = [s for s in truth.samples if ph["push"] <= s.t < end]
         pitch = [truth.euler(s)[1] for s in contact]
         vx = [s.velocity[0] for s in contact]
-        out += (f" | pitch in contact {min(pitch):+.3f}..{max(pitch):+.3f} rad, "
-                f"true vx {min(vx):+.3f}..{max(vx):+.3f} m/s")
+        yaw = [truth.euler(s)[2] for s in contact]
+        y = [s.position[1] for s in contact]
+        out += (f" | pitch in contact {min(pitch):+.3f}..{max(pitch):+.3f} rad, yaw {min(yaw):+.3f}..{max(yaw):+.3f} "
+                f"rad, true vx {min(vx):+.3f}..{max(vx):+.3f} m/s, true y span {max(y) - min(y):.3f} m")
         during = [s for s in contact if s.t >= ph.get("slide", end)]
         if during:
             out += f", slid {during[-1].position[0] - during[0].position[0]:.3f} m"

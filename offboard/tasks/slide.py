@@ -61,6 +61,12 @@ class SlideParams:
         Bound [rad] of |θ*| from the speed loop.
     speed_gain, speed_integral : float
         Speed loop gains [1/s], [1/s²].
+    y_hold_gain : float
+        Fraction, in [0, 1], of the position loop's xy gains (``kp_xy``, ``kd_xy``) that holds y in contact (1,
+        the default: the hover's). In contact every roll turns the body: the tip's reaction then has a yaw arm
+        (0.2 m × the normal force × sin φ), which a quad near full thrust cannot out-yaw. On a GPS-aided
+        estimate, whose velocity jumps at its fixes, the hover's gains roll the body by ±0.13 rad; 0.15 of them
+        keeps the yaw within 0.3 rad in most slides (docs/realworld.md).
     pitch_integral : float
         Gain [1/s] of the integral that shifts η*_θ until the body's pitch matches the speed loop's demand
         (removes the steady tilt the contact torque gives the compliant body).
@@ -81,6 +87,7 @@ class SlideParams:
     max_pitch: float = 0.3
     speed_gain: float = 0.6
     speed_integral: float = 0.2
+    y_hold_gain: float = 1.0
     pitch_integral: float = 0.5
     speed_filter: float = 0.3
     overrun: float = 0.2
@@ -111,6 +118,7 @@ class SlideParams:
         chk("max_pitch", 0.01, 0.6)
         chk("speed_gain", 0.0, 20.0)
         chk("speed_integral", 0.0, 20.0)
+        chk("y_hold_gain", 0.0, 1.0)
         chk("speed_filter", 0.0, 5.0)
         chk("overrun", 0.01, 10.0)
         chk("stop_lead", 0.0, 5.0)
@@ -447,7 +455,11 @@ class SlideTask:
         # feed-forward: the vehicle's known aerodynamic drag at the reference speed (friction is left to the PI)
         ax = p.speed_gain * ev + p.speed_integral * st.v_int + self.drag * v_ref / m
         gl = self.loop.gains
-        ay = gl.kp_xy * (st.y_hold - inp.position[1]) - gl.kd_xy * inp.velocity[1]
+        ay = p.y_hold_gain * (gl.kp_xy * (st.y_hold - inp.position[1]) - gl.kd_xy * inp.velocity[1])
+        # The world acceleration in the body's heading frame (its actual yaw, not ψ*: in contact the tip's
+        # friction and the wall's reaction turn the body, and a tilt acts along the heading the body has).
+        c, s_ = math.cos(inp.euler[2]), math.sin(inp.euler[2])
+        ax, ay = c * ax + s_ * ay, -s_ * ax + c * ay
         # the horizontal force is the thrust's horizontal part: ρ sin(tilt)
         sx = max(-1.0, min(1.0, m * ax / rho))
         sy = max(-1.0, min(1.0, m * ay / rho))

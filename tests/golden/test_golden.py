@@ -128,6 +128,12 @@ def mavsdk_differs(got: Out, want: dict[str, Any]) -> bool:
 # at 9.18 s, where the filtered speed passes 0.5 m/s.
 DIVERGES = {"px4_113_slide_observer_actuator": "abort: x speed"}
 
+# Slides whose in-contact tilt is now taken in the body's heading frame (its actual yaw: issue 12, the PX4-like
+# slides whose yaw the contact turned by up to 80 degrees): bit for bit until the push, then every stamp, kind and
+# sent flag, and every value within the bound. The recorded flights kept their yaw, so the rotation changes the
+# rounding only (measured 3.3e-16 and 4.2e-18). name -> bound (actuator controls; rad/s and normalised thrust).
+HEADING_FRAME: dict[str, float] = {"px4_113_slide_observer_actuator": 1e-12, "px4_slide_observer_rates": 1e-12}
+
 # Recordings with --wrench sensor and a dead time in the vehicle file, whose torque -> rate conversion changed on
 # purpose (issue 12, docs/dead-time.md "A held body"): the sensed external torque and the replica's E/T_i enter the
 # dead-time prediction, and the steady-torque trim runs. name -> (phase, tolerance [rad/s], outcome). An open-loop
@@ -220,7 +226,20 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
     else:
         got = r.outs
     assert len(got) == len(want_outs)
-    mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(got, want_outs, strict=True)) if mavlink_differs(g, w)]
+    t_push = math.inf
+    if name in HEADING_FRAME:
+        t_push = next(t for t, ph in r.sup.stats.extra["phases"] if ph == "push")
+        bound = HEADING_FRAME[name]
+        worst = 0.0
+        for g, w in zip(got, want_outs, strict=True):
+            if g.t >= t_push:
+                assert bits([g.t]) == bits([w["t"]]) and g.type == w["type"] and g.sent == w["sent"]
+                d = max(abs(a - b) for a, b in zip(g.values, w["values"], strict=False))
+                worst = max(worst, d)
+                assert d <= bound, (g.t, d)
+        print(f"{name}: largest setpoint difference in contact {worst:.3g}")
+    mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(got, want_outs, strict=True))
+                  if g.t < t_push and mavlink_differs(g, w)]
     assert not mismatches, f"{len(mismatches)} of {len(want_outs)} setpoints differ; first: {mismatches[0]}"
     assert r.failsafes == want_failsafes
     assert len(want_outs) > 400

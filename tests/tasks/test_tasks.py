@@ -241,6 +241,45 @@ def test_slide_stop_starts_stop_lead_times_the_speed_before_the_length(lead, x_s
         SlideParams(stop_lead=-1.0)
 
 
+@pytest.mark.parametrize("yaw", [0.0, math.pi / 2, -0.8, math.pi])
+def test_slide_tilts_along_the_heading_the_body_has(yaw):
+    """In contact the speed loop's world-x demand is a tilt in the body's *actual* heading frame: with the body
+    turned by ``yaw`` (ψ* still 0) the thrust still leans towards world +x, and the y hold asks no x tilt."""
+    p = SlideParams(ceiling_height=1.5, slide_speed=0.3, pitch_integral=0.0)
+    task = SlideTask(PositionLoop(AF.mass, AF.gravity, 1.0, 4 * AF.max_thrust), p, home_z=0.0, yaw=0.0)
+    task.update(TaskInput(t=0.0, position=(0.0, 0.0, -1.2), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, yaw),
+                          contact_force=2.0))
+    task.phase, task._t_phase, task._seen.last = "slide", 0.0, 0.0
+    task._push_state = _PushState(x_start=0.0, y_hold=0.0)
+    out = task.update(TaskInput(t=0.004, position=(0.1, 0.0, -1.2), velocity=(0.0, 0.0, 0.0),
+                                euler=(0.0, 0.0, yaw), contact_force=2.0))  # at rest: accelerate along +x
+    phi, theta, psi = out.attitude
+    assert psi == 0.0  # the heading asked for is unchanged
+    # the thrust direction −R(φ, θ, ψ_body) e3 in world NED: its horizontal part points at +x
+    R = rotation_matrix((phi, theta, yaw))
+    lean = (-R[0][2], -R[1][2])
+    assert lean[0] > 0.005 and abs(lean[1]) < 1e-3 * lean[0], (yaw, lean)  # to the decomposition's 2nd order
+
+
+def test_slide_y_hold_gain_scales_the_contact_roll():
+    """``y_hold_gain`` scales the y hold's demand in contact: half the gain, half the roll (small angles)."""
+    rolls = {}
+    for gain in (1.0, 0.5, 0.0):
+        p = SlideParams(ceiling_height=1.5, y_hold_gain=gain)
+        task = SlideTask(PositionLoop(AF.mass, AF.gravity, 1.0, 4 * AF.max_thrust), p, home_z=0.0, yaw=0.0)
+        task.update(TaskInput(t=0.0, position=(0.0, 0.0, -1.2), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                              contact_force=2.0))
+        task.phase, task._t_phase, task._seen.last = "push", 0.0, 0.0
+        task._push_state = _PushState(x_start=0.0, y_hold=0.0)
+        out = task.update(TaskInput(t=0.004, position=(0.0, 0.05, -1.2), velocity=(0.0, 0.1, 0.0),
+                                    euler=(0.0, 0.0, 0.0), contact_force=2.0))  # off the hold line, drifting
+        rolls[gain] = out.attitude[0]
+    assert rolls[1.0] < -1e-3 and rolls[0.0] == 0.0
+    assert rolls[0.5] == pytest.approx(0.5 * rolls[1.0], rel=1e-3)
+    with pytest.raises(ParameterError, match="y_hold_gain"):
+        SlideParams(y_hold_gain=1.5)
+
+
 def test_slide_params_validation():
     with pytest.raises(ParameterError, match="slide_speed"):
         SlideParams(slide_speed=0.8)
