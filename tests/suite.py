@@ -15,7 +15,6 @@ have ended. The exit code is the pool's, or the wall-time run's when the pool pa
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
@@ -39,14 +38,13 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--workers must be at least 1, got {args.workers}")
     args.out.mkdir(parents=True, exist_ok=True)
     log_path = args.out / "wall-time-tests.log"
-    env = os.environ.copy()
     t0 = time.monotonic()
     with log_path.open("w") as log:
         side = subprocess.Popen(_pytest("-m", MARKER, "-p", "no:xdist", "-p", "no:cacheprovider", "--durations=5"),
-                                stdout=log, stderr=subprocess.STDOUT, env=env)
+                                stdout=log, stderr=subprocess.STDOUT)
         try:
             pool = subprocess.run(_pytest("-m", f"not {MARKER}", "-n", str(args.workers), "--dist", args.dist,
-                                          "--durations=15"), check=False, env=env).returncode
+                                          "--durations=15"), check=False).returncode
         except BaseException:  # Ctrl-C: the side run goes too
             side.terminate()
             side.wait()
