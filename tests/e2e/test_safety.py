@@ -44,7 +44,9 @@ def _hovering(app):
 
 async def _fly_and(tmp_path, action, *emu_args, realtime: str | None = None):
     """Take off and hover, run ``action(app, truth, emu)`` once hovering, let the app end; return the run."""
-    async with start_vehicle(*(emu_args if not realtime else ("--speedup", "3", *emu_args)), realtime=realtime) as emu:
+    # in real time at 1x: the app's 250 Hz cycle then has the real world's 4 ms of wall time, which it keeps beside
+    # the lockstep pool and two busy loops (at 3x it once fell behind there and tilted past its limit taking off)
+    async with start_vehicle(*(emu_args if not realtime else ("--speedup", "1", *emu_args)), realtime=realtime) as emu:
         truth = await Truth.open(emu.truth_url)
         app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "60"], tmp_path)
         run = asyncio.create_task(app.run())
