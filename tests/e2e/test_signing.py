@@ -20,6 +20,7 @@ pytestmark = pytest.mark.e2e
 
 PASSPHRASE = "fault-matrix-passphrase"  # one word: MAVProxy's "signing key" takes its first argument only
 APP_ARGS = ("--task", "hover", "--arm", "--duration", "2", "--altitude", "1", "--set-guid-options")
+DONE = "MAVProxy has read the app's parameters"
 
 
 def _key(tmp_path: Path, mode: int = 0o600) -> Path:
@@ -73,17 +74,21 @@ async def test_signed_app_flies_a_signed_emulator_and_mavproxy_talks_to_both(tmp
         # MAVProxy with the passphrase: the emulator answers its parameter requests
         seen = await _mavproxy(gcs_port, tmp_path, 1, PASSPHRASE, b"Received ")
         assert any(b"parameters" in line for line in seen if b"Received " in line)
-        app = app_for(["--connect", emu.api_url, "--signing-key", str(key), *APP_ARGS], tmp_path)
+        # The flight outlasts MAVProxy's reading, then the test ends it: in lockstep a 2 s hover ended before a
+        # MAVProxy starting on a loaded machine had read anything (one of three runs beside two busy loops).
+        app = app_for(["--connect", emu.api_url, "--signing-key", str(key), *APP_ARGS, "--duration", "3600"],
+                      tmp_path)
         flight = asyncio.ensure_future(app.run())
         while app.personality is None and not flight.done():
             await asyncio.wait([flight], timeout=0.05)
         # MAVProxy with the passphrase reads the app's 14 parameters through the signed emulator
         app_seen = await _mavproxy(gcs_port, tmp_path, 191, PASSPHRASE, b"Received 14 parameters")
+        app.request_stop(DONE)
         code = await flight
         stats = await truth.stats()
         truth.close()
     assert code == 0, app.stats.exit_reason
-    assert app.stats.exit_reason == "duration 2 s reached"
+    assert app.stats.exit_reason == DONE  # no failsafe, no refusal: it flew signed until told to stop
     assert any(b"Received 14 parameters" in line for line in app_seen)
     sg = app.stats.extra["signing"]
     assert sg["signed_ok"] > 500 and sg["dropped"] == 0  # everything from the vehicle was signed and verified
