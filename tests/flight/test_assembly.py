@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -10,6 +11,13 @@ from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.assembly import CycleAssembly
 from offboard.output.adapters import RatesOutput
 from offboard.vehicle.personality import PX4
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(autouse=True)
+def _at_root(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the default and named vehicle files are repository-relative
 
 
 def _output(*argv: str) -> RatesOutput:
@@ -36,6 +44,5 @@ def test_the_trim_follows_the_wrench_source(argv, gain, free):
     ("--torque-trim", "0"),
     ("--vehicle", "config/vehicles/quad_x_ideal.toml"),  # the ideal loop is the model: nothing to trim
 ])
-def test_no_trim(argv, monkeypatch):
-    monkeypatch.chdir(__import__("pathlib").Path(__file__).resolve().parents[2])
+def test_no_trim(argv):
     assert _output(*argv).trim is None

@@ -166,6 +166,16 @@ FREE_FLIGHT_TRIM: dict[str, tuple[float, str | None]] = {
 }
 
 
+def _same_stream_within(got: Out, want: dict[str, Any], sent: Any, want_type: str, bound: float) -> float:
+    """Assert ``got`` has the recorded stamp, kind and sent flag and ``sent`` (what went out of its values) is within
+    ``bound`` of the recorded values, value by value (the recorded actuator rows' unused controls are ignored);
+    returns the largest difference."""
+    assert bits([got.t]) == bits([want["t"]]) and got.type == want_type and got.sent == want["sent"], got.t
+    d = max(abs(a - b) for a, b in zip(sent, want["values"], strict=False))
+    assert d <= bound, (got.t, d)
+    return d
+
+
 def _assert_conversion_changed(r: MavlinkReplay | MavsdkReplay, want_outs: list[dict[str, Any]],
                                want_failsafes: list[str], name: str, mavsdk: bool = False) -> None:
     """CONVERSION_CHANGED and FREE_FLIGHT_TRIM's assertions; with ``mavsdk`` on what MAVSDK was handed (deg/s)."""
@@ -189,15 +199,15 @@ def _assert_conversion_changed(r: MavlinkReplay | MavsdkReplay, want_outs: list[
             want_type = MAVSDK_TYPES[w["type"]]
         else:
             sent, want_type = g.values, w["type"]
-        assert bits([g.t]) == bits([w["t"]]) and g.type == want_type and g.sent == w["sent"]
         assert bits(sent[3:]) == bits(w["values"][3:]), f"thrust at t = {g.t}"
         if g.t < t_task:
             n_before += 1
+            assert bits([g.t]) == bits([w["t"]]) and g.type == want_type and g.sent == w["sent"]
             assert bits(sent[:3]) == bits(w["values"][:3]), f"before the task, t = {g.t}"
-        elif g.t < t_free:
-            d = max(abs(a - b) for a, b in zip(sent[:3], w["values"][:3], strict=True))
-            worst = max(worst, d)
-            assert d <= tol, g.t
+        else:
+            d = _same_stream_within(g, w, sent[:3], want_type, tol if g.t < t_free else math.inf)
+            if g.t < t_free:
+                worst = max(worst, d)
     print(f"{name}: largest rate difference in the task {worst:.3g} {'deg/s' if mavsdk else 'rad/s'}")
     assert n_before > 400 or (name in FREE_FLIGHT_TRIM and len(want_outs) > 400)  # a flight begun in the air
     assert r.failsafes == want_failsafes
@@ -230,13 +240,8 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
     if name in HEADING_FRAME:
         t_push = next(t for t, ph in r.sup.stats.extra["phases"] if ph == "push")
         bound = HEADING_FRAME[name]
-        worst = 0.0
-        for g, w in zip(got, want_outs, strict=True):
-            if g.t >= t_push:
-                assert bits([g.t]) == bits([w["t"]]) and g.type == w["type"] and g.sent == w["sent"]
-                d = max(abs(a - b) for a, b in zip(g.values, w["values"], strict=False))
-                worst = max(worst, d)
-                assert d <= bound, (g.t, d)
+        worst = max((_same_stream_within(g, w, g.values, w["type"], bound)
+                     for g, w in zip(got, want_outs, strict=True) if g.t >= t_push), default=0.0)
         print(f"{name}: largest setpoint difference in contact {worst:.3g}")
     mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(got, want_outs, strict=True))
                   if g.t < t_push and mavlink_differs(g, w)]

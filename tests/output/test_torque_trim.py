@@ -6,8 +6,12 @@ import math
 
 import pytest
 
+from offboard.output.adapters import RatesOutput
 from offboard.output.rates import PiRateSetpoint, RateSetpointModel, TorqueTrim
+from offboard.output.thrust import ThrustModel
+from offboard.physics.idapbc import ControlOutput
 from offboard.physics.params import ParameterError
+from offboard.tasks.base import TaskOutput
 
 J = ((0.025, 0.0, 0.0), (0.0, 0.025, 0.0), (0.0, 0.0, 0.03))
 T, D = 0.045, 0.03  # the vehicle file's lag and dead time (PX4-like)
@@ -92,13 +96,6 @@ def test_trim_parameters_are_validated():
 @pytest.mark.parametrize("trimmed", [True, False])
 def test_free_flight_trim_removes_a_loop_gain_error_with_zero_external_torque(trimmed):
     """--wrench none: RatesOutput trims with τ_e = 0 (as the law takes it) and keeps the free-flight prediction."""
-    from offboard.output.adapters import RatesOutput
-    from offboard.output.rates import PiRateSetpoint, RateSetpointModel, TorqueTrim
-    from offboard.output.thrust import ThrustModel
-    from offboard.physics.idapbc import ControlOutput
-    from offboard.tasks.base import TaskOutput
-
-    J = ((0.025, 0.0, 0.0), (0.0, 0.025, 0.0), (0.0, 0.0, 0.03))
     tm = ThrustModel(4.0, 0.0)
     out = RatesOutput(tm, PiRateSetpoint(RateSetpointModel(J, (0.03, 0.03, 0.1)), None, 0.004, 0.3),
                       tm.total_max, TorqueTrim(J, (0.0, 0.0, 0.0), 8.0) if trimmed else None, free_flight=True)
