@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+UV     := $(VENV)/bin/uv
+UNUSED_DIALECTS := pymavlink/dialects/v[12]0/(?!(common|ardupilotmega|minimal|standard|__init__)\.py)
 # pytest-xdist workers: lockstep flights repeat bit for bit whatever the load (docs/lockstep.md), so two at once
 TEST_WORKERS ?= 2
 # worksteal: an idle worker takes tests queued for the other (the flights' lengths differ by 100x); measured on a
@@ -15,13 +17,16 @@ venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	# --no-compile, then compileall on every core: pip byte-compiles one file at a time (26 s of its 40 s on the
-	# 2-core machine); the same .pyc files, 29 s in all. Compiling lazily in the tests instead cost more than that.
-	$(PY) -m pip install --quiet --no-compile -e ".[mavsdk,plot,test,dev,sweep]"
-	# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
-	$(PY) -m pip install --quiet --no-compile --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
-	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
+	@# uv (from PyPI) resolves and installs the same releases as pip in 3 s against pip's 11 s on the 2-core
+	@# machine, fresh caches both; it replaces the pip upgrade, which took as long as installing uv
+	$(PY) -m pip install --quiet --disable-pip-version-check uv
+	$(UV) pip install --python $(PY) --quiet -e ".[mavsdk,plot,test,dev,sweep]"
+	@# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
+	$(UV) pip install --python $(PY) --quiet --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
+	@# Byte-compile on every core once, rather than lazily in ~170 test processes at once. pymavlink's other
+	@# dialects are 40 MB of generated source that nothing here imports (3.0 s of the 11 s): only common and
+	@# ardupilotmega (the app's two; mavutil's, v1 unless MAVLINK20 is set) and minimal, standard are compiled.
+	$(PY) -m compileall -q -j 0 -x '$(UNUSED_DIALECTS)' $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 lint: $(STAMP)
