@@ -1,5 +1,6 @@
-"""The one emulator harness of the tests: run the real emulator (``python -m sim``) as a subprocess on loopback,
-talk MAVLink to it, record its ground truth, and run the app against it.
+"""The one emulator harness of the tests: run the real emulator (``python -m sim``) as its own process on
+loopback, talk MAVLink to it, record its ground truth, and run the app against it. Emulator and app processes are
+forked from a pre-imported fork server (tests/prefork.py: the same program, without 0.3 CPU-s of imports each).
 
 * :func:`start_emulator` waits for the one ``EMULATOR READY {json}`` line (no sleeps), yields its ports. The
   emulator and the app run at the same CPU priority: a favoured emulator (nice -5, tried once) preempted the app
@@ -38,6 +39,7 @@ from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor
 from offboard.link.mavlink import ARDUCOPTER_MODES, PX4_MODES, MavlinkConnection, open_mavlink, px4_custom_mode
 from sim.emulator_defs import EMU_CMD_CUT_LINK
+from tests.prefork import ForkedProcess, spawn_module
 
 ROOT = Path(__file__).resolve().parents[2]
 WALL_TIMEOUT = 60.0  # s of wall time for any one wait
@@ -64,7 +66,7 @@ FORCE_DISARM_COMMAND = (MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)  # param2 21196:
 class Emulator:
     """A running emulator subprocess: ``ready`` is its ``EMULATOR READY`` information, ``stderr`` its lines."""
 
-    proc: asyncio.subprocess.Process
+    proc: asyncio.subprocess.Process | ForkedProcess
     ready: dict[str, Any]
     stderr: list[str] = field(default_factory=list)
 
@@ -84,7 +86,7 @@ class Emulator:
         return f"{scheme}://127.0.0.1:{self.ready['truth_local_port']}"
 
 
-async def _pump_stderr(proc: asyncio.subprocess.Process, sink: list[str]) -> None:
+async def _pump_stderr(proc: asyncio.subprocess.Process | ForkedProcess, sink: list[str]) -> None:
     assert proc.stderr is not None
     while True:
         line = await proc.stderr.readline()
@@ -111,9 +113,8 @@ async def start_emulator(*args: str, truth: bool = True, timeout: float = WALL_T
     defaults = [("--api", "udpin://127.0.0.1:0"), ("--gcs", "none")]
     if truth:
         defaults.append(("--truth", "tcpin://127.0.0.1:0"))
-    cmd = [sys.executable, "-m", "sim", *(x for o, v in defaults if not _named(args, o) for x in (o, v)), *args]
-    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONUNBUFFERED="1"),
-                                                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    argv = [*(x for o, v in defaults if not _named(args, o) for x in (o, v)), *args]
+    proc = await spawn_module("sim", argv, cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     errs: list[str] = []
     pump = asyncio.create_task(_pump_stderr(proc, errs))
     try:
@@ -462,10 +463,8 @@ def speed(s: dict[str, float]) -> float:
 async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0) -> tuple[int, dict, str]:
     """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr)."""
     summary = log_dir / "summary.json"
-    cmd = [sys.executable, "-m", "offboard.cli", "fly", *lockstep_app_args(argv), "--log-dir", str(log_dir),
-           "--no-status", "--summary-json", str(summary)]
-    proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
-                                                stderr=asyncio.subprocess.PIPE)
+    proc = await spawn_module("offboard.cli", ["fly", *lockstep_app_args(argv), "--log-dir", str(log_dir),
+                                               "--no-status", "--summary-json", str(summary)], cwd=ROOT)
     try:
         _, err = await asyncio.wait_for(proc.communicate(), timeout)
     except TimeoutError:

@@ -20,7 +20,6 @@ import asyncio
 import json
 import math
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +30,7 @@ from offboard.config.paths import config_dir
 from sim.sensors import load_real_world
 from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, lockstep_app_args, start_vehicle
 from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
+from tests.prefork import spawn_module
 
 pytestmark = pytest.mark.e2e
 AXES = ("roll", "pitch", "yaw")
@@ -47,12 +47,11 @@ async def _identify(tmp_path: Path, autopilot: str, *extra: str):
     shutil.copy(ROOT / "config/vehicles/quad_x.toml", vehicle)
     async with start_vehicle("--autopilot", autopilot, "--truth-rate", "100") as emu:
         truth = await Truth.open(emu.truth_url)
-        cmd = [sys.executable, "-m", "offboard.cli", "identify", *lockstep_app_args(["--connect", emu.api_url]),
-               "--arm", "--vehicle", str(vehicle), "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
+        cmd = ["identify", *lockstep_app_args(["--connect", emu.api_url]), "--arm", "--vehicle", str(vehicle),
+               "--write", "--json", "--log-dir", str(d), "--no-status", *extra]
         if autopilot == "ardupilot":
             cmd.append("--set-guid-options")
-        proc = await asyncio.create_subprocess_exec(*cmd, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
-                                                    stderr=asyncio.subprocess.PIPE)
+        proc = await spawn_module("offboard.cli", cmd, cwd=ROOT)
         out, err = await asyncio.wait_for(proc.communicate(), 300.0)
         truth.close()
     doc = json.loads(out) if out.strip() else {}
