@@ -9,7 +9,8 @@ Examples::
 
 The configuration (files + flags) is validated before anything is sent: an invalid one exits with code 2 and a
 message that says what to change. Exit codes: 0 done (or Ctrl-C, handled cleanly), 1 link error, 2 refused
-(configuration or vehicle precondition), 3 failsafe (stale/NaN telemetry, guard band, tilt), 4 yielded to a
+(configuration or vehicle precondition), 3 failsafe (stale/NaN telemetry, guard band, tilt), a task phase timed
+out, or a task aborted to its hold at a bound of its own (the slide's speed, length, lost contact), 4 yielded to a
 mode change by the pilot or a GCS.
 
 ``--backend mavsdk`` flies the same loop through MAVSDK-Python's telemetry and offboard plugins

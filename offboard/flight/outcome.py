@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 
 __all__ = ["EXIT_CODES", "RunEnd"]
 
-EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "timeout": 3, "yielded": 4, "interrupted": 0, "error": 1}
-"""Process exit code of each kind of end: 0 done / Ctrl-C, 1 link error, 2 refused, 3 failsafe or a task's phase
-timed out (its reason says what was not met), 4 yielded."""
+EXIT_CODES = {"ok": 0, "refused": 2, "failsafe": 3, "timeout": 3, "aborted": 3, "yielded": 4, "interrupted": 0,
+              "error": 1}
+"""Process exit code of each kind of end: 0 done / Ctrl-C, 1 link error, 2 refused, 3 failsafe, a task's phase
+timed out, or a task aborted to its hold at a bound of its own (the reason says what was not met), 4 yielded."""
 
 
 @dataclass

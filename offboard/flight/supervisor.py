@@ -348,6 +348,8 @@ class FlightSupervisor:
             name = cycle.task.name if cycle.task else ""
             if res.reason.startswith("timeout"):  # a phase timed out (vehicle time): exit code 3, what was not met
                 self._end("timeout", f"task {name}: {res.reason}", f"task {name}: {res.reason}")
+            elif res.reason.startswith("abort"):  # the task held at a bound of its own: not done, exit code 3
+                self._end("aborted", f"task {name}: {res.reason}", None)
             else:
                 self.request_stop(f"task {name}: {res.reason}")
             if res.reason.startswith("abort"):

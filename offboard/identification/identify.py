@@ -621,13 +621,16 @@ def _fit(
 
 
 def _flight_outcome(flight: dict[str, Any] | None, flight_code: int) -> int:
-    """0 for a record flown before or a complete flight; else the flight's code, or 2 if refused, 3 if aborted."""
+    """0 for a record flown before or a complete flight; 2 if the task refused (not in a steady hover); else the
+    flight's code (3 for an aborted task), or 3."""
     if flight is None:
         return 0
     reason = flight["exit_reason"]
     if reason.endswith(": complete"):
         return 0
-    return flight_code or (2 if "abort: refused" in reason else 3)
+    if "abort: refused" in reason:
+        return 2
+    return flight_code or 3
 
 
 def _report(result: dict[str, Any], autopilot: str, as_json: bool) -> None:

@@ -43,7 +43,7 @@ async def test_slide_keeps_contact_within_speed_and_length(tmp_path):
 async def test_slide_without_ceiling_aborts_to_hold(tmp_path):
     app, code, truth = await fly_slide(tmp_path, None)
     p = app.cfg.task.slide
-    assert code == 0
+    assert code == 3  # not done: the task held at its own bound
     assert app.stats.exit_reason.startswith("task slide: abort: no contact within")
     # it never climbed much past the expected ceiling, and the autopilot holds at the end
     home_z = app.task.home_z

@@ -2,7 +2,7 @@
 
 A cell is a fault, a task (hover or slide) and its expected outcome: **same** (the app's setpoints are bit for
 bit those of the recording without the fault: a replay cell), **complete** (the flight completes within its
-bounds), **abort** (the slide task aborted to its hold at a bound of its own and says which; exit code 0),
+bounds), **abort** (the slide task aborted to its hold at a bound of its own and says which; exit code 3),
 **failsafe** (the app stops commanding with a named reason, exit code 3), **yield** (the autopilot's
 own offboard-loss failsafe takes the vehicle and the app yields, exit code 4, never re-engaging), or a set of
 those when the fault's random draws decide between two safe outcomes (stated per cell, with why).

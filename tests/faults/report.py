@@ -26,12 +26,13 @@ refused. Outcomes: **same** = every setpoint bit for bit the recorded flight's (
 recorded hover `px4_hover_rates` / slide `px4_slide_sensor` of tests/golden, through the real codec, binding,
 backend, supervisor and control cycle); **complete** = the flight completed within its bounds (hover: max truth
 error < 0.10 m in the 2 s hold; slide: 0.24..0.39 m slid at <= 0.5 m/s, in contact (> 0.3 N) and < 1 cm into the
-ceiling); **abort** = the slide task aborted to its hold at one of its own bounds, named in the reason (x speed
-beyond 0.5 m/s filtered, applied in every phase in contact; contact lost; overrun), the truth's x speed <= 1 m/s
-and the tip < 2 cm into the ceiling; **failsafe** = the app stopped commanding with the reason shown (exit code
-3); **yield** = the autopilot's own failsafe took the vehicle and the app yielded (exit 4) and never re-engaged;
-**refused** = the input was refused (the supervisor fails safe on it) before it could reach a setpoint. Flight
-cells fly the app against the emulator in lockstep (`--fault api:SPEC`, both directions of the API link).
+ceiling); **abort** = the slide task aborted to its hold at one of its own bounds (exit code 3), named in the
+reason (x speed beyond 0.5 m/s filtered, applied in every phase in contact; contact lost; overrun), the truth's x
+speed <= 1 m/s and the tip < 2 cm into the ceiling; **failsafe** = the app stopped commanding with the reason
+shown (exit code 3); **yield** = the autopilot's own failsafe took the vehicle and the app yielded (exit 4) and
+never re-engaged; **refused** = the input was refused (the supervisor fails safe on it) before it could reach a
+setpoint. Flight cells fly the app against the emulator in lockstep (`--fault api:SPEC`, both directions of the
+API link).
 
 A cell marked **FAILED** measured an outcome other than the expected one (its test failed in that run). See
 [signing.md](signing.md) for the trust rules these cells check.

@@ -27,7 +27,7 @@ ABORT_PENETRATION_M = 0.02  # m, deepest the tip may go into the ceiling in an a
 
 def outcome_of(r: FlightResult) -> str:
     """complete / abort / failsafe / yield / refused / error, from the exit code (and an abort's reason)."""
-    if r.code == 0 and r.reason.startswith("task slide: abort"):
+    if r.code == 3 and r.reason.startswith("task slide: abort"):
         return "abort"
     return {0: "complete", 3: "failsafe", 4: "yield", 2: "refused"}.get(r.code, "error")
 

@@ -32,8 +32,8 @@ def test_complete_flight_is_fitted(monkeypatch, tmp_path, capsys):
     assert "did not complete" not in out.err
 
 
-@pytest.mark.parametrize(("code", "reason", "want"), [(0, "task: abort: refused: not in a steady hover", 2),
-                                                       (0, "task: abort: tilt", 3), (4, "mode change", 4)])
+@pytest.mark.parametrize(("code", "reason", "want"), [(3, "task: abort: refused: not in a steady hover", 2),
+                                                       (3, "task: abort: tilt", 3), (4, "mode change", 4)])
 def test_incomplete_flight_is_fitted_and_reported(monkeypatch, tmp_path, capsys, code, reason, want):
     _flight(monkeypatch, tmp_path, code, reason)
     assert cli(FLY) == want
