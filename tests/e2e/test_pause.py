@@ -26,8 +26,12 @@ import pytest
 
 from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, PX4_OFFBOARD, ROOT, Truth, start_emulator
 
-pytestmark = pytest.mark.e2e
-SPEEDUP = "2"  # free-running (the subject is wall-clock silence): a loaded machine's delays count times this
+pytestmark = [pytest.mark.e2e, pytest.mark.wall_time("real pauses of real processes: the subject is wall-clock "
+                                                      "silence")]
+# Free-running at 1x, real time: the subject is wall-clock silence. At 2x, beside the lockstep pool and two busy
+# loops (issue 11's load test), one of the three flights never held its hover for 2 s in 90 s of wall time: an app
+# that falls behind a free-running vehicle flies worse, the more so the faster the vehicle's clock runs.
+SPEEDUP = "1"
 HOVER_BAND_M = 0.10  # m about 2 m altitude: "hovering", before the pauses (the bounds after them: 0.15 m)
 
 
@@ -42,7 +46,11 @@ def _hovering(truth: Truth, since: float) -> bool:
 async def _until(truth: Truth, predicate, timeout: float = 60.0) -> None:
     t_end = time.monotonic() + timeout
     while not predicate():
-        assert time.monotonic() < t_end, "condition not reached"
+        if time.monotonic() >= t_end:
+            s = truth.samples[-1] if truth.samples else None
+            raise AssertionError(f"not hovering within {timeout:g} s of wall time; the last truth sample: " + (
+                f"t {s.t:.2f} s, custom mode {s.custom_mode}, armed {s.armed}, z {s.position[2]:+.3f} m, "
+                f"vz {s.velocity[2]:+.3f} m/s" if s else "none"))
         await truth.until_time(truth.samples[-1].t + 0.1 if truth.samples else 0.1)
 
 
