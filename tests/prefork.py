@@ -34,7 +34,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -205,15 +204,11 @@ class ForkedProcess:
         return self.returncode
 
     async def _read_exit(self) -> int:
-        loop = asyncio.get_running_loop()
-        buf = b""
-        while not buf.endswith(b"\n"):
-            chunk = await loop.sock_recv(self._conn, 4096)
-            if not chunk:
-                raise RuntimeError(f"the fork server went away before child {self.pid} ended")
-            buf += chunk
+        reply = await _reply(self._conn)
         self._conn.close()
-        return int(json.loads(buf)["exit"])
+        if "exit" not in reply:
+            raise RuntimeError(f"the fork server went away before child {self.pid} ended")
+        return int(reply["exit"])
 
     async def communicate(self) -> tuple[bytes, bytes]:
         """(stdout, stderr) to the end, then the exit status in ``returncode``."""
@@ -239,32 +234,43 @@ async def _read_all(reader: asyncio.StreamReader | None) -> bytes:
     return b"" if reader is None else await reader.read()
 
 
+async def _reply(conn: socket.socket) -> dict[str, Any]:
+    """The server's next JSON line on ``conn`` (non-blocking); ``{}`` if it closed the connection first."""
+    loop = asyncio.get_running_loop()
+    buf = b""
+    while not buf.endswith(b"\n"):
+        chunk = await loop.sock_recv(conn, 4096)
+        if not chunk:
+            return {}
+        buf += chunk
+    return json.loads(buf)
+
+
 class _Server:
     """This process's fork server, started at the first :func:`spawn_module`."""
 
-    _lock = threading.Lock()
-    _proc: subprocess.Popen[bytes] | None = None
+    _proc: subprocess.Popen[bytes] | None = None  # kept: its stdin is the server's lifeline
     _path: str | None = None
-    _failed: str | None = None
+    _failed = False
 
     @classmethod
     def path(cls) -> str | None:
-        with cls._lock:
-            if cls._proc is None and cls._failed is None:
-                d = tempfile.mkdtemp(prefix="prefork-")
-                path = os.path.join(d, "sock")
-                root = Path(__file__).resolve().parents[1]
-                env = dict(os.environ, PYTHONUNBUFFERED="1")
-                proc = subprocess.Popen([sys.executable, "-u", "-m", "tests.prefork", path], cwd=str(root), env=env,
-                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-                assert proc.stdout is not None
-                line = proc.stdout.readline()
-                if line.strip() != b"PREFORK READY":
-                    proc.kill()
-                    cls._failed = f"the fork server did not start: {line!r}"
-                else:
-                    cls._proc, cls._path = proc, path
-            return cls._path
+        """The server's socket, starting the server the first time; None if it could not start (said once)."""
+        if cls._proc is None and not cls._failed:
+            path = os.path.join(tempfile.mkdtemp(prefix="prefork-"), "sock")
+            root = Path(__file__).resolve().parents[1]
+            proc = subprocess.Popen([sys.executable, "-u", "-m", "tests.prefork", path], cwd=str(root),
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+            assert proc.stdout is not None
+            line = proc.stdout.readline()
+            if line.strip() == b"PREFORK READY":
+                cls._proc, cls._path = proc, path
+            else:
+                proc.kill()
+                cls._failed = True
+                print(f"tests/prefork.py: the fork server did not start ({line!r}): ordinary subprocesses",
+                      file=sys.stderr)
+        return cls._path
 
 
 async def spawn_module(module: str, args: Sequence[str], *, cwd: str | os.PathLike[str],
@@ -301,19 +307,13 @@ async def spawn_module(module: str, args: Sequence[str], *, cwd: str | os.PathLi
     finally:
         for fd in theirs:
             os.close(fd)
-    buf = b""
     conn.setblocking(False)
-    while not buf.endswith(b"\n"):
-        chunk = await loop.sock_recv(conn, 4096)
-        if not chunk:
-            break
-        buf += chunk
-    reply = json.loads(buf) if buf else {"error": "no reply"}
+    reply = await _reply(conn)
     if "pid" not in reply:
         conn.close()
         for fd in mine:
             os.close(fd)
-        raise RuntimeError(f"the fork server refused {module} {list(args)}: {reply.get('error')}")
+        raise RuntimeError(f"the fork server refused {module} {list(args)}: {reply.get('error', 'no reply')}")
     it = iter(mine)
     for want in (stdout, stderr):
         if want == asyncio.subprocess.PIPE:

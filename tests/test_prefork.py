@@ -14,17 +14,9 @@ from tests.prefork import ENV_SWITCH, ForkedProcess, spawn_module
 WALL = 30.0  # s of wall time for any one wait
 
 
-async def _run(module: str, args: list[str], forked: bool) -> tuple[int, bytes, bytes, bool]:
-    env = dict(os.environ, **{ENV_SWITCH: "1" if forked else "0"})
-    old = os.environ.get(ENV_SWITCH)
-    os.environ[ENV_SWITCH] = env[ENV_SWITCH]
-    try:
-        proc = await spawn_module(module, args, cwd=ROOT, env=env)
-    finally:
-        if old is None:
-            os.environ.pop(ENV_SWITCH, None)
-        else:
-            os.environ[ENV_SWITCH] = old
+async def _run(module: str, args: list[str], forked: bool, monkeypatch) -> tuple[int, bytes, bytes, bool]:
+    monkeypatch.setenv(ENV_SWITCH, "1" if forked else "0")
+    proc = await spawn_module(module, args, cwd=ROOT)
     out, err = await asyncio.wait_for(proc.communicate(), WALL)
     assert proc.returncode is not None
     return proc.returncode, out, err, isinstance(proc, ForkedProcess)
@@ -32,22 +24,19 @@ async def _run(module: str, args: list[str], forked: bool) -> tuple[int, bytes, 
 
 @pytest.mark.parametrize("args", [["--help"], ["fly", "--no-such-option"], ["fly", "--task", "hover",
                                                                          "--vehicle", "no/such/vehicle.toml"]])
-async def test_a_forked_app_prints_and_exits_as_a_new_interpreter_does(args):
-    forked = await _run("offboard.cli", args, True)
-    fresh = await _run("offboard.cli", args, False)
+async def test_a_forked_app_prints_and_exits_as_a_new_interpreter_does(args, monkeypatch):
+    forked = await _run("offboard.cli", args, True, monkeypatch)
+    fresh = await _run("offboard.cli", args, False, monkeypatch)
     assert forked[3] and not fresh[3]
     assert forked[:3] == fresh[:3]  # exit code, stdout, stderr: byte for byte
     assert (forked[0] == 0) == (args == ["--help"])
 
 
-async def test_the_emulator_starts_reports_ready_and_ends_on_sigterm_as_a_subprocess_does():
+async def test_the_emulator_starts_reports_ready_and_ends_on_sigterm_as_a_subprocess_does(monkeypatch):
     codes = []
     for forked in (True, False):
-        os.environ[ENV_SWITCH] = "1" if forked else "0"
-        try:
-            proc = await spawn_module("sim", ["--api", "udpin://127.0.0.1:0", "--gcs", "none"], cwd=ROOT)
-        finally:
-            os.environ.pop(ENV_SWITCH, None)
+        monkeypatch.setenv(ENV_SWITCH, "1" if forked else "0")
+        proc = await spawn_module("sim", ["--api", "udpin://127.0.0.1:0", "--gcs", "none"], cwd=ROOT)
         assert isinstance(proc, ForkedProcess) == forked
         assert proc.stdout is not None
         line = await asyncio.wait_for(proc.stdout.readline(), WALL)

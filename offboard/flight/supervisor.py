@@ -349,11 +349,9 @@ class FlightSupervisor:
             if res.reason.startswith("timeout"):  # a phase timed out (vehicle time): exit code 3, what was not met
                 self._end("timeout", f"task {name}: {res.reason}", f"task {name}: {res.reason}")
             elif res.reason.startswith("abort"):  # the task held at a bound of its own: not done, exit code 3
-                self._end("aborted", f"task {name}: {res.reason}", None)
+                self._end("aborted", f"task {name}: {res.reason}", f"task {res.reason}")
             else:
                 self.request_stop(f"task {name}: {res.reason}")
-            if res.reason.startswith("abort"):
-                self.say(f"task {res.reason}")
         self.recorder.status(res.t, self._mode_name(), self.phase)
 
     def _send(self, sp: Setpoint, arrival: float, rec: CycleRecord | None = None) -> None:
