@@ -86,9 +86,12 @@ class MavlinkBackend:
     """
 
     capabilities = MAVLINK_CAPABILITIES
+    dialect_name = "common"  # pymavlink dialect of the link (``offboard check``: ardupilotmega, for EKF_STATUS_REPORT)
 
     def __init__(self, cfg: FlyConfig, local_clock: Callable[[], float] = time.monotonic) -> None:
         self.cfg = cfg
+        # called with every message of the bound autopilot before it is handled (``offboard check``'s measurements)
+        self.on_vehicle_message: Callable[[Any], None] | None = None
         self._local = local_clock
         o = cfg.options
         self.motor_model = MotorModel(cfg.airframe) if o.wrench == "observer" and o.output == "rates" else None
@@ -117,7 +120,8 @@ class MavlinkBackend:
         link = self.cfg.link
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog")
-        self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message)
+        self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message,
+                                              dialect_name=self.dialect_name)
         if link.signing_key:
             try:
                 key = load_key(link.signing_key)
@@ -229,6 +233,8 @@ class MavlinkBackend:
             link.peer = bind.bound.peer
             link.target_system, link.target_component = bind.bound.sysid, bind.bound.compid
         if bind.is_vehicle(msg, peer):
+            if self.on_vehicle_message is not None:
+                self.on_vehicle_message(msg)
             self._from_vehicle(msg, t, local, link, sink)
         elif bind.is_sensor(msg, peer):
             d = list(msg.data)
