@@ -54,7 +54,10 @@ __all__ = [
 
 CONFIG_DIR = config_dir()
 TASKS = ("hover", "slide", "land", "step", "identify")
-OUTPUTS = ("rates", "actuator")
+OUTPUTS = ("rates", "actuator", "torque", "motors")
+ZENOH_OUTPUTS = ("torque", "motors")
+"""The outputs that go to PX4 over its Zenoh bridge (``offboard.vehicle.px4_zenoh``), not over MAVLink."""
+ZENOH_MODES = ("router", "client")
 WRENCHES = ("none", "sensor", "observer")
 EXIT_MODES = ("auto", "hold", "brake", "brake-land", "land")
 BACKENDS = ("mavlink", "mavsdk")
@@ -84,6 +87,10 @@ class LinkConfig:
         station). Without signing this is no security: anyone on the link can send with any system id.
     signing_key : str
         MAVLink 2 signing key file ("" = no signing; see :mod:`offboard.link.signing` for its format; mode 0600).
+    serial_baud : int
+        Bit rate [bit/s] of the flight controller's serial port when ``url`` reaches it through a router
+        (mavlink-router, MAVProxy) over UDP/TCP: the link budget's capacity (:mod:`offboard.vehicle.link_budget`).
+        0: none (a serial URL carries its own baud; UDP/TCP without it are taken to have no limit).
     """
 
     url: str = "udpin://0.0.0.0:14540"
@@ -96,6 +103,7 @@ class LinkConfig:
     sensor_component: int = 158
     param_writers: tuple[int, ...] = (255,)
     signing_key: str = ""
+    serial_baud: int = 0
 
     def __post_init__(self) -> None:
         try:
@@ -116,6 +124,10 @@ class LinkConfig:
         object.__setattr__(self, "param_writers", tuple(pw))
         if not isinstance(self.signing_key, str):
             raise ParameterError(f"link signing_key must be a file path, got {self.signing_key!r}")
+        sb = self.serial_baud
+        if isinstance(sb, bool) or not isinstance(sb, int) or not 0 <= sb <= 20_000_000:
+            raise ParameterError(f"link serial_baud must be the serial port's bit rate, an integer in 0..20000000 "
+                                 f"(0: none), got {sb!r}")
 
 
 @dataclass(frozen=True)
@@ -198,7 +210,18 @@ class FlyOptions:
     Parameters
     ----------
     output : str
-        "rates" (SET_ATTITUDE_TARGET type_mask 128) or "actuator" (SET_ACTUATOR_CONTROL_TARGET).
+        "rates" (SET_ATTITUDE_TARGET type_mask 128), "actuator" (SET_ACTUATOR_CONTROL_TARGET, PX4 <= 1.13),
+        "torque" (PX4 >= 1.14 over its Zenoh bridge: vehicle_torque_setpoint + vehicle_thrust_setpoint, the rate
+        controller bypassed) or "motors" (PX4 over Zenoh: actuator_motors from the app's own allocation).
+    zenoh : str
+        ``--output torque|motors``: the Zenoh endpoint, e.g. ``tcp/0.0.0.0:7447``: the app's router listens there
+        (``zenoh_mode`` "router", PX4's zenoh client connects to it), or an existing router the app connects to
+        (``zenoh_mode`` "client").
+    zenoh_mode : str
+        "router" (default: the app is the router PX4's zenoh-pico client connects to) or "client".
+    zenoh_timeout : float
+        How long [s] to wait for PX4's Zenoh session (its liveliness tokens), in [1, 120]; PX4 retries its session
+        every 5 s, so the default 12 s sees at least two tries.
     wrench : str
         "none", "sensor" (the tool's force/torque sensor, DEBUG_FLOAT_ARRAY "FT_SENSOR") or "observer" (the
         momentum-based estimate of :mod:`offboard.physics.observer`, from the reported motor outputs or, with
@@ -218,7 +241,7 @@ class FlyOptions:
         921600 baud cannot carry the sensor and ATTITUDE at 1 kHz). docs/impulse.md: a step torque is cancelled
         late by the sensor period among others.
     motor_lead : float or None
-        ``--output actuator``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
+        ``--output actuator|torque|motors``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
         (offboard/motor_lead.py) between the law and the mixer; None: off. At least 1 / (2 T_m).
     link_silence : float
         Least local time [s] without ATTITUDE that counts as a lost link, in [0, 2]; 0 (default): the staleness
@@ -280,6 +303,9 @@ class FlyOptions:
     """
 
     output: str = "rates"
+    zenoh: str = "tcp/0.0.0.0:7447"
+    zenoh_mode: str = "router"
+    zenoh_timeout: float = 12.0
     wrench: str = "none"
     observer_bandwidth: float = 10.0
     observer_bandwidth_torque: float | None = 50.0
@@ -312,6 +338,7 @@ class FlyOptions:
         for name, allowed in (
             ("output", OUTPUTS), ("wrench", WRENCHES), ("thrust_source", ("vehicle", "autopilot")),
             ("exit_mode", EXIT_MODES), ("autopilot", ("auto", "px4", "ardupilot")), ("backend", BACKENDS),
+            ("zenoh_mode", ZENOH_MODES),
         ):
             if getattr(self, name) not in allowed:
                 raise ParameterError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
@@ -342,13 +369,20 @@ class FlyOptions:
             raise ParameterError(f"sensor_hz must be in [1, min(1000, rate_hz = {self.rate_hz})] Hz, got {sh!r}")
         ml = self.motor_lead
         if ml is not None:
-            if self.output != "actuator":
-                raise ParameterError("--motor-lead needs --output actuator (it shapes the torque the app mixes)")
+            if self.output not in ("actuator", *ZENOH_OUTPUTS):
+                raise ParameterError("--motor-lead needs --output actuator, torque or motors (it shapes the torque "
+                                     "the app allocates on the rotors)")
             if not (isinstance(ml, int | float) and math.isfinite(ml) and 1.0 <= ml <= 2000.0):
                 raise ParameterError(f"motor_lead must be in [1, 2000] rad/s, got {ml!r}")
         if not (isinstance(self.link_silence, int | float) and math.isfinite(self.link_silence)
                 and 0.0 <= self.link_silence <= 2.0):
             raise ParameterError(f"link_silence must be in [0, 2] s, got {self.link_silence!r}")
+        if not (isinstance(self.zenoh_timeout, int | float) and math.isfinite(self.zenoh_timeout)
+                and 1.0 <= self.zenoh_timeout <= 120.0):
+            raise ParameterError(f"zenoh_timeout must be in [1, 120] s, got {self.zenoh_timeout!r}")
+        if not isinstance(self.zenoh, str) or "/" not in self.zenoh or not self.zenoh.split("/", 1)[1]:
+            raise ParameterError(f"--zenoh takes a Zenoh endpoint PROTO/ADDRESS:PORT, e.g. tcp/0.0.0.0:7447, got "
+                                 f"{self.zenoh!r}")
         if self.lockstep and self.backend != "mavlink":
             raise ParameterError("--lockstep needs --backend mavlink (MAVSDK stamps and resends setpoints itself)")
         if not (math.isfinite(self.max_thrust_fraction) and 0.3 <= self.max_thrust_fraction <= 1.0):
@@ -459,7 +493,18 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (mode 0600: 32 bytes, 64 hex characters or an ASCII passphrase "
                         "as MAVProxy's 'signing setup'); docs/signing.md")
-    f.add_argument("--output", choices=OUTPUTS, default=None, help="rates (default) or actuator")
+    f.add_argument("--output", choices=OUTPUTS, default=None,
+                   help="rates (default): body-rate setpoints over MAVLink; actuator: SET_ACTUATOR_CONTROL_TARGET "
+                        "(PX4 <= 1.13); torque: thrust and body torque straight to PX4's allocator over its Zenoh "
+                        "bridge (PX4 >= 1.14, docs/px4-zenoh.md); motors: per-motor thrust over Zenoh")
+    f.add_argument("--zenoh", default=None, metavar="ENDPOINT",
+                   help="--output torque|motors: the Zenoh endpoint the app's router listens on (default "
+                        "tcp/0.0.0.0:7447; PX4's net.txt names this host), or with --zenoh-mode client the router "
+                        "to connect to")
+    f.add_argument("--zenoh-mode", choices=ZENOH_MODES, default=None,
+                   help="router (default: the app is PX4's router) or client (connect to a running zenohd)")
+    f.add_argument("--zenoh-timeout", type=float, default=None, metavar="S",
+                   help="wait this long [s] for PX4's Zenoh session before refusing (default 12)")
     f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
     f.add_argument("--observer-bandwidth", type=float, default=None,
                    help="--wrench observer: bandwidth K [rad/s] (default 10)")
@@ -470,7 +515,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--sensor-rate", dest="sensor_hz", type=float, default=None,
                    help="FT_SENSOR rate to request [Hz] (default: min(loop rate, 100))")
     f.add_argument("--motor-lead", dest="motor_lead", type=float, default=None, metavar="RAD_S",
-                   help="--output actuator: impulse-conserving motor-lag lead of this bandwidth [rad/s]")
+                   help="--output actuator|torque|motors: impulse-conserving motor-lag lead of this bandwidth "
+                        "[rad/s] (default off)")
     f.add_argument("--link-silence", type=float, default=None, metavar="S",
                    help="least local time [s] without ATTITUDE that is a lost link (default: the staleness limit; "
                         "raise it only for an emulator in lockstep on a shared machine)")

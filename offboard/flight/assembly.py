@@ -7,11 +7,13 @@ validated, when the flight is configured; the rest once the autopilot is known.
 
 from __future__ import annotations
 
-from offboard.config.fly import FlyConfig
+from offboard.config.fly import ZENOH_OUTPUTS, FlyConfig
 from offboard.flight.cycle import ControlCycle
 from offboard.output.actuator import ActuatorMixer
 from offboard.output.adapters import ActuatorOutput, OutputAdapter, RatesOutput
 from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
+from offboard.output.px4_allocator import Px4Mix
+from offboard.output.px4_direct import MotorsOutput, TorqueOutput
 from offboard.output.rates import PiRateSetpoint, RateSetpointModel, TorqueTrim
 from offboard.output.thrust import ThrustModel
 from offboard.physics.idapbc import IdaPbcController
@@ -38,7 +40,8 @@ class CycleAssembly:
     def __init__(self, cfg: FlyConfig) -> None:
         o, af = cfg.options, cfg.airframe
         self.cfg = cfg
-        self.mixer = ActuatorMixer(af) if o.output == "actuator" else None
+        self.mixer = ActuatorMixer(af) if o.output in ("actuator", *ZENOH_OUTPUTS) else None
+        self.px4_mix: Px4Mix | None = None  # --output torque|motors: PX4's allocator, once its CA_ROTOR* are read
         self.lead = (MotorLeadParams(af.motor_time_constant, o.motor_lead)
                      if self.mixer is not None and o.motor_lead is not None else None)
         kf = o.observer_bandwidth
@@ -61,6 +64,11 @@ class CycleAssembly:
         o, af = self.cfg.options, self.cfg.airframe
         if self.mixer is not None:
             lead = MotorLagCompensator(self.lead) if self.lead is not None else None
+            if o.output in ZENOH_OUTPUTS:
+                if self.px4_mix is None:
+                    raise RuntimeError("--output torque/motors: PX4's allocator (CA_ROTOR*) was not read")
+                cls = TorqueOutput if o.output == "torque" else MotorsOutput
+                return cls(self.mixer, self.px4_mix, self.max_thrust, lead)
             return ActuatorOutput(self.mixer, self.max_thrust, lead)
         tr = af.rate_time_constants(pers.name)
         k = o.rate_integral_factor
@@ -82,7 +90,7 @@ class CycleAssembly:
         o, af = self.cfg.options, self.cfg.airframe
         if self.observer is not None:
             return ObserverWrench(controller.vehicle, self.observer, af.motor_time_constant,
-                                  max(0.05, 3.0 / o.rate_hz), o.output == "actuator", o.observer_calibration)
+                                  max(0.05, 3.0 / o.rate_hz), o.output != "rates", o.observer_calibration)
         return SensorWrench() if o.wrench == "sensor" else NoWrench()
 
     def cycle(self, controller: IdaPbcController, pers: Personality, position_name: str) -> ControlCycle:

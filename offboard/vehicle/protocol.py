@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +30,7 @@ MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+_INT_PARAM_TYPES = (1, 2, 3, 4, 5, 6)  # MAV_PARAM_TYPE_UINT8 .. INT32
 
 
 class VehicleLink:
@@ -123,7 +125,7 @@ class VehicleLink:
             name = name.rstrip("\x00")
             fut2 = self._params.get(name)
             if fut2 is not None and not fut2.done():
-                fut2.set_result(float(msg.param_value))
+                fut2.set_result(self._param_value(msg))
         elif t == "AUTOPILOT_VERSION":
             self.autopilot_version = msg
         elif t == "STATUSTEXT":
@@ -131,6 +133,17 @@ class VehicleLink:
             self.statustexts.append(text.rstrip("\x00"))
             del self.statustexts[:-50]
         return self.waits.heard()
+
+    def _param_value(self, msg: Any) -> float:
+        """PARAM_VALUE's value: PX4 carries an integer parameter's bytes in the float (MAV_PROTOCOL_CAPABILITY_
+        PARAM_ENCODE_BYTEWISE), ArduPilot its value cast to float."""
+        v = float(msg.param_value)
+        ptype = int(msg.param_type)
+        hb = self.heartbeat
+        if ptype in _INT_PARAM_TYPES and hb is not None and hb.autopilot == MAV_AUTOPILOT_PX4:
+            raw = struct.pack("<f", v)
+            return float(struct.unpack("<i" if ptype in (2, 4, 6) else "<I", raw)[0])
+        return v
 
     # ------------------------------------------------------------------ send
     def send(self, msg: Any, peer: Any = None) -> None:
