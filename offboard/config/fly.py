@@ -38,6 +38,7 @@ from offboard.tasks.base import ReachParams
 from offboard.tasks.identify import IdentifyParams
 from offboard.tasks.position_loop import PositionGains
 from offboard.tasks.slide import SlideParams
+from offboard.tasks.verify import VerifyParams
 
 __all__ = [
     "CONFIG_DIR",
@@ -53,7 +54,7 @@ __all__ = [
 ]
 
 CONFIG_DIR = config_dir()
-TASKS = ("hover", "slide", "land", "step", "identify")
+TASKS = ("hover", "slide", "land", "step", "identify", "verify")
 OUTPUTS = ("rates", "actuator", "torque", "motors")
 ZENOH_OUTPUTS = ("torque", "motors")
 """The outputs that go to PX4 over its Zenoh bridge (``offboard.vehicle.px4_zenoh``), not over MAVLink."""
@@ -158,6 +159,8 @@ class TaskConfig:
         Step task: seconds after the last step before hovering again.
     identify : IdentifyParams
         Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
+    verify : VerifyParams
+        Verification task (``offboard verify``): η* and z_ρ steps, their sizing and settle rules (``[verify]``).
     reach : ReachParams
         When the hover point counts as reached (filtered distance and speed, settle time) and how long reaching it
         may take (``[reach]``; :class:`offboard.tasks.base.ReachParams`).
@@ -176,6 +179,7 @@ class TaskConfig:
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
     step_hold: float = 5.0
     identify: IdentifyParams = field(default_factory=IdentifyParams)
+    verify: VerifyParams = field(default_factory=VerifyParams)
     reach: ReachParams = field(default_factory=ReachParams)
 
     def __post_init__(self) -> None:
@@ -483,7 +487,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     o.add_argument("--damping-rot", default=None, help="K_R_bar [N m s/rad]: k, a,b,c or nine values")
     o.add_argument("--attitude", default=None, help="eta* [rad]: roll,pitch,yaw of the rotational potential")
     t = p.add_argument_group("task")
-    t.add_argument("--task", choices=TASKS, default=None, help="hover, slide, land, step or identify (default hover)")
+    t.add_argument("--task", choices=TASKS, default=None,
+                   help="hover, slide, land, step, identify or verify (default hover)")
     t.add_argument("--altitude", type=float, default=None, help="take-off height above home [m] (default 2)")
     t.add_argument("--duration", type=float, default=None, help="seconds from reaching the hover point")
     t.add_argument("--target", default=None, help="hover position x,y,z [m] NED (default: where it starts)")
@@ -603,7 +608,8 @@ def _desired_overrides(ns: argparse.Namespace) -> dict[str, Any]:
 
 # (TaskConfig field, task-file table, class) of the task's sub-tables.
 _TASK_PARTS = (("slide", "slide", SlideParams), ("gains", "position_loop", PositionGains),
-               ("identify", "identify", IdentifyParams), ("reach", "reach", ReachParams))
+               ("identify", "identify", IdentifyParams), ("verify", "verify", VerifyParams),
+               ("reach", "reach", ReachParams))
 
 
 def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:

@@ -1,7 +1,7 @@
 """Build a flight's outer loop and task from its validated configuration (shared by both backends).
 
 :func:`position_loop` makes the position loop of the desired body in force; :func:`make_task` the task the
-configuration names (``hover``, ``slide``, ``step``, ``identify``, ``land``) around it. The main backend
+configuration names (``hover``, ``slide``, ``step``, ``identify``, ``verify``, ``land``) around it. The main backend
 (:mod:`offboard.flight.supervisor`) flies exactly these, whatever the backend.
 """
 
@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from offboard.config.fly import TaskConfig
     from offboard.physics.params import DesiredPhysics
     from offboard.tasks.identify import IdentifyTask
+    from offboard.tasks.verify import VerifyTask
 
 __all__ = ["attitude_frequency", "make_task", "position_loop"]
 
@@ -58,7 +59,7 @@ def attitude_frequency(desired: DesiredPhysics) -> float:
 
 
 def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
-              home_z: float) -> HoverTask | SlideTask | LandTask | StepTask | IdentifyTask:
+              home_z: float) -> HoverTask | SlideTask | LandTask | StepTask | IdentifyTask | VerifyTask:
     """The task ``task.kind`` around ``loop``; ``home_z`` [m] is home's NED z (the ground the task knows)."""
 
     def hover() -> HoverTask:
@@ -71,6 +72,10 @@ def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
         return SlideTask(loop, task.slide, home_z, task.yaw, drag=airframe.drag[0], reach=task.reach)
     if task.kind == "step":
         return StepTask(hover(), task.steps, task.step_hold)
+    if task.kind == "verify":  # η* and z_ρ steps in a hover (offboard verify)
+        from offboard.tasks.verify import VerifyTask
+
+        return VerifyTask(hover(), task.verify)
     if task.kind == "identify":  # rate steps in a hover (offboard identify)
         from offboard.tasks.identify import IdentifyTask
 
