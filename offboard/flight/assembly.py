@@ -19,6 +19,7 @@ from offboard.output.thrust import ThrustModel
 from offboard.physics.idapbc import IdaPbcController
 from offboard.physics.observer import ObserverParams
 from offboard.telemetry.wrench import NoWrench, ObserverWrench, SensorWrench, WrenchSource
+from offboard.vehicle.link_budget import check_link_budget
 from offboard.vehicle.personality import Personality
 
 __all__ = ["CycleAssembly"]
@@ -34,12 +35,14 @@ class CycleAssembly:
     Raises
     ------
     ParameterError
-        A part that needs no autopilot is invalid (mixer geometry, motor lead, observer bandwidths).
+        A part that needs no autopilot is invalid (mixer geometry, motor lead, observer bandwidths), or the link
+        cannot carry the flight's traffic (:func:`~offboard.vehicle.link_budget.check_link_budget`).
     """
 
     def __init__(self, cfg: FlyConfig) -> None:
         o, af = cfg.options, cfg.airframe
         self.cfg = cfg
+        self.budget = check_link_budget(cfg, o.autopilot if o.autopilot != "auto" else None)
         self.mixer = ActuatorMixer(af) if o.output in ("actuator", *ZENOH_OUTPUTS) else None
         self.px4_mix: Px4Mix | None = None  # --output torque|motors: PX4's allocator, once its CA_ROTOR* are read
         self.lead = (MotorLeadParams(af.motor_time_constant, o.motor_lead)

@@ -58,6 +58,8 @@ from offboard.telemetry.state import (
 from offboard.telemetry.truth import TruthListener
 from offboard.telemetry.wrench import ObserverWrench
 from offboard.vehicle.backend import ARRIVAL_STAMPED_LIMIT_S, VehicleBackend
+from offboard.vehicle.check_rates import RateTap, StreamRates
+from offboard.vehicle.link_budget import flight_streams
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
 
 __all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
@@ -148,6 +150,7 @@ class FlightSupervisor:
         self._last_att_t = math.nan
         self._heartbeat_undated = False  # a heartbeat came before the vehicle clock existed
         self.arming = ArmWatch()
+        self.stream_rates = StreamRates()  # achieved against requested rates in the first seconds (summary)
 
     @property
     def stats(self) -> RunStats:
@@ -382,7 +385,7 @@ class FlightSupervisor:
         suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
         self.recorder.open_csv(Path(o.log_dir) / f"flight-{stamp}{suffix}.csv")
         try:
-            await self.backend.open(self)
+            await self.backend.open(RateTap(self, self.stream_rates, lambda: self.backend.waits.now()))
             if o.truth:
                 await self.truth.open(o.truth, self.cfg.link.sysid, self.cfg.link.compid)
             await self._connect()
@@ -415,6 +418,7 @@ class FlightSupervisor:
         extra["clock_rate"] = self.state.clock.rate
         if self.state.reordered:
             extra["telemetry_reordered"] = dict(self.state.reordered)
+        extra["stream_rates"] = self.stream_rates.summary()
         extra["autopilot_accuracy"] = getattr(self.backend, "accuracy", None)  # the estimator's own report, if sent
         extra["params_final"] = {n: self.params.table.value(n) for n in self.params.table.names}
         if self.cycle is not None:
@@ -450,13 +454,10 @@ class FlightSupervisor:
         o, pers, backend = self.opts, self.personality, self.backend
         assert pers is not None
         self.phase = Phase.PREPARING
-        streams = [("attitude", o.rate_hz), ("position", o.position_hz), ("landed", 5.0), ("home", 1.0)]
-        if o.wrench == "sensor" or self.cfg.task.kind == "slide":
-            streams.append(("ft_sensor", self.sensor_hz))
-        if o.wrench == "observer" and o.output == "rates":
-            streams.append(("motors", o.rate_hz))
+        streams = flight_streams(self.cfg)  # the link budget's list (offboard.vehicle.link_budget)
         for warning in await backend.request_streams(streams, pers):
             self.say(warning)
+        self.stream_rates.expect(streams, backend.waits.now())
         if o.output == "actuator":
             await self._check_actuator_output(pers)
         if pers.name == "ardupilot":

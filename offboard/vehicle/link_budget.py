@@ -8,13 +8,14 @@ real MAVLink 2 frame sizes of pymavlink's generated message definitions: header 
 signing), the payload at its full length with every extension field (MAVLink 2 trims trailing zero bytes, so a
 real frame is at most this long: the budget is an upper bound).
 
-Counted from the vehicle: the streams the flight requests (:func:`flight_streams`, the same list the supervisor
-asks for), the autopilot's HEARTBEAT (1 Hz) and its answers to the app's TIMESYNC (1 Hz). To the vehicle: the
-setpoint stream at the loop rate (SET_ATTITUDE_TARGET, or SET_ACTUATOR_CONTROL_TARGET with ``--output
-actuator``), the app's HEARTBEAT and TIMESYNC (1 Hz each). The autopilot's own default streams (PX4's "onboard"
-set, say) come on top: ``offboard check`` measures them. A configuration fits when each direction needs at most
-``1 - MARGIN`` of the capacity; :func:`check_link_budget` refuses one that does not (:class:`ParameterError`,
-exit code 2 of ``offboard fly``, before anything is sent) and names the largest loop rate that would fit.
+Counted from the vehicle: the streams the flight requests (:func:`flight_streams`, the same list the supervisor asks
+for), the autopilot's HEARTBEAT (1 Hz) and its answers to the app's TIMESYNC (1 Hz). To the vehicle: the setpoint
+stream at the loop rate (SET_ATTITUDE_TARGET, or SET_ACTUATOR_CONTROL_TARGET with ``--output actuator``; none for an
+output that does not go over MAVLink), the app's HEARTBEAT and TIMESYNC (1 Hz each). The autopilot's own default
+streams (PX4's "onboard" set, say) come on top: ``offboard check`` measures them. A configuration fits when each
+direction needs at most ``1 - MARGIN`` of the capacity; :func:`check_link_budget` refuses one that does not
+(:class:`ParameterError`, exit code 2 of ``offboard fly``, before anything is sent) and names the largest loop rate
+that would fit.
 """
 
 from __future__ import annotations
@@ -294,8 +295,9 @@ def flight_budget(cfg: FlyConfig, autopilot: str | None = None, rate_hz: float |
     inbound = [Stream(stream_message_id(k, autopilot), hz, k) for k, hz in flight_streams(cfg, rate)]
     inbound += [Stream(_MSG.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, "heartbeat"),
                 Stream(_MSG.MAVLINK_MSG_ID_TIMESYNC, TIMESYNC_HZ, "timesync answers"), *extra_inbound]
-    outbound = (Stream(SETPOINT_MSG_ID[o.output], rate, "setpoint"),
-                Stream(_MSG.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, "heartbeat"),
+    # an output that is not a MAVLink message (PX4 over its Zenoh bridge) puts no setpoint on this link
+    setpoints = (Stream(SETPOINT_MSG_ID[o.output], rate, "setpoint"),) if o.output in SETPOINT_MSG_ID else ()
+    outbound = (*setpoints, Stream(_MSG.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_HZ, "heartbeat"),
                 Stream(_MSG.MAVLINK_MSG_ID_TIMESYNC, TIMESYNC_HZ, "timesync requests"))
     cap = link_capacity(cfg.link.url, getattr(cfg.link, "serial_baud", 0))
     return LinkBudget(cap, tuple(inbound), outbound, bool(cfg.link.signing_key), rate)
