@@ -33,24 +33,25 @@ class StreamTally:
     name: str
     requested_hz: float
     start: float  # vehicle time [s] from which samples count (request + settle)
+    window: float  # length [s] of the measuring window from the first sample
     first: float = math.nan
     last: float = math.nan
     n: int = 0
     said: bool = False
 
-    def add(self, t: float, window: float) -> None:
+    def add(self, t: float) -> None:
         if not math.isfinite(t) or t < self.start:
             return
         if self.n == 0:
             self.first = t
-        elif t > self.first + window or t < self.last:
+        elif t > self.first + self.window or t < self.last:
             return  # past the window, or out of order
         self.last = t
         self.n += 1
 
-    def complete(self, now: float, window: float) -> bool:
+    def complete(self, now: float) -> bool:
         """The window has passed (``now`` [s] of vehicle time), with or without samples."""
-        return math.isfinite(now) and now >= (self.first if self.n else self.start) + window
+        return math.isfinite(now) and now >= (self.first if self.n else self.start) + self.window
 
     @property
     def achieved_hz(self) -> float | None:
@@ -69,7 +70,8 @@ class StreamRates:
     Parameters
     ----------
     window : float
-        Length [s of vehicle time] of each stream's measuring window, > 0.
+        Least length [s of vehicle time] of each stream's measuring window, > 0; a slow stream's window holds at
+        least three of its periods (a 1 Hz stream: 3 s).
     settle : float
         Time [s] after the request before samples count, >= 0.
     tolerance : float
@@ -91,13 +93,15 @@ class StreamRates:
     def expect(self, streams: Iterable[tuple[str, float]], t_request: float) -> None:
         """The streams (key, rate [Hz]) were requested at vehicle time ``t_request`` [s]."""
         for key, hz in streams:
-            self.tallies[key] = StreamTally(STREAM_NAMES.get(key, key), float(hz), t_request + self.settle)
+            hz = float(hz)
+            window = max(self.window, 3.0 / hz) if hz > 0.0 else self.window
+            self.tallies[key] = StreamTally(STREAM_NAMES.get(key, key), hz, t_request + self.settle, window)
 
     def sample(self, key: str, t: float) -> None:
         """One sample of stream ``key`` stamped ``t`` [s of vehicle time] (ignored when not expected)."""
         tally = self.tallies.get(key)
         if tally is not None:
-            tally.add(t, self.window)
+            tally.add(t)
 
     def shortfall(self, key: str) -> str | None:
         """Why stream ``key`` falls short of its request (None: it does not, or not known yet)."""
@@ -106,7 +110,7 @@ class StreamRates:
         if got is None or got >= self.tolerance * tally.requested_hz:
             return None
         if tally.n == 0:
-            return f"{tally.name}: requested {tally.requested_hz:g} Hz, none received in {self.window:g} s"
+            return f"{tally.name}: requested {tally.requested_hz:g} Hz, none received in {tally.window:g} s"
         return (f"{tally.name}: requested {tally.requested_hz:g} Hz, the vehicle sends {got:.1f} Hz "
                 f"({100.0 * got / tally.requested_hz:.0f} %)")
 
@@ -114,7 +118,7 @@ class StreamRates:
         """The shortfalls of the streams whose window has passed by ``now`` [s], each said once."""
         out = []
         for key, tally in self.tallies.items():
-            if tally.said or not tally.complete(now, self.window) or tally.n == 0:
+            if tally.said or not tally.complete(now) or tally.n == 0:
                 continue  # a stream not heard yet (a late estimate) is judged once it comes, and at the end
             tally.said = True
             why = self.shortfall(key)
