@@ -3,6 +3,7 @@ known types decodes to what a grounded, disarmed quad implies and re-encodes byt
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
@@ -88,7 +89,7 @@ def test_angular_velocity_on_the_ground_is_small_and_sampled_at_250_hz():
         assert max(abs(w) for w in v["xyz"]) < 0.05  # rad/s, body FRD, sensor noise only
         assert max(abs(w) for w in v["xyz_derivative"]) < 5.0  # rad/s^2
         assert v["timestamp_sample"] <= v["timestamp"]
-    steps = {b["timestamp"] - a["timestamp"] for (a, _), (b, _) in zip(decoded, decoded[1:], strict=False)}
+    steps = {b["timestamp"] - a["timestamp"] for (a, _), (b, _) in itertools.pairwise(decoded)}
     assert steps == {4000}
 
 
@@ -129,7 +130,7 @@ def test_control_mode_and_status_are_those_of_a_disarmed_quad_in_hold():
         assert v["valid_nav_states_mask"] >> 14 & 1 and v["can_set_nav_states_mask"] >> 14 & 1  # OFFBOARD
     passes = [v["pre_flight_checks_pass"] for v, _ in status]
     first = passes.index(True)
-    assert 0 < first and not any(passes[:first]) and all(passes[first:])  # turns true once, after boot
+    assert first > 0 and not any(passes[:first]) and all(passes[first:])  # turns true once, after boot
 
 
 def test_layout_sizes_of_the_inputs_px4_subscribes():
@@ -146,7 +147,8 @@ def test_layout_sizes_of_the_inputs_px4_subscribes():
     }
     odo = _by_name("VehicleOdometry")
     offs = dict(zip(odo.names, odo.offsets, strict=True))
-    assert [offs[n] for n in ("position", "q", "velocity_frame", "velocity", "angular_velocity")] == [20, 32, 48, 52, 64]
+    names = ("position", "q", "velocity_frame", "velocity", "angular_velocity")
+    assert [offs[n] for n in names] == [20, 32, 48, 52, 64]
     # every hash the capture's tokens give these types is in the table
     for tok in capture()["tokens"]:
         key = tok["key"]
@@ -296,8 +298,9 @@ def test_decode_of_random_bytes_raises_only_the_codecs_error(data, type_hash):
         except CdrError:
             continue
         assert set(values) == set(lay.names)
-        floats = [v for f in lay.fields if f.kind == "float32" for v in (values[f.name] if f.count else [values[f.name]])]
-        assert all(math.isfinite(v) for v in floats)
+        for f in lay.fields:
+            if f.kind == "float32":
+                assert all(math.isfinite(v) for v in (values[f.name] if f.count else [values[f.name]]))
 
 
 @given(st.binary(max_size=40))
