@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 
 def main(emit: Callable[[str, float, str], None]) -> None:
-    from sim.emulator_bench import emulator_benchmarks
+    from sim.emulator.bench import emulator_benchmarks
 
     figs = emulator_benchmarks()
     emit("emulator_cpu_share", figs["emulator_cpu_share"], "of one core")

@@ -2,6 +2,6 @@
 
 import sys
 
-from sim.emulator import main
+from sim.emulator.cli import main
 
 sys.exit(main())

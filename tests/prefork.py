@@ -38,7 +38,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-PRELOAD = ("sim.emulator", "offboard.cli.main", "offboard.cli.fly", "offboard.flight.supervisor",
+PRELOAD = ("sim.emulator.cli", "offboard.cli.main", "offboard.cli.fly", "offboard.flight.supervisor",
            "offboard.identification.identify")
 """Modules the server imports before it serves (the emulator's and the app's heavy imports)."""
 SERVED = ("sim", "offboard.cli")

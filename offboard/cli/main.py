@@ -12,7 +12,7 @@ Subcommands and the modules that implement them (each has ``main(argv) -> int``)
 * ``sweep``      — :mod:`offboard.cli.sweep`: sweeps of desired physics over the scenarios (simulator, imported only
   then) or over emulator flights, on Ray.
 * ``scenario``   — :mod:`sim.scenarios`: the paper's experiments (simulator; not needed on a companion computer).
-* ``emulate``    — :mod:`sim.emulator`: the MAVLink PX4 / ArduPilot emulator.
+* ``emulate``    — :mod:`sim.emulator.cli`: the MAVLink PX4 / ArduPilot emulator.
 * ``demo``       — the README's ``make demo`` job.
 
 Only this module refers to :mod:`sim`, and only when such a subcommand is asked for, so the library code of
@@ -32,12 +32,13 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("offboard.records.plot", "turn a flight's CSV (and .tlog) into a PNG"),
     "identify": ("offboard.identification.identify", "fly rate steps in a steady hover (or read a .tlog) and fit "
                  "the autopilot's rate-loop time constants and hover thrust"),
+    "verify": ("offboard.cli.verify", "fly eta* and z_rho steps (or read a CSV) and fit the body the vehicle became"),
     "replay": ("offboard.cli.replay", "replay a flight's .tlog through the control cycle (the same or another desired "
                "body): the CSV and plot it would have produced"),
     "sweep": ("offboard.cli.sweep", "sweep desired physics (or any input) over a scenario or emulator flights, on Ray: "
               "one table, resumable, plots"),
     "scenario": ("sim.scenarios", "run one of the paper's experiments (fig3, fig4, fig6, fig7) in the simulator"),
-    "emulate": ("sim.emulator", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
+    "emulate": ("sim.emulator.cli", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
     "demo": ("offboard.cli.demo", "the README's demo: simulator / emulator runs that write figures"),
 }
 

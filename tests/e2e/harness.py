@@ -38,7 +38,7 @@ from offboard.cli.fly import make_app
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor
 from offboard.link.mavlink import ARDUCOPTER_MODES, PX4_MODES, MavlinkConnection, open_mavlink, px4_custom_mode
-from sim.emulator_defs import EMU_CMD_CUT_LINK
+from sim.emulator.defs import EMU_CMD_CUT_LINK, STATS_ORDER
 from tests.prefork import ForkedProcess, spawn_module
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -409,10 +409,8 @@ class Truth:
 
     async def stats(self) -> dict[str, float]:
         """The next EMUSTATS counters, by name."""
-        from sim.emulator import Emulator as SimEmulator
-
         m = await self.client.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.array_id == 3)
-        return dict(zip(SimEmulator.STATS_ORDER, m.data, strict=False))
+        return dict(zip(STATS_ORDER, m.data, strict=False))
 
     async def cut(self, link_index: int, seconds: float) -> int:
         """Have the emulator cut one of its links (0 api, 1 gcs) for ``seconds`` of simulated time; the ACK."""

@@ -27,7 +27,7 @@ from offboard.records.energy import (
     read_columns,
 )
 from offboard.tasks.slide import tip_position
-from sim.emulator_world import load_world
+from sim.emulator.world import load_world
 from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, PX4_HOLD, Truth, app_for, start_vehicle
 
 pytestmark = pytest.mark.e2e

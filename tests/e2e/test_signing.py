@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.emulator import main as emulator_main
+from sim.emulator.cli import main as emulator_main
 from tests.e2e.harness import Client, Truth, app_for, read_until, start_vehicle
 
 pytestmark = pytest.mark.e2e

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from sim.emulator import Emulator, EmulatorConfig, World
+from sim.emulator.config import EmulatorConfig
+from sim.emulator.emulator import Emulator
+from sim.emulator.world import World
 
 
 def make(autopilot: str = "px4", world: World | None = None, **cfg) -> Emulator:

@@ -13,7 +13,9 @@ import pytest
 
 from offboard.config.airframe import load_airframe
 from sim.autopilot.control import Mixer
-from sim.emulator import Emulator, EmulatorConfig, World
+from sim.emulator.config import EmulatorConfig
+from sim.emulator.emulator import Emulator
+from sim.emulator.world import World
 
 AF = load_airframe("config/vehicles/quad_x.toml")
 TARGETS = {"px4": AF.rate_rise_times("px4"), "ardupilot": AF.rate_rise_times("ardupilot")}  # ideal: dead + lag

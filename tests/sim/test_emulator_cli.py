@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from sim.emulator import load_world
-from sim.emulator_bench import ROOT, run_emulator_for_stats
+from sim.emulator.bench import ROOT, run_emulator_for_stats
+from sim.emulator.world import load_world
 from tests.e2e.harness import Client, Truth, start_emulator
 
 pytestmark = pytest.mark.e2e

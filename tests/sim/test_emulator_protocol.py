@@ -7,7 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.emulator_protocol import autopilot_capabilities
+from sim.emulator.mavlink.protocol import autopilot_capabilities
 
 
 def _bits(prefix: str = "MAV_PROTOCOL_CAPABILITY_") -> dict[str, int]:
@@ -35,19 +35,20 @@ def test_parameter_encoding_bit_matches_the_personality() -> None:
 
 def test_request_data_stream_rate_is_capped_like_set_message_interval() -> None:
     from offboard.link.urls import parse_url
-    from sim.emulator_defs import DATA_STREAM_GROUPS, EmuLink
+    from sim.emulator.defs import DATA_STREAM_GROUPS
+    from sim.emulator.mavlink.links import EmuLink
     from tests.sim.inproc import make
 
     emu = make("ardupilot")
     link = EmuLink("api", 0, parse_url("udpout://127.0.0.1:14540"))
     msg = mavlink.MAVLink_request_data_stream_message(1, 1, 10, 65535, 1)  # EXTRA1 at 65535 Hz
-    emu._h_request_data_stream(link, msg, None)
+    emu.protocol._h_request_data_stream(link, msg, None)
     names = DATA_STREAM_GROUPS[10]
     assert names and all(link.streams[n].interval == pytest.approx(1.0 / emu.max_stream_hz) for n in names)
     assert emu.max_stream_hz == pytest.approx(500.0)  # once per control loop (1000 Hz physics, 500 Hz loops)
-    emu._set_interval(link, 30, 1.0)  # SET_MESSAGE_INTERVAL 1 us: the same cap
+    emu.protocol._set_interval(link, 30, 1.0)  # SET_MESSAGE_INTERVAL 1 us: the same cap
     assert link.streams["ATTITUDE"].interval == pytest.approx(1.0 / emu.max_stream_hz)
-    emu._h_request_data_stream(link, mavlink.MAVLink_request_data_stream_message(1, 1, 10, 20, 1), None)
+    emu.protocol._h_request_data_stream(link, mavlink.MAVLink_request_data_stream_message(1, 1, 10, 20, 1), None)
     assert all(link.streams[n].interval == pytest.approx(0.05) for n in names)  # below the cap: as asked
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from offboard.config.paths import config_dir
 from offboard.link.mavlink import ARDUCOPTER_MODES, PX4_MODES, px4_custom_mode
-from sim.emulator import config_dir
 from tests.e2e.harness import MAV_CMD_DO_SET_MODE, Client, Truth, set_mode_command, start_emulator
 
 pytestmark = pytest.mark.e2e

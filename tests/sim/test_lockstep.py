@@ -19,9 +19,9 @@ from typing import Any
 import pytest
 
 from offboard.link.mavlink import MavlinkConnection, open_mavlink
-from sim.emulator import config_from_args
-from sim.emulator_bench import ROOT
-from sim.emulator_protocol import setpoint_stamp
+from sim.emulator.bench import ROOT
+from sim.emulator.cli import config_from_args
+from sim.emulator.mavlink.protocol import setpoint_stamp
 from sim.scheduler import DEFAULT_CLIENT_DELAY, Scheduler
 
 WALL = 60.0  # s, generous bound on every wait of the test (a loaded 2-core machine)
@@ -283,7 +283,7 @@ def test_scheduler_release_disengages_at_once_and_a_stamped_setpoint_reengages()
 
 def test_the_apps_release_command_is_the_emulators():
     from offboard.vehicle.mavlink_backend import LOCKSTEP_RELEASE_COMMAND
-    from sim.emulator_defs import EMU_CMD_LOCKSTEP_RELEASE
+    from sim.emulator.defs import EMU_CMD_LOCKSTEP_RELEASE
 
     assert LOCKSTEP_RELEASE_COMMAND == EMU_CMD_LOCKSTEP_RELEASE == 31011  # MAV_CMD_USER_2
 

@@ -10,7 +10,7 @@ import pytest
 
 from offboard.link.mavlink import MavlinkCodec
 from sim.autopilot.core import Result
-from sim.emulator import World
+from sim.emulator.world import World
 from sim.sensors import Estimator, ForceTorqueSensor, SensorParams
 from tests.sim.inproc import make, run
 
@@ -95,7 +95,7 @@ def test_real_boot_stages(autopilot: str, armable: float) -> None:
 
 def test_tool_load_maps_a_tip_force_to_the_cog_by_eq_46() -> None:
     from offboard.physics.rotations import quat_from_euler
-    from sim.emulator_world import ToolLoad
+    from sim.emulator.world import ToolLoad
 
     load = ToolLoad(lambda t, x, v, q, w: ((0.0, 0.0, 2.0), (0.1, 0.0, 0.0)), (0.2, 0.0, -0.2))
     level = (1.0, 0.0, 0.0, 0.0)

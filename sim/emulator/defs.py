@@ -1,17 +1,13 @@
-"""Emulator constants and link bookkeeping: ids, boot profiles, default stream rates, stream ids, homes; one
-link's stream table and fault injectors; the emulator-level counters."""
+"""The emulator's definitions: MAVLink ids, boot profiles, default stream rates, stream ids, homes, the order of
+the EMUSTATS counters, and the emulator-level counters. Imports nothing of the emulator itself."""
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
 
-from offboard.link.mavlink import MavlinkCodec, MavlinkConnection, dialect
-from offboard.link.urls import LinkUrl
 from sim.autopilot.core import BootProfile
-from sim.faults import FaultInjector
 
-mav = dialect("common")
 SYSID, COMPID = 1, 1
 FT_COMPID = 158  # MAV_COMP_ID_PERIPHERAL: the force/torque sensor at the tool
 EMU_CMD_CUT_LINK = 31010  # MAV_CMD_USER_1 on the truth link
@@ -62,37 +58,21 @@ STREAM_IDS: dict[str, int] = {
 }
 ID_STREAMS = {v: k for k, v in STREAM_IDS.items()}
 HOMES = {"px4": (47.397742, 8.545594, 488.0), "ardupilot": (-35.363262, 149.165237, 584.0)}
-_NEEDS_POSITION = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "HOME_POSITION"}
-_NAN = float("nan")
-_DEBUG = bool(os.environ.get("EMULATOR_DEBUG"))
+NEEDS_POSITION = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "HOME_POSITION"})
+DEBUG = bool(os.environ.get("EMULATOR_DEBUG"))  # EMULATOR_DEBUG=1: every command and its result on stderr
 
-
-@dataclass
-class Stream:
-    interval: float
-    next_t: float
-
-
-class EmuLink:
-    """One MAVLink link of the emulator: its connection, stream table and fault injectors."""
-
-    def __init__(self, role: str, index: int, url: LinkUrl) -> None:
-        self.role = role
-        self.index = index
-        self.url = url
-        self.conn: MavlinkConnection | None = None
-        self.streams: dict[str, Stream] = {}
-        self.fault_out: FaultInjector | None = None
-        self.fault_in: FaultInjector | None = None
-        self.sensor_codec: MavlinkCodec | None = None  # the F/T sensor's own component id
-
-    def set_rate(self, name: str, hz: float, now: float) -> None:
-        if hz <= 0.0:
-            self.streams.pop(name, None)
-        else:
-            old = self.streams.get(name)
-            iv = 1.0 / hz
-            self.streams[name] = Stream(iv, now + (0.0 if old is None else min(iv, max(0.0, old.next_t - now))))
+# The counters of the EMUSTATS DEBUG_FLOAT_ARRAY (truth link), in this order (58 floats at most; new ones go last)
+STATS_ORDER: tuple[str, ...] = (
+    "received", "bad_crc", "garbage", "unknown_id", "other_target", "other_component", "ignored_messages",
+    "bad_command_params", "commands", "commands_unsupported", "forwarded", "statustexts", "params_refused",
+    "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
+    "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
+    "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
+    "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
+    "signing_signed_ok", "signing_unsigned", "signing_unsigned_allowed", "signing_bad_signature",
+    "signing_replayed", "signing_stale_stream", "fault_out_delayed", "fault_in_delayed",
+    "lockstep_noops", "lockstep_boot_timeouts", "lockstep_releases",
+)
 
 
 @dataclass

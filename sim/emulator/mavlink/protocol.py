@@ -2,34 +2,36 @@
 requests, takeoff, land, RTL) with COMMAND_ACK, setpoints, data-stream requests, the parameter and mission
 protocols, TIMESYNC and PING, and the truth link's link-cut command.
 
-:class:`Protocol` is one part of :class:`sim.emulator.Emulator` (``emu.protocol``); it acts through the emulator
-it is given (its autopilot ``ap``, clock ``t``, ``links``, ``counters``, ``scheduler``, ``_send`` ...)."""
+:class:`Protocol` is one part of the MAVLink side (:class:`sim.emulator.mavlink.side.MavlinkSide`); it acts on
+the :class:`~sim.emulator.core.Vehicle` (its autopilot ``ap``, clock ``t``, ``counters``, event queue), answers
+on the :class:`~sim.emulator.mavlink.links.Links` and tells the :class:`~sim.emulator.runner.Runner` what lockstep
+needs to know (a client heard, an answer that ends a wait)."""
 
 from __future__ import annotations
 
 import math
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from offboard.link.mavlink import attitude_target_thrust_body
 from offboard.link.transport import Peer
 from sim.autopilot.core import Result, Severity
 from sim.autopilot.params import from_wire, to_wire
-from sim.emulator_defs import (
-    _DEBUG,
+from sim.emulator.core import Vehicle
+from sim.emulator.defs import (
     COMPID,
     DATA_STREAM_GROUPS,
+    DEBUG,
     DEFAULT_RATES,
     EMU_CMD_CUT_LINK,
     EMU_CMD_LOCKSTEP_RELEASE,
     ID_STREAMS,
     SYSID,
-    EmuLink,
 )
-
-if TYPE_CHECKING:
-    from sim.emulator import Emulator
+from sim.emulator.mavlink.links import EmuLink, Links
+from sim.emulator.mavlink.telemetry import Telemetry
+from sim.emulator.runner import Runner
 
 # MAV_PROTOCOL_CAPABILITY bits (common.xml)
 CAP_MISSION_FLOAT = 1
@@ -83,53 +85,63 @@ class Protocol:
 
     Parameters
     ----------
-    emu : sim.emulator.Emulator
-        The emulator whose autopilot, links and clock the handlers use.
+    vehicle : Vehicle
+        Whose autopilot, clock and event queue the handlers use.
+    links : Links
+        Where answers, forwarded messages and texts go.
+    telemetry : Telemetry
+        Builds requested messages.
+    runner : Runner
+        The run loop (lockstep: the client heard, input held, a wait ended).
     """
 
-    def __init__(self, emu: Emulator) -> None:
-        self.emu = emu
+    def __init__(self, vehicle: Vehicle, links: Links, telemetry: Telemetry, runner: Runner) -> None:
+        self.vehicle = vehicle
+        self.links = links
+        self.telemetry = telemetry
+        self.runner = runner
+        self.scheduler = runner.scheduler
 
     def _on_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        t_sent = self.emu.t  # simulated time the message left the client
-        sched = self.emu.scheduler
+        t_sent = self.vehicle.t  # simulated time the message left the client
+        sched = self.scheduler
         if sched.lockstep and link.role == "api":
-            self.emu.client_heard(link)
+            self.runner.client_heard(link.conn)  # type: ignore[arg-type]
             if msg.get_type() == "COMMAND_LONG" and msg.command == EMU_CMD_LOCKSTEP_RELEASE:
-                sched.release(self.emu.t, self.emu.wall_time())  # the client leaves: free-run now, no ACK
-                self.emu.wake()
+                sched.release(self.vehicle.t, self.runner.wall_time())  # the client leaves: free-run now, no ACK
+                self.runner.wake()
                 return
             tb = setpoint_stamp(msg)
             if tb is not None:
                 was_blocked = sched.blocked
-                ts = sched.answer(tb, self.emu.t, self.emu.wall_time())
+                ts = sched.answer(tb, self.vehicle.t, self.runner.wall_time())
                 if ts is not None:
                     t_sent = ts
                     if was_blocked and not sched.blocked:
                         # what the client sends after its answer acts at the next wait (docs/lockstep.md)
-                        self.emu.hold_input(link)
-                        self.emu.wake()
+                        self.runner.hold_input(link.conn)  # type: ignore[arg-type]
+                        self.runner.wake()
                 if is_noop_setpoint(msg):  # a lockstep answer only: not a setpoint for the autopilot
                     sched.stats.lockstep_noops += 1
                     return
         fi = link.fault_in
         if fi is None or (not fi.spec.active and not fi.extra_cuts):
-            if t_sent <= self.emu.t:
+            if t_sent <= self.vehicle.t:
                 self._dispatch(link, msg, peer)
             else:
-                self.emu.schedule(t_sent, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
+                self.vehicle.schedule(t_sent, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
             return
         for rt in fi.process(t_sent):
-            if rt <= self.emu.t:
+            if rt <= self.vehicle.t:
                 self._dispatch(link, msg, peer)
             else:
-                self.emu.schedule(rt, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
+                self.vehicle.schedule(rt, lambda lk=link, ms=msg, p=peer: self._dispatch(lk, ms, p))
 
     def _dispatch(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         try:
             self._handle_message(link, msg, peer)
         except Exception as exc:  # bad input must never crash the emulator
-            self.emu.counters.ignored_messages += 1
+            self.vehicle.counters.ignored_messages += 1
             print(f"emulator: refused {msg.get_type()} from {peer}: {exc!r}", file=sys.stderr)
 
     def _handle_message(self, link: EmuLink, msg: Any, peer: Peer) -> None:
@@ -137,10 +149,10 @@ class Protocol:
         if link.role == "truth":
             if mtype == "COMMAND_LONG" and msg.command == EMU_CMD_CUT_LINK:
                 self._truth_command(link, msg, peer)
-            elif mtype == "HEARTBEAT" and self.emu.boot_holding:
+            elif mtype == "HEARTBEAT" and self.runner.boot_holding:
                 # a truth client's hello while simulated time waits for the API client (--lockstep-at-boot):
                 # the truth as it stands, at once, so a test need not wait for the clock to start
-                self.emu.telemetry.send_truth_now(link)
+                self.telemetry.send_truth_now(link)
             return
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
             return  # our own frames looped back
@@ -151,51 +163,51 @@ class Protocol:
             # other links (other systems, companion components of this one, broadcasts)
             self._forward(link, msg)
         if ts is not None and ts not in (0, SYSID):
-            self.emu.counters.other_target += 1
+            self.vehicle.counters.other_target += 1
             return
         if tc is not None and tc not in (0, COMPID) and mtype != "PARAM_REQUEST_LIST":
-            self.emu.counters.other_component += 1
+            self.vehicle.counters.other_component += 1
             return
         handler = self._HANDLERS.get(mtype)
         if handler is None:
             if mtype not in ("HEARTBEAT", "SYSTEM_TIME", "RADIO_STATUS", "STATUSTEXT", "COMMAND_ACK"):
-                self.emu.counters.ignored_messages += 1
+                self.vehicle.counters.ignored_messages += 1
             return
         handler(self, link, msg, peer)
 
     def _forward(self, link: EmuLink, msg: Any) -> None:
         frame = bytes(msg.get_msgbuf())
-        for other in self.emu.links:
+        for other in self.links.links:
             if other is not link:
-                self.emu._send_frame(other, frame)
-                self.emu.counters.forwarded += 1
+                self.links.send_frame(other, frame)
+                self.vehicle.counters.forwarded += 1
 
     def _truth_command(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         idx, dur = msg.param1, msg.param2
-        target = next((lk for lk in self.emu.links if lk.index == int(idx)), None) if math.isfinite(idx) else None
+        target = next((lk for lk in self.links.links if lk.index == int(idx)), None) if math.isfinite(idx) else None
         ok = target is not None and math.isfinite(dur) and dur > 0
         if ok:
             for fi in (target.fault_out, target.fault_in):  # type: ignore[union-attr]
                 if fi is not None:
-                    fi.cut(self.emu.t, self.emu.t + dur)
-        self.emu._send(link, link.conn.mav.command_ack_encode(  # type: ignore[union-attr]
+                    fi.cut(self.vehicle.t, self.vehicle.t + dur)
+        self.links.send(link, link.conn.mav.command_ack_encode(  # type: ignore[union-attr]
             msg.command, Result.ACCEPTED if ok else Result.DENIED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
             peer)
 
     # --- handlers
     def _h_attitude_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         tb = attitude_target_thrust_body(msg)
-        why = self.emu.ap.attitude_target(
+        why = self.vehicle.ap.attitude_target(
             int(msg.type_mask), tuple(msg.q), (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
-            msg.thrust, tb, self.emu.t)
+            msg.thrust, tb, self.vehicle.t)
         if why:
-            self.emu.text(Severity.WARNING, why, link, key=f"sp:{why[:20]}")
-        self.emu._recompute_next()
+            self.links.text(Severity.WARNING, why, link, key=f"sp:{why[:20]}")
+        self.vehicle.recompute_next()
 
     def _h_actuator_target(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        why = self.emu.ap.actuator_target(int(msg.group_mlx), list(msg.controls), self.emu.t)
+        why = self.vehicle.ap.actuator_target(int(msg.group_mlx), list(msg.controls), self.vehicle.t)
         if why:
-            self.emu.text(Severity.WARNING, why, link, key=f"act:{why[:20]}")
+            self.links.text(Severity.WARNING, why, link, key=f"act:{why[:20]}")
 
     def _h_command_long(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
@@ -208,37 +220,37 @@ class Protocol:
     def _ack(self, link: EmuLink, peer: Peer, msg: Any, command: int, result: int) -> None:
         m = link.conn.mav  # type: ignore[union-attr]
         ack = m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self.emu._send(link, ack, peer)
-        if self.emu.ap.name == "px4":  # PX4 sends each COMMAND_ACK twice
-            self.emu._send(link, m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+        self.links.send(link, ack, peer)
+        if self.vehicle.ap.name == "px4":  # PX4 sends each COMMAND_ACK twice
+            self.links.send(link, m.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
                                                   msg.get_srcComponent()), peer)
 
     def _command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> None:
-        self.emu.counters.commands += 1
+        self.vehicle.counters.commands += 1
         result, text = self._do_command(link, peer, msg, cmd, p)
-        if _DEBUG:
-            print(f"emulator: t={self.emu.t:.3f} command {cmd} {p} -> {result} {text}", file=sys.stderr)
+        if DEBUG:
+            print(f"emulator: t={self.vehicle.t:.3f} command {cmd} {p} -> {result} {text}", file=sys.stderr)
         self._ack(link, peer, msg, cmd, result)
         if text:
             sev = Severity.CRITICAL if result not in (Result.ACCEPTED, Result.IN_PROGRESS) else Severity.INFO
-            self.emu.text(sev, text, link, key=f"cmd:{cmd}:{text[:20]}")
-        self.emu._drain_texts()
-        self.emu._recompute_next()
+            self.links.text(sev, text, link, key=f"cmd:{cmd}:{text[:20]}")
+        self.links.drain_texts()
+        self.vehicle.recompute_next()
 
     def _do_command(self, link: EmuLink, peer: Peer, msg: Any, cmd: int, p: list[float]) -> tuple[int, str | None]:
-        ap, t = self.emu.ap, self.emu.t
+        ap, t = self.vehicle.ap, self.vehicle.t
         # parameters that must be finite; NaN in the others means "unused / default" (MAVLink), read as 0
         needs = {400: 1, 176: 2, 511: 2, 512: 1, 520: 1, 22: 0, 21: 0, 20: 0, 410: 0}
         if cmd in needs and not all(math.isfinite(v) for v in p[: needs[cmd]]):
-            self.emu.counters.bad_command_params += 1
+            self.vehicle.counters.bad_command_params += 1
             return Result.DENIED, f"Command {cmd} refused: NaN/Inf parameter"
         if any(math.isinf(v) for v in p):
-            self.emu.counters.bad_command_params += 1
+            self.vehicle.counters.bad_command_params += 1
             return Result.DENIED, f"Command {cmd} refused: infinite parameter"
         p = [v if math.isfinite(v) or i == 6 else 0.0 for i, v in enumerate(p)]
         if cmd == 400:  # COMPONENT_ARM_DISARM
             if p[0] not in (0.0, 1.0):
-                self.emu.counters.bad_command_params += 1
+                self.vehicle.counters.bad_command_params += 1
                 return Result.DENIED, "Arm command refused: param1 must be 0 or 1"
             return ap.arm(p[0] == 1.0, int(p[1]) == 21196, t)
         if cmd == 176:  # DO_SET_MODE
@@ -251,133 +263,134 @@ class Protocol:
         if cmd == 22:  # NAV_TAKEOFF
             if not hasattr(ap, "takeoff"):
                 return Result.UNSUPPORTED, None
-            return ap.takeoff(p[6], self.emu.home[2], t)  # type: ignore[attr-defined]
+            return ap.takeoff(p[6], self.vehicle.home[2], t)  # type: ignore[attr-defined]
         if cmd == 21:  # NAV_LAND
             return (ap.switch("AUTO.LAND", t) if ap.name == "px4"  # type: ignore[attr-defined]
                     else ap.switch_number(9, t))  # type: ignore[attr-defined]
         if cmd == 20:  # NAV_RETURN_TO_LAUNCH
             return (ap.switch("AUTO.RTL", t) if ap.name == "px4"  # type: ignore[attr-defined]
                     else ap.switch_number(6, t))  # type: ignore[attr-defined]
-        self.emu.counters.commands_unsupported += 1
+        self.vehicle.counters.commands_unsupported += 1
         return Result.UNSUPPORTED, None
 
     @property
     def max_stream_hz(self) -> float:
         """Fastest a stream can run [Hz]: once per control loop."""
-        return self.emu.cfg.physics_hz / self.emu.n_ctrl
+        return self.vehicle.cfg.physics_hz / self.vehicle.n_ctrl
 
     def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
         name = ID_STREAMS.get(mid)
-        odometry_missing = name == "ODOMETRY" and self.emu.ap.name != "px4"
+        odometry_missing = name == "ODOMETRY" and self.vehicle.ap.name != "px4"
         if name is None or odometry_missing or (name == "FT_SENSOR" and link.role != "api"):
-            self.emu.counters.commands_unsupported += 1
+            self.vehicle.counters.commands_unsupported += 1
             return Result.UNSUPPORTED, None
         if interval_us < 0:
-            link.set_rate(name, 0.0, self.emu.t)
+            link.set_rate(name, 0.0, self.vehicle.t)
         elif interval_us == 0:
-            default = DEFAULT_RATES[(self.emu.ap.name, link.role)].get(name, DEFAULT_RATES[("px4", "api")].get(name, 1))
-            link.set_rate(name, default, self.emu.t)
+            default = DEFAULT_RATES[(self.vehicle.ap.name, link.role)].get(
+                name, DEFAULT_RATES[("px4", "api")].get(name, 1))
+            link.set_rate(name, default, self.vehicle.t)
         else:
-            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz), self.emu.t)
+            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz), self.vehicle.t)
         return Result.ACCEPTED, None
 
     def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
         m = link.conn.mav  # type: ignore[union-attr]
         if mid == 148:
-            ap = self.emu.ap
+            ap = self.vehicle.ap
             av = m.autopilot_version_encode(
                 autopilot_capabilities(ap.name), ap.flight_sw_version, 0, 0, 0, b"\x00" * 8, b"\x00" * 8, b"\x00" * 8,  # type: ignore[attr-defined]
                 0x26AC if ap.name == "px4" else 0x1209, 0x10 if ap.name == "px4" else 0x5740, 0x4242, [0] * 18)
-            emu = self.emu
-            emu.schedule(emu.t, lambda: emu._send(link, av, peer))  # after the COMMAND_ACK, as the real ones
+            links = self.links  # after the COMMAND_ACK, as the real ones
+            self.vehicle.schedule(self.vehicle.t, lambda: links.send(link, av, peer))
             return Result.ACCEPTED, None
         name = ID_STREAMS.get(mid)
         if name is None:
-            self.emu.counters.commands_unsupported += 1
+            self.vehicle.counters.commands_unsupported += 1
             return Result.UNSUPPORTED, None
-        msg = self.emu.telemetry.build(m, name)
+        msg = self.telemetry.build(m, name)
         if msg is None:
             return Result.TEMPORARILY_REJECTED if mid == 242 else Result.FAILED, None
-        self.emu.schedule(self.emu.t, lambda: self.emu._send(link, msg, peer))
+        self.vehicle.schedule(self.vehicle.t, lambda: self.links.send(link, msg, peer))
         return Result.ACCEPTED, None
 
     def _h_set_mode(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         cm = int(msg.custom_mode)
-        ap = self.emu.ap
+        ap = self.vehicle.ap
         if ap.name == "px4":
-            res, text = ap.set_mode_request(msg.base_mode | 1, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, self.emu.t)
+            res, text = ap.set_mode_request(msg.base_mode | 1, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, self.vehicle.t)
         else:
-            res, text = ap.set_mode_request(msg.base_mode | 1, cm, 0, self.emu.t)
+            res, text = ap.set_mode_request(msg.base_mode | 1, cm, 0, self.vehicle.t)
             self._ack(link, peer, msg, 11, res)  # ArduPilot acknowledges SET_MODE as command 11
         if text:
-            self.emu.text(Severity.CRITICAL, text, link)
+            self.links.text(Severity.CRITICAL, text, link)
 
     def _h_request_data_stream(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        if self.emu.ap.name != "ardupilot":
-            self.emu.counters.ignored_messages += 1
+        if self.vehicle.ap.name != "ardupilot":
+            self.vehicle.counters.ignored_messages += 1
             return
         sid = int(msg.req_stream_id)
         hz = min(float(msg.req_message_rate), self.max_stream_hz) if msg.start_stop else 0.0
         groups = list(DATA_STREAM_GROUPS) if sid == 0 else [sid]
         for g in groups:
             for name in DATA_STREAM_GROUPS.get(g, ()):
-                link.set_rate(name, hz, self.emu.t)
-        self.emu._recompute_next()
+                link.set_rate(name, hz, self.vehicle.t)
+        self.vehicle.recompute_next()
 
     def _param_value(self, link: EmuLink, peer: Peer | None, name: str) -> None:
-        pt = self.emu.ap.params
+        pt = self.vehicle.ap.params
         spec = pt.specs[name]
-        value = to_wire(pt[name], spec.ptype, bytewise=self.emu.ap.name == "px4")
-        self.emu._send(link, link.conn.mav.param_value_encode(  # type: ignore[union-attr]
+        value = to_wire(pt[name], spec.ptype, bytewise=self.vehicle.ap.name == "px4")
+        self.links.send(link, link.conn.mav.param_value_encode(  # type: ignore[union-attr]
             name.encode(), value, spec.ptype, len(pt), pt.index(name)), peer)
 
     def _h_param_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        for name in self.emu.ap.params.names:
+        for name in self.vehicle.ap.params.names:
             self._param_value(link, peer, name)
 
     def _h_param_request_read(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        pt = self.emu.ap.params
+        pt = self.vehicle.ap.params
         idx = int(msg.param_index)
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         if idx >= 0:
             if idx >= len(pt):
-                self.emu.counters.params_refused += 1
+                self.vehicle.counters.params_refused += 1
                 return
             name = pt.names[idx]
         if name not in pt:
-            self.emu.counters.params_refused += 1
-            self.emu.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
+            self.vehicle.counters.params_refused += 1
+            self.links.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
             return
         self._param_value(link, peer, name)
 
     def _h_param_set(self, link: EmuLink, msg: Any, peer: Peer) -> None:
-        pt = self.emu.ap.params
+        pt = self.vehicle.ap.params
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         if name not in pt:
-            self.emu.counters.params_refused += 1
-            self.emu.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
+            self.vehicle.counters.params_refused += 1
+            self.links.text(Severity.WARNING, f"Parameter {name[:16]} not found", link)
             return
-        value = from_wire(msg.param_value, int(msg.param_type), bytewise=self.emu.ap.name == "px4")
+        value = from_wire(msg.param_value, int(msg.param_type), bytewise=self.vehicle.ap.name == "px4")
         why = pt.set(name, value)
         if why:
-            self.emu.counters.params_refused += 1
-            self.emu.text(Severity.WARNING, f"Param refused: {why}"[:50], link)
+            self.vehicle.counters.params_refused += 1
+            self.links.text(Severity.WARNING, f"Param refused: {why}"[:50], link)
         if name in ("MPC_THR_HOVER", "MOT_THST_HOVER"):
-            self.emu.ap.pos_ctrl.hover_thrust = self.emu.ap.hover_param()
+            self.vehicle.ap.pos_ctrl.hover_thrust = self.vehicle.ap.hover_param()
         self._param_value(link, None, name)  # echo the (new or unchanged) value to every peer of the link
 
     def _h_mission_request_list(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         mt = int(getattr(msg, "mission_type", 0))
-        self.emu._send(link, link.conn.mav.mission_count_encode(  # type: ignore[union-attr]
+        self.links.send(link, link.conn.mav.mission_count_encode(  # type: ignore[union-attr]
             msg.get_srcSystem(), msg.get_srcComponent(), 0, mt), peer)
 
     def _h_timesync(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         if msg.tc1 == 0:
-            self.emu._send(link, link.conn.mav.timesync_encode(int(self.emu.t * 1e9), msg.ts1), peer)  # type: ignore[union-attr]
+            self.links.send(link, link.conn.mav.timesync_encode(int(self.vehicle.t * 1e9), msg.ts1), peer)  # type: ignore[union-attr]
 
     def _h_ping(self, link: EmuLink, msg: Any, peer: Peer) -> None:
         if msg.target_system == 0 and msg.target_component == 0:
-            self.emu._send(link, link.conn.mav.ping_encode(  # type: ignore[union-attr]
+            self.links.send(link, link.conn.mav.ping_encode(  # type: ignore[union-attr]
                 msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()), peer)
 
     _HANDLERS: ClassVar[dict[str, Callable[..., None]]] = {

@@ -19,7 +19,7 @@ from pathlib import Path
 
 __all__ = ["emulator_benchmarks", "run_emulator_for_stats"]
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_emulator_for_stats(*args: str, timeout: float = 120.0) -> dict:

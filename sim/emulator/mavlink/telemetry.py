@@ -1,22 +1,25 @@
 """Outbound MAVLink of the emulator: every streamed or requested message built from the estimate and the
-autopilot state (simulated-clock timestamps), the truth link's TRUTH / EMUSTATS arrays and the counters.
+autopilot state (simulated-clock timestamps), and the truth link's TRUTH / EMUSTATS arrays.
 
-:class:`Telemetry` is one part of :class:`sim.emulator.Emulator` (``emu.telemetry``); it reads the emulator it
-is given (``ap``, ``t``, ``est``, the plant's ``body`` and ``contact``, ``ft``, ``links``, ``scheduler`` ...)."""
+:class:`Telemetry` is one part of the MAVLink side (:class:`sim.emulator.mavlink.side.MavlinkSide`); it reads
+the :class:`~sim.emulator.core.Vehicle` it is given and sends on its :class:`~sim.emulator.mavlink.links.Links`."""
 
 from __future__ import annotations
 
 import math
 import random
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as apm_dialect
 
 from offboard.physics.rotations import euler_from_quat
-from sim.emulator_defs import _NAN, _NEEDS_POSITION, EmuLink
+from sim.emulator.core import Vehicle
+from sim.emulator.defs import NEEDS_POSITION, STATS_ORDER
+from sim.emulator.mavlink.links import EmuLink, Links
+from sim.scheduler import Scheduler
 
-if TYPE_CHECKING:
-    from sim.emulator import Emulator
+_NAN = float("nan")
 
 
 class Telemetry:
@@ -24,15 +27,25 @@ class Telemetry:
 
     Parameters
     ----------
-    emu : sim.emulator.Emulator
-        The emulator whose state the messages report.
+    vehicle : Vehicle
+        Whose state the messages report.
+    links : Links
+        Where they go.
+    scheduler : Scheduler
+        Told when an API-link ATTITUDE reaches the socket (lockstep).
+    stats : callable
+        ``stats() -> {name: value}``: every counter of the emulator (the EMUSTATS array, in ``STATS_ORDER``).
     """
 
-    def __init__(self, emu: Emulator) -> None:
-        self.emu = emu
-        rw = emu.real_world
+    def __init__(self, vehicle: Vehicle, links: Links, scheduler: Scheduler,
+                 stats: Callable[[], dict[str, float]]) -> None:
+        self.vehicle = vehicle
+        self.links = links
+        self.scheduler = scheduler
+        self._stats = stats
+        rw = vehicle.real_world
         self.jitter = rw.jitter if rw is not None else 0.0
-        self._seed = emu.cfg.seed
+        self._seed = vehicle.cfg.seed
         self._jitter_rngs: dict[str, random.Random] = {}  # one per message: its draws do not depend on the others
         self._offsets: dict[str, float] = {}
 
@@ -55,18 +68,18 @@ class Telemetry:
         if msg is None:
             return
         if name == "FT_SENSOR" and link.sensor_codec is not None:
-            self.emu._send_frame(link, link.sensor_codec.encode(msg))
-        elif name == "ATTITUDE" and link.role == "api" and self.emu.scheduler.lockstep:
+            self.links.send_frame(link, link.sensor_codec.encode(msg))
+        elif name == "ATTITUDE" and link.role == "api" and self.scheduler.lockstep:
             tb = int(msg.time_boot_ms)
-            self.emu._send_frame(link, link.conn.codec.encode(msg),  # type: ignore[union-attr]
-                             on_sent=lambda: self.emu.scheduler.attitude_delivered(tb, self.emu.t))
+            self.links.send_frame(link, link.conn.codec.encode(msg),  # type: ignore[union-attr]
+                             on_sent=lambda: self.scheduler.attitude_delivered(tb, self.vehicle.t))
         else:
-            self.emu._send(link, msg)
+            self.links.send(link, msg)
 
     def build(self, m: Any, name: str) -> Any | None:
         """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
         or the personality does not provide it)."""
-        ap, t = self.emu.ap, self.emu.t
+        ap, t = self.vehicle.ap, self.vehicle.t
         if name == "HEARTBEAT":
             base, custom, status = ap.heartbeat(t)
             return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
@@ -74,7 +87,7 @@ class Telemetry:
             return self._truth_msg(m, name)
         if t < ap.boot.telemetry:
             return None
-        if name in _NEEDS_POSITION and not ap.position_valid(t):
+        if name in NEEDS_POSITION and not ap.position_valid(t):
             return None
         if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
             return None
@@ -84,7 +97,7 @@ class Telemetry:
             return None
         tb = round(t * 1000.0) & 0xFFFFFFFF  # t = k dt accumulated in floats: int() would give k - 1 at times
         tu = int(t * 1e6)
-        e = self.emu.est_reported
+        e = self.vehicle.est_reported
         if name in ("ESTIMATOR_STATUS", "EKF_STATUS_REPORT"):
             return self._accuracy(m, name, tu)
         if name == "ATTITUDE":
@@ -120,7 +133,7 @@ class Telemetry:
         if name == "ACTUATOR_OUTPUT_STATUS":
             return m.actuator_output_status_encode(tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
         if name == "HOME_POSITION":
-            lat, lon, alt = self.emu.home
+            lat, lon, alt = self.vehicle.home
             return m.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
                                           [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
         if name == "TIMESYNC":
@@ -131,7 +144,7 @@ class Telemetry:
 
     def _accuracy(self, m: Any, name: str, tu: int) -> Any:
         """PX4 ESTIMATOR_STATUS / ArduPilot EKF_STATUS_REPORT from the estimate model's accuracy and test ratios."""
-        est = self.emu.estimator
+        est = self.vehicle.estimator
         acc_h, acc_v, _ = est.accuracy()
         r_vel, r_h, r_v = est.test_ratios()
         if name == "ESTIMATOR_STATUS":
@@ -143,23 +156,23 @@ class Telemetry:
                                                       0.05, 0.0, 0.0)
 
     def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
-        lat0, lon0, alt0 = self.emu.home
+        lat0, lon0, alt0 = self.vehicle.home
         R = 6378137.0
         lat = lat0 + math.degrees(pos[0] / R)
         lon = lon0 + math.degrees(pos[1] / (R * math.cos(math.radians(lat0))))
         return int(lat * 1e7), int(lon * 1e7), alt0 - pos[2]
 
     def _imu(self, m: Any, tu: int) -> Any:
-        s = self.emu.body.flat
+        s = self.vehicle.body.flat
         w, x, y, z = s[6], s[7], s[8], s[9]
-        ax, ay, az = self.emu.accel_world
-        az -= self.emu.airframe.gravity
+        ax, ay, az = self.vehicle.accel_world
+        az -= self.vehicle.airframe.gravity
         # R^T a: specific force in body FRD
         fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
         fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
         fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
-        e = self.emu.est_reported
-        alt = self.emu.home[2] - e.position[2]
+        e = self.vehicle.est_reported
+        alt = self.vehicle.home[2] - e.position[2]
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
 
@@ -167,16 +180,16 @@ class Telemetry:
         """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool); with
         ``noisy`` False the exact value (no draw from the sensor's noise, whose sequence stays that of the
         streams)."""
-        s = self.emu.body.flat
+        s = self.vehicle.body.flat
         pos, vel, q, w = (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12])
         f = (0.0, 0.0, 0.0)
         c = (0.0, 0.0, 0.0)
-        if self.emu.contact is not None:
-            f = self.emu.contact.reading(pos, vel, q, w).force_tip_body
-        if self.emu.tool_load is not None:
-            ft, c = self.emu.tool_load.at_tip(self.emu.t, pos, vel, q, w)
+        if self.vehicle.contact is not None:
+            f = self.vehicle.contact.reading(pos, vel, q, w).force_tip_body
+        if self.vehicle.tool_load is not None:
+            ft, c = self.vehicle.tool_load.at_tip(self.vehicle.t, pos, vel, q, w)
             f = (f[0] + ft[0], f[1] + ft[1], f[2] + ft[2])
-        return self.emu.ft.measure(f, c) if noisy else (*f, *c)
+        return self.vehicle.ft.measure(f, c) if noisy else (*f, *c)
 
     def _ft_msg(self, m: Any, tu: int) -> Any:
         data = list(self._ft_reading()) + [0.0] * 52
@@ -184,71 +197,38 @@ class Telemetry:
 
     def truth(self) -> dict[str, Any]:
         """The true state and the autopilot's status now (in-process API)."""
-        s = self.emu.body.flat
-        ap = self.emu.ap
+        s = self.vehicle.body.flat
+        ap = self.vehicle.ap
         return {
-            "t": self.emu.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
+            "t": self.vehicle.t, "position": s[0:3], "velocity": s[3:6], "quaternion": s[6:10], "rates": s[10:13],
             "armed": ap.armed, "landed": ap.landed, "mode": ap.mode, "custom_mode": ap.mode_number(ap.mode),
             "last_setpoint_time": ap.setpoint.t if ap.setpoint is not None else None,
-            "failsafe_time": ap.failsafe_time, "estimate_position": self.emu.est.position,
+            "failsafe_time": ap.failsafe_time, "estimate_position": self.vehicle.est.position,
             "motor_commands": list(ap.motor_commands),
         }
 
-    def stats(self) -> dict[str, float]:
-        """All counters: codec (summed over links), emulator, autopilot, faults, lockstep (``lockstep_wait_s`` the
-        wall time [s] spent waiting, the others counts)."""
-        out: dict[str, float] = {}
-        for link in self.emu._all_links():
-            cs = link.conn.codec.stats  # type: ignore[union-attr]
-            for k in ("received", "bad_crc", "garbage", "unknown_id"):
-                out[k] = out.get(k, 0) + getattr(cs, k)
-            sg = link.conn.codec.signing  # type: ignore[union-attr]
-            if sg is not None:  # MAVLink 2 signing: what was dropped (offboard.link.signing)
-                for k, v in vars(sg.stats).items():
-                    out[f"signing_{k}"] = out.get(f"signing_{k}", 0) + v
-            for fi, d in ((link.fault_out, "out"), (link.fault_in, "in")):
-                if fi is not None:
-                    for k, v in fi.stats.__dict__.items():
-                        out[f"fault_{d}_{k}"] = out.get(f"fault_{d}_{k}", 0) + v
-        out.update(self.emu.counters.__dict__)
-        out.update(self.emu.ap.counters.__dict__)
-        out.update(self.emu.scheduler.stats.__dict__)
-        return out
-
-    STATS_ORDER: ClassVar[tuple[str, ...]] = (
-        "received", "bad_crc", "garbage", "unknown_id", "other_target", "other_component", "ignored_messages",
-        "bad_command_params", "commands", "commands_unsupported", "forwarded", "statustexts", "params_refused",
-        "setpoints_accepted", "setpoints_rejected", "setpoints_ignored_mode", "setpoints_unsupported",
-        "commands_refused", "failsafes", "fault_out_lost", "fault_out_cut", "fault_out_duplicated",
-        "fault_out_reordered", "fault_in_lost", "fault_in_cut", "fault_in_duplicated", "fault_in_reordered",
-        "nonfinite_motor_commands", "lockstep_waits", "lockstep_timeouts", "lockstep_engagements",
-        "signing_signed_ok", "signing_unsigned", "signing_unsigned_allowed", "signing_bad_signature",
-        "signing_replayed", "signing_stale_stream", "fault_out_delayed", "fault_in_delayed",
-        "lockstep_noops", "lockstep_boot_timeouts", "lockstep_releases",
-    )
-
     def stats_vector(self) -> list[float]:
-        """The counters in :attr:`STATS_ORDER` (the EMUSTATS DEBUG_FLOAT_ARRAY)."""
-        st = self.stats()
-        return [float(st.get(k, 0)) for k in self.STATS_ORDER]
+        """The counters in :data:`~sim.emulator.defs.STATS_ORDER` (the EMUSTATS DEBUG_FLOAT_ARRAY)."""
+        st = self._stats()
+        return [float(st.get(k, 0)) for k in STATS_ORDER]
 
     def send_truth_now(self, link: EmuLink) -> None:
         """One TRUTH sample now, outside the stream (a truth client's hello during a boot hold): drawing no random
         number, so it changes nothing else of the run."""
         link_msg = self._truth_msg(link.conn.mav, "TRUTH", noisy=False)  # type: ignore[union-attr]
-        self.emu._send(link, link_msg)
+        self.links.send(link, link_msg)
 
     def _truth_msg(self, m: Any, name: str, noisy: bool = True) -> Any:
-        tu = int(self.emu.t * 1e6)
+        tu = int(self.vehicle.t * 1e6)
         if name == "EMUSTATS":
             v = self.stats_vector()
             return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
-        s = self.emu.body.flat
-        ap = self.emu.ap
+        s = self.vehicle.body.flat
+        ap = self.vehicle.ap
         ft = self._ft_reading(noisy)
         data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
                 ap.setpoint.t if ap.setpoint is not None else _NAN,
-                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.emu.t]
+                ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.vehicle.t]
         return m.debug_float_array_encode(tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
 
 
