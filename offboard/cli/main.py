@@ -3,6 +3,7 @@
 Subcommands and the modules that implement them (each has ``main(argv) -> int``):
 
 * ``fly``        — :mod:`offboard.cli.fly`: fly the reshaped quadrotor over MAVLink.
+* ``check``      — :mod:`offboard.cli.check`: everything that can be known before arming, in one report.
 * ``config``     — :mod:`offboard.config.fly`: ``offboard config show`` prints the effective configuration.
 * ``plot``       — :mod:`offboard.records.plot`: a flight's CSV (and .tlog) as a PNG.
 * ``identify``   — :mod:`offboard.identification.identify`: rate-loop time constants and hover thrust from rate
@@ -28,6 +29,7 @@ from collections.abc import Sequence
 
 _COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("offboard.cli.fly", "fly the reshaped quadrotor over MAVLink (PX4 OFFBOARD / ArduPilot GUIDED_NOGPS)"),
+    "check": ("offboard.cli.check", "check a vehicle and its link before a flight (nothing armed or commanded)"),
     "config": ("offboard.config.fly", "show the effective configuration (offboard config show ...)"),
     "plot": ("offboard.records.plot", "turn a flight's CSV (and .tlog) into a PNG"),
     "identify": ("offboard.identification.identify", "fly rate steps in a steady hover (or read a .tlog) and fit "
