@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml Makefile
 	@# uv (from PyPI) resolves and installs the same releases as pip in 3 s against pip's 11 s on the 2-core
 	@# machine, fresh caches both; it replaces the pip upgrade, which took as long as installing uv
 	$(PY) -m pip install --quiet --disable-pip-version-check uv
-	$(UV) pip install --python $(PY) --quiet -e ".[mavsdk,plot,test,dev,sweep]"
+	$(UV) pip install --python $(PY) --quiet -e ".[mavsdk,plot,test,dev,sweep,zenoh]"
 	@# MAVProxy for the headless ground-station test: its wheel would pull vtk/opencv, so its small needs only.
 	$(UV) pip install --python $(PY) --quiet --no-deps "mavproxy>=1.8.70" pynmeagps defusedxml
 	@# Byte-compile on every core once, rather than lazily in ~170 test processes at once. pymavlink's other
