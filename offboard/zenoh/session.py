@@ -17,9 +17,11 @@ Zenoh calls back on its own threads; every callback here is posted to the asynci
 does not decode is refused, counted and logged, never handed over.
 
 Publishing uses ``CongestionControl.BLOCK``: with zenoh's default DROP a router was seen to stop forwarding to
-PX4's client for good after 0.5-17 s. BLOCK means ``put`` waits while the link's queue is full; on a healthy link
-it returns in tens of µs, and :class:`PublisherStats` records every put's duration so a caller can see a slow
-link (``max_put_s``) instead of guessing.
+PX4's client for good after 0.5-17 s. BLOCK means ``put`` waits while the link's queue is full, at most
+``block_limit_s`` (then zenoh closes the link). Measured on loopback (router publisher, subscriber in another
+process, 2-core machine at load average 7-8): one put every 2 ms took 26 µs at the median, 0.54 ms at the 99th
+percentile, 3.2 ms at most (2500 puts); 20000 back-to-back puts 20 µs, 2.4 ms, 14 ms. :class:`PublisherStats`
+records every put's duration so a caller sees a slow link (``max_put_s``, ``slow_puts``) instead of guessing.
 """
 
 from __future__ import annotations
@@ -102,16 +104,23 @@ class ZenohSessionConfig:
         ``tcp/0.0.0.0:7447`` (listen on every interface, PX4's default port) or ``tcp/<router host>:7447``.
     multicast_scouting : bool
         Zenoh's multicast scouting (off: PX4 connects to a fixed locator, and scouting only finds strangers).
+    block_limit_s : float
+        The longest a ``CongestionControl.BLOCK`` put waits for room in a full link queue [s]; past it zenoh
+        closes the link (zenoh's ``wait_before_close``, default 5 s, the setting the flights were measured
+        with). PX4 does not reconnect after that: it loses the offboard signal and fails safe on its own.
     """
 
     mode: Literal["router", "client"] = "router"
     endpoint: str = "tcp/0.0.0.0:7447"
     multicast_scouting: bool = False
+    block_limit_s: float = 5.0
 
     def __post_init__(self) -> None:
         if self.mode not in ("router", "client"):
             raise ValueError(f"zenoh mode {self.mode!r} must be 'router' (PX4 connects here) or 'client'")
         _check_endpoint(self.endpoint)
+        if not 0.001 <= self.block_limit_s <= 60.0:
+            raise ValueError(f"block_limit_s {self.block_limit_s} must be 0.001..60 s (zenoh's default: 5)")
 
     def to_zenoh(self, zenoh: ModuleType) -> Any:
         """The ``zenoh.Config`` of this configuration."""
@@ -120,6 +129,10 @@ class ZenohSessionConfig:
         where = "listen/endpoints" if self.mode == "router" else "connect/endpoints"
         cfg.insert_json5(where, json.dumps([self.endpoint]))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        cfg.insert_json5(
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            json.dumps(round(self.block_limit_s * 1e6)),
+        )
         return cfg
 
 

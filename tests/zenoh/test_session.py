@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import socket
 import sys
 import threading
@@ -178,7 +179,19 @@ async def test_open_errors_say_what_failed():
 
 
 def test_config_is_validated_with_what_to_change():
-    assert ZenohSessionConfig() == ZenohSessionConfig("router", "tcp/0.0.0.0:7447", False)
+    assert ZenohSessionConfig() == ZenohSessionConfig("router", "tcp/0.0.0.0:7447", False, 5.0)
+    zenoh = pytest.importorskip("zenoh")
+    cfg = ZenohSessionConfig().to_zenoh(zenoh)
+    assert json.loads(cfg.get_json("mode")) == "router"
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/0.0.0.0:7447"]
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    block = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+    assert json.loads(cfg.get_json(block)) == 5_000_000  # µs
+    client = ZenohSessionConfig("client", "tcp/192.168.8.1:7447", block_limit_s=0.5).to_zenoh(zenoh)
+    assert json.loads(client.get_json("connect/endpoints")) == ["tcp/192.168.8.1:7447"]
+    assert json.loads(client.get_json(block)) == 500_000
+    with pytest.raises(ValueError, match="block_limit_s"):
+        ZenohSessionConfig(block_limit_s=0)
     for bad in ("0.0.0.0:7447", "tcp/0.0.0.0", "tcp/:7447", "tcp/0.0.0.0:0", "tcp/0.0.0.0:70000", "ws/h:1"):
         with pytest.raises(ValueError, match=r"e\.g\. tcp/0\.0\.0\.0:7447"):
             ZenohSessionConfig(endpoint=bad)
