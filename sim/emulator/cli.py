@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "local_position")
     p.add_argument("--rate", action="append", default=[], metavar="ROLE:MSG=HZ",
                    help="stream rate override, e.g. api:ATTITUDE=250 (0 disables)")
+    p.add_argument("--grant-max", action="append", default=[], metavar="ROLE:MSG=HZ",
+                   help="the most a SET_MESSAGE_INTERVAL for MSG on ROLE's link is granted: accepted, the stream sent "
+                   "at no more than HZ (a vehicle that caps a stream silently); 0 refuses the request (DENIED)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",
                    help="link faults, e.g. api:loss=0.1,latency=0.05,cut=10-12 (see sim.faults)")
     p.add_argument("--ideal", action="store_true",
@@ -88,19 +91,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def config_from_args(argv: list[str]) -> EmulatorConfig:
-    """Parse the command line into an :class:`EmulatorConfig` (ValueError with a clear message)."""
-    a = build_parser().parse_args(argv)
+def _role_rates(items: list[str], option: str) -> dict[str, dict[str, float]]:
+    """``ROLE:MSG=HZ`` items as role -> message -> Hz (ValueError with the option's name)."""
     rates: dict[str, dict[str, float]] = {}
-    for item in a.rate:
+    for item in items:
         try:
             role, rest = item.split(":", 1)
             name, hz = rest.split("=", 1)
-            rates.setdefault(role, {})[name.strip().upper()] = float(hz)
+            value = float(hz)
         except ValueError:
-            raise ValueError(f"--rate {item!r}: expected ROLE:MSG=HZ, e.g. api:ATTITUDE=250") from None
+            raise ValueError(f"{option} {item!r}: expected ROLE:MSG=HZ, e.g. api:ATTITUDE=250") from None
         if role not in ("api", "gcs") or name.strip().upper() not in STREAM_IDS:
-            raise ValueError(f"--rate {item!r}: role api|gcs, message one of {sorted(STREAM_IDS)}")
+            raise ValueError(f"{option} {item!r}: role api|gcs, message one of {sorted(STREAM_IDS)}")
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{option} {item!r}: the rate must be a number >= 0 Hz")
+        rates.setdefault(role, {})[name.strip().upper()] = value
+    return rates
+
+
+def config_from_args(argv: list[str]) -> EmulatorConfig:
+    """Parse the command line into an :class:`EmulatorConfig` (ValueError with a clear message)."""
+    a = build_parser().parse_args(argv)
+    rates = _role_rates(a.rate, "--rate")
+    grant_max = _role_rates(a.grant_max, "--grant-max")
     faults: dict[str, FaultSpec] = {}
     for item in a.fault:
         role, _, spec = item.partition(":")
@@ -130,7 +143,8 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         gcs=None if a.gcs.lower() == "none" else a.gcs, truth=a.truth, vehicle=a.vehicle, world=a.world,
         speedup=speed, seed=a.seed, physics_hz=a.physics_hz, rate_loop_hz=a.rate_loop_hz, real_boot=a.real_boot,
         boot=boot,
-        rates=rates, faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
+        rates=rates, grant_max=grant_max,
+        faults=faults, sensors=sensors, ft_rate=a.ft_rate, truth_rate=a.truth_rate, params=params,
         duration=a.duration, tick_s=a.tick, lockstep=a.lockstep or a.lockstep_at_boot,
         lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
         signing_key=a.signing_key,

@@ -32,6 +32,7 @@ class EmulatorConfig:
     real_boot: bool = False
     boot: dict[str, float] = field(default_factory=dict)  # overrides of the boot stage times [s]
     rates: dict[str, dict[str, float]] = field(default_factory=dict)  # role -> msg -> Hz
+    grant_max: dict[str, dict[str, float]] = field(default_factory=dict)  # role -> msg -> most granted [Hz], 0: refused
     faults: dict[str, FaultSpec] = field(default_factory=dict)
     sensors: SensorParams = field(default_factory=SensorParams)
     ft_rate: float = 100.0

@@ -284,6 +284,9 @@ class Protocol:
         if name is None or odometry_missing or (name == "FT_SENSOR" and link.role != "api"):
             self.vehicle.counters.commands_unsupported += 1
             return Result.UNSUPPORTED, None
+        cap = self.vehicle.cfg.grant_max.get(link.role, {}).get(name)  # --grant-max: a vehicle that caps it
+        if cap == 0.0 and interval_us >= 0:
+            return Result.DENIED, None
         if interval_us < 0:
             link.set_rate(name, 0.0, self.vehicle.t)
         elif interval_us == 0:
@@ -291,7 +294,8 @@ class Protocol:
                 name, DEFAULT_RATES[("px4", "api")].get(name, 1))
             link.set_rate(name, default, self.vehicle.t)
         else:
-            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz), self.vehicle.t)
+            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz, cap if cap is not None else math.inf),
+                          self.vehicle.t)
         return Result.ACCEPTED, None
 
     def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
