@@ -5,8 +5,8 @@ ops: a 4-byte encapsulation header ``00 01 00 00`` (CDR, little endian), then th
 aligned to its own size from the start of the body (8-byte fields 8-aligned). The buffer it sends is
 ``4 + o_size + 24`` bytes, where ``o_size`` is the uORB C struct's size (the fields' sizes summed, rounded up to
 8); the bytes past the last field, and the alignment gaps, are whatever was on PX4's stack (recorded from PX4 main
-02e73e3b, tests/data/px4-zenoh/). PX4 of that build does no length check on what it receives (later ones drop a
-payload longer than ``4 + o_size + 12``): send every field.
+02e73e3b, tests/data/px4-zenoh/). PX4 of that build does no length check on what it receives; later ones drop a
+payload longer than ``4 + o_size + 12``. Send every field, with ``trailing=SEND_TRAILING_PAD`` (12): both take it.
 
 A layout is keyed by the RIHS01 type hash that PX4 puts in its key expressions. The hash changes with the message
 definition (a later ``VehicleTorqueSetpoint`` adds ``uint8 allocation_policy`` after ``xyz``), so the hash tells
@@ -33,6 +33,7 @@ __all__ = [
     "CDR_HEADER",
     "LAYOUTS",
     "PX4_TRAILING_PAD",
+    "SEND_TRAILING_PAD",
     "Attachment",
     "CdrError",
     "Field",
@@ -50,6 +51,9 @@ __all__ = [
 
 CDR_HEADER = b"\x00\x01\x00\x00"  # encapsulation CDR_LE, options 0
 PX4_TRAILING_PAD = 24  # bytes PX4 (main 02e73e3b) sends past o_size (measured on every recorded topic)
+# What to send to PX4: later PX4 drops a payload longer than 4 + o_size + 12 (uorb_subscriber.hpp's
+# CDR_SAFETY_MARGIN); 02e73e3b reads any length. 12 covers every field of the layouts here (body <= o_size + 2).
+SEND_TRAILING_PAD = 12
 ATTACHMENT_SIZE = 33  # int64 sequence, int64 PX4 time [µs], uint8 16, 16-byte id
 
 
@@ -209,7 +213,21 @@ class Layout:
     @property
     def padding_size(self) -> int:
         """Bytes of a PX4-sized payload that belong to no field (alignment gaps and the trailing bytes)."""
-        return self.payload_size - len(CDR_HEADER) - sum(f.nbytes for f in self.fields)
+        return self.padding_size_with(PX4_TRAILING_PAD)
+
+    def size_with(self, trailing: int) -> int:
+        """Payload size with ``trailing`` bytes past ``struct_size``; a :class:`CdrError` if the fields do not fit."""
+        size = len(CDR_HEADER) + self.struct_size + trailing
+        if not 0 <= trailing <= PX4_TRAILING_PAD or size < len(CDR_HEADER) + self.body_size:
+            raise CdrError(
+                f"{self.type_name}: trailing {trailing} must be 0..{PX4_TRAILING_PAD} and leave room for every "
+                f"field (at least {max(0, self.body_size - self.struct_size)})"
+            )
+        return size
+
+    def padding_size_with(self, trailing: int) -> int:
+        """Bytes that belong to no field in a payload with ``trailing`` bytes past ``struct_size``."""
+        return self.size_with(trailing) - len(CDR_HEADER) - sum(f.nbytes for f in self.fields)
 
     def field_named(self, name: str) -> Field:
         """The field called ``name``; a :class:`CdrError` naming the known fields if there is none."""
@@ -482,8 +500,14 @@ def padding_of(layout: Layout, payload: bytes) -> bytes:
     PX4 leaves stack bytes there; a payload re-encoded with them is byte for byte the one received.
     """
     data = bytes(payload)
-    if len(data) != layout.payload_size:
-        raise CdrError(f"{layout.type_name}: padding needs a PX4-sized payload ({layout.payload_size} bytes)")
+    trailing = len(data) - len(CDR_HEADER) - layout.struct_size
+    try:
+        layout.size_with(trailing)
+    except CdrError as exc:
+        raise CdrError(
+            f"{layout.type_name}: padding needs a payload of {len(CDR_HEADER) + layout.struct_size} + 0.."
+            f"{PX4_TRAILING_PAD} bytes, got {len(data)}"
+        ) from exc
     body = data[len(CDR_HEADER) :]
     return b"".join(body[a:b] for a, b in layout._gaps) + body[layout.body_size :]
 
@@ -540,9 +564,13 @@ def encode(
     values: Mapping[str, Any],
     *,
     padding: bytes | None = None,
+    trailing: int = PX4_TRAILING_PAD,
     allow_nonfinite: bool | Collection[str] = False,
 ) -> bytes:
-    """Encode ``values`` (every field of ``layout``) into a PX4-sized payload (:attr:`Layout.payload_size` bytes).
+    """Encode ``values`` (every field of ``layout``) into ``4 + struct_size + trailing`` bytes.
+
+    The default is what PX4 sends (:attr:`Layout.payload_size`, as an emulated PX4 must); what the app sends to
+    a PX4 takes ``trailing=SEND_TRAILING_PAD``, which later PX4 builds accept too.
 
     Parameters
     ----------
@@ -551,7 +579,11 @@ def encode(
     values : mapping
         ``{field name: value}`` with every field (see :func:`zeros`).
     padding : bytes, optional
-        :attr:`Layout.padding_size` bytes for the gaps and the tail (:func:`padding_of`); zeros when omitted.
+        :meth:`Layout.padding_size_with` bytes for the gaps and the tail (:func:`padding_of`); zeros when
+        omitted.
+    trailing : int
+        Bytes past ``struct_size``: 0..24 leaving room for every field (:data:`PX4_TRAILING_PAD`,
+        :data:`SEND_TRAILING_PAD`).
     allow_nonfinite : bool or collection of str
         Float fields that may be NaN or infinite; any other non-finite value is refused (never sent).
 
@@ -568,9 +600,10 @@ def encode(
         body = layout._struct.pack(*flat)
     except (struct.error, OverflowError) as exc:
         raise CdrError(f"{layout.type_name}: a value is out of its field's range ({exc}); check the values") from exc
-    pad = bytes(layout.padding_size) if padding is None else bytes(padding)
-    if len(pad) != layout.padding_size:
-        raise CdrError(f"{layout.type_name}: padding must be {layout.padding_size} bytes, got {len(pad)}")
+    size = layout.padding_size_with(trailing)
+    pad = bytes(size) if padding is None else bytes(padding)
+    if len(pad) != size:
+        raise CdrError(f"{layout.type_name}: padding must be {size} bytes, got {len(pad)}")
     if layout._gaps:
         parts = []
         prev = 0

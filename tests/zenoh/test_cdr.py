@@ -13,8 +13,10 @@ from hypothesis import strategies as st
 
 from offboard.zenoh.cdr import (
     ATTACHMENT_SIZE,
+    CDR_HEADER,
     LAYOUTS,
     PX4_TRAILING_PAD,
+    SEND_TRAILING_PAD,
     Attachment,
     CdrError,
     Field,
@@ -310,3 +312,19 @@ def test_decode_attachment_of_random_bytes_raises_only_the_codecs_error(data):
     except CdrError:
         return
     assert len(att.gid) == 16
+
+
+def test_what_the_app_sends_fits_this_px4_and_later_ones_length_check():
+    # later PX4 drops len > 4 + o_size + 12; this build reads any length that holds the fields
+    for lay in LAYOUTS.values():
+        payload = encode(lay, zeros(lay), trailing=SEND_TRAILING_PAD)
+        assert len(CDR_HEADER) + lay.body_size <= len(payload) == 4 + lay.struct_size + 12
+        assert decode(lay, payload) == zeros(lay)
+        assert encode(lay, zeros(lay), padding=padding_of(lay, payload), trailing=SEND_TRAILING_PAD) == payload
+    odo = _by_name("VehicleOdometry")  # 114 bytes of fields in a 112-byte struct
+    with pytest.raises(CdrError, match="at least 2"):
+        encode(odo, zeros(odo), trailing=1)
+    with pytest.raises(CdrError, match=r"0\.\.24"):
+        encode(odo, zeros(odo), trailing=25)
+    with pytest.raises(CdrError, match="padding needs a payload of 116"):
+        padding_of(odo, b"\x00\x01\x00\x00" + bytes(200))
