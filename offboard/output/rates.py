@@ -14,6 +14,7 @@ import numpy as np
 from offboard.output.thrust import SetpointError, _finite
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, as_vector3
 from offboard.physics.rotations import Mat3, Vec3
+from offboard.physics.smallmat import inverse
 
 __all__ = [
     "DeadTimePredictor",
@@ -90,7 +91,8 @@ class RateSetpointModel:
         object.__setattr__(self, "inertia", J)
         object.__setattr__(self, "time_constants", tc)
         object.__setattr__(self, "max_rate", mr)
-        object.__setattr__(self, "_Jinv", tuple(tuple(float(x) for x in r) for r in np.linalg.inv(Jm)))
+        # J⁻¹ in plain floats (smallmat): the same bits whatever the CPU's LAPACK kernel (1 / J_ii for a diagonal J)
+        object.__setattr__(self, "_Jinv", inverse(J))
 
     def _jw(self, w: Sequence[float]) -> Vec3:
         return _mat_vec(self.inertia, w)

@@ -36,10 +36,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import NamedTuple
 
-import numpy as np
-
 from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, check_compatible
-from offboard.physics.rotations import Mat3, Vec3
+from offboard.physics.rotations import Vec3
+from offboard.physics.smallmat import inverse, mat_mul, rows
 
 __all__ = ["ControlOutput", "ControllerInputError", "IdaPbcController"]
 
@@ -96,10 +95,6 @@ class ControlOutput(NamedTuple):
     in_guard: bool
 
 
-def _mat(a: np.ndarray) -> Mat3:
-    return tuple(tuple(float(x) for x in row) for row in a)  # type: ignore[return-value]
-
-
 class IdaPbcController:
     """IDA-PBC controller of the paper (eqs. 8–40) for one real vehicle and one desired body.
 
@@ -124,9 +119,8 @@ class IdaPbcController:
             raise ParameterError(f"pitch_guard must be in (0, 0.5] rad, got {pitch_guard!r}")
         self.vehicle = vehicle
         self._theta_max = 0.5 * _PI - float(pitch_guard)
-        J = np.array(vehicle.inertia)
-        self._J = _mat(J)
-        self._J_diag = bool(np.count_nonzero(J - np.diag(np.diag(J))) == 0)
+        self._J = rows(vehicle.inertia)
+        self._J_diag = all(x == 0.0 for i, r in enumerate(self._J) for j, x in enumerate(r) if i != j)
         self.set_desired(desired)
 
     # ------------------------------------------------------------------ configuration
@@ -140,22 +134,28 @@ class IdaPbcController:
         """
         check_compatible(self.vehicle, desired)
         v = self.vehicle
-        N = np.array(desired.inertia)
-        Ninv = np.linalg.inv(N)
-        KP = np.array(desired.stiffness)
-        KRb = np.array(desired.damping_rot)
+        N = rows(desired.inertia)
+        try:  # plain floats in a fixed order (smallmat): the gains do not depend on the CPU's BLAS kernel
+            Ninv = inverse(N)
+        except ValueError as e:
+            raise ParameterError(f"desired inertia N cannot be inverted in double precision ({e}): make it "
+                                 "better conditioned") from None
+        KP = rows(desired.stiffness)
+        KRb = rows(desired.damping_rot)
+        NiKR = mat_mul(Ninv, KRb)
+        kd = v.k_d
         # Precomputed products, all 3x3 tuples (see the module docstring for the reduction).
         consts = (
             desired,
             desired.attitude,
             v.mass / desired.mass,  # m/m_d
             desired.damping_thrust * v.mass / desired.mass,  # k_T_bar m/m_d
-            _mat(Ninv @ KP),
-            _mat(Ninv @ KRb - v.k_d * np.eye(3)),
-            _mat(Ninv - np.eye(3)),
-            _mat(N),
-            _mat(KP),
-            _mat(KRb),
+            mat_mul(Ninv, KP),
+            tuple(tuple(x - kd if i == j else x for j, x in enumerate(r)) for i, r in enumerate(NiKR)),
+            tuple(tuple(x - 1.0 if i == j else x for j, x in enumerate(r)) for i, r in enumerate(Ninv)),
+            N,
+            KP,
+            KRb,
         )
         # One assignment swaps the whole law, so a step never mixes old gains with a new body.
         self._c = consts

@@ -4,7 +4,7 @@ The wrench observer (``--wrench observer``) needs the thrust and torque the roto
 reports what its motors got: PX4 ACTUATOR_OUTPUT_STATUS (normalised commands x ∈ [0, 1]) or SERVO_OUTPUT_RAW
 (PWM 1000–2000 µs, x = (pwm − 1000) / 1000; ArduPilot reports only this one). Per rotor, the thrust is
 ``t_i = max_thrust · (f x_i² + (1 − f) x_i)`` (PX4 THR_MDL_FAC f, the vehicle file's ``thrust_model_factor``), and the
-total from the rotor geometry (body FRD, see :class:`offboard.setpoints.ActuatorMixer`)::
+total from the rotor geometry (body FRD, see :class:`offboard.output.actuator.ActuatorMixer`)::
 
     ρ   = Σ t_i,   τ_x = Σ −r_iy t_i,   τ_y = Σ r_ix t_i,   τ_z = Σ s_i k_m t_i.
 
@@ -22,6 +22,7 @@ import numpy as np
 from offboard.config.airframe import Airframe
 from offboard.physics.params import ParameterError
 from offboard.physics.rotations import Vec3
+from offboard.physics.smallmat import mat_vec, rows
 
 __all__ = ["MotorModel", "WrenchLag", "pwm_to_command"]
 
@@ -49,7 +50,8 @@ class MotorModel:
         spin = np.array(airframe.rotor_spin, dtype=float)
         self.rotors = pos.shape[0]
         km = airframe.torque_coefficient
-        self.effectiveness = np.vstack([np.ones(self.rotors), -pos[:, 1], pos[:, 0], spin * km])
+        # (ρ, τ_x, τ_y, τ_z) per N of each rotor's thrust, applied in plain floats (no BLAS kernel: smallmat)
+        self._E = rows(np.vstack([np.ones(self.rotors), -pos[:, 1], pos[:, 0], spin * km]))
         self.max_thrust = float(airframe.max_thrust)
         self.factor = float(airframe.thrust_model_factor)
         self.time_constant = float(airframe.motor_time_constant)
@@ -70,8 +72,8 @@ class MotorModel:
             x = float(v)
             x = min(max(x, 0.0), 1.0) if math.isfinite(x) else 0.0
             t.append(self.max_thrust * (f * x * x + (1.0 - f) * x))
-        w = self.effectiveness @ np.array(t)
-        return float(w[0]), (float(w[1]), float(w[2]), float(w[3]))
+        w = mat_vec(self._E, t)
+        return w[0], (w[1], w[2], w[3])
 
     def wrench_from_pwm(self, pwm: Sequence[float]) -> tuple[float, Vec3]:
         """(ρ [N], τ̄ [N m]) for SERVO_OUTPUT_RAW pulses [µs] of the motors (first ``rotors`` outputs)."""

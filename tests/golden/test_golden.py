@@ -6,7 +6,9 @@ the supervisor's state changes (marks) and every setpoint it computed. The repla
 :class:`~offboard.vehicle.mavlink_backend.MavlinkBackend` or :class:`~offboard.vehicle.mavsdk_backend.MavsdkBackend`
 into a real :class:`~offboard.flight.supervisor.FlightSupervisor` (no socket), applies the marks with the
 supervisor's own factories (cycle, task, pre-task), and compares every setpoint bit for bit: its time, its kind,
-its values (MAVSDK: the deg/s fields handed to the offboard plugin), whether it was sent; and the failsafes.
+its values (MAVSDK: the deg/s fields handed to the offboard plugin), whether it was sent; and the failsafes. The one
+exception is the actuator controls of the three recordings whose controls went through LAPACK (BLAS_ROUNDED): those
+values are compared within a bound of a few ulp argued there; everything else of them is still compared bit for bit.
 """
 
 from __future__ import annotations
@@ -100,12 +102,54 @@ def run(r: Replay, events: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], 
     return want_outs, want_failsafes
 
 
-def mavlink_differs(got: Out, want: dict[str, Any]) -> bool:
+EPS = 2.0**-52
+"""ulp of 1.0: the scale of the actuator controls (roll, pitch, yaw in [−1, 1], thrust in [0, 1])."""
+
+# Recordings whose actuator controls went through LAPACK: name -> bound on |control − recorded| (normalised).
+#
+# Why: the recording code built the mixer's allocation as np.linalg.pinv of the rotor effectiveness (an SVD) and
+# the mixer's inverse by np.linalg.inv (an LU), both in LAPACK, whose result depends on the BLAS kernel the CPU
+# picks (OPENBLAS_CORETYPE). Today's ActuatorMixer computes the same two 4 × 4 matrices by Gauss–Jordan in plain
+# floats (offboard/physics/smallmat.py) and applies them per cycle in the order of the recording kernel's dgemv,
+# so on any CPU it gives one result. That result differs from the recording only through the matrices' last bits:
+# the recorded SVD left entries up to 10 ulp off the exact ±0.25, ±1.7677714059439547 and ±15.625 (e.g.
+# 0.2499999999999998, 1.7677714059439569), the LU inverse up to 7 ulp off ±0.25 and ±0.35355339059327373, where
+# Gauss–Jordan gives those values to the last bit. Measured: replayed with the recording kernel's (SkylakeX)
+# LAPACK matrices put back, today's code gives every recorded bit of all three files; with its own matrices, the
+# differences below.
+#
+# From which operations, and the bound:
+# * The mixer alone (hover; the slide with the observer, which reads the commanded controls back through
+#   ActuatorMixer.wrench): controls = M⁻¹ F⁻¹(A w / T_max), two 4 × 4 products whose matrices differ by the
+#   entries' relative errors above (≤ 10 ulp each, of opposite signs across a row: they largely cancel) acting on
+#   motor commands ≤ 1. Measured: ≤ 1.0 eps in the hover, ≤ 1.5 eps in the slide before the push (after it
+#   HEADING_FRAME's own bound applies). Bound 4 eps: above the measured by the rounding of one more 4-term sum
+#   (each of the two products rounds 4 terms of magnitude ≤ 0.36 × 1), far below any change of behaviour.
+# * With the 1 kHz motor-lag lead (offboard/output/motor_lead.py), the lead's undelivered impulse D integrates the
+#   mixer's *achieved* torque, whose difference δτ per step is ~2 eps × |τ̄| while the mixer saturates, and feeds
+#   it back with the gain k = ω_c² T_m = 200² × 0.02 = 800 1/s. Over the recording's longest saturated stretch
+#   (the 1 N m pulse's onset, 7.301–7.365 s, T_s = 64 ms) that is k T_s δτ ∂c/∂τ̄ = 800 × 0.064 × 2 × 1.07 N m ×
+#   0.5 / (N m) ≈ 55 eps of the roll control on leaving saturation, on top of the mixer's 4 eps. Measured: 55 eps
+#   (at 7.365 s), ≤ 3.5 eps everywhere else. Bound 64 eps.
+BLAS_ROUNDED: dict[str, float] = {
+    "px4_113_hover_actuator": 4 * EPS,
+    "px4_113_slide_observer_actuator": 4 * EPS,
+    "px4_113_impulse_actuator_lead_1khz": 64 * EPS,
+}
+
+
+def mavlink_differs(got: Out, want: dict[str, Any], bound: float = 0.0) -> bool:
+    """Whether a replayed MAVLink setpoint differs from the recorded one: its stamp, kind, sent flag and values bit
+    for bit; with ``bound`` > 0 an actuator setpoint's four controls within ``bound`` instead (BLAS_ROUNDED)."""
     wv = want["values"]
     if got.kind == "actuator":
         assert wv[4:] == [0.0, 0.0, 0.0, 0.0]
         wv = wv[:4]
-    return (bits([got.t]) != bits([want["t"]]) or got.type != want["type"] or bits(got.values) != bits(wv)
+    if bound > 0.0 and want["type"] == "actuator":
+        values_differ = len(got.values) != 4 or max(abs(a - b) for a, b in zip(got.values, wv, strict=True)) > bound
+    else:
+        values_differ = bits(got.values) != bits(wv)
+    return (bits([got.t]) != bits([want["t"]]) or got.type != want["type"] or values_differ
             or got.sent != want["sent"])
 
 
@@ -129,9 +173,10 @@ def mavsdk_differs(got: Out, want: dict[str, Any]) -> bool:
 DIVERGES = {"px4_113_slide_observer_actuator": "abort: x speed"}
 
 # Slides whose in-contact tilt is now taken in the body's heading frame (its actual yaw: issue 12, the PX4-like
-# slides whose yaw the contact turned by up to 80 degrees): bit for bit until the push, then every stamp, kind and
-# sent flag, and every value within the bound. The recorded flights kept their yaw, so the rotation changes the
-# rounding only (measured 3.3e-16 and 4.2e-18). name -> bound (actuator controls; rad/s and normalised thrust).
+# slides whose yaw the contact turned by up to 80 degrees): bit for bit until the push (the actuator one's controls
+# within BLAS_ROUNDED's bound), then every stamp, kind and sent flag, and every value within the bound. The recorded
+# flights kept their yaw, so the rotation changes the rounding only (measured 3.3e-15 and 4.2e-18; the first
+# includes BLAS_ROUNDED's matrices). name -> bound (actuator controls; rad/s and normalised thrust).
 HEADING_FRAME: dict[str, float] = {"px4_113_slide_observer_actuator": 1e-12, "px4_slide_observer_rates": 1e-12}
 
 # Recordings with --wrench sensor and a dead time in the vehicle file, whose torque -> rate conversion changed on
@@ -243,9 +288,14 @@ def test_mavlink_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path,
         worst = max((_same_stream_within(g, w, g.values, w["type"], bound)
                      for g, w in zip(got, want_outs, strict=True) if g.t >= t_push), default=0.0)
         print(f"{name}: largest setpoint difference in contact {worst:.3g}")
+    bound = BLAS_ROUNDED.get(name, 0.0)
     mismatches = [(i, g, w) for i, (g, w) in enumerate(zip(got, want_outs, strict=True))
-                  if g.t < t_push and mavlink_differs(g, w)]
+                  if g.t < t_push and mavlink_differs(g, w, bound)]
     assert not mismatches, f"{len(mismatches)} of {len(want_outs)} setpoints differ; first: {mismatches[0]}"
+    if bound > 0.0:
+        worst = max(max(abs(a - b) for a, b in zip(g.values, w["values"][:4], strict=True))
+                    for g, w in zip(got, want_outs, strict=True) if g.t < t_push and w["type"] == "actuator")
+        print(f"{name}: largest control difference {worst / EPS:.3g} eps (bound {bound / EPS:g} eps)")
     assert r.failsafes == want_failsafes
     assert len(want_outs) > 400
 
@@ -269,3 +319,21 @@ def test_mavsdk_stream_gives_the_recorded_setpoints(path: Path, tmp_path: Path, 
     assert r.failsafes == want_failsafes
     assert sum(o.sent for o in r.outs) == len(r.sup.handed)  # every setpoint that left was handed to MAVSDK
     assert len(want_outs) > 400
+
+
+def test_the_bound_of_blas_rounded_recordings_still_catches_a_change() -> None:
+    """mavlink_differs with a bound: controls within it pass; one beyond it, or any other field changed, does not."""
+    want = {"t": 4.001, "type": "actuator", "values": [0.0, 2.2e-16, 0.0, 0.7155, 0.0, 0.0, 0.0, 0.0], "sent": True}
+    bound = BLAS_ROUNDED["px4_113_hover_actuator"]
+
+    def out(values: tuple[float, ...], t: float = 4.001, sent: bool = True) -> Out:
+        return Out(t, "actuator", False, values, sent, None)
+
+    near = (bound, 2.2e-16 - bound, 0.0, 0.7155)
+    assert mavlink_differs(out(near), want) and not mavlink_differs(out(near), want, bound)
+    assert mavlink_differs(out((2.0 * bound, 2.2e-16, 0.0, 0.7155)), want, bound)
+    assert mavlink_differs(out((0.0, 2.2e-16, 0.0, 0.7155), t=4.002), want, bound)
+    assert mavlink_differs(out((0.0, 2.2e-16, 0.0, 0.7155), sent=False), want, bound)
+    neutral = {"t": 1.0, "type": "neutral_actuator", "values": [0.0] * 8, "sent": True}
+    assert mavlink_differs(Out(1.0, "actuator", True, (-0.0, 0.0, 0.0, 0.0), True, None), neutral, bound)  # bits
+

@@ -133,6 +133,27 @@ def test_mixer_is_px4_quad_x():
     np.testing.assert_allclose(m.mixer, expected, atol=1e-6)
 
 
+@given(rho=st.floats(2.0, 18.0), roll=st.floats(-0.3, 0.3))
+def test_mixer_keeps_the_quad_x_symmetry_to_the_last_bit(rho, roll):
+    """The allocation and the mixer's inverse are exact where the geometry is (Gauss–Jordan in plain floats): no
+    torque gives exactly zero roll, pitch and yaw, a roll torque alone no pitch or yaw. (np.linalg.pinv's SVD gave
+    entries up to 10 ulp off, hence controls of ~1e-16 at hover that changed with the CPU's BLAS kernel.)"""
+    m = ActuatorMixer(AIRFRAME)
+    assert m.normalize(rho, (0.0, 0.0, 0.0)).controls[:3] == (0.0, 0.0, 0.0)
+    c = m.normalize(rho, (roll, 0.0, 0.0)).controls
+    assert c[1:3] == (0.0, 0.0)
+    assert m.normalize(rho, (-roll, 0.0, 0.0)).controls[0] == -c[0]
+
+
+def test_mixer_refuses_a_geometry_without_independent_torques():
+    from dataclasses import replace
+
+    flat = replace(AIRFRAME, rotor_positions=((0.1, 0.1, 0.0), (0.1, -0.1, 0.0), (-0.1, 0.1, 0.0), (-0.1, -0.1, 0.0)),
+                   rotor_spin=(1.0, 1.0, -1.0, -1.0))  # yaw and pitch torques are the same rotor pattern
+    with pytest.raises(ParameterError, match="rotor positions"):
+        ActuatorMixer(flat)
+
+
 def test_actuator_signs_frd():
     m = ActuatorMixer(AIRFRAME)
     c = m.normalize(10.0, (0.1, 0.0, 0.0)).controls
@@ -286,9 +307,9 @@ def test_mixer_saturation_scales_equal_the_bisection_of_their_definition(tx, ty,
 
     mixer = ActuatorMixer(AIRFRAME)
     tmax = mixer.thrust_model.total_max
-    b = mixer._motors_for(1.0, (0.0, 0.0, 0.0))
-    rp = mixer._motors_for(0.0, (tx, ty, 0.0))
-    yw = mixer._motors_for(0.0, (0.0, 0.0, tz))
+    b = np.array(mixer._motors_for(1.0, (0.0, 0.0, 0.0)))
+    rp = np.array(mixer._motors_for(0.0, (tx, ty, 0.0)))
+    yw = np.array(mixer._motors_for(0.0, (0.0, 0.0, tz)))
 
     def rp_fits(k):
         v = k * rp
