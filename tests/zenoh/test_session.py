@@ -24,6 +24,8 @@ from offboard.zenoh.session import (
 from tests.zenoh.capture import samples, token_keys
 
 pytest.importorskip("zenoh")
+# zenoh's router open waits about 0.5 s and the samples cross real TCP: wall time, little CPU (3 s for 1 CPU-s)
+pytestmark = pytest.mark.wall_time("real zenoh sessions on TCP loopback: waits on zenoh's open and the network")
 
 INPUTS = ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicle_torque_setpoint", "actuator_motors")
 OUTPUTS = ("vehicle_angular_velocity", "vehicle_odometry", "vehicle_control_mode", "vehicle_status")
