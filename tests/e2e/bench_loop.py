@@ -3,7 +3,9 @@
 For each rate (250 Hz, 1 kHz) the app flies ``--task hover`` for ``seconds`` of hover in its own process, and its
 summary gives: achieved rate (vehicle clock), missed cycles (ATTITUDE samples with no setpoint sent before the
 next one), ATTITUDE arrival → setpoint sent latency percentiles, and the app's CPU share (process CPU time /
-wall time). Hook it into bench/run.py with a ``bench/loop.py`` holding ``from tests.e2e.bench_loop import main``.
+wall time) and its process CPU per control cycle (``app_cpu_us_per_cycle_<rate>``, from the first cycle to the
+last, the CSV and the .tlog written as in any flight; docs/cpu.md). Hook it into bench/run.py with a
+``bench/loop.py`` holding ``from tests.e2e.bench_loop import main``.
 """
 
 from __future__ import annotations
@@ -68,6 +70,8 @@ def main(emit: Callable[[str, float, str], None], seconds: float = 60.0) -> None
         emit(f"loop_{rate}_p50_ms", s["latency_ms_p50"], "ms")
         emit(f"loop_{rate}_p99_ms", s["latency_ms_p99"], "ms")
         emit(f"loop_{rate}_cpu_share", s["cpu_share"], "")
+        # process CPU [s] / wall [s] over the cycles, times wall [s] per cycle: CPU per cycle, logging included
+        emit(f"app_cpu_us_per_cycle_{rate}", 1e6 * s["cpu_share"] / s["loop_rate_hz_wall"], "us")
         # 1 when the flight ran its full duration; 0 when a failsafe (e.g. a starved emulator) cut it short
         emit(f"loop_{rate}_completed", 1.0 if s["exit_code"] == 0 else 0.0, "")
         emit(f"loop_{rate}_cycles", s["cycles"], "cycles")
