@@ -325,8 +325,18 @@ def budget_line(budget: LinkBudget, cfg: FlyConfig, autopilot: str, extra: tuple
         return CheckLine("link budget", OK, text, "", data)
     if not budget.fits:
         best = largest_rate(cfg, autopilot, extra)
-        return CheckLine("link budget", FAIL, refusal(budget, best),
-                         f"--rate {best:g}" if best is not None else "a faster link", data)
+        own = sum(s.bytes_per_s(budget.signed) for s in extra)
+        usable = budget.capacity.usable_bytes_per_s or 0.0
+        text = refusal(budget, best) + (f"; the streams the flight does not ask for take {own / 1e3:.1f} kB/s of it"
+                                        if own > 0.0 else "")
+        if best is not None:
+            fix = f"--rate {best:g}"
+        elif own > 0.5 * usable:
+            fix = ("turn off the autopilot's own streams on this MAVLink instance (PX4: MAV_x_MODE Minimal or "
+                   "Onboard at a lower MAV_x_RATE; ArduPilot: SRx_* 0), or a faster link")
+        else:
+            fix = "a faster link"
+        return CheckLine("link budget", FAIL, text, fix, data)
     return CheckLine("link budget", OK, text, "", data)
 
 

@@ -138,8 +138,9 @@ def _judge(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates,
     asked = {stream_message_id(k, pers.name) for k, _ in flight_streams(cfg)}
     on_top = {0: HEARTBEAT_HZ, 111: TIMESYNC_HZ}  # already in the budget at 1 Hz each
     measured = probe.message_rates()
-    extra = tuple(Stream(mid, max(0.0, hz - on_top.get(mid, 0.0)), f"{name} (the autopilot's own)")
-                  for mid, (name, hz, _b) in sorted(measured.items()) if mid not in asked)
+    extra = tuple(Stream(mid, hz - on_top.get(mid, 0.0), "measured, not asked for by the flight")
+                  for mid, (_name, hz, _b) in sorted(measured.items())
+                  if mid not in asked and hz - on_top.get(mid, 0.0) > 0.0)
     budget = flight_budget(cfg, pers.name, extra_inbound=extra)
     report.add(budget_line(budget, cfg, pers.name, extra, sum(b for _n, _hz, b in measured.values())))
     report.add(rate_loop_line(cfg.vehicle_file, pers.name))
