@@ -316,11 +316,14 @@ def accuracy_line(acc: dict[str, Any] | None, pers: Personality) -> CheckLine:
     return CheckLine("autopilot accuracy", OK, text, "", acc)
 
 
-def budget_line(budget: LinkBudget, cfg: FlyConfig, autopilot: str, extra: tuple[Any, ...],
-                measured_in: float) -> CheckLine:
-    """The link budget with the autopilot's own streams as measured on top of the flight's."""
-    data = {**budget.as_dict(), "measured_inbound_bytes_per_s": round(measured_in, 1)}
-    text = budget.text() + f" (measured now: {measured_in / 1e3:.1f} kB/s from the vehicle)"
+def budget_line(budget: LinkBudget, cfg: FlyConfig, autopilot: str | None, extra: tuple[Any, ...],
+                measured_in: float | None) -> CheckLine:
+    """The link budget with the streams the flight does not ask for as measured on top of the flight's
+    (``measured_in`` [B/s] everything measured from the vehicle; None: nothing measured, the flight's own only)."""
+    data = {**budget.as_dict(),
+            "measured_inbound_bytes_per_s": None if measured_in is None else round(measured_in, 1)}
+    text = budget.text() + (" (the flight's streams only: nothing measured)" if measured_in is None else
+                            f" (measured now: {measured_in / 1e3:.1f} kB/s from the vehicle)")
     if budget.capacity.bytes_per_s is None:
         return CheckLine("link budget", OK, text, "", data)
     if not budget.fits:

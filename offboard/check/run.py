@@ -73,6 +73,7 @@ async def run_check(cfg: FlyConfig, window: float = 3.0, say: Callable[[str], No
     except (OSError, ValueError, VehicleError) as exc:
         report.add(CheckLine("link", FAIL, f"{cfg.link.url} cannot be opened: {exc}",
                              "check the URL (offboard fly --help), the device and its permissions"))
+        report.add(_unmeasured_budget(cfg))
         return report, extra
     probe.now = be.waits.now
     try:
@@ -80,6 +81,8 @@ async def run_check(cfg: FlyConfig, window: float = 3.0, say: Callable[[str], No
     except VehicleError as exc:
         report.add(CheckLine("link", FAIL, str(exc), "check the wiring, the URL and the autopilot's MAVLink "
                              "instance (PX4: MAV_x_CONFIG, mode Onboard; ArduPilot: SERIALx_PROTOCOL 2)"))
+        if not any(x.name == "link budget" for x in report.lines):
+            report.add(_unmeasured_budget(cfg))
     finally:
         extra = be.summary()
         be.close()
@@ -145,3 +148,9 @@ def _judge(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates,
     report.add(budget_line(budget, cfg, pers.name, extra, sum(b for _n, _hz, b in measured.values())))
     report.add(rate_loop_line(cfg.vehicle_file, pers.name))
     report.add(zenoh_line(cfg))  # --output torque: the Zenoh set-up line (to be added by its owner)
+
+
+def _unmeasured_budget(cfg: FlyConfig) -> CheckLine:
+    """The budget of the flight's own streams, when nothing could be measured."""
+    ap = cfg.options.autopilot if cfg.options.autopilot != "auto" else None
+    return budget_line(flight_budget(cfg, ap), cfg, ap, (), None)

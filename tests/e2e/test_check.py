@@ -150,9 +150,11 @@ async def test_the_autopilots_own_streams_count_in_the_budget(tmp_path):
 
 
 async def test_a_link_that_cannot_be_opened_is_a_fail_line_not_a_traceback(tmp_path):
-    report, _ = await run_check(_cfg("serial:///dev/offboard-check-no-such-port:921600", tmp_path), WINDOW)
-    assert not report.ready and [x.name for x in report.lines] == ["link"]
+    report, _ = await run_check(_cfg("serial:///dev/offboard-check-no-such-port:9600", tmp_path), WINDOW)
+    assert not report.ready and [x.name for x in report.lines] == ["link", "link budget"]
     assert "cannot be opened" in report.lines[0].text
+    budget = report.line("link budget")  # the flight's own streams, known without a vehicle
+    assert budget.verdict == "FAIL" and "not even --rate 20 fits" in budget.text
 
 
 @pytest.mark.wall_time("the TIMESYNC round trip is wall time: judged only at 1x")
