@@ -4,6 +4,7 @@ A vehicle file (``config/vehicles/*.toml``) is read by the simulator (plant, rot
 the offboard app (controller, setpoint conversion). Sections and units::
 
     [body]        mass [kg], inertia 3x3 [kg m^2] (body FRD about the CoG), drag 3 [N s/m] (world axes),
+                  angular_damping 3 [N m s/rad] (optional, default 0: aerodynamic torque −d ∘ ω, body FRD),
                   gravity [m/s^2]
     [rotors]      positions 4x3 [m] (body FRD, PX4 quad-X order), spin 4 (+1 CCW seen from above, -1 CW),
                   max_thrust [N] per rotor, torque_coefficient [m] (drag torque = coefficient * thrust),
@@ -12,6 +13,8 @@ the offboard app (controller, setpoint conversion). Sections and units::
                   roll, pitch, yaw), dead_times_px4 3 [s], dead_times_ardupilot 3 [s] (optional, default 0: the
                   dead time in front of that lag, end to end as `offboard identify` measures it; docs/dead-time.md)
     [controller]  k_d [1/s] (precompensation gain of eq. 8)
+    [torque_path] gain 3 (optional, default 1: torque delivered per torque asked on the torque and motor outputs,
+                  per axis, as `offboard identify --output torque` measures it)
 """
 
 from __future__ import annotations
@@ -83,6 +86,12 @@ class Airframe:
         integrator are not known exactly (a real autopilot: its gains are not in N m). 0 (off) only for a vehicle
         whose rate loop the model is exactly (the ideal emulator's, ``quad_x_ideal.toml``). ``--torque-trim``
         overrides it.
+    angular_damping : Vec3
+        Aerodynamic angular damping d [N m s/rad] per body axis (torque −d ∘ ω, body FRD), ≥ 0; the outputs that
+        command torque (torque, motors) add d ∘ ω to what they ask. PX4 SIH: SIH_KDW.
+    torque_gain : Vec3
+        Torque delivered per torque asked on the torque and motor outputs (roll, pitch, yaw), in [0.2, 5]; they
+        ask τ̄ / gain. Measured by ``offboard identify --output torque`` (``[torque_path] gain``).
     torque_trim_free_flight : float
         The same trim's gain [1/s] in [0, 20] without a wrench source (``--wrench none``: the external torque taken
         as zero, as the law takes it; ``[rate_loop] torque_trim_free_flight``, default 2). Lower than with the
@@ -109,6 +118,8 @@ class Airframe:
     rate_dead_times_ardupilot: Vec3 = (0.0, 0.0, 0.0)
     torque_trim: float = 8.0
     torque_trim_free_flight: float = 2.0
+    angular_damping: Vec3 = (0.0, 0.0, 0.0)
+    torque_gain: Vec3 = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         # Reuse the controller's validation for m, J, k_d, g.
@@ -119,6 +130,15 @@ class Airframe:
         if min(drag) < 0.0:
             raise ParameterError(f"body.drag must be >= 0 on every axis [N s/m], got {drag}")
         object.__setattr__(self, "drag", drag)
+        damp = as_vector3("body.angular_damping", self.angular_damping)
+        if min(damp) < 0.0:
+            raise ParameterError(f"body.angular_damping must be >= 0 on every axis [N m s/rad], got {damp}")
+        object.__setattr__(self, "angular_damping", damp)
+        gain = as_vector3("torque_path.gain", self.torque_gain)
+        if not all(0.2 <= g <= 5.0 for g in gain):
+            raise ParameterError(f"torque_path.gain must be in [0.2, 5] on every axis (torque delivered per torque "
+                                 f"asked), got {gain}: identify it again (offboard identify --output torque)")
+        object.__setattr__(self, "torque_gain", gain)
         try:
             pos = np.asarray(self.rotor_positions, dtype=float)
         except (TypeError, ValueError):
@@ -217,6 +237,8 @@ class Airframe:
                 rate_dead_times_ardupilot=rate.get("dead_times_ardupilot", (0.0, 0.0, 0.0)),
                 torque_trim=rate.get("torque_trim", 8.0),
                 torque_trim_free_flight=rate.get("torque_trim_free_flight", 2.0),
+                angular_damping=body.get("angular_damping", (0.0, 0.0, 0.0)),
+                torque_gain=data.get("torque_path", {}).get("gain", (1.0, 1.0, 1.0)),
             )
         except KeyError as exc:
             raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None

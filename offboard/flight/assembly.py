@@ -71,7 +71,7 @@ class CycleAssembly:
                 if self.px4_mix is None:
                     raise RuntimeError("--output torque/motors: PX4's allocator (CA_ROTOR*) was not read")
                 cls = TorqueOutput if o.output == "torque" else MotorsOutput
-                return cls(self.mixer, self.px4_mix, self.max_thrust, lead)
+                return cls(self.mixer, self.px4_mix, self.max_thrust, lead, af.angular_damping, af.torque_gain)
             return ActuatorOutput(self.mixer, self.max_thrust, lead)
         tr = af.rate_time_constants(pers.name)
         k = o.rate_integral_factor

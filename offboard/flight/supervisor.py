@@ -28,12 +28,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from offboard.config.fly import FlyConfig
+from offboard.config.fly import ZENOH_OUTPUTS, FlyConfig
 from offboard.flight.assembly import CycleAssembly
 from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.flight.inflight import InFlightParams
 from offboard.flight.outcome import EXIT_CODES, RunEnd
 from offboard.output.adapters import ActuatorOutput, Setpoint
+from offboard.output.px4_allocator import Px4Mix, Px4RotorGeometry, ca_param_names
 from offboard.output.rates import rate_loop_warnings
 from offboard.output.thrust import SetpointError, ThrustModel
 from offboard.physics.idapbc import ControllerInputError, IdaPbcController
@@ -61,6 +62,7 @@ from offboard.vehicle.backend import ARRIVAL_STAMPED_LIMIT_S, VehicleBackend
 from offboard.vehicle.check_rates import RateTap, StreamRates
 from offboard.vehicle.link_budget import flight_streams
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
+from offboard.vehicle.px4_zenoh import Px4Zenoh
 
 __all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
 
@@ -91,9 +93,12 @@ def refusals(cfg: FlyConfig, backend: VehicleBackend) -> list[str]:
     """What ``cfg`` asks that ``backend`` cannot do (empty: nothing); each says what to change."""
     caps, o, name = backend.capabilities, cfg.options, backend.capabilities.name
     out: list[str] = []
-    if o.output != "rates" and not caps.actuator_output:
+    if o.output == "actuator" and not caps.actuator_output:
         out.append(f"--output actuator is not available with --backend {name} (MAVSDK's actuator control is "
                    "SET_ACTUATOR_CONTROL_TARGET, dropped since PX4 1.14); use --output rates or --backend mavlink")
+    if o.output in ZENOH_OUTPUTS and not caps.zenoh_outputs:
+        out.append(f"--output {o.output} is not available with --backend {name} (the setpoints go to PX4 over its "
+                   "Zenoh bridge, beside the app's own MAVLink link); use --backend mavlink")
     if o.wrench != "none" and not caps.wrench_inputs:
         out.append(f"--wrench {o.wrench} is not available with --backend {name} (the FT sensor's DEBUG_FLOAT_ARRAY "
                    "and the motor outputs are not read through MAVSDK); use --wrench none or --backend mavlink")
@@ -150,6 +155,7 @@ class FlightSupervisor:
         self._last_att_t = math.nan
         self._heartbeat_undated = False  # a heartbeat came before the vehicle clock existed
         self.arming = ArmWatch()
+        self.zenoh: Px4Zenoh | None = None  # --output torque|motors: PX4's Zenoh bridge (offboard.vehicle.px4_zenoh)
         self.stream_rates = StreamRates()  # achieved against requested rates in the first seconds (summary)
 
     @property
@@ -293,6 +299,11 @@ class FlightSupervisor:
             return
         if att.t <= self._last_att_t:
             return  # a duplicate, or overtaken on the link (older than the last one used): no cycle on old data
+        if self.zenoh is not None and self.sending:
+            fault = self.zenoh.fault(att.t)
+            if fault is not None:
+                self.on_failsafe(fault)
+                return
         if self._heartbeat_undated and math.isinf(self.state.age(HEARTBEAT, att.t)):
             self.state.stamp(HEARTBEAT, att.t)
         self._heartbeat_undated = False
@@ -404,6 +415,8 @@ class FlightSupervisor:
             self._stop_sending()  # a backend that resends by itself is neutralised on every path
             if self._deadline is not None:
                 self._deadline.cancel()
+            if self.zenoh is not None:
+                await self.zenoh.close()
         return self._finish(opened=True)
 
     def _finish(self, opened: bool) -> int:
@@ -431,6 +444,8 @@ class FlightSupervisor:
             if isinstance(out, ActuatorOutput) and out.lead_clamped:
                 extra["motor_lead_clamped"] = out.lead_clamped
         extra.update(self.backend.summary())
+        if self.zenoh is not None:
+            extra["zenoh"] = self.zenoh.summary()
         if opened:
             self.backend.close()
         self.recorder.close()
@@ -460,6 +475,8 @@ class FlightSupervisor:
         self.stream_rates.expect(streams, backend.waits.now())
         if o.output == "actuator":
             await self._check_actuator_output(pers)
+        if o.output in ZENOH_OUTPUTS:
+            await self._open_px4_zenoh(pers)
         if pers.name == "ardupilot":
             await self._check_guid_options()
         if o.thrust_source == "autopilot":
@@ -547,6 +564,8 @@ class FlightSupervisor:
                 cycle.start_task()
                 self.phase = Phase.ACTIVE
                 self.say(f"flying task {self.cfg.task.kind}")
+                if self.zenoh is not None:
+                    await self._check_bypassed(self.zenoh)
                 await self._wait_end(None)
         finally:
             if entered:
@@ -625,6 +644,34 @@ class FlightSupervisor:
                                "(removed before v1.14; torque setpoints exist there only over ROS 2); "
                                "use --output rates")
         self.say(f"PX4 {major}.{minor}: actuator output accepted")
+
+    async def _open_px4_zenoh(self, pers: Personality) -> None:
+        """``--output torque|motors``: PX4's allocator from its CA_ROTOR* parameters, then its Zenoh bridge."""
+        o, backend = self.opts, self.backend
+        if pers.name != "px4":
+            raise VehicleError(f"--output {o.output}: ArduPilot has no thrust/torque or motor input for a companion "
+                               "(and no Zenoh bridge); use --output rates")
+        params = {n: await backend.get_param(n) for n in ca_param_names()}
+        try:
+            geometry = Px4RotorGeometry.from_params(params)
+            af = self.cfg.airframe
+            self.parts.px4_mix = mix = Px4Mix(geometry, af.rotor_positions, af.rotor_spin)
+        except ParameterError as exc:
+            raise VehicleError(f"--output {o.output}: {exc}") from None
+        self.say(f"PX4 allocator: CA_ROTOR0..3 -> the vehicle file's rotors {[i + 1 for i in mix.order]} "
+                 f"(PX4 order {list(mix.order)})")
+        self.zenoh = z = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, self.state.limit(ATTITUDE))
+        await z.open(backend.waits.wait_for, self.say, o.zenoh_timeout)
+        backend.attach_output(o.output, z.send)
+
+    async def _check_bypassed(self, z: Px4Zenoh) -> None:
+        """Say whether PX4's vehicle_control_mode shows its rate controller bypassed (the allocator takes ours)."""
+        ok = await self.backend.waits.wait_for(lambda: bool(z.bypassed()), 2.0)
+        if ok:
+            self.say("PX4: offboard, rate and attitude controllers off, allocator on (vehicle_control_mode)")
+        elif z.control_mode is not None:
+            self.say("warning: PX4's vehicle_control_mode does not show its rate controller bypassed: "
+                     f"{ {k: v for k, v in z.control_mode.items() if k.startswith('flag_control')} }")
 
     async def _check_guid_options(self) -> None:
         v = await self.backend.get_param("GUID_OPTIONS")

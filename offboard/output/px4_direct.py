@@ -37,28 +37,34 @@ class _AllocatedOutput:
     kind = ""
 
     def __init__(self, mixer: ActuatorMixer, px4: Px4Mix, max_thrust: float,
-                 lead: MotorLagCompensator | None = None) -> None:
+                 lead: MotorLagCompensator | None = None, damping: Vec3 = (0.0, 0.0, 0.0),
+                 gain: Vec3 = (1.0, 1.0, 1.0)) -> None:
         self.mixer = mixer
+        self.damping = damping
+        self.gain = gain
         self.px4 = px4
         self.max_thrust = float(max_thrust)
         self.lead = lead
         self.lead_clamped = 0
         self._applied: tuple[tuple[float, float, float, float], tuple[float, Vec3]] | None = None
 
-    def _allocate(self, u: ControlOutput, out: TaskOutput, now: float) -> tuple[ActuatorSetpoint, bool]:
+    def _allocate(self, u: ControlOutput, rates: Vec3, out: TaskOutput, now: float) -> tuple[ActuatorSetpoint, bool]:
         rho = min(max(u.thrust, 0.0), self.max_thrust)
         sat = rho != u.thrust
         if out.body_rates is not None:
             raise OutputRefusedError(f"task {out.phase} asks for body rates, which --output {self.kind} cannot send")
+        d, g, t = self.damping, self.gain, u.torque
+        # what the rotors must give for the body to get τ̄: the body's own damping added back, the measured gain out
+        torque = ((t[0] + d[0] * rates[0]) / g[0], (t[1] + d[1] * rates[1]) / g[1], (t[2] + d[2] * rates[2]) / g[2])
         if self.lead is not None:
-            beyond = self.mixer.normalize(rho, u.torque).saturated  # the request itself beyond authority?
-            lead = self.lead.step(now, u.torque)
+            beyond = self.mixer.normalize(rho, torque).saturated  # the request itself beyond authority?
+            lead = self.lead.step(now, torque)
             a = self.mixer.normalize(rho, lead.torque)
             self.lead.commit(a.torque, beyond)
             if lead.clamped:
                 self.lead_clamped += 1
         else:
-            a = self.mixer.normalize(rho, u.torque)
+            a = self.mixer.normalize(rho, torque)
         return a, sat or a.saturated
 
     def _fractions(self, a: ActuatorSetpoint) -> tuple[float, ...]:
@@ -99,13 +105,17 @@ class TorqueOutput(_AllocatedOutput):
     max_thrust : float
         Largest total thrust [N] commanded.
     lead : MotorLagCompensator or None
+    damping : Vec3
+        The body's angular damping [N m s/rad] (vehicle file), added back as d ∘ ω.
+    gain : Vec3
+        Torque delivered per torque asked (vehicle file's ``[torque_path] gain``).
     """
 
     kind = "torque"
 
     def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
                 external_torque: Vec3 | None = None) -> Setpoint:
-        a, sat = self._allocate(u, out, now)
+        a, sat = self._allocate(u, rates, out, now)
         c = self.px4.controls(self._fractions(a))
         if max(abs(c[0]), abs(c[1]), abs(c[2])) > _TORQUE_LIMIT:
             sat = True  # beyond PX4's normalised range: PX4 may clip it (never seen while the fractions fit)
@@ -122,6 +132,6 @@ class MotorsOutput(_AllocatedOutput):
 
     def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
                 external_torque: Vec3 | None = None) -> Setpoint:
-        a, sat = self._allocate(u, out, now)
+        a, sat = self._allocate(u, rates, out, now)
         f = self.px4.px4_order(self._fractions(a))
         return self._setpoint(now, f, a, sat)

@@ -58,6 +58,9 @@ class Capabilities:
     actuator_output, wrench_inputs, parameter_server, signing : bool
         ``--output actuator``; the FT sensor and the motor outputs; answering the parameter protocol for in-flight
         reconfiguration; MAVLink 2 signing.
+    zenoh_outputs : bool
+        ``--output torque|motors``: setpoints of those kinds go to PX4's Zenoh bridge through
+        :meth:`VehicleBackend.attach_output`, beside this backend's own MAVLink link.
     filters_sources : bool
         The backend binds to one autopilot (peer, system, component) and uses no input from any other
         (:mod:`offboard.vehicle.binding`). MAVSDK picks its system by id alone and exposes neither peer nor source.
@@ -77,6 +80,7 @@ class Capabilities:
     wrench_inputs: bool = True
     parameter_server: bool = True
     signing: bool = False
+    zenoh_outputs: bool = True
     filters_sources: bool = True
     tasks: frozenset[str] | None = None
 
@@ -169,6 +173,10 @@ class VehicleBackend(Protocol):
 
     def send(self, sp: Setpoint) -> None:
         """Send one setpoint (finite: the cycle guarantees it)."""
+        ...
+
+    def attach_output(self, kind: str, send: Any) -> None:
+        """Setpoints of ``kind`` go out through ``send(sp)`` instead (``capabilities.zenoh_outputs``)."""
         ...
 
     def neutralise(self, thrust: float | None) -> None:

@@ -106,6 +106,7 @@ class MavlinkBackend:
         self._timesync_rtt: list[float] = []
         self._px4 = False
         self._setpoints = 0  # setpoints sent (a --lockstep no-op answers an ATTITUDE that got none)
+        self._other_outputs: dict[str, Callable[[Setpoint], None]] = {}  # kind -> a sender on another link
         self.noop_setpoints = 0
         self._settling = False
         lk = cfg.link
@@ -440,10 +441,20 @@ class MavlinkBackend:
     async def arm(self) -> tuple[bool, str]:
         return await self._vlink.arm(True)
 
+    def attach_output(self, kind: str, send: Callable[[Setpoint], None]) -> None:
+        """Setpoints of ``kind`` go out through ``send`` (another link to the same autopilot: PX4's Zenoh bridge for
+        ``--output torque|motors``); they count as this backend's setpoints (a --lockstep ATTITUDE answered)."""
+        self._other_outputs[kind] = send
+
     def send(self, sp: Setpoint) -> None:
         link, conn = self._vlink, self.conn
         assert conn is not None
         v = sp.values
+        other = self._other_outputs.get(sp.kind)
+        if other is not None:
+            other(sp)
+            self._setpoints += 1
+            return
         if sp.kind == "actuator":
             msg = conn.mav.set_actuator_control_target_encode(
                 setpoint_stamp(sp.kind, sp.t), 0, link.target_system, link.target_component,
