@@ -344,8 +344,12 @@ def refusal(budget: LinkBudget, best: float | None) -> str:
 
 def check_link_budget(cfg: FlyConfig, autopilot: str | None = None) -> LinkBudget:
     """The budget of ``cfg``; :class:`ParameterError` (naming the figures and the rate that fits) when it does not
-    fit its link."""
-    budget = flight_budget(cfg, autopilot)
-    if not budget.fits:
-        raise ParameterError(refusal(budget, largest_rate(cfg, autopilot)))
-    return budget
+    fit its link. With ``autopilot`` None (not connected yet) a flight is refused only when it fits for neither
+    autopilot: the figures are then ArduPilot's, the smaller (its motor outputs are SERVO_OUTPUT_RAW, 49 bytes,
+    against PX4's ACTUATOR_OUTPUT_STATUS, 152)."""
+    candidates = [autopilot] if autopilot is not None else ["ardupilot", "px4"]
+    budgets = [flight_budget(cfg, ap) for ap in candidates]
+    for budget in budgets:
+        if budget.fits:
+            return budget
+    raise ParameterError(refusal(budgets[0], largest_rate(cfg, candidates[0])))

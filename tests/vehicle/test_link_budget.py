@@ -107,3 +107,11 @@ def test_offboard_fly_refuses_a_link_too_slow_before_sending_anything(capsys, tm
     err = capsys.readouterr().err
     assert "nothing was sent" in err and "at most 50 Hz fits" in err
     assert not list(tmp_path.iterdir())  # no .tlog, no CSV: the link was never opened
+
+
+def test_before_the_autopilot_is_known_only_what_fits_neither_is_refused():
+    cfg = _cfg("--connect", "serial:///dev/ttyAMA0:921600", "--wrench", "observer", "--rate", "500")
+    assert not flight_budget(cfg, "px4").fits and flight_budget(cfg, "ardupilot").fits
+    assert check_link_budget(cfg).fits  # ArduPilot's SERVO_OUTPUT_RAW fits: not refused before connecting
+    with pytest.raises(ParameterError, match="at most 340 Hz fits"):
+        check_link_budget(cfg, "px4")  # PX4's ACTUATOR_OUTPUT_STATUS at 500 Hz does not
