@@ -5,11 +5,13 @@ It serves four clocks with one rule set:
 * real time (``speedup = 1``) and speedup K: simulated time follows ``t0_sim + (wall - t0_wall) * K``; when the
   process falls behind by more than ``0.25 * max(1, K)`` s (CPU starved) the origin is moved instead of bursting;
 * ``max`` (``speedup = inf``): always one more chunk, the event loop reading the links in between;
-* lockstep (:attr:`Scheduler.lockstep`, on top of either): while *engaged*, once an ATTITUDE stamped ``tb`` [ms]
-  has been handed to the API link's socket, simulated time stops there (:attr:`Scheduler.blocked`) until the
-  client's setpoint stamped ``tb`` arrives (:meth:`Scheduler.answer`) or ``timeout`` seconds of **wall** time
-  pass (:meth:`Scheduler.check_timeout`: counted, disengaged, free-running at the speedup until a stamped setpoint
-  engages it again); a client that says it leaves (:meth:`Scheduler.release`) disengages it at once.
+* lockstep (:attr:`Scheduler.lockstep`, on top of either): while *engaged*, once a sample stamped ``tb`` (an
+  ATTITUDE's time_boot_ms on the MAVLink API link; a ``vehicle_angular_velocity``'s timestamp_sample [µs] on
+  PX4's Zenoh side: one source per run) has been handed to its link, simulated time stops there
+  (:attr:`Scheduler.blocked`) until the client's setpoint stamped ``tb`` arrives (:meth:`Scheduler.answer`) or
+  ``timeout`` seconds of **wall** time pass (:meth:`Scheduler.check_timeout`: counted, disengaged, free-running
+  at the speedup until a stamped setpoint engages it again); a client that says it leaves
+  (:meth:`Scheduler.release`) disengages it at once.
 
 The answered setpoint is applied at ``t_delivered + client_delay`` of simulated time (then through the link's
 incoming faults), so the client's compute time is a simulated delay, not the wall time it really took. See
@@ -136,15 +138,18 @@ class Scheduler:
             self._wait_start = now_wall
             self.stats.lockstep_waits += 1
 
-    def answer(self, tb: int, t_sim: float, now_wall: float) -> float | None:
+    def answer(self, tb: int, t_sim: float, now_wall: float, exact: bool = False) -> float | None:
         """A setpoint stamped ``tb`` [ms] (or ``tb + 1``, see below) arrived on the API link at simulated ``t_sim`` [s].
 
         Returns the simulated time [s] at which the client sent it (its ATTITUDE's delivery time plus
         ``client_delay``, never before ``t_sim``), or None when ``tb`` is no ATTITUDE stamp sent recently (then the
-        setpoint is an ordinary message)."""
+        setpoint is an ordinary message). ``exact``: the stamp must match as it is (a stamp in µs, PX4's uORB
+        ``timestamp_sample`` over Zenoh: no rounding to allow for)."""
         if not self.lockstep:
             return None
         entry = self._sent.get(tb)
+        if entry is None and exact:
+            return None
         if entry is None:  # a client that truncates tb * 1e-3 * 1e3 (the app: 0.4 % of stamps) sends tb - 1
             tb += 1
             entry = self._sent.get(tb)

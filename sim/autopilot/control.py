@@ -77,15 +77,31 @@ class Mixer:
         rp_scale = math.sqrt(n / 2.0) / max(np.linalg.norm(roll), np.linalg.norm(pitch))
         yaw_scale = 1.0 / float(np.max(np.abs(yaw)))
         thr_scale = 1.0 / float(np.mean(thr))
-        self.columns = np.column_stack([roll * rp_scale, pitch * rp_scale, yaw * yaw_scale, thr * thr_scale])
+        self._set_columns(np.column_stack([roll * rp_scale, pitch * rp_scale, yaw * yaw_scale, thr * thr_scale]),
+                          airframe.thrust_model_factor)
         # physical value of one normalised unit: torque [N m] per unit r, p, y; thrust [N] per unit T
         self.unit_roll = rp_scale
         self.unit_pitch = rp_scale
         self.unit_yaw = yaw_scale
         self.unit_thrust = thr_scale
-        self._c = tuple(tuple(float(v) for v in row) for row in self.columns)
-        self._f = airframe.thrust_model_factor
         self.max_thrust = tmax
+
+    @classmethod
+    def from_columns(cls, columns: np.ndarray, thrust_model_factor: float) -> Mixer:
+        """A mixer of the given normalised columns (4 rows, one per motor: roll, pitch, yaw, thrust), with the
+        same saturation as the airframe's; ``unit_*`` and ``max_thrust`` are NaN (no physical scale is known)."""
+        m = cls.__new__(cls)
+        m._set_columns(np.asarray(columns, dtype=float), thrust_model_factor)
+        m.unit_roll = m.unit_pitch = m.unit_yaw = m.unit_thrust = m.max_thrust = math.nan
+        return m
+
+    def _set_columns(self, columns: np.ndarray, thrust_model_factor: float) -> None:
+        if columns.shape != (4, 4) or not np.all(np.isfinite(columns)):
+            raise ValueError(f"mixer columns must be a finite 4 x 4 matrix (motors x roll, pitch, yaw, thrust), "
+                             f"got shape {columns.shape}")
+        self.columns = columns
+        self._c = tuple(tuple(float(v) for v in row) for row in columns)
+        self._f = thrust_model_factor
 
     def hover_thrust(self, mass: float, gravity: float) -> float:
         """Normalised collective [0..1] that balances ``m g`` (PX4 SIH: 0.4905 for the 1 kg quad)."""

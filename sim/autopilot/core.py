@@ -93,12 +93,12 @@ class Estimate(NamedTuple):
 class Setpoint:
     """The last accepted offboard setpoint (received at simulated time ``t`` [s])."""
 
-    kind: str  # "rates", "attitude", "actuator"
+    kind: str  # "rates", "attitude", "actuator"; PX4's uORB inputs (Zenoh): "torque", "motors"
     t: float
     rates: Vec3 = (0.0, 0.0, 0.0)
     quaternion: Quat = (1.0, 0.0, 0.0, 0.0)
     thrust: float = 0.0  # normalised collective 0..1 (PX4), or as the personality defines
-    controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # actuator: r, p, y, T
+    controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # actuator, torque: r, p, y, T; motors: x_i
     rates_given: bool = True
     attitude_given: bool = False
     raw_thrust: bool = True  # ArduPilot: False when ``thrust`` holds a climb rate [m/s, up] (GUID_OPTIONS bit 3 off)
@@ -317,19 +317,32 @@ class Autopilot:
             self.rate_ctrl.reset()
             return self.motor_commands
         beh = self.behaviour()
+        sp = self.setpoint
+        if beh == "offboard" and sp is not None and sp.kind == "motors":  # direct actuator: no allocation
+            self.rate_ctrl.reset()
+            x = [min(1.0, max(0.0, v)) for v in sp.controls]
+            f = self.airframe.thrust_model_factor
+            self.motor_commands = x
+            self.motor_thrust_rel = [f * v * v + (1.0 - f) * v for v in x]
+            return x
         controls = self._run_behaviour(beh, now, est)
         if controls is None:
             r = p = y = T = 0.0
         else:
             r, p, y, T = controls
         T *= self.spool_factor(now, T)
-        x, u = self.mixer.mix(r, p, y, T)
+        mixer = self.allocation() if beh == "offboard" and sp is not None and sp.kind == "torque" else self.mixer
+        x, u = mixer.mix(r, p, y, T)
         self.motor_commands = x
         self.motor_thrust_rel = u
         return x
 
     def spool_factor(self, now: float, collective: float) -> float:
         return 1.0
+
+    def allocation(self) -> Mixer:
+        """The mixer normalised torque and thrust setpoints go through (PX4: its control allocator)."""
+        return self.mixer
 
     def _rates_to_controls(self, rate_sp: Vec3, collective: float, est: Estimate) -> tuple[float, float, float, float]:
         self.last_rate_sp = rate_sp
@@ -446,7 +459,7 @@ class Autopilot:
         sp = self.setpoint
         if sp is None:
             return self._idle()
-        if sp.kind == "actuator":
+        if sp.kind in ("actuator", "torque"):
             self.rate_ctrl.reset()
             return sp.controls
         if sp.kind == "attitude":

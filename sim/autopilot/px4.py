@@ -13,6 +13,13 @@
   2 Manual: with no RC these fall back to Hold; 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm).
 * Auto-disarm: COM_DISARM_PRFLT [s] after arming without taking off, COM_DISARM_LAND [s] after landing.
 * Manual modes need RC, which the emulator never has: they are TEMPORARILY_REJECTED.
+* PX4's uORB inputs (its Zenoh bridge, :mod:`sim.emulator.zenoh`; ``version="main"``): ``offboard_control_mode``
+  is the offboard signal (it streams, > 2 Hz, for OFFBOARD to be entered; COM_OF_LOSS_T after the last one the
+  failsafe acts) and says which setpoint is flown: ``thrust_and_torque`` (``vehicle_torque_setpoint`` and
+  ``vehicle_thrust_setpoint``, normalised, body FRD, through PX4's control allocation from the ``CA_ROTOR*``
+  parameters, :mod:`sim.autopilot.allocation`; mc_rate_control bypassed) or ``direct_actuator``
+  (``actuator_motors`` to the motors as they are). The ``CA_ROTOR*`` parameters (main only) are derived from the
+  vehicle file, so that the allocation is exact for the emulated airframe.
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ import math
 
 from offboard.link.mavlink import PX4_MODES
 from offboard.physics.rotations import Quat, Vec3
+from sim.autopilot.allocation import px4_mixer, rotor_params
+from sim.autopilot.control import Mixer
 from sim.autopilot.core import Autopilot, Estimate, Result, Setpoint, Severity
 from sim.autopilot.params import INT32, REAL32, ParamSpec
 
@@ -52,6 +61,11 @@ class PX4(Autopilot):
             raise ValueError(f"PX4 version must be '1.13', '1.15' or 'main', got {version!r}")
         self.version = version
         super().__init__(*args, **kwargs)
+        self.offboard_flags: frozenset[str] = frozenset()  # what the last offboard_control_mode set (uORB inputs)
+        self._torque_thrust: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # normalised r, p, y, T
+        self._motors: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._alloc_key: tuple[float, ...] | None = None
+        self._alloc: Mixer | None = None
 
     # ------------------------------------------------------------------ identity
     @property
@@ -85,7 +99,39 @@ class PX4(Autopilot):
             ParamSpec("SIH_T_MAX", REAL32, af.max_thrust, 0.0, 100.0, "max thrust per rotor [N]"),
             ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "MAVLink system id"),
             ParamSpec("SYS_AUTOSTART", INT32, 4001, 0, 9999999, "airframe"),
+            *(self._ca_specs() if self.version == "main" else ()),
         ]
+
+    def _ca_specs(self) -> list[ParamSpec]:
+        """CA_ROTOR* from the vehicle file (see the module docstring); 1.13 and 1.15 list none (unchanged)."""
+        specs = []
+        for name, v in rotor_params(self.airframe).items():
+            if name == "CA_ROTOR_COUNT":
+                specs.append(ParamSpec(name, INT32, v, 0, 12, "number of rotors"))
+            elif name.endswith(("_KM",)):
+                specs.append(ParamSpec(name, REAL32, v, -1.0, 1.0, "rotor moment coefficient [m], +CCW"))
+            elif name.endswith("_CT"):
+                specs.append(ParamSpec(name, REAL32, v, 0.0, 100.0, "rotor thrust coefficient [N]"))
+            else:
+                specs.append(ParamSpec(name, REAL32, v, -100.0, 100.0, "rotor position [m], body FRD"))
+        return specs
+
+    def allocation(self) -> Mixer:
+        """PX4's control allocation of normalised torque and thrust from the current CA_ROTOR* values."""
+        names = [n for n in self.params.names if n.startswith("CA_ROTOR")]
+        if not names:
+            return self.mixer
+        key = tuple(self.params[n] for n in names)
+        if key != self._alloc_key:
+            try:
+                self._alloc = px4_mixer({n: self.params[n] for n in names}, self.airframe.thrust_model_factor)
+            except ValueError as exc:  # a geometry the allocator cannot use: keep the last good one, say so
+                self.say(Severity.CRITICAL, f"Control allocation: {exc}"[:50])
+                if self._alloc is None:
+                    self._alloc = self.mixer
+            self._alloc_key = key
+        assert self._alloc is not None
+        return self._alloc
 
     def initial_mode(self) -> str:
         return "AUTO.LOITER"
@@ -249,6 +295,55 @@ class PX4(Autopilot):
             return "SET_ACTUATOR_CONTROL_TARGET out of range (torques -1..1, thrust 0..1)"
         self._note_stream(now)
         self.setpoint = Setpoint("actuator", now, controls=(c[0], c[1], c[2], c[3]))
+        self.counters.setpoints_accepted += 1
+        return None
+
+    # ------------------------------------------------------------------ uORB inputs (the Zenoh bridge)
+    def offboard_control_mode(self, flags: frozenset[str], now: float) -> str | None:
+        """``offboard_control_mode`` with the set ``flags`` (field names that are true): the offboard signal, and
+        which setpoint OFFBOARD flies; returns a refusal reason or None."""
+        if "thrust_and_torque" in flags:
+            kind, controls = "torque", self._torque_thrust
+        elif "direct_actuator" in flags:
+            kind, controls = "motors", self._motors
+        else:
+            self.counters.setpoints_unsupported += 1
+            return "offboard_control_mode: only thrust_and_torque or direct_actuator is emulated"
+        self._note_stream(now)
+        self.offboard_flags = flags
+        self.setpoint = Setpoint(kind, now, controls=controls)
+        return None
+
+    def thrust_torque_setpoint(self, torque: Vec3 | None, thrust: Vec3 | None, now: float) -> str | None:
+        """``vehicle_torque_setpoint`` / ``vehicle_thrust_setpoint`` xyz (normalised, body FRD; thrust z negative
+        up); one of them may be None. Clipped to [-1, 1] as the allocator's input; the collective is −thrust z
+        (a quadrotor has no x, y thrust). Refused if not finite."""
+        vals = [*(torque or ()), *(thrust or ())]
+        if not all(math.isfinite(v) for v in vals):
+            self.counters.setpoints_rejected += 1
+            return "thrust/torque setpoint with NaN/Inf refused"
+        r, p, y, T = self._torque_thrust
+        if torque is not None:
+            r, p, y = (max(-1.0, min(1.0, v)) for v in torque)
+        if thrust is not None:
+            T = max(0.0, min(1.0, -thrust[2]))
+        self._torque_thrust = (r, p, y, T)
+        sp = self.setpoint
+        if sp is not None and sp.kind == "torque":
+            sp.controls = self._torque_thrust
+        self.counters.setpoints_accepted += 1
+        return None
+
+    def actuator_motors(self, controls: list[float], now: float) -> str | None:
+        """``actuator_motors.control`` [0..1] of the four motors (the rest unused); refused if not finite."""
+        c = [float(v) for v in controls[:4]]
+        if len(c) < 4 or not all(math.isfinite(v) for v in c):
+            self.counters.setpoints_rejected += 1
+            return "actuator_motors with NaN/Inf (or fewer than 4 motors) refused"
+        self._motors = (c[0], c[1], c[2], c[3])
+        sp = self.setpoint
+        if sp is not None and sp.kind == "motors":
+            sp.controls = self._motors
         self.counters.setpoints_accepted += 1
         return None
 

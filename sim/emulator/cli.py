@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the most a SET_MESSAGE_INTERVAL for MSG on ROLE's link is granted: accepted, the stream sent "
                    "at no more than HZ (a vehicle that caps a stream silently); 0 refuses the request (DENIED)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",
-                   help="link faults, e.g. api:loss=0.1,latency=0.05,cut=10-12 (see sim.faults)")
+                   help="link faults, e.g. api:loss=0.1,latency=0.05,cut=10-12 (see sim.faults); zenoh:stall=S: "
+                   "the Zenoh inputs no longer arrive from S s of vehicle time on")
     p.add_argument("--ideal", action="store_true",
                    help="the clean world: exact estimate, no telemetry jitter, rate loop without dead time (default: "
                    "the realistic world of config/realworld/<autopilot>.toml, docs/realworld.md)")
@@ -87,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key file (mode 0600; 32 bytes, 64 hex characters or an ASCII passphrase): "
                    "telemetry signed, unsigned / badly signed / replayed input dropped and counted, but the "
                    "autopilot's unsigned allow-list (ArduPilot; PX4 main only: 1.13 and 1.15 have no signing)")
+    p.add_argument("--zenoh", default=None, metavar="ENDPOINT",
+                   help="PX4 main's Zenoh bridge too: a client of the app's router at ENDPOINT (tcp/<host>:<port>), "
+                   "tried every 5 s of vehicle time, never reopened once lost (sim.emulator.zenoh)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
 
@@ -115,10 +119,20 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
     rates = _role_rates(a.rate, "--rate")
     grant_max = _role_rates(a.grant_max, "--grant-max")
     faults: dict[str, FaultSpec] = {}
+    zenoh_stall: float | None = None
     for item in a.fault:
         role, _, spec = item.partition(":")
+        if role == "zenoh":
+            key, _, value = spec.partition("=")
+            try:
+                if key.strip() != "stall":
+                    raise ValueError
+                zenoh_stall = float(value)
+            except ValueError:
+                raise ValueError(f"--fault {item!r}: the Zenoh fault is zenoh:stall=SECONDS") from None
+            continue
         if role not in ("api", "gcs") or not spec:
-            raise ValueError(f"--fault {item!r}: expected ROLE:SPEC with ROLE api or gcs")
+            raise ValueError(f"--fault {item!r}: expected ROLE:SPEC with ROLE api, gcs or zenoh")
         faults[role] = parse_fault_spec(spec)
     params: dict[str, float] = {}
     for item in a.param:
@@ -148,7 +162,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         duration=a.duration, tick_s=a.tick, lockstep=a.lockstep or a.lockstep_at_boot,
         lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
         signing_key=a.signing_key,
-        ideal=a.ideal, real_world=a.real_world, legacy_sensors=legacy,
+        ideal=a.ideal, real_world=a.real_world, legacy_sensors=legacy, zenoh=a.zenoh, zenoh_stall=zenoh_stall,
     )
 
 

@@ -48,6 +48,8 @@ class EmulatorConfig:
     ideal: bool = False  # the clean world of before issue 12: exact estimate, no jitter, rate loop without dead time
     real_world: str | None = None  # realistic-world file (default config/realworld/<autopilot>.toml)
     legacy_sensors: bool = False  # --noise / --wander / --latency given: their estimate model instead
+    zenoh: str | None = None  # PX4's Zenoh bridge: the app's router endpoint, tcp/<host>:<port> (PX4 main only)
+    zenoh_stall: float | None = None  # vehicle time [s] from which Zenoh inputs no longer arrive (the stall fault)
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -71,6 +73,22 @@ class EmulatorConfig:
         if self.signing_key is not None and self.autopilot == "px4" and self.px4_version != "main":
             raise ValueError(f"--signing-key: PX4 {self.px4_version} has no MAVLink 2 signing (PX4 1.13 and 1.15 "
                              "do not sign; use --px4-version main or --autopilot ardupilot)")
+        if self.zenoh is not None:
+            proto, _, addr = self.zenoh.partition("/")
+            host, _, port = addr.rpartition(":")
+            if proto not in ("tcp", "udp") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+                raise ValueError(f"--zenoh must be a router endpoint tcp/<host>:<port>, e.g. tcp/127.0.0.1:7447, "
+                                 f"got {self.zenoh!r}")
+            if self.autopilot != "px4" or self.px4_version != "main":
+                raise ValueError("--zenoh: the Zenoh bridge is PX4 main's (use --autopilot px4 --px4-version main)")
+            if self.lockstep_at_boot:
+                raise ValueError("--zenoh: --lockstep-at-boot holds for a MAVLink client; use --lockstep (the Zenoh "
+                                 "samples hold simulated time once the client answers them)")
+        if self.zenoh_stall is not None:
+            if self.zenoh is None:
+                raise ValueError("--fault zenoh:stall=S needs --zenoh ENDPOINT")
+            if not (math.isfinite(self.zenoh_stall) and self.zenoh_stall >= 0.0):
+                raise ValueError(f"--fault zenoh:stall=S: S must be a time >= 0 [s], got {self.zenoh_stall}")
         for role in ("api", "gcs", "truth"):
             url = getattr(self, role)
             if url is not None:

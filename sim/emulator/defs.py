@@ -72,6 +72,7 @@ STATS_ORDER: tuple[str, ...] = (
     "signing_signed_ok", "signing_unsigned", "signing_unsigned_allowed", "signing_bad_signature",
     "signing_replayed", "signing_stale_stream", "fault_out_delayed", "fault_in_delayed",
     "lockstep_noops", "lockstep_boot_timeouts", "lockstep_releases",
+    "zenoh_out", "zenoh_in", "zenoh_in_refused", "zenoh_in_stalled", "zenoh_publish_failed", "zenoh_session_attempts",
 )
 
 

@@ -22,6 +22,7 @@ from sim.emulator.mavlink.side import MavlinkSide
 from sim.emulator.mavlink.telemetry import Telemetry
 from sim.emulator.runner import Runner
 from sim.emulator.world import ToolLoad, World
+from sim.emulator.zenoh.side import ZenohSide
 from sim.rigid_body import RigidBody
 from sim.rotors import QuadRotors
 from sim.scheduler import Scheduler
@@ -58,6 +59,11 @@ class Emulator:
         self.mavlink = MavlinkSide(self.vehicle, self.runner, self.stats, signing_key)
         self.vehicle.sides.append(self.mavlink)
         self.runner.attach(self.mavlink, gate=True)
+        self.zenoh: ZenohSide | None = None
+        if cfg.zenoh is not None:  # PX4's Zenoh bridge beside the MAVLink side; its samples are lockstep's clock
+            self.zenoh = ZenohSide(self.vehicle, self.runner, cfg.zenoh, cfg.zenoh_stall, lockstep=cfg.lockstep)
+            self.vehicle.sides.append(self.zenoh)
+            self.runner.attach(self.zenoh)
 
     # ------------------------------------------------------------------ the vehicle's parts, read through
     @property
@@ -165,6 +171,8 @@ class Emulator:
         out.update(self.vehicle.counters.__dict__)
         out.update(self.vehicle.ap.counters.__dict__)
         out.update(self.scheduler.stats.__dict__)
+        if self.zenoh is not None:
+            out.update(self.zenoh.counters.__dict__)
         return out
 
     def stats_vector(self) -> list[float]:
@@ -181,6 +189,8 @@ class Emulator:
         if self.mavlink.signing_key is not None:
             info["signing"] = self.mavlink.signing_key.fingerprint
         await self.mavlink.start(info)
+        if self.zenoh is not None:
+            await self.zenoh.start(info)
         info.update(speedup=cfg.speedup if math.isfinite(cfg.speedup) else "max", physics_hz=cfg.physics_hz,
                     rate_loop_hz=cfg.physics_hz / self.vehicle.n_ctrl, seed=cfg.seed, lockstep=cfg.lockstep)
         if cfg.lockstep:
@@ -198,3 +208,5 @@ class Emulator:
 
     def close(self) -> None:
         self.mavlink.close()
+        if self.zenoh is not None:
+            self.zenoh.close()

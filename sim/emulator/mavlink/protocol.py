@@ -106,12 +106,14 @@ class Protocol:
         t_sent = self.vehicle.t  # simulated time the message left the client
         sched = self.scheduler
         if sched.lockstep and link.role == "api":
-            self.runner.client_heard(link.conn)  # type: ignore[arg-type]
+            if self.vehicle.cfg.zenoh is None:
+                self.runner.client_heard(link.conn)  # type: ignore[arg-type]
             if msg.get_type() == "COMMAND_LONG" and msg.command == EMU_CMD_LOCKSTEP_RELEASE:
                 sched.release(self.vehicle.t, self.runner.wall_time())  # the client leaves: free-run now, no ACK
                 self.runner.wake()
                 return
-            tb = setpoint_stamp(msg)
+            # with --zenoh, PX4's Zenoh samples are lockstep's clock: no MAVLink setpoint answers a wait
+            tb = setpoint_stamp(msg) if self.vehicle.cfg.zenoh is None else None
             if tb is not None:
                 was_blocked = sched.blocked
                 ts = sched.answer(tb, self.vehicle.t, self.runner.wall_time())

@@ -43,6 +43,8 @@ class Telemetry:
         self.links = links
         self.scheduler = scheduler
         self._stats = stats
+        # ATTITUDE on the API link is lockstep's clock unless PX4's Zenoh samples are (--zenoh)
+        self.lockstep = scheduler.lockstep and vehicle.cfg.zenoh is None
         rw = vehicle.real_world
         self.jitter = rw.jitter if rw is not None else 0.0
         self._seed = vehicle.cfg.seed
@@ -69,7 +71,7 @@ class Telemetry:
             return
         if name == "FT_SENSOR" and link.sensor_codec is not None:
             self.links.send_frame(link, link.sensor_codec.encode(msg))
-        elif name == "ATTITUDE" and link.role == "api" and self.scheduler.lockstep:
+        elif name == "ATTITUDE" and link.role == "api" and self.lockstep:
             tb = int(msg.time_boot_ms)
             self.links.send_frame(link, link.conn.codec.encode(msg),  # type: ignore[union-attr]
                              on_sent=lambda: self.scheduler.attitude_delivered(tb, self.vehicle.t))
