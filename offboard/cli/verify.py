@@ -1,0 +1,219 @@
+"""``offboard verify``: the body the vehicle actually became, measured from a flight (issue 22).
+
+``offboard verify --help`` (:data:`_DESCRIPTION`) says how it is run and what it reports; the method is in
+:mod:`offboard.verification.fit` and docs/verify.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "verify_csv"]
+
+_DESCRIPTION = """``offboard verify``: the body the vehicle actually became, measured from a flight.
+
+Two modes::
+
+    offboard verify --connect URL --arm [fly options] [--tolerance 0.1] [--json] [--out DIR]
+    offboard verify --from-csv FLIGHT.csv [--vehicle FILE] [--desired FILE | desired flags] [--tolerance 0.1]
+
+The first flies the verification task (offboard/tasks/verify.py; the same app and configuration path as
+``offboard fly --task verify``): take off, hold, then per rotational axis 4 x --repeats eta* steps (+A, 0, -A,
+0: both directions) on top of the position hold, each window until the desired body has settled, and pairs of
+z_rho steps (+dz, -dz) along thrust, sized to --max-tilt and the thrust limits. Then it fits, per axis, the
+closed loop the law promises (N eta'' + K_R eta' + K_P (eta - eta*) = 0; along thrust
+m_d u' = -k_T u + (m_d/m)(z_rho - m g cos(phi) cos(theta)) with the vehicle file's drag and rotor lag), by output
+error over the step windows, with 95 % intervals from a jackknife over the windows. The second fits a recorded
+flight; give the desired body and vehicle file it flew with (the same flags).
+
+Only the ratios are identifiable from free flight: eta* steps fix K_P/N and K_R/N, z_rho steps k_T/m_d and 1/m.
+The report gives N, K_R and m_d in the gauge K_P and k_T as desired (docs/verify.md says why and what a
+mis-scaled plant then looks like), and the z_rho gain's mass 1/b against the vehicle file's m.
+
+Exit codes: 0 every ratio within --tolerance; 3 one is not; 2 the record cannot support a fit (no steps, too
+few, saturation, a failsafe, a window that never settled — each named) or a bad configuration; 1 a link error
+before any record; 4 the flight yielded to a mode change.
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    from offboard.config.fly import add_config_arguments
+
+    p = argparse.ArgumentParser(prog="offboard verify", description=_DESCRIPTION,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    v = p.add_argument_group("verification")
+    v.add_argument("--from-csv", default=None, help="verify a recorded flight's CSV (no flight)")
+    v.add_argument("--tolerance", type=float, default=0.10, help="largest |achieved/desired - 1| for exit 0")
+    v.add_argument("--json", action="store_true", help="print the report as JSON (the flight's messages on stderr)")
+    v.add_argument("--out", default=None, help="directory of the PNG and JSON report (default: the log directory)")
+    v.add_argument("--repeats", type=int, default=None, help="(+A, 0, -A, 0) cycles per axis (default 2)")
+    v.add_argument("--thrust-pairs", type=int, default=None, help="(+dz, -dz) z_rho pairs (default 3; 0: none)")
+    v.add_argument("--axes", default=None, help="rotational axes to step, e.g. roll,pitch (default all three)")
+    v.add_argument("--position-hz", dest="position_hz", type=float, default=None,
+                   help="LOCAL_POSITION_NED rate to request [Hz] (default 50): the law's velocity is up to one "
+                        "period old, which the thrust axis shows as a lighter m_d (docs/verify.md)")
+    add_config_arguments(p)
+    return p
+
+
+class _ExitError(Exception):
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``offboard verify`` (see ``offboard verify --help``); returns the exit code."""
+    p = _parser()
+    ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        if ns.from_csv is None:
+            csv_path, flight = _fly(p, ns)
+        else:
+            csv_path, flight = Path(ns.from_csv), None
+        return _verify_and_report(ns, csv_path, flight)
+    except _ExitError as done:
+        return done.code
+
+
+def _config(ns: argparse.Namespace) -> Any:
+    """The flight configuration of ``ns`` with the verify flags in its ``[verify]`` table.
+
+    Raises
+    ------
+    ParameterError
+    """
+    from offboard.config.fly import build_config
+
+    ns.task = "verify"
+    cfg = build_config(ns)
+    over: dict[str, Any] = {}
+    if ns.repeats is not None:
+        over["repeats"] = ns.repeats
+    if ns.thrust_pairs is not None:
+        over["thrust_pairs"] = ns.thrust_pairs
+    if ns.axes is not None:
+        over["axes"] = tuple(a.strip() for a in ns.axes.split(",") if a.strip())
+    if over:
+        from offboard.tasks.verify import VerifyParams
+
+        params = VerifyParams(**{**cfg.task.verify.__dict__, **over})
+        cfg = replace(cfg, task=replace(cfg.task, verify=params))
+    return cfg
+
+
+def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
+    """Fly the verification task; the CSV it wrote and the flight's outcome.
+
+    Raises
+    ------
+    _ExitError
+        2 for an invalid configuration (nothing sent); the flight's code when it left no CSV.
+    """
+    from offboard.cli.fly import make_app
+    from offboard.physics.params import ParameterError
+
+    if ns.connect is None and ns.link is None:
+        p.error("give --connect URL (or --link FILE) to fly the verification, or --from-csv FILE to verify a record")
+    if ns.task not in (None, "verify"):
+        p.error(f"offboard verify flies --task verify, not --task {ns.task}")
+    try:
+        cfg = _config(ns)
+        app = make_app(cfg, out=sys.stderr)
+    except ParameterError as exc:
+        print(f"offboard verify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
+        raise _ExitError(2) from None
+
+    async def run() -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, app.request_stop, f"interrupted ({signal.Signals(sig).name})")
+        return await app.run()
+
+    code = asyncio.run(run())
+    flight = {"exit_code": code, "exit_reason": app.stats.exit_reason, "csv": app.stats.extra.get("csv"),
+              "tlog": app.stats.extra.get("tlog"), "autopilot": app.stats.extra.get("autopilot"),
+              "output": cfg.options.output, "backend": cfg.options.backend, "log_dir": cfg.options.log_dir}
+    if not flight["csv"] or not Path(flight["csv"]).is_file():
+        print(f"offboard verify: the flight left no record ({flight['exit_reason']})", file=sys.stderr)
+        raise _ExitError(code or 1)
+    return Path(flight["csv"]), flight
+
+
+def verify_csv(csv_path: str | Path, cfg: Any, tolerance: float = 0.10) -> Any:
+    """Verify a flight's CSV against the desired body and vehicle file of ``cfg`` (a FlyConfig).
+
+    Returns
+    -------
+    offboard.verification.analysis.Verification
+
+    Raises
+    ------
+    OSError, ValueError
+        When the CSV cannot be read or the tolerance is invalid.
+    """
+    from offboard.verification.analysis import VerifyRules, verify
+    from offboard.verification.fit import ThrustPlant
+    from offboard.verification.record import load_csv
+
+    af = cfg.airframe
+    record = load_csv(csv_path)
+    plant = ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity)
+    return verify(record, cfg.desired, af.mass, plant, VerifyRules(tolerance=tolerance))
+
+
+def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str, Any] | None) -> int:
+    from offboard.physics.params import ParameterError
+    from offboard.verification.analysis import EXIT_REFUSED
+    from offboard.verification.report import plot_windows, table
+
+    try:
+        cfg = _config(ns)
+        v = verify_csv(csv_path, cfg, ns.tolerance)
+    except (OSError, ValueError, ParameterError) as exc:
+        print(f"offboard verify: {exc}", file=sys.stderr)
+        return 2
+    if flight is not None and not str(flight["exit_reason"]).endswith(": complete"):
+        v.problems.insert(0, f"the flight did not complete: {flight['exit_reason']} (exit code "
+                             f"{flight['exit_code']})")
+        v.exit_code = EXIT_REFUSED
+    out_dir = Path(ns.out) if ns.out else csv_path.parent
+    result = v.as_dict()
+    result["csv"] = str(csv_path)
+    result["flight"] = flight
+    result["desired"] = {"mass": cfg.desired.mass, "inertia": cfg.desired.inertia,
+                         "stiffness": cfg.desired.stiffness, "damping_thrust": cfg.desired.damping_thrust,
+                         "damping_rot": cfg.desired.damping_rot}
+    result["vehicle"] = cfg.vehicle_file
+    png = None
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stem = csv_path.name.removesuffix(".gz").removesuffix(".csv")
+        png = plot_windows(v, out_dir / f"{stem}-verify.png", title=f"offboard verify: {csv_path.name}")
+        (out_dir / f"{stem}-verify.json").write_text(json.dumps(result, indent=2), encoding="utf-8")
+    except OSError as exc:
+        print(f"offboard verify: cannot write the report into {out_dir}: {exc}", file=sys.stderr)
+    result["png"] = str(png) if png else None
+    if ns.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(table(v))
+        if png:
+            print(f"plot: {png}")
+    if v.exit_code == EXIT_REFUSED:
+        print("offboard verify: " + "; ".join(v.problems), file=sys.stderr)
+    return v.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

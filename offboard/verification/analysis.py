@@ -1,0 +1,290 @@
+"""From a flight's record to the body the vehicle became: checks, fits, achieved against desired.
+
+:func:`verify` checks that the record can support a fit (each refusal named: no step windows, too few steps in
+a direction, a saturated or unsettled window, an in-flight parameter change, a record that stops before the
+task's end), fits every axis flown (:mod:`offboard.verification.fit`) and compares with the desired body:
+N̂ = K_P/â₀, K̂_R = K_P â₁/â₀ per rotational axis (the gauge K̂_P = K_P, see the fit module), m̂_d = k̄_T/â and the
+thrust input's mass 1/b̂ along thrust (the law promises 1/b = m, the vehicle file's mass). Each comes with a 95 %
+interval from the jackknife over its axis's windows; the verdict is 0 when every ratio achieved / desired is
+within the tolerance, 3 when one is not, 2 when the record was refused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from offboard.physics.params import DesiredPhysics
+from offboard.verification.fit import (
+    AxisFit,
+    ThrustFit,
+    ThrustPlant,
+    Window,
+    fit_rotation,
+    fit_thrust,
+    jackknife,
+    simulate_rotation,
+    simulate_thrust,
+)
+from offboard.verification.record import AXES, FlightRecord, StepWindow, directions, step_windows
+
+__all__ = ["EXIT_FAIL", "EXIT_OK", "EXIT_REFUSED", "Quantity", "Verification", "VerifyRules", "verify"]
+
+EXIT_OK, EXIT_REFUSED, EXIT_FAIL = 0, 2, 3
+DONE_PHASE = "verify_done"
+
+
+@dataclass(frozen=True)
+class VerifyRules:
+    """What a record must offer, and the verdict's tolerance.
+
+    Parameters
+    ----------
+    tolerance : float
+        Largest |achieved / desired − 1| for exit 0, in (0, 1].
+    min_steps : int
+        Fewest steps per direction (up and down) on every axis flown, >= 2 (the jackknife needs 3 windows).
+    max_saturated : float
+        Largest fraction of saturated setpoints in a window, in [0, 1].
+    settle_fraction : float
+        A rotational window has settled when its output's range over its last 0.5 s is below this fraction of
+        its step (at least 0.02 rad), in (0, 1].
+    level : float
+        Confidence level of the intervals, in (0.5, 1).
+    require_done : bool
+        Refuse a record without the task's final phase (``verify_done``): the flight stopped before its end.
+    """
+
+    tolerance: float = 0.10
+    min_steps: int = 2
+    max_saturated: float = 0.02
+    settle_fraction: float = 0.3
+    level: float = 0.95
+    require_done: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tolerance) and 0.0 < self.tolerance <= 1.0):
+            raise ValueError(f"--tolerance must be in (0, 1] (0.1 = 10 %), got {self.tolerance!r}")
+        if not isinstance(self.min_steps, int) or self.min_steps < 2:
+            raise ValueError(f"min_steps must be an integer >= 2, got {self.min_steps!r}")
+        if not 0.0 <= self.max_saturated <= 1.0:
+            raise ValueError(f"max_saturated must be in [0, 1], got {self.max_saturated!r}")
+        if not 0.0 < self.settle_fraction <= 1.0:
+            raise ValueError(f"settle_fraction must be in (0, 1], got {self.settle_fraction!r}")
+        if not 0.5 < self.level < 1.0:
+            raise ValueError(f"level must be in (0.5, 1), got {self.level!r}")
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One achieved quantity against its desired value.
+
+    Attributes
+    ----------
+    name : str
+        ``N_roll``, ``K_R_roll``, … ``m_d``, ``m_thrust``.
+    unit : str
+    desired, achieved : float
+    low, high : float
+        The interval of ``achieved`` at the rules' level.
+    """
+
+    name: str
+    unit: str
+    desired: float
+    achieved: float
+    low: float
+    high: float
+
+    @property
+    def ratio(self) -> float:
+        """achieved / desired."""
+        return self.achieved / self.desired
+
+    @property
+    def ratio_interval(self) -> tuple[float, float]:
+        """The interval of the ratio."""
+        return self.low / self.desired, self.high / self.desired
+
+    def within(self, tolerance: float) -> bool:
+        """|ratio − 1| <= tolerance."""
+        return bool(abs(self.ratio - 1.0) <= tolerance)
+
+    def as_dict(self, tolerance: float) -> dict[str, Any]:
+        lo, hi = self.ratio_interval
+        return {"name": self.name, "unit": self.unit, "desired": self.desired, "achieved": self.achieved,
+                "interval": [self.low, self.high], "ratio": self.ratio, "ratio_interval": [lo, hi],
+                "within_tolerance": self.within(tolerance)}
+
+
+@dataclass
+class Verification:
+    """The outcome of :func:`verify`.
+
+    Attributes
+    ----------
+    exit_code : int
+        0 every ratio within tolerance, 3 one is not, 2 refused (``problems`` says why).
+    quantities : list of Quantity
+    problems : list of str
+        Why the record cannot support a fit (empty unless refused).
+    notes : list of str
+        Axes not flown and the like.
+    rotation : dict of AxisFit
+    thrust : ThrustFit or None
+    curves : dict
+        axis → window → (t, measured, fitted, desired model), for the plot.
+    rules : VerifyRules
+    """
+
+    exit_code: int
+    quantities: list[Quantity] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    rotation: dict[str, AxisFit] = field(default_factory=dict)
+    thrust: ThrustFit | None = None
+    curves: dict[str, dict[str, tuple[np.ndarray, ...]]] = field(default_factory=dict)
+    rules: VerifyRules = field(default_factory=VerifyRules)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: verdict, quantities, fits, problems."""
+        tol = self.rules.tolerance
+        fits: dict[str, Any] = {a: {"a0_per_s2": f.a0, "a1_per_s": f.a1, "bias_rad": f.bias, "rms_rad": f.rms,
+                                    "r_squared": f.r_squared, "windows": len(f.windows)}
+                                for a, f in self.rotation.items()}
+        if self.thrust is not None:
+            f = self.thrust
+            fits["thrust"] = {"a_per_s": f.a, "b_per_kg": f.b, "c_m_s2": f.c, "rms_m_s": f.rms,
+                              "r_squared": f.r_squared, "windows": len(f.windows)}
+        return {"exit_code": self.exit_code,
+                "verdict": {EXIT_OK: "within tolerance", EXIT_FAIL: "outside tolerance",
+                            EXIT_REFUSED: "refused: the record cannot support a fit"}[self.exit_code],
+                "tolerance": tol, "level": self.rules.level,
+                "quantities": [q.as_dict(tol) for q in self.quantities], "fits": fits,
+                "problems": self.problems, "notes": self.notes,
+                "method": "output error over the step windows (variable projection), delete-one-window jackknife "
+                          "intervals; gauge K_P and k_T as desired (docs/verify.md)"}
+
+
+def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold: float, unit: str) -> list[str]:
+    """The problems of one axis's windows."""
+    probs = []
+    up, down = directions(wins, threshold)
+    if up < rules.min_steps or down < rules.min_steps:
+        probs.append(f"too few steps on {name}: {up} up and {down} down of more than {threshold:g} {unit} "
+                     f"(at least {rules.min_steps} each way)")
+    for w in wins:
+        if w.saturated > rules.max_saturated:
+            probs.append(f"saturation in {w.window.name}: {100 * w.saturated:.0f} % of its setpoints saturated "
+                         f"(limit {100 * rules.max_saturated:g} %): smaller steps or a lighter desired body")
+        if w.param_set:
+            probs.append(f"an in-flight parameter change took effect in {w.window.name}: the body changed mid-step")
+        if name != "thrust" and w.tail_spread > max(rules.settle_fraction * abs(w.step), 0.02):
+            probs.append(f"{w.window.name} never settled: {name} still moved {w.tail_spread:.3f} rad over its last "
+                         f"0.5 s (limit {max(rules.settle_fraction * abs(w.step), 0.02):.3f} rad)")
+    return probs
+
+
+def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: ThrustPlant,
+           rules: VerifyRules | None = None) -> Verification:
+    """Check the record, fit every axis it stepped, and compare with ``desired``.
+
+    Parameters
+    ----------
+    record : FlightRecord
+    desired : DesiredPhysics
+        The body the flight asked for (diagonal N, K_P, K̄_R are read from the diagonals).
+    mass : float
+        m [kg], the vehicle file's mass (the law's z_ρ gain is m_d/m).
+    plant : ThrustPlant
+        The vehicle file's drag per mass, rotor lag and gravity.
+    rules : VerifyRules or None
+    """
+    rules = rules or VerifyRules()
+    res = Verification(EXIT_REFUSED, rules=rules)
+    wins = {a: step_windows(record, a) for a in (*AXES, "thrust")}
+    if not any(wins.values()):
+        seen = ", ".join(p or "''" for p in record.phases[:12])
+        where = record.source or "the record"
+        res.problems.append(f"no step windows (phases verify_<roll|pitch|yaw|thrust>_<k>) in {where}: it has only "
+                            f"the phases {seen}; fly offboard verify (or --task verify) to record them")
+        return res
+    if rules.require_done and DONE_PHASE not in record.phase:
+        last = record.phase[-1] if record.phase else ""
+        res.problems.append(f"the record ends in phase {last!r} before {DONE_PHASE}: the flight stopped before the "
+                            "excitation was complete (a failsafe, an abort, a yield or Ctrl-C)")
+    for a, ws in wins.items():
+        if not ws:
+            res.notes.append(f"{a}: no step windows, not verified")
+            continue
+        thr = 0.2 * float(np.median([abs(w.step) for w in ws])) if ws else 0.0
+        res.problems.extend(_check(a, ws, rules, thr, "N" if a == "thrust" else "rad"))
+    if res.problems:
+        return res
+    for i, a in enumerate(AXES):
+        if wins[a]:
+            _rotation(res, a, i, [w.window for w in wins[a]], desired, rules)
+    if wins["thrust"]:
+        _thrust(res, [w.window for w in wins["thrust"]], desired, mass, plant, rules)
+    if res.problems:
+        res.exit_code = EXIT_REFUSED
+        return res
+    res.exit_code = EXIT_OK if all(q.within(rules.tolerance) for q in res.quantities) else EXIT_FAIL
+    return res
+
+
+def _rotation(res: Verification, axis: str, i: int, ws: list[Window], desired: DesiredPhysics,
+              rules: VerifyRules) -> None:
+    n, kp, kr = (float(np.asarray(m)[i, i]) for m in (desired.inertia, desired.stiffness, desired.damping_rot))
+    guess = (kp / n, kr / n)
+    try:
+        fit = fit_rotation(ws, guess)
+        se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1)), kp), _rot_q(fit, kp),
+                           rules.level)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        res.problems.append(f"{axis}: the fit failed ({exc})")
+        return
+    est = _rot_q(fit, kp)
+    res.rotation[axis] = fit
+    res.quantities.append(Quantity(f"N_{axis}", "kg m^2", n, est[0], est[0] - hw[0], est[0] + hw[0]))
+    res.quantities.append(Quantity(f"K_R_{axis}", "N m s/rad", kr, est[1], est[1] - hw[1], est[1] + hw[1]))
+    want = simulate_rotation(ws, *guess)
+    res.curves[axis] = {w: (*fit.curves[w], want[w]) for w in fit.windows}
+    del se
+
+
+def _rot_q(fit: AxisFit, kp: float) -> np.ndarray:
+    """(N̂, K̂_R) in the gauge K̂_P = K_P."""
+    return np.array([kp / fit.a0, kp * fit.a1 / fit.a0])
+
+
+def _thrust(res: Verification, ws: list[Window], desired: DesiredPhysics, mass: float, plant: ThrustPlant,
+            rules: VerifyRules) -> None:
+    kt, md = desired.damping_thrust, desired.mass
+    guess = kt / md
+    try:
+        fit = fit_thrust(ws, guess, plant)
+        _, hw = jackknife(ws, lambda sub: _thrust_q(fit_thrust(sub, fit.a, plant), kt), _thrust_q(fit, kt),
+                          rules.level)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        res.problems.append(f"thrust: the fit failed ({exc})")
+        return
+    est = _thrust_q(fit, kt)
+    if not (est[1] > 0.0 and math.isfinite(est[1])):
+        res.problems.append(f"thrust: the fitted z_rho gain b = {fit.b:.4g} 1/kg is not positive: the z_rho steps "
+                            "did not move the vehicle along thrust as a force would")
+        return
+    res.thrust = fit
+    res.quantities.append(Quantity("m_d", "kg", md, est[0], est[0] - hw[0], est[0] + hw[0]))
+    res.quantities.append(Quantity("m_thrust", "kg", mass, est[1], est[1] - hw[1], est[1] + hw[1]))
+    want = simulate_thrust(ws, guess, plant)
+    res.curves["thrust"] = {w: (*fit.curves[w], want[w]) for w in fit.windows}
+
+
+def _thrust_q(fit: ThrustFit, kt: float) -> np.ndarray:
+    """(m̂_d = k̄_T/â, 1/b̂) [kg] in the gauge k̂_T = k̄_T."""
+    return np.array([kt / fit.a, 1.0 / fit.b if fit.b != 0.0 else math.inf])

@@ -1,0 +1,229 @@
+"""A flight's record as ``offboard verify`` reads it: the CSV's columns it needs and the step windows in it.
+
+Columns (offboard/records/record.py): ``t`` [s, vehicle clock], ``phase``, ``roll, pitch, yaw`` η [rad, ZYX],
+``vx, vy, vz`` [m/s, world NED], ``att_roll, att_pitch, att_yaw`` η* [rad] in force from that cycle on,
+``z_rho`` [N], ``saturated`` (0/1), ``param_set``. A window is a run of rows of one phase ``verify_<axis>_<k>``
+(:func:`offboard.tasks.verify.window_phase`), taken from the last row before it (the state the step starts from).
+"""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from offboard.verification.fit import MIN_SAMPLES, Window
+
+__all__ = ["AXES", "FlightRecord", "StepWindow", "load_csv", "step_windows", "thrust_axis_speed", "with_truth"]
+
+AXES = ("roll", "pitch", "yaw")
+_NEEDED = ("t", "phase", "roll", "pitch", "yaw", "vx", "vy", "vz", "att_roll", "att_pitch", "att_yaw", "z_rho")
+
+
+@dataclass(frozen=True)
+class FlightRecord:
+    """The columns of one flight that the verification uses (rows in time order).
+
+    Attributes
+    ----------
+    t : array (n,)
+        Vehicle time [s].
+    phase : tuple of str
+    euler : array (n, 3)
+        η = (φ, θ, ψ) [rad], ZYX; ψ unwrapped.
+    velocity : array (n, 3)
+        [m/s] world NED.
+    attitude_sp : array (n, 3)
+        η* [rad]; ψ* unwrapped to within π of ψ.
+    z_rho : array (n,)
+        z_ρ [N].
+    saturated : array (n,) of bool
+    param_set : tuple of str
+        Non-empty where an in-flight PARAM_SET took effect.
+    source : str
+        Where it came from (file name, or "truth").
+    """
+
+    t: np.ndarray
+    phase: tuple[str, ...]
+    euler: np.ndarray
+    velocity: np.ndarray
+    attitude_sp: np.ndarray
+    z_rho: np.ndarray
+    saturated: np.ndarray
+    param_set: tuple[str, ...]
+    source: str = ""
+
+    @property
+    def phases(self) -> list[str]:
+        """The distinct phases in order of first appearance."""
+        return list(dict.fromkeys(self.phase))
+
+
+def _float(v: str) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def load_csv(path: str | Path) -> FlightRecord:
+    """Read a flight's CSV (``.csv`` or ``.csv.gz``).
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no such file.
+    ValueError
+        If it lacks a column the verification needs, or has no finite row.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no such CSV: {p}")
+    opener = gzip.open if p.suffix == ".gz" else open
+    rows: list[list[float]] = []
+    phases: list[str] = []
+    sat: list[bool] = []
+    psets: list[str] = []
+    with opener(p, "rt", newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in _NEEDED if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{p}: not a flight CSV of offboard fly (missing columns {', '.join(missing)})")
+        for row in reader:
+            vals = [_float(row[c]) for c in _NEEDED if c != "phase"]
+            if not all(math.isfinite(v) for v in vals):
+                continue
+            rows.append(vals)
+            phases.append(row["phase"] or "")
+            sat.append(row.get("saturated", "0") not in ("", "0"))
+            psets.append(row.get("param_set", "") or "")
+    if not rows:
+        raise ValueError(f"{p}: no row with finite t, attitude, velocity, eta* and z_rho")
+    a = np.array(rows)
+    order = np.argsort(a[:, 0], kind="stable")
+    a = a[order]
+    keep = np.concatenate([[True], np.diff(a[:, 0]) > 0.0])  # a repeated stamp: keep the first
+    a = a[keep]
+    idx = order[keep]
+    euler = a[:, 1:4].copy()
+    euler[:, 2] = np.unwrap(euler[:, 2])
+    att = a[:, 7:10].copy()
+    att[:, 2] = euler[:, 2] + (att[:, 2] - euler[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    return FlightRecord(a[:, 0], tuple(phases[i] for i in idx), euler, a[:, 4:7], att, a[:, 10],
+                        np.array([sat[i] for i in idx]), tuple(psets[i] for i in idx), str(p))
+
+
+def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray) -> FlightRecord:
+    """The record with η and the velocity replaced by a truth trajectory (times [s] on the vehicle clock, ZYX
+    Euler [rad], NED velocity [m/s]) interpolated at the record's times; η*, z_ρ and the phases stay the
+    record's (the inputs the law applied). Rows outside the truth's time span are dropped.
+
+    Raises
+    ------
+    ValueError
+        If the truth does not overlap the record.
+    """
+    t = np.asarray(t, dtype=float)
+    inside = (record.t >= t[0]) & (record.t <= t[-1])
+    if np.count_nonzero(inside) < MIN_SAMPLES:
+        raise ValueError("the truth trajectory does not cover the record")
+    tr = record.t[inside]
+    e = np.asarray(euler, dtype=float).copy()
+    e[:, 2] = np.unwrap(e[:, 2])
+    eu = np.column_stack([np.interp(tr, t, e[:, i]) for i in range(3)])
+    # the truth's yaw branch next to the record's
+    eu[:, 2] += 2.0 * math.pi * np.round((record.euler[inside, 2] - eu[:, 2]) / (2.0 * math.pi))
+    vel = np.column_stack([np.interp(tr, t, np.asarray(velocity)[:, i]) for i in range(3)])
+    ph = tuple(p for p, k in zip(record.phase, inside, strict=True) if k)
+    ps = tuple(p for p, k in zip(record.param_set, inside, strict=True) if k)
+    return replace(record, t=tr, phase=ph, euler=eu, velocity=vel, attitude_sp=record.attitude_sp[inside],
+                   z_rho=record.z_rho[inside], saturated=record.saturated[inside], param_set=ps, source="truth")
+
+
+def thrust_axis_speed(euler: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """u = G₁·ẋ [m/s]: the velocity along the thrust axis G₁ = −R(η) e₃ (upwards for a level vehicle)."""
+    phi, theta, psi = euler[:, 0], euler[:, 1], euler[:, 2]
+    b0 = np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi)
+    b1 = np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi)
+    b2 = np.cos(phi) * np.cos(theta)
+    return -(b0 * velocity[:, 0] + b1 * velocity[:, 1] + b2 * velocity[:, 2])
+
+
+@dataclass(frozen=True)
+class StepWindow:
+    """One window of the record, ready to fit.
+
+    Attributes
+    ----------
+    window : Window
+    axis : str
+        roll, pitch, yaw or thrust.
+    step : float
+        The input's jump at the window's start: Δη* [rad] or Δz_ρ [N].
+    saturated : float
+        Fraction of the window's rows whose setpoint saturated.
+    tail_spread : float
+        Range of the output over the window's last 0.5 s (what a settled window keeps small).
+    param_set : bool
+        An in-flight parameter change took effect inside the window.
+    """
+
+    window: Window
+    axis: str
+    step: float
+    saturated: float
+    tail_spread: float
+    param_set: bool
+
+
+def step_windows(record: FlightRecord, axis: str) -> list[StepWindow]:
+    """The windows ``verify_<axis>_<k>`` of the record, in time order (``axis``: roll, pitch, yaw or thrust).
+
+    Windows with fewer than :data:`~offboard.verification.fit.MIN_SAMPLES` rows are left out."""
+    prefix = f"verify_{axis}_"
+    out: list[StepWindow] = []
+    n = record.t.size
+    i = 0
+    u_thrust = thrust_axis_speed(record.euler, record.velocity) if axis == "thrust" else None
+    while i < n:
+        ph = record.phase[i]
+        if not (ph.startswith(prefix) and ph[len(prefix):].isdigit()):
+            i += 1
+            continue
+        j = i
+        while j < n and record.phase[j] == ph:
+            j += 1
+        s = max(i - 1, 0)
+        sl = slice(s, j)
+        t = record.t[sl]
+        if axis == "thrust":
+            assert u_thrust is not None
+            y = u_thrust[sl]
+            tilt = np.cos(record.euler[sl, 0]) * np.cos(record.euler[sl, 1])
+            inputs = np.column_stack([record.z_rho[sl], tilt])
+            step = float(record.z_rho[i] - record.z_rho[s])
+        else:
+            k = AXES.index(axis)
+            y = record.euler[sl, k]
+            inputs = record.attitude_sp[sl, k].reshape(-1, 1)
+            step = float(record.attitude_sp[i, k] - record.attitude_sp[s, k])
+        if t.size >= MIN_SAMPLES:
+            tail = y[t >= t[-1] - 0.5]
+            out.append(StepWindow(Window(ph, t.copy(), y.copy(), inputs.copy()), axis, step,
+                                  float(np.mean(record.saturated[i:j])), float(np.ptp(tail)),
+                                  any(record.param_set[i:j])))
+        i = j
+    return out
+
+
+def directions(windows: Sequence[StepWindow], threshold: float) -> tuple[int, int]:
+    """(steps up, steps down) among ``windows`` whose |step| exceeds ``threshold``."""
+    up = sum(1 for w in windows if w.step > threshold)
+    down = sum(1 for w in windows if w.step < -threshold)
+    return up, down
