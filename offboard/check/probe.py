@@ -48,6 +48,7 @@ class Spread:
     position_m: tuple[float, float, float] | None
     euler_rad: tuple[float, float, float] | None
     rates_rad_s: tuple[float, float, float] | None
+    refused: int = 0  # samples refused as non-finite (or from a clock that went back)
 
 
 def _std3(rows: list[tuple[float, float, float]], unwrap_last: bool = False) -> tuple[float, float, float] | None:
@@ -92,6 +93,7 @@ class Probe:
         self._ns = local_clock
         self.window: tuple[float, float] | None = None  # vehicle time [s] of the measuring window
         self.attitudes: list[Attitude] = []
+        self.refused: list[str] = []  # samples the telemetry state refused (non-finite, a clock that went back)
         self.positions: list[LocalPosition] = []
         self.messages: dict[int, MessageTally] = {}
         self.sequence = _Sequence()
@@ -151,13 +153,15 @@ class Probe:
 
     # ------------------------------------------------------------------ the sample sink
     def on_attitude(self, att: Attitude, local: float, arrival: float) -> None:
-        self.state.update_attitude(att, local)
-        if self._inside(att.t):
+        if not self.state.update_attitude(att, local):
+            self.refused.append(self.state.fault or "bad ATTITUDE")  # non-finite: never a figure of the spread
+        elif self._inside(att.t):
             self.attitudes.append(att)
 
     def on_position(self, pos: LocalPosition, local: float) -> None:
-        self.state.update_position(pos, local)
-        if self._inside(pos.t):
+        if not self.state.update_position(pos, local):
+            self.refused.append(self.state.fault or "bad LOCAL_POSITION_NED")
+        elif self._inside(pos.t):
             self.positions.append(pos)
 
     def on_wrench(self, w: Any, local: float) -> None:
@@ -186,11 +190,11 @@ class Probe:
 
     # ------------------------------------------------------------------ figures
     def spread(self) -> Spread:
-        """The estimate's spread over the window."""
+        """The estimate's spread over the window (finite samples only: the state refuses the others)."""
         return Spread(len(self.positions), len(self.attitudes),
                       _std3([p.position for p in self.positions]),
                       _std3([a.euler for a in self.attitudes], unwrap_last=True),
-                      _std3([a.rates for a in self.attitudes]))
+                      _std3([a.rates for a in self.attitudes]), len(self.refused))
 
     def message_rates(self) -> dict[int, tuple[str, float, float]]:
         """Per message id over the window: (name, frames per second [Hz], bytes per second [B/s])."""

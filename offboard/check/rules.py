@@ -265,7 +265,11 @@ def spread_line(sp: Spread, landed: bool | None, armed: bool | None, reach_toler
     """The estimate's spread while on the ground: position against the hover reach rule, attitude and rates."""
     data: dict[str, Any] = {"position_std_m": sp.position_m, "euler_std_rad": sp.euler_rad,
                             "rates_std_rad_s": sp.rates_rad_s, "samples_position": sp.samples_position,
-                            "samples_attitude": sp.samples_attitude}
+                            "samples_attitude": sp.samples_attitude, "samples_refused": sp.refused}
+    if sp.refused:
+        return CheckLine("estimate spread", FAIL, f"{sp.refused} attitude/position samples refused (non-finite "
+                         "values, or a clock that went back)", "a vehicle that sends NaN cannot be flown: check its "
+                         "estimator; a reboot: check again", data)
     if sp.position_m is None or sp.euler_rad is None or sp.rates_rad_s is None:
         return CheckLine("estimate spread", FAIL, f"too few samples ({sp.samples_position} positions, "
                          f"{sp.samples_attitude} attitudes) in the window", "wait for the estimate (ArduPilot: the "
@@ -293,6 +297,10 @@ def accuracy_line(acc: dict[str, Any] | None, pers: Personality) -> CheckLine:
                          {})
     flags = int(acc["flags"])
     missing = [n for bit, n in ESTIMATE_FLAG_NAMES.items() if not flags & bit]
+    unreported = sorted(k for k, v in acc.items() if isinstance(v, float) and not math.isfinite(v))
+    if unreported:
+        return CheckLine("autopilot accuracy", WARN, f"{msg}: {', '.join(unreported)} not finite (not reported)",
+                         "the estimator's own figures are missing: judge it by the spread line", acc)
     if pers.name == "px4":
         ratios = {k: acc[k] for k in ("vel_ratio", "pos_horiz_ratio", "pos_vert_ratio")}
         text = (f"{msg}: horizontal accuracy {acc['pos_horiz_accuracy_m']:.2f} m, vertical "

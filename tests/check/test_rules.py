@@ -107,6 +107,9 @@ def test_the_estimates_spread():
     shaky = Spread(150, 750, (0.01, 0.02, 0.01), (0.06, 0.002, 0.003), (0.01, 0.01, 0.01))
     assert spread_line(shaky, True, False, 0.5).verdict == "FAIL"
     assert spread_line(Spread(1, 0, None, None, None), True, False, 0.5).verdict == "FAIL"
+    nan = spread_line(Spread(150, 750, (0.01, 0.02, 0.01), (0.002, 0.002, 0.003), (0.01, 0.01, 0.01), 3), True,
+                      False, 0.5)
+    assert nan.verdict == "FAIL" and "3 attitude/position samples refused" in nan.text
 
 
 def test_the_autopilots_accuracy_report():
@@ -122,6 +125,8 @@ def test_the_autopilots_accuracy_report():
     assert accuracy_line(ekf, ARDUPILOT).verdict == "ok"
     assert accuracy_line({**ekf, "velocity_variance": 0.9, "compass_variance": 0.85}, ARDUPILOT).verdict == "FAIL"
     assert accuracy_line(None, ARDUPILOT).verdict == "warn"
+    nan = accuracy_line({**px4, "vel_ratio": float("nan")}, PX4)
+    assert nan.verdict == "warn" and "vel_ratio not finite" in nan.text
 
 
 def test_rate_loop_figures_marked_by_offboard_identify(tmp_path):
