@@ -30,14 +30,17 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check offboard sim tests bench
+	RUFF_CACHE_DIR=out/.ruff_cache $(VENV)/bin/ruff check offboard sim tests bench
 
-# Every cell of the fault matrix is a test of this run; their measured outcomes become docs/faults.md.
+# Every cell of the fault matrix is a test of this run; their measured outcomes go to out/faults.md, which fails the
+# run if a cell has no result (make faults is the one that updates docs/faults.md). The run writes in the tree only
+# under out/ (and Python's __pycache__): hypothesis's database and ruff's cache there too, no pytest cache (unread).
 test: $(STAMP) lint
 	@mkdir -p out; rm -rf out/faults
 	@# the lockstep pool on TEST_WORKERS workers, the wall_time tests beside it (tests/suite.py)
-	@FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m tests.suite --workers $(TEST_WORKERS) --dist $(TEST_DIST); \
-	  rc=$$?; if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults docs/faults.md || rc=$$?; fi; exit $$rc
+	@FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci HYPOTHESIS_STORAGE_DIRECTORY="$(CURDIR)/out/.hypothesis" \
+	  PYTEST_ADDOPTS="-p no:cacheprovider" $(PY) -m tests.suite --workers $(TEST_WORKERS) --dist $(TEST_DIST); \
+	  rc=$$?; if [ $$rc -eq 0 ]; then $(PY) -m tests.faults.report out/faults out/faults.md || rc=$$?; fi; exit $$rc
 
 demo: $(STAMP)
 	$(PY) -m offboard.cli demo --out out/demo
@@ -45,10 +48,12 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
-# The fault matrix alone: every cell (make test runs them too), its measured outcome written to docs/faults.md.
+# The fault matrix alone: every cell (make test runs them too), its measured outcome written to docs/faults.md (the
+# one target that updates it).
 faults: $(STAMP)
-	rm -rf out/faults
-	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci $(PY) -m pytest -q -n $(TEST_WORKERS) --dist $(TEST_DIST) tests/faults
+	@mkdir -p out; rm -rf out/faults
+	FAULTS_OUT=out/faults HYPOTHESIS_PROFILE=ci HYPOTHESIS_STORAGE_DIRECTORY="$(CURDIR)/out/.hypothesis" \
+	  $(PY) -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist $(TEST_DIST) tests/faults
 	$(PY) -m tests.faults.report out/faults docs/faults.md
 # issue 12's acceptance on the realistic emulator, 5 seeds per personality (long: ~80 flights); writes
 # docs/realworld-figures.md

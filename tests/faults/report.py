@@ -1,8 +1,9 @@
-"""Write docs/faults.md from the cells a ``make faults`` run measured (``FAULTS_OUT``'s ``<cell id>.json``).
+"""Write the fault matrix's report from the cells one run measured (``FAULTS_OUT``'s ``<cell id>.json``).
 
-Usage: ``python -m tests.faults.report OUT_DIR docs/faults.md``. Every cell of :mod:`tests.faults.cells` (and the
+Usage: ``python -m tests.faults.report OUT_DIR REPORT.md``. ``make faults`` writes docs/faults.md with it, ``make
+test`` out/faults.md (the tree is not touched by a test run). Every cell of :mod:`tests.faults.cells` (and the
 NaN/Inf cells of :mod:`tests.faults.test_nonfinite_cells`) must have a result; a missing one is an error (the run
-did not try it).
+did not try it) and nothing is written.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from tests.faults.test_nonfinite_cells import CELLS as NONFINITE_CELLS
 
 HEAD = """# The fault matrix: every cell tried
 
-Written by `make faults` (`tests/faults/report.py`) from the outcomes the cells measured in that run; every cell
-is also a test of `make test` (`tests/faults/`). Generated {when} UTC. Source of every figure: that run.
+Written by `tests/faults/report.py` from the outcomes the cells measured in one run: `make faults` writes
+docs/faults.md, `make test` (every cell is one of its tests, `tests/faults/`) out/faults.md. Generated {when} UTC.
+Source of every figure: that run.
 
 Each cell asserts: no crash, no non-finite setpoint, its expected outcome, and that the summary counts what was
 refused. Outcomes: **same** = every setpoint bit for bit the recorded flight's (hostile traffic injected into a
