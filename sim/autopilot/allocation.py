@@ -13,7 +13,12 @@ motor model) as columns (roll, pitch, yaw, collective T = −thrust z).
 
 :func:`rotor_params` derives the ``CA_ROTOR*`` values from a vehicle file (positions, KM = spin × torque
 coefficient, CT = max thrust per rotor), so that the allocation is exact for the emulated airframe: with these
-values :func:`px4_mixer` gives the airframe's own mixer columns."""
+values :func:`px4_mixer` gives the airframe's own mixer columns. The real SIH build's values (PX4 main 02e73e3b
+SITL, airframe 10040, read over MAVLink on 2026-12-24) are rotors at (±1, ±1, 0) m, KM ±0.05, CT 6.5, CA_METHOD 2
+(sequential desaturation), beside SIH_T_MAX 5.0 N, SIH_Q_MAX 0.1 N m, SIH_L_ROLL = SIH_L_PITCH 0.2 m: the same
+normalised allocation as the emulator's for that airframe (only the shape survives the normalisation;
+tests/sim/test_autopilot_allocation.py). The saturation is the emulator's mixer's, not PX4's sequential
+desaturation: the two agree while no motor saturates."""
 
 from __future__ import annotations
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from dataclasses import dataclass, field
 
@@ -81,6 +82,9 @@ class EmulatorConfig:
                                  f"got {self.zenoh!r}")
             if self.autopilot != "px4" or self.px4_version != "main":
                 raise ValueError("--zenoh: the Zenoh bridge is PX4 main's (use --autopilot px4 --px4-version main)")
+            if importlib.util.find_spec("zenoh") is None:
+                raise ValueError("--zenoh needs eclipse-zenoh, which is not installed: "
+                                 "pip install 'idapbc-offboard[zenoh]'")
             if self.lockstep_at_boot:
                 raise ValueError("--zenoh: --lockstep-at-boot holds for a MAVLink client; use --lockstep (the Zenoh "
                                  "samples hold simulated time once the client answers them)")

@@ -3,9 +3,9 @@ the MAVLink side, a :class:`~sim.emulator.core.LinkSide` beside it.
 
 * Session: a Zenoh client of the app's router at the endpoint (``--zenoh tcp/127.0.0.1:7447``), tried at vehicle
   time 0 and every 5 s of vehicle time until a router answers (as PX4 does: "Unable to open session, make sure
-  zenohd is running"). Once open it is never reopened: when the router is gone (looked at every 0.5 s of
-  vehicle time) every publish fails from then on, said once on stderr, counted (``zenoh_publish_failed``); PX4
-  must be restarted for a new session.
+  zenohd is running"). Once open it is never reopened: when the router is gone (its transport closes; also
+  looked at every 0.5 s of vehicle time) every publish fails from then on, said once on stderr, counted
+  (``zenoh_publish_failed``); PX4 must be restarted for a new session.
 * Tokens: PX4's node token and one ``MP`` token per output, one ``MS`` per input, at the type hashes of PX4 main
   02e73e3b (:mod:`sim.emulator.zenoh.messages`).
 * Outputs (after the boot's telemetry stage): ``vehicle_angular_velocity`` 250 Hz, ``vehicle_odometry`` 125 Hz
@@ -197,10 +197,21 @@ class ZenohSide:
             keep.append(lv.declare_token(tok.key))
             key = data_key(tok.domain, tok.topic, tok.type_name, tok.type_hash)
             keep.append(session.declare_subscriber(key, lambda s, n=inp.name: self._received(n, s)))
+        # the router's transport closing: lost at once (zenoh's client would reconnect by itself; PX4's does not)
+        keep.append(session.info.declare_transport_events_listener(self._transport_event, history=False))
         self.session, self.zid, self._publishers, self._keep = session, zid, pubs, keep
 
+    def _transport_event(self, event: Any) -> None:
+        """On a Zenoh thread: a transport opened or closed; a closed one loses the session (on the loop)."""
+        import zenoh
+
+        loop = self._loop
+        if event.kind == zenoh.SampleKind.DELETE and loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._lose)
+
     def _lose(self) -> None:
-        if self.lost:
+        if self.lost or self.session is None:
             return
         self.lost = True
         print(f"emulator: zenoh: the router at {self.endpoint} is gone (t = {self.vehicle.t:.3f} s); PX4's zenoh "

@@ -7,12 +7,15 @@ simulated time moves only as it answers; arming and OFFBOARD go over MAVLink."""
 
 from __future__ import annotations
 
+import asyncio
 import math
 import struct
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 
 import pytest
+
+pytest.importorskip("zenoh", reason="the optional extra zenoh (eclipse-zenoh) is not installed")
 
 from offboard.config.airframe import load_airframe
 from offboard.config.paths import config_dir
@@ -161,7 +164,7 @@ async def _stats_until(truth: Truth, before: dict[str, float]) -> dict[str, floa
     return st
 
 
-@pytest.mark.parametrize("zenoh_vehicle", [("--fault", "zenoh:stall=3", "--lockstep-timeout", "0.2")],
+@pytest.mark.parametrize("zenoh_vehicle", [("--fault", "zenoh:stall=3", "--lockstep-timeout", "0.2", "--speedup", "2")],
                          indirect=True)
 async def test_a_stalled_router_link_loses_offboard_and_the_outputs_go_on(zenoh_vehicle) -> None:
     router, _emu, truth, api = zenoh_vehicle
@@ -176,3 +179,47 @@ async def test_a_stalled_router_link_loses_offboard_and_the_outputs_go_on(zenoh_
     await router.until(lambda: len(router.samples["vehicle_angular_velocity"]) > n + 50)  # outputs go on
     st = await truth.stats()
     assert st["zenoh_in_stalled"] > 0 and st["lockstep_timeouts"] >= 1
+
+
+async def _stderr_until(emu, needle: str, timeout: float = 60.0) -> str:
+    """The first stderr line of the emulator holding ``needle`` (looked at every 10 ms of wall time)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout
+    while loop.time() < end:
+        line = next((ln for ln in emu.stderr if needle in ln), None)
+        if line is not None:
+            return line
+        await asyncio.sleep(0.01)
+    raise TimeoutError(f"no emulator line with {needle!r}: {''.join(emu.stderr)[-1500:]}")
+
+
+@pytest.mark.wall_time("the app's router comes up and goes at moments of wall time: the subject is the retry and "
+                       "the lost session, which no lockstep client drives")
+async def test_the_session_is_tried_every_5_s_of_vehicle_time_and_never_reopened() -> None:
+    endpoint = free_endpoint()
+    async with start_emulator("--autopilot", "px4", "--px4-version", "main", "--zenoh", endpoint,
+                              "--speedup", "4") as emu:
+        truth = await Truth.open(emu.truth_url)
+        try:
+            await _stderr_until(emu, "unable to open session")  # the first try, at vehicle time 0: no router yet
+            router = Router.open(endpoint)
+            try:
+                await router.until(lambda: len(router.samples.get("vehicle_angular_velocity", ())) > 10)
+                first = router.samples["vehicle_angular_velocity"][0].values["timestamp"] * 1e-6
+                assert 5.0 <= first < 5.1, first  # the second try, 5 s of vehicle time after the first
+                assert sum("unable to open session" in ln for ln in emu.stderr) == 1
+            finally:
+                router.close()
+            gone = await _stderr_until(emu, "is gone")
+            t_gone = float(gone.split("t = ")[1].split(" s")[0])
+            again = Router.open(endpoint)  # a router again on the same endpoint: PX4 does not come back
+            try:
+                await truth.until_time(t_gone + 6.0)  # more than one retry period of vehicle time
+                assert not again.samples and not again.px4_topics("MP")
+            finally:
+                again.close()
+            st = await truth.stats()
+            assert st["zenoh_session_attempts"] == 2 and st["zenoh_publish_failed"] > 250 * 5
+            assert sum("is gone" in ln for ln in emu.stderr) == 1  # said once
+        finally:
+            truth.close()
