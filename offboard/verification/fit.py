@@ -168,6 +168,8 @@ class AxisFit:
         K_P/N [1/s²] and K̄_R/N [1/s].
     bias : float
         β [rad]: the steady offset of η from η*.
+    delay : float
+        δ [s] the fit was given: the measurement at t is the body at t − δ.
     rms : float
         Residual rms [rad].
     r_squared : float
@@ -180,6 +182,7 @@ class AxisFit:
     a0: float
     a1: float
     bias: float
+    delay: float
     rms: float
     r_squared: float
     windows: tuple[str, ...]
@@ -198,6 +201,8 @@ class ThrustFit:
         1/m [1/kg], the gain of z_ρ.
     c : float
         Offset [m/s²] at the mean z_ρ of the windows (thrust-model error, unmodelled steady force).
+    delay : float
+        δ [s] of the velocity measurement the fit was given (as :class:`AxisFit`).
     rms, r_squared, windows, curves
         As :class:`AxisFit` (rms in m/s).
     """
@@ -205,6 +210,7 @@ class ThrustFit:
     a: float
     b: float
     c: float
+    delay: float
     rms: float
     r_squared: float
     windows: tuple[str, ...]
@@ -223,7 +229,8 @@ def _grids(windows: Sequence[Window], dt: float) -> _Grids:
     return [(w, *w.grid(dt)) for w in windows]
 
 
-def _rot_columns(a0: float, a1: float, grids: _Grids, dt: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _rot_columns(a0: float, a1: float, grids: _Grids, dt: float, delay: float = 0.0,
+                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Per window: the known part (η* forced response) and the columns [β, η₀, η̇₀] at the record's times."""
     sys_ = _rot_system(a0, a1, dt)
     b = np.array([0.0, a0])
@@ -234,8 +241,9 @@ def _rot_columns(a0: float, a1: float, grids: _Grids, dt: float) -> tuple[list[n
         yb = sys_.forced(b, np.ones(k))
         ye = sys_.free(np.array([1.0, 0.0]), k)
         yv = sys_.free(np.array([0.0, 1.0]), k)
-        known.append(np.interp(w.t, g, yk))
-        cols.append(np.column_stack([np.interp(w.t, g, c) for c in (yb, ye, yv)]))
+        tm = w.t - delay  # the measurement at t is the body at t − δ
+        known.append(np.interp(tm, g, yk))
+        cols.append(np.column_stack([np.interp(tm, g, c) for c in (yb, ye, yv)]))
     return known, cols
 
 
@@ -282,7 +290,7 @@ def _r_squared(ys: Sequence[np.ndarray], res: np.ndarray) -> float:
     return 1.0 - float(np.sum(res * res)) / var if var > 0.0 else math.nan
 
 
-def fit_rotation(windows: Sequence[Window], guess: tuple[float, float]) -> AxisFit:
+def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: float = 0.0) -> AxisFit:
     """Fit (a₀, a₁, β) of one rotational axis over its windows (module docstring).
 
     Parameters
@@ -291,6 +299,9 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float]) -> AxisF
         The axis's step windows (input: η* on the axis).
     guess : (a₀, a₁)
         Start of the search: the desired body's K_P/N [1/s²] and K̄_R/N [1/s].
+    delay : float
+        δ [s], known: the measurement at t is the body at t − δ (0: the record's stamps are the body's). Not
+        fitted: over step windows δ trades off against a₀ (a free δ moved N̂ by 20 % on a clean record).
 
     Raises
     ------
@@ -307,26 +318,26 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float]) -> AxisF
 
     def resid(p: np.ndarray) -> np.ndarray:
         a0, a1 = np.exp(np.clip(p, -20.0, 20.0))
-        known, cols = _rot_columns(a0, a1, grids, dt)
+        known, cols = _rot_columns(a0, a1, grids, dt, delay)
         return _solve_linear(ys, known, cols, 1)[1]
 
     sol = optimize.least_squares(resid, np.log(np.asarray(guess, dtype=float)), method="lm", xtol=1e-10,
                                  ftol=1e-12)
     a0, a1 = (float(x) for x in np.exp(sol.x))
-    known, cols = _rot_columns(a0, a1, grids, dt)
+    known, cols = _rot_columns(a0, a1, grids, dt, delay)
     theta, res = _solve_linear(ys, known, cols, 1)
     curves = {w.name: (w.t, w.y, kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
     rms = float(np.sqrt(np.mean(res * res)))
-    return AxisFit(a0, a1, float(theta[0]), rms, _r_squared(ys, res), tuple(w.name for w in windows), curves)
+    return AxisFit(a0, a1, float(theta[0]), delay, rms, _r_squared(ys, res), tuple(w.name for w in windows), curves)
 
 
-def simulate_rotation(windows: Sequence[Window], a0: float, a1: float) -> dict[str, np.ndarray]:
+def simulate_rotation(windows: Sequence[Window], a0: float, a1: float, delay: float = 0.0) -> dict[str, np.ndarray]:
     """Each window's best response of the body (a₀, a₁): its initial state and offset solved by least squares, the
     rates fixed (the desired body's overlay in the report's plot). Keys: window names; values on the record's
     times."""
     dt = _dt(windows)
-    known, cols = _rot_columns(a0, a1, _grids(windows, dt), dt)
+    known, cols = _rot_columns(a0, a1, _grids(windows, dt), dt, delay)
     theta, _ = _solve_linear([w.y for w in windows], known, cols, 1)
     return {w.name: kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j]
             for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
@@ -360,7 +371,7 @@ class ThrustPlant:
             raise ValueError(f"thrust plant gravity must be > 0, got {self.gravity!r}")
 
 
-def _thrust_columns(a: float, grids: _Grids, dt: float, plant: ThrustPlant, z_ref: float,
+def _thrust_columns(a: float, grids: _Grids, dt: float, plant: ThrustPlant, z_ref: float, delay: float = 0.0,
                     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Per window: the known part (tilt input, steady start) and the columns [b, c, u₀] at the record's times."""
     dm, tm, g = plant.drag_per_mass, plant.motor_lag, plant.gravity
@@ -384,12 +395,13 @@ def _thrust_columns(a: float, grids: _Grids, dt: float, plant: ThrustPlant, z_re
             y0 = sys_.free(np.array([1.0]), k)
         ybz = sys_.forced(b_in, zc)
         yc = sys_.forced(b_in, np.ones(k))
-        known.append(np.interp(w.t, gr, yk))
-        cols.append(np.column_stack([np.interp(w.t, gr, c) for c in (ybz, yc, y0)]))
+        tm = w.t - delay
+        known.append(np.interp(tm, gr, yk))
+        cols.append(np.column_stack([np.interp(tm, gr, c) for c in (ybz, yc, y0)]))
     return known, cols
 
 
-def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant) -> ThrustFit:
+def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, delay: float = 0.0) -> ThrustFit:
     """Fit (a, b, c) of the thrust axis over the z_ρ windows (module docstring).
 
     Parameters
@@ -400,6 +412,8 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant) -> T
         Start of the search: the desired body's k̄_T/m_d [1/s].
     plant : ThrustPlant
         The vehicle file's drag, rotor lag and gravity.
+    delay : float
+        δ [s] of the velocity measurement, known (as :func:`fit_rotation`).
 
     Raises
     ------
@@ -417,25 +431,26 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant) -> T
 
     def resid(p: np.ndarray) -> np.ndarray:
         a = float(np.exp(np.clip(p[0], -20.0, 20.0)))
-        known, cols = _thrust_columns(a, grids, dt, plant, z_ref)
+        known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay)
         return _solve_linear(ys, known, cols, 2)[1]
 
     sol = optimize.least_squares(resid, np.array([math.log(guess)]), method="lm", xtol=1e-10, ftol=1e-12)
     a = float(np.exp(sol.x[0]))
-    known, cols = _thrust_columns(a, grids, dt, plant, z_ref)
+    known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay)
     theta, res = _solve_linear(ys, known, cols, 2)
     curves = {w.name: (w.t, w.y, kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
     rms = float(np.sqrt(np.mean(res * res)))
-    return ThrustFit(a, float(theta[0]), float(theta[1]), rms, _r_squared(ys, res), tuple(w.name for w in windows),
-                     curves)
+    return ThrustFit(a, float(theta[0]), float(theta[1]), delay, rms, _r_squared(ys, res),
+                     tuple(w.name for w in windows), curves)
 
 
-def simulate_thrust(windows: Sequence[Window], a: float, plant: ThrustPlant) -> dict[str, np.ndarray]:
+def simulate_thrust(windows: Sequence[Window], a: float, plant: ThrustPlant, delay: float = 0.0,
+                    ) -> dict[str, np.ndarray]:
     """As :func:`simulate_rotation` for the thrust axis at a fixed ``a`` [1/s] (b, c and u₀ solved)."""
     dt = _dt(windows)
     z_ref = float(np.mean(np.concatenate([w.inputs[:, 0] for w in windows])))
-    known, cols = _thrust_columns(a, _grids(windows, dt), dt, plant, z_ref)
+    known, cols = _thrust_columns(a, _grids(windows, dt), dt, plant, z_ref, delay)
     theta, _ = _solve_linear([w.y for w in windows], known, cols, 2)
     return {w.name: kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j]
             for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}

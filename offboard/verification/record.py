@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import gzip
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -19,7 +19,8 @@ import numpy as np
 
 from offboard.verification.fit import MIN_SAMPLES, Window
 
-__all__ = ["AXES", "FlightRecord", "StepWindow", "load_csv", "step_windows", "thrust_axis_speed", "with_truth"]
+__all__ = ["AXES", "FlightRecord", "StepWindow", "directions", "load_csv", "step_windows", "thrust_axis_speed",
+           "truth_latency", "with_truth"]
 
 AXES = ("roll", "pitch", "yaw")
 _NEEDED = ("t", "phase", "roll", "pitch", "yaw", "vx", "vy", "vz", "att_roll", "att_pitch", "att_yaw", "z_rho")
@@ -119,10 +120,13 @@ def load_csv(path: str | Path) -> FlightRecord:
                         np.array([sat[i] for i in idx]), tuple(psets[i] for i in idx), str(p))
 
 
-def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray) -> FlightRecord:
+def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray,
+               latency: tuple[float, float] = (0.0, 0.0)) -> FlightRecord:
     """The record with η and the velocity replaced by a truth trajectory (times [s] on the vehicle clock, ZYX
-    Euler [rad], NED velocity [m/s]) interpolated at the record's times; η*, z_ρ and the phases stay the
-    record's (the inputs the law applied). Rows outside the truth's time span are dropped.
+    Euler [rad], NED velocity [m/s]) interpolated at the record's times less ``latency`` (attitude, velocity
+    [s]: what a noise-free estimate with the record's own latency would have reported, see
+    :func:`truth_latency`); η*, z_ρ and the phases stay the record's (the inputs the law applied). Rows outside
+    the truth's time span are dropped.
 
     Raises
     ------
@@ -136,14 +140,48 @@ def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity:
     tr = record.t[inside]
     e = np.asarray(euler, dtype=float).copy()
     e[:, 2] = np.unwrap(e[:, 2])
-    eu = np.column_stack([np.interp(tr, t, e[:, i]) for i in range(3)])
+    eu = np.column_stack([np.interp(tr - latency[0], t, e[:, i]) for i in range(3)])
     # the truth's yaw branch next to the record's
     eu[:, 2] += 2.0 * math.pi * np.round((record.euler[inside, 2] - eu[:, 2]) / (2.0 * math.pi))
-    vel = np.column_stack([np.interp(tr, t, np.asarray(velocity)[:, i]) for i in range(3)])
+    vel = np.column_stack([np.interp(tr - latency[1], t, np.asarray(velocity)[:, i]) for i in range(3)])
     ph = tuple(p for p, k in zip(record.phase, inside, strict=True) if k)
     ps = tuple(p for p, k in zip(record.param_set, inside, strict=True) if k)
     return replace(record, t=tr, phase=ph, euler=eu, velocity=vel, attitude_sp=record.attitude_sp[inside],
                    z_rho=record.z_rho[inside], saturated=record.saturated[inside], param_set=ps, source="truth")
+
+
+def truth_latency(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray,
+                  search: tuple[float, float] = (-0.03, 0.06), step: float = 2.5e-4) -> tuple[float, float]:
+    """The record's latency against a truth trajectory [s]: (attitude, velocity along thrust), each the shift L
+    that makes the truth at t − L closest (rms) to the record at t over its verify windows.
+
+    The attitude's L is taken on roll and pitch, the velocity's on u along thrust (a held 50 Hz velocity lags
+    by about half its period more than the 250 Hz attitude).
+
+    Raises
+    ------
+    ValueError
+        If the record has no verify window inside the truth's span.
+    """
+    t = np.asarray(t, dtype=float)
+    rows = np.array([p.startswith("verify_") for p in record.phase]) & (record.t >= t[0] - search[0]) & \
+        (record.t <= t[-1] - search[1])
+    if np.count_nonzero(rows) < MIN_SAMPLES:
+        raise ValueError("no verify window inside the truth's time span")
+    tr = record.t[rows]
+    e = np.asarray(euler, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    u_true = thrust_axis_speed(e, v)
+    u_rec = thrust_axis_speed(record.euler[rows], record.velocity[rows])
+    shifts = np.arange(search[0], search[1] + 0.5 * step, step)
+
+    def best(cost: Callable[[float], float]) -> float:
+        return float(shifts[int(np.argmin([cost(L) for L in shifts]))])
+
+    att = best(lambda L: float(sum(np.mean((np.interp(tr - L, t, e[:, i]) - record.euler[rows, i]) ** 2)
+                                   for i in (0, 1))))
+    vel = best(lambda L: float(np.mean((np.interp(tr - L, t, u_true) - u_rec) ** 2)))
+    return att, vel
 
 
 def thrust_axis_speed(euler: np.ndarray, velocity: np.ndarray) -> np.ndarray:

@@ -1,0 +1,168 @@
+"""``offboard verify``'s acceptance (issue 22), flown against the emulator in lockstep: the figures of docs/verify.md.
+
+Parts (``--parts``, default all):
+
+* ``ideal``: the clean world (``--ideal``, quad_x_ideal.toml), K_P = diag(16, 16, 4), K̄_R = (8, 8, 4),
+  N = 0.3 / 1 / 3 I paired with m_d = 0.5 / 1 / 2 kg (k̄_T = 2 m_d: the same 2 1/s thrust-axis pole), at 250 Hz and
+  at 1 kHz (``--rate 1000 --position-hz 250``); the N = I flight flown twice to compare the reports bit for bit.
+* ``misconfig``: N = I, m_d = 1 kg flown with a vehicle file whose inertia is 1.3 × the emulator's (J 30 % off),
+  on the actuator path (PX4 1.13, where J turns the law's ω̇ into a torque: N̂ should move to N/1.3) and on the
+  rates path (where J cancels out of ω_sp = ω + T_r J⁻¹τ̄: N̂ should not move), beside the correct file.
+* ``realworld``: the realistic world of each personality (PX4-like rates, PX4 1.13 actuator, ArduPilot-like
+  rates), seeds 1–5, N = I, m_d = 1 kg: each report's ratios and intervals, and the fit of the emulator's truth
+  read with the record's own latency (record.truth_latency) — "the value the truth implies" — and whether each
+  interval contains it.
+
+Each flight is ``offboard verify --json`` as a user runs it, its own emulator (``python -m sim``, lockstep,
+``--truth-rate 250``); ``--jobs`` flights at once. Prints one JSON line per flight and a summary, writes every
+result into ``--out`` (JSON). Usage: ``python bench/verify.py [--parts ideal,misconfig,realworld] [--seeds 5]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from offboard.cli.verify import _config, _parser  # noqa: E402
+from offboard.verification.analysis import verify  # noqa: E402
+from offboard.verification.fit import ThrustPlant  # noqa: E402
+from offboard.verification.record import load_csv, truth_latency, with_truth  # noqa: E402
+from tests.e2e.harness import Truth, lockstep_app_args, start_vehicle  # noqa: E402
+from tests.prefork import spawn_module  # noqa: E402
+
+KP = "16,16,4"
+KR = "8,8,4"
+IDEAL_VEHICLE = "config/vehicles/quad_x_ideal.toml"
+
+
+def desired(n: float, md: float) -> list[str]:
+    return ["--desired-inertia", f"{n},{n},{n}", "--stiffness", KP, "--damping-rot", KR, "--desired-mass", f"{md}",
+            "--damping-thrust", f"{2.0 * md}"]
+
+
+async def flight(name: str, out: Path, emu_args: list[str], app_args: list[str]) -> dict[str, Any]:
+    """One ``offboard verify`` flight; its report, the truth-implied figures and their containment."""
+    d = out / name
+    d.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    async with start_vehicle(*emu_args, "--truth-rate", "250") as emu:
+        truth = await Truth.open(emu.truth_url)
+        argv = lockstep_app_args(["--connect", emu.api_url, *app_args])
+        proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(d), "--no-status",
+                                                   "--json"], cwd=ROOT)
+        stdout, stderr = await proc.communicate()
+        truth.close()
+    res: dict[str, Any] = {"name": name, "code": proc.returncode, "wall_s": round(time.time() - t0, 1)}
+    try:
+        rep = json.loads(stdout)
+    except json.JSONDecodeError:
+        res["error"] = stderr.decode()[-1500:]
+        return res
+    res["report"] = {q["name"]: {"ratio": q["ratio"], "interval": q["ratio_interval"]} for q in rep["quantities"]}
+    res["problems"] = rep["problems"]
+    res["raw"] = rep
+    if rep.get("csv") and truth.samples:
+        ns = _parser().parse_args([a for a in app_args if a != "--lockstep"])
+        cfg = _config(ns)
+        af = cfg.airframe
+        record = load_csv(rep["csv"])
+        t = np.array([s.t for s in truth.samples])
+        eul = np.array([Truth.euler(s) for s in truth.samples])
+        vel = np.array([s.velocity for s in truth.samples])
+        lat = truth_latency(record, t, eul, vel)
+        v = verify(with_truth(record, t, eul, vel, lat), cfg.desired, af.mass,
+                   ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
+        res["truth_latency_s"] = lat
+        res["truth"] = {q.name: q.ratio for q in v.quantities}
+        res["contained"] = {k: bool(r["interval"][0] <= res["truth"][k] <= r["interval"][1])
+                            for k, r in res["report"].items() if k in res["truth"]}
+    return res
+
+
+def misconfigured_vehicle(src: Path, factor: float, dst: Path) -> Path:
+    """A copy of the vehicle file ``src`` with its inertia × ``factor`` (the [body] inertia line only)."""
+    text = src.read_text()
+    data = tomllib.loads(text)
+    inertia = data["body"]["inertia"]
+    start = text.index("inertia = [[")
+    end = text.index("]]", start) + 2
+    rows = ",\n           ".join("[" + ", ".join(f"{factor * x:.6g}" for x in row) + "]" for row in inertia)
+    dst.write_text(text[:start] + f"inertia = [{rows}]" + text[end:])
+    return dst
+
+
+def cases(parts: list[str], seeds: int, work: Path) -> list[tuple[str, list[str], list[str]]]:
+    out: list[tuple[str, list[str], list[str]]] = []
+    if "ideal" in parts:
+        for rate in (250, 1000):
+            fast = ["--rate", "1000", "--position-hz", "250"] if rate == 1000 else []
+            for n, md in ((0.3, 0.5), (1.0, 1.0), (3.0, 2.0)):
+                out.append((f"ideal-{rate}-N{n}-m{md}", ["--ideal"], ["--vehicle", IDEAL_VEHICLE, *desired(n, md),
+                                                                     *fast]))
+        out.append(("ideal-250-N1.0-m1.0-again", ["--ideal"], ["--vehicle", IDEAL_VEHICLE, *desired(1.0, 1.0)]))
+    if "misconfig" in parts:
+        wrong = misconfigured_vehicle(ROOT / IDEAL_VEHICLE, 1.3, work / "quad_x_ideal_J130.toml")
+        act = ["--px4-version", "1.13"]
+        for tag, emu, out_args in (("actuator", ["--ideal", *act], ["--output", "actuator"]),
+                                   ("rates", ["--ideal"], [])):
+            for vtag, veh in (("right", ROOT / IDEAL_VEHICLE), ("J130", wrong)):
+                out.append((f"misconfig-{tag}-{vtag}", emu, ["--vehicle", str(veh), *desired(1.0, 1.0), *out_args]))
+    if "realworld" in parts:
+        for tag, emu, app in (("px4-rates", ["--autopilot", "px4"], []),
+                              ("px4-actuator", ["--autopilot", "px4", "--px4-version", "1.13"],
+                               ["--output", "actuator"]),
+                              ("ardupilot-rates", ["--autopilot", "ardupilot"], ["--set-guid-options"])):
+            for seed in range(1, seeds + 1):
+                out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app]))
+    return out
+
+
+async def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench/verify.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--parts", default="ideal,misconfig,realworld")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--only", default="", help="run only the cases whose name contains this")
+    p.add_argument("--out", default=str(ROOT / "out" / "verify" / "bench.json"))
+    a = p.parse_args(argv)
+    work = Path(tempfile.mkdtemp(prefix="verify-bench-"))
+    todo = [c for c in cases(a.parts.split(","), a.seeds, work) if a.only in c[0]]
+    sem = asyncio.Semaphore(a.jobs)
+    results: list[dict[str, Any]] = []
+
+    async def one(c: tuple[str, list[str], list[str]]) -> None:
+        async with sem:
+            try:
+                r = await flight(c[0], work, c[1], c[2])
+            except Exception as exc:  # a flight that could not run is a result too
+                r = {"name": c[0], "error": repr(exc)}
+            results.append(r)
+            print(json.dumps({k: v for k, v in r.items() if k != "raw"}, default=str), flush=True)
+
+    await asyncio.gather(*(one(c) for c in todo))
+    by = {r["name"]: r for r in results}
+    if "ideal-250-N1.0-m1.0" in by and "ideal-250-N1.0-m1.0-again" in by:
+        q1 = by["ideal-250-N1.0-m1.0"].get("raw", {}).get("quantities")
+        q2 = by["ideal-250-N1.0-m1.0-again"].get("raw", {}).get("quantities")
+        print(f"ideal N = I twice: reports {'identical' if q1 == q2 and q1 is not None else 'DIFFERENT'}")
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(sorted(results, key=lambda r: r["name"]), indent=1, default=str))
+    print(f"wrote {out} ({len(results)} flights, work in {work})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(asyncio.run(main()))

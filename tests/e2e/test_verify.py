@@ -1,0 +1,81 @@
+"""``offboard verify`` end to end: one lockstep flight against the ideal emulator, its report, and the same report
+from the CSV; a recorded flight without steps refused. The 5-seed realistic acceptance is bench/verify.py's."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from offboard.cli.verify import main as verify_main
+from tests.e2e.harness import IDEAL, IDEAL_VEHICLE, ROOT, Truth, lockstep_app_args, start_vehicle
+from tests.prefork import spawn_module
+
+pytestmark = pytest.mark.e2e
+
+DESIRED = ("--desired-inertia", "1,1,1", "--stiffness", "16,16,4", "--damping-rot", "8,8,4", "--desired-mass", "1",
+           "--damping-thrust", "2")
+SHORT = ("--repeats", "1", "--thrust-pairs", "2")
+
+
+async def test_ideal_flight_verifies_the_desired_body(tmp_path):
+    """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): every ratio within 5 % and the verdict 0;
+    the fit on the emulator's truth, read with the record's own latency, gives the same figures within 0.01 (the
+    ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly."""
+    async with start_vehicle(*IDEAL, "--truth-rate", "250") as emu:
+        truth = await Truth.open(emu.truth_url)
+        argv = lockstep_app_args(["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, *SHORT])
+        proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(tmp_path),
+                                                   "--no-status", "--json"], cwd=ROOT)
+        out, err = await proc.communicate()
+        truth.close()
+    assert proc.returncode == 0, err.decode()[-3000:]
+    report = json.loads(out)
+    ratios = {q["name"]: q["ratio"] for q in report["quantities"]}
+    print(ratios)
+    assert set(ratios) == {f"{k}_{a}" for k in ("N", "K_R") for a in ("roll", "pitch", "yaw")} | {"m_d", "m_thrust"}
+    for name, r in ratios.items():
+        assert abs(r - 1.0) < 0.05, (name, r)
+    for q in report["quantities"]:  # an interval around its estimate
+        assert q["interval"][0] <= q["achieved"] <= q["interval"][1]
+
+    # the truth of the emulator, fitted the same way
+    from offboard.cli.verify import _config, _parser
+    from offboard.verification.analysis import verify
+    from offboard.verification.fit import ThrustPlant
+    from offboard.verification.record import load_csv, truth_latency, with_truth
+
+    record = load_csv(report["csv"])
+    t = np.array([s.t for s in truth.samples])
+    eul = np.array([Truth.euler(s) for s in truth.samples])
+    vel = np.array([s.velocity for s in truth.samples])
+    cfg = _config(_parser().parse_args([*IDEAL_VEHICLE, *DESIRED]))
+    af = cfg.airframe
+    latency = truth_latency(record, t, eul, vel)  # the ideal estimate reports the state 1.5 ms after the truth
+    assert 0.0 <= latency[0] < 0.005
+    v = verify(with_truth(record, t, eul, vel, latency), cfg.desired, af.mass,
+               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
+    assert v.exit_code == 0, v.problems
+    for q in v.quantities:
+        assert q.ratio == pytest.approx(ratios[q.name], abs=0.01), q.name
+
+    # the same record, verified from its CSV
+    again = tmp_path / "again"
+    code = verify_main(["--from-csv", report["csv"], *IDEAL_VEHICLE, *DESIRED, "--json", "--out", str(again)])
+    assert code == 0
+    doc = json.loads((again / (report["csv"].rsplit("/", 1)[-1].removesuffix(".csv") + "-verify.json")).read_text())
+    assert doc["quantities"] == report["quantities"]
+    assert math.isfinite(doc["fits"]["thrust"]["a_per_s"])
+
+
+def test_a_flight_without_steps_is_refused(capsys):
+    """The recorded ArduPilot SITL identification flight (tests/data/sitl) has rate steps but no verify windows:
+    exit 2, naming what is missing."""
+    code = verify_main(["--from-csv", str(ROOT / "tests/data/sitl/ardupilot-identify.csv.gz"), "--out",
+                        "/dev/null/none"])
+    assert code == 2
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert "no step windows" in text and "verify_<roll|pitch|yaw|thrust>_<k>" in text
