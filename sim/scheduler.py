@@ -170,6 +170,13 @@ class Scheduler:
             self._end_wait(now_wall)
         return max(t_sim, t_delivered + self.client_delay)
 
+    def sent_time(self, tb: int, t_sim: float) -> float | None:
+        """When a client would have sent a message stamped ``tb`` that does not answer the wait (PX4's
+        ``vehicle_thrust_setpoint`` beside the torque setpoint that does): the sample's delivery time plus
+        ``client_delay``, never before ``t_sim`` [s]; None for a stamp not awaited."""
+        entry = self._sent.get(tb) if self.lockstep else None
+        return None if entry is None else max(t_sim, entry[0] + self.client_delay)
+
     def check_timeout(self, t_sim: float, now_wall: float) -> bool:
         """Give up the current wait once ``timeout`` [s] of wall time passed: counted, disengaged, and the pacing
         restarts from (``t_sim``, ``now_wall``). Returns True if it timed out now."""

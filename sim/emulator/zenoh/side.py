@@ -18,8 +18,11 @@ the MAVLink side, a :class:`~sim.emulator.core.LinkSide` beside it.
   threads: a sample is queued and handled on the event loop (before each step, :meth:`drain`). One that does
   not decode, or holds a NaN/Inf, is refused and counted (``zenoh_in_refused``): none reaches the autopilot.
 * Lockstep (``--lockstep`` with ``--zenoh``): each ``vehicle_angular_velocity`` sample stops simulated time until
-  a setpoint (thrust, torque or motors) whose ``timestamp_sample`` [µs] is that sample's arrives
-  (:class:`~sim.scheduler.Scheduler`, ``exact`` stamps); MAVLink ATTITUDE then does not hold it.
+  a ``vehicle_torque_setpoint`` (or ``actuator_motors``) whose ``timestamp_sample`` [µs] is that sample's arrives
+  (:class:`~sim.scheduler.Scheduler`, ``exact`` stamps): PX4's allocator runs on the torque setpoint and reads
+  the latest thrust, so a client publishes the thrust first; a thrust stamped alike acts at the same simulated
+  time. What the client sends after the answer acts at the next wait. MAVLink ATTITUDE then holds nothing; a
+  MAVLink command acts when it arrives (two transports: its order against the Zenoh answers is the network's).
 * Fault: ``--fault zenoh:stall=S``: from S s of vehicle time on, inputs no longer arrive (counted
   ``zenoh_in_stalled``): the router's forwarding to PX4 stopping for good, as measured with
   ``CongestionControl.DROP``; outputs go on.
@@ -56,7 +59,7 @@ __all__ = ["RETRY_S", "ZenohCounters", "ZenohSide"]
 
 RETRY_S = 5.0  # s of vehicle time between two session attempts (PX4's zenoh module)
 _LOSS_CHECK_S = 0.5  # s of vehicle time between two looks at the router
-_SETPOINTS = ("vehicle_thrust_setpoint", "vehicle_torque_setpoint", "actuator_motors")
+_ANSWERS = ("vehicle_torque_setpoint", "actuator_motors")  # what PX4's allocator runs on (and direct motors)
 
 
 @dataclass
@@ -321,7 +324,11 @@ class ZenohSide:
         values["timestamp"] = round(v.t * 1e6)  # PX4 stamps what it receives with its own time
         t_apply = v.t
         sched = self.scheduler
-        if self.lockstep and name in _SETPOINTS:
+        if self.lockstep and name == "vehicle_thrust_setpoint":  # read with the torque that answers: same time
+            ts = sched.sent_time(int(values["timestamp_sample"]), v.t)
+            if ts is not None:
+                t_apply = ts
+        elif self.lockstep and name in _ANSWERS:
             was_blocked = sched.blocked
             ts = sched.answer(int(values["timestamp_sample"]), v.t, self.runner.wall_time(), exact=True)
             if ts is not None:
