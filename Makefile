@@ -11,7 +11,7 @@ TEST_WORKERS ?= 2
 # fresh clone, quiet machine: 315 s of pytest against 343 s with the default "load" distribution
 TEST_DIST ?= worksteal
 
-.PHONY: venv test lint demo bench faults realworld clean
+.PHONY: venv test lint demo bench faults realworld sitl clean
 
 venv: $(STAMP)
 
@@ -59,6 +59,11 @@ faults: $(STAMP)
 # docs/realworld-figures.md
 realworld: $(STAMP)
 	$(PY) bench/realworld.py --seeds 5
+
+# The app against a real PX4 SITL build (PX4_SITL=<folder with its 'px4' start script>) and the emulator's PX4 on
+# the same flights, side by side (bench/sitl.py; docs/px4-zenoh.md). Real time, a few minutes; never part of make test.
+sitl: $(STAMP)
+	$(PY) bench/sitl.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -62,7 +62,7 @@ from offboard.vehicle.backend import ARRIVAL_STAMPED_LIMIT_S, VehicleBackend
 from offboard.vehicle.check_rates import RateTap, StreamRates
 from offboard.vehicle.link_budget import flight_streams
 from offboard.vehicle.personality import Heartbeat, Personality, VehicleError, personality_from_heartbeat
-from offboard.vehicle.px4_zenoh import Px4Zenoh
+from offboard.vehicle.px4_zenoh import ZENOH_STALE_S, Px4Zenoh
 
 __all__ = ["EXIT_CODES", "FlightSupervisor", "Phase"]
 
@@ -660,7 +660,7 @@ class FlightSupervisor:
             raise VehicleError(f"--output {o.output}: {exc}") from None
         self.say(f"PX4 allocator: CA_ROTOR0..3 -> the vehicle file's rotors {[i + 1 for i in mix.order]} "
                  f"(PX4 order {list(mix.order)})")
-        self.zenoh = z = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, self.state.limit(ATTITUDE))
+        self.zenoh = z = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, max(ZENOH_STALE_S, self.state.limit(ATTITUDE)))
         await z.open(backend.waits.wait_for, self.say, o.zenoh_timeout)
         backend.attach_output(o.output, z.send)
 

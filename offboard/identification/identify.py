@@ -56,6 +56,15 @@ Two modes::
     offboard identify --connect URL --arm [--vehicle FILE] [--write] [fly options] [--min-r2 R] [--json]
     offboard identify --from-tlog FLIGHT.tlog [--csv FLIGHT.csv] [--vehicle FILE --write] [--min-r2 R] [--json]
 
+The torque path instead (``--output torque`` or ``motors``, PX4 over Zenoh; :mod:`offboard.identification.torque`)::
+
+    offboard identify --connect URL --arm --output torque [--vehicle FILE] [--write] [fly options]
+    offboard identify --output torque --csv FLIGHT.csv --vehicle FILE [--write]
+
+flies ``config/tasks/identify_torque.toml`` (η* steps on every axis) and fits, per axis, the torque delivered per
+torque asked, the body's angular damping and the rotors' lag; ``--write`` puts them into the vehicle file
+(``[torque_path] gain``, ``[body] angular_damping``, ``[rotors] time_constant``), which the torque path then uses.
+
 The first flies the identification task (:mod:`offboard.tasks.identify`, ``config/tasks/identify.toml``: take off,
 wait for a steady hover, small body-rate steps per axis with the other axes at zero rate, back to the hover
 attitude between them, abort to hold beyond the limits) with the same app and configuration path as
@@ -392,28 +401,33 @@ def _rate_loop_values(p: Path, data: dict[str, Any], key: str, rise_times: dict[
 
 
 def _with_rate_loop_entry(text: str, key: str, new_value: str) -> str:
-    """``text`` with ``key = new_value`` in its ``[rate_loop]`` table.
+    """``text`` with ``key = new_value`` in its ``[rate_loop]`` table (:func:`with_entry`)."""
+    return with_entry(text, "rate_loop", key, new_value)
 
-    The one-line entry is rewritten in place (its trailing comment kept); a missing one is added at the top of the
-    table, or in a new table at the end.
+
+def with_entry(text: str, table: str, key: str, new_value: str) -> str:
+    """``text`` with ``key = new_value`` in its ``[table]`` table.
+
+    The one-line entry (a number or a one-line array) is rewritten in place (its trailing comment kept); a missing
+    one is added at the top of the table, or in a new table at the end.
     """
     lines = text.splitlines(keepends=True)
     section = None
     header_at = None
     for i, line in enumerate(lines):
-        s = line.strip()
-        if s.startswith("[") and not s.startswith("[["):
-            section = s.split("#", 1)[0].strip()[1:-1].strip()
-            if section == "rate_loop":
+        head = re.match(r"^\s*\[\s*([A-Za-z0-9_.-]+)\s*\]\s*(#.*)?$", line)  # a table header, not an array row
+        if head:
+            section = head.group(1)
+            if section == table:
                 header_at = i
             continue
-        m = re.match(rf"^(\s*{key}\s*=\s*)\[[^\]\n]*\](.*)$", line.rstrip("\r\n"))
-        if section == "rate_loop" and m:
+        m = re.match(rf"^(\s*{key}\s*=\s*)(\[[^\]\n]*\]|[-+0-9.eE]+)(.*)$", line.rstrip("\r\n"))
+        if section == table and m:
             end = line[len(line.rstrip("\r\n")):]
-            lines[i] = f"{m.group(1)}{new_value}{m.group(2)}{end}"
+            lines[i] = f"{m.group(1)}{new_value}{m.group(3)}{end}"
             return "".join(lines)
     if header_at is None:
-        lines.append(f"\n[rate_loop]\n{key} = {new_value}\n")
+        lines.append(f"\n[{table}]\n{key} = {new_value}  # written by offboard identify\n")
     else:
         lines.insert(header_at + 1, f"{key} = {new_value}  # written by offboard identify\n")
     return "".join(lines)
@@ -461,7 +475,8 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     i = p.add_argument_group("identification")
     i.add_argument("--from-tlog", default=None, help="fit the .tlog of a flight flown before (no flight)")
-    i.add_argument("--csv", default=None, help="with --from-tlog: the flight's CSV (default: the .tlog's name, .csv)")
+    i.add_argument("--csv", default=None, help="with --from-tlog: the flight's CSV (default: the .tlog's name, .csv); "
+                   "with --output torque: the torque identification's CSV to fit (no flight)")
     i.add_argument("--write", action="store_true", help="write the fitted rise times into --vehicle")
     i.add_argument("--min-r2", type=float, default=0.8, help="smallest fit quality R^2 accepted for --write")
     i.add_argument("--json", action="store_true", help="print the result as JSON (the flight's messages on stderr)")
@@ -509,6 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``offboard identify`` (see ``offboard identify --help``); returns the exit code."""
     p = _parser()
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if ns.output in ("torque", "motors"):
+        from offboard.identification.torque_cli import main_torque
+
+        return main_torque(p, ns)
     flight: dict[str, Any] | None = None
     flight_code = 0
     try:

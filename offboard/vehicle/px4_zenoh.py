@@ -56,7 +56,7 @@ from offboard.zenoh.session import (
     ZenohUnavailableError,
 )
 
-__all__ = ["HEALTH_TOPIC", "INPUTS", "Px4Zenoh"]
+__all__ = ["HEALTH_TOPIC", "INPUTS", "OCM_PERIOD_S", "ZENOH_STALE_S", "Px4Zenoh"]
 
 INPUTS = {"torque": ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicle_torque_setpoint"),
           "motors": ("offboard_control_mode", "actuator_motors")}
@@ -64,6 +64,11 @@ INPUTS = {"torque": ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicl
 HEALTH_TOPIC = "vehicle_angular_velocity"
 """The PX4 output whose flow is the health of the Zenoh path (250 Hz, uORB-direct)."""
 CONTROL_MODE_TOPIC = "vehicle_control_mode"
+ZENOH_STALE_S = 0.25
+"""Least staleness limit [s of vehicle time] of PX4's ``vehicle_angular_velocity`` over Zenoh. The flow reaches the
+app through Zenoh's own threads, whose delivery on a loaded 2-core machine next to a real-time PX4 SITL was seen
+52 ms behind the MAVLink ATTITUDE of the same instant (a 50 ms limit ended a healthy flight); PX4's own
+COM_OF_LOSS_T (default 1 s) acts on the input side, so 0.25 s still fails safe well before PX4 would."""
 OCM_PERIOD_S = 0.02
 """``offboard_control_mode`` goes with the first setpoint of every 20 ms of vehicle time (50 Hz; PX4 needs more than
 2 Hz): one put instead of three per cycle at 250 Hz, the stream still tied to the control cycle."""
