@@ -3,6 +3,7 @@ body from noisy rates, refuses a record it cannot fit, and --write changes only 
 
 from __future__ import annotations
 
+import functools
 import shutil
 
 import numpy as np
@@ -19,6 +20,7 @@ D_TRUE = np.array([0.025, 0.025, 0.01])
 TM_TRUE = 0.05
 
 
+@functools.cache
 def flown(n: int = 3000, h: float = 1 / 200, noise: float = 0.005, seed: int = 1) -> TorqueRecord:
     """A closed-loop-like flight of the model: piecewise torque steps with rate feedback, integrated finely with
     the asked torque held between samples (as the app's setpoints are), rates measured with white noise."""
@@ -40,8 +42,13 @@ def flown(n: int = 3000, h: float = 1 / 200, noise: float = 0.005, seed: int = 1
     return TorqueRecord(t, w + rng.normal(0.0, noise, w.shape), torque, np.ones(n, bool))
 
 
+@functools.cache
+def fitted():
+    return fit_torque(flown(), J, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+
 def test_the_fit_recovers_gain_damping_and_lag_from_noisy_rates():
-    f = fit_torque(flown(), J, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    f = fitted()
     assert np.allclose(f.gain, G_TRUE, rtol=0.03)
     assert np.allclose(f.damping[:2], D_TRUE[:2], rtol=0.15)
     assert f.motor_lag == pytest.approx(TM_TRUE, rel=0.1)
@@ -78,7 +85,7 @@ def test_write_changes_only_the_three_entries(tmp_path):
     src = config_dir() / "vehicles" / "px4_sih_quad.toml"
     dst = tmp_path / "v.toml"
     shutil.copy(src, dst)
-    f = fit_torque(flown(), J, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    f = fitted()
     write_vehicle_torque_path(dst, f)
     af = load_airframe(dst)
     assert np.allclose(af.torque_gain, f.gain, rtol=1e-4)
