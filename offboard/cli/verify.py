@@ -40,8 +40,8 @@ The report gives N, K_R and m_d in the gauge K_P and k_T as desired (docs/verify
 mis-scaled plant then looks like), and the z_rho gain's mass 1/b against the vehicle file's m.
 
 Exit codes: 0 every ratio within --tolerance; 3 one is not; 2 the record cannot support a fit (no steps, too
-few, saturation, a failsafe, a window that never settled — each named) or a bad configuration; 1 a link error
-before any record; 4 the flight yielded to a mode change.
+few, saturation, a flight that did not complete — failsafe, abort, yield —, a window that never settled, each
+named) or a bad configuration; 1 a link error before any record.
 """
 
 

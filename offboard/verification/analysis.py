@@ -139,6 +139,8 @@ class Verification:
     curves : dict
         axis → window → (t, measured, fitted, desired model), for the plot.
     rules : VerifyRules
+    gravity : float
+        g [m/s²] of the vehicle file (the thrust offset is c − g).
     """
 
     exit_code: int
@@ -149,6 +151,7 @@ class Verification:
     thrust: ThrustFit | None = None
     curves: dict[str, dict[str, tuple[np.ndarray, ...]]] = field(default_factory=dict)
     rules: VerifyRules = field(default_factory=VerifyRules)
+    gravity: float = 9.81
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: verdict, quantities, fits, problems."""
@@ -158,7 +161,8 @@ class Verification:
                                 for a, f in self.rotation.items()}
         if self.thrust is not None:
             f = self.thrust
-            fits["thrust"] = {"a_per_s": f.a, "b_per_kg": f.b, "c_m_s2": f.c, "rms_m_s": f.rms,
+            fits["thrust"] = {"a_per_s": f.a, "b_per_kg": f.b, "c_m_s2": f.c, "offset_m_s2": f.c - self.gravity,
+                              "rms_m_s": f.rms,
                               "r_squared": f.r_squared, "windows": len(f.windows)}
         return {"exit_code": self.exit_code,
                 "verdict": {EXIT_OK: "within tolerance", EXIT_FAIL: "outside tolerance",
@@ -205,7 +209,7 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
     rules : VerifyRules or None
     """
     rules = rules or VerifyRules()
-    res = Verification(EXIT_REFUSED, rules=rules)
+    res = Verification(EXIT_REFUSED, rules=rules, gravity=plant.gravity)
     wins = {a: step_windows(record, a) for a in (*AXES, "thrust")}
     if not any(wins.values()):
         seen = ", ".join(p or "''" for p in record.phases[:12])

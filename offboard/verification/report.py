@@ -36,7 +36,7 @@ def table(v: Verification) -> str:
     if v.thrust is not None:
         f = v.thrust
         lines.append(f"  thrust: {len(f.windows)} windows, R^2 {f.r_squared:.4f}, rms {f.rms:.2e} m/s, "
-                     f"offset {f.c:+.3f} m/s^2")
+                     f"thrust offset {f.c - v.gravity:+.3f} m/s^2 at the windows' mean z_rho")
     lines.extend(f"  note: {n}" for n in v.notes)
     verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"
     lines.append(f"{verdict} {100 * tol:g} % (gauge: K_P and k_T as desired; docs/verify.md)")
