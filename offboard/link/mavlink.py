@@ -17,6 +17,17 @@ Receiving: each peer has its own parser (several UDP senders or TCP clients cann
 a UDP datagram is a unit, so a partial frame left at its end is discarded and counted. Bad CRCs, garbage bytes and
 unknown message ids are counted in :class:`CodecStats` and never reach ``on_message``.
 
+Decoding only what is used (:attr:`MavlinkCodec.decode_ids`, None by default: everything is decoded): in a UDP
+datagram the codec reads each MAVLink 2 frame's header itself, and a frame whose message id is not in the set is
+not decoded: its CRC is checked (with the message's CRC extra, as pymavlink would), then its signature when
+signing is on (the same :class:`~offboard.link.signing.SigningVerifier`, signature before timestamp), and it is
+handed over as a :class:`RawFrame` (ids, type name, the frame's bytes; no fields), counted in
+``CodecStats.skipped``. Anything the header read does not recognise (no start marker, a truncated frame, unknown
+flags or id) goes to pymavlink's parser as before, so garbage, bad CRCs and unknown ids are counted exactly as
+without the set. A frame of a used id goes straight to pymavlink's generated ``decode`` (its byte-by-byte framing,
+``parse_char``, is skipped: the header was read). Measured on the 2-core machine: ATTITUDE 12.2 µs through
+``parse_buffer``, a skipped HIGHRES_IMU 3.6 µs (docs/cpu.md).
+
 Sending: ``conn.mav.<name>_encode(...)`` builds a message and :meth:`MavlinkConnection.send` packs it with our
 sysid / compid and the next sequence number (MAVLink 2 framing).
 
@@ -45,6 +56,7 @@ __all__ = [
     "CodecStats",
     "MavlinkCodec",
     "MavlinkConnection",
+    "RawFrame",
     "attitude_target_thrust_body",
     "dialect",
     "is_for",
@@ -122,8 +134,52 @@ class CodecStats:
     garbage: int = 0  # bytes before a start marker, truncated frames, bad lengths or flags
     unknown_id: int = 0
     refused: int = 0  # valid frames the signing verifier refused (unsigned, badly signed, replayed)
+    skipped: int = 0  # valid frames handed over undecoded (RawFrame: id not in decode_ids); counted in received too
     sent: int = 0
     bytes_sent: int = 0
+
+
+_V2 = 0xFD  # MAVLink 2 start marker
+_V2_MIN = 12  # header (10) + CRC (2) of a MAVLink 2 frame without payload
+
+
+class RawFrame:
+    """A valid MAVLink 2 frame handed over without decoding (its id is not in :attr:`MavlinkCodec.decode_ids`).
+
+    It answers what the receive path asks of every message before it looks at fields: ``get_type()`` (the
+    pymavlink name, e.g. ``"HIGHRES_IMU"``), ``get_msgId()``, ``get_srcSystem()``, ``get_srcComponent()``,
+    ``get_seq()`` and ``get_msgbuf()`` (the frame as received, signature included). It has no fields: code that
+    reads one must have the id in ``decode_ids``.
+    """
+
+    __slots__ = ("_buf", "_msgid", "_name", "_offboard_signed")
+
+    def __init__(self, buf: bytes, msgid: int, name: str, signed: bool = False) -> None:
+        self._buf = buf
+        self._msgid = msgid
+        self._name = name
+        self._offboard_signed = signed
+
+    def get_type(self) -> str:
+        return self._name
+
+    def get_msgId(self) -> int:
+        return self._msgid
+
+    def get_srcSystem(self) -> int:
+        return self._buf[5]
+
+    def get_srcComponent(self) -> int:
+        return self._buf[6]
+
+    def get_seq(self) -> int:
+        return self._buf[4]
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+    def __repr__(self) -> str:
+        return f"RawFrame({self._name} #{self._msgid} from {self._buf[5]}/{self._buf[6]}, {len(self._buf)} bytes)"
 
 
 class MavlinkCodec:
@@ -135,6 +191,12 @@ class MavlinkCodec:
         Our MAVLink system and component id (1..255 and 0..255).
     dialect_name : str
         ``"common"`` (default) or ``"ardupilotmega"``.
+
+    Attributes
+    ----------
+    decode_ids : frozenset of int or None
+        Message ids decoded in UDP datagrams; the other valid frames are handed over as :class:`RawFrame`
+        (module docstring). None (the default): every message is decoded.
     """
 
     def __init__(self, sysid: int, compid: int, dialect_name: str = "common") -> None:
@@ -148,6 +210,9 @@ class MavlinkCodec:
         self._parsers: dict[Peer, Any] = {}
         self.signing: SigningVerifier | None = None
         self._clock: SigningClock | None = None
+        self.decode_ids: frozenset[int] | None = None
+        self._map: dict[int, Any] = self.module.mavlink_map
+        self._crc = self.module.x25crc
 
     def enable_signing(self, key: SigningKey, clock: SigningClock, unsigned_allowed: frozenset[int] = frozenset(),
                        link_id: int = 0) -> SigningVerifier:
@@ -188,10 +253,94 @@ class MavlinkCodec:
         Parameters
         ----------
         datagram : bool
-            True for UDP: a partial frame at the end of ``data`` is discarded (and counted as garbage).
+            True for UDP: a partial frame at the end of ``data`` is discarded (and counted as garbage). With
+            :attr:`decode_ids` set, frames of other ids come back as :class:`RawFrame` (not decoded).
         """
-        parser = self._parser(peer)
+        if self.decode_ids is not None and datagram:
+            return self._decode_datagram(data, peer)
         out: list[Any] = []
+        self._decode(data, peer, datagram, out)
+        return out
+
+    def _decode_datagram(self, data: bytes, peer: Peer) -> list[Any]:
+        """:meth:`decode` of one datagram with :attr:`decode_ids`: each whole MAVLink 2 frame's header is read
+        here; a used id, or anything not understood, goes to pymavlink's parser."""
+        out: list[Any] = []
+        wanted = self.decode_ids
+        assert wanted is not None
+        n = len(data)
+        i = 0
+        while i < n:
+            if data[i] != _V2 or n - i < _V2_MIN:
+                break
+            flags = data[i + 2]
+            if flags & ~0x01:
+                break
+            end = i + _V2_MIN + data[i + 1] + (13 if flags & 0x01 else 0)
+            if end > n:
+                break
+            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            cls = self._map.get(msgid)
+            if cls is None:
+                break
+            if msgid in wanted:
+                self._decode_frame(data[i:end], peer, out)
+            else:
+                self._skip(data[i:end] if (i or end != n) else bytes(data), msgid, cls, flags, out)
+            i = end
+        if i < n:
+            self._decode(data[i:], peer, True, out)
+        return out
+
+    def _decode_frame(self, frame: bytes, peer: Peer, out: list[Any]) -> None:
+        """One whole frame of a used id, its header read already: pymavlink's ``decode`` (CRC, fields) without
+        its byte-by-byte framing; its errors are counted as its robust parser counts them (BAD_DATA)."""
+        try:
+            m = self._parser(peer).decode(bytearray(frame))
+        except self.module.MAVError as exc:
+            if "CRC" in str(getattr(exc, "message", exc)):
+                self.stats.bad_crc += 1
+            else:
+                self.stats.garbage += 1
+            return
+        except Exception:  # be safe on any decoder fault, as in _decode
+            self.stats.garbage += 1
+            return
+        self._accept(m, out)
+
+    def _accept(self, m: Any, out: list[Any]) -> None:
+        """A decoded, known message: the signing check when on, then handed over."""
+        if self.signing is not None:
+            verdict = self.signing.check(m.get_msgbuf(), m.get_msgId())
+            if verdict not in ("signed", "allowed"):
+                self.stats.refused += 1
+                return
+            m._offboard_signed = verdict == "signed"
+        self.stats.received += 1
+        out.append(m)
+
+    def _skip(self, frame: bytes, msgid: int, cls: Any, flags: int, out: list[Any]) -> None:
+        """One whole frame of an id not decoded: CRC, then the signature when signing is on, then a RawFrame."""
+        crc_end = len(frame) - (13 if flags & 0x01 else 0)
+        c = self._crc(frame[1:crc_end - 2])
+        c.accumulate(bytes((cls.crc_extra,)))
+        if c.crc != (frame[crc_end - 2] | frame[crc_end - 1] << 8):
+            self.stats.bad_crc += 1
+            return
+        signed = False
+        if self.signing is not None:
+            verdict = self.signing.check(frame, msgid)
+            if verdict not in ("signed", "allowed"):
+                self.stats.refused += 1
+                return
+            signed = verdict == "signed"
+        self.stats.received += 1
+        self.stats.skipped += 1
+        out.append(RawFrame(frame, msgid, cls.msgname, signed))
+
+    def _decode(self, data: bytes, peer: Peer, datagram: bool, out: list[Any]) -> None:
+        """pymavlink's parser on ``data``; valid, known messages are appended to ``out``."""
+        parser = self._parser(peer)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises only without robust_parsing; be safe on any decoder fault
@@ -208,23 +357,13 @@ class MavlinkCodec:
                     self.stats.garbage += 1
             elif t.startswith("UNKNOWN_"):
                 self.stats.unknown_id += 1
-            elif self.signing is not None:
-                verdict = self.signing.check(m.get_msgbuf(), m.get_msgId())
-                if verdict in ("signed", "allowed"):
-                    m._offboard_signed = verdict == "signed"
-                    self.stats.received += 1
-                    out.append(m)
-                else:
-                    self.stats.refused += 1
             else:
-                self.stats.received += 1
-                out.append(m)
+                self._accept(m, out)
         if datagram and parser.buf_len() > 0:
             self.stats.garbage += 1
             parser.buf = bytearray()
             parser.buf_index = 0
             parser.expected_length = self.module.HEADER_LEN_V1 + 2
-        return out
 
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` (from ``mav.<name>_encode``) as a MAVLink 2 frame with our ids and the next sequence."""

@@ -3,8 +3,16 @@ stamps, so a run's sequence of commands depends on the vehicle's messages alone;
 vehicle that has gone silent.
 
 :class:`VehicleWaits` is shared by every backend: the receive path calls :meth:`VehicleWaits.heard` for each
-message (it wakes the waiters), the protocol and the supervisor :meth:`~VehicleWaits.wait_for` and
-:meth:`~VehicleWaits.sleep`.
+message, the protocol and the supervisor :meth:`~VehicleWaits.wait_for` and :meth:`~VehicleWaits.sleep`.
+
+Each wait's condition (its predicate, or its :class:`VehicleDeadline` having expired) is checked *in the receive
+path*, at every message, by :meth:`VehicleWaits.heard`; the waiting task is resumed only when one holds. When one
+does, every waiter is resumed, as it was at every message when each waiter re-checked its own condition in its own
+task (22 k task resumes, futures and timers in a 15 s hover at 250 Hz, for the two or three waits of a flight), so
+a message that ends one wait reaches the others exactly as before, and what is sent in answer is still a function
+of the messages received alone (the backends settle after a message that resumed a waiter). A wait's local timer
+(silence, a stalled clock, a condition set by something other than a message) is checked where it falls, without
+resuming the task unless the condition holds.
 """
 
 from __future__ import annotations
@@ -26,9 +34,26 @@ def _never() -> bool:
     return False
 
 
-def _wake(fut: asyncio.Future[None]) -> None:
-    if not fut.done():
-        fut.set_result(None)
+class _Waiter:
+    """One waiting task: its condition, the future it awaits, and its local timer."""
+
+    __slots__ = ("fut", "ready", "timer")
+
+    def __init__(self, fut: asyncio.Future[None], ready: Callable[[], bool]) -> None:
+        self.fut = fut
+        self.ready = ready
+        self.timer: asyncio.TimerHandle | None = None
+
+    def holds(self) -> bool:
+        """The condition (an error in it counts as holding: the waiting task then meets it in its own context)."""
+        try:
+            return bool(self.ready())
+        except Exception:
+            return True
+
+    def wake(self) -> None:
+        if not self.fut.done():
+            self.fut.set_result(None)
 
 
 class VehicleDeadline:
@@ -91,33 +116,62 @@ class VehicleWaits:
     def __init__(self, clock: Callable[[], VehicleClock | None], local_clock: Callable[[], float]) -> None:
         self._clock = clock
         self._local = local_clock
-        self._waiters: list[asyncio.Future[None]] = []
+        self._waiters: list[_Waiter] = []
         self.last_heard = -math.inf  # local time [s] of the newest message
 
     def heard(self) -> int:
-        """A message arrived: wake every waiter to re-check its condition; returns how many waiters there were
-        (woken now, or woken by their local timer and not yet resumed: either resumes next and sees this
-        message)."""
+        """A message arrived: check every waiter's condition now; when one holds, resume every waiter (each
+        re-checks its own in its task, as at every message before). Returns how many waiters resume after this
+        message: all of them when one held, else those already woken by their local timer and not yet resumed
+        (either kind resumes next and sees this message); 0 when nothing will run in answer to it."""
         self.last_heard = self._local()
-        waiters, self._waiters = self._waiters, []
+        waiters = self._waiters
+        if not waiters:
+            return 0
+        pending = 0
+        hit = False
         for w in waiters:
-            if not w.done():
-                w.set_result(None)
+            if w.fut.done():
+                pending += 1
+            elif w.holds():
+                hit = True
+                break
+        if not hit:
+            return pending
+        self._waiters = []
+        for w in waiters:
+            w.wake()
         return len(waiters)
 
-    async def _woken(self, loop: asyncio.AbstractEventLoop, local_s: float) -> None:
-        """Until the next message (:meth:`heard`) or ``local_s`` [s] of local time, whichever is first.
+    def _local_timer(self, w: _Waiter, local_s: Callable[[], float]) -> None:
+        """A waiter's local timer fell due: resume it if its condition holds, else wait ``local_s()`` [s] more."""
+        w.timer = None
+        if w.fut.done():
+            return
+        if w.holds():
+            w.wake()
+            return
+        w.timer = asyncio.get_running_loop().call_later(local_s(), self._local_timer, w, local_s)
+
+    async def _until(self, loop: asyncio.AbstractEventLoop, ready: Callable[[], bool],
+                     local_s: Callable[[], float]) -> None:
+        """Until ``ready()`` holds at a message (:meth:`heard`) or at the local timer, which falls ``local_s()`` [s]
+        of local time from now and again from each fall at which ``ready()`` does not hold.
 
         The waiting task resumes in the event-loop iteration right after the message's callback (one hop: the
-        future's result wakes the task directly, not through ``asyncio.wait_for``'s inner task), so what it sends
-        in answer leaves before the link hands over its next message (:meth:`woke` and the backends' settling)."""
-        fut: asyncio.Future[None] = loop.create_future()
-        self._waiters.append(fut)
-        timer = loop.call_later(local_s, _wake, fut)
+        future's result wakes the task directly), so what it sends in answer leaves before the link hands over
+        its next message (the backends' settling)."""
+        w = _Waiter(loop.create_future(), ready)
+        self._waiters.append(w)
+        w.timer = loop.call_later(local_s(), self._local_timer, w, local_s)
         try:
-            await fut
+            await w.fut
         finally:
-            timer.cancel()
+            if w.timer is not None:
+                w.timer.cancel()
+                w.timer = None
+            if w in self._waiters:
+                self._waiters.remove(w)
 
     def _vehicle(self) -> tuple[float, float]:
         c = self._clock()
@@ -136,10 +190,17 @@ class VehicleWaits:
         :class:`VehicleDeadline` of ``timeout`` [s] has expired."""
         loop = asyncio.get_running_loop()
         dl = self.deadline(timeout, silence)
+
+        def ready() -> bool:
+            return predicate() or dl.expired
+
+        def local_s() -> float:
+            return max(min(dl.remaining / self._vehicle()[1], silence), 1e-3)
+
         while not predicate():
             if dl.expired:
                 return False
-            await self._woken(loop, max(min(dl.remaining / self._vehicle()[1], silence), 1e-3))
+            await self._until(loop, ready, local_s)
         return True
 
     async def sleep(self, seconds: float, silence: float = SILENCE_S) -> None:
@@ -150,11 +211,17 @@ class VehicleWaits:
         """Until ``predicate()`` or ``timeout`` [s] of local time: before there is a vehicle clock to count."""
         deadline = self._local() + timeout
         loop = asyncio.get_running_loop()
+
+        def ready() -> bool:
+            return predicate() or self._local() >= deadline
+
+        def local_s() -> float:
+            return max(deadline - self._local(), 1e-3)
+
         while not predicate():
-            remaining = deadline - self._local()
-            if remaining <= 0.0:
+            if deadline - self._local() <= 0.0:
                 return False
-            await self._woken(loop, remaining)
+            await self._until(loop, ready, local_s)
         return True
 
     async def answer(self, fut: asyncio.Future[Any], timeout: float) -> Any:

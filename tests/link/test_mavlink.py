@@ -1,4 +1,5 @@
-"""The codec: round trips, per-peer parsing, bad CRC / garbage / unknown ids counted, thrust_body extension."""
+"""The codec: round trips, per-peer parsing, bad CRC / garbage / unknown ids counted, thrust_body extension, and
+``decode_ids`` (unused ids handed over undecoded, counted exactly as when everything is decoded)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ from pymavlink.generator.mavcrc import x25crc
 
 from offboard.link.mavlink import (
     MavlinkCodec,
+    RawFrame,
     attitude_target_thrust_body,
     finite,
     is_for,
+    is_signed,
     open_mavlink,
     px4_custom_mode,
     px4_mode_name,
@@ -135,3 +138,68 @@ async def test_open_mavlink_over_udp() -> None:
     finally:
         client.close()
         server.close()
+
+
+# ------------------------------------------------------------------ decode_ids: only what is used is decoded
+def _frames(tx: MavlinkCodec) -> tuple[bytes, bytes]:
+    att = tx.encode(tx.mav.attitude_encode(1000, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03))
+    imu = tx.encode(tx.mav.highres_imu_encode(5, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.3, 0.4, 1013.0, 0.1,
+                                              10.0, 25.0, 0x1FFF))
+    return att, imu
+
+
+def test_unused_ids_are_handed_over_undecoded_with_their_bytes() -> None:
+    tx = MavlinkCodec(7, 1)
+    att, imu = _frames(tx)
+    rx = MavlinkCodec(1, 191)
+    rx.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE})
+    a, raw, a2 = rx.decode(att + imu + att)  # several frames in one datagram
+    assert isinstance(raw, RawFrame) and not isinstance(a, RawFrame) and not isinstance(a2, RawFrame)
+    assert a.get_type() == "ATTITUDE" and a.roll == pytest.approx(0.1) and a.get_msgbuf() == att
+    assert (raw.get_type(), raw.get_msgId(), raw.get_srcSystem(), raw.get_srcComponent(), raw.get_seq()) == (
+        "HIGHRES_IMU", mavc.MAVLINK_MSG_ID_HIGHRES_IMU, 7, 1, 1)
+    assert raw.get_msgbuf() == imu and not is_signed(raw) and is_for(raw, 1, 191)
+    assert not hasattr(raw, "xacc")  # no fields: what reads one must be in decode_ids
+    assert (rx.stats.received, rx.stats.skipped) == (3, 1)
+
+
+def _corruptions(frames: list[bytes]) -> list[bytes]:
+    """Datagrams of good and damaged frames: a flipped CRC, a flipped payload byte, garbage before, between and
+    after frames, a truncated frame, unknown incompat flags, an unknown id, an empty datagram."""
+    out: list[bytes] = [b""]
+    for f in frames:
+        for k in (-1, -2, 10, 3):
+            b = bytearray(f)
+            b[k] ^= 0x5A
+            out.append(bytes(b))
+        out += [b"\x00garbage" + f, f + b"\x13\x37", f[:-3], f + f[:9], f[:5] + f, b"\xfd\x02" + f]
+        flags = bytearray(f)
+        flags[2] |= 0x04
+        out.append(bytes(flags))
+        unknown = bytearray(f)
+        unknown[7:10] = (60000).to_bytes(3, "little")
+        out.append(bytes(unknown))
+    return out
+
+
+def test_what_is_not_decoded_is_counted_exactly_as_when_everything_is() -> None:
+    tx = MavlinkCodec(7, 1)
+    att, imu = _frames(tx)
+    full, peek = MavlinkCodec(1, 191), MavlinkCodec(1, 191)
+    peek.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE})
+    for data in _corruptions([att, imu]):
+        a, b = full.decode(data), peek.decode(data)
+        assert [m.get_type() for m in a] == [m.get_type() for m in b], data.hex()
+        assert [bytes(m.get_msgbuf()) for m in a] == [bytes(m.get_msgbuf()) for m in b]
+    fs, ps = vars(full.stats), vars(peek.stats)
+    assert ps.pop("skipped") > 0 and fs.pop("skipped") == 0
+    assert fs == ps and fs["bad_crc"] > 0 and fs["garbage"] > 0 and fs["unknown_id"] > 0
+
+
+def test_stream_links_decode_everything() -> None:
+    tx = MavlinkCodec(7, 1)
+    _, imu = _frames(tx)
+    rx = MavlinkCodec(1, 191)
+    rx.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE})
+    (m,) = rx.decode(imu, "tcp", datagram=False)  # TCP / serial: pymavlink frames the byte stream
+    assert m.get_type() == "HIGHRES_IMU" and not isinstance(m, RawFrame)

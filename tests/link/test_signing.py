@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.link.mavlink import MavlinkCodec, is_signed
+from offboard.link.mavlink import MavlinkCodec, RawFrame, is_signed
 from offboard.link.signing import (
     ARDUPILOT_UNSIGNED,
     PERSIST_INTERVAL_S,
@@ -180,3 +180,21 @@ def test_what_we_send_is_signed_with_a_rising_timestamp():
     a, b = _attitude(vehicle), _attitude(vehicle)
     assert a[2] & 1 and b[2] & 1
     assert int.from_bytes(b[-12:-6], "little") > int.from_bytes(a[-12:-6], "little")
+
+
+def test_frames_not_decoded_are_verified_first():
+    """With ``decode_ids`` a frame of an unused id is not decoded, but its signature is checked as any other's:
+    unsigned, badly signed and replayed ones are refused and counted; a good one is handed over, signed."""
+    key = SigningKey.from_passphrase(PASS)
+    vehicle, app = _pair(key)
+    app.decode_ids = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})
+    frame = _attitude(vehicle)
+    (m,) = app.decode(frame)
+    assert isinstance(m, RawFrame) and is_signed(m) and app.stats.skipped == 1
+    assert app.decode(frame) == []  # replayed
+    assert app.decode(_attitude(MavlinkCodec(1, 1))) == []  # unsigned
+    other, _ = _pair(SigningKey.from_passphrase("another key"))
+    assert app.decode(_attitude(other)) == []  # badly signed
+    st = app.signing.stats
+    assert (st.signed_ok, st.replayed, st.unsigned, st.bad_signature) == (1, 1, 1, 1)
+    assert (app.stats.refused, app.stats.skipped) == (3, 1)

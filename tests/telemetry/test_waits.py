@@ -5,6 +5,7 @@ stalls, jumps back (a reboot) or starts during the wait."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 from offboard.telemetry.state import VehicleClock
 from offboard.telemetry.waits import STALL_FACTOR, VehicleWaits
@@ -136,3 +137,34 @@ async def test_sleep_and_answer():
     await asyncio.sleep(0)
     await _talk(clock, local, waits, [0.3 + 0.1 * k for k in range(1, 10)], 0.0, answer)
     assert await answer is None
+
+
+async def test_waiters_are_resumed_only_at_the_message_that_ends_a_wait():
+    """Conditions are checked in the receive path (heard): a message that ends no wait resumes nobody (heard
+    returns 0: nothing to settle); the one that ends a wait resumes every waiter, as before at every message."""
+    clock, local, waits = _setup()
+    clock.observe(0.0, local.t)
+    resumed: list[float] = []
+
+    def at_02() -> bool:
+        resumed.append(clock.latest)  # called by heard() at each message, and by the task when it resumes
+        return clock.latest >= 0.2
+
+    target = asyncio.ensure_future(waits.wait_for(at_02, 5.0))
+    sleeper = asyncio.ensure_future(waits.sleep(10.0))
+    await asyncio.sleep(0)
+    counts = []
+    for k in range(1, 6):
+        local.t += 0.01
+        clock.observe(0.1 * k, local.t)
+        counts.append(waits.heard())
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+    assert counts == [0, 2, 0, 0, 0]  # at 0.2 s: the ending wait and the sleeper (which re-checks and waits on)
+    assert await target is True
+    assert resumed.count(0.2) == 2  # once in heard, once in the resumed task
+    assert not sleeper.done()
+    sleeper.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await sleeper
+    assert waits._waiters == []  # a cancelled wait leaves nothing behind
