@@ -64,6 +64,19 @@ _STREAM_IDS = {
     "ft_sensor": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
 }
 
+# Every message id the receive path reads a field of (this module, the binding, VehicleLink.handle, the parameter
+# server): the codec decodes these and hands the others over undecoded (offboard.link.mavlink.RawFrame), counted,
+# into the .tlog and the binding's counts as before (docs/cpu.md). The motor outputs only with the motor model.
+DECODED_IDS = frozenset({
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION, mavlink.MAVLINK_MSG_ID_TIMESYNC, mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET,
+})
+MOTOR_IDS = frozenset({mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW})
+
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
 
@@ -133,6 +146,7 @@ class MavlinkBackend:
             conn.codec.enable_signing(key, clock)
             sink.say(f"MAVLink 2 signing on: {key}; timestamp {clock.value} (10 us since 2015)"
                      + (f", restarted from the saved {clock.restarted_from}" if clock.restarted_from else ""))
+        conn.codec.decode_ids = self.decoded_ids()
         if conn.link is not None:
             # 1 MiB: a burst of telemetry while the app is held up must not be dropped by the kernel (the
             # default ~200 kB holds ~200 small datagrams); the OS caps it (rmem_max).
@@ -149,10 +163,18 @@ class MavlinkBackend:
         self._sink = sink
         link = self.cfg.link
         self.conn = conn = MavlinkConnection(MavlinkCodec(link.sysid, link.compid), self._on_message)
+        conn.codec.decode_ids = self.decoded_ids()
         self.param_server = ParamServer(sink.params.table, conn.mav, link.sysid, link.compid)
         self.link = VehicleLink(conn, sink.state.clock, link.target_system, link.target_component, None,
                                 self._local)
         self.link.on_heartbeat = self._on_heartbeat
+
+    def decoded_ids(self) -> frozenset[int] | None:
+        """The message ids the codec decodes (:data:`DECODED_IDS`, the motor outputs with the motor model); None
+        (all) when ``on_vehicle_message`` is set, which may read any message."""
+        if self.on_vehicle_message is not None:
+            return None
+        return DECODED_IDS | MOTOR_IDS if self.motor_model is not None else DECODED_IDS
 
     def feed(self, msg: Any) -> None:
         """One received message, as if it had arrived on the link now."""
@@ -496,7 +518,7 @@ class MavlinkBackend:
         if self.conn is not None:
             cs = self.conn.codec.stats
             out["codec"] = {"received": cs.received, "bad_crc": cs.bad_crc, "garbage": cs.garbage,
-                            "unknown_id": cs.unknown_id, "sent": cs.sent}
+                            "unknown_id": cs.unknown_id, "skipped": cs.skipped, "sent": cs.sent}
             link_stats = getattr(self.conn.link, "stats", None)
             if link_stats is not None:
                 out["link"] = {k: v for k, v in vars(link_stats).items() if isinstance(v, int)}
