@@ -129,6 +129,34 @@ def cases(parts: list[str], seeds: int, work: Path) -> list[tuple[str, list[str]
     return out
 
 
+NAMES = ("N_roll", "N_pitch", "N_yaw", "K_R_roll", "K_R_pitch", "K_R_yaw", "m_d", "m_thrust")
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    """Markdown: one row per flight, each ratio with its interval, the truth's ratio and whether it is inside."""
+    head = "| flight | exit | " + " | ".join(NAMES) + " | truth inside |"
+    lines = [head, "|" + "---|" * (len(NAMES) + 3)]
+    for r in sorted(results, key=lambda r: r["name"]):
+        rep = r.get("report")
+        if not rep:
+            lines.append(f"| {r['name']} | {r.get('code')} | " + " | ".join("–" for _ in NAMES) +
+                         f" | {r.get('problems') or r.get('error', '')} |")
+            continue
+        cells = []
+        for n in NAMES:
+            q = rep.get(n)
+            if q is None:
+                cells.append("–")
+                continue
+            c = f"{q['ratio']:.3f} [{q['interval'][0]:.3f}, {q['interval'][1]:.3f}]"
+            if "truth" in r and n in r["truth"]:
+                c += f" (truth {r['truth'][n]:.3f}{'' if r['contained'][n] else ' **out**'})"
+            cells.append(c)
+        inside, total = sum(r.get("contained", {}).values()), len(r.get("contained", {}))
+        lines.append(f"| {r['name']} | {r['code']} | " + " | ".join(cells) + f" | {inside}/{total} |")
+    return "\n".join(lines)
+
+
 async def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench/verify.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--parts", default="ideal,misconfig,realworld")
@@ -136,7 +164,11 @@ async def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--only", default="", help="run only the cases whose name contains this")
     p.add_argument("--out", default=str(ROOT / "out" / "verify" / "bench.json"))
+    p.add_argument("--table", nargs="*", default=None, help="print the markdown table of result files, fly nothing")
     a = p.parse_args(argv)
+    if a.table is not None:
+        print(table([r for f in a.table for r in json.loads(Path(f).read_text())]))
+        return 0
     work = Path(tempfile.mkdtemp(prefix="verify-bench-"))
     todo = [c for c in cases(a.parts.split(","), a.seeds, work) if a.only in c[0]]
     sem = asyncio.Semaphore(a.jobs)
@@ -160,6 +192,7 @@ async def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(sorted(results, key=lambda r: r["name"]), indent=1, default=str))
+    print(table(results))
     print(f"wrote {out} ({len(results)} flights, work in {work})")
     return 0
 

@@ -34,7 +34,6 @@ Frames: positions world NED [m], Euler ZYX [rad], body rates FRD [rad/s], z_ρ [
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -368,7 +367,3 @@ class VerifyTask:
             self._speed_lp += (1.0 - math.exp(-min(max(dt, 0.0), 1.0) / 0.5)) * (v - self._speed_lp)
         return self._speed_lp
 
-
-def flown_windows(phases: Sequence[str]) -> list[str]:
-    """The window phases among ``phases`` (``verify_<axis>_<k>``), in order."""
-    return [p for p in phases if p.startswith("verify_") and p.split("_")[-1].isdigit()]
