@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh", default=None, metavar="ENDPOINT",
                    help="PX4 main's Zenoh bridge too: a client of the app's router at ENDPOINT (tcp/<host>:<port>), "
                    "tried every 5 s of vehicle time, never reopened once lost (sim.emulator.zenoh)")
+    p.add_argument("--zenoh-lockstep-clock", choices=("attitude", "angular_velocity"), default="attitude",
+                   help="with --zenoh --lockstep: the samples simulated time waits on, answered by a Zenoh torque "
+                   "setpoint whose timestamp_sample [us] is theirs: the API link's ATTITUDE (default; a MAVLink "
+                   "answer counts too) or PX4's vehicle_angular_velocity over Zenoh (a pure Zenoh client)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
     return p
 
@@ -163,6 +167,7 @@ def config_from_args(argv: list[str]) -> EmulatorConfig:
         lockstep_timeout=a.lockstep_timeout, client_delay=a.client_delay, lockstep_at_boot=a.lockstep_at_boot,
         signing_key=a.signing_key,
         ideal=a.ideal, real_world=a.real_world, legacy_sensors=legacy, zenoh=a.zenoh, zenoh_stall=zenoh_stall,
+        zenoh_lockstep_clock=a.zenoh_lockstep_clock,
     )
 
 

@@ -12,7 +12,7 @@ from sim.faults import FaultSpec
 from sim.scheduler import DEFAULT_CLIENT_DELAY
 from sim.sensors import SensorParams
 
-__all__ = ["EmulatorConfig"]
+__all__ = ["EmulatorConfig", "mavlink_clock_off"]
 
 
 @dataclass
@@ -51,6 +51,7 @@ class EmulatorConfig:
     legacy_sensors: bool = False  # --noise / --wander / --latency given: their estimate model instead
     zenoh: str | None = None  # PX4's Zenoh bridge: the app's router endpoint, tcp/<host>:<port> (PX4 main only)
     zenoh_stall: float | None = None  # vehicle time [s] from which Zenoh inputs no longer arrive (the stall fault)
+    zenoh_lockstep_clock: str = "attitude"  # lockstep's samples with --zenoh: ATTITUDE or vehicle_angular_velocity
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -85,9 +86,12 @@ class EmulatorConfig:
             if importlib.util.find_spec("zenoh") is None:
                 raise ValueError("--zenoh needs eclipse-zenoh, which is not installed: "
                                  "pip install 'idapbc-offboard[zenoh]'")
-            if self.lockstep_at_boot:
-                raise ValueError("--zenoh: --lockstep-at-boot holds for a MAVLink client; use --lockstep (the Zenoh "
-                                 "samples hold simulated time once the client answers them)")
+            if self.zenoh_lockstep_clock not in ("attitude", "angular_velocity"):
+                raise ValueError("--zenoh-lockstep-clock must be attitude or angular_velocity, got "
+                                 f"{self.zenoh_lockstep_clock!r}")
+            if self.lockstep_at_boot and self.zenoh_lockstep_clock != "attitude":
+                raise ValueError("--lockstep-at-boot holds for the MAVLink client's ATTITUDE answers: use it with "
+                                 "--zenoh-lockstep-clock attitude")
         if self.zenoh_stall is not None:
             if self.zenoh is None:
                 raise ValueError("--fault zenoh:stall=S needs --zenoh ENDPOINT")
@@ -100,3 +104,8 @@ class EmulatorConfig:
                     parse_url(url)
                 except ValueError as exc:
                     raise ValueError(f"--{role}: {exc}") from None
+
+
+def mavlink_clock_off(cfg: EmulatorConfig) -> bool:
+    """True when lockstep's samples are PX4's Zenoh ``vehicle_angular_velocity``, not the API link's ATTITUDE."""
+    return cfg.zenoh is not None and cfg.zenoh_lockstep_clock == "angular_velocity"

@@ -61,7 +61,8 @@ class Emulator:
         self.runner.attach(self.mavlink, gate=True)
         self.zenoh: ZenohSide | None = None
         if cfg.zenoh is not None:  # PX4's Zenoh bridge beside the MAVLink side; its samples are lockstep's clock
-            self.zenoh = ZenohSide(self.vehicle, self.runner, cfg.zenoh, cfg.zenoh_stall, lockstep=cfg.lockstep)
+            self.zenoh = ZenohSide(self.vehicle, self.runner, cfg.zenoh, cfg.zenoh_stall, lockstep=cfg.lockstep,
+                                   clock=cfg.zenoh_lockstep_clock)
             self.vehicle.sides.append(self.zenoh)
             self.runner.attach(self.zenoh)
 
@@ -191,6 +192,11 @@ class Emulator:
         await self.mavlink.start(info)
         if self.zenoh is not None:
             await self.zenoh.start(info)
+            # one client on two transports: what it sends after an answer (on either) acts at the next wait
+            api = next((lk.conn for lk in self.mavlink.links.links if lk.role == "api" and lk.conn is not None), None)
+            self.runner.also_hold = [self.zenoh, *([api] if api is not None else [])]
+            if cfg.lockstep:
+                info["zenoh_lockstep_clock"] = cfg.zenoh_lockstep_clock
         info.update(speedup=cfg.speedup if math.isfinite(cfg.speedup) else "max", physics_hz=cfg.physics_hz,
                     rate_loop_hz=cfg.physics_hz / self.vehicle.n_ctrl, seed=cfg.seed, lockstep=cfg.lockstep)
         if cfg.lockstep:

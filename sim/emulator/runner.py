@@ -76,6 +76,7 @@ class Runner:
         self._hold_to_first_wait = cfg.lockstep_at_boot  # the client's messages act at the first wait (client_heard)
         self._client_heard = False
         self._held: list[Holdable] = []
+        self.also_hold: list[Holdable] = []  # the client's other inputs, held with any one (two transports)
         self.wall_start = 0.0
         self.cpu_start = 0.0
 
@@ -227,10 +228,12 @@ class Runner:
 
     # ------------------------------------------------------------------ held input
     def hold_input(self, source: Holdable) -> None:
-        """Keep what ``source`` receives from now on until the next lockstep wait (:meth:`_release_input`)."""
-        if source not in self._held:
-            source.hold()
-            self._held.append(source)
+        """Keep what ``source`` (and :attr:`also_hold`) receives from now on until the next lockstep wait
+        (:meth:`_release_input`)."""
+        for src in (source, *self.also_hold):
+            if src not in self._held:
+                src.hold()
+                self._held.append(src)
 
     def _release_input(self) -> None:
         """Hand over, at the current simulated time, what the held inputs received since the client's answer."""

@@ -18,6 +18,7 @@ from offboard.link.mavlink import attitude_target_thrust_body
 from offboard.link.transport import Peer
 from sim.autopilot.core import Result, Severity
 from sim.autopilot.params import from_wire, to_wire
+from sim.emulator.config import mavlink_clock_off
 from sim.emulator.core import Vehicle
 from sim.emulator.defs import (
     COMPID,
@@ -106,14 +107,15 @@ class Protocol:
         t_sent = self.vehicle.t  # simulated time the message left the client
         sched = self.scheduler
         if sched.lockstep and link.role == "api":
-            if self.vehicle.cfg.zenoh is None:
+            clock = not mavlink_clock_off(self.vehicle.cfg)
+            if clock:
                 self.runner.client_heard(link.conn)  # type: ignore[arg-type]
             if msg.get_type() == "COMMAND_LONG" and msg.command == EMU_CMD_LOCKSTEP_RELEASE:
                 sched.release(self.vehicle.t, self.runner.wall_time())  # the client leaves: free-run now, no ACK
                 self.runner.wake()
                 return
-            # with --zenoh, PX4's Zenoh samples are lockstep's clock: no MAVLink setpoint answers a wait
-            tb = setpoint_stamp(msg) if self.vehicle.cfg.zenoh is None else None
+            # PX4's Zenoh angular velocity as lockstep's clock: no MAVLink setpoint answers a wait
+            tb = setpoint_stamp(msg) if clock else None
             if tb is not None:
                 was_blocked = sched.blocked
                 ts = sched.answer(tb, self.vehicle.t, self.runner.wall_time())

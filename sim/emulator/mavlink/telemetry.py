@@ -14,6 +14,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as apm_dialect
 
 from offboard.physics.rotations import euler_from_quat
+from sim.emulator.config import mavlink_clock_off
 from sim.emulator.core import Vehicle
 from sim.emulator.defs import NEEDS_POSITION, STATS_ORDER
 from sim.emulator.mavlink.links import EmuLink, Links
@@ -43,8 +44,8 @@ class Telemetry:
         self.links = links
         self.scheduler = scheduler
         self._stats = stats
-        # ATTITUDE on the API link is lockstep's clock unless PX4's Zenoh samples are (--zenoh)
-        self.lockstep = scheduler.lockstep and vehicle.cfg.zenoh is None
+        # ATTITUDE on the API link is lockstep's clock unless PX4's Zenoh angular velocity is
+        self.lockstep = scheduler.lockstep and not mavlink_clock_off(vehicle.cfg)
         rw = vehicle.real_world
         self.jitter = rw.jitter if rw is not None else 0.0
         self._seed = vehicle.cfg.seed

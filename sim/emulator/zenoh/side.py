@@ -17,12 +17,14 @@ the MAVLink side, a :class:`~sim.emulator.core.LinkSide` beside it.
   is overwritten with the vehicle's time, ``timestamp_sample`` passes through. Zenoh calls back on its own
   threads: a sample is queued and handled on the event loop (before each step, :meth:`drain`). One that does
   not decode, or holds a NaN/Inf, is refused and counted (``zenoh_in_refused``): none reaches the autopilot.
-* Lockstep (``--lockstep`` with ``--zenoh``): each ``vehicle_angular_velocity`` sample stops simulated time until
-  a ``vehicle_torque_setpoint`` (or ``actuator_motors``) whose ``timestamp_sample`` [µs] is that sample's arrives
-  (:class:`~sim.scheduler.Scheduler`, ``exact`` stamps): PX4's allocator runs on the torque setpoint and reads
-  the latest thrust, so a client publishes the thrust first; a thrust stamped alike acts at the same simulated
-  time. What the client sends after the answer acts at the next wait. MAVLink ATTITUDE then holds nothing; a
-  MAVLink command acts when it arrives (two transports: its order against the Zenoh answers is the network's).
+* Lockstep (``--lockstep`` with ``--zenoh``): each sample of lockstep's clock stops simulated time until a
+  ``vehicle_torque_setpoint`` (or ``actuator_motors``) whose ``timestamp_sample`` [µs] is that sample's time
+  arrives (:class:`~sim.scheduler.Scheduler`). The clock (``--zenoh-lockstep-clock``) is the API link's ATTITUDE
+  (default: the app's control cycle runs on it; a MAVLink answer still counts) or this side's
+  ``vehicle_angular_velocity`` (a pure Zenoh client). PX4's allocator runs on the torque setpoint and reads the
+  latest thrust, so a client publishes the thrust first; a thrust stamped alike acts at the same simulated time.
+  What the client sends after an answer, on either transport, acts at the next wait; a message racing an answer
+  on the other transport acts when it arrives (two transports: their order is the network's).
 * Fault: ``--fault zenoh:stall=S``: from S s of vehicle time on, inputs no longer arrive (counted
   ``zenoh_in_stalled``): the router's forwarding to PX4 stopping for good, as measured with
   ``CongestionControl.DROP``; outputs go on.
@@ -95,17 +97,21 @@ class ZenohSide:
     stall_at : float, optional
         Vehicle time [s] from which inputs no longer arrive (the stall fault).
     lockstep : bool
-        This side's samples are the lockstep clock.
+        Lockstep: the torque setpoints answer the waits.
+    clock : {"attitude", "angular_velocity"}
+        The samples waited on: the MAVLink API link's ATTITUDE (stamp ``time_boot_ms``, answered by a
+        ``timestamp_sample`` of that many ms in µs) or this side's ``vehicle_angular_velocity`` (stamp µs).
     """
 
     def __init__(self, vehicle: Vehicle, runner: Runner, endpoint: str, stall_at: float | None = None,
-                 lockstep: bool = False) -> None:
+                 lockstep: bool = False, clock: str = "attitude") -> None:
         self.vehicle = vehicle
         self.runner = runner
         self.scheduler = runner.scheduler
         self.endpoint = endpoint
         self.stall_at = stall_at
         self.lockstep = lockstep
+        self.clock = clock
         self.counters = ZenohCounters()
         self.layouts = {t.name: layout_of(t.type_name) for t in (*OUTPUTS, *INPUTS)}  # LookupError: no such layout
         t0 = vehicle.ap.boot.telemetry
@@ -280,7 +286,7 @@ class ZenohSide:
             return
         self._publishers[name].put(payload, attachment=attachment)
         self.counters.zenoh_out += 1
-        if name == "vehicle_angular_velocity" and self.lockstep:
+        if name == "vehicle_angular_velocity" and self.lockstep and self.clock == "angular_velocity":
             self.scheduler.attitude_delivered(t_us, t)
 
     # ------------------------------------------------------------------ inputs
@@ -324,13 +330,15 @@ class ZenohSide:
         values["timestamp"] = round(v.t * 1e6)  # PX4 stamps what it receives with its own time
         t_apply = v.t
         sched = self.scheduler
-        if self.lockstep and name == "vehicle_thrust_setpoint":  # read with the torque that answers: same time
-            ts = sched.sent_time(int(values["timestamp_sample"]), v.t)
+        stamped = self.lockstep and name in ("vehicle_thrust_setpoint", *_ANSWERS)
+        stamp = self._stamp(int(values["timestamp_sample"])) if stamped else None
+        if stamp is not None and name == "vehicle_thrust_setpoint":  # read with the torque that answers: same time
+            ts = sched.sent_time(stamp, v.t)
             if ts is not None:
                 t_apply = ts
-        elif self.lockstep and name in _ANSWERS:
+        elif stamp is not None and name in _ANSWERS:
             was_blocked = sched.blocked
-            ts = sched.answer(int(values["timestamp_sample"]), v.t, self.runner.wall_time(), exact=True)
+            ts = sched.answer(stamp, v.t, self.runner.wall_time(), exact=True)
             if ts is not None:
                 t_apply = ts
                 if was_blocked and not sched.blocked:
@@ -340,6 +348,14 @@ class ZenohSide:
             self._apply(name, values)
         else:
             v.schedule(t_apply, lambda n=name, vals=values: self._apply(n, vals))
+
+    def _stamp(self, timestamp_sample_us: int) -> int | None:
+        """The lockstep stamp a ``timestamp_sample`` [µs] answers: itself (angular-velocity clock), or the
+        ATTITUDE's time_boot_ms it is within 1 µs of (a client that truncates ms * 1e-3 * 1e6 sends 1 µs less)."""
+        if self.clock == "angular_velocity":
+            return timestamp_sample_us
+        tb = (timestamp_sample_us + 1) // 1000
+        return tb if abs(timestamp_sample_us - tb * 1000) <= 1 else None
 
     def _apply(self, name: str, values: dict[str, Any]) -> None:
         ap = self.vehicle.ap

@@ -34,9 +34,11 @@ INPUTS = ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicle_torque_se
 
 @dataclass
 class Answerer:
-    """The lockstep client: answers each angular-velocity sample with the current thrust and torque."""
+    """The lockstep client: answers each sample of the clock (``vehicle_angular_velocity`` over Zenoh, or ATTITUDE
+    over MAVLink) with the current thrust and torque stamped with its time [µs]."""
 
     router: Router
+    clock: str
     thrust_z: float = 0.0  # normalised, negative up
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
     stream_mode: bool = True
@@ -44,12 +46,23 @@ class Answerer:
     stamps: list[int] = field(default_factory=list)
     rates: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
 
+    answered: int = -1  # µs, the last stamp answered
+
     def __call__(self, s: Sample) -> None:
         if s.name != "vehicle_angular_velocity":
             return
         stamp = int(s.values["timestamp_sample"])
         self.stamps.append(stamp)
         self.rates.append((stamp * 1e-6, tuple(s.values["xyz"])))
+        if self.clock == "angular_velocity":
+            self.answer(stamp)
+
+    def on_mavlink(self, msg) -> None:
+        if self.clock == "attitude" and msg.get_type() == "ATTITUDE":
+            self.answer(int(msg.time_boot_ms) * 1000)
+
+    def answer(self, stamp: int) -> None:
+        self.answered = stamp
         if self.stream_mode:
             self.router.publish("offboard_control_mode", {"timestamp": stamp, "thrust_and_torque": True})
             self.last_mode_t = stamp * 1e-6
@@ -59,22 +72,28 @@ class Answerer:
                                                         "xyz": self.torque})
 
     def t(self) -> float:
-        return self.stamps[-1] * 1e-6 if self.stamps else 0.0
+        """Vehicle time [s] of the last sample answered."""
+        return self.answered * 1e-6
 
 
 @pytest.fixture
 async def zenoh_vehicle(request: pytest.FixtureRequest) -> AsyncIterator[tuple[Router, object, Truth, Client]]:
     endpoint = free_endpoint()
     router = Router.open(endpoint)
-    extra = getattr(request, "param", ())
+    clock, *extra = getattr(request, "param", ("angular_velocity",))
     try:
         async with start_emulator("--autopilot", "px4", "--px4-version", "main", "--zenoh", endpoint, "--lockstep",
-                                  "--speedup", "max", *extra) as emu:
+                                  "--zenoh-lockstep-clock", clock, "--speedup", "max", *extra) as emu:
             assert emu.ready["zenoh"] == endpoint and emu.ready["zenoh_node"].startswith("px4_")
+            assert emu.ready["zenoh_lockstep_clock"] == clock
             truth = await Truth.open(emu.truth_url)
             api = await Client.open(emu.api_url)
+            api.send(api.mav.heartbeat_encode(18, 8, 0, 0, 0))  # the API link is udpin: say hello for ATTITUDE
+            ans = Answerer(router, clock)
+            router.on_sample = ans
+            api.on_message = ans.on_mavlink
             try:
-                yield router, emu, truth, api
+                yield router, ans, truth, api
             finally:
                 api.close()
                 truth.close()
@@ -82,22 +101,21 @@ async def zenoh_vehicle(request: pytest.FixtureRequest) -> AsyncIterator[tuple[R
         router.close()
 
 
-async def _fly_to_offboard(router: Router, truth: Truth, api: Client) -> Answerer:
+async def _fly_to_offboard(router: Router, ans: Answerer, api: Client) -> Answerer:
     """Tokens seen, answering from the first sample on; OFFBOARD and armed on the ground."""
     await router.until(lambda: set(router.px4_topics("MP")) == set(OUTPUTS)
                        and set(router.px4_topics("MS")) == set(INPUTS)
                        and any(getattr(t, "is_px4", False) for t in router.tokens.values()))
-    ans = Answerer(router)
-    router.on_sample = ans
     await router.until(lambda: ans.t() >= 0.6)  # > 2 Hz of offboard_control_mode for 0.4 s
     assert await api.command(*set_mode_command("OFFBOARD")) == 0
     assert await api.command(400, 1.0) == 0
     return ans
 
 
+@pytest.mark.parametrize("zenoh_vehicle", [("angular_velocity",), ("attitude",)], indirect=True)
 async def test_tokens_rates_lift_roll_and_offboard_loss(zenoh_vehicle) -> None:
-    router, _emu, truth, api = zenoh_vehicle
-    ans = await _fly_to_offboard(router, truth, api)
+    router, ans, truth, api = zenoh_vehicle
+    await _fly_to_offboard(router, ans, api)
 
     # climb: thrust 0.7 of full (hover is 0.49 for the 1 kg quad_x) for 1 s of vehicle time
     z0 = (await truth.wait(lambda s: s["t"] >= ans.t() and s["armed"] > 0.5))["z"]
@@ -146,6 +164,7 @@ async def test_tokens_rates_lift_roll_and_offboard_loss(zenoh_vehicle) -> None:
     stats = await _stats_until(truth, stats0)
     assert stats["zenoh_in_refused"] == stats0["zenoh_in_refused"] + 2
     assert stats["nonfinite_motor_commands"] == 0 and stats["lockstep_timeouts"] == 0
+    assert stats["lockstep_waits"] > 100  # a wait per sample, every one answered (no timeout)
 
     # offboard_control_mode stops: OFFBOARD lost COM_OF_LOSS_T after the last one, not before
     ans.stream_mode = False
@@ -164,17 +183,17 @@ async def _stats_until(truth: Truth, before: dict[str, float]) -> dict[str, floa
     return st
 
 
-@pytest.mark.parametrize("zenoh_vehicle", [("--fault", "zenoh:stall=3", "--lockstep-timeout", "0.2", "--speedup", "2")],
-                         indirect=True)
+@pytest.mark.parametrize("zenoh_vehicle", [("angular_velocity", "--fault", "zenoh:stall=2", "--lockstep-timeout",
+                                             "0.2", "--speedup", "2")], indirect=True)
 async def test_a_stalled_router_link_loses_offboard_and_the_outputs_go_on(zenoh_vehicle) -> None:
-    router, _emu, truth, api = zenoh_vehicle
-    ans = await _fly_to_offboard(router, truth, api)
+    router, ans, truth, api = zenoh_vehicle
+    await _fly_to_offboard(router, ans, api)
     ans.thrust_z = -0.5
-    assert ans.t() < 3.0
-    # from 3 s on nothing arrives: lockstep gives up (0.2 s wall), the signal is lost COM_OF_LOSS_T later
-    s = await truth.wait(lambda s: s["t"] >= 3.0 + COM_OF_LOSS_T + 0.2)
+    assert ans.t() < 2.0
+    # from 2 s on nothing arrives: lockstep gives up (0.2 s wall), the signal is lost COM_OF_LOSS_T later
+    s = await truth.wait(lambda s: s["t"] >= 2.0 + COM_OF_LOSS_T + 0.2)
     assert s["custom_mode"] != OFFBOARD
-    assert 3.0 + COM_OF_LOSS_T - 0.01 <= s["failsafe_time"] <= 3.0 + COM_OF_LOSS_T + 0.01
+    assert 2.0 + COM_OF_LOSS_T - 0.01 <= s["failsafe_time"] <= 2.0 + COM_OF_LOSS_T + 0.01
     n = len(router.samples["vehicle_angular_velocity"])
     await router.until(lambda: len(router.samples["vehicle_angular_velocity"]) > n + 50)  # outputs go on
     st = await truth.stats()
@@ -206,7 +225,9 @@ async def test_the_session_is_tried_every_5_s_of_vehicle_time_and_never_reopened
             try:
                 await router.until(lambda: len(router.samples.get("vehicle_angular_velocity", ())) > 10)
                 first = router.samples["vehicle_angular_velocity"][0].values["timestamp"] * 1e-6
-                assert 5.0 <= first < 5.1, first  # the second try, 5 s of vehicle time after the first
+                # the second try, 5 s of vehicle time after the first (the open itself takes wall time, and
+                # vehicle time runs on meanwhile; the third try would be at 10 s)
+                assert 5.0 <= first < 7.0, first
                 assert sum("unable to open session" in ln for ln in emu.stderr) == 1
             finally:
                 router.close()
