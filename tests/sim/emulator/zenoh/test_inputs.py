@@ -84,3 +84,17 @@ def test_nan_short_and_stalled_inputs_never_reach_the_autopilot() -> None:
     side.handle("offboard_control_mode", _payload("OffboardControlMode", thrust_and_torque=True))
     assert side.counters.zenoh_in_stalled == 1 and emu.ap.setpoint is None
     assert side.counters.zenoh_in == 3
+
+
+def test_offboard_is_refused_without_an_offboard_control_mode_stream_faster_than_2_hz() -> None:
+    emu = make("px4", px4_version="main", zenoh=ENDPOINT)
+    thrust = _payload("VehicleThrustSetpoint", xyz=(0.0, 0.0, -0.3))
+    run(emu, 0.6, lambda e: e.zenoh.handle("vehicle_thrust_setpoint", thrust), period=0.02)
+    assert emu.ap.switch("OFFBOARD", emu.t)[0] == Result.TEMPORARILY_REJECTED  # setpoints alone: no signal
+    ocm = _payload("OffboardControlMode", thrust_and_torque=True)
+    emu.zenoh.handle("offboard_control_mode", ocm)
+    assert emu.ap.switch("OFFBOARD", emu.t)[0] == Result.TEMPORARILY_REJECTED  # one is not a stream
+    run(emu, 2.0, lambda e: e.zenoh.handle("offboard_control_mode", ocm), period=0.6)  # 1.7 Hz: gaps > 0.5 s
+    assert emu.ap.switch("OFFBOARD", emu.t)[0] == Result.TEMPORARILY_REJECTED
+    run(emu, 0.2, lambda e: e.zenoh.handle("offboard_control_mode", ocm), period=0.1)  # 10 Hz
+    assert emu.ap.switch("OFFBOARD", emu.t)[0] == Result.ACCEPTED
