@@ -33,6 +33,7 @@ from offboard.flight.assembly import CycleAssembly
 from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.flight.inflight import InFlightParams
 from offboard.flight.outcome import EXIT_CODES, RunEnd
+from offboard.link.hints import no_heartbeat_hint
 from offboard.output.adapters import ActuatorOutput, Setpoint
 from offboard.output.px4_allocator import Px4Mix, Px4RotorGeometry, ca_param_names
 from offboard.output.rates import rate_loop_warnings
@@ -41,8 +42,9 @@ from offboard.physics.idapbc import ControllerInputError, IdaPbcController
 from offboard.physics.params import ParameterError
 from offboard.records.log import RunStats
 from offboard.records.record import CSV_SCHEMA_VERSION, CycleRecord
+from offboard.records.result import result_line
 from offboard.records.sinks import FlightRecorder
-from offboard.tasks.factory import make_task, position_loop
+from offboard.tasks.factory import ground_refusal, make_task, position_loop
 from offboard.tasks.hover import HoverTask
 from offboard.telemetry.deadline import StalenessDeadline, pause_message, silence_message
 from offboard.telemetry.state import (
@@ -155,6 +157,7 @@ class FlightSupervisor:
         self._last_att_t = math.nan
         self._heartbeat_undated = False  # a heartbeat came before the vehicle clock existed
         self.arming = ArmWatch()
+        self._exit_said = False  # "exit: ..." is said once: before the vehicle is handed back, or at the finish
         self.zenoh: Px4Zenoh | None = None  # --output torque|motors: PX4's Zenoh bridge (offboard.vehicle.px4_zenoh)
         self.stream_rates = StreamRates()  # achieved against requested rates in the first seconds (summary)
 
@@ -219,6 +222,12 @@ class FlightSupervisor:
             if self.backend.capabilities.resends_setpoints and not self.opts.dry_run:
                 self.backend.neutralise(thrust)
         self.sending = False
+
+    def _say_exit(self) -> None:
+        """``exit: REASON``, once: the reason the run ends (then how the vehicle was left, then the result)."""
+        if not self._exit_said:
+            self._exit_said = True
+            self.say(f"exit: {self.stop_reason or 'ended'}")
 
     def _end(self, kind: str, reason: str, message: str | None) -> None:
         if self.end.set(kind, reason) and message:
@@ -300,7 +309,7 @@ class FlightSupervisor:
         if att.t <= self._last_att_t:
             return  # a duplicate, or overtaken on the link (older than the last one used): no cycle on old data
         if self.zenoh is not None and self.sending:
-            fault = self.zenoh.fault(att.t)
+            fault = self.zenoh.fault(att.t, self.phase == Phase.ACTIVE)
             if fault is not None:
                 self.on_failsafe(fault)
                 return
@@ -388,28 +397,28 @@ class FlightSupervisor:
         o = self.opts
         why = refusals(self.cfg, self.backend)
         if why:
-            for w in why:
+            for w in why[1:]:  # the first is the exit line's reason
                 self.say(f"refused: {w}")
             self.end.set("refused", f"refused: {why[0]}")
             return self._finish(opened=False)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
-        self.recorder.open_csv(Path(o.log_dir) / f"flight-{stamp}{suffix}.csv")
         try:
             await self.backend.open(RateTap(self, self.stream_rates, lambda: self.backend.waits.now()))
             if o.truth:
                 await self.truth.open(o.truth, self.cfg.link.sysid, self.cfg.link.compid)
             await self._connect()
+            # the CSV once a vehicle answered (named as the .tlog, opened with the link): nothing heard, no CSV
+            self.recorder.open_csv(Path(o.log_dir) / f"flight-{stamp}{suffix}.csv")
             await self._prepare()
             await self._engage_and_fly()
-        except VehicleError as exc:
-            self.say(f"refused: {exc}")
+        except VehicleError as exc:  # said once, by the exit line
             self.end.refuse(f"refused: {exc}")
         except (OSError, ConnectionError) as exc:
-            self.say(f"link error: {exc}")
-            self.end.error(f"error: {exc}")
+            self.end.error(f"link error: {exc}")
         except Exception as exc:  # an error we did not foresee: a clean exit with its words, never a traceback
-            self.say(f"error: {exc!r}")
+            if self.end.reason is not None:
+                self.say(f"error: {exc!r}")
             self.end.error(f"error: {exc!r}", keep_reason=True)
         finally:
             self._stop_sending()  # a backend that resends by itself is neutralised on every path
@@ -423,7 +432,7 @@ class FlightSupervisor:
         o = self.opts
         self.stats.exit_reason = self.stop_reason or "ended"
         self.recorder.end_status(opened)
-        self.say(f"exit: {self.stats.exit_reason}")
+        self._say_exit()
         extra = self.stats.extra
         extra["backend"] = self.backend.capabilities.name
         extra["csv_schema"] = CSV_SCHEMA_VERSION
@@ -448,17 +457,28 @@ class FlightSupervisor:
             extra["zenoh"] = self.zenoh.summary()
         if opened:
             self.backend.close()
+            if self.personality is None:  # no autopilot heard: no .tlog of the app's own heartbeats left behind
+                tlog = extra.get("tlog")
+                if tlog:
+                    Path(tlog).unlink(missing_ok=True)
+                    extra["tlog"] = None
         self.recorder.close()
         self.truth.close()
         if o.summary_json:
             self.stats.write_json(o.summary_json)
+        self.say(result_line(self.end.kind, self.end.code, self.stats.summary(), o.summary_json))
         return self.end.code
 
     # ------------------------------------------------------------------ phases
     async def _connect(self) -> None:
         """The autopilot: PX4 or ArduPilot, and the rate-loop replica for its rate loop."""
         self.phase = Phase.CONNECTING
-        hb = await self.backend.connect()
+        try:
+            hb = await self.backend.connect()
+        except VehicleError as exc:
+            if self.backend.heartbeat is not None:  # heard, but refused (two autopilots, another system)
+                raise
+            raise ConnectionError(f"{exc}. {no_heartbeat_hint(self.cfg.link.url)}") from None
         self.personality = pers = personality_from_heartbeat(hb.autopilot, self.opts.autopilot)
         self.say(f"connected to {pers.name} (system {hb.sysid}, component {hb.compid}) in "
                  f"{pers.mode_name(hb.custom_mode)}, {'armed' if hb.armed else 'disarmed'} "
@@ -507,6 +527,9 @@ class FlightSupervisor:
         assert pos is not None
         if self.home_z is None:
             self.home_z = pos.position[2] if self.on_ground else 0.0
+        why = ground_refusal(self.cfg.task.kind, self.on_ground)
+        if why is not None:
+            raise VehicleError(why)
         self.cycle = self.make_cycle(pers)
         self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z)
 
@@ -569,6 +592,7 @@ class FlightSupervisor:
                 await self._wait_end(None)
         finally:
             if entered:
+                self._say_exit()
                 await self._leave()
 
     async def _wait_end(self, dry_duration: float | None) -> None:
@@ -668,7 +692,8 @@ class FlightSupervisor:
         """Say whether PX4's vehicle_control_mode shows its rate controller bypassed (the allocator takes ours)."""
         ok = await self.backend.waits.wait_for(lambda: bool(z.bypassed()), 2.0)
         if ok:
-            self.say("PX4: offboard, rate and attitude controllers off, allocator on (vehicle_control_mode)")
+            alloc = "on" if z.kind == "torque" else "off: the motors take the app allocation"
+            self.say(f"PX4: offboard, rate and attitude controllers off, allocator {alloc} (vehicle_control_mode)")
         elif z.control_mode is not None:
             self.say("warning: PX4's vehicle_control_mode does not show its rate controller bypassed: "
                      f"{ {k: v for k, v in z.control_mode.items() if k.startswith('flag_control')} }")

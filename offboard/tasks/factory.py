@@ -2,7 +2,8 @@
 
 :func:`position_loop` makes the position loop of the desired body in force; :func:`make_task` the task the
 configuration names (``hover``, ``slide``, ``step``, ``identify``, ``verify``, ``land``) around it. The main backend
-(:mod:`offboard.flight.supervisor`) flies exactly these, whatever the backend.
+(:mod:`offboard.flight.supervisor`) flies exactly these, whatever the backend. :func:`ground_refusal` says when a
+task has nothing to do where the vehicle is (``land`` on the ground), before anything is armed or commanded.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
     from offboard.tasks.identify import IdentifyTask
     from offboard.tasks.verify import VerifyTask
 
-__all__ = ["attitude_frequency", "make_task", "position_loop"]
+__all__ = ["attitude_frequency", "ground_refusal", "make_task", "position_loop"]
 
 
 def position_loop(task: TaskConfig, airframe: Airframe, desired: DesiredPhysics, max_thrust: float,
@@ -56,6 +57,17 @@ def attitude_frequency(desired: DesiredPhysics) -> float:
     """ω_att [rad/s]: the slower of the desired body's roll and pitch natural frequencies √(K_P,ii / N_ii)
     (N η̈ + K̄_R η̇ + K_P (η − η*) = τ_e), which the horizontal position loop runs on."""
     return min(math.sqrt(desired.stiffness[i][i] / desired.inertia[i][i]) for i in (0, 1))
+
+
+def ground_refusal(kind: str, on_ground: bool) -> str | None:
+    """Why task ``kind`` has nothing to do on a vehicle that is on the ground (``on_ground``), or None.
+
+    Only ``land`` starts from the air; every other task takes off first. The supervisor refuses before arming
+    (exit code 2), so a landed vehicle is never armed and put in the offboard mode only to be reported landed."""
+    if kind == "land" and on_ground:
+        return ("--task land: the vehicle is already on the ground (landed, or disarmed), so there is "
+                "nothing to land; nothing was armed or commanded. Fly --task hover first, or land from the air")
+    return None
 
 
 def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from offboard.config import fly as cfgmod
-from offboard.tasks.factory import attitude_frequency, make_task, position_loop
+from offboard.tasks.factory import attitude_frequency, ground_refusal, make_task, position_loop
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.identify import IdentifyTask
 from offboard.tasks.land import LandTask
@@ -64,3 +64,12 @@ def test_the_attitude_cap_can_be_turned_off_and_is_validated():
     assert PositionGains(attitude_ratio=0.0).for_attitude(0.5) == (PositionGains(attitude_ratio=0.0), 1.0)
     with pytest.raises(ParameterError, match="attitude_ratio"):
         PositionGains(attitude_ratio=-1.0)
+
+
+@pytest.mark.parametrize("kind", ["hover", "slide", "step", "identify", "verify", "land"])
+def test_only_land_on_the_ground_has_nothing_to_do(kind):
+    why = ground_refusal(kind, on_ground=True)
+    assert (why is not None) == (kind == "land")
+    assert ground_refusal(kind, on_ground=False) is None  # in the air every task has work
+    if why is not None:
+        assert "already on the ground" in why and "nothing was armed" in why
