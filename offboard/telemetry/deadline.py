@@ -21,6 +21,11 @@ Pauses are reported through ``on_held_up(ms)`` (the summary's ``app_held_up``).
 
 All times are local monotonic seconds of the event loop (``loop.time()``); the caller converts the vehicle-time
 limit into the span (see :class:`offboard.telemetry.state.VehicleClock`).
+
+A sample re-arms the deadline without touching the event loop's timers (it used to cancel one and schedule
+another at every ATTITUDE: a cancelled handle left in the loop's heap per sample). The pending timer is kept; when
+it falls before the check that the newest sample makes due, it only moves itself there. The checks are made at
+the same times as before — one check period after the last sample, then every check period — and judge the same.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ __all__ = ["CHECKS_PER_SPAN", "MAX_PAUSE_S", "StalenessDeadline", "pause_message
 CHECKS_PER_SPAN = 5  # checks of a silent source per span
 MAX_PAUSE_S = 0.5  # s of local time the app's own pauses may add to a silence, at most
 SETTLE_RECHECK_S = 0.001  # s: a check deferred while the link keeps a backlog (see StalenessDeadline)
+_EARLY_S = 1e-6  # s: a timer falling this much before the check due has been overtaken by a sample
 
 
 def silence_message(source: str, limit: float, after_pause: bool) -> str:
@@ -84,6 +90,8 @@ class StalenessDeadline:
         self._on_pause = on_pause
         self._max_pause = float(max_pause)
         self._handle: asyncio.TimerHandle | None = None
+        self._due = 0.0  # local time the next check is due (the pending timer may fall before: it then moves)
+        self._arms = 0  # samples so far (a drain that re-armed is told by a change)
         self._span = 0.0
         self._since = 0.0  # local time of the last sample
         self._last_check = 0.0
@@ -103,12 +111,21 @@ class StalenessDeadline:
     def arm(self, span: float) -> None:
         """(Re)start the deadline for ``span`` [s] of the app's running time from now: a sample arrived."""
         loop = asyncio.get_running_loop()
-        if self._handle is not None:
-            self._handle.cancel()
+        now = loop.time()
         self._span = float(span)
-        self._since = self._last_check = loop.time()
+        self._since = self._last_check = now
         self._running = self._paused = 0.0
-        self._handle = loop.call_later(self._step, self._check)
+        self._arms += 1
+        self._due = due = now + self._step
+        h = self._handle
+        if h is None or h.when() > due:  # none pending, or one that would fall after the check now due
+            if h is not None:
+                h.cancel()
+            self._handle = loop.call_at(due, self._check)
+
+    def _schedule(self, loop: asyncio.AbstractEventLoop, delay: float) -> None:
+        self._due = loop.time() + delay
+        self._handle = loop.call_at(self._due, self._check)
 
     def cancel(self) -> None:
         """Stop the deadline (the flight is over, or the source no longer matters)."""
@@ -121,11 +138,13 @@ class StalenessDeadline:
         return self._span / CHECKS_PER_SPAN
 
     def _check(self) -> None:
-        handle = self._handle
-        if handle is None:
+        if self._handle is None:
             return
         loop = asyncio.get_running_loop()
         now = loop.time()
+        if now < self._due - _EARLY_S:  # a sample came after this timer was set: the check is due later
+            self._handle = loop.call_at(self._due, self._check)
+            return
         gap = now - self._last_check
         self._last_check = now
         step = self._step
@@ -135,10 +154,15 @@ class StalenessDeadline:
         self._paused += pause
         if pause > 0.0 and self._on_held_up is not None:
             self._on_held_up(pause * 1e3)
+        arms = self._arms
         if self._drain is not None and self._drain() < 0:
-            self._handle = loop.call_later(SETTLE_RECHECK_S, self._check)
+            if self._handle is not None:
+                self._schedule(loop, SETTLE_RECHECK_S)
             return
-        if self._handle is not handle:  # a sample in the backlog re-armed it (or the flight ended: cancelled)
+        if self._handle is None:  # the flight ended during the drain: cancelled
+            return
+        if self._arms != arms:  # a sample in the backlog re-armed it: the next check is one period after it
+            self._handle = loop.call_at(self._due, self._check)
             return
         if first_pause and self._on_pause is not None:
             self._on_pause(pause)
@@ -147,4 +171,4 @@ class StalenessDeadline:
             self._handle = None
             self._on_silent(self._paused > 0.0)
             return
-        self._handle = loop.call_later(min(step, self._span - self._running), self._check)
+        self._schedule(loop, min(step, self._span - self._running))

@@ -162,3 +162,23 @@ async def test_a_drain_that_ends_the_flight_is_not_a_pause() -> None:
 def test_bad_max_pause_is_refused() -> None:
     with pytest.raises(ValueError, match="max_pause"):
         StalenessDeadline(lambda p: None, max_pause=0.0)
+
+
+async def test_samples_rearm_it_without_a_timer_each() -> None:
+    """A sample moves the deadline, not the loop's timers: one pending timer however many samples (it used to be
+    one cancelled handle left in the loop's heap per sample); the silence is still judged from the last one."""
+    rec = Recorder()
+    d = _deadline(rec)
+    loop = asyncio.get_running_loop()
+    before = len(loop._scheduled)  # type: ignore[attr-defined]
+    for _ in range(1000):
+        d.arm(SPAN)
+    assert len(loop._scheduled) - before == 1  # type: ignore[attr-defined]
+    t_last = time.monotonic()
+    for _ in range(5):  # samples every 0.6 check period: the timer falls before the check is due and moves
+        await asyncio.sleep(0.6 * STEP)
+        d.arm(SPAN)
+        t_last = time.monotonic()
+    await asyncio.wait_for(rec.done.wait(), 2.0)
+    (t_silent, _), = rec.silent
+    assert t_silent - t_last >= SPAN * 0.99
