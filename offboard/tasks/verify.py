@@ -78,9 +78,16 @@ class VerifyParams:
     min_window : float
         Shortest rotational window [s], in [0.2, 30].
     settle_tolerance : float
-        A window has settled when |η − η*| < settle_tolerance · A (at least 0.01 rad) on its axis …, in (0, 0.5].
+        A window has settled when |η − η*| < settle_tolerance · A (at least ``settle_floor``) on its axis …, in
+        (0, 0.5] …
+    settle_floor : float
+        … [rad], in (0, 0.2] …
     settle_rate : float
-        … and |ω| < settle_rate [rad/s] on that axis, in (0, 2] …
+        … and |ω| < settle_rate [rad/s] on that axis, in (0, 2], both low-passed over ``settle_filter`` [s] (on a
+        GPS-aided estimate the position hold moves η* by some 0.05 rad at each fix, and the body follows it late)
+        …
+    settle_filter : float
+        … [s], in [0, 5] …
     settle_hold : float
         … for settle_hold [s] without a break, in [0, 10].
     window_timeout : float
@@ -109,9 +116,11 @@ class VerifyParams:
     axes: tuple[str, ...] = AXES
     amplitude: Vec3 = (0.12, 0.12, 0.3)
     tilt_fraction: float = 0.3
-    min_window: float = 1.5
+    min_window: float = 2.0
     settle_tolerance: float = 0.1
-    settle_rate: float = 0.05
+    settle_floor: float = 0.03
+    settle_rate: float = 0.1
+    settle_filter: float = 0.3
     settle_hold: float = 0.75
     window_timeout: float = 20.0
     thrust_pairs: int = 3
@@ -142,7 +151,8 @@ class VerifyParams:
         object.__setattr__(self, "amplitude", a3)
         for name, lo, hi, open_lo in (
             ("tilt_fraction", 0.0, 0.6, True), ("min_window", 0.2, 30.0, False),
-            ("settle_tolerance", 0.0, 0.5, True), ("settle_rate", 0.0, 2.0, True), ("settle_hold", 0.0, 10.0, False),
+            ("settle_tolerance", 0.0, 0.5, True), ("settle_floor", 0.0, 0.2, True), ("settle_rate", 0.0, 2.0, True),
+            ("settle_filter", 0.0, 5.0, False), ("settle_hold", 0.0, 10.0, False),
             ("window_timeout", 1.0, 120.0, False), ("thrust_fraction", 0.0, 0.5, True),
             ("thrust_window", 2.0, 20.0, False), ("max_travel", 0.0, 3.0, True), ("steady_speed", 0.0, 2.0, True),
             ("steady_rate", 0.0, 2.0, True), ("steady_hold", 0.0, 10.0, False), ("steady_timeout", 1.0, 300.0, False),
@@ -209,6 +219,8 @@ class VerifyTask:
         self._t_phase = 0.0
         self._steady = _Steady()
         self._settled = _Steady()
+        self._lp: tuple[float, float] | None = None
+        self._lp_t: float | None = None
         self._speed_lp: float | None = None
         self._t_last: float | None = None
         self._prev_euler: Vec3 | None = None
@@ -312,18 +324,18 @@ class VerifyTask:
         if axis < 2:
             lim = self.loop.gains.max_tilt
             eta[axis] = min(max(eta[axis] + level * amp, -lim), lim)
-        err = wrap_angle(inp.euler[axis] - eta[axis])
         p = self.p
-        ok = abs(err) < max(p.settle_tolerance * amp, 0.01) and abs(rates[axis]) < p.settle_rate and el >= p.min_window
+        err, rate = self._filtered(inp.t, abs(wrap_angle(inp.euler[axis] - eta[axis])), abs(rates[axis]))
+        limit = max(p.settle_tolerance * amp, p.settle_floor)
+        ok = err < limit and rate < p.settle_rate and el >= p.min_window
         res = TaskOutput(out.z, (eta[0], eta[1], eta[2]), phase, out.target, False)
         if self._settled.update(inp.t, ok, p.settle_hold):
             self._next(inp.t)
         elif el > p.window_timeout:
             return replace(res, done=True,
                            reason=f"abort: verify: {phase} ({AXES[axis]} step to {level * amp:+.3f} rad) never "
-                                  f"settled within {p.window_timeout:g} s (|eta - eta*| {abs(err):.3f} rad, limit "
-                                  f"{max(p.settle_tolerance * amp, 0.01):.3f}; rate {rates[axis]:.3f} rad/s, limit "
-                                  f"{p.settle_rate:g})")
+                                  f"settled within {p.window_timeout:g} s (low-passed |eta - eta*| {err:.3f} rad, "
+                                  f"limit {limit:.3f}; |rate| {rate:.3f} rad/s, limit {p.settle_rate:g})")
         return res
 
     def _thrust_cycle(self, inp: TaskInput, phase: str, el: float, level: float) -> TaskOutput:
@@ -336,6 +348,17 @@ class VerifyTask:
             self._next(inp.t)
         return TaskOutput((zr, 0.0, 0.0, 0.0), out.attitude, phase, out.target, False)
 
+    def _filtered(self, t: float, err: float, rate: float) -> tuple[float, float]:
+        """|η − η*| [rad] and |ω| [rad/s] of the stepped axis through a first-order low-pass (reset per window)."""
+        if self._lp is None or self._lp_t is None:
+            self._lp = (err, rate)
+        else:
+            tau = self.p.settle_filter
+            a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-min(max(t - self._lp_t, 0.0), 1.0) / tau)
+            self._lp = (self._lp[0] + a * (err - self._lp[0]), self._lp[1] + a * (rate - self._lp[1]))
+        self._lp_t = t
+        return self._lp
+
     def _next(self, t: float) -> None:
         if 0 <= self._i < len(self._plan):
             ph = self._plan[self._i][0]
@@ -345,6 +368,8 @@ class VerifyTask:
         self._t_phase = t
         self._steady = _Steady()
         self._settled = _Steady()
+        self._lp = None
+        self._lp_t = None
 
     # ------------------------------------------------------------------ measurements
     def _rates(self, inp: TaskInput) -> Vec3:

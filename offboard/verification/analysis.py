@@ -51,8 +51,10 @@ class VerifyRules:
     max_saturated : float
         Largest fraction of saturated setpoints in a window, in [0, 1].
     settle_fraction : float
-        A rotational window has settled when its output's range over its last 0.5 s is below this fraction of
-        its step (at least 0.02 rad), in (0, 1].
+        A rotational window has settled when its output's mean distance from η* over its last 0.5 s is below
+        this fraction of its step (at least ``settle_floor``), in (0, 1] …
+    settle_floor : float
+        … [rad], in (0, 0.5].
     level : float
         Confidence level of the intervals, in (0.5, 1).
     require_done : bool
@@ -63,6 +65,7 @@ class VerifyRules:
     min_steps: int = 2
     max_saturated: float = 0.02
     settle_fraction: float = 0.3
+    settle_floor: float = 0.03
     level: float = 0.95
     require_done: bool = True
 
@@ -75,6 +78,8 @@ class VerifyRules:
             raise ValueError(f"max_saturated must be in [0, 1], got {self.max_saturated!r}")
         if not 0.0 < self.settle_fraction <= 1.0:
             raise ValueError(f"settle_fraction must be in (0, 1], got {self.settle_fraction!r}")
+        if not 0.0 < self.settle_floor <= 0.5:
+            raise ValueError(f"settle_floor must be in (0, 0.5] rad, got {self.settle_floor!r}")
         if not 0.5 < self.level < 1.0:
             raise ValueError(f"level must be in (0.5, 1), got {self.level!r}")
 
@@ -187,9 +192,10 @@ def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold:
                          f"(limit {100 * rules.max_saturated:g} %): smaller steps or a lighter desired body")
         if w.param_set:
             probs.append(f"an in-flight parameter change took effect in {w.window.name}: the body changed mid-step")
-        if name != "thrust" and w.tail_spread > max(rules.settle_fraction * abs(w.step), 0.02):
-            probs.append(f"{w.window.name} never settled: {name} still moved {w.tail_spread:.3f} rad over its last "
-                         f"0.5 s (limit {max(rules.settle_fraction * abs(w.step), 0.02):.3f} rad)")
+        limit = max(rules.settle_fraction * abs(w.step), rules.settle_floor)
+        if name != "thrust" and w.tail_error > limit:
+            probs.append(f"{w.window.name} never settled: {name} was still {w.tail_error:.3f} rad from its eta* over "
+                         f"its last 0.5 s (limit {limit:.3f} rad)")
     return probs
 
 

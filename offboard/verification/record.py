@@ -206,8 +206,9 @@ class StepWindow:
         The input's jump at the window's start: Δη* [rad] or Δz_ρ [N].
     saturated : float
         Fraction of the window's rows whose setpoint saturated.
-    tail_spread : float
-        Range of the output over the window's last 0.5 s (what a settled window keeps small).
+    tail_error : float
+        |mean of output − input| over the window's last 0.5 s for a rotational window [rad] (what a settled
+        window keeps small); 0 for a thrust window.
     param_set : bool
         An in-flight parameter change took effect inside the window.
     """
@@ -216,7 +217,7 @@ class StepWindow:
     axis: str
     step: float
     saturated: float
-    tail_spread: float
+    tail_error: float
     param_set: bool
 
 
@@ -252,10 +253,10 @@ def step_windows(record: FlightRecord, axis: str) -> list[StepWindow]:
             inputs = record.attitude_sp[sl, k].reshape(-1, 1)
             step = float(record.attitude_sp[i, k] - record.attitude_sp[s, k])
         if t.size >= MIN_SAMPLES:
-            tail = y[t >= t[-1] - 0.5]
+            tail = t >= t[-1] - 0.5
+            err = 0.0 if axis == "thrust" else float(abs(np.mean(y[tail] - inputs[tail, 0])))
             out.append(StepWindow(Window(ph, t.copy(), y.copy(), inputs.copy()), axis, step,
-                                  float(np.mean(record.saturated[i:j])), float(np.ptp(tail)),
-                                  any(record.param_set[i:j])))
+                                  float(np.mean(record.saturated[i:j])), err, any(record.param_set[i:j])))
         i = j
     return out
 
