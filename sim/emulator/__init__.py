@@ -49,6 +49,8 @@ Modules, one concept each (this package imports none of them here; import what y
 * :mod:`sim.emulator.core`: the plant and autopilot core, one physics step, the simulated clock and event queue;
 * :mod:`sim.emulator.runner`: the run loop over the :class:`~sim.scheduler.Scheduler` (pacing, lockstep holds);
 * :mod:`sim.emulator.mavlink`: the MAVLink side (links, inbound protocol, outbound telemetry);
+* :mod:`sim.emulator.zenoh`: PX4 main's Zenoh bridge beside it (``--zenoh ENDPOINT``: a client of the app's
+  router; uORB outputs and inputs in the rmw_zenoh layout, PX4's control allocation of thrust and torque);
 * :mod:`sim.emulator.emulator`: :class:`~sim.emulator.emulator.Emulator`, the parts assembled;
 * :mod:`sim.emulator.config`, :mod:`sim.emulator.cli`: the command line; :mod:`sim.emulator.defs`: ids, rates,
   boot profiles, counters; :mod:`sim.emulator.world`: world files; :mod:`sim.emulator.bench`: its benchmarks.

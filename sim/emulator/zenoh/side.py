@@ -120,6 +120,7 @@ class ZenohSide:
         self.zid: str | None = None
         self.lost = False
         self._opening = False
+        self._attempt_t = 0.0  # vehicle time [s] of the last session attempt
         self._next_attempt = 0.0
         self._next_loss_check = math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -155,6 +156,7 @@ class ZenohSide:
         if loop is None or self._opening or self.session is not None or self.lost:
             return
         self._opening = True
+        self._attempt_t = self.vehicle.t
         self.counters.zenoh_session_attempts += 1
         fut = loop.run_in_executor(None, self._open_blocking)
         fut.add_done_callback(self._opened)
@@ -170,9 +172,11 @@ class ZenohSide:
 
     def _opened(self, fut: asyncio.Future) -> None:
         self._opening = False
+        if fut.cancelled():  # the loop is shutting down
+            return
         exc = fut.exception()
         if exc is not None:
-            print(f"emulator: zenoh: unable to open session to {self.endpoint} at t = {self.vehicle.t:.1f} s, "
+            print(f"emulator: zenoh: unable to open session to {self.endpoint} (tried at t = {self._attempt_t:.3f} s), "
                   f"make sure the router is running (next try in {RETRY_S:g} s of vehicle time): {exc}",
                   file=sys.stderr)
             self.vehicle.recompute_next()
@@ -184,7 +188,7 @@ class ZenohSide:
             print(f"emulator: zenoh: declaring on the new session failed: {exc!r}", file=sys.stderr)
             self._lose()
             return
-        print(f"emulator: zenoh: session {self.zid} open to {self.endpoint} at t = {self.vehicle.t:.3f} s",
+        print(f"emulator: zenoh: session {self.zid} open to {self.endpoint} (tried at t = {self._attempt_t:.3f} s)",
               file=sys.stderr, flush=True)
         self._next_loss_check = self.vehicle.t + _LOSS_CHECK_S
         self.vehicle.recompute_next()

@@ -229,6 +229,9 @@ async def test_the_session_is_tried_every_5_s_of_vehicle_time_and_never_reopened
                 # vehicle time runs on meanwhile; the third try would be at 10 s)
                 assert 5.0 <= first < 7.0, first
                 assert sum("unable to open session" in ln for ln in emu.stderr) == 1
+                opened = await _stderr_until(emu, "open to")
+                tried = float(opened.split("tried at t = ")[1].split(" s")[0])
+                assert 5.0 < tried <= 5.0 + 2 * 0.001, opened  # 5 s of vehicle time after the first (t = 0.001)
             finally:
                 router.close()
             gone = await _stderr_until(emu, "is gone")
