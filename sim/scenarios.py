@@ -714,9 +714,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print the parameters, metrics (with their definitions) and notes of each case as JSON")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
-    p.add_argument("--desired-mass", type=float, metavar="M", help="run one case with desired mass m_d = M [kg]")
+    p.add_argument("--desired-mass", type=float, metavar="M",
+                   help="run one case with desired mass m_d = M [kg] (default: every case of the file)")
     p.add_argument("--desired-inertia", metavar="a,b,c",
-                   help="run one case with desired inertia N = diag(a, b, c) [kg m^2] (or 1 or 9 numbers)")
+                   help="run one case with desired inertia N [kg m^2]: 1, 3 (diagonal a,b,c) or 9 numbers (default: "
+                   "every case of the file)")
     p.add_argument("--duration", type=float, metavar="S",
                    help=f"simulated time [s], from one control period to {MAX_DURATION:g} s (default: the file's)")
     return p

@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 from offboard.check.report import FAIL, CheckLine, CheckReport
 from offboard.check.run import run_check
+from offboard.cli.args import HelpFormatter
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.physics.params import ParameterError
 
@@ -32,7 +33,7 @@ __all__ = ["main", "parser"]
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="offboard check",
+        prog="offboard check", formatter_class=HelpFormatter,
         description="Check a vehicle and its link before a flight: autopilot, parameters, granted stream rates, "
                     "latency, loss, the estimate, the link budget. Nothing is armed or commanded.",
     )

@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from offboard.cli.args import RawHelpFormatter, plain
 from offboard.config.paths import config_dir
 
 SCENARIOS = ("fig3", "fig4", "fig6", "fig7")
@@ -114,8 +115,7 @@ def _flights(out: Path, speedup: float, signing_key: str | None = None) -> list[
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the demo into ``--out`` (default ``out/demo``); returns 0 when every part succeeded."""
-    p = argparse.ArgumentParser(prog="offboard demo", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="offboard demo", description=plain(__doc__), formatter_class=RawHelpFormatter)
     p.add_argument("--out", default="out/demo", help="folder for figures, logs and summaries (default out/demo)")
     p.add_argument("--speedup", type=float, default=2.0,
                    help="emulator time / wall time for the flights (default 2; 1 is real time)")
@@ -123,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-scenarios", action="store_true", help="only the flights against the emulator")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="fly signed: MAVLink 2 signing in the emulator (PX4 main) and the app with this key file "
-                   "(mode 0600; docs/signing.md)")
+                   "(mode 0600; docs/signing.md; default: none, unsigned)")
     args = p.parse_args(list(argv) if argv is not None else None)
     if not 0.1 <= args.speedup <= 20.0:
         p.error(f"--speedup must be between 0.1 and 20, got {args.speedup}")

@@ -29,6 +29,7 @@ import sys
 from collections.abc import Sequence
 from typing import IO
 
+from offboard.cli.args import HelpFormatter
 from offboard.config.fly import FlyConfig, add_config_arguments, build_config
 from offboard.flight.supervisor import FlightSupervisor, refusals
 from offboard.physics.params import ParameterError
@@ -40,8 +41,10 @@ __all__ = ["main", "parser"]
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="offboard fly",
+        prog="offboard fly", formatter_class=HelpFormatter,
         description="Fly the IDA-PBC reshaped quadrotor over MAVLink (PX4 OFFBOARD or ArduPilot GUIDED_NOGPS).",
+        epilog="Exit codes: 0 done or Ctrl-C, 1 link error (no heartbeat), 2 refused, 3 failsafe, a timeout or an "
+               "abort, 4 yielded to the pilot or a GCS.",
     )
     add_config_arguments(p)
     return p

@@ -1,5 +1,8 @@
 """The ``offboard`` command: one entry point that dispatches to each subcommand's own parser.
 
+Before dispatching it makes a bad option or value a one-line error with a pointer to ``--help``
+(:func:`offboard.cli.args.install_one_line_errors`), for every subcommand.
+
 Subcommands and the modules that implement them (each has ``main(argv) -> int``):
 
 * ``fly``        — :mod:`offboard.cli.fly`: fly the reshaped quadrotor over MAVLink.
@@ -27,6 +30,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from offboard.cli.args import install_one_line_errors
+
 _COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("offboard.cli.fly", "fly the reshaped quadrotor over MAVLink (PX4 OFFBOARD / ArduPilot GUIDED_NOGPS)"),
     "check": ("offboard.cli.check", "check a vehicle and its link before a flight (nothing armed or commanded)"),
@@ -40,7 +45,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("offboard.cli.sweep", "sweep desired physics (or any input) over a scenario or emulator flights, on Ray: "
               "one table, resumable, plots"),
     "scenario": ("sim.scenarios", "run one of the paper's experiments (fig3, fig4, fig6, fig7) in the simulator"),
-    "emulate": ("sim.emulator.cli", "run the MAVLink PX4 / ArduPilot emulator (same as python -m sim)"),
+    "emulate": ("sim.emulator.cli", "run the MAVLink PX4 / ArduPilot emulator (also python -m sim)"),
     "demo": ("offboard.cli.demo", "the README's demo: simulator / emulator runs that write figures"),
 }
 
@@ -62,6 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         _parser().print_help()
         return 0 if argv else 2
+    install_one_line_errors()
     ns = _parser().parse_args(argv[:1])
     module_name = _COMMANDS[ns.command][0]
     try:
@@ -72,6 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"offboard {ns.command}: {where} is not installed here ({exc})", file=sys.stderr)
             return 2
         raise
+    if ns.command == "emulate":  # the emulator names itself as it was run
+        return int(module.main(argv[1:], prog="offboard emulate") or 0)
     return int(module.main(argv[1:]) or 0)
 
 

@@ -33,29 +33,45 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from offboard.cli.args import HelpFormatter
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.replay import SETPOINT_MESSAGES, ReplayError, TlogReplay, replay_tlog
 from offboard.physics.params import ParameterError
 from offboard.records.plot import INSTALL_HINT, PlotError, plot_flight
 
-__all__ = ["main", "parser", "summary_lines"]
+__all__ = ["IGNORED", "main", "parser", "summary_lines"]
 
 PROG = "offboard replay"
+IGNORED = ("--connect", "--signing-key", "--zenoh", "--zenoh-mode", "--zenoh-timeout", "--link-silence", "--lockstep",
+           "--arm", "--dry-run", "--exit-mode", "--set-guid-options", "--backend", "--log-dir", "--summary-json",
+           "--no-status", "--mavsdk-log-console", "--truth")
+"""``offboard fly`` options a replay has no use for (it reads a .tlog: no link, no vehicle to command, no live
+output): not in ``--help``, and refused when given."""
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG,
+        formatter_class=HelpFormatter,
         description="Replay a flight's .tlog through the control cycle (the same or another desired body) and write "
                     "the CSV and plot that flight would have produced. Configuration flags as for 'offboard fly' "
-                    "(--connect and --log-dir are not used).")
+                    "(those of the link and of the live flight are not used).")
     p.add_argument("tlog", help="the flight's .tlog (written by offboard fly into --log-dir)")
     p.add_argument("--csv", default=None, help="CSV to write (default: OUT/STEM-replay.csv); the PNG goes beside it")
     p.add_argument("--out", default=None, help="folder of the CSV and PNG (default: the .tlog's folder)")
     p.add_argument("--title", default=None, help="the plot's title (default: 'replay of STEM')")
     p.add_argument("--no-plot", dest="plot", action="store_false", help="write the CSV only")
     add_config_arguments(p)
+    for action in p._actions:  # parsed (to be refused by name), not shown
+        if set(action.option_strings) & set(IGNORED):
+            action.help = argparse.SUPPRESS
     return p
+
+
+def _ignored_given(p: argparse.ArgumentParser, ns: argparse.Namespace) -> list[str]:
+    """The :data:`IGNORED` options given on the command line (their value is not the parser's default)."""
+    return [a.option_strings[0] for a in p._actions
+            if set(a.option_strings) & set(IGNORED) and getattr(ns, a.dest) != a.default]
 
 
 def _matplotlib_available() -> bool:
@@ -88,7 +104,13 @@ def summary_lines(res: TlogReplay, output: str) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``offboard replay``; returns the exit code (0 replayed, 2 refused)."""
-    ns = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    p = parser()
+    ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    given = _ignored_given(p, ns)
+    if given:
+        print(f"{PROG}: {', '.join(given)}: not used by a replay, which reads the .tlog (no link, nothing commanded); "
+              "drop it", file=sys.stderr)
+        return 2
     tlog = Path(ns.tlog)
     try:
         cfg = build_config(ns)

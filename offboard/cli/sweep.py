@@ -28,6 +28,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from offboard.cli.args import HelpFormatter
 from offboard.physics.params import ParameterError
 from offboard.sweep.design import Axis, DesignError, parse_axis
 from offboard.sweep.engine import DEFAULT_MAX_CASES, SEED_PATH, plan, run_sweep
@@ -47,27 +48,31 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="offboard sweep", description="Sweep desired physics (or any input) over a scenario of the "
-                "simulator or over emulator flights; one table of every input and metric, resumable.")
+    p = _Parser(prog="offboard sweep", formatter_class=HelpFormatter,
+                description="Sweep desired physics (or any input) over a scenario of the simulator or over "
+                "emulator flights; one table of every input and metric, resumable.")
     p.add_argument("scenario", help="fig3, fig4, fig6, fig7, a scenario TOML file, or 'flight' (emulator flights)")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=SPEC",
                    help="a swept input: NAME a dotted path (desired.mass, contact.ceiling.height, desired.inertia, "
                         "desired.damping_rot[2], seed); SPEC a list 0.5,1,2, lin:A:B:N, log:A:B:N or int:A:B "
-                        "(with --random: the range lin:A:B, log:A:B, int:A:B or a list)")
-    p.add_argument("--random", type=int, metavar="N", help="N random cases over the --grid ranges instead of the grid")
+                        "(with --random: the range lin:A:B, log:A:B, int:A:B or a list; default: none)")
+    p.add_argument("--random", type=int, metavar="N",
+                   help="N random cases over the --grid ranges instead of the grid (default: the grid)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random design and of every case (default 0)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a fixed input written into every case (a TOML value)")
+                   help="a fixed input written into every case (a TOML value; default: none)")
     p.add_argument("--case", type=int, default=0, help="scenario: the [[case]] (0-based) to start from (default 0)")
-    p.add_argument("--desired", help="a desired-physics TOML ([desired]) over the scenario's or the flight's")
+    p.add_argument("--desired",
+                   help="a desired-physics TOML ([desired]) over the scenario's or the flight's (default: none)")
     p.add_argument("--out", default="out/sweep", help="output directory: results.csv, plots (default out/sweep)")
     p.add_argument("--executor", choices=("ray", "local"), default=None,
                    help="ray (default when installed: a local Ray, or --address) or local (this process)")
     p.add_argument("--workers", type=int, default=None, help="parallel tasks of a local Ray (default: the cores)")
     p.add_argument("--address", help="an existing Ray cluster (e.g. ray://head:10001 or auto); refused when it runs "
-                                     "another version of the package")
+                                     "another version of the package (default: none, a local Ray)")
     p.add_argument("--plot", action="append", default=[], metavar="METRIC",
-                   help="write DIR/METRIC.png: a heat map over the first two swept inputs (or lines of one)")
+                   help="write DIR/METRIC.png: a heat map over the first two swept inputs (or lines of one; "
+                        "default: none)")
     p.add_argument("--yes", action="store_true", help="run a design larger than --max-cases")
     p.add_argument("--max-cases", type=int, default=DEFAULT_MAX_CASES,
                    help=f"cases a design may have without --yes (default {DEFAULT_MAX_CASES})")
@@ -78,10 +83,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-batch", action="store_true", help="scenario: every case through the single-case runner")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     f = p.add_argument_group("flight (SCENARIO = flight)")
-    f.add_argument("--task-file", help="task TOML of the flight (config/tasks/*.toml)")
-    f.add_argument("--world", help="emulator world TOML (config/emulator/*.toml)")
+    f.add_argument("--task-file",
+                   help="task TOML of the flight (config/tasks/*.toml; no default: a flight sweep needs it)")
+    f.add_argument("--world", help="emulator world TOML (config/emulator/*.toml; default: none)")
     f.add_argument("--vehicle", help="vehicle TOML (default config/vehicles/quad_x.toml)")
-    f.add_argument("--duration", type=float, help="the flight's --duration [s] (hover and step tasks)")
+    f.add_argument("--duration", type=float,
+                   help="the flight's --duration [s] (hover and step tasks; default: the task file's)")
     f.add_argument("--flight-timeout", type=float, default=300.0,
                    help="wall-time limit [s] of one flight (default 300); beyond it the case is an error")
     return p

@@ -46,13 +46,15 @@ named) or a bad configuration; 1 a link error before any record.
 
 
 def _parser() -> argparse.ArgumentParser:
+    from offboard.cli.args import RawHelpFormatter, plain
     from offboard.config.fly import add_config_arguments
 
-    p = argparse.ArgumentParser(prog="offboard verify", description=_DESCRIPTION,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="offboard verify", description=plain(_DESCRIPTION),
+                                formatter_class=RawHelpFormatter)
     v = p.add_argument_group("verification")
-    v.add_argument("--from-csv", default=None, help="verify a recorded flight's CSV (no flight)")
-    v.add_argument("--tolerance", type=float, default=0.10, help="largest |achieved/desired - 1| for exit 0")
+    v.add_argument("--from-csv", default=None, help="verify a recorded flight's CSV (default: none, fly)")
+    v.add_argument("--tolerance", type=float, default=0.10,
+                   help="largest |achieved/desired - 1| for exit 0 (default 0.1)")
     v.add_argument("--json", action="store_true", help="print the report as JSON (the flight's messages on stderr)")
     v.add_argument("--out", default=None, help="directory of the PNG and JSON report (default: the log directory)")
     v.add_argument("--repeats", type=int, default=None, help="(+A, 0, -A, 0) cycles per axis (default 2)")

@@ -473,31 +473,50 @@ def desired_from_table(table: dict[str, Any], where: str) -> DesiredPhysics:
 
 
 def add_config_arguments(p: argparse.ArgumentParser) -> None:
-    """The options shared by ``offboard fly`` and ``offboard config show``."""
+    """The options shared by ``offboard fly`` and ``offboard config show``; each help line names its default."""
     g = p.add_argument_group("configuration files")
-    g.add_argument("--vehicle", default=str(CONFIG_DIR / "vehicles/quad_x.toml"), help="vehicle TOML file")
-    g.add_argument("--desired", default=str(CONFIG_DIR / "desired/default.toml"), help="desired physics TOML")
-    g.add_argument("--task-file", default=None, help="task TOML (default: config/tasks/<task>.toml)")
-    g.add_argument("--link", default=None, help="link TOML ([link] url, sysid, compid, target_system)")
-    o = p.add_argument_group("desired physics overrides")
-    o.add_argument("--desired-mass", type=float, default=None, help="m_d [kg]")
-    o.add_argument("--desired-inertia", default=None, help="N [kg m^2]: a,b,c (diagonal) or nine values")
-    o.add_argument("--stiffness", default=None, help="K_P [N m/rad]: k, a,b,c or nine values")
-    o.add_argument("--damping-thrust", type=float, default=None, help="k_T_bar [N s/m]")
-    o.add_argument("--damping-rot", default=None, help="K_R_bar [N m s/rad]: k, a,b,c or nine values")
-    o.add_argument("--attitude", default=None, help="eta* [rad]: roll,pitch,yaw of the rotational potential")
+    g.add_argument("--vehicle", default=str(CONFIG_DIR / "vehicles/quad_x.toml"), metavar="FILE",
+                   help="vehicle TOML file (default: config/vehicles/quad_x.toml)")
+    g.add_argument("--desired", default=str(CONFIG_DIR / "desired/default.toml"), metavar="FILE",
+                   help="desired physics TOML (default: config/desired/default.toml)")
+    g.add_argument("--task-file", default=None, metavar="FILE", help="task TOML (default: config/tasks/<task>.toml)")
+    g.add_argument("--link", default=None, metavar="FILE",
+                   help="link TOML ([link] url, sysid, compid, target_system; default: none, --connect and the "
+                        "default ids)")
+    o = p.add_argument_group("desired physics overrides (default: the --desired file's values)")
+    o.add_argument("--desired-mass", type=float, default=None, metavar="M",
+                   help="m_d [kg] (default: the --desired file's)")
+    o.add_argument("--desired-inertia", default=None, metavar="N",
+                   help="N [kg m^2]: 1 number (N = n I), 3 numbers a,b,c (the diagonal) or 9 numbers (the 3x3, row by "
+                        "row) (default: the --desired file's)")
+    o.add_argument("--stiffness", default=None, metavar="K",
+                   help="K_P [N m/rad]: 1, 3 (diagonal) or 9 numbers (default: the --desired file's)")
+    o.add_argument("--damping-thrust", type=float, default=None, metavar="K",
+                   help="k_T_bar [N s/m] (default: the --desired file's)")
+    o.add_argument("--damping-rot", default=None, metavar="K",
+                   help="K_R_bar [N m s/rad]: 1, 3 (diagonal) or 9 numbers (default: the --desired file's)")
+    o.add_argument("--attitude", default=None, metavar="R,P,Y",
+                   help="eta* [rad]: roll,pitch,yaw of the rotational potential (default: the --desired file's)")
     t = p.add_argument_group("task")
     t.add_argument("--task", choices=TASKS, default=None,
                    help="hover, slide, land, step, identify or verify (default hover)")
-    t.add_argument("--altitude", type=float, default=None, help="take-off height above home [m] (default 2)")
-    t.add_argument("--duration", type=float, default=None, help="seconds from reaching the hover point")
-    t.add_argument("--target", default=None, help="hover position x,y,z [m] NED (default: where it starts)")
-    t.add_argument("--yaw", type=float, default=None, help="yaw to hold [rad]")
+    t.add_argument("--altitude", type=float, default=None, metavar="M",
+                   help="take-off height above home [m] (default: the task file's, 2)")
+    t.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="seconds [s, vehicle time] from reaching the hover point (default: the task file's; none: "
+                        "until the task ends, hover until Ctrl-C)")
+    t.add_argument("--target", default=None, metavar="X,Y,Z",
+                   help="hover position x,y,z [m] NED (default: where it starts)")
+    t.add_argument("--yaw", type=float, default=None, metavar="RAD",
+                   help="yaw to hold [rad] (default: the heading when the task starts)")
     f = p.add_argument_group("flight")
-    f.add_argument("--connect", default=None, help="MAVSDK-style URL, e.g. udpin://0.0.0.0:14540")
+    f.add_argument("--connect", default=None, metavar="URL",
+                   help="the vehicle's link, MAVSDK-style: udpin://HOST:PORT listens (PX4 SITL, python -m sim "
+                        "--api udpout://...), udpout://HOST:PORT sends first, tcpout://, tcpin://, "
+                        "serial:///dev/ttyX:BAUD (default: the --link file's, else udpin://0.0.0.0:14540)")
     f.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (mode 0600: 32 bytes, 64 hex characters or an ASCII passphrase "
-                        "as MAVProxy's 'signing setup'); docs/signing.md")
+                        "as MAVProxy's 'signing setup'); docs/signing.md (default: none, unsigned)")
     f.add_argument("--output", choices=OUTPUTS, default=None,
                    help="rates (default): body-rate setpoints over MAVLink; actuator: SET_ACTUATOR_CONTROL_TARGET "
                         "(PX4 <= 1.13); torque: thrust and body torque straight to PX4's allocator over its Zenoh "
@@ -510,14 +529,15 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                    help="router (default: the app is PX4's router) or client (connect to a running zenohd)")
     f.add_argument("--zenoh-timeout", type=float, default=None, metavar="S",
                    help="wait this long [s] for PX4's Zenoh session before refusing (default 12)")
-    f.add_argument("--wrench", choices=WRENCHES, default=None, help="external wrench fed to (38)/(8)")
-    f.add_argument("--observer-bandwidth", type=float, default=None,
+    f.add_argument("--wrench", choices=WRENCHES, default=None,
+                   help="external wrench fed to (38)/(8): none, the tool's FT sensor, or the observer (default none)")
+    f.add_argument("--observer-bandwidth", type=float, default=None, metavar="K",
                    help="--wrench observer: bandwidth K [rad/s] (default 10)")
-    f.add_argument("--observer-bandwidth-torque", type=float, default=None,
+    f.add_argument("--observer-bandwidth-torque", type=float, default=None, metavar="K",
                    help="--wrench observer: bandwidth [rad/s] of the torque estimate (default 50)")
-    f.add_argument("--observer-calibration", type=float, default=None,
+    f.add_argument("--observer-calibration", type=float, default=None, metavar="S",
                    help="--wrench observer: bias calibration time [s] in free hover (default 1)")
-    f.add_argument("--sensor-rate", dest="sensor_hz", type=float, default=None,
+    f.add_argument("--sensor-rate", dest="sensor_hz", type=float, default=None, metavar="HZ",
                    help="FT_SENSOR rate to request [Hz] (default: min(loop rate, 100))")
     f.add_argument("--motor-lead", dest="motor_lead", type=float, default=None, metavar="RAD_S",
                    help="--output actuator|torque|motors: impulse-conserving motor-lag lead of this bandwidth "
@@ -530,31 +550,35 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                         "--lockstep-at-boot: the whole flight repeats bit for bit; never against a real vehicle")
     f.add_argument("--arm", action="store_true", default=None, help="arm the vehicle (never without this flag)")
     f.add_argument("--dry-run", action="store_true", default=None, help="compute without sending anything")
-    f.add_argument("--rate", dest="rate_hz", type=float, default=None, help="loop rate = ATTITUDE rate [Hz]")
+    f.add_argument("--rate", dest="rate_hz", type=float, default=None, metavar="HZ",
+                   help="loop rate = ATTITUDE rate [Hz] (default 250)")
     f.add_argument("--thrust-source", choices=("vehicle", "autopilot"), default=None,
-                   help="thrust model from the vehicle file or from MPC_THR_HOVER / MOT_THST_HOVER")
+                   help="thrust model from the vehicle file or from MPC_THR_HOVER / MOT_THST_HOVER (default vehicle)")
     f.add_argument("--exit-mode", choices=EXIT_MODES, default=None,
-                   help="how to leave (auto: PX4 Hold, ArduPilot BRAKE then LAND; never LOITER)")
+                   help="how to leave (default auto: PX4 Hold, ArduPilot BRAKE then LAND; never LOITER)")
     f.add_argument("--set-guid-options", action="store_true", default=None,
                    help="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if it is clear")
-    f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default=None)
+    f.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default=None,
+                   help="the autopilot to expect (default auto: from its heartbeat)")
     f.add_argument("--backend", choices=BACKENDS, default=None,
                    help="mavlink (the app's own link, default) or mavsdk (MAVSDK-Python; the mavsdk extra)")
-    f.add_argument("--max-tilt", type=float, default=None, help="tilt limit [rad]")
-    f.add_argument("--rate-integral-factor", type=float, default=None,
+    f.add_argument("--max-tilt", type=float, default=None, metavar="RAD", help="tilt limit [rad] (default 0.45)")
+    f.add_argument("--rate-integral-factor", type=float, default=None, metavar="F",
                    help="autopilot rate-loop integral time / T_r (default 10; 0: first-order model only)")
-    f.add_argument("--rate-integral-limit", type=float, default=None,
+    f.add_argument("--rate-integral-limit", type=float, default=None, metavar="NM",
                    help="torque [N m] the autopilot's rate integrator is clamped to (default 0.3)")
-    f.add_argument("--torque-trim", type=float, default=None,
+    f.add_argument("--torque-trim", type=float, default=None, metavar="K",
                    help="gain [1/s] of the steady-torque trim with --wrench sensor or none (default: the "
                         "vehicle file's [rate_loop] torque_trim, 8, or torque_trim_free_flight, 2; 0: off)")
-    f.add_argument("--log-dir", default=None, help="directory of the .tlog and CSV (default logs/)")
-    f.add_argument("--summary-json", default=None, help="write the run's figures to this file")
+    f.add_argument("--log-dir", default=None, metavar="DIR", help="directory of the .tlog and CSV (default logs/)")
+    f.add_argument("--summary-json", default=None, metavar="FILE",
+                   help="write the run's figures to this file (default: none)")
     f.add_argument("--no-status", dest="status", action="store_false", default=None, help="no live status line")
     f.add_argument("--mavsdk-log-console", action="store_true", default=None,
                    help="--backend mavsdk: also print MAVSDK's own log lines (default: only into the log directory)")
-    f.add_argument("--truth", default=None,
-                   help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT")
+    f.add_argument("--truth", default=None, metavar="URL",
+                   help="emulator ground-truth link URL (summary truth errors only), e.g. udpout://127.0.0.1:PORT "
+                        "(default: none)")
 
 
 def build_config(ns: argparse.Namespace) -> FlyConfig:
@@ -748,7 +772,10 @@ def to_toml(cfg: FlyConfig) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``offboard config show [options]``: print the effective configuration; exit 2 on a bad value."""
-    p = argparse.ArgumentParser(prog="offboard config", description="Show the effective flight configuration.")
+    from offboard.cli.args import HelpFormatter
+
+    p = argparse.ArgumentParser(prog="offboard config", description="Show the effective flight configuration.",
+                                formatter_class=HelpFormatter)
     p.add_argument("action", choices=("show",), help="show: print the effective configuration as TOML")
     add_config_arguments(p)
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))

@@ -469,16 +469,18 @@ def _run_flight(ns: argparse.Namespace) -> tuple[int, dict[str, Any]]:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from offboard.cli.args import RawHelpFormatter, plain
     from offboard.config.fly import add_config_arguments
 
-    p = argparse.ArgumentParser(prog="offboard identify", description=_DESCRIPTION,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="offboard identify", description=plain(_DESCRIPTION),
+                                formatter_class=RawHelpFormatter)
     i = p.add_argument_group("identification")
-    i.add_argument("--from-tlog", default=None, help="fit the .tlog of a flight flown before (no flight)")
+    i.add_argument("--from-tlog", default=None, help="fit the .tlog of a flight flown before (default: none, fly)")
     i.add_argument("--csv", default=None, help="with --from-tlog: the flight's CSV (default: the .tlog's name, .csv); "
                    "with --output torque: the torque identification's CSV to fit (no flight)")
     i.add_argument("--write", action="store_true", help="write the fitted rise times into --vehicle")
-    i.add_argument("--min-r2", type=float, default=0.8, help="smallest fit quality R^2 accepted for --write")
+    i.add_argument("--min-r2", type=float, default=0.8,
+                   help="smallest fit quality R^2 accepted for --write (default 0.8)")
     i.add_argument("--json", action="store_true", help="print the result as JSON (the flight's messages on stderr)")
     add_config_arguments(p)
     p.set_defaults(vehicle=None)  # to tell an explicit --vehicle from the default (--from-tlog --write needs one)

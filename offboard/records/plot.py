@@ -850,7 +850,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tlog", metavar="FILE", default=None,
                    help="the flight's .tlog (default: LOG.tlog beside the CSV, when it exists)")
     p.add_argument("--out", metavar="FILE.png", default=None, help="the PNG to write (default: LOG.png beside it)")
-    p.add_argument("--title", metavar="TEXT", default=None, help="the figure's title")
+    p.add_argument("--title", metavar="TEXT", default=None, help="the figure's title (default: the CSV's name)")
     return p
 
 

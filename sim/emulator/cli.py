@@ -15,6 +15,7 @@ import signal
 import sys
 import time
 
+from offboard.cli.args import HelpFormatter
 from offboard.config.paths import config_dir
 from offboard.physics.params import ParameterError
 from sim.emulator.config import EmulatorConfig
@@ -27,43 +28,49 @@ from sim.sensors import SensorParams
 __all__ = ["build_parser", "config_from_args", "main"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
+    """The emulator's options; ``prog`` is the command it is run as (``offboard emulate`` names itself)."""
     p = argparse.ArgumentParser(
-        prog="python -m sim",
+        prog=prog, formatter_class=HelpFormatter,
         description="MAVLink 2 emulator of a PX4 or ArduPilot quadrotor (no SITL, no hardware).",
         epilog="Prints one line 'EMULATOR READY {json}' once serving. Stop with Ctrl-C / SIGTERM.",
     )
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4", help="the personality emulated")
     p.add_argument("--px4-version", choices=("1.13", "1.15", "main"), default="1.15",
                    help="reported in AUTOPILOT_VERSION; 1.13 obeys SET_ACTUATOR_CONTROL_TARGET, 1.15 drops it; main "
                    "drops it and reports 0.0.0 (PX4 built from a tree without git tags)")
     p.add_argument("--api", default="udpout://127.0.0.1:14540", help="API (companion) link URL")
     p.add_argument("--gcs", default="udpout://127.0.0.1:14550", help="GCS link URL, or 'none'")
     p.add_argument("--truth", default=None,
-                   help="truth link URL for tests (e.g. tcpin://127.0.0.1:0: lossless for a slow reader)")
+                   help="truth link URL for tests (e.g. tcpin://127.0.0.1:0: lossless for a slow reader; "
+                   "default: none)")
     p.add_argument("--vehicle", default=str(config_dir() / "vehicles" / "quad_x.toml"), help="vehicle file (TOML)")
-    p.add_argument("--world", default=None, help="scenario/world file (TOML): ceiling, tool, wrenches, faults")
+    p.add_argument("--world", default=None,
+                   help="scenario/world file (TOML): ceiling, tool, wrenches, faults (default: none, open air)")
     p.add_argument("--speedup", default="1", help="simulated time / wall time, or 'max'")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--physics-hz", type=float, default=1000.0)
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, estimate, faults)")
+    p.add_argument("--physics-hz", type=float, default=1000.0, help="rigid-body integration rate [Hz] (RK4)")
     p.add_argument("--rate-loop-hz", type=float, default=500.0, help="autopilot loops (>= 400 recommended)")
     p.add_argument("--real-boot", action="store_true", help="the boot delays measured on SITL (slow)")
     p.add_argument("--boot", default="", metavar="STAGE=S,...",
                    help="override boot stage times [s]: telemetry, position, armable, mode_ignore, spool, "
-                   "local_position")
+                   "local_position (default: none, the personality's own)")
     p.add_argument("--rate", action="append", default=[], metavar="ROLE:MSG=HZ",
-                   help="stream rate override, e.g. api:ATTITUDE=250 (0 disables)")
+                   help="stream rate override, e.g. api:ATTITUDE=250 (0 disables; default: none, the "
+                   "personality's rates)")
     p.add_argument("--grant-max", action="append", default=[], metavar="ROLE:MSG=HZ",
                    help="the most a SET_MESSAGE_INTERVAL for MSG on ROLE's link is granted: accepted, the stream sent "
-                   "at no more than HZ (a vehicle that caps a stream silently); 0 refuses the request (DENIED)")
+                   "at no more than HZ (a vehicle that caps a stream silently); 0 refuses the request (DENIED; "
+                   "default: none)")
     p.add_argument("--fault", action="append", default=[], metavar="ROLE:SPEC",
                    help="link faults, e.g. api:loss=0.1,latency=0.05,cut=10-12 (see sim.faults); zenoh:stall=S: "
-                   "the Zenoh inputs no longer arrive from S s of vehicle time on")
+                   "the Zenoh inputs no longer arrive from S s of vehicle time on (default: none)")
     p.add_argument("--ideal", action="store_true",
                    help="the clean world: exact estimate, no telemetry jitter, rate loop without dead time (default: "
                    "the realistic world of config/realworld/<autopilot>.toml, docs/realworld.md)")
     p.add_argument("--real-world", default=None, metavar="FILE",
-                   help="realistic-world file (estimate error, telemetry jitter, rate loop); ignored with --ideal")
+                   help="realistic-world file (estimate error, telemetry jitter, rate loop); ignored with --ideal "
+                   "(default: config/realworld/<autopilot>.toml)")
     p.add_argument("--noise", action="store_true", help="typical sensor noise on the reported state")
     p.add_argument("--wander", type=float, default=0.0, help="position estimate wander std [m] (PX4 SIH: ~0.7)")
     p.add_argument("--latency", type=float, default=0.0, help="estimate latency [s]")
@@ -83,19 +90,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep-at-boot", action="store_true",
                    help="lockstep engaged from the first ATTITUDE (for a client that answers every ATTITUDE from the "
                    "first one: the whole run is then bit for bit)")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="initial parameter value")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="initial parameter value (default: none, the personality's defaults)")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (mode 0600; 32 bytes, 64 hex characters or an ASCII passphrase): "
                    "telemetry signed, unsigned / badly signed / replayed input dropped and counted, but the "
-                   "autopilot's unsigned allow-list (ArduPilot; PX4 main only: 1.13 and 1.15 have no signing)")
+                   "autopilot's unsigned allow-list (ArduPilot; PX4 main only: 1.13 and 1.15 have no signing; "
+                   "default: none)")
     p.add_argument("--zenoh", default=None, metavar="ENDPOINT",
                    help="PX4 main's Zenoh bridge too: a client of the app's router at ENDPOINT (tcp/<host>:<port>), "
-                   "tried every 5 s of vehicle time, never reopened once lost (sim.emulator.zenoh)")
+                   "tried every 5 s of vehicle time, never reopened once lost (sim.emulator.zenoh; default: none)")
     p.add_argument("--zenoh-lockstep-clock", choices=("attitude", "angular_velocity"), default="attitude",
                    help="with --zenoh --lockstep: the samples simulated time waits on, answered by a Zenoh torque "
                    "setpoint whose timestamp_sample [us] is theirs: the API link's ATTITUDE (default; a MAVLink "
                    "answer counts too) or PX4's vehicle_angular_velocity over Zenoh (a pure Zenoh client)")
-    p.add_argument("--duration", type=float, default=None, help="exit after this many simulated seconds")
+    p.add_argument("--duration", type=float, default=None,
+                   help="exit after this many simulated seconds (default: none, until stopped)")
     return p
 
 
@@ -117,9 +127,9 @@ def _role_rates(items: list[str], option: str) -> dict[str, dict[str, float]]:
     return rates
 
 
-def config_from_args(argv: list[str]) -> EmulatorConfig:
+def config_from_args(argv: list[str], prog: str = "python -m sim") -> EmulatorConfig:
     """Parse the command line into an :class:`EmulatorConfig` (ValueError with a clear message)."""
-    a = build_parser().parse_args(argv)
+    a = build_parser(prog).parse_args(argv)
     rates = _role_rates(a.rate, "--rate")
     grant_max = _role_rates(a.grant_max, "--grant-max")
     faults: dict[str, FaultSpec] = {}
@@ -194,10 +204,10 @@ async def _serve(emu: Emulator) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m sim`` and ``offboard emulate``; returns the exit code."""
+def main(argv: list[str] | None = None, prog: str = "python -m sim") -> int:
+    """Entry point of ``python -m sim`` and ``offboard emulate`` (``prog``); returns the exit code."""
     try:
-        cfg = config_from_args(list(sys.argv[1:] if argv is None else argv))
+        cfg = config_from_args(list(sys.argv[1:] if argv is None else argv), prog)
         emu = Emulator(cfg)  # validates the vehicle and world files and the parameters; opens no socket
     except (ValueError, ParameterError) as exc:
         print(f"emulator: {exc}", file=sys.stderr)
