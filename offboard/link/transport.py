@@ -22,7 +22,9 @@ PX4 does towards 14540; ``tcpout`` reconnects every ``reconnect_s`` seconds whil
 asyncio's datagram transport reads one datagram per event-loop iteration, so after the process was held up
 (descheduled, a GC pause, a paused VM) a backlog is handed over one datagram per iteration while timers that
 came due meanwhile run in between. :meth:`Link.drain` reads the whole backlog at once: a user that is about to
-decide "nothing arrived" (a staleness deadline) or about to act on the newest sample calls it first.
+decide "nothing arrived" (a staleness deadline) or about to act on the newest sample calls it first. A UDP link
+drains after every datagram the transport hands over, so a burst (an autopilot's telemetry of one tick) costs one
+event-loop iteration, not one per datagram (each iteration is an epoll call and a handle: docs/cpu.md).
 """
 
 from __future__ import annotations
@@ -157,7 +159,9 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.owner = owner
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
-        self.owner._received(data, (addr[0], addr[1]))
+        owner = self.owner
+        owner._received(data, (addr[0], addr[1]))
+        owner.drain()  # the rest of the backlog now, not one datagram per event-loop iteration
 
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable and friends
         self.owner.stats.errors += 1

@@ -183,6 +183,32 @@ async def test_udp_drain_reads_the_whole_backlog_at_once_in_order() -> None:
     assert server.drain() == 0  # closed: nothing, no error
 
 
+async def test_udp_hands_a_burst_over_at_its_first_datagram() -> None:
+    """The transport's read of one datagram drains the rest of the burst with it: one event-loop iteration for the
+    whole burst, in order, not one iteration per datagram."""
+    inbox = Inbox()
+    server = await open_link("udpin://127.0.0.1:0", inbox)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    iterations = 0
+
+    def count() -> None:  # a callback that re-schedules itself: it runs once per event-loop iteration
+        nonlocal iterations
+        iterations += 1
+        if len(inbox.items) < 5:
+            asyncio.get_running_loop().call_soon(count)
+
+    try:
+        for i in range(5):
+            sender.sendto(b"b%d" % i, ("127.0.0.1", server.local_port))
+        asyncio.get_running_loop().call_soon(count)
+        await inbox.wait(5)
+        assert [d for d, _ in inbox.items] == [b"b%d" % i for i in range(5)]
+        assert iterations <= 3  # the whole burst arrived in one read (its first datagram), whatever the batching
+    finally:
+        sender.close()
+        server.close()
+
+
 async def test_udp_receive_buffer_is_granted_and_others_say_none() -> None:
     udp = await open_link("udpin://127.0.0.1:0", lambda d, p: None)
     tcp = await open_link("tcpin://127.0.0.1:0", lambda d, p: None)
