@@ -1,9 +1,10 @@
 """The MAVLink side of the emulator: the API, GCS and truth links opened, their streams emitted when due, what
 they receive handled (:class:`~sim.emulator.mavlink.protocol.Protocol`), and their counters.
 
-It drives the :class:`~sim.emulator.core.Vehicle` as a :class:`~sim.emulator.core.LinkSide`, and answers the
+It drives the :class:`~sim.emulator.core.Vehicle` as a :class:`~sim.emulator.core.LinkSide`, answers the
 :class:`~sim.emulator.runner.Runner`'s boot-hold questions about the API link (a
-:class:`~sim.emulator.runner.BootGate`)."""
+:class:`~sim.emulator.runner.BootGate`), and says on the terminal what the vehicle does
+(:class:`~sim.emulator.mavlink.events.EventLog`: the clients heard, arming, modes, failsafes, take-off and landing)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from offboard.link.signing import UNSIGNED_ALLOWED, SigningClock, SigningKey
 from offboard.link.urls import parse_url
 from sim.emulator.core import Vehicle
 from sim.emulator.defs import COMPID, DEFAULT_RATES, FT_COMPID, SYSID
+from sim.emulator.mavlink.events import EventLog
 from sim.emulator.mavlink.links import EmuLink, Links
 from sim.emulator.mavlink.protocol import Protocol
 from sim.emulator.mavlink.telemetry import Telemetry
@@ -47,6 +49,7 @@ class MavlinkSide:
         self.links = Links(vehicle)
         self.telemetry = Telemetry(vehicle, self.links, runner.scheduler, stats)
         self.protocol = Protocol(vehicle, self.links, self.telemetry, runner)
+        self.events = EventLog(vehicle)
 
     # ------------------------------------------------------------------ setup
     async def start(self, info: dict[str, Any]) -> None:
@@ -78,8 +81,7 @@ class MavlinkSide:
             info["truth_local_port"] = tl.conn.link.local_port  # type: ignore[union-attr]
 
     async def _open(self, link: EmuLink) -> None:
-        conn = await open_mavlink(link.url, SYSID, COMPID,
-                                  lambda m, p, lk=link: self.protocol._on_message(lk, m, p))
+        conn = await open_mavlink(link.url, SYSID, COMPID, lambda m, p, lk=link: self._on_message(lk, m, p))
         link.conn = conn
         cfg = self.vehicle.cfg
         if link.role in ("api", "gcs"):
@@ -93,6 +95,11 @@ class MavlinkSide:
             spec = cfg.faults.get(link.role) or self.vehicle.world.faults.get(link.role) or FaultSpec()
             link.fault_out = FaultInjector(spec, random.Random(cfg.seed * 7919 + 17 + link.index))
             link.fault_in = FaultInjector(spec, random.Random(cfg.seed * 7919 + 101 + link.index))
+
+    def _on_message(self, link: EmuLink, msg: Any, peer: Any) -> None:
+        if link.role != "truth":
+            self.events.heard(link.role, msg, peer)
+        self.protocol._on_message(link, msg, peer)
 
     def close(self) -> None:
         self.links.close()
@@ -112,6 +119,7 @@ class MavlinkSide:
                     if st.next_t <= t - st.interval - telemetry.jitter:
                         st.next_t = t + st.interval
                     telemetry._emit(link, name)
+        self.events.poll()
         self.links.drain_texts()
 
     def next_due(self) -> float:
