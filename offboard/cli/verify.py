@@ -105,6 +105,13 @@ def _config(ns: argparse.Namespace) -> Any:
         over["thrust_pairs"] = ns.thrust_pairs
     if ns.axes is not None:
         over["axes"] = tuple(a.strip() for a in ns.axes.split(",") if a.strip())
+    if cfg.task.verify.window is None:  # each rotational window 1.5 × the desired body's 5 % settling time + 1 s
+        from offboard.tasks.verify import settling_time
+
+        d = cfg.desired
+        ts = [settling_time(d.stiffness[i][i] / d.inertia[i][i], d.damping_rot[i][i] / d.inertia[i][i])
+              for i in range(3)]
+        over["window"] = tuple(min(max(1.5 * t + 1.0, 2.0), 60.0) for t in ts)
     if over:
         from offboard.tasks.verify import VerifyParams
 

@@ -42,7 +42,7 @@ from offboard.physics.rotations import Vec3, wrap_angle
 from offboard.tasks.base import TaskInput, TaskOutput
 from offboard.tasks.hover import HoverTask
 
-__all__ = ["AXES", "VerifyParams", "VerifyTask", "thrust_step", "window_phase"]
+__all__ = ["AXES", "VerifyParams", "VerifyTask", "settling_time", "thrust_step", "window_phase"]
 
 AXES = ("roll", "pitch", "yaw")
 LEVELS = (1.0, 0.0, -1.0, 0.0)  # η* offset per window, in units of the amplitude: up, down, down, up
@@ -75,8 +75,13 @@ class VerifyParams:
         Largest η* step [rad] per axis (roll, pitch, yaw), each in (0, 0.6].
     tilt_fraction : float
         Roll/pitch amplitude as a fraction of the flight's tilt limit, in (0, 0.6].
+    window : Vec3 or None
+        Length [s] of every rotational window per axis (roll, pitch, yaw), each in [0.5, 60]; ``offboard verify``
+        sets it from the desired body (1.5 × its 5 % settling time + 1 s). None: each window lasts until the axis
+        has settled on its η* (the rule below) — on a clean estimate; on a GPS-aided one the position hold moves
+        η* at each fix and the rule may never hold.
     min_window : float
-        Shortest rotational window [s], in [0.2, 30].
+        Shortest rotational window [s] of the settle rule, in [0.2, 30].
     settle_tolerance : float
         A window has settled when |η − η*| < settle_tolerance · A (at least ``settle_floor``) on its axis …, in
         (0, 0.5] …
@@ -114,6 +119,7 @@ class VerifyParams:
 
     repeats: int = 2
     axes: tuple[str, ...] = AXES
+    window: Vec3 | None = None
     amplitude: Vec3 = (0.12, 0.12, 0.3)
     tilt_fraction: float = 0.3
     min_window: float = 2.0
@@ -149,6 +155,15 @@ class VerifyParams:
         if len(a3) != 3 or not all(math.isfinite(x) and 0.0 < x <= 0.6 for x in a3):
             raise ParameterError(f"verify amplitude must be 3 angles in (0, 0.6] rad (roll, pitch, yaw), got {amp!r}")
         object.__setattr__(self, "amplitude", a3)
+        if self.window is not None:
+            try:
+                w3 = tuple(float(x) for x in self.window)
+            except (TypeError, ValueError):
+                raise ParameterError(f"verify window must be 3 lengths [s] (roll, pitch, yaw), got "
+                                     f"{self.window!r}") from None
+            if len(w3) != 3 or not all(math.isfinite(x) and 0.5 <= x <= 60.0 for x in w3):
+                raise ParameterError(f"verify window must be 3 lengths in [0.5, 60] s, got {self.window!r}")
+            object.__setattr__(self, "window", w3)
         for name, lo, hi, open_lo in (
             ("tilt_fraction", 0.0, 0.6, True), ("min_window", 0.2, 30.0, False),
             ("settle_tolerance", 0.0, 0.5, True), ("settle_floor", 0.0, 0.2, True), ("settle_rate", 0.0, 2.0, True),
@@ -173,6 +188,26 @@ def thrust_step(mass: float, gravity: float, max_thrust: float, tau_t: float, wi
     hover = mass * gravity
     travel = params.max_travel * mass / max(tau_t * max(window - tau_t, 0.5 * window), 1e-6)
     return max(min(params.thrust_fraction * hover, 0.5 * (max_thrust - hover), 0.5 * hover, travel), 0.0)
+
+
+def settling_time(a0: float, a1: float, band: float = 0.05) -> float:
+    """Time [s] after which the unit step response of η̈ = −a₁ η̇ − a₀ (η − 1) stays within ``band`` of 1
+    (a₀ = K_P/N [1/s²], a₁ = K̄_R/N [1/s]); inf beyond 600 s."""
+    if not (a0 > 0.0 and a1 > 0.0):
+        return math.inf
+    dt = min(0.002, 0.02 / math.sqrt(a0), 0.2 / a1)
+    x = v = 0.0
+    t = last_out = 0.0
+    while t < 600.0:
+        # semi-implicit Euler at a small step (the settling time to about dt)
+        v += (-a1 * v - a0 * (x - 1.0)) * dt
+        x += v * dt
+        t += dt
+        if abs(x - 1.0) > band:
+            last_out = t
+        elif t - last_out > 10.0 / math.sqrt(a0) + 5.0 / a1:  # long enough inside: settled at last_out
+            return last_out
+    return math.inf
 
 
 class _Steady:
@@ -329,6 +364,10 @@ class VerifyTask:
         limit = max(p.settle_tolerance * amp, p.settle_floor)
         ok = err < limit and rate < p.settle_rate and el >= p.min_window
         res = TaskOutput(out.z, (eta[0], eta[1], eta[2]), phase, out.target, False)
+        if p.window is not None:  # fixed lengths from the desired body
+            if el >= p.window[axis]:
+                self._next(inp.t)
+            return res
         if self._settled.update(inp.t, ok, p.settle_hold):
             self._next(inp.t)
         elif el > p.window_timeout:

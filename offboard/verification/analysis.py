@@ -1,8 +1,9 @@
 """From a flight's record to the body the vehicle became: checks, fits, achieved against desired.
 
 :func:`verify` checks that the record can support a fit (each refusal named: no step windows, too few steps in
-a direction, a saturated or unsettled window, an in-flight parameter change, a record that stops before the
-task's end), fits every axis flown (:mod:`offboard.verification.fit`) and compares with the desired body:
+a direction, a saturated window, a window shorter than the fitted body's 5 % settling time ("never settled"), an
+in-flight parameter change, a record that stops before the task's end), fits every axis flown
+(:mod:`offboard.verification.fit`) and compares with the desired body:
 N̂ = K_P/â₀, K̂_R = K_P â₁/â₀ per rotational axis (the gauge K̂_P = K_P, see the fit module), m̂_d = k̄_T/â and the
 thrust input's mass 1/b̂ along thrust (the law promises 1/b = m, the vehicle file's mass). Each comes with a 95 %
 interval from the jackknife over its axis's windows; the verdict is 0 when every ratio achieved / desired is
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from offboard.physics.params import DesiredPhysics
+from offboard.tasks.verify import settling_time
 from offboard.verification.fit import (
     AxisFit,
     ThrustFit,
@@ -50,11 +52,6 @@ class VerifyRules:
         Fewest steps per direction (up and down) on every axis flown, >= 2 (the jackknife needs 3 windows).
     max_saturated : float
         Largest fraction of saturated setpoints in a window, in [0, 1].
-    settle_fraction : float
-        A rotational window has settled when its output's mean distance from η* over its last 0.5 s is below
-        this fraction of its step (at least ``settle_floor``), in (0, 1] …
-    settle_floor : float
-        … [rad], in (0, 0.5].
     level : float
         Confidence level of the intervals, in (0.5, 1).
     require_done : bool
@@ -64,8 +61,6 @@ class VerifyRules:
     tolerance: float = 0.10
     min_steps: int = 2
     max_saturated: float = 0.02
-    settle_fraction: float = 0.3
-    settle_floor: float = 0.03
     level: float = 0.95
     require_done: bool = True
 
@@ -76,10 +71,6 @@ class VerifyRules:
             raise ValueError(f"min_steps must be an integer >= 2, got {self.min_steps!r}")
         if not 0.0 <= self.max_saturated <= 1.0:
             raise ValueError(f"max_saturated must be in [0, 1], got {self.max_saturated!r}")
-        if not 0.0 < self.settle_fraction <= 1.0:
-            raise ValueError(f"settle_fraction must be in (0, 1], got {self.settle_fraction!r}")
-        if not 0.0 < self.settle_floor <= 0.5:
-            raise ValueError(f"settle_floor must be in (0, 0.5] rad, got {self.settle_floor!r}")
         if not 0.5 < self.level < 1.0:
             raise ValueError(f"level must be in (0.5, 1), got {self.level!r}")
 
@@ -192,10 +183,6 @@ def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold:
                          f"(limit {100 * rules.max_saturated:g} %): smaller steps or a lighter desired body")
         if w.param_set:
             probs.append(f"an in-flight parameter change took effect in {w.window.name}: the body changed mid-step")
-        limit = max(rules.settle_fraction * abs(w.step), rules.settle_floor)
-        if name != "thrust" and w.tail_error > limit:
-            probs.append(f"{w.window.name} never settled: {name} was still {w.tail_error:.3f} rad from its eta* over "
-                         f"its last 0.5 s (limit {limit:.3f} rad)")
     return probs
 
 
@@ -259,6 +246,11 @@ def _rotation(res: Verification, axis: str, i: int, ws: list[Window], desired: D
         res.problems.append(f"{axis}: the fit failed ({exc})")
         return
     est = _rot_q(fit, kp)
+    ts = settling_time(fit.a0, fit.a1)
+    for w in ws:
+        if w.t[-1] - w.t[0] < ts:
+            res.problems.append(f"{w.name} never settled: the fitted {axis} body needs {ts:.2f} s to come within 5 % "
+                                f"of a step, the window lasted {w.t[-1] - w.t[0]:.2f} s")
     res.rotation[axis] = fit
     res.quantities.append(Quantity(f"N_{axis}", "kg m^2", n, est[0], est[0] - hw[0], est[0] + hw[0]))
     res.quantities.append(Quantity(f"K_R_{axis}", "N m s/rad", kr, est[1], est[1] - hw[1], est[1] + hw[1]))
