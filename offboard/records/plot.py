@@ -516,7 +516,8 @@ def build_figure(flight: FlightLog, tlog: TlogData | None = None, title: str | N
     * from the .tlog: the motor outputs the autopilot reported (SERVO_OUTPUT_RAW [µs], else
       ACTUATOR_OUTPUT_STATUS).
 
-    Mode changes and arming are drawn as dashed vertical lines on every panel, task phase changes as dotted ones.
+    Mode changes and arming are drawn as dashed vertical lines on every panel, task phase changes as dotted ones,
+    both named in the timeline's legend (:data:`MODE_LINE`, :data:`PHASE_LINE`); the timeline has its time axis.
 
     Parameters
     ----------
@@ -757,24 +758,37 @@ _OBSERVED = {
 }
 
 
+PHASE_LINE = "task phase change (CSV)"
+MODE_LINE = "autopilot mode / arming change (.tlog)"
+"""The legend labels of the event lines: task phase changes dotted grey, mode / arming changes dashed red."""
+
+
 def _mark_changes(top: Axes, axes: dict[str, Axes], bottom: set[str], f: FlightLog, tl: TlogData | None) -> None:
-    """Task phase changes (dotted) and autopilot mode / arming changes (dashed) on every panel; time labels."""
+    """Task phase changes (dotted) and autopilot mode / arming changes (dashed) on every panel, named in the
+    timeline's legend; the time axis labelled under the timeline and under the bottom panels."""
+    phases = [t0 for t0, _ in f.phase_changes()[1:]]
+    modes = [m.t for m in tl.modes[1:]] if tl is not None else []
     for name, ax in axes.items():
-        for t0, _ in f.phase_changes()[1:]:
+        for t0 in phases:
             ax.axvline(t0, color="0.5", lw=0.7, ls=":")
-        if tl is not None:
-            for m in tl.modes[1:]:
-                ax.axvline(m.t, color="C3", lw=0.9, ls="--")
+        for t0 in modes:
+            ax.axvline(t0, color="C3", lw=0.9, ls="--")
         ax.tick_params(labelbottom=True)
         if name in bottom:
             ax.set_xlabel("vehicle time [s]")
-    for m in tl.modes[1:] if tl is not None else []:
-        top.axvline(m.t, color="C3", lw=0.9, ls="--")
-    top.tick_params(labelbottom=False)
+    for k, t0 in enumerate(phases):
+        top.axvline(t0, color="0.5", lw=0.7, ls=":", label=PHASE_LINE if k == 0 else None)
+    for k, t0 in enumerate(modes):
+        top.axvline(t0, color="C3", lw=0.9, ls="--", label=MODE_LINE if k == 0 else None)
+    if phases or modes:
+        top.legend(loc="upper right", fontsize=7, ncol=2, framealpha=0.7)
+    top.tick_params(labelbottom=True)
+    top.set_xlabel("vehicle time [s]", fontsize=8)
 
 
 def _default_title(f: FlightLog, tl: TlogData | None) -> str:
-    """The CSV's name, duration [s], steps and contact time [s], and the .tlog's name."""
+    """The CSV's name, duration [s], control steps (its rows: the summary's ``control_steps``) and contact time
+    [s], and the .tlog's name."""
     t = f.t
     contact_s = float(np.sum(np.diff(t)[f["in_contact"][:-1] > 0])) if len(t) > 1 else 0.0
     return (f"{f.path.name}: {t[-1] - t[0]:.1f} s, {len(f)} control steps"

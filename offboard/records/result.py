@@ -38,7 +38,8 @@ def result_line(kind: str, code: int, summary: Mapping[str, Any], summary_path: 
     summary : mapping
         The run's summary document: ``position_error_max_m`` / ``_rms_m`` [m] (against the estimate, while
         holding the hover point), ``truth_error_max_m`` / ``_rms_m`` [m], ``loop_rate_hz_vehicle`` [Hz],
-        ``cycles``, ``missed_cycles``, ``csv`` and ``tlog`` (paths, or None when not written).
+        ``control_steps`` (the cycles that ran the law: the CSV's rows; ``cycles`` when absent, which also counts
+        the neutral ones on the ground), ``missed_cycles``, ``csv`` and ``tlog`` (paths, or None when not written).
     summary_path : str or None
         Where ``--summary-json`` was written (None: not asked for).
     """
@@ -50,11 +51,11 @@ def result_line(kind: str, code: int, summary: Mapping[str, Any], summary_path: 
         if tmax is not None and trms is not None:
             err += f", {tmax:.2f} / {trms:.2f} m (truth)"
         parts.append(err)
-    cycles = int(summary.get("cycles") or 0)
+    steps = int(summary.get("control_steps", summary.get("cycles")) or 0)
     rate = _num(summary.get("loop_rate_hz_vehicle"))
-    if cycles:
+    if steps:
         loop = f"loop {rate:.1f} Hz (vehicle time)" if rate is not None else "loop rate unknown"
-        parts.append(f"{loop}, {cycles} control steps, {int(summary.get('missed_cycles') or 0)} missed cycles")
+        parts.append(f"{loop}, {steps} control steps, {int(summary.get('missed_cycles') or 0)} missed cycles")
     else:
         parts.append("no control step")
     files = [f"{name} {summary[key]}" for name, key in (("CSV", "csv"), (".tlog", "tlog")) if summary.get(key)]

@@ -40,6 +40,7 @@ class FlightRecorder:
         self.stats = RunStats()
         self.csv: StepLog | None = None
         self.last: CycleRecord | None = None
+        self.steps = 0  # control steps recorded (one CSV row each): the summary's control_steps
         self._status_t = 0.0
         self._status_shown = False
         self._obs_err: tuple[list[float], list[float]] = ([], [])
@@ -77,6 +78,7 @@ class FlightRecorder:
         if rec.contact_force is not None:
             st.max_contact_force = max(st.max_contact_force, rec.contact_force)
         self.last = rec
+        self.steps += 1
         if self.csv is not None:
             self.csv.write(rec.row())
 
@@ -120,7 +122,9 @@ class FlightRecorder:
         }
 
     def close(self) -> None:
-        """Close the CSV; with contact, the port energy of the flight (max ∫P_ext over 2 s windows in contact)."""
+        """Close the CSV; the summary's ``control_steps`` (the CSV's rows: the cycles that ran the law, not the
+        neutral ones on the ground); with contact, the port energy (max ∫P_ext over 2 s windows in contact)."""
+        self.stats.extra["control_steps"] = self.steps
         if self.csv is None:
             return
         self.csv.close()

@@ -37,7 +37,14 @@ async def test_a_hover_ends_with_exit_then_the_hand_back_then_one_result_line(tm
     m = re.search(r"position error ([0-9.]+) m max / ([0-9.]+) m rms", result)
     assert m and float(m.group(1)) == pytest.approx(summary["position_error_max_m"], abs=0.006)
     assert float(m.group(1)) < 1.0  # the realistic PX4-like estimate holds within 1 m (README)
-    assert f"{summary['cycles']} control steps, {summary['missed_cycles']} missed cycles" in result
+    assert f"{summary['control_steps']} control steps, {summary['missed_cycles']} missed cycles" in result
+    with Path(summary["csv"]).open() as fh:
+        assert summary["control_steps"] == sum(1 for _ in fh) - 1 > 0  # one CSV row per control step
+    pytest.importorskip("matplotlib")
+    from offboard.records.plot import build_figure, read_flight_csv
+
+    title = build_figure(read_flight_csv(summary["csv"])).get_suptitle()  # offboard plot counts them alike
+    assert f", {summary['control_steps']} control steps" in title, title
     for path in (summary["csv"], summary["tlog"], str(tmp_path / "summary.json")):
         assert path in result and Path(path).is_file()
     # the emulator's terminal: the client, the mode it entered, arming, take-off and the hand back

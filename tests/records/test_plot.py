@@ -404,3 +404,21 @@ def test_unwritable_output(tmp_path, capsys):
     csv_path = write_csv(tmp_path / "f.csv", np.arange(0.0, 1.0, 0.1))
     (tmp_path / "file").write_text("")
     assert "cannot write the PNG" in refused([str(csv_path), "--out", str(tmp_path / "file" / "x.png")], capsys)
+
+
+def test_event_lines_are_named_and_the_timeline_has_its_time_axis(tmp_path):
+    """The dotted phase lines and dashed mode lines are in the timeline's legend; the timeline's time axis has
+    its tick labels and its name, as the panels below."""
+    csv_path = write_csv(tmp_path / "e.csv", np.arange(1.0, 9.0, 0.004), contact_from=5.0)  # hold, then push
+    write_ardupilot_tlog(tmp_path / "e.tlog")
+    _, fig = plot.plot_flight(csv_path)
+    top = fig.axes[0]
+    assert top.get_title(loc="left").startswith("timeline")
+    legend = top.get_legend()
+    assert legend is not None
+    assert [t.get_text() for t in legend.get_texts()] == [plot.PHASE_LINE, plot.MODE_LINE]
+    assert top.get_xlabel() == "vehicle time [s]"
+    assert any(lbl.get_text() for lbl in top.get_xticklabels())
+    lines = {ln.get_label(): ln for ln in top.get_lines()}
+    assert lines[plot.PHASE_LINE].get_linestyle() == ":" and lines[plot.PHASE_LINE].get_xdata()[0] == pytest.approx(5.0)
+    assert lines[plot.MODE_LINE].get_linestyle() == "--" and lines[plot.MODE_LINE].get_xdata()[0] == pytest.approx(2.0)

@@ -41,3 +41,8 @@ def test_kinds_have_words_and_non_finite_figures_are_left_out():
     line = result_line("timeout", 3, doc, None)
     assert line.startswith("result: timed out (exit code 3); loop rate unknown, 251 control steps")
     assert "position error" not in line and "nan" not in line and ".tlog" not in line
+
+
+def test_control_steps_are_the_recorded_ones_when_the_summary_has_them():
+    line = result_line("ok", 0, _summary(control_steps=200), None)
+    assert "200 control steps" in line and "251" not in line
