@@ -17,7 +17,7 @@ from offboard.zenoh.cdr import LAYOUTS, Attachment, Layout, encode, encode_attac
 from offboard.zenoh.keys import NodeToken, TopicToken
 from sim.autopilot.core import Autopilot, Estimate
 
-__all__ = ["INPUTS", "NODE_NAME", "OUTPUTS", "PX4_GUID", "Output", "ZenohTopic", "encode_sample", "layout_of",
+__all__ = ["ECHOES", "INPUTS", "NODE_NAME", "OUTPUTS", "PX4_GUID", "Output", "ZenohTopic", "encode_sample", "layout_of",
            "node_token", "output_values", "topic_token"]
 
 DOMAIN = 0
@@ -56,6 +56,10 @@ INPUTS: tuple[ZenohTopic, ...] = (
     ZenohTopic("actuator_motors", "ActuatorMotors"),
 )
 ON_CHANGE = ("vehicle_control_mode", "vehicle_status")
+ECHOES: tuple[ZenohTopic, ...] = (ZenohTopic("vehicle_torque_setpoint", "VehicleTorqueSetpoint"),)
+"""Inputs PX4 also publishes on ``/fmu/out``: its zenoh module publishes uORB ``vehicle_torque_setpoint`` instance 0,
+which in thrust_and_torque is the companion's own input (``timestamp`` PX4's, ``timestamp_sample`` passed through);
+emulated as that echo of each input taken (the real one also carries mc_rate_control's output in other modes)."""
 
 # PX4 nav_state numbers (vehicle_status.msg) of the emulated modes
 _NAV_STATE = {"AUTO.LOITER": 4, "AUTO.READY": 4, "AUTO.RTL": 5, "AUTO.LAND": 18, "AUTO.TAKEOFF": 17,

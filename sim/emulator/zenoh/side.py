@@ -47,6 +47,7 @@ from sim.autopilot.core import Severity
 from sim.emulator.core import Vehicle
 from sim.emulator.runner import Runner
 from sim.emulator.zenoh.messages import (
+    ECHOES,
     INPUTS,
     ON_CHANGE,
     OUTPUTS,
@@ -127,6 +128,7 @@ class ZenohSide:
         self._publishers: dict[str, Any] = {}
         self._keep: list[Any] = []  # tokens and subscribers: alive while the session is
         self._inbox: deque[tuple[str, bytes]] = deque()
+        self._echo_seq: dict[str, int] = {}
         self._held = False
         self._last_state: tuple[bool, str] | None = None
         self._prev_rates: tuple[float, float, float] | None = None
@@ -205,6 +207,11 @@ class ZenohSide:
             keep.append(lv.declare_token(tok.key))
             pubs[out.name] = session.declare_publisher(tok.data_key, congestion_control=zenoh.CongestionControl.BLOCK,
                                                        express=True)
+        for echo in ECHOES:
+            tok = topic_token(zid, echo, publishes=True)
+            keep.append(lv.declare_token(tok.key))
+            pubs[f"echo:{echo.name}"] = session.declare_publisher(
+                tok.data_key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         for inp in INPUTS:
             tok = topic_token(zid, inp, publishes=False)
             keep.append(lv.declare_token(tok.key))
@@ -377,4 +384,18 @@ class ZenohSide:
             self.counters.zenoh_in_refused += 1
         else:
             self.last_inputs[name] = values
+            self._echo(name, values)
         self.vehicle.recompute_next()
+
+    def _echo(self, name: str, values: dict[str, Any]) -> None:
+        """PX4 publishes the uORB topic an input was written to (:data:`ECHOES`), as it was taken."""
+        pub = self._publishers.get(f"echo:{name}")
+        if pub is None:
+            return
+        self._echo_seq[name] = seq = self._echo_seq.get(name, 0) + 1
+        try:
+            payload, attachment = encode_sample(self.layouts[name], values, seq, round(self.vehicle.t * 1e6))
+        except CdrError:
+            return
+        pub.put(payload, attachment=attachment)
+        self.counters.zenoh_out += 1

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,15 +15,12 @@ import zenoh
 
 from offboard.zenoh.cdr import decode, decode_attachment, encode, layout_for, zeros
 from offboard.zenoh.keys import TopicToken, parse_data_key, parse_token
+from tests.e2e.harness import zenoh_endpoint
 
 WALL = 60.0  # s, bound on every wait (a loaded 2-core machine)
 
 
-def free_endpoint() -> str:
-    """``tcp/127.0.0.1:<a free port>`` (never 7447, the port a real PX4 and the lead's app use)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+free_endpoint = zenoh_endpoint  # ``tcp/127.0.0.1:<a free port>`` (never 7447, a real PX4's and the app's default)
 
 
 @dataclass

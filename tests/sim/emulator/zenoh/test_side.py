@@ -28,7 +28,8 @@ pytestmark = pytest.mark.e2e
 
 OFFBOARD = px4_custom_mode("OFFBOARD")
 COM_OF_LOSS_T = 1.0  # s, the emulated PX4's default
-OUTPUTS = ("vehicle_angular_velocity", "vehicle_odometry", "vehicle_control_mode", "vehicle_status")
+OUTPUTS = ("vehicle_angular_velocity", "vehicle_odometry", "vehicle_control_mode", "vehicle_status",
+           "vehicle_torque_setpoint")  # the last: PX4 publishes uORB instance 0 back, the client's own input
 INPUTS = ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicle_torque_setpoint", "actuator_motors")
 
 
@@ -172,7 +173,9 @@ async def test_tokens_rates_lift_roll_and_offboard_loss(zenoh_vehicle) -> None:
     await router.until(lambda: ans.t() >= t_last + COM_OF_LOSS_T + 0.2)
     s = await truth.wait(lambda s: s["t"] >= t_last + COM_OF_LOSS_T + 0.2)
     assert s["custom_mode"] != OFFBOARD
-    assert COM_OF_LOSS_T - 0.01 <= s["failsafe_time"] - t_last <= COM_OF_LOSS_T + 0.01, s["failsafe_time"] - t_last
+    # the last offboard_control_mode acts when it is taken: with the attitude clock, Zenoh input after an answer is
+    # held to the next wait, one or more 4 ms samples later on a loaded machine (1.012 s seen in 1 of 5 runs)
+    assert COM_OF_LOSS_T - 0.01 <= s["failsafe_time"] - t_last <= COM_OF_LOSS_T + 0.025, s["failsafe_time"] - t_last
 
 
 async def _stats_until(truth: Truth, before: dict[str, float]) -> dict[str, float]:
