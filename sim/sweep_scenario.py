@@ -52,7 +52,8 @@ class ScenarioRunner:
     scenario : str or Path
         ``fig3``, ``fig4``, ``fig6``, ``fig7`` or a scenario TOML file.
     case : int
-        The ``[[case]]`` (0-based) the sweep starts from.
+        The ``[[case]]`` the sweep starts from, counted from 1 as ``offboard scenario`` counts them (``[[case]] #N``)
+        and as the sweep numbers its own cases.
     desired_file : str or Path, optional
         A desired-physics TOML (``[desired]`` table) written over the scenario's ``[desired]``.
     batch : bool
@@ -68,7 +69,7 @@ class ScenarioRunner:
     metric_docs = METRIC_DOCS
     units = _UNITS
 
-    def __init__(self, scenario: str | Path, case: int = 0, desired_file: str | Path | None = None,
+    def __init__(self, scenario: str | Path, case: int = 1, desired_file: str | Path | None = None,
                  batch: bool = True) -> None:
         p = Path(scenario)
         if str(scenario) in SCENARIO_NAMES or (p.suffix == "" and not p.exists()):
@@ -76,11 +77,12 @@ class ScenarioRunner:
         raw = read_toml(p, "scenario file")
         load_scenario(p)  # the file itself must be valid
         cases = raw.get("case", [])
-        if not (isinstance(case, int) and 0 <= case < len(cases)):
-            raise ParameterError(f"scenario {p.name}: --case {case} not in 0..{len(cases) - 1}")
+        if not (isinstance(case, int) and 1 <= case <= len(cases)):
+            raise ParameterError(f"scenario {p.name}: --case {case} not in 1..{len(cases)} (its [[case]] tables, "
+                                 "counted from 1)")
         doc = {k: copy.deepcopy(v) for k, v in raw.items() if k != "case"}
-        chosen = dict(cases[case])
-        label = str(chosen.pop("label", f"case {case + 1}"))
+        chosen = dict(cases[case - 1])
+        label = str(chosen.pop("label", f"case {case}"))
         if "known_wrench" in chosen:
             doc["known_wrench"] = chosen.pop("known_wrench")
         doc["desired"] = {**doc.get("desired", {}), **chosen}
@@ -97,7 +99,7 @@ class ScenarioRunner:
             veh["file"] = str(Path("..") / vfile.relative_to(SCENARIO_DIR.resolve().parent))
         except ValueError:
             veh["file"] = str(vfile)
-        doc["case"] = [{"label": f"swept from case {case + 1} ({label})"}]
+        doc["case"] = [{"label": f"swept from [[case]] #{case} ({label})"}]
         self.name = str(doc.get("name", p.stem))
         doc["name"] = self.name
         self.kind = f"scenario:{self.name}"

@@ -3,7 +3,7 @@ emulator flights, on Ray or in this process.
 
 ::
 
-    offboard sweep SCENARIO [--case I] [--desired FILE] (--grid NAME=SPEC ... | --random N --grid NAME=RANGE ...)
+    offboard sweep SCENARIO [--case N] [--desired FILE] (--grid NAME=SPEC ... | --random N --grid NAME=RANGE ...)
                             [--seed S] [--set NAME=VALUE ...] [--out DIR] [--executor ray|local] [--workers N]
                             [--address ADDR] [--plot METRIC ...] [--yes] [--max-cases N] [--strict]
                             [--retry-failed]
@@ -61,7 +61,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random design and of every case (default 0)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a fixed input written into every case (a TOML value; default: none)")
-    p.add_argument("--case", type=int, default=0, help="scenario: the [[case]] (0-based) to start from (default 0)")
+    p.add_argument("--case", type=int, default=1, metavar="N",
+                   help="scenario: the [[case]] to start from, counted from 1 as offboard scenario and the sweep's "
+                        "own case numbers count (default 1)")
     p.add_argument("--desired",
                    help="a desired-physics TOML ([desired]) over the scenario's or the flight's (default: none)")
     p.add_argument("--out", default="out/sweep", help="output directory: results.csv, plots (default out/sweep)")

@@ -27,7 +27,8 @@ class SweepCase:
     key : str
         :func:`offboard.sweep.document.case_key` of the resolved document, seed and version.
     index : int
-        Its place in the design (0-based).
+        Its place in the design, counted from 1 (the table's ``index``, "case N" in messages), as ``--case``
+        and ``offboard scenario`` count a file's ``[[case]]`` tables.
     values : dict
         The swept inputs, ``{path: value}``.
     doc : dict

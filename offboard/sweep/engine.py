@@ -111,7 +111,7 @@ def plan(runner: Runner, axes: Sequence[Axis], *, random_n: int | None = None, s
             doc = with_values(base, doc_values, known)
         except PathError as exc:
             raise SweepError(f"--grid/--set: {exc}") from None
-        case = SweepCase(case_key(runner.kind, doc, case_seed, package_version()), i, values, doc, case_seed)
+        case = SweepCase(case_key(runner.kind, doc, case_seed, package_version()), i + 1, values, doc, case_seed)
         try:
             runner.validate(doc)
         except ValueError as exc:

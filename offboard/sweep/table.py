@@ -1,9 +1,10 @@
 """The results table of a sweep: one row per case, CSV (and Parquet when pyarrow is installed), resumable.
 
-Columns, in order: ``key`` (the case's hash), ``index``, ``status`` (``ok``, ``error``: it ran and failed,
-``invalid``: refused before running), ``error``, the swept inputs (by path), ``seed``, the metrics (the names
-the runner reports), ``notes``, ``wall_s`` [s], ``kind`` (e.g. ``scenario:fig6``), ``version``, ``git_commit``,
-``inputs_json`` (the case's whole resolved inputs document, canonical JSON).
+Columns, in order: ``key`` (the case's hash), ``index`` (its place in the design, from 1), ``status`` (``ok``,
+``error``: it ran and failed, ``invalid``: refused before running), ``error``, the swept inputs (by path),
+``seed``, the metrics (the names the runner reports), ``notes``, ``wall_s`` [s], ``kind`` (e.g.
+``scenario:fig6``), ``version``, ``git_commit``, ``inputs_json`` (the case's whole resolved inputs document,
+canonical JSON).
 
 Beside it ``sweep.json`` lists the kind, version, commit, the swept inputs and the metrics (the columns of each).
 The table is rewritten whole (to a temporary file, then renamed) after every finished task, so an interrupted

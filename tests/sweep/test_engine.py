@@ -113,13 +113,17 @@ def test_refusals_before_running(tmp_path):
 
 
 def test_the_scenario_document_is_one_case_of_the_file():
-    r = ScenarioRunner("fig6", case=5)  # wrench unknown, N = 0.1 I
+    r = ScenarioRunner("fig6", case=6)  # the file's sixth [[case]] (counted from 1): wrench unknown, N = 0.1 I
     doc = r.base()
     assert doc["known_wrench"] is False and doc["desired"]["inertia"] == [0.1, 0.1, 0.1]
+    assert doc["case"][0]["label"].startswith("swept from [[case]] #6 (")
+    assert ScenarioRunner("fig6").base()["case"][0]["label"].startswith("swept from [[case]] #1 (")  # the default
+    with pytest.raises(ValueError, match=r"--case 0 not in 1\.\.8"):
+        ScenarioRunner("fig6", case=0)
     assert doc["desired"]["mass"] == 1.0 and len(doc["case"]) == 1
     slide = ScenarioRunner("fig6", desired_file=config_dir() / "desired" / "slide.toml").base()["desired"]
     assert slide["stiffness"] == [16.0, 16.0, 4.0] and slide["z"] == [19.62, 0.0, 0.0, 0.0]
-    with pytest.raises(ValueError, match=r"--case 99 not in 0\.\.7"):
+    with pytest.raises(ValueError, match=r"--case 99 not in 1\.\.8"):
         ScenarioRunner("fig6", case=99)
 
 
@@ -155,3 +159,16 @@ def test_an_integer_where_the_file_has_a_float_is_the_same_case():
     assert [c.key for c in a.cases] == [c.key for c in b.cases]
     assert a.cases[0].values == {"desired.mass": 1.0, "desired.damping_rot": [60.0, 60.0, 60.0]}
     assert isinstance(plan(runner, [parse_axis("seed=int:1:2")]).cases[0].seed, int)
+
+
+def test_case_numbers_count_from_1_as_case_does(tmp_path):
+    """The design's case numbers (the table's index, "case N" in messages) start at 1, as --case and offboard
+    scenario's [[case]] #N do."""
+    runner = ScenarioRunner("fig3")
+    p = plan(runner, [parse_axis("desired.mass=0.5,-1,1")], fixed=SHORT)
+    assert [c.index for c in p.cases] == [1, 3] and [c.index for c, _ in p.invalid] == [2]
+    said = io.StringIO()
+    run_sweep(runner, p, tmp_path, Executor("local"), stream=said, show_progress=False)
+    assert "invalid, skipped: case 2 (desired.mass=-1.0)" in said.getvalue()
+    rows = _rows(tmp_path / "results.csv")
+    assert [(r["index"], r["status"]) for r in rows] == [("1", "ok"), ("2", "invalid"), ("3", "ok")]
