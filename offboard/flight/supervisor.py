@@ -33,7 +33,7 @@ from offboard.flight.assembly import CycleAssembly
 from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.flight.inflight import InFlightParams
 from offboard.flight.outcome import EXIT_CODES, RunEnd
-from offboard.link.hints import no_heartbeat_hint
+from offboard.link.hints import DEFAULT_URL, no_heartbeat_hint
 from offboard.output.adapters import ActuatorOutput, Setpoint
 from offboard.output.px4_allocator import Px4Mix, Px4RotorGeometry, ca_param_names
 from offboard.output.rates import rate_loop_warnings
@@ -473,6 +473,9 @@ class FlightSupervisor:
     async def _connect(self) -> None:
         """The autopilot: PX4 or ArduPilot, and the rate-loop replica for its rate loop."""
         self.phase = Phase.CONNECTING
+        url = self.cfg.link.url
+        self.say(f"waiting for the autopilot's heartbeat on {url}"
+                 + (" (no --connect given: the default, PX4 SITL's offboard port)" if url == DEFAULT_URL else ""))
         try:
             hb = await self.backend.connect()
         except VehicleError as exc:

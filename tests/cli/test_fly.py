@@ -31,7 +31,8 @@ def test_no_heartbeat_is_a_link_error_that_says_what_to_check_and_leaves_no_logs
     err = capsys.readouterr().err
     assert code == 1, err
     lines = [ln for ln in err.splitlines() if ln.startswith("offboard: ")]
-    assert len(lines) == 2, err  # the reason, once; the result
+    assert len(lines) == 3, err  # where it listens, the reason (once), the result
+    assert lines.pop(0) == f"offboard: waiting for the autopilot's heartbeat on {scheme}://127.0.0.1:{port}"
     assert lines[0].startswith(f"offboard: exit: link error: no autopilot heartbeat on {scheme}://127.0.0.1:{port}")
     assert "Check that the autopilot or the emulator runs" in lines[0]
     assert ("--connect udpout://" if scheme == "udpin" else "--connect udpin://") in lines[0]  # the other direction
@@ -53,3 +54,5 @@ def test_the_default_url_is_named_when_connect_is_forgotten(tmp_path, capsys, mo
         pytest.skip("udpin://0.0.0.0:14540 is in use on this machine")
     assert code == 1, err
     assert "No --connect was given: udpin://0.0.0.0:14540 is the default." in err
+    assert ("offboard: waiting for the autopilot's heartbeat on udpin://0.0.0.0:14540 (no --connect given: the "
+            "default, PX4 SITL's offboard port)") in err  # said at once, not after the wait
