@@ -113,8 +113,8 @@ def _flights(out: Path, speedup: float, signing_key: str | None = None) -> list[
     return failed
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the demo into ``--out`` (default ``out/demo``); returns 0 when every part succeeded."""
+def parser() -> argparse.ArgumentParser:
+    """The options of ``offboard demo``."""
     p = argparse.ArgumentParser(prog="offboard demo", description=plain(__doc__), formatter_class=RawHelpFormatter)
     p.add_argument("--out", default="out/demo", help="folder for figures, logs and summaries (default out/demo)")
     p.add_argument("--speedup", type=float, default=2.0,
@@ -124,6 +124,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="fly signed: MAVLink 2 signing in the emulator (PX4 main) and the app with this key file "
                    "(mode 0600; docs/signing.md; default: none, unsigned)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the demo into ``--out`` (default ``out/demo``); returns 0 when every part succeeded."""
+    p = parser()
     args = p.parse_args(list(argv) if argv is not None else None)
     if not 0.1 <= args.speedup <= 20.0:
         p.error(f"--speedup must be between 0.1 and 20, got {args.speedup}")

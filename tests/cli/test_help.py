@@ -21,7 +21,7 @@ PARSERS = {  # each subcommand's parser: (module, function)
     "replay": ("offboard.cli.replay", "parser"), "plot": ("offboard.records.plot", "parser"),
     "identify": ("offboard.identification.identify", "_parser"), "verify": ("offboard.cli.verify", "_parser"),
     "sweep": ("offboard.cli.sweep", "_parser"), "scenario": ("sim.scenarios", "_parser"),
-    "emulate": ("sim.emulator.cli", "build_parser"),
+    "emulate": ("sim.emulator.cli", "build_parser"), "demo": ("offboard.cli.demo", "parser"),
 }
 COMMANDS = sorted(cli_main._COMMANDS)
 
@@ -34,7 +34,7 @@ def _help(command: str, capsys: pytest.CaptureFixture[str]) -> str:
 
 
 def test_every_command_has_a_parser_here():
-    assert set(COMMANDS) - {"config", "demo"} == set(PARSERS)
+    assert set(COMMANDS) - {"config"} == set(PARSERS)
 
 
 @pytest.mark.parametrize("command", COMMANDS)
