@@ -29,8 +29,12 @@ cycle, so a stopped app loses OFFBOARD through PX4's COM_OF_LOSS_T failsafe (a t
 OFFBOARD on a dead cycle). Nothing
 non-finite is ever encoded (:func:`offboard.zenoh.cdr.encode` refuses it).
 
-Health (:meth:`Px4Zenoh.fault`): PX4's node token withdrawn (its session gone), or no ``vehicle_angular_velocity``
-for the staleness limit of vehicle time (a router that stopped forwarding), is a failsafe of the supervisor.
+Health (:meth:`Px4Zenoh.fault`), each a failsafe of the supervisor: PX4's node token withdrawn (its session gone);
+no ``vehicle_angular_velocity`` for the staleness limit of vehicle time (the flow from PX4 stopped); and on the torque
+path, the round trip: PX4 publishes its uORB ``vehicle_torque_setpoint`` back, which in thrust_and_torque is the
+app's own setpoint with its stamp, so once PX4 has echoed one, an echo older than the newest setpoint sent by the
+limit means PX4 no longer takes them (the router stopped forwarding to PX4: what zenoh's DROP congestion control
+was measured to do, silently, while PX4's outputs still flowed).
 
 Threads: Zenoh calls back on its own threads; :mod:`offboard.zenoh.session` decodes there and posts each sample
 and token to the event loop, where this module only stores the newest sample's time and the control mode.
@@ -38,6 +42,7 @@ and token to the event loop, where this module only stores the newest sample's t
 
 from __future__ import annotations
 
+import collections
 import os
 from collections.abc import Callable
 from typing import Any
@@ -64,6 +69,9 @@ INPUTS = {"torque": ("offboard_control_mode", "vehicle_thrust_setpoint", "vehicl
 HEALTH_TOPIC = "vehicle_angular_velocity"
 """The PX4 output whose flow is the health of the Zenoh path (250 Hz, uORB-direct)."""
 CONTROL_MODE_TOPIC = "vehicle_control_mode"
+ECHO_TOPIC = "vehicle_torque_setpoint"
+"""PX4 publishes its uORB ``vehicle_torque_setpoint`` (instance 0): in thrust_and_torque that is the app's own input,
+``timestamp_sample`` passed through, so its flow back proves PX4 takes the app's setpoints (the round trip)."""
 ZENOH_STALE_S = 0.25
 """Least staleness limit [s of vehicle time] of PX4's ``vehicle_angular_velocity`` over Zenoh. The flow reaches the
 app through Zenoh's own threads, whose delivery on a loaded 2-core machine next to a real-time PX4 SITL was seen
@@ -113,6 +121,10 @@ class Px4Zenoh:
         self.ignored = 0  # samples on PX4's keys from any other node (or before PX4 was found)
         self._gid = os.urandom(16)
         self._ocm_t: float | None = None  # vehicle time [s] of the last offboard_control_mode sent
+        self._sent_stamps: collections.deque[int] = collections.deque(maxlen=64)  # stamps [µs] of recent setpoints
+        self._last_sent_t: float | None = None  # vehicle time [s] of the newest non-neutral setpoint sent
+        self.last_echo_t: float | None = None  # the newest of them PX4 echoed on /fmu/out/vehicle_torque_setpoint
+        self.echoes = 0
         self._seq = 0
         self.last_rate_t: float | None = None  # PX4 time [s] of the newest vehicle_angular_velocity sample
         self.rate_samples = 0
@@ -153,6 +165,8 @@ class Px4Zenoh:
         # counted and ignored (:meth:`_from_px4`).
         session.subscribe(output_wildcard(HEALTH_TOPIC), self._on_rates)
         session.subscribe(output_wildcard(CONTROL_MODE_TOPIC), self._on_mode)
+        if self.kind == "torque":
+            session.subscribe(output_wildcard(ECHO_TOPIC), self._on_echo)
         ep = self.config.endpoint
         say(f"zenoh: {'listening on' if self.config.mode == 'router' else 'connected to'} {ep}; waiting up to "
             f"{timeout:g} s for PX4's session")
@@ -196,13 +210,26 @@ class Px4Zenoh:
             self.last_rate_t = t
         self.rate_samples += 1
 
+    def _on_echo(self, sample: Px4Sample) -> None:
+        """PX4's /fmu/out/vehicle_torque_setpoint: uORB instance 0, which in thrust_and_torque is what the app sent
+        (its timestamp_sample passes through PX4)."""
+        if not self._from_px4(sample):
+            return
+        t_us = int(sample.values["timestamp_sample"])
+        if t_us in self._sent_stamps:
+            self.echoes += 1
+            t = t_us * 1e-6
+            if self.last_echo_t is None or t > self.last_echo_t:
+                self.last_echo_t = t
+
     def _on_mode(self, sample: Px4Sample) -> None:
         if self._from_px4(sample):
             self.control_mode = sample.values
 
     # ------------------------------------------------------------------ flight
-    def fault(self, t: float) -> str | None:
-        """Why the Zenoh path is not healthy at vehicle time ``t`` [s] (None: healthy)."""
+    def fault(self, t: float, in_offboard: bool) -> str | None:
+        """Why the Zenoh path is not healthy at vehicle time ``t`` [s] (None: healthy); the round trip is judged
+        only ``in_offboard`` (PX4 runs its own torque setpoint in every other mode)."""
         px4 = self.graph.px4
         if self._node is not None and (px4 is None or px4.node is None or px4.node.name != self._node):
             return "PX4's Zenoh session is gone (its liveliness token was withdrawn): no setpoint reaches it"
@@ -210,17 +237,22 @@ class Px4Zenoh:
         if last is not None and t - last > self.stale_after:
             return (f"no {HEALTH_TOPIC} from PX4 over Zenoh for {t - last:.3f} s (limit {self.stale_after:.3f} s): "
                     "the router stopped forwarding, or PX4's session is gone")
+        echo, sent = self.last_echo_t, self._last_sent_t
+        if in_offboard and echo is not None and sent is not None and sent - echo > self.stale_after:
+            return (f"PX4 has taken none of the app's torque setpoints for {sent - echo:.3f} s (limit "
+                    f"{self.stale_after:.3f} s; its /fmu/out/{ECHO_TOPIC} no longer carries them): the router "
+                    "stopped forwarding to PX4")
         return None
 
     def bypassed(self) -> bool | None:
-        """PX4's ``vehicle_control_mode`` says offboard with its rate and attitude controllers off and the
-        allocator on (None: not known)."""
+        """PX4's ``vehicle_control_mode`` says offboard with its rate and attitude controllers off and its allocator
+        on (torque) or off too (motors) (None: not known)."""
         m = self.control_mode
         if m is None:
             return None
         return bool(m.get("flag_control_offboard_enabled") and not m.get("flag_control_rates_enabled")
                     and not m.get("flag_control_attitude_enabled")
-                    and m.get("flag_control_allocation_enabled", True))
+                    and bool(m.get("flag_control_allocation_enabled", True)) == (self.kind == "torque"))
 
     def send(self, sp: Setpoint) -> None:
         """Publish ``sp`` (kind ``torque`` or ``motors``) after its ``offboard_control_mode``.
@@ -259,6 +291,9 @@ class Px4Zenoh:
         if msgs[0][0] == "offboard_control_mode":
             self._ocm_t = sp.t
         self.sent += 1
+        if not sp.neutral:
+            self._sent_stamps.append(t_us)
+            self._last_sent_t = sp.t
 
     # ------------------------------------------------------------------ end
     def summary(self) -> dict[str, Any]:
@@ -269,6 +304,7 @@ class Px4Zenoh:
                 if self.session is not None else {})
         return {"endpoint": self.config.endpoint, "mode": self.config.mode, "px4": self._node,
                 "setpoints": self.sent, "refused": self.refused, "rate_samples": self.rate_samples,
+                "echoed_setpoints": self.echoes,
                 "bypassed": self.bypassed(), "publishers": pubs, "subscribers": subs, "ignored_samples": self.ignored,
                 "tokens_ignored": self.graph.ignored}
 

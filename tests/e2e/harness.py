@@ -26,6 +26,7 @@ import contextlib
 import json
 import math
 import os
+import socket
 import sys
 from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
@@ -167,6 +168,18 @@ def lockstep(args: tuple[str, ...]) -> tuple[str, ...]:
         elif not a.startswith("--speedup="):
             out.append(a)
     return ("--lockstep-at-boot", "--speedup", LOCKSTEP_FREE_RUN, "--lockstep-timeout", LOCKSTEP_TIMEOUT, *out)
+
+
+def zenoh_endpoint() -> str:
+    """A loopback Zenoh endpoint on a free TCP port, for one flight's router (the app) and client (the emulator's
+    PX4): ``tcp/127.0.0.1:<port>`` (zenoh takes no port 0, so a free one is found by binding and closing)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+ZENOH_PX4 = ("--autopilot", "px4", "--px4-version", "main")
+"""Emulator ARGS of the PX4 personality with the Zenoh bridge (PX4 main); with ``--zenoh`` :func:`zenoh_endpoint`."""
 
 
 LOCKSTEP_LINK_SILENCE = "0.5"  # s: the app's lost-link limit against a lockstep emulator (see start_vehicle)

@@ -26,7 +26,8 @@ the MAVLink side, a :class:`~sim.emulator.core.LinkSide` beside it.
   What the client sends after an answer, on either transport, acts at the next wait; a message racing an answer
   on the other transport acts when it arrives (two transports: their order is the network's).
 * Fault: ``--fault zenoh:stall=S``: from S s of vehicle time on, inputs no longer arrive (counted
-  ``zenoh_in_stalled``): the router's forwarding to PX4 stopping for good, as measured with
+  ``zenoh_in_stalled``; in lockstep a stalled torque setpoint still answers the wait, so simulated time runs on as
+  a vehicle's would): the router's forwarding to PX4 stopping for good, as measured with
   ``CongestionControl.DROP``; outputs go on.
 """
 
@@ -327,14 +328,18 @@ class ZenohSide:
         """One received sample of input ``name`` (raw payload), at the current vehicle time."""
         v = self.vehicle
         self.counters.zenoh_in += 1
-        if self.stall_at is not None and v.t >= self.stall_at:
+        stalled = self.stall_at is not None and v.t >= self.stall_at
+        if stalled:
             self.counters.zenoh_in_stalled += 1
-            return
+            if not self.lockstep:
+                return
         try:
             # actuator_motors: PX4 leaves the unused channels NaN; the four motors are checked by the autopilot
             values = decode(self.layouts[name], payload, allow_nonfinite=("control",) if name == "actuator_motors"
                             else False)
         except CdrError as exc:  # wrong size, NaN/Inf (NonFiniteError is a CdrError): refused
+            if stalled:
+                return
             self.counters.zenoh_in_refused += 1
             v.ap.say(Severity.WARNING, f"zenoh {name} refused: {exc}"[:50])
             return
@@ -355,6 +360,8 @@ class ZenohSide:
                 if was_blocked and not sched.blocked:
                     self.runner.hold_input(self)  # what comes after the answer acts at the next wait
                     self.runner.wake()
+        if stalled:
+            return  # lockstep is the simulation's clock, not the vehicle's link: a stalled input still answers it
         if t_apply <= v.t:
             self._apply(name, values)
         else:

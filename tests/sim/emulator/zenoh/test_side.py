@@ -193,14 +193,15 @@ async def test_a_stalled_router_link_loses_offboard_and_the_outputs_go_on(zenoh_
     await _fly_to_offboard(router, ans, api)
     ans.thrust_z = -0.5
     assert ans.t() < 2.0
-    # from 2 s on nothing arrives: lockstep gives up (0.2 s wall), the signal is lost COM_OF_LOSS_T later
+    # from 2 s on nothing arrives at the vehicle (a stalled sample still answers the lockstep wait, so simulated
+    # time runs on as a vehicle's would): the signal is lost COM_OF_LOSS_T later
     s = await truth.wait(lambda s: s["t"] >= 2.0 + COM_OF_LOSS_T + 0.2)
     assert s["custom_mode"] != OFFBOARD
     assert 2.0 + COM_OF_LOSS_T - 0.01 <= s["failsafe_time"] <= 2.0 + COM_OF_LOSS_T + 0.01
     n = len(router.samples["vehicle_angular_velocity"])
     await router.until(lambda: len(router.samples["vehicle_angular_velocity"]) > n + 50)  # outputs go on
     st = await truth.stats()
-    assert st["zenoh_in_stalled"] > 0 and st["lockstep_timeouts"] >= 1
+    assert st["zenoh_in_stalled"] > 0 and st["lockstep_timeouts"] == 0
 
 
 async def _stderr_until(emu, needle: str, timeout: float = 60.0) -> str:
