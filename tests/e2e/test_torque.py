@@ -23,7 +23,7 @@ KR = (8.0, 8.0, 4.0)  # 2 sqrt(K_P): critical for N = I
 
 async def _fly(tmp_path, name: str, output: str, app_args: list[str], emu_args: tuple[str, ...] = ()):
     """One flight on ``output`` against its own emulated PX4 main with a Zenoh side; (code, summary, stderr,
-    truth, emulator stderr)."""
+    truth)."""
     ep = zenoh_endpoint()
     async with start_vehicle(*ZENOH_PX4, "--zenoh", ep, "--truth-rate", "250", *emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
@@ -32,8 +32,7 @@ async def _fly(tmp_path, name: str, output: str, app_args: list[str], emu_args: 
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--arm", "--output", output, "--zenoh", ep, *app_args], d)
         truth.close()
-        emu_err = "".join(emu.stderr)
-    return code, summary, err, truth, emu_err
+    return code, summary, err, truth
 
 
 async def test_hover_on_the_torque_and_the_motor_path(tmp_path):
@@ -41,7 +40,7 @@ async def test_hover_on_the_torque_and_the_motor_path(tmp_path):
     hold point, docs/realworld-figures.md); PX4 shows its rate controller bypassed; every setpoint went over Zenoh."""
     flights = await asyncio.gather(*(
         _fly(tmp_path, out, out, ["--task", "hover", "--duration", "3"]) for out in ("torque", "motors")))
-    for out, (code, summary, err, truth, _) in zip(("torque", "motors"), flights, strict=True):
+    for out, (code, summary, err, truth) in zip(("torque", "motors"), flights, strict=True):
         assert code == 0, f"{out}: {summary.get('exit_reason')} {err[-2000:]}"
         assert summary["position_error_max_m"] < 1.0, out
         z = summary["zenoh"]
@@ -63,7 +62,7 @@ async def test_steps_follow_the_desired_body_on_the_torque_path(tmp_path, n):
     steps, not for one rise time."""
     args = ["--task", "step", "--desired-inertia", f"{n},{n},{n}", "--stiffness", ",".join(map(str, KP)),
             "--damping-rot", ",".join(map(str, KR)), "--motor-lead", "100"]
-    code, summary, err, truth, _ = await _fly(tmp_path, f"n{n}", "torque", args, ("--ideal",) if n >= 3.0 else ())
+    code, summary, err, truth = await _fly(tmp_path, f"n{n}", "torque", args, ("--ideal",) if n >= 3.0 else ())
     assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
     (roll, yaw), (roll_m, yaw_m), _ = _rise_times(n, KP, KR, (summary, err), truth)
     print(f"N = {n}: roll rise {roll:.3f} s (model {roll_m:.3f}, {100 * (roll / roll_m - 1):+.1f} %), "
@@ -98,7 +97,7 @@ async def test_a_stalled_router_link_fails_safe_within_the_staleness_limit(tmp_p
     outputs still flow, but its echo of the app's torque setpoints stops, and the app fails safe within the limit
     (0.25 s of vehicle time), before PX4's own COM_OF_LOSS_T (1 s) would act."""
     stall = 25.0
-    code, summary, err, truth, emu_err = await _fly(
+    code, summary, err, truth = await _fly(
         tmp_path, "stall", "torque", ["--task", "hover", "--duration", "60"], ("--fault", f"zenoh:stall={stall}"))
     assert code == 3, f"{summary.get('exit_reason')} {err[-2000:]}"
     assert "PX4 has taken none of the app's torque setpoints" in summary["exit_reason"]
