@@ -7,7 +7,8 @@ in-flight parameter change, a record that stops before the task's end), fits eve
 N̂ = K_P/â₀, K̂_R = K_P â₁/â₀ per rotational axis (the gauge K̂_P = K_P, see the fit module), m̂_d = k̄_T/â and the
 thrust input's mass 1/b̂ along thrust (the law promises 1/b = m, the vehicle file's mass). Each comes with a 95 %
 interval from the jackknife over its axis's windows; the verdict is 0 when every ratio achieved / desired is
-within the tolerance, 3 when one is not, 2 when the record was refused.
+within the tolerance, 3 when one is not, 2 when the record was refused — also when an interval spans the whole
+tolerance band and beyond (the record cannot decide).
 """
 
 from __future__ import annotations
@@ -227,10 +228,17 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
             _rotation(res, a, i, [w.window for w in wins[a]], desired, rules)
     if wins["thrust"]:
         _thrust(res, [w.window for w in wins["thrust"]], desired, mass, plant, rules)
+    tol = rules.tolerance
+    for q in res.quantities:  # an interval over the whole tolerance band and beyond: no verdict either way
+        lo, hi = q.ratio_interval
+        if lo < 1.0 - tol and hi > 1.0 + tol:
+            res.problems.append(f"{q.name}: the {100 * rules.level:g} % interval of the ratio, [{lo:.3f}, {hi:.3f}], "
+                                f"spans the whole ±{100 * tol:g} % band: this record cannot decide; fly more windows "
+                                "(--repeats, --thrust-pairs) or larger steps")
     if res.problems:
         res.exit_code = EXIT_REFUSED
         return res
-    res.exit_code = EXIT_OK if all(q.within(rules.tolerance) for q in res.quantities) else EXIT_FAIL
+    res.exit_code = EXIT_OK if all(q.within(tol) for q in res.quantities) else EXIT_FAIL
     return res
 
 
