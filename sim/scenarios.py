@@ -753,9 +753,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise _ArgError(f"--desired-mass must be a finite number > 0 [kg], got {ns.desired_mass}")
         if ns.duration is not None and not (math.isfinite(ns.duration) and 0 < ns.duration <= MAX_DURATION):
             raise _ArgError(f"--duration must be in (0, {MAX_DURATION:g}] s, got {ns.duration}")
-    except _ArgError as exc:
-        parser.print_usage(sys.stderr)
-        return _error(str(exc))
+    except _ArgError as exc:  # one line with a pointer to --help, as the other offboard commands (no usage first)
+        return _error(f"{exc} (see offboard scenario --help)")
     try:
         scn = load_scenario(ns.name)
         if ns.duration is not None and ns.duration < scn.control_dt:

@@ -149,9 +149,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise _ArgError(f"--random needs N >= 1, got {ns.random}")
         kind = ns.executor or ("ray" if ray_available() or ns.address else "local")
         workers = ns.workers if ns.workers is not None else (os.cpu_count() or 1)
-    except (_ArgError, DesignError) as exc:
-        parser.print_usage(sys.stderr)
-        return _error(str(exc))
+    except (_ArgError, DesignError) as exc:  # one line, as every offboard command's (offboard.cli.args)
+        return _error(f"{exc} (see offboard sweep --help)")
     try:
         runner = _runner(ns)
         for a in axes:

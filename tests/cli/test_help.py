@@ -99,6 +99,10 @@ def test_plain_strips_sphinx_markup():
     (["emulate", "--seed", "x"],
      "offboard emulate: argument --seed: invalid int value: 'x' (see offboard emulate --help)"),
     (["fly", "--no-such-flag"], "offboard fly: unrecognized arguments: --no-such-flag (see offboard fly --help)"),
+    (["sweep", "fig3", "--random", "x"],
+     "offboard sweep: error: argument --random: invalid int value: 'x' (see offboard sweep --help)"),
+    (["scenario", "fig3", "--duration", "x"],
+     "offboard scenario: error: argument --duration: invalid float value: 'x' (see offboard scenario --help)"),
 ])
 def test_a_bad_value_is_one_line_with_a_pointer_to_help(argv, line):
     """The real command in its own process: one line on stderr, exit code 2, no usage first."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import re
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,8 @@ def _figures(summary: dict) -> dict:
     out = {k: v for k, v in summary.items() if k not in WALL_KEYS}
     if "binding" in out:  # the bound autopilot's address names the emulator's UDP port, chosen by the system
         out["binding"] = {k: v for k, v in out["binding"].items() if k != "bound"}
+    # the link's URL in "waiting for the autopilot's heartbeat on ..." names that port too
+    out["messages"] = [re.sub(r"127\.0\.0\.1:\d+", "127.0.0.1:PORT", m) for m in out.get("messages", [])]
     return out
 
 
