@@ -404,6 +404,9 @@ class FlightSupervisor:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
         try:
+            if o.output in ZENOH_OUTPUTS:  # the router first: a PX4 retrying every 5 s finds it as early as it can
+                self.zenoh = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, max(ZENOH_STALE_S, self.state.limit(ATTITUDE)))
+                await self.zenoh.start()
             await self.backend.open(RateTap(self, self.stream_rates, lambda: self.backend.waits.now()))
             if o.truth:
                 await self.truth.open(o.truth, self.cfg.link.sysid, self.cfg.link.compid)
@@ -687,7 +690,8 @@ class FlightSupervisor:
             raise VehicleError(f"--output {o.output}: {exc}") from None
         self.say(f"PX4 allocator: CA_ROTOR0..3 -> the vehicle file's rotors {[i + 1 for i in mix.order]} "
                  f"(PX4 order {list(mix.order)})")
-        self.zenoh = z = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, max(ZENOH_STALE_S, self.state.limit(ATTITUDE)))
+        z = self.zenoh
+        assert z is not None  # started in run(), before the autopilot was known
         await z.open(backend.waits.wait_for, self.say, o.zenoh_timeout)
         backend.attach_output(o.output, z.send)
 

@@ -133,9 +133,34 @@ class Px4Zenoh:
         self.refused = 0
 
     # ------------------------------------------------------------------ open
+    async def start(self) -> None:
+        """Open the session and subscribe (no wait): done first of all, so that a PX4 retrying its session every
+        5 s finds the router as early as it can.
+
+        Raises
+        ------
+        VehicleError
+            The extra is not installed, or the endpoint cannot be opened.
+        """
+        try:
+            self.session = session = await ZenohSession.open(self.config)
+        except ZenohUnavailableError as exc:
+            raise VehicleError(f"--output {self.kind}: {exc}") from None
+        except ZenohSessionError as exc:
+            raise VehicleError(f"--zenoh {self.config.endpoint} ({self.config.mode}): {exc}") from None
+        session.watch_liveliness(self.graph.on_event)
+        # Subscribed before PX4 joins (any type and hash: the layout comes from each sample's own key), so that the
+        # router's interest is there when PX4's client declares its publishers; samples of any other node are
+        # counted and ignored (:meth:`_from_px4`).
+        session.subscribe(output_wildcard(HEALTH_TOPIC), self._on_rates)
+        session.subscribe(output_wildcard(CONTROL_MODE_TOPIC), self._on_mode)
+        if self.kind == "torque":
+            session.subscribe(output_wildcard(ECHO_TOPIC), self._on_echo)
+
     async def open(self, wait_for: Callable[[Callable[[], bool], float], Any], say: Callable[[str], None],
                    timeout: float) -> None:
-        """Open the session, read PX4's graph and declare the publishers (see the module docstring).
+        """Read PX4's graph and declare the publishers (see the module docstring); :meth:`start` first if it was
+        not.
 
         Parameters
         ----------
@@ -152,21 +177,11 @@ class Px4Zenoh:
             The extra is not installed, the endpoint cannot be opened, or PX4's graph lacks something (each named,
             with the fix).
         """
-        try:
-            self.session = session = await ZenohSession.open(self.config)
-        except ZenohUnavailableError as exc:
-            raise VehicleError(f"--output {self.kind}: {exc}") from None
-        except ZenohSessionError as exc:
-            raise VehicleError(f"--zenoh {self.config.endpoint} ({self.config.mode}): {exc}") from None
+        if self.session is None:
+            await self.start()
+        session = self.session
+        assert session is not None
         graph, need = self.graph, INPUTS[self.kind]
-        session.watch_liveliness(graph.on_event)
-        # Subscribed before PX4 joins (any type and hash: the layout comes from each sample's own key), so that the
-        # router's interest is there when PX4's client declares its publishers; samples of any other node are
-        # counted and ignored (:meth:`_from_px4`).
-        session.subscribe(output_wildcard(HEALTH_TOPIC), self._on_rates)
-        session.subscribe(output_wildcard(CONTROL_MODE_TOPIC), self._on_mode)
-        if self.kind == "torque":
-            session.subscribe(output_wildcard(ECHO_TOPIC), self._on_echo)
         ep = self.config.endpoint
         say(f"zenoh: {'listening on' if self.config.mode == 'router' else 'connected to'} {ep}; waiting up to "
             f"{timeout:g} s for PX4's session")

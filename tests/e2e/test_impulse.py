@@ -64,7 +64,7 @@ from offboard.telemetry.wrench import SensorWrench
 from sim.autopilot.control import Mixer
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
-from tests.e2e.harness import IDEAL, ROOT, Truth, fly_subprocess, start_vehicle
+from tests.e2e.harness import IDEAL, ROOT, Truth, fly_subprocess, start_vehicle, zenoh_endpoint
 
 KP, KP_YAW = 16.0, 4.0
 WORLD = "tests/e2e/worlds/roll_impulse_tool.toml"
@@ -268,19 +268,23 @@ def fit_link_delay(n: float, sensor_times: Sequence[float], loop_times: Sequence
 
 
 async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad_x.toml", speedup: float = SPEEDUP,
-                  emulator_args: Sequence[str] = (), app_args: Sequence[str] = ()):
-    """Fly the pulse; (peak |roll| [rad] of the truth in WINDOW, the flight's .tlog, its CSV)."""
+                  emulator_args: Sequence[str] = (), app_args: Sequence[str] = (), output: str = "actuator"):
+    """Fly the pulse on ``output`` (``actuator``: PX4 1.13's SET_ACTUATOR_CONTROL_TARGET; ``torque``: PX4 main's
+    Zenoh bridge); (peak |roll| [rad] of the truth in WINDOW, the flight's .tlog, its CSV)."""
     desired = desired_body(n)
     kr, kry = desired.damping_rot[0][0], desired.damping_rot[2][2]
     d = tmp_path / f"n{n}"
     d.mkdir()
-    async with start_vehicle(*IDEAL, "--truth-rate", "200", "--px4-version", "1.13",  # paper-like: the ideal world
+    ep = zenoh_endpoint()
+    px4 = ("--px4-version", "1.13") if output == "actuator" else ("--px4-version", "main", "--zenoh", ep)
+    async with start_vehicle(*IDEAL, "--truth-rate", "200", *px4,  # paper-like: the ideal world
                               "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
         truth = await Truth.open(emu.truth_url)
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/e2e/worlds/hold_attitude.toml",
-             "--arm", "--output", "actuator", "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
-             "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}", *app_args], d)
+             "--arm", "--output", output, "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
+             "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}",
+             *(("--zenoh", ep) if output == "torque" else ()), *app_args], d)
         truth.close()
     assert code == 0, summary.get("exit_reason", err[-2000:])
     step_start = min((t for t, phase in summary.get("phases", []) if phase == "step"), default=math.inf)
@@ -354,14 +358,16 @@ async def test_fast_motors_fall_in_the_lag_inclusive_band(tmp_path):
 
 
 @pytest.mark.e2e
-async def test_roll_impulse_follows_desired_inertia(tmp_path):
+@pytest.mark.parametrize("output", ["actuator", "torque"])
+async def test_roll_impulse_follows_desired_inertia(tmp_path, output):
     # The paper's acceptance as written: peaks within 25 % of N φ̈ + K̄_R φ̇ + K_P φ = τ_e and bigger N → smaller
     # peak, with the 20 ms motors. It needs every delay small (docs/impulse.md): sensor and loop at 1 kHz and the
     # impulse-conserving motor lead. In lockstep the delays are those of the latency model (docs/lockstep.md: the
-    # client's compute time, the rate loop at 1 kHz), in simulated time, whatever the machine's load.
+    # client's compute time, the rate loop at 1 kHz), in simulated time, whatever the machine's load. On PX4 1.13's
+    # actuator setpoint and on PX4 main's torque setpoint over Zenoh (the allocator taking it).
     peaks = {}
     for n in (0.3, 1.0, 3.0):  # one after the other: three 1 kHz lockstep flights at once starve a 2-core machine
-        got, _, _ = await _flight(tmp_path, n, emulator_args=("--rate-loop-hz", "1000"),
+        got, _, _ = await _flight(tmp_path, n, emulator_args=("--rate-loop-hz", "1000"), output=output,
                                   app_args=("--rate", "1000", "--sensor-rate", "1000", "--motor-lead", "200"))
         want = model_peak_roll(n, desired_body(n).damping_rot[0][0], KP)
         print(f"N = {n}: peak roll {got:.4f} rad (model {want:.4f})")
