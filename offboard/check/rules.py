@@ -31,7 +31,6 @@ __all__ = [
     "rate_lines",
     "rate_loop_line",
     "spread_line",
-    "zenoh_line",
 ]
 
 PARAMS = {
@@ -377,7 +376,3 @@ def rate_loop_line(vehicle_file: str, autopilot: str) -> CheckLine:
     return CheckLine("rate-loop figures", WARN, f"[rate_loop] {key} not marked as identified for {autopilot} (the "
                      "desired inertia is realised only with the autopilot's real rate loop)", fix, data)
 
-
-def zenoh_line(cfg: FlyConfig) -> CheckLine | None:
-    """The Zenoh set-up of ``--output torque`` (PX4 over its Zenoh bridge): to be added here; None until then."""
-    return None

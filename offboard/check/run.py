@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from offboard.check.probe import Probe
+from offboard.check.px4_zenoh import new_zenoh, torque_path_line, zenoh_lines
 from offboard.check.report import FAIL, OK, CheckLine, CheckReport
 from offboard.check.rules import (
     PARAMS,
@@ -27,9 +28,8 @@ from offboard.check.rules import (
     rate_lines,
     rate_loop_line,
     spread_line,
-    zenoh_line,
 )
-from offboard.config.fly import FlyConfig
+from offboard.config.fly import ZENOH_OUTPUTS, FlyConfig
 from offboard.telemetry.state import ATTITUDE
 from offboard.vehicle.check_rates import RateTap, StreamRates
 from offboard.vehicle.link_budget import (
@@ -68,6 +68,14 @@ async def run_check(cfg: FlyConfig, window: float = 3.0, say: Callable[[str], No
     be.on_vehicle_message = probe.on_vehicle_message
     rates = StreamRates(window=window, settle=SETTLE_S)
     extra: dict[str, Any] = {}
+    z = None
+    if cfg.options.output in ZENOH_OUTPUTS:  # the router first, as a flight does: PX4 retries every 5 s
+        z = new_zenoh(cfg)
+        try:
+            await z.start()
+        except VehicleError as exc:
+            report.add(CheckLine("zenoh", FAIL, str(exc), "pip install 'idapbc-offboard[zenoh]'; a free --zenoh port"))
+            z = None
     try:
         await be.open(RateTap(probe, rates, lambda: be.waits.now()))
     except (OSError, ValueError, VehicleError) as exc:
@@ -77,7 +85,7 @@ async def run_check(cfg: FlyConfig, window: float = 3.0, say: Callable[[str], No
         return report, extra
     probe.now = be.waits.now
     try:
-        await _check(cfg, be, probe, rates, window, report)
+        await _check(cfg, be, probe, rates, window, report, z, say)
     except VehicleError as exc:
         report.add(CheckLine("link", FAIL, str(exc), "check the wiring, the URL and the autopilot's MAVLink "
                              "instance (PX4: MAV_x_CONFIG, mode Onboard; ArduPilot: SERIALx_PROTOCOL 2)"))
@@ -85,12 +93,15 @@ async def run_check(cfg: FlyConfig, window: float = 3.0, say: Callable[[str], No
             report.add(_unmeasured_budget(cfg))
     finally:
         extra = be.summary()
+        if z is not None:
+            extra["zenoh"] = z.summary()
+            await z.close()
         be.close()
     return report, extra
 
 
 async def _check(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates, window: float,
-                 report: CheckReport) -> None:
+                 report: CheckReport, z: Any = None, say: Callable[[str], None] = lambda _t: None) -> None:
     hb = await be.connect()
     report.add(CheckLine("link", OK, f"{cfg.link.url}: heartbeat of system {hb.sysid}, component {hb.compid}",
                          "", {"url": cfg.link.url, "sysid": hb.sysid, "compid": hb.compid}))
@@ -122,6 +133,9 @@ async def _check(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: Stream
         raise VehicleError("the vehicle went silent during the measurement")
     be.refuse_rivals()
     _judge(cfg, be, probe, rates, refused, pers, hb, values, sw, report)
+    if cfg.options.output in ZENOH_OUTPUTS:
+        for line in await zenoh_lines(cfg, be, pers, z, say):
+            report.add(line)
 
 
 def _judge(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates, refused: set[str],
@@ -146,8 +160,10 @@ def _judge(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates,
                   if mid not in asked and hz - on_top.get(mid, 0.0) > 0.0)
     budget = flight_budget(cfg, pers.name, extra_inbound=extra)
     report.add(budget_line(budget, cfg, pers.name, extra, sum(b for _n, _hz, b in measured.values())))
-    report.add(rate_loop_line(cfg.vehicle_file, pers.name))
-    report.add(zenoh_line(cfg))  # --output torque: the Zenoh set-up line (to be added by its owner)
+    if cfg.options.output in ZENOH_OUTPUTS:  # PX4's rate loop is bypassed: the torque path's own figures matter
+        report.add(torque_path_line(cfg.vehicle_file))
+    else:
+        report.add(rate_loop_line(cfg.vehicle_file, pers.name))
 
 
 def _unmeasured_budget(cfg: FlyConfig) -> CheckLine:

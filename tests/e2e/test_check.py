@@ -178,3 +178,23 @@ async def test_a_shortfall_in_flight_is_said_and_in_the_summary(tmp_path):
     rates = app.stats.extra["stream_rates"]
     assert rates["position"]["achieved_hz"] == pytest.approx(25.0, rel=0.02) and rates["position"]["shortfall"]
     assert rates["attitude"]["shortfall"] is None
+
+
+async def test_torque_output_is_checked_over_zenoh_and_a_missing_session_is_named(tmp_path):
+    """--output torque: PX4's allocator matched and its Zenoh side seen (ready), nothing published to PX4; the same
+    PX4 without its zenoh module: not ready, the fix named."""
+    from tests.e2e.harness import ZENOH_PX4, zenoh_endpoint
+
+    ep = zenoh_endpoint()
+    report, extra, _ = await _check(tmp_path / "z", (*ZENOH_PX4, "--zenoh", ep),
+                                    ("--output", "torque", "--zenoh", ep))
+    lines = {x.name: x for x in report.lines}
+    assert report.ready, report.render()
+    assert lines["PX4 allocator"].verdict == "ok" and lines["zenoh"].verdict == "ok"
+    assert lines["zenoh"].data["health_hz"] > 200.0
+    assert "torque-path figures" in lines and "rate-loop figures" not in lines
+    assert extra["zenoh"]["setpoints"] == 0  # nothing commanded
+    report, _, _ = await _check(tmp_path / "none", ZENOH_PX4, ("--output", "torque", "--zenoh", zenoh_endpoint(),
+                                                             "--zenoh-timeout", "2"))
+    z = next(x for x in report.lines if x.name == "zenoh")
+    assert not report.ready and z.verdict == "FAIL" and "zenoh start" in z.text
