@@ -103,8 +103,9 @@ def misconfigured_vehicle(src: Path, factor: float, dst: Path) -> Path:
     return dst
 
 
-def cases(parts: list[str], seeds: int, work: Path) -> list[tuple[str, list[str], list[str]]]:
+def cases(parts: list[str], seeds: int, work: Path, short: bool = False) -> list[tuple[str, list[str], list[str]]]:
     out: list[tuple[str, list[str], list[str]]] = []
+    brief = ["--repeats", "1", "--thrust-pairs", "2"] if short else []
     if "ideal" in parts:
         for rate in (250, 1000):
             fast = ["--rate", "1000", "--position-hz", "250"] if rate == 1000 else []
@@ -118,14 +119,15 @@ def cases(parts: list[str], seeds: int, work: Path) -> list[tuple[str, list[str]
         for tag, emu, out_args in (("actuator", ["--ideal", *act], ["--output", "actuator"]),
                                    ("rates", ["--ideal"], [])):
             for vtag, veh in (("right", ROOT / IDEAL_VEHICLE), ("J130", wrong)):
-                out.append((f"misconfig-{tag}-{vtag}", emu, ["--vehicle", str(veh), *desired(1.0, 1.0), *out_args]))
+                out.append((f"misconfig-{tag}-{vtag}", emu, ["--vehicle", str(veh), *desired(1.0, 1.0), *out_args,
+                                                             *brief]))
     if "realworld" in parts:
         for tag, emu, app in (("px4-rates", ["--autopilot", "px4"], []),
                               ("px4-actuator", ["--autopilot", "px4", "--px4-version", "1.13"],
                                ["--output", "actuator"]),
                               ("ardupilot-rates", ["--autopilot", "ardupilot"], ["--set-guid-options"])):
             for seed in range(1, seeds + 1):
-                out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app]))
+                out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app, *brief]))
     return out
 
 
@@ -162,7 +164,8 @@ async def main(argv: list[str] | None = None) -> int:
     p.add_argument("--parts", default="ideal,misconfig,realworld")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--only", default="", help="run only the cases whose name contains this")
+    p.add_argument("--only", default="", help="run only the cases whose names contain one of these (comma-separated)")
+    p.add_argument("--short", action="store_true", help="misconfig and realworld with --repeats 1 --thrust-pairs 2")
     p.add_argument("--out", default=str(ROOT / "out" / "verify" / "bench.json"))
     p.add_argument("--table", nargs="*", default=None, help="print the markdown table of result files, fly nothing")
     a = p.parse_args(argv)
@@ -170,7 +173,8 @@ async def main(argv: list[str] | None = None) -> int:
         print(table([r for f in a.table for r in json.loads(Path(f).read_text())]))
         return 0
     work = Path(tempfile.mkdtemp(prefix="verify-bench-"))
-    todo = [c for c in cases(a.parts.split(","), a.seeds, work) if a.only in c[0]]
+    only = [x for x in a.only.split(",") if x] or [""]
+    todo = [c for c in cases(a.parts.split(","), a.seeds, work, a.short) if any(o in c[0] for o in only)]
     sem = asyncio.Semaphore(a.jobs)
     results: list[dict[str, Any]] = []
 
