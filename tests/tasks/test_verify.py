@@ -101,3 +101,26 @@ def test_heading_is_fixed_once_the_steps_begin():
     assert task.set_heading(0.3) == ""
     _fly(task, t_end=20.0)
     assert "fixed" in task.set_heading(0.1)
+
+
+def test_settling_time_of_the_second_order():
+    """5 % settling of η̈ = −a₁ η̇ − a₀ (η − 1): critical damping a₀ = 1, a₁ = 2 settles when (1 + t) e^(−t) = 0.05,
+    t = 4.744 s; an underdamped body when its envelope stays inside."""
+    from offboard.tasks.verify import settling_time
+
+    assert settling_time(1.0, 2.0) == pytest.approx(4.744, abs=0.01)
+    assert settling_time(16.0, 8.0) == pytest.approx(4.744 / 4.0, abs=0.01)  # the same shape, 4 × faster
+    assert settling_time(0.0, 1.0) == math.inf
+
+
+def test_fixed_windows_last_their_length():
+    """With ``window`` given (as offboard verify sets it from the desired body) every rotational window lasts
+    exactly its axis's length (4 ms cycles), not until the settle rule holds."""
+    task = make_task(VerifyParams(repeats=1, thrust_pairs=0, axes=("roll", "yaw"), window=(2.0, 2.0, 3.0)))
+    _, out = _fly(task)
+    assert out is not None and out.done and out.reason == "complete"
+    lengths = {ph: b - a for ph, a, b in task.windows}
+    assert all(abs(v - 2.0) < 0.01 for k, v in lengths.items() if "roll" in k)
+    assert all(abs(v - 3.0) < 0.01 for k, v in lengths.items() if "yaw" in k)
+    with pytest.raises(ParameterError, match="window"):
+        VerifyParams(window=(0.1, 1.0, 1.0))
