@@ -108,7 +108,8 @@ class VerifyParams:
     max_travel : float
         Largest climb or descent [m] along thrust in one z_ρ window, in (0, 3].
     steady_speed : float
-        Hover counts as steady (before, between and after the steps) below this low-passed speed [m/s], in (0, 2] …
+        Hover counts as steady (before, between and after the steps) below this speed [m/s], low-passed over 1 s
+        as the reach rule's, in (0, 2] (0.3 m/s, the reach rule's, stopped a PX4-like flight at 0.31 m/s) …
     steady_rate : float
         … and below this body rate [rad/s] on every axis, in (0, 2] …
     steady_hold : float
@@ -133,7 +134,7 @@ class VerifyParams:
     thrust_fraction: float = 0.1
     thrust_window: float = 6.0
     max_travel: float = 0.5
-    steady_speed: float = 0.3
+    steady_speed: float = 0.4
     steady_rate: float = 0.1
     steady_hold: float = 1.0
     steady_timeout: float = 30.0
@@ -428,6 +429,6 @@ class VerifyTask:
         if self._speed_lp is None:
             self._speed_lp = v
         else:
-            self._speed_lp += (1.0 - math.exp(-min(max(dt, 0.0), 1.0) / 0.5)) * (v - self._speed_lp)
+            self._speed_lp += (1.0 - math.exp(-min(max(dt, 0.0), 1.0) / 1.0)) * (v - self._speed_lp)
         return self._speed_lp
 
