@@ -111,7 +111,8 @@ class VerifyParams:
         Hover counts as steady (before, between and after the steps) below this speed [m/s], low-passed over 1 s
         as the reach rule's, in (0, 2] (0.3 m/s, the reach rule's, stopped a PX4-like flight at 0.31 m/s) …
     steady_rate : float
-        … and below this body rate [rad/s] on every axis, in (0, 2] …
+        … and below this body rate [rad/s] on every axis, low-passed over 0.5 s as ``offboard identify``'s settle
+        rule (whose 0.2 rad/s a GPS-aided hover meets), in (0, 2] …
     steady_hold : float
         … for steady_hold [s], in [0, 10].
     steady_timeout : float
@@ -135,7 +136,7 @@ class VerifyParams:
     thrust_window: float = 6.0
     max_travel: float = 0.5
     steady_speed: float = 0.4
-    steady_rate: float = 0.1
+    steady_rate: float = 0.2
     steady_hold: float = 1.0
     steady_timeout: float = 30.0
 
@@ -258,6 +259,8 @@ class VerifyTask:
         self._lp: tuple[float, float] | None = None
         self._lp_t: float | None = None
         self._speed_lp: float | None = None
+        self._rate_lp: float | None = None
+        self._rate_t: float | None = None
         self._t_last: float | None = None
         self._prev_euler: Vec3 | None = None
         self._base_yaw: float | None = None
@@ -337,7 +340,8 @@ class VerifyTask:
         zr = out.z[0]
         self._z_hover = zr if self._z_hover is None else self._z_hover + 0.05 * (zr - self._z_hover)
         p = self.p
-        ok = speed < p.steady_speed and max(abs(w) for w in rates) < p.steady_rate and el >= 0.5
+        rate = self._rate_lowpass(inp.t, max(abs(w) for w in rates))
+        ok = speed < p.steady_speed and rate < p.steady_rate and el >= 0.5
         if self._steady.update(inp.t, ok, p.steady_hold):
             if phase == "verify_done":
                 return replace(out, phase=phase, hover_reached=False, done=True, reason="complete")
@@ -346,8 +350,8 @@ class VerifyTask:
         elif el > p.steady_timeout:
             return replace(out, phase=phase, hover_reached=False, done=True,
                            reason=f"abort: verify: not steady within {p.steady_timeout:g} s in {phase} (speed "
-                                  f"{speed:.2f} m/s, limit {p.steady_speed:g}; largest body rate "
-                                  f"{max(abs(w) for w in rates):.2f} rad/s, limit {p.steady_rate:g})")
+                                  f"{speed:.2f} m/s, limit {p.steady_speed:g}; low-passed largest body rate "
+                                  f"{rate:.2f} rad/s, limit {p.steady_rate:g})")
         return replace(out, phase=phase, hover_reached=False)
 
     def _rot_cycle(self, inp: TaskInput, phase: str, el: float, axis: int, level: float,
@@ -421,6 +425,15 @@ class VerifyTask:
             return (0.0, 0.0, 0.0)
         d = [wrap_angle(a - b) / dt for a, b in zip(inp.euler, prev, strict=True)]
         return (d[0], d[1], d[2])
+
+    def _rate_lowpass(self, t: float, rate: float) -> float:
+        """The largest |ω| [rad/s] through a 0.5 s first-order low-pass (vehicle time)."""
+        if self._rate_lp is None or self._rate_t is None:
+            self._rate_lp = rate
+        else:
+            self._rate_lp += (1.0 - math.exp(-min(max(t - self._rate_t, 0.0), 1.0) / 0.5)) * (rate - self._rate_lp)
+        self._rate_t = t
+        return self._rate_lp
 
     def _speed(self, inp: TaskInput) -> float:
         v = math.sqrt(sum(x * x for x in inp.velocity))
