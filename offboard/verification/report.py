@@ -20,14 +20,16 @@ def table(v: Verification) -> str:
     if v.exit_code == EXIT_REFUSED:
         lines.append("offboard verify: refused, this record cannot support a fit:")
         lines.extend(f"  - {p}" for p in v.problems)
-        return "\n".join(lines)
+        if not v.quantities:
+            return "\n".join(lines)
+        lines.append("what was fitted (no verdict):")
     tol = v.rules.tolerance
     pct = round(100 * v.rules.level)
     lines.append(f"{'quantity':10s} {'desired':>10s} {'achieved':>10s} {f'{pct} % interval':>22s} {'ratio':>7s} "
                  f"{'ratio interval':>16s}  unit")
     for q in v.quantities:
         lo, hi = q.ratio_interval
-        mark = "" if q.within(tol) else f"   <- outside {100 * tol:g} %"
+        mark = "" if q.within(tol) or v.exit_code == EXIT_REFUSED else f"   <- outside {100 * tol:g} %"
         lines.append(f"{q.name:10s} {q.desired:10.4g} {q.achieved:10.4g} {f'[{q.low:.4g}, {q.high:.4g}]':>22s} "
                      f"{q.ratio:7.3f} {f'[{lo:.3f}, {hi:.3f}]':>16s}  {q.unit}{mark}")
     for a, f in v.rotation.items():
@@ -38,8 +40,9 @@ def table(v: Verification) -> str:
         lines.append(f"  thrust: {len(f.windows)} windows, R^2 {f.r_squared:.4f}, rms {f.rms:.2e} m/s, "
                      f"thrust offset {f.c - v.gravity:+.3f} m/s^2 at the windows' mean z_rho")
     lines.extend(f"  note: {n}" for n in v.notes)
-    verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"
-    lines.append(f"{verdict} {100 * tol:g} % (gauge: K_P and k_T as desired; docs/verify.md)")
+    if v.exit_code != EXIT_REFUSED:
+        verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"
+        lines.append(f"{verdict} {100 * tol:g} % (gauge: K_P and k_T as desired; docs/verify.md)")
     return "\n".join(lines)
 
 
