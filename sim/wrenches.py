@@ -34,9 +34,11 @@ from sim import tomlcheck
 from sim.rigid_body import WrenchFunction
 
 __all__ = [
+    "AngularDamping",
     "SineWrench",
     "WrenchPulse",
     "WrenchSum",
+    "angular_damping",
     "sum_wrenches",
     "wrench_from_table",
     "wrenches_from_tables",
@@ -169,6 +171,27 @@ class WrenchSum:
             e1 += e
             e2 += g
         return (f0, f1, f2), (e0, e1, e2)
+
+
+class AngularDamping:
+    """The air's damping of the rotation: torque −d ∘ ω [N m] body FRD (the vehicle file's ``[body]
+    angular_damping`` d [N m s/rad]; PX4 SIH's SIH_KDW), with the flat-state fast path."""
+
+    def __init__(self, damping: Sequence[float]) -> None:
+        self.d = (float(damping[0]), float(damping[1]), float(damping[2]))
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        d = self.d
+        return (0.0, 0.0, 0.0), (-d[0] * rates[0], -d[1] * rates[1], -d[2] * rates[2])
+
+    def wrench_flat(self, t: float, s: Sequence[float]) -> tuple[Vec3, Vec3]:
+        d = self.d
+        return (0.0, 0.0, 0.0), (-d[0] * s[10], -d[1] * s[11], -d[2] * s[12])
+
+
+def angular_damping(damping: Sequence[float]) -> AngularDamping | None:
+    """The damping wrench of ``damping`` [N m s/rad] per body axis; None when it is zero (nothing added)."""
+    return AngularDamping(damping) if any(float(x) != 0.0 for x in damping) else None
 
 
 def sum_wrenches(*wrenches: WrenchFunction | None) -> WrenchFunction | None:

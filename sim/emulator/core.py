@@ -29,7 +29,7 @@ from sim.ground import Ground
 from sim.rigid_body import BodyState, RigidBody, RigidBodyParams
 from sim.rotors import QuadRotors
 from sim.sensors import Estimator, ForceTorqueSensor, RealisticEstimator, load_real_world
-from sim.wrenches import sum_wrenches, wrenches_from_tables
+from sim.wrenches import angular_damping, sum_wrenches, wrenches_from_tables
 
 __all__ = ["LinkSide", "Plant", "Vehicle"]
 
@@ -68,7 +68,7 @@ class Plant:
         tool_scripted = wrenches_from_tables(world.tool_wrench_tables)
         tool_load = ToolLoad(tool_scripted, world.contact.tool_offset) if tool_scripted is not None else None
         return cls(body, QuadRotors.from_airframe(airframe), ground, contact, scripted, tool_load,
-                   sum_wrenches(ground, contact, scripted, tool_load))
+                   sum_wrenches(ground, contact, scripted, tool_load, angular_damping(airframe.angular_damping)))
 
 
 class Vehicle:

@@ -93,3 +93,14 @@ def test_table_values_must_have_their_toml_types(table, key):
 def test_tables_name_their_position():
     with pytest.raises(ParameterError, match=r"x\.toml \[\[wrench\]\] #2: .*needs the key 'frequency'"):
         wrenches_from_tables([{"kind": "constant"}, {"kind": "sine"}], "x.toml")
+
+
+def test_angular_damping_opposes_the_rotation_and_is_left_out_at_zero():
+    from sim.wrenches import AngularDamping, angular_damping
+
+    d = AngularDamping((0.025, 0.02, 0.01))
+    s = (0.0,) * 10 + (2.0, -1.0, 0.5)
+    f, e = d(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (2.0, -1.0, 0.5))
+    assert f == (0.0, 0.0, 0.0) and e == (-0.05, 0.02, -0.005)
+    assert d.wrench_flat(0.0, s) == (f, e)
+    assert angular_damping((0.0, 0.0, 0.0)) is None
