@@ -183,7 +183,9 @@ async def main(argv: list[str] | None = None) -> int:
             try:
                 r = await flight(c[0], work, c[1], c[2])
             except Exception as exc:  # a flight that could not run is a result too
-                r = {"name": c[0], "error": repr(exc)}
+                import traceback
+
+                r = {"name": c[0], "error": repr(exc), "traceback": traceback.format_exc()[-2000:]}
             results.append(r)
             print(json.dumps({k: v for k, v in r.items() if k != "raw"}, default=str), flush=True)
 

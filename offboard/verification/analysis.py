@@ -250,7 +250,7 @@ def _rotation(res: Verification, axis: str, i: int, ws: list[Window], desired: D
         fit = fit_rotation(ws, guess)
         se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1)), kp), _rot_q(fit, kp),
                            rules.level)
-    except (ValueError, np.linalg.LinAlgError) as exc:
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"{axis}: the fit failed ({exc})")
         return
     est = _rot_q(fit, kp)
@@ -280,7 +280,7 @@ def _thrust(res: Verification, ws: list[Window], desired: DesiredPhysics, mass: 
         fit = fit_thrust(ws, guess, plant)
         _, hw = jackknife(ws, lambda sub: _thrust_q(fit_thrust(sub, fit.a, plant), kt), _thrust_q(fit, kt),
                           rules.level)
-    except (ValueError, np.linalg.LinAlgError) as exc:
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"thrust: the fit failed ({exc})")
         return
     est = _thrust_q(fit, kt)

@@ -306,7 +306,8 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
     Raises
     ------
     ValueError
-        With fewer than 2 windows or a guess that is not two positive numbers.
+        With fewer than 2 windows, a guess that is not two positive numbers, or a search that ran to a bound
+        (a₀ or a₁ beyond e^±20: the windows do not determine them).
     """
     if len(windows) < 2:
         raise ValueError(f"a rotational fit needs at least 2 step windows, got {len(windows)}")
@@ -323,7 +324,10 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
 
     sol = optimize.least_squares(resid, np.log(np.asarray(guess, dtype=float)), method="lm", xtol=1e-10,
                                  ftol=1e-12)
-    a0, a1 = (float(x) for x in np.exp(sol.x))
+    a0, a1 = (float(x) for x in np.exp(np.clip(sol.x, -20.0, 20.0)))
+    if np.any(np.abs(sol.x) >= 19.9):
+        raise ValueError(f"the search for (a0, a1) ran to a bound ({a0:.3g}, {a1:.3g}): these windows do not "
+                         "determine the body")
     known, cols = _rot_columns(a0, a1, grids, dt, delay)
     theta, res = _solve_linear(ys, known, cols, 1)
     curves = {w.name: (w.t, w.y, kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j])
@@ -418,7 +422,8 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
     Raises
     ------
     ValueError
-        With fewer than 2 windows or a guess that is not positive.
+        With fewer than 2 windows, a guess that is not positive, or a search that ran to a bound (a beyond
+        e^±20: the windows do not determine it).
     """
     if len(windows) < 2:
         raise ValueError(f"a thrust fit needs at least 2 z_rho windows, got {len(windows)}")
@@ -435,7 +440,10 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
         return _solve_linear(ys, known, cols, 2)[1]
 
     sol = optimize.least_squares(resid, np.array([math.log(guess)]), method="lm", xtol=1e-10, ftol=1e-12)
-    a = float(np.exp(sol.x[0]))
+    a = float(np.exp(np.clip(sol.x[0], -20.0, 20.0)))
+    if abs(float(sol.x[0])) >= 19.9:
+        raise ValueError(f"the search for k_T/m_d ran to a bound ({a:.3g} 1/s): these z_rho windows do not "
+                         "determine it")
     known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay)
     theta, res = _solve_linear(ys, known, cols, 2)
     curves = {w.name: (w.t, w.y, kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j])

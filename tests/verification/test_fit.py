@@ -219,3 +219,22 @@ def test_bad_windows_are_refused_with_a_reason():
         jackknife([w, w], lambda s: np.zeros(1), np.zeros(1))
     with pytest.raises(ValueError, match="drag_per_mass"):
         ThrustPlant(-1.0, 0.0, 9.81)
+
+
+def test_windows_that_determine_nothing_give_a_clear_error_not_a_crash():
+    """z_ρ steps to which u never responds (a flat, noisy record): either a finite fit or a ValueError that says
+    the windows do not determine the rate — never a ZeroDivisionError or a NaN (as the PX4-like seed 2's
+    jackknife subset once gave)."""
+    rng = np.random.default_rng(6)
+    plant = ThrustPlant(0.5, 0.02, 9.81)
+    ws = []
+    for k, z in enumerate((10.3, 9.3, 10.3, 9.3)):
+        t = np.arange(0.0, 2.0, DT) + 5.0 * k
+        inputs = np.column_stack([np.full(t.size, z), np.ones(t.size)])
+        ws.append(Window(f"verify_thrust_{k + 1}", t, 0.05 * rng.standard_normal(t.size), inputs))
+    try:
+        f = fit_thrust(ws, 2.0, plant)
+    except ValueError as exc:
+        assert "do not determine" in str(exc)
+    else:
+        assert math.isfinite(f.a) and f.a > 0.0 and math.isfinite(f.b)
