@@ -1,0 +1,89 @@
+"""The app's Zenoh side to PX4 (offboard/vehicle/px4_zenoh.py): its health rules on the vehicle clock, from PX4's
+recorded tokens and samples (the flights themselves are tests/e2e/test_torque.py)."""
+
+from __future__ import annotations
+
+from offboard.vehicle.px4_zenoh import INPUTS, Px4Zenoh, _gid_of
+from offboard.zenoh import cdr
+from offboard.zenoh.keys import parse_data_key
+from offboard.zenoh.session import Px4Sample
+from tests.zenoh.capture import samples, token_keys
+
+LIMIT = 0.25
+
+
+def bound() -> Px4Zenoh:
+    """A torque-path side that has seen PX4's recorded tokens and bound to its node (as open() does)."""
+    z = Px4Zenoh("torque", "tcp/127.0.0.1:7447", "router", LIMIT)
+    for key in token_keys():
+        z.graph.observe(key, True)
+    px4 = z.graph.px4
+    assert px4 is not None and px4.node is not None
+    z._node = px4.node.name
+    z._px4_gid = _gid_of(z._node)
+    return z
+
+
+def sample(name: str, k: int, **values) -> Px4Sample:
+    rec = samples(name)[k]
+    dk = parse_data_key(rec.key)
+    lay = cdr.layout_for(dk.type_name, dk.type_hash)
+    v = cdr.decode(lay, rec.payload)
+    v.update(values)
+    return Px4Sample(rec.key, dk.topic, lay, v, cdr.decode_attachment(rec.attachment), 0, 0)
+
+
+def test_the_recorded_px4_is_complete_for_both_outputs_and_its_gid_is_its_node_name():
+    z = bound()
+    for kind, need in INPUTS.items():
+        assert not z.graph.check(need, ("vehicle_angular_velocity",)), kind
+    s = sample("vehicle_angular_velocity", 0)
+    assert s.attachment is not None and s.attachment.gid == z._px4_gid
+
+
+def test_a_stale_flow_and_a_withdrawn_node_token_are_faults():
+    z = bound()
+    s = sample("vehicle_angular_velocity", 0)
+    z._on_rates(s)
+    t = z.last_rate_t
+    assert t is not None and z.fault(t + LIMIT, True) is None
+    assert "no vehicle_angular_velocity from PX4 over Zenoh for 0.260 s" in z.fault(t + LIMIT + 0.01, True)
+    node = next(k for k in token_keys() if "/NN/" in k)
+    z.graph.observe(node, False)
+    assert "PX4's Zenoh session is gone" in z.fault(t, True)
+
+
+def test_samples_of_another_node_are_ignored():
+    z = bound()
+    z._px4_gid = bytes(16)  # the recorded samples now come from someone else
+    z._on_rates(sample("vehicle_angular_velocity", 0))
+    assert z.last_rate_t is None and z.ignored == 1
+
+
+def test_the_echo_of_the_apps_setpoints_is_the_round_trip_only_in_offboard():
+    z = bound()
+    t0 = 100.0
+    z._on_rates(sample("vehicle_angular_velocity", 0, timestamp_sample=round((t0 + 1.0) * 1e6)))
+    z._sent_stamps.append(round(t0 * 1e6))
+    z._last_sent_t = t0
+    z._on_echo(sample("vehicle_torque_setpoint", 0, timestamp_sample=round(t0 * 1e6)))
+    assert z.echoes == 1 and z.last_echo_t == t0
+    z._on_echo(sample("vehicle_torque_setpoint", 1, timestamp_sample=123))  # PX4's own torque: not an echo
+    assert z.echoes == 1
+    z._last_sent_t = t0 + LIMIT + 0.01  # setpoints sent since, none echoed
+    assert "PX4 has taken none of the app's torque setpoints for 0.260 s" in z.fault(t0 + 0.3, True)
+    assert z.fault(t0 + 0.3, False) is None  # outside OFFBOARD PX4 runs its own torque setpoint
+
+
+def test_the_control_mode_tells_the_bypass_of_each_path():
+    z = bound()
+    assert z.bypassed() is None
+    base = {"flag_control_offboard_enabled": True, "flag_control_rates_enabled": False,
+            "flag_control_attitude_enabled": False}
+    z.control_mode = {**base, "flag_control_allocation_enabled": True}
+    assert z.bypassed() is True
+    z.control_mode = {**base, "flag_control_rates_enabled": True, "flag_control_allocation_enabled": True}
+    assert z.bypassed() is False
+    m = Px4Zenoh("motors", "tcp/127.0.0.1:7447", "router", LIMIT)
+    m.control_mode = {**base, "flag_control_allocation_enabled": False}
+    assert m.bypassed() is True
