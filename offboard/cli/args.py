@@ -17,10 +17,18 @@ import re
 import sys
 from typing import NoReturn
 
-__all__ = ["HelpFormatter", "RawHelpFormatter", "install_one_line_errors", "one_line_error", "plain"]
+__all__ = ["ExitError", "HelpFormatter", "RawHelpFormatter", "install_one_line_errors", "one_line_error", "plain"]
 
 _ROLE = re.compile(r":(?:mod|func|class|meth|data|attr|obj|ref|doc):`~?([^`]+)`")
 _LITERAL = re.compile(r"``([^`]+)``")
+
+
+class ExitError(Exception):
+    """Leave a subcommand's ``main`` with exit code ``code`` (the reason has been printed)."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
 
 
 def plain(text: str | None) -> str:

@@ -17,6 +17,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from offboard.cli.args import ExitError
+
 __all__ = ["main", "verify_csv"]
 
 _DESCRIPTION = """``offboard verify``: the body the vehicle actually became, measured from a flight.
@@ -67,12 +69,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-class _ExitError(Exception):
-    def __init__(self, code: int) -> None:
-        super().__init__(code)
-        self.code = code
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``offboard verify`` (see ``offboard verify --help``); returns the exit code."""
     p = _parser()
@@ -83,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             csv_path, flight = Path(ns.from_csv), None
         return _verify_and_report(ns, csv_path, flight)
-    except _ExitError as done:
+    except ExitError as done:
         return done.code
 
 
@@ -125,7 +121,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
 
     Raises
     ------
-    _ExitError
+    ExitError
         2 for an invalid configuration (nothing sent); the flight's code when it left no CSV.
     """
     from offboard.cli.fly import make_app
@@ -140,7 +136,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
         app = make_app(cfg, out=sys.stderr)
     except ParameterError as exc:
         print(f"offboard verify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
-        raise _ExitError(2) from None
+        raise ExitError(2) from None
 
     async def run() -> int:
         loop = asyncio.get_running_loop()
@@ -155,7 +151,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
               "output": cfg.options.output, "backend": cfg.options.backend, "log_dir": cfg.options.log_dir}
     if not flight["csv"] or not Path(flight["csv"]).is_file():
         print(f"offboard verify: the flight left no record ({flight['exit_reason']})", file=sys.stderr)
-        raise _ExitError(code or 1)
+        raise ExitError(code or 1)
     return Path(flight["csv"]), flight
 
 

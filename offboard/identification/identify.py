@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.cli.args import ExitError
 from offboard.identification.fit import (
     FirstOrderFit,
     HoverThrustFit,
@@ -514,14 +515,6 @@ def _print_text(result: dict[str, Any]) -> None:
         print(f"  hover thrust {h['value']:.4f}   R^2 = {h['r_squared']:.3f}")
 
 
-class _ExitError(Exception):
-    """Leave :func:`main` with exit code ``code`` (the reason has been printed)."""
-
-    def __init__(self, code: int) -> None:
-        super().__init__(code)
-        self.code = code
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``offboard identify`` (see ``offboard identify --help``); returns the exit code."""
     p = _parser()
@@ -539,7 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             tlog, csv_path, vehicle = _given_record(p, ns)
         record, fits, hover = _fit(tlog, csv_path, vehicle, ns.csv, flight_code)
-    except _ExitError as done:
+    except ExitError as done:
         return done.code
     result = _result(record, fits, hover)
     if flight is not None:
@@ -560,7 +553,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[int, dict[
 
     Raises
     ------
-    _ExitError
+    ExitError
         With code 2 when the configuration is invalid (nothing was sent).
     """
     from offboard.config.fly import CONFIG_DIR
@@ -578,7 +571,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[int, dict[
         return _run_flight(ns)
     except ParameterError as exc:
         print(f"offboard identify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
-        raise _ExitError(2) from None
+        raise ExitError(2) from None
 
 
 def _flown_record(
@@ -588,12 +581,12 @@ def _flown_record(
 
     Raises
     ------
-    _ExitError
+    ExitError
         With the flight's code (1 if it had none) when the flight left no .tlog.
     """
     if not flight["tlog"] or not Path(flight["tlog"]).is_file():
         print(f"offboard identify: the flight left no record ({flight['exit_reason']})", file=sys.stderr)
-        raise _ExitError(flight_code or 1)
+        raise ExitError(flight_code or 1)
     csv_path = Path(flight["csv"]) if flight["csv"] else None
     return Path(flight["tlog"]), csv_path, Path(ns.vehicle)
 
@@ -620,7 +613,7 @@ def _fit(
 
     Raises
     ------
-    _ExitError
+    ExitError
         With the flight's code (2 if none) when a file cannot be read or the fit fails.
     """
     from offboard.physics.params import ParameterError
@@ -637,7 +630,7 @@ def _fit(
         fits, hover = identify(record, gravity, windows, drag)
     except (OSError, ValueError, ParameterError) as exc:
         print(f"offboard identify: {exc}", file=sys.stderr)
-        raise _ExitError(flight_code or 2) from None
+        raise ExitError(flight_code or 2) from None
     return record, fits, hover
 
 
