@@ -50,6 +50,11 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def fly(app: FlightSupervisor) -> int:
+    """Run ``app`` to its end on a new event loop, Ctrl-C and SIGTERM ending it cleanly; its exit code."""
+    return asyncio.run(_run(app))
+
+
 async def _run(app) -> int:  # type: ignore[no-untyped-def]
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -101,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"offboard fly: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
         return 2
-    return asyncio.run(_run(app))
+    return fly(app)
 
 
 if __name__ == "__main__":

@@ -7,10 +7,7 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
-import contextlib
 import json
-import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -124,7 +121,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
     ExitError
         2 for an invalid configuration (nothing sent); the flight's code when it left no CSV.
     """
-    from offboard.cli.fly import make_app
+    from offboard.cli.fly import fly, make_app
     from offboard.physics.params import ParameterError
 
     if ns.connect is None and ns.link is None:
@@ -138,14 +135,7 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
         print(f"offboard verify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
         raise ExitError(2) from None
 
-    async def run() -> int:
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, app.request_stop, f"interrupted ({signal.Signals(sig).name})")
-        return await app.run()
-
-    code = asyncio.run(run())
+    code = fly(app)
     flight = {"exit_code": code, "exit_reason": app.stats.exit_reason, "csv": app.stats.extra.get("csv"),
               "tlog": app.stats.extra.get("tlog"), "autopilot": app.stats.extra.get("autopilot"),
               "output": cfg.options.output, "backend": cfg.options.backend, "log_dir": cfg.options.log_dir}

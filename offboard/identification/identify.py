@@ -8,9 +8,7 @@ Reads the rate setpoints and responses of a .tlog (and the step windows of its C
 from __future__ import annotations
 
 import argparse
-import asyncio
 import bisect
-import contextlib
 import csv
 import gzip
 import json
@@ -18,7 +16,6 @@ import math
 import os
 import re
 import shutil
-import signal
 import sys
 import tempfile
 import tomllib
@@ -449,20 +446,13 @@ def _check_vehicle_text(p: Path, text: str, key: str) -> None:
 # ---------------------------------------------------------------------------------------------------- flight
 def _run_flight(ns: argparse.Namespace) -> tuple[int, dict[str, Any]]:
     """Fly the identification task with the app (the same configuration path as ``offboard fly``)."""
-    from offboard.cli.fly import make_app
+    from offboard.cli.fly import fly, make_app
     from offboard.config.fly import build_config
 
     cfg = build_config(ns)
     app = make_app(cfg, out=sys.stderr)
 
-    async def run() -> int:
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, app.request_stop, f"interrupted ({signal.Signals(sig).name})")
-        return await app.run()
-
-    code = asyncio.run(run())
+    code = fly(app)
     info = {"exit_code": code, "exit_reason": app.stats.exit_reason, "tlog": app.stats.extra.get("tlog"),
             "csv": app.stats.extra.get("csv"), "autopilot": app.stats.extra.get("autopilot"),
             "vehicle": cfg.vehicle_file}
