@@ -15,6 +15,8 @@ have ended. The exit code is the pool's, or the wall-time run's when the pool pa
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import subprocess
 import sys
 import time
@@ -23,8 +25,22 @@ from pathlib import Path
 MARKER = "wall_time"
 
 
+WALL_TIME_NICE = -5
+"""Niceness of the wall-time run (and of the emulators, apps and mavsdk_servers it starts): the real-time tests get
+the CPU first when they need it, and the lockstep pool, which repeats bit for bit whatever its share, takes the rest.
+Measured on the 2-core machine with this round's heavier pool (1 kHz lockstep flights over Zenoh): at equal
+niceness the MAVSDK ArduPilot hover failed 1 run of 2 on a quiet machine (its callback thread stalled 415 ms: the
+position went 570 ms stale against its 500 ms limit). Raising a priority needs root (CI runs as root); elsewhere the
+run keeps the caller's niceness."""
+
+
 def _pytest(*args: str) -> list[str]:
     return [sys.executable, "-m", "pytest", "-q", *args]
+
+
+def _real_time_first() -> None:  # in the wall-time run's child, before it runs pytest
+    with contextlib.suppress(PermissionError, OSError):
+        os.nice(WALL_TIME_NICE)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     with log_path.open("w") as log:
         side = subprocess.Popen(_pytest("-m", MARKER, "-p", "no:xdist", "-p", "no:cacheprovider", "--durations=5"),
-                                stdout=log, stderr=subprocess.STDOUT)
+                                stdout=log, stderr=subprocess.STDOUT, preexec_fn=_real_time_first)
         try:
             pool = subprocess.run(_pytest("-m", f"not {MARKER}", "-n", str(args.workers), "--dist", args.dist,
                                           "--durations=15"), check=False).returncode
