@@ -91,6 +91,10 @@ def _gid_of(node: str) -> bytes | None:
     return gid if len(gid) == 16 else None
 
 
+ECHO_STILL_HEARD_S = 0.05
+"""Vehicle time [s]: an echo of a recent setpoint heard this recently means the echoes still flow, only late (a queueing
+link), rather than stopped (the router no longer forwarding); the failsafe is the same, the message says which."""
+
 class Px4Zenoh:
     """One PX4 over Zenoh (see the module docstring).
 
@@ -125,6 +129,10 @@ class Px4Zenoh:
         self._last_sent_t: float | None = None  # vehicle time [s] of the newest non-neutral setpoint sent
         self.last_echo_t: float | None = None  # the newest of them PX4 echoed on /fmu/out/vehicle_torque_setpoint
         self.echoes = 0
+        self.echo_gap_max = 0.0  # largest step [s] between the stamps of consecutive echoes (PX4 echoing every one?)
+        self.echo_age_max = 0.0  # largest age [s] of the newest echo behind the newest setpoint sent, in OFFBOARD
+        self._echo_heard: float | None = None  # PX4 time [s] (its attachment) it last echoed one of the setpoints
+        self.to_px4_max = 0.0  # largest PX4 time of an echo minus the stamp it echoes [s]: stamp to PX4 taking it
         self._seq = 0
         self.last_rate_t: float | None = None  # PX4 time [s] of the newest vehicle_angular_velocity sample
         self.rate_samples = 0
@@ -235,7 +243,13 @@ class Px4Zenoh:
             self.echoes += 1
             t = t_us * 1e-6
             if self.last_echo_t is None or t > self.last_echo_t:
+                if self.last_echo_t is not None:
+                    self.echo_gap_max = max(self.echo_gap_max, t - self.last_echo_t)
                 self.last_echo_t = t
+            if sample.attachment is not None:
+                heard = sample.attachment.px4_time_us * 1e-6
+                self._echo_heard = heard if self._echo_heard is None else max(self._echo_heard, heard)
+                self.to_px4_max = max(self.to_px4_max, heard - t)
 
     def _on_mode(self, sample: Px4Sample) -> None:
         if self._from_px4(sample):
@@ -253,7 +267,16 @@ class Px4Zenoh:
             return (f"no {HEALTH_TOPIC} from PX4 over Zenoh for {t - last:.3f} s (limit {self.stale_after:.3f} s): "
                     "the router stopped forwarding, or PX4's session is gone")
         echo, sent = self.last_echo_t, self._last_sent_t
+        if in_offboard and echo is not None and sent is not None:
+            self.echo_age_max = max(self.echo_age_max, sent - echo)
         if in_offboard and echo is not None and sent is not None and sent - echo > self.stale_after:
+            heard = self._echo_heard
+            if heard is not None and t - heard < ECHO_STILL_HEARD_S:
+                # echoes still arrive, of old setpoints: the link to PX4 queues (BLOCK congestion control backs up
+                # when PX4 or the network cannot keep up), so PX4 acts on setpoints that old
+                return (f"PX4 is taking the app's torque setpoints {sent - echo:.3f} s late (limit "
+                        f"{self.stale_after:.3f} s; its /fmu/out/{ECHO_TOPIC} echoes them that late): the link to PX4 "
+                        "is queueing (PX4 or the network cannot keep up with the setpoint rate)")
             return (f"PX4 has taken none of the app's torque setpoints for {sent - echo:.3f} s (limit "
                     f"{self.stale_after:.3f} s; its /fmu/out/{ECHO_TOPIC} no longer carries them): the router "
                     "stopped forwarding to PX4")
@@ -319,7 +342,9 @@ class Px4Zenoh:
                 if self.session is not None else {})
         return {"endpoint": self.config.endpoint, "mode": self.config.mode, "px4": self._node,
                 "setpoints": self.sent, "refused": self.refused, "rate_samples": self.rate_samples,
-                "echoed_setpoints": self.echoes,
+                "echoed_setpoints": self.echoes, "echo_gap_max_ms": round(self.echo_gap_max * 1e3, 3),
+                "echo_age_max_ms": round(self.echo_age_max * 1e3, 3),
+                "stamp_to_px4_max_ms": round(self.to_px4_max * 1e3, 3),
                 "bypassed": self.bypassed(), "publishers": pubs, "subscribers": subs, "ignored_samples": self.ignored,
                 "tokens_ignored": self.graph.ignored}
 

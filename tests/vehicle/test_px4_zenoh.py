@@ -3,6 +3,10 @@ recorded tokens and samples (the flights themselves are tests/e2e/test_torque.py
 
 from __future__ import annotations
 
+import dataclasses
+
+import pytest
+
 from offboard.vehicle.px4_zenoh import INPUTS, Px4Zenoh, _gid_of
 from offboard.zenoh import cdr
 from offboard.zenoh.keys import parse_data_key
@@ -24,13 +28,17 @@ def bound() -> Px4Zenoh:
     return z
 
 
-def sample(name: str, k: int, **values) -> Px4Sample:
+def sample(name: str, k: int, px4_time: float | None = None, **values) -> Px4Sample:
+    """Recorded sample ``k`` of ``name`` with ``values`` replaced (and its attachment's PX4 time [s], if given)."""
     rec = samples(name)[k]
     dk = parse_data_key(rec.key)
     lay = cdr.layout_for(dk.type_name, dk.type_hash)
     v = cdr.decode(lay, rec.payload)
     v.update(values)
-    return Px4Sample(rec.key, dk.topic, lay, v, cdr.decode_attachment(rec.attachment), 0, 0)
+    att = cdr.decode_attachment(rec.attachment)
+    if px4_time is not None and att is not None:
+        att = dataclasses.replace(att, px4_time_us=round(px4_time * 1e6))
+    return Px4Sample(rec.key, dk.topic, lay, v, att, 0, 0)
 
 
 def test_the_recorded_px4_is_complete_for_both_outputs_and_its_gid_is_its_node_name():
@@ -66,13 +74,28 @@ def test_the_echo_of_the_apps_setpoints_is_the_round_trip_only_in_offboard():
     z._on_rates(sample("vehicle_angular_velocity", 0, timestamp_sample=round((t0 + 1.0) * 1e6)))
     z._sent_stamps.append(round(t0 * 1e6))
     z._last_sent_t = t0
-    z._on_echo(sample("vehicle_torque_setpoint", 0, timestamp_sample=round(t0 * 1e6)))
-    assert z.echoes == 1 and z.last_echo_t == t0
+    z._on_echo(sample("vehicle_torque_setpoint", 0, px4_time=t0 + 0.003, timestamp_sample=round(t0 * 1e6)))
+    assert z.echoes == 1 and z.last_echo_t == t0 and z.to_px4_max == pytest.approx(0.003)
     z._on_echo(sample("vehicle_torque_setpoint", 1, timestamp_sample=123))  # PX4's own torque: not an echo
     assert z.echoes == 1
     z._last_sent_t = t0 + LIMIT + 0.01  # setpoints sent since, none echoed
+    # PX4 echoed that old setpoint only just now: echoes still flow, of old setpoints (a queueing link)
+    z._on_echo(sample("vehicle_torque_setpoint", 0, px4_time=t0 + 0.28, timestamp_sample=round(t0 * 1e6)))
+    assert "PX4 is taking the app's torque setpoints 0.260 s late" in z.fault(t0 + 0.3, True)
+    assert z.echo_age_max == pytest.approx(LIMIT + 0.01)
+    z._echo_heard = t0 + 0.3 - 1.0  # and now none heard for a second of PX4 time: they stopped
     assert "PX4 has taken none of the app's torque setpoints for 0.260 s" in z.fault(t0 + 0.3, True)
     assert z.fault(t0 + 0.3, False) is None  # outside OFFBOARD PX4 runs its own torque setpoint
+
+
+def test_the_echo_gap_says_whether_px4_echoes_every_setpoint():
+    z = bound()
+    for k in range(3):
+        t_us = round((100.0 + 0.004 * k * k) * 1e6)  # stamps 0, 4 and 16 ms after the first
+        z._sent_stamps.append(t_us)
+        z._on_echo(sample("vehicle_torque_setpoint", 0, timestamp_sample=t_us))
+    assert z.echoes == 3 and z.echo_gap_max == pytest.approx(0.012)
+    assert z.summary()["echo_gap_max_ms"] == pytest.approx(12.0)
 
 
 def test_the_control_mode_tells_the_bypass_of_each_path():
