@@ -705,7 +705,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = _Parser(allow_abbrev=False,
         prog="offboard scenario",
         description="Run one of the paper's experiments (Yuksel et al. 2014, Sec. V) in the simulator.",
     )

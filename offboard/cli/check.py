@@ -32,7 +32,7 @@ __all__ = ["main", "parser"]
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog="offboard check", formatter_class=HelpFormatter,
         description="Check a vehicle and its link before a flight: autopilot, parameters, granted stream rates, "
                     "latency, loss, the estimate, the link budget. Nothing is armed or commanded.",

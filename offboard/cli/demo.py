@@ -115,7 +115,8 @@ def _flights(out: Path, speedup: float, signing_key: str | None = None) -> list[
 
 def parser() -> argparse.ArgumentParser:
     """The options of ``offboard demo``."""
-    p = argparse.ArgumentParser(prog="offboard demo", description=plain(__doc__), formatter_class=RawHelpFormatter)
+    p = argparse.ArgumentParser(allow_abbrev=False, prog="offboard demo", description=plain(__doc__),
+                                formatter_class=RawHelpFormatter)
     p.add_argument("--out", default="out/demo", help="folder for figures, logs and summaries (default out/demo)")
     p.add_argument("--speedup", type=float, default=2.0,
                    help="emulator time / wall time for the flights (default 2; 1 is real time)")

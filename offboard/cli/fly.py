@@ -40,7 +40,7 @@ __all__ = ["main", "parser"]
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog="offboard fly", formatter_class=HelpFormatter,
         description="Fly the IDA-PBC reshaped quadrotor over MAVLink (PX4 OFFBOARD or ArduPilot GUIDED_NOGPS).",
         epilog="Exit codes: 0 done or Ctrl-C, 1 link error (no heartbeat), 2 refused, 3 failsafe, a timeout or an "

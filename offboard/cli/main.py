@@ -51,7 +51,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog="offboard",
         description="IDA-PBC offboard control: make a quadrotor behave like a different physical body.",
         epilog="Run 'offboard COMMAND --help' for the options of one command.",

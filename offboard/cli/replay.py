@@ -50,7 +50,7 @@ output): not in ``--help``, and refused when given."""
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog=PROG,
         formatter_class=HelpFormatter,
         description="Replay a flight's .tlog through the control cycle (the same or another desired body) and write "

@@ -48,7 +48,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="offboard sweep", formatter_class=HelpFormatter,
+    p = _Parser(allow_abbrev=False, prog="offboard sweep", formatter_class=HelpFormatter,
                 description="Sweep desired physics (or any input) over a scenario of the simulator or over "
                 "emulator flights; one table of every input and metric, resumable.")
     p.add_argument("scenario", help="fig3, fig4, fig6, fig7, a scenario TOML file, or 'flight' (emulator flights)")

@@ -48,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     from offboard.cli.args import RawHelpFormatter, plain
     from offboard.config.fly import add_config_arguments
 
-    p = argparse.ArgumentParser(prog="offboard verify", description=plain(_DESCRIPTION),
+    p = argparse.ArgumentParser(allow_abbrev=False, prog="offboard verify", description=plain(_DESCRIPTION),
                                 formatter_class=RawHelpFormatter)
     v = p.add_argument_group("verification")
     v.add_argument("--from-csv", default=None, help="verify a recorded flight's CSV (default: none, fly)")

@@ -38,6 +38,7 @@ from offboard.tasks.base import ReachParams
 from offboard.tasks.identify import IdentifyParams
 from offboard.tasks.position_loop import PositionGains
 from offboard.tasks.slide import SlideParams
+from offboard.tasks.step import StepSettle
 from offboard.tasks.verify import VerifyParams
 
 __all__ = [
@@ -157,6 +158,8 @@ class TaskConfig:
         Step task: attitude offsets from the hover attitude, at times after the hover point.
     step_hold : float
         Step task: seconds after the last step before hovering again.
+    step_settle : StepSettle
+        Step task: the rest on the hover attitude awaited before the steps (``[step_settle]``).
     identify : IdentifyParams
         Identification task: rate-step amplitudes, lengths, shape, settle criteria and abort limits (``[identify]``).
     verify : VerifyParams
@@ -178,6 +181,7 @@ class TaskConfig:
     steps: tuple[tuple[float, Vec3], ...] = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)),
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
     step_hold: float = 5.0
+    step_settle: StepSettle = field(default_factory=StepSettle)
     identify: IdentifyParams = field(default_factory=IdentifyParams)
     verify: VerifyParams = field(default_factory=VerifyParams)
     reach: ReachParams = field(default_factory=ReachParams)
@@ -633,7 +637,7 @@ def _desired_overrides(ns: argparse.Namespace) -> dict[str, Any]:
 # (TaskConfig field, task-file table, class) of the task's sub-tables.
 _TASK_PARTS = (("slide", "slide", SlideParams), ("gains", "position_loop", PositionGains),
                ("identify", "identify", IdentifyParams), ("verify", "verify", VerifyParams),
-               ("reach", "reach", ReachParams))
+               ("reach", "reach", ReachParams), ("step_settle", "step_settle", StepSettle))
 
 
 def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:
@@ -774,8 +778,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``offboard config show [options]``: print the effective configuration; exit 2 on a bad value."""
     from offboard.cli.args import HelpFormatter
 
-    p = argparse.ArgumentParser(prog="offboard config", description="Show the effective flight configuration.",
-                                formatter_class=HelpFormatter)
+    p = argparse.ArgumentParser(allow_abbrev=False, prog="offboard config",
+                                description="Show the effective flight configuration.", formatter_class=HelpFormatter)
     p.add_argument("action", choices=("show",), help="show: print the effective configuration as TOML")
     add_config_arguments(p)
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))

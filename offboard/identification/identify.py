@@ -463,7 +463,7 @@ def _parser() -> argparse.ArgumentParser:
     from offboard.cli.args import RawHelpFormatter, plain
     from offboard.config.fly import add_config_arguments
 
-    p = argparse.ArgumentParser(prog="offboard identify", description=plain(_DESCRIPTION),
+    p = argparse.ArgumentParser(allow_abbrev=False, prog="offboard identify", description=plain(_DESCRIPTION),
                                 formatter_class=RawHelpFormatter)
     i = p.add_argument_group("identification")
     i.add_argument("--from-tlog", default=None, help="fit the .tlog of a flight flown before (default: none, fly)")

@@ -854,7 +854,7 @@ def plot_flight(csv_path: str | Path, tlog_path: str | Path | None = None, out: 
 
 # ----------------------------------------------------------------------------------------------------- the CLI
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog="offboard plot",
         description="Turn a flight's CSV (offboard fly --log-dir) and its .tlog into one PNG: position, attitude "
                     "vs η*, thrust, torques, energy H_d and port power, contact, autopilot modes and motor outputs.",

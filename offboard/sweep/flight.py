@@ -294,7 +294,7 @@ class FlightRunner:
         try:
             with tempfile.TemporaryDirectory(prefix="sweep-check-") as d:
                 task, desired, world = self._write(doc, Path(d))
-                p = argparse.ArgumentParser(prog="offboard fly", add_help=False)
+                p = argparse.ArgumentParser(allow_abbrev=False, prog="offboard fly", add_help=False)
                 add_config_arguments(p)
                 try:
                     ns = p.parse_args(self._app_args(doc, task, desired))

@@ -30,7 +30,7 @@ __all__ = ["build_parser", "config_from_args", "main"]
 
 def build_parser(prog: str = "python -m sim") -> argparse.ArgumentParser:
     """The emulator's options; ``prog`` is the command it is run as (``offboard emulate`` names itself)."""
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(allow_abbrev=False,
         prog=prog, formatter_class=HelpFormatter,
         description="MAVLink 2 emulator of a PX4 or ArduPilot quadrotor (no SITL, no hardware).",
         epilog="Prints one line 'EMULATOR READY {json}' once serving. Stop with Ctrl-C / SIGTERM.",

@@ -110,3 +110,21 @@ def test_a_bad_value_is_one_line_with_a_pointer_to_help(argv, line):
                        timeout=60, check=False)
     assert r.returncode == 2
     assert r.stderr == line + "\n"
+
+
+@pytest.mark.parametrize("command", sorted(PARSERS))
+def test_no_parser_takes_an_abbreviated_option(command):
+    """argparse's default takes any unique prefix: ``offboard identify --out DIR`` was ``--output DIR`` (found as a
+    user would, against a real PX4: 'invalid choice'), and ``--max 5`` would silently be ``--max-tilt 5``. Flight
+    options are spelled out."""
+    assert _parser(command).allow_abbrev is False
+
+
+@pytest.mark.parametrize(("argv", "line"), [
+    (["identify", "--out", "x"], "offboard identify: unrecognized arguments: --out x (see offboard identify --help)"),
+    (["fly", "--dur", "5"], "offboard fly: unrecognized arguments: --dur 5 (see offboard fly --help)"),
+])
+def test_an_abbreviation_is_refused_in_one_line(argv, line):
+    r = subprocess.run([sys.executable, "-m", "offboard.cli", *argv], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60, check=False)
+    assert (r.returncode, r.stderr) == (2, line + "\n")
