@@ -9,6 +9,7 @@ standing on the ground would. Out of contact it is exactly zero.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from offboard.physics.rotations import Quat, Vec3
@@ -34,6 +35,18 @@ class Ground:
             v = getattr(self, k)
             if not math.isfinite(v) or (k != "height" and v < 0.0):
                 raise ValueError(f"ground {k} must be finite (and >= 0), got {v!r}")
+
+    @property
+    def free_z(self) -> tuple[float, float]:
+        """(lo, hi) [m]: the CoG heights (world NED z) at which the floor's wrench is exactly zero, z ≤ height
+        (used by :class:`sim.rigid_body.RigidBody` to skip the call far from the floor)."""
+        return (-math.inf, self.height)
+
+    def wrench_flat(self, t: float, s: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """:meth:`__call__` on the 13 flat rigid-body states (position, velocity, quaternion, rates)."""
+        if s[2] - self.height <= 0.0:
+            return _ZERO, _ZERO
+        return self(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
 
     def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
         pen = position[2] - self.height

@@ -44,6 +44,7 @@ __all__ = [
     "RigidBodyParams",
     "Wrench",
     "WrenchFunction",
+    "flat_wrench",
 ]
 
 Wrench = tuple[Vec3, Vec3]
@@ -260,11 +261,14 @@ def _rk4_held(
     rho: float, u0: float, u1: float, u2: float,
     flat: Callable[[float, Sequence[float]], Wrench] | None,
     now: Wrench | None,
+    free_z: tuple[float, float] | None = None,
 ) -> tuple[float, ...]:
     """One RK4 step with the inputs held and the derivative written out once in a loop over the 4 stages.
 
     Same equations as :func:`_deriv` (this is the fast path of :meth:`RigidBody.step`). ``flat(t, s13)`` is the
-    external wrench on the 13 flat states (``None``: no wrench); ``now`` its value at (t, s) if already known.
+    external wrench on the 13 flat states (``None``: no wrench); ``now`` its value at (t, s) if already known;
+    ``free_z`` = (lo, hi) the CoG heights [m] (world NED z) at which ``flat`` is exactly zero whatever the rest of
+    the state: a stage whose z lies in [lo, hi] is given the zero wrench without a call (the same numbers).
     """
     (im, g, dx, dy, dz, j00, j01, j02, j10, j11, j12, j20, j21, j22,
      i00, i01, i02, i10, i11, i12, i20, i21, i22) = c
@@ -274,12 +278,15 @@ def _rk4_held(
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
     S0 = S1 = S2 = S3 = S4 = S5 = S6 = S7 = S8 = S9 = S10 = S11 = S12 = 0.0
     f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+    zlo, zhi = free_z if free_z is not None else (math.inf, -math.inf)  # the empty range: always evaluated
     # (stage time, RK4 weight, step to the next stage's state; 0 after the last stage)
     for ts, wgt, a in ((t, 1.0, hh), (t + hh, 2.0, hh), (t + hh, 2.0, h), (t + h, 1.0, 0.0)):
         if flat is not None:
             if now is not None:
                 (f0, f1, f2), (e0, e1, e2) = now
                 now = None
+            elif zlo <= pz <= zhi:  # far from every surface of the wrench: exactly zero (a NaN z is evaluated)
+                f0 = f1 = f2 = e0 = e1 = e2 = 0.0
             else:
                 (f0, f1, f2), (e0, e1, e2) = flat(ts, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
         b0 = 2.0 * (qx * qz + qw * qy)
@@ -338,6 +345,26 @@ def _rk4_held(
             qw * n, qx * n, qy * n, qz * n, x10 + h6 * S10, x11 + h6 * S11, x12 + h6 * S12)
 
 
+def flat_wrench(
+    wrench: WrenchFunction | None,
+) -> tuple[Callable[[float, Sequence[float]], Wrench] | None, tuple[float, float] | None]:
+    """(``flat(t, s13)``, ``free_z``) of a wrench callable, as :func:`_rk4_held` takes them.
+
+    ``flat`` is the callable's own ``wrench_flat`` if it has one, else a wrapper that splits the 13 flat states;
+    ``free_z`` its attribute of that name if it has one: (lo, hi), the CoG heights [m] (world NED z) at which the
+    wrench is exactly zero (e.g. :class:`sim.ground.Ground` above its floor), else None. ``(None, None)`` for
+    ``None``.
+    """
+    if wrench is None:
+        return None, None
+    flat = getattr(wrench, "wrench_flat", None)
+    if flat is None:
+        def flat(ts: float, y: Sequence[float]) -> Wrench:
+            return wrench(ts, (y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7], y[8], y[9]), (y[10], y[11], y[12]))
+    free = getattr(wrench, "free_z", None)
+    return flat, (None if free is None else (float(free[0]), float(free[1])))
+
+
 class RigidBody:
     """The quadrotor's rigid body, integrated with fixed-step RK4.
 
@@ -365,6 +392,10 @@ class RigidBody:
         )
         self.time = float(time)
         self._s: tuple[float, ...] = (state or BodyState()).as_flat()
+        # the last wrench stepped with, and its flat-state form and zero range (see flat_wrench), kept across steps
+        self._wkey: object = None
+        self._wflat: Callable[[float, Sequence[float]], Wrench] | None = None
+        self._wfree: tuple[float, float] | None = None
 
     # ------------------------------------------------------------------ state access
     @property
@@ -413,16 +444,13 @@ class RigidBody:
         ``wrench`` at the current time and state (a caller that already evaluated it saves one evaluation).
         """
         u0, u1, u2 = torque_body
-        flat = None
-        if wrench is not None:
-            flat = getattr(wrench, "wrench_flat", None)
-            if flat is None:
-                def flat(ts: float, y: Sequence[float]) -> Wrench:
-                    return wrench(ts, (y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7], y[8], y[9]),
-                                  (y[10], y[11], y[12]))
+        if wrench is not self._wkey:  # the same wrench as the last step (the usual case) is not looked at again
+            self._wflat, self._wfree = flat_wrench(wrench)
+            self._wkey = wrench
         h = float(dt)
         t = self.time
-        self._commit(_rk4_held(self._c, self._s, t, h, float(thrust), u0, u1, u2, flat, wrench_now), t + h)
+        self._commit(_rk4_held(self._c, self._s, t, h, float(thrust), u0, u1, u2, self._wflat, wrench_now,
+                               self._wfree), t + h)
 
     def step_controlled(
         self,

@@ -28,6 +28,8 @@ from offboard.physics.rotations import Vec3
 
 __all__ = ["QuadRotors", "RotorParams"]
 
+_UNSET = object()  # no step size validated yet
+
 
 @dataclass(frozen=True)
 class RotorParams:
@@ -150,6 +152,10 @@ class QuadRotors:
         self.params = params
         self._pos = params.positions
         self._kq = tuple(s * params.torque_coefficient for s in params.spin)
+        # the wrench's coefficients per rotor, flat: (r_y, r_x, s k_Q) of rotors 0..3 (see wrench())
+        self._wc = tuple(v for (rx, ry, _rz), kq in zip(self._pos, self._kq, strict=True) for v in (ry, rx, kq))
+        self._lag_h: object = _UNSET  # the last step dt [s] and its lag factor exp(-dt/tau_m) (None: no lag)
+        self._lag_a: float | None = None
         cmds = (0.0, 0.0, 0.0, 0.0) if commands is None else self._saturate(commands)
         self._commands = cmds
         self._thrusts = tuple(params.max_thrust * params.thrust_fraction(x) for x in cmds)
@@ -207,32 +213,54 @@ class QuadRotors:
         ValueError
             If ``dt`` is not finite and > 0, or a command is not finite.
         """
+        if dt != self._lag_h:  # a new step size (the emulator's is fixed): validated once, its lag factor cached
+            self._set_step(dt)
+        try:
+            c0, c1, c2, c3 = commands
+            x0, x1, x2, x3 = float(c0), float(c1), float(c2), float(c3)
+        except (TypeError, ValueError):
+            self._saturate(commands)  # raises the message of a wrong count or a non-number
+            raise
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3)):
+            raise ValueError(f"motor command must be finite, got {tuple(commands)!r}")
+        # saturated to [0, 1]; the same arithmetic as the loop it replaces, written out for the 4 rotors
+        x0 = 0.0 if x0 < 0.0 else (1.0 if x0 > 1.0 else x0)
+        x1 = 0.0 if x1 < 0.0 else (1.0 if x1 > 1.0 else x1)
+        x2 = 0.0 if x2 < 0.0 else (1.0 if x2 > 1.0 else x2)
+        x3 = 0.0 if x3 < 0.0 else (1.0 if x3 > 1.0 else x3)
+        self._commands = (x0, x1, x2, x3)
+        p = self.params
+        f = p.thrust_model_factor
+        tmax = p.max_thrust
+        g = 1.0 - f
+        T0 = tmax * (f * x0 * x0 + g * x0)
+        T1 = tmax * (f * x1 * x1 + g * x1)
+        T2 = tmax * (f * x2 * x2 + g * x2)
+        T3 = tmax * (f * x3 * x3 + g * x3)
+        a = self._lag_a
+        if a is None:
+            self._thrusts = (T0, T1, T2, T3)
+            return
+        t0, t1, t2, t3 = self._thrusts
+        self._thrusts = (T0 + (t0 - T0) * a, T1 + (t1 - T1) * a, T2 + (t2 - T2) * a, T3 + (t3 - T3) * a)
+
+    def _set_step(self, dt: float) -> None:
         try:
             h = float(dt)
         except (TypeError, ValueError):
             raise ValueError(f"rotor step dt must be a number [s], got {dt!r}") from None
         if not (math.isfinite(h) and h > 0.0):
             raise ValueError(f"rotor step dt must be finite and > 0 [s], got {dt!r}")
-        p = self.params
-        cmds = self._saturate(commands)
-        self._commands = cmds
-        f = p.thrust_model_factor
-        tmax = p.max_thrust
-        target = [tmax * (f * x * x + (1.0 - f) * x) for x in cmds]
-        if p.time_constant <= 0.0:
-            self._thrusts = tuple(target)
-            return
-        a = math.exp(-h / p.time_constant)
-        self._thrusts = tuple(tc + (t - tc) * a for t, tc in zip(self._thrusts, target, strict=True))
+        tc = self.params.time_constant
+        self._lag_a = math.exp(-h / tc) if tc > 0.0 else None
+        self._lag_h = dt
 
     def wrench(self) -> tuple[float, Vec3]:
         """Total thrust ρ [N] along −z_b and body torque τ̄ [N m] (FRD, about the CoG) of the actual thrusts."""
-        rho = tx = ty = tz = 0.0
-        for (rx, ry, _rz), kq, T in zip(self._pos, self._kq, self._thrusts, strict=True):
-            # r × (0, 0, −T) = (−r_y T, r_x T, 0) (the hub height r_z does not matter for a force along z_b);
-            # reaction torque s k_Q T about +z_b.
-            rho += T
-            tx -= ry * T
-            ty += rx * T
-            tz += kq * T
-        return rho, (tx, ty, tz)
+        # r × (0, 0, −T) = (−r_y T, r_x T, 0) (the hub height r_z does not matter for a force along z_b); reaction
+        # torque s k_Q T about +z_b. Summed rotor by rotor from zero, as a loop over the rotors would.
+        T0, T1, T2, T3 = self._thrusts
+        y0, x0, k0, y1, x1, k1, y2, x2, k2, y3, x3, k3 = self._wc
+        return (0.0 + T0 + T1 + T2 + T3,
+                (0.0 - y0 * T0 - y1 * T1 - y2 * T2 - y3 * T3, 0.0 + x0 * T0 + x1 * T1 + x2 * T2 + x3 * T3,
+                 0.0 + k0 * T0 + k1 * T1 + k2 * T2 + k3 * T3))

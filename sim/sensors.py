@@ -307,6 +307,13 @@ class RealisticEstimator:
         self._next_fix = 0.0
         self._hist: deque[tuple[float, Estimate]] = deque()
         self.reported: Estimate | None = None
+        # per axis, the fusion filter's wn² and 2 ζ wn [1/s², 1/s] (computed as update's expression groups them)
+        bw = world.bandwidth
+        self._k = tuple(bw[i] * bw[i] for i in range(3))
+        self._c = tuple(2.0 * world.damping * bw[i] for i in range(3))
+        self._rate_noisy = max(world.rate_noise) > 0.0
+        # the attitude error's factors (exp(−h/τ), σ √(1 − a²)) by step h [s]: a control period takes few values
+        self._att_factors: dict[float, tuple[float, float]] = {}
 
     def update(self, t: float, pos: Vec3, vel: Vec3, q: Quat, rates: Vec3) -> Estimate:
         """The autopilot's estimate at ``t`` [s] (call once per control-loop period); sets :attr:`reported`."""
@@ -317,24 +324,47 @@ class RealisticEstimator:
             dt_fix = 1.0 / w.fix_rate
             self.gps = [self._slow[i].advance(dt_fix) + self._fast[i].advance(dt_fix) for i in range(3)]
             self._next_fix = t + dt_fix if self._next_fix <= t - dt_fix else self._next_fix + dt_fix
-        for i in range(3):  # the fusion filter: p'' = wn² (gps − p) − 2 ζ wn p'; the velocity error is p'
-            wn = w.bandwidth[i]
-            acc = wn * wn * (self.gps[i] - self.p_err[i]) - 2.0 * w.damping * wn * self.v_err[i]
-            self.v_err[i] += acc * h
-            self.p_err[i] += self.v_err[i] * h
-        pe, ve = self.p_err, self.v_err
-        pos_e = (pos[0] + pe[0], pos[1] + pe[1], pos[2] + pe[2])
-        vel_e = (vel[0] + ve[0], vel[1] + ve[1], vel[2] + ve[2])
+        # the fusion filter per axis: p'' = wn² (gps − p) − 2 ζ wn p'; the velocity error is p'
+        gp, pe, ve, kk, cc = self.gps, self.p_err, self.v_err, self._k, self._c
+        v0 = ve[0] + (kk[0] * (gp[0] - pe[0]) - cc[0] * ve[0]) * h
+        v1 = ve[1] + (kk[1] * (gp[1] - pe[1]) - cc[1] * ve[1]) * h
+        v2 = ve[2] + (kk[2] * (gp[2] - pe[2]) - cc[2] * ve[2]) * h
+        p0 = pe[0] + v0 * h
+        p1 = pe[1] + v1 * h
+        p2 = pe[2] + v2 * h
+        ve[0], ve[1], ve[2] = v0, v1, v2
+        pe[0], pe[1], pe[2] = p0, p1, p2
+        pos_e = (pos[0] + p0, pos[1] + p1, pos[2] + p2)
+        vel_e = (vel[0] + v0, vel[1] + v1, vel[2] + v2)
         if w.attitude_noise:
-            a = [m.advance(h) for m in self._att]
-            qe = quat_multiply(q, (1.0, 0.5 * a[0], 0.5 * a[1], 0.5 * a[2]))
-            n = math.sqrt(sum(v * v for v in qe))
-            q_e: Quat = (qe[0] / n, qe[1] / n, qe[2] / n, qe[3] / n)
+            # the three Gauss–Markov attitude errors (_GaussMarkov.advance, written out: the same numbers and draws)
+            fac = self._att_factors.get(h)
+            if fac is None:
+                if len(self._att_factors) > 64:
+                    self._att_factors.clear()
+                a = math.exp(-h / w.attitude_tau)
+                fac = self._att_factors[h] = (a, w.attitude_noise * math.sqrt(1.0 - a * a))
+            a, sg = fac
+            m0, m1, m2 = self._att
+            m0.x = a0 = a * m0.x + sg * g(0.0, 1.0)
+            m1.x = a1 = a * m1.x + sg * g(0.0, 1.0)
+            m2.x = a2 = a * m2.x + sg * g(0.0, 1.0)
+            # q ⊗ (1, a/2) (offboard.physics.rotations.quat_multiply), normalised
+            qw, qx, qy, qz = q
+            bx, by, bz = 0.5 * a0, 0.5 * a1, 0.5 * a2
+            ew = qw * 1.0 - qx * bx - qy * by - qz * bz
+            ex = qw * bx + qx * 1.0 + qy * bz - qz * by
+            ey = qw * by - qx * bz + qy * 1.0 + qz * bx
+            ez = qw * bz + qx * by - qy * bx + qz * 1.0
+            n = math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
+            q_e: Quat = (ew / n, ex / n, ey / n, ez / n)
         else:
             q_e = q
-        rn = w.rate_noise
-        rates_e = (rates[0] + g(0.0, rn[0]), rates[1] + g(0.0, rn[1]), rates[2] + g(0.0, rn[2])) if max(rn) > 0.0 \
-            else rates
+        if self._rate_noisy:
+            rn = w.rate_noise
+            rates_e = (rates[0] + g(0.0, rn[0]), rates[1] + g(0.0, rn[1]), rates[2] + g(0.0, rn[2]))
+        else:
+            rates_e = rates
         est = Estimate(pos_e, vel_e, q_e, rates_e)
         if w.latency <= 0.0:
             self.reported = est

@@ -139,6 +139,11 @@ class WrenchSum:
     def __init__(self, parts: Sequence[WrenchFunction]) -> None:
         self.parts = tuple(parts)
         self._flat = tuple(getattr(p, "wrench_flat", None) for p in self.parts)
+        frees = [getattr(p, "free_z", None) for p in self.parts]
+        # (lo, hi) [m]: the CoG heights (world NED z) at which every part, so the sum, is exactly zero (None: no
+        # such range known; see sim.rigid_body.flat_wrench)
+        self.free_z: tuple[float, float] | None = None if any(f is None for f in frees) else (
+            max(float(f[0]) for f in frees), min(float(f[1]) for f in frees))  # type: ignore[index]
 
     def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
         """Summed (force [N] world NED, torque [N m] body FRD)."""

@@ -173,18 +173,22 @@ class Vehicle:
             vp = self._v_prev
             self.accel_world = ((vel[0] - vp[0]) / h, (vel[1] - vp[1]) / h, (vel[2] - vp[2]) / h)
             self._v_prev = vel
-            self.est = self.estimator.update(self.t, pos, vel, q, w)
-            self.est_reported = self.estimator.reported or self.est
-            cmds = self.ap.control(self.t, self.est, self.ground.in_contact(pos))
-            if not all(math.isfinite(u) for u in cmds):  # last guard before the motors: zero thrust, counted
-                self.counters.nonfinite_motor_commands += 1
-                cmds = [0.0] * len(cmds)
+            estimator = self.estimator
+            self.est = est = estimator.update(self.t, pos, vel, q, w)
+            self.est_reported = estimator.reported or est
+            cmds = self.ap.control(self.t, est, self.ground.in_contact(pos))
+            for u in cmds:  # last guard before the motors: zero thrust, counted
+                if not math.isfinite(u):
+                    self.counters.nonfinite_motor_commands += 1
+                    cmds = [0.0] * len(cmds)
+                    break
             self.commands = cmds
-        self.rotors.step(self.dt, self.commands)
-        rho, tau = self.rotors.wrench()
-        body.step(self.dt, rho, tau, self.wrench)
-        self.t = body.time
-        if self.t >= self._next_event or self.ap.texts:
+        rotors = self.rotors
+        rotors.step(self.dt, self.commands)
+        rho, tau = rotors.wrench()
+        body.step(self.dt, rho, tau, self.plant.wrench)
+        self.t = t = body.time
+        if t >= self._next_event or self.ap.texts:
             self._events()
 
     def _events(self) -> None:

@@ -17,10 +17,18 @@ from offboard.physics.rotations import euler_from_quat
 from sim.emulator.config import mavlink_clock_off
 from sim.emulator.core import Vehicle
 from sim.emulator.defs import NEEDS_POSITION, STATS_ORDER
+from sim.emulator.mavlink.frames import FrameEncoder
 from sim.emulator.mavlink.links import EmuLink, Links
 from sim.scheduler import Scheduler
 
 _NAN = float("nan")
+_ZEROS52 = (0.0,) * 52
+_LOCAL_POSITION = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY"})
+# every message Telemetry.contents gives; packed by sim.emulator.mavlink.frames when streamed
+_FRAMED = frozenset({"HEARTBEAT", "TRUTH", "EMUSTATS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+                     "FT_SENSOR", "HIGHRES_IMU", "ODOMETRY", "GLOBAL_POSITION_INT", "SYS_STATUS",
+                     "EXTENDED_SYS_STATE", "SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS", "HOME_POSITION", "TIMESYNC",
+                     "ESTIMATOR_STATUS"})
 
 
 class Telemetry:
@@ -51,6 +59,7 @@ class Telemetry:
         self._seed = vehicle.cfg.seed
         self._jitter_rngs: dict[str, random.Random] = {}  # one per message: its draws do not depend on the others
         self._offsets: dict[str, float] = {}
+        self._encoders: dict[int, FrameEncoder] = {}  # by id() of the codec's pymavlink dialect module
 
     def interval(self, name: str, interval: float) -> float:
         """Simulated time [s] to the next ``name`` of a stream of period ``interval`` [s]: the period, moved by
@@ -67,96 +76,120 @@ class Telemetry:
         return interval + new - old
 
     def _emit(self, link: EmuLink, name: str) -> None:
-        msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
-        if msg is None:
-            return
-        if name == "FT_SENSOR" and link.sensor_codec is not None:
-            self.links.send_frame(link, link.sensor_codec.encode(msg))
-        elif name == "ATTITUDE" and link.role == "api" and self.lockstep:
-            tb = int(msg.time_boot_ms)
-            self.links.send_frame(link, link.conn.codec.encode(msg),  # type: ignore[union-attr]
-                             on_sent=lambda: self.scheduler.attitude_delivered(tb, self.vehicle.t))
+        codec = link.sensor_codec if name == "FT_SENSOR" and link.sensor_codec is not None else \
+            link.conn.codec  # type: ignore[union-attr]
+        if name in _FRAMED:  # packed from the field values (sim.emulator.mavlink.frames): the codec's own bytes
+            c = self.contents(name)
+            if c is None:
+                return
+            kind, args = c
+            enc = self._encoders.get(id(codec.module))
+            if enc is None:
+                enc = self._encoders[id(codec.module)] = FrameEncoder(codec.module)
+            frame = enc.frame(codec, kind, args)
         else:
-            self.links.send(link, msg)
+            msg = self.build(link.conn.mav, name)  # type: ignore[union-attr]
+            if msg is None:
+                return
+            frame = codec.encode(msg)
+        if name == "ATTITUDE" and link.role == "api" and self.lockstep:
+            tb = int(args[0])
+            self.links.send_frame(link, frame, on_sent=lambda: self.scheduler.attitude_delivered(tb, self.vehicle.t))
+        else:
+            self.links.send_frame(link, frame)
 
     def build(self, m: Any, name: str) -> Any | None:
         """The message ``name`` now, built with the pymavlink ``MAVLink`` object ``m`` (None when the boot stage
         or the personality does not provide it)."""
+        if name in _FRAMED:
+            c = self.contents(name)
+            return None if c is None else getattr(m, f"{c[0]}_encode")(*c[1])
+        ap, t = self.vehicle.ap, self.vehicle.t
+        if name in NEEDS_POSITION and not ap.position_valid(t):
+            return None
+        if name == "EKF_STATUS_REPORT" and ap.name == "ardupilot" and t >= ap.boot.telemetry:
+            return self._ekf_status()
+        return None
+
+    def contents(self, name: str) -> tuple[str, tuple[Any, ...]] | None:
+        """(kind, field values) of the message ``name`` now — ``kind`` names pymavlink's ``<kind>_encode`` (and
+        ``MAVLink_<kind>_message``), the values are its arguments in order — or None when the boot stage or the
+        personality does not provide it. Every message but ArduPilot's EKF_STATUS_REPORT (see :meth:`build`)."""
         ap, t = self.vehicle.ap, self.vehicle.t
         if name == "HEARTBEAT":
             base, custom, status = ap.heartbeat(t)
-            return m.heartbeat_encode(ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
+            return "heartbeat", (ap.mav_type, ap.mav_autopilot, base, custom, status, 3)
         if name in ("TRUTH", "EMUSTATS"):
-            return self._truth_msg(m, name)
+            return self._truth_contents(name)
         if t < ap.boot.telemetry:
             return None
         if name in NEEDS_POSITION and not ap.position_valid(t):
             return None
-        if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY") and t < ap.boot.local_position:
+        if name in _LOCAL_POSITION and t < ap.boot.local_position:
             return None
         if name in ("ODOMETRY", "ESTIMATOR_STATUS") and ap.name != "px4":
-            return None
-        if name == "EKF_STATUS_REPORT" and ap.name != "ardupilot":
             return None
         tb = round(t * 1000.0) & 0xFFFFFFFF  # t = k dt accumulated in floats: int() would give k - 1 at times
         tu = int(t * 1e6)
         e = self.vehicle.est_reported
-        if name in ("ESTIMATOR_STATUS", "EKF_STATUS_REPORT"):
-            return self._accuracy(m, name, tu)
         if name == "ATTITUDE":
             r, p, y = euler_from_quat(e.quaternion)
-            return m.attitude_encode(tb, r, p, y, *e.rates)
+            return "attitude", (tb, r, p, y, *e.rates)
         if name == "ATTITUDE_QUATERNION":
-            return m.attitude_quaternion_encode(tb, *e.quaternion, *e.rates, [0.0, 0.0, 0.0, 0.0])
+            return "attitude_quaternion", (tb, *e.quaternion, *e.rates, [0.0, 0.0, 0.0, 0.0])
         if name == "LOCAL_POSITION_NED":
-            return m.local_position_ned_encode(tb, *e.position, *e.velocity)
+            return "local_position_ned", (tb, *e.position, *e.velocity)
+        if name == "FT_SENSOR":
+            return "debug_float_array", (tu, b"FT_SENSOR", 1, [*self._ft_reading(), *_ZEROS52])
+        if name == "HIGHRES_IMU":
+            return "highres_imu", self._imu(tu)
+        if name == "ODOMETRY":
+            cov = [_NAN] + [0.0] * 20
+            return "odometry", (tu, 1, 1, *e.position, list(e.quaternion), *e.velocity, *e.rates, cov, cov, 0, 6, 100)
         if name == "GLOBAL_POSITION_INT":
             lat, lon, alt = self._global(e.position)
             yaw = euler_from_quat(e.quaternion)[2]
             hdg = round(math.degrees(yaw) * 100.0) % 36000
             v = e.velocity
-            return m.global_position_int_encode(tb, lat, lon, int(alt * 1000), int(-e.position[2] * 1000),
-                                                _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
-        if name == "ODOMETRY":
-            cov = [_NAN] + [0.0] * 20
-            return m.odometry_encode(tu, 1, 1, *e.position, list(e.quaternion), *e.velocity, *e.rates,
-                                     cov, cov, 0, 6, 100)
-        if name == "HIGHRES_IMU":
-            return self._imu(m, tu)
+            return "global_position_int", (tb, lat, lon, int(alt * 1000), int(-e.position[2] * 1000), _i16(v[0] * 100),
+                                           _i16(v[1] * 100), _i16(v[2] * 100), hdg)
         if name == "SYS_STATUS":
             sensors = 1 | 2 | 4 | 8 | 32 | 0x8000 | 0x10000000
             armable, _ = ap.is_armable(t)
             health = sensors if armable else sensors & ~0x10000000
-            return m.sys_status_encode(sensors, sensors, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
+            return "sys_status", (sensors, sensors, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
         if name == "EXTENDED_SYS_STATE":
-            return m.extended_sys_state_encode(0, ap.landed_state())
+            return "extended_sys_state", (0, ap.landed_state())
         if name == "SERVO_OUTPUT_RAW":
             pwm = [int(1000 + 1000 * c) if ap.armed else 1000 for c in ap.motor_commands] + [0] * 4
-            return m.servo_output_raw_encode(tu & 0xFFFFFFFF, 0, *pwm)
+            return "servo_output_raw", (tu & 0xFFFFFFFF, 0, *pwm)
         if name == "ACTUATOR_OUTPUT_STATUS":
-            return m.actuator_output_status_encode(tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
+            return "actuator_output_status", (tu, 0xF, list(ap.motor_commands) + [0.0] * 28)
         if name == "HOME_POSITION":
             lat, lon, alt = self.vehicle.home
-            return m.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
-                                          [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
+            return "home_position", (int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
+                                     [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, tu)
         if name == "TIMESYNC":
-            return m.timesync_encode(0, int(t * 1e9))
-        if name == "FT_SENSOR":
-            return self._ft_msg(m, tu)
+            return "timesync", (0, int(t * 1e9))
+        if name == "ESTIMATOR_STATUS":
+            return self._accuracy(tu)
         return None
 
-    def _accuracy(self, m: Any, name: str, tu: int) -> Any:
-        """PX4 ESTIMATOR_STATUS / ArduPilot EKF_STATUS_REPORT from the estimate model's accuracy and test ratios."""
+    def _accuracy(self, tu: int) -> tuple[str, tuple[Any, ...]]:
+        """PX4's ESTIMATOR_STATUS from the estimate model's accuracy and test ratios."""
         est = self.vehicle.estimator
         acc_h, acc_v, _ = est.accuracy()
         r_vel, r_h, r_v = est.test_ratios()
-        if name == "ESTIMATOR_STATUS":
-            flags = 895  # attitude, velocity h/v, position rel/abs h, abs v, pred h rel/abs (as recorded on SIH)
-            return m.estimator_status_encode(tu, flags, r_vel, r_h, r_v, 0.05, 0.0, _NAN, acc_h, acc_v)
+        flags = 895  # attitude, velocity h/v, position rel/abs h, abs v, pred h rel/abs (as recorded on SIH)
+        return "estimator_status", (tu, flags, r_vel, r_h, r_v, 0.05, 0.0, _NAN, acc_h, acc_v)
+
+    def _ekf_status(self) -> Any:
+        """ArduPilot's EKF_STATUS_REPORT (#193, its own ardupilotmega message, framed by the link's codec) from the
+        estimate model's test ratios."""
+        r_vel, r_h, r_v = self.vehicle.estimator.test_ratios()
         flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200  # EKF_* healthy estimate flags
-        # EKF_STATUS_REPORT (#193) is ArduPilot's own message (ardupilotmega dialect), framed by the link's codec
         return apm_dialect.MAVLink_ekf_status_report_message(flags, math.sqrt(r_vel), math.sqrt(r_h), math.sqrt(r_v),
-                                                      0.05, 0.0, 0.0)
+                                                             0.05, 0.0, 0.0)
 
     def _global(self, pos: tuple[float, float, float]) -> tuple[int, int, float]:
         lat0, lon0, alt0 = self.vehicle.home
@@ -165,7 +198,8 @@ class Telemetry:
         lon = lon0 + math.degrees(pos[1] / (R * math.cos(math.radians(lat0))))
         return int(lat * 1e7), int(lon * 1e7), alt0 - pos[2]
 
-    def _imu(self, m: Any, tu: int) -> Any:
+    def _imu(self, tu: int) -> tuple[Any, ...]:
+        """HIGHRES_IMU's field values: the specific force of the true motion, the reported rates."""
         s = self.vehicle.body.flat
         w, x, y, z = s[6], s[7], s[8], s[9]
         ax, ay, az = self.vehicle.accel_world
@@ -177,7 +211,7 @@ class Telemetry:
         e = self.vehicle.est_reported
         alt = self.vehicle.home[2] - e.position[2]
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return m.highres_imu_encode(tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
+        return (tu, fx, fy, fz, *e.rates, 0.21, 0.0, 0.42, p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)
 
     def _ft_reading(self, noisy: bool = True) -> tuple[float, float, float, float, float, float]:
         """F/T sensor: contact force at the tip plus ``[[tool_wrench]]`` loads (body FRD, on the tool); with
@@ -193,10 +227,6 @@ class Telemetry:
             ft, c = self.vehicle.tool_load.at_tip(self.vehicle.t, pos, vel, q, w)
             f = (f[0] + ft[0], f[1] + ft[1], f[2] + ft[2])
         return self.vehicle.ft.measure(f, c) if noisy else (*f, *c)
-
-    def _ft_msg(self, m: Any, tu: int) -> Any:
-        data = list(self._ft_reading()) + [0.0] * 52
-        return m.debug_float_array_encode(tu, b"FT_SENSOR", 1, data)
 
     def truth(self) -> dict[str, Any]:
         """The true state and the autopilot's status now (in-process API)."""
@@ -218,21 +248,21 @@ class Telemetry:
     def send_truth_now(self, link: EmuLink) -> None:
         """One TRUTH sample now, outside the stream (a truth client's hello during a boot hold): drawing no random
         number, so it changes nothing else of the run."""
-        link_msg = self._truth_msg(link.conn.mav, "TRUTH", noisy=False)  # type: ignore[union-attr]
-        self.links.send(link, link_msg)
+        kind, args = self._truth_contents("TRUTH", noisy=False)
+        self.links.send(link, getattr(link.conn.mav, f"{kind}_encode")(*args))  # type: ignore[union-attr]
 
-    def _truth_msg(self, m: Any, name: str, noisy: bool = True) -> Any:
+    def _truth_contents(self, name: str, noisy: bool = True) -> tuple[str, tuple[Any, ...]]:
         tu = int(self.vehicle.t * 1e6)
         if name == "EMUSTATS":
             v = self.stats_vector()
-            return m.debug_float_array_encode(tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
+            return "debug_float_array", (tu, b"EMUSTATS", 3, v + [0.0] * (58 - len(v)))
         s = self.vehicle.body.flat
         ap = self.vehicle.ap
         ft = self._ft_reading(noisy)
         data = [*s, float(ap.armed), float(ap.landed), float(ap.mode_number(ap.mode)),
                 ap.setpoint.t if ap.setpoint is not None else _NAN,
                 ap.failsafe_time if ap.failsafe_time is not None else _NAN, ft[0], ft[1], ft[2], self.vehicle.t]
-        return m.debug_float_array_encode(tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
+        return "debug_float_array", (tu, b"TRUTH", 2, data + [0.0] * (58 - len(data)))
 
 
 def _i16(v: float) -> int:
