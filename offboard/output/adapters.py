@@ -14,7 +14,6 @@ finite (the cycle checks).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -58,9 +57,9 @@ class Setpoint:
     @property
     def finite(self) -> bool:
         """All values are finite (what may leave the app)."""
-        v = self.values
-        isf = math.isfinite
-        return isf(v[0]) and isf(v[1]) and isf(v[2]) and isf(v[3])
+        v0, v1, v2, v3 = self.values
+        # x − x is 0 for a finite x and NaN for ±inf or NaN: one expression, no calls
+        return v0 - v0 == 0.0 and v1 - v1 == 0.0 and v2 - v2 == 0.0 and v3 - v3 == 0.0
 
 
 class OutputRefusedError(Exception):
@@ -120,30 +119,31 @@ class RatesOutput:
 
     def convert(self, u: ControlOutput, rates: Vec3, now: float, out: TaskOutput,
                 external_torque: Vec3 | None = None) -> Setpoint:
-        rho = min(max(u.thrust, 0.0), self.max_thrust)
-        th = self.thrust_model.normalize(rho)
-        sat = rho != u.thrust or th.saturated
+        thrust, torque = u[0], u[1]  # ControlOutput's thrust ρ [N], τ̄ [N m]
+        mt = self.max_thrust
+        rho = 0.0 if thrust < 0.0 else thrust  # min(max(ρ, 0), max_thrust), as the builtins compare
+        rho = mt if mt < rho else rho
+        x, th_sat = self.thrust_model.command(rho)
+        sat = rho != thrust or th_sat
         trim = self.trim
-        if out.body_rates is not None:
+        body = out.body_rates
+        if body is not None:
             self.rate_model.reset()
             if trim is not None:
                 trim.reset()
-            body = out.body_rates
             self.rate_model.record(now, body)
-        else:
-            torque = u.torque
-            if trim is not None:
-                if external_torque is not None:
-                    torque = trim.step(now, torque, rates, external_torque, hold=self._clipped)
-                elif self.free_flight:
-                    torque = trim.step(now, torque, rates, _ZERO, hold=self._clipped)
-                else:
-                    trim.reset()
-            r = self.rate_model.rate_setpoint(torque, rates, now, external_torque)
-            body = r.rates
-            sat = sat or r.saturated
-            self._clipped = r.saturated
-        return Setpoint(self.kind, now, (body[0], body[1], body[2], th.normalized), sat)
+            return Setpoint(self.kind, now, (body[0], body[1], body[2], x), sat)
+        if trim is not None:
+            if external_torque is not None:
+                torque = trim.step(now, torque, rates, external_torque, hold=self._clipped)
+            elif self.free_flight:
+                torque = trim.step(now, torque, rates, _ZERO, hold=self._clipped)
+            else:
+                trim.reset()
+        o0, o1, o2, q0, q1, q2 = self.rate_model.rate_values(torque, rates, now, external_torque)
+        clipped = q0 - o0 != 0.0 or q1 - o1 != 0.0 or q2 - o2 != 0.0  # RateSetpoint.saturated
+        self._clipped = clipped
+        return Setpoint(self.kind, now, (o0, o1, o2, x), sat or clipped)
 
     def neutral(self, now: float) -> Setpoint:
         self.rate_model.reset()

@@ -34,6 +34,12 @@ def _mat_vec(M: Sequence[Sequence[float]], v: Sequence[float]) -> Vec3:
             M[2][0] * v[0] + M[2][1] * v[1] + M[2][2] * v[2])
 
 
+def _refuse(name: str, values: Sequence[float]) -> None:
+    """Raise the :class:`SetpointError` of ``thrust._finite`` for ``values`` (one of them is not finite)."""
+    _finite(name, values)
+    raise SetpointError(f"non-finite {name} {tuple(values)}: refusing to build a setpoint")  # not reached
+
+
 def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     """a × b."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
@@ -172,6 +178,7 @@ class DeadTimePredictor:
         self.dead_times: Vec3 = d
         self.time_constants: Vec3 = tc
         self.active = max(d) > 0.0
+        self._d_max = max(d)
         # (stamp [s], rate setpoint [rad/s], integrator term E/T_i [rad/s] it was sent with) in send order
         self._sent: deque[tuple[float, Vec3, Vec3]] = deque()
 
@@ -182,12 +189,16 @@ class DeadTimePredictor:
     def record(self, t: float, rate_setpoint: Sequence[float], offset: Sequence[float] | None = None) -> None:
         """The rate setpoint [rad/s] sent with stamp ``t`` [s] (vehicle time), and the loop's integrator term
         E/T_i [rad/s] the conversion sent it with (None: zero)."""
+        off = (0.0, 0.0, 0.0) if offset is None else (float(offset[0]), float(offset[1]), float(offset[2]))
+        self._push(float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2])), off)
+
+    def _push(self, t: float, rate_setpoint: Vec3, offset: Vec3) -> None:
+        """:meth:`record` of values already floats (the conversion's own)."""
         sent = self._sent
         if sent and t < sent[-1][0]:
             sent.clear()  # the clock went back: nothing sent before is known to act after now
-        off = (0.0, 0.0, 0.0) if offset is None else (float(offset[0]), float(offset[1]), float(offset[2]))
-        sent.append((float(t), (float(rate_setpoint[0]), float(rate_setpoint[1]), float(rate_setpoint[2])), off))
-        horizon = t - max(self.dead_times)
+        sent.append((t, rate_setpoint, offset))
+        horizon = t - self._d_max
         while len(sent) > 1 and sent[1][0] <= horizon:  # keep the one in force at t − D_max
             sent.popleft()
 
@@ -202,34 +213,44 @@ class DeadTimePredictor:
         sent = self._sent
         if not self.active or not sent:
             return (out[0], out[1], out[2])
+        seq = tuple(sent)  # one copy per call (indexing a deque's middle walks its blocks)
+        n = len(seq)
+        exp = math.exp
+        dead, tcs = self.dead_times, self.time_constants
+        k, last_d = 0, -1.0
         for i in range(3):
-            d, tau = self.dead_times[i], self.time_constants[i]
+            d = dead[i]
             if d <= 0.0:
                 continue
+            tau = tcs[i]
             start = t - d
-            k = 0
-            while k + 1 < len(sent) and sent[k + 1][0] <= start:
-                k += 1
-            if sent[k][0] > start:
+            if d != last_d:  # the setpoint in force at t − D: the same for the axes of one dead time
+                k, last_d = 0, d
+                while k + 1 < n and seq[k + 1][0] <= start:
+                    k += 1
+            if seq[k][0] > start:
                 continue  # nothing known in force at t − D
+            # the response to the setpoints held in turn; the same operations, in the same order, as the model
             if bias is None:
-                w, s, cur = out[i], t, sent[k][1][i]
-                for tk, uk, _ in list(sent)[k + 1:]:
+                w, s, cur = out[i], t, seq[k][1][i]
+                for j in range(k + 1, n):
+                    tk, uk, _ = seq[j]
                     if tk >= t:
                         break
                     sw = tk + d
-                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    w = cur + (w - cur) * exp(-(sw - s) / tau)
                     s, cur = sw, uk[i]
             else:
                 b = float(bias[i])
-                w, s, cur = out[i], t, sent[k][1][i] + sent[k][2][i] + b
-                for tk, uk, ok in list(sent)[k + 1:]:
+                w, s, cur = out[i], t, seq[k][1][i] + seq[k][2][i] + b
+                for j in range(k + 1, n):
+                    tk, uk, ok = seq[j]
                     if tk >= t:
                         break
                     sw = tk + d
-                    w = cur + (w - cur) * math.exp(-(sw - s) / tau)
+                    w = cur + (w - cur) * exp(-(sw - s) / tau)
                     s, cur = sw, uk[i] + ok[i] + b
-            out[i] = cur + (w - cur) * math.exp(-(t + d - s) / tau)
+            out[i] = cur + (w - cur) * exp(-(t + d - s) / tau)
         return (out[0], out[1], out[2])
 
 
@@ -306,40 +327,104 @@ class PiRateSetpoint:
                       external_torque: Sequence[float] | None = None) -> RateSetpoint:
         """Rate setpoint for τ̄ [N m] at measured ω [rad/s] (body FRD), vehicle time ``t`` [s]; ``external_torque``
         [N m] body FRD when measured (the prediction then includes it, :class:`DeadTimePredictor`)."""
+        o0, o1, o2, q0, q1, q2 = self.rate_values(torque, rates, t, external_torque)
+        clipped = (q0 - o0, q1 - o1, q2 - o2)
+        return RateSetpoint((o0, o1, o2), clipped[0] != 0.0 or clipped[1] != 0.0 or clipped[2] != 0.0, clipped)
+
+    def rate_values(self, torque: Sequence[float], rates: Sequence[float], t: float,
+                    external_torque: Sequence[float] | None = None) -> tuple[float, float, float, float, float, float]:
+        """:meth:`rate_setpoint` as six floats: the rate setpoint to send (p, q, r) and the one requested before
+        the rate limits clipped it [rad/s] body FRD (the same values, no objects made).
+
+        The body of :meth:`RateSetpointModel.rate_setpoint` is written out here in plain float arithmetic, each
+        expression in the order of operations of the model's (so every result keeps its bits); the checks are
+        made in the same order and raise the same :class:`SetpointError`.
+        """
+        integral = self.integral
         if self._t is not None:
-            dt = min(max(t - self._t, 0.0), 0.1)
+            dt = t - self._t
+            dt = 0.0 if dt < 0.0 else dt  # min(max(dt, 0.0), 0.1), as the builtins compare
+            dt = 0.1 if dt > 0.1 else dt
+            last_e, e_limit = self._last_e, self.e_limit
             for i in range(3):
                 # the error the loop has seen since the last setpoint, clamped as the loop clamps its integrator
-                lim = self.e_limit[i]
-                self.integral[i] = min(max(self.integral[i] + self._last_e[i] * dt, -lim), lim)
+                lim = e_limit[i]
+                v = integral[i] + last_e[i] * dt
+                v = -lim if -lim > v else v
+                integral[i] = lim if lim < v else v
         self._t = t
+        model = self.model
         pred = self.predictor
-        transit = None
-        if pred.active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
+        active = pred.active
+        shifted = False
+        if active:  # ask the acceleration of the rate the setpoint will meet, one dead time ahead
             bias = None
             if external_torque is not None:  # the held body's balance (docs/dead-time.md, "A held body")
-                a_e = self.model.acceleration(_finite("external torque", external_torque))
-                tr, dd = self.model.time_constants, pred.dead_times
-                bias = tuple((tr[i] + dd[i]) * a_e[i] for i in range(3))
-                transit = tuple(-dd[i] * a_e[i] for i in range(3))
-            rates = pred.predict(t, _finite("body rates", rates), bias)
-        w_loop = tuple(float(x) for x in rates)  # the rate the loop's error is taken against
-        if transit is not None:
-            rates = tuple(w_loop[i] + transit[i] for i in range(3))
-        base = self.model.rate_setpoint(torque, rates)
-        w = rates if transit is not None else w_loop  # floats either way
-        mr = self.model.max_rate
-        z = self.zoh
-        req = [w[i] + z[i] * (base.rates[i] + base.clipped[i] - w[i]) - self.integral[i] * self.inv_ti[i]
-               for i in range(3)]
-        out = [min(max(req[i], -mr[i]), mr[i]) for i in range(3)]
-        if not all(math.isfinite(v) for v in req):
-            raise SetpointError(f"rate setpoint overflowed ({req}): refusing to send it")
-        self._last_e = (out[0] - w_loop[0], out[1] - w_loop[1], out[2] - w_loop[2])
-        if pred.active:
-            pred.record(t, out, tuple(self.integral[i] * self.inv_ti[i] for i in range(3)))
-        clipped = (req[0] - out[0], req[1] - out[1], req[2] - out[2])
-        return RateSetpoint((out[0], out[1], out[2]), any(v != 0.0 for v in clipped), clipped)
+                e0, e1, e2 = float(external_torque[0]), float(external_torque[1]), float(external_torque[2])
+                if not (e0 - e0 == 0.0 and e1 - e1 == 0.0 and e2 - e2 == 0.0):
+                    _refuse("external torque", external_torque)
+                (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = model._Jinv  # type: ignore[attr-defined]
+                ae0 = m00 * e0 + m01 * e1 + m02 * e2
+                ae1 = m10 * e0 + m11 * e1 + m12 * e2
+                ae2 = m20 * e0 + m21 * e1 + m22 * e2
+                tr, dd = model.time_constants, pred.dead_times
+                bias = ((tr[0] + dd[0]) * ae0, (tr[1] + dd[1]) * ae1, (tr[2] + dd[2]) * ae2)
+                shifted = True
+            r0, r1, r2 = float(rates[0]), float(rates[1]), float(rates[2])
+            if not (r0 - r0 == 0.0 and r1 - r1 == 0.0 and r2 - r2 == 0.0):
+                _refuse("body rates", rates)
+            l0, l1, l2 = pred.predict(t, (r0, r1, r2), bias)  # the rate the loop's error is taken against
+            if shifted:
+                w0, w1, w2 = l0 + -dd[0] * ae0, l1 + -dd[1] * ae1, l2 + -dd[2] * ae2  # the transit
+            else:
+                w0, w1, w2 = l0, l1, l2
+        else:
+            l0, l1, l2 = w0, w1, w2 = float(rates[0]), float(rates[1]), float(rates[2])
+        # RateSetpointModel.rate_setpoint(torque, (w0, w1, w2)): ω + T_r ∘ J⁻¹(τ̄ − ω × Jω), clipped
+        t0, t1, t2 = float(torque[0]), float(torque[1]), float(torque[2])
+        if not (t0 - t0 == 0.0 and t1 - t1 == 0.0 and t2 - t2 == 0.0):
+            _refuse("torque", torque)
+        if not (w0 - w0 == 0.0 and w1 - w1 == 0.0 and w2 - w2 == 0.0):
+            _refuse("body rates", (w0, w1, w2))
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = model.inertia
+        h0 = j00 * w0 + j01 * w1 + j02 * w2
+        h1 = j10 * w0 + j11 * w1 + j12 * w2
+        h2 = j20 * w0 + j21 * w1 + j22 * w2
+        d0 = t0 - (w1 * h2 - w2 * h1)
+        d1 = t1 - (w2 * h0 - w0 * h2)
+        d2 = t2 - (w0 * h1 - w1 * h0)
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = model._Jinv  # type: ignore[attr-defined]
+        tc, mr = model.time_constants, model.max_rate
+        b0 = w0 + tc[0] * (m00 * d0 + m01 * d1 + m02 * d2)
+        b1 = w1 + tc[1] * (m10 * d0 + m11 * d1 + m12 * d2)
+        b2 = w2 + tc[2] * (m20 * d0 + m21 * d1 + m22 * d2)
+        if not (b0 - b0 == 0.0 and b1 - b1 == 0.0 and b2 - b2 == 0.0):
+            raise SetpointError(f"rate setpoint overflowed ({[b0, b1, b2]}): refusing to send it")
+        m0, m1, m2 = mr
+        c0 = -m0 if -m0 > b0 else b0  # min(max(b, −max_rate), max_rate)
+        c0 = m0 if m0 < c0 else c0
+        c1 = -m1 if -m1 > b1 else b1
+        c1 = m1 if m1 < c1 else c1
+        c2 = -m2 if -m2 > b2 else b2
+        c2 = m2 if m2 < c2 else c2
+        # the model's clipped rate plus what it clipped, the zero-order hold, the integrator replica
+        z, inv_ti = self.zoh, self.inv_ti
+        i0, i1, i2 = integral[0] * inv_ti[0], integral[1] * inv_ti[1], integral[2] * inv_ti[2]
+        q0 = w0 + z[0] * (c0 + (b0 - c0) - w0) - i0
+        q1 = w1 + z[1] * (c1 + (b1 - c1) - w1) - i1
+        q2 = w2 + z[2] * (c2 + (b2 - c2) - w2) - i2
+        o0 = -m0 if -m0 > q0 else q0
+        o0 = m0 if m0 < o0 else o0
+        o1 = -m1 if -m1 > q1 else q1
+        o1 = m1 if m1 < o1 else o1
+        o2 = -m2 if -m2 > q2 else q2
+        o2 = m2 if m2 < o2 else o2
+        if not (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0):
+            raise SetpointError(f"rate setpoint overflowed ({[q0, q1, q2]}): refusing to send it")
+        self._last_e = (o0 - l0, o1 - l1, o2 - l2)
+        if active:
+            pred._push(t, (o0, o1, o2), (i0, i1, i2))
+        return (o0, o1, o2, q0, q1, q2)
 
 
 class TorqueTrim:
@@ -396,49 +481,62 @@ class TorqueTrim:
         self._t = None
         self._asked.clear()
 
-    def _asked_at(self, t: float, i: int) -> float:
-        """τ̄_i asked at or before ``t`` (the earliest known when nothing is that old)."""
-        v = self._asked[0][1][i]
-        for tk, a in self._asked:
-            if tk > t:
-                break
-            v = a[i]
-        return v
-
     def step(self, t: float, torque: Sequence[float], rates: Sequence[float], external_torque: Sequence[float],
              hold: bool = False) -> Vec3:
         """τ̄ + c [N m] to ask the conversion for the law's ``torque`` at vehicle time ``t`` [s], measured ``rates``
         [rad/s] and the measured external torque [N m] (body FRD). ``hold``: do not integrate this cycle (the
         previous setpoint was clipped, so the loop could not realise what was asked)."""
-        tq = _finite("torque", torque)
-        w = _finite("body rates", rates)
-        te = _finite("external torque", external_torque)
-        h = _mat_vec(self.inertia, w)
+        # in plain floats, each expression in the order of operations of the vector form it replaced
+        q0, q1, q2 = float(torque[0]), float(torque[1]), float(torque[2])
+        if not (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0):
+            _refuse("torque", torque)
+        w0, w1, w2 = float(rates[0]), float(rates[1]), float(rates[2])
+        if not (w0 - w0 == 0.0 and w1 - w1 == 0.0 and w2 - w2 == 0.0):
+            _refuse("body rates", rates)
+        e0, e1, e2 = float(external_torque[0]), float(external_torque[1]), float(external_torque[2])
+        if not (e0 - e0 == 0.0 and e1 - e1 == 0.0 and e2 - e2 == 0.0):
+            _refuse("external torque", external_torque)
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.inertia
+        h0 = j00 * w0 + j01 * w1 + j02 * w2  # Jω
+        h1 = j10 * w0 + j11 * w1 + j12 * w2
+        h2 = j20 * w0 + j21 * w1 + j22 * w2
+        asked = self._asked
+        dead = self.dead_times
         if self._t is None or t < self._t:
             self.reset()
-            self._p = list(h)
+            self._p = [h0, h1, h2]
         else:  # p over the last interval under what acted in it, then r = k (Jω − p)
-            dt = min(t - self._t, 0.1)
+            dt = t - self._t
+            dt = 0.1 if dt > 0.1 else dt  # min(t − t_last, 0.1)
             k = self.bandwidth
             r0 = self.residual
+            p, drive = self._p, self._drive
+            j, last = 0, None
             for i in range(3):
-                self._p[i] += (self._drive[i] + self._asked_at(t - self.dead_times[i], i) + r0[i]) * dt
-            r = (k * (h[0] - self._p[0]), k * (h[1] - self._p[1]), k * (h[2] - self._p[2]))
+                at = t - dead[i]
+                if at != last:  # the torque asked at or before t − D_i (the earliest when nothing is that old)
+                    j, last = 0, at
+                    for n, (tk, _) in enumerate(asked):
+                        if tk > at:
+                            break
+                        j = n
+                p[i] += (drive[i] + asked[j][1][i] + r0[i]) * dt
+            r = (k * (h0 - p[0]), k * (h1 - p[1]), k * (h2 - p[2]))
             if not hold:
-                lim = self.limit
+                trim, lim, gain = self.trim, self.limit, self.gain
                 for i in range(3):
-                    self.trim[i] = min(max(self.trim[i] - self.gain * r[i] * dt, -lim), lim)
+                    v = trim[i] - gain * r[i] * dt
+                    v = -lim if -lim > v else v  # min(max(v, −limit), limit), as the builtins compare
+                    trim[i] = lim if lim < v else v
             self.residual = r
         self._t = t
-        gyro = _cross(w, h)
-        self._drive = (te[0] - gyro[0], te[1] - gyro[1], te[2] - gyro[2])  # held over the next interval
-        asked = self._asked
-        asked.append((t, tq))
-        horizon = t - max(self.dead_times)
+        self._drive = (e0 - (w1 * h2 - w2 * h1), e1 - (w2 * h0 - w0 * h2), e2 - (w0 * h1 - w1 * h0))  # τ_e − ω × Jω
+        asked.append((t, (q0, q1, q2)))
+        horizon = t - max(dead)
         while len(asked) > 1 and asked[1][0] <= horizon:
             asked.popleft()
         c = self.trim
-        return (tq[0] + c[0], tq[1] + c[1], tq[2] + c[2])
+        return (q0 + c[0], q1 + c[1], q2 + c[2])
 
 
 # ---------------------------------------------------------------------------------------------------- warnings

@@ -137,6 +137,25 @@ class ThrustModel:
         clipped = rho - achieved
         return ThrustSetpoint(x, achieved, clipped != 0.0, clipped)
 
+    def command(self, thrust: float) -> tuple[float, bool]:
+        """:meth:`normalize` as (normalised command, saturated): the same values, no object made.
+
+        Raises
+        ------
+        SetpointError
+            If ``thrust`` is not finite.
+        """
+        rho = float(thrust)
+        if rho - rho != 0.0:  # ±inf or NaN
+            _finite("thrust", (thrust,))
+        tmax = self.rotors * self.max_thrust  # total_max
+        achieved = 0.0 if rho < 0.0 else rho  # min(max(ρ, 0), total_max), as the builtins compare
+        achieved = tmax if tmax < achieved else achieved
+        x = self.fraction_to_command(achieved / tmax)
+        x = 0.0 if x < 0.0 else x
+        x = 1.0 if x > 1.0 else x
+        return x, rho - achieved != 0.0
+
     def thrust(self, normalized: float) -> float:
         """Collective thrust [N] for a normalised command (clipped to [0, 1])."""
         (x,) = _finite("normalised thrust", (normalized,))

@@ -126,10 +126,16 @@ class StepLog:
         self.rows = 0
 
     def write(self, row: Sequence[Any]) -> None:
+        """One row of cells (:data:`CSV_COLUMNS`), formatted here."""
+        self.write_line(_csv_line(row))
+
+    def write_line(self, line: str) -> None:
+        """One row already formatted as :func:`csv.writer` would (``\\r\\n`` ended), e.g.
+        :meth:`~offboard.records.record.CycleRecord.csv_line`."""
         if self._fh is None:
             return
         block = self._block
-        block.append(_csv_line(row))
+        block.append(line)
         self.rows += 1
         if len(block) >= BLOCK_ITEMS or self._local() >= self._due:
             self.flush()

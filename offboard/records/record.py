@@ -10,6 +10,9 @@ exist (no observer, no sensor reading) are empty.
 
 from __future__ import annotations
 
+import csv
+import io
+import re
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -96,6 +99,56 @@ class CycleRecord:
             *((*ft[0], *ft[1]) if ft is not None else ("",) * 6),
             self.param_set,
         ]
+
+    def csv_line(self) -> str:
+        """The CSV line of :meth:`row` as the flight's log writes it (``"%.6g"`` floats, ints for flags, empty cells
+        for what does not exist, ``\\r\\n``), formatted in one ``%`` of the record's fields: no row list, no
+        per-cell type test. A text cell that :mod:`csv` would quote (a comma, a quote, a line break in the phase
+        or ``param_set``), or a cell that is not a number where one belongs, takes the row's own path, so the line
+        is always what ``csv.writer`` writes of :meth:`row` (floats ``"%.6g"``, None empty)."""
+        phase, param_set = self.phase, self.param_set
+        if (type(phase) is not str or type(param_set) is not str or _NEEDS_QUOTES.search(phase) is not None
+                or _NEEDS_QUOTES.search(param_set) is not None):
+            return _row_line(self.row())
+        try:
+            return self._line(phase, param_set)
+        except TypeError:  # a cell that is not a number (None where a float belongs): the row's own path
+            return _row_line(self.row())
+
+    def _line(self, phase: str, param_set: str) -> str:
+        """:meth:`csv_line` when every cell is what its column holds (TypeError otherwise)."""
+        x, v, e, w, g, a, z, f, tq, tb, sp = (self.position, self.velocity, self.euler, self.rates, self.target,
+                                              self.attitude_sp, self.z, self.force_ext, self.torque_ext,
+                                              self.torque_bar, self.setpoint)
+        head = _HEAD % (
+            self.t, phase, x[0], x[1], x[2], v[0], v[1], v[2], e[0], e[1], e[2], w[0], w[1], w[2], g[0], g[1], g[2],
+            a[0], a[1], a[2], z[0], z[1], z[2], z[3], f[0], f[1], f[2], tq[0], tq[1], tq[2], self.thrust, tb[0],
+            tb[1], tb[2], sp[0], sp[1], sp[2], sp[3], 1 if self.saturated else 0, self.hamiltonian, self.kinetic,
+            self.potential, self.power_z, self.power_ext, self.dissipation, self.latency_ms,
+            1 if self.in_contact else 0)
+        obs, ft = self.observer, self.sensor
+        o = (_OBS % (obs[0], obs[1], obs[2], obs[3], obs[4], obs[5], 1 if obs[6] else 0, 1 if obs[7] else 0)
+             if obs is not None else _NO_OBS)
+        s = _FT % (*ft[0], *ft[1]) if ft is not None else _NO_FT
+        return f"{head}{o}{s},{param_set}\r\n"
+
+
+# csv_line's templates: the cells of row() in order, "%.6g" for the floats, "%d" for the flags
+_HEAD = "%.6g,%s," + ",".join(["%.6g"] * 36) + ",%d," + ",".join(["%.6g"] * 7) + ",%d"
+_OBS = ",%.6g,%.6g,%.6g,%.6g,%.6g,%.6g,%d,%d"
+_NO_OBS = "," * 8
+_FT = ",%.6g,%.6g,%.6g,%.6g,%.6g,%.6g"
+_NO_FT = "," * 6
+_NEEDS_QUOTES = re.compile('[,"\r\n]')
+
+
+def _row_line(row: list[Any]) -> str:
+    """A row (a text cell that needs quoting, a cell of no number) as :func:`csv.writer` writes it, floats
+    ``"%.6g"``."""
+    buf = io.StringIO()
+    csv.writer(buf).writerow(["%.6g" % c if isinstance(c, float) else "" if c is None else str(c)  # noqa: UP031
+                              for c in row])
+    return buf.getvalue()
 
 
 def _columns() -> tuple[str, ...]:

@@ -80,7 +80,7 @@ class FlightRecorder:
         self.last = rec
         self.steps += 1
         if self.csv is not None:
-            self.csv.write(rec.row())
+            self.csv.write_line(rec.csv_line())
 
     def status(self, now: float, mode: str, phase: str) -> None:
         """The live status line, twice a second of vehicle time (terminal only)."""
