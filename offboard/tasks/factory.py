@@ -83,7 +83,7 @@ def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
     if task.kind == "slide":
         return SlideTask(loop, task.slide, home_z, task.yaw, drag=airframe.drag[0], reach=task.reach)
     if task.kind == "step":
-        return StepTask(hover(), task.steps, task.step_hold)
+        return StepTask(hover(), task.steps, task.step_hold, task.step_settle)
     if task.kind == "verify":  # η* and z_ρ steps in a hover (offboard verify)
         from offboard.tasks.verify import VerifyTask
 
