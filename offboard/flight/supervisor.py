@@ -375,7 +375,8 @@ class FlightSupervisor:
                 self._end("aborted", f"task {name}: {res.reason}", f"task {res.reason}")
             else:
                 self.request_stop(f"task {name}: {res.reason}")
-        self.recorder.status(res.t, self._mode_name(), self.phase)
+        if self.recorder.live:  # the status line (a terminal only): the mode's name is looked up for it alone
+            self.recorder.status(res.t, self._mode_name(), self.phase)
 
     def _send(self, sp: Setpoint, arrival: float, rec: CycleRecord | None = None) -> None:
         if self.sending and not self.opts.dry_run:

@@ -213,6 +213,7 @@ class MavlinkCodec:
         self.decode_ids: frozenset[int] | None = None
         self._map: dict[int, Any] = self.module.mavlink_map
         self._crc = self.module.x25crc
+        self._v2 = float(self.module.WIRE_PROTOCOL_VERSION) == 2.0
 
     def enable_signing(self, key: SigningKey, clock: SigningClock, unsigned_allowed: frozenset[int] = frozenset(),
                        link_id: int = 0) -> SigningVerifier:
@@ -377,6 +378,41 @@ class MavlinkCodec:
         self.stats.sent += 1
         self.stats.bytes_sent += len(buf)
         return bytes(buf)
+
+
+    def encode_fields(self, cls: Any, *fields: Any) -> bytes | None:
+        """The MAVLink 2 frame of message class ``cls`` (e.g. ``MAVLink_set_attitude_target_message``) whose
+        fields, in wire order, are ``fields`` (the arguments of the class's generated ``pack``): packed once by
+        the class's own struct, the trailing zero bytes of the payload trimmed, our ids, the next sequence and the
+        CRC with the class's CRC extra. Byte for byte the frame :meth:`encode` makes of ``cls(...)`` (tested), at
+        a fraction of the cost: no message object, no header object, one buffer.
+
+        Returns None when the frame must go through :meth:`encode` instead: signing on (the signature and its
+        timestamp are pymavlink's), or a dialect that is not MAVLink 2.
+        """
+        mav = self.mav
+        if mav.signing.sign_outgoing or not self._v2:
+            return None
+        payload = cls.unpacker.pack(*fields)
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims the payload's trailing zeros (not the first)
+            plen -= 1
+        msg_id = cls.id
+        frame = bytearray(_V2_HEADER.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
+                                          msg_id >> 16))
+        frame += payload[:plen]
+        crc = self._crc(frame[1:])
+        crc.accumulate(_CRC_EXTRA[cls.crc_extra])
+        frame += _CRC.pack(crc.crc)
+        mav.seq = (mav.seq + 1) % 256
+        self.stats.sent += 1
+        self.stats.bytes_sent += len(frame)
+        return bytes(frame)
+
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, length, flags, seq, system, component, id (24 bits)
+_CRC = struct.Struct("<H")
+_CRC_EXTRA = tuple(bytes((i,)) for i in range(256))
 
 
 def is_signed(msg: Any) -> bool:

@@ -217,40 +217,52 @@ class DeadTimePredictor:
         n = len(seq)
         exp = math.exp
         dead, tcs = self.dead_times, self.time_constants
-        k, last_d = 0, -1.0
+        k, last = 0, None
+        factors: list[float] = []
         for i in range(3):
             d = dead[i]
             if d <= 0.0:
                 continue
             tau = tcs[i]
-            start = t - d
-            if d != last_d:  # the setpoint in force at t − D: the same for the axes of one dead time
-                k, last_d = 0, d
+            if (d, tau) != last:
+                # the setpoint in force at t − D, and each held setpoint's decay factor: they depend on (D, T)
+                # alone, so the axes of one (D, T) (roll and pitch, as a rule) share them (the same numbers)
+                last = (d, tau)
+                start = t - d
+                k = 0
                 while k + 1 < n and seq[k + 1][0] <= start:
                     k += 1
-            if seq[k][0] > start:
-                continue  # nothing known in force at t − D
-            # the response to the setpoints held in turn; the same operations, in the same order, as the model
-            if bias is None:
-                w, s, cur = out[i], t, seq[k][1][i]
+                if seq[k][0] > start:
+                    factors = []
+                    k = -1  # nothing known in force at t − D
+                    continue
+                factors = []
+                s = t
                 for j in range(k + 1, n):
-                    tk, uk, _ = seq[j]
+                    tk = seq[j][0]
                     if tk >= t:
                         break
                     sw = tk + d
-                    w = cur + (w - cur) * exp(-(sw - s) / tau)
-                    s, cur = sw, uk[i]
+                    factors.append(exp(-(sw - s) / tau))
+                    s = sw
+                factors.append(exp(-(t + d - s) / tau))  # the last one held, to t + D
+            if k < 0:
+                continue
+            # the response to the setpoints held in turn; the same operations, in the same order, as the model
+            w = out[i]
+            if bias is None:
+                cur = seq[k][1][i]
+                for j in range(len(factors) - 1):
+                    w = cur + (w - cur) * factors[j]
+                    cur = seq[k + 1 + j][1][i]
             else:
                 b = float(bias[i])
-                w, s, cur = out[i], t, seq[k][1][i] + seq[k][2][i] + b
-                for j in range(k + 1, n):
-                    tk, uk, ok = seq[j]
-                    if tk >= t:
-                        break
-                    sw = tk + d
-                    w = cur + (w - cur) * exp(-(sw - s) / tau)
-                    s, cur = sw, uk[i] + ok[i] + b
-            out[i] = cur + (w - cur) * exp(-(t + d - s) / tau)
+                cur = seq[k][1][i] + seq[k][2][i] + b
+                for j in range(len(factors) - 1):
+                    w = cur + (w - cur) * factors[j]
+                    e = seq[k + 1 + j]
+                    cur = e[1][i] + e[2][i] + b
+            out[i] = cur + (w - cur) * factors[-1]
         return (out[0], out[1], out[2])
 
 

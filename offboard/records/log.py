@@ -39,6 +39,7 @@ __all__ = ["CSV_COLUMNS", "RunStats", "StepLog", "TlogWriter", "status_line"]
 _TS = struct.Struct(">Q")
 FLUSH_S = 1.0  # s of local time between two block writes of a log, at most (while it is written to)
 BLOCK_ITEMS = 1024  # rows / frames waiting that make a block write sooner
+CPU_EVERY = 64  # RunStats reads the process's CPU time every this many control cycles
 
 # the CSV's columns are the control cycle's record (offboard/records/record.py): one definition
 
@@ -192,6 +193,7 @@ class RunStats:
     extra: dict[str, Any] = field(default_factory=dict)
     cpu_first: float | None = None
     cpu_last: float | None = None
+    cpu_local_last: float | None = None  # local time [s] of the cycle at which cpu_last was read
     held_up: int = 0
     held_up_max_ms: float = 0.0
     est_pos: list[tuple[float, ...]] = field(default_factory=list)
@@ -211,11 +213,19 @@ class RunStats:
         return (self.cycles - 1) / (self.t_last - self.t_first)
 
     def cycle(self, t: float, local: float) -> None:
-        """Count one ATTITUDE-triggered cycle at vehicle time ``t`` and local time ``local`` [s]."""
+        """Count one ATTITUDE-triggered cycle at vehicle time ``t`` and local time ``local`` [s].
+
+        The process's CPU time is read at each of the first :data:`CPU_EVERY` cycles, then every
+        :data:`CPU_EVERY` cycles (with the local time of that cycle): one read cost 9 µs on this 2-vCPU VM under
+        load (the CPU-time clock is a system call there), and the CPU share is a rate, the same over the span up to
+        the last read."""
         self.cycles += 1
         if self.t_first is None:
             self.t_first, self.local_first, self.cpu_first = t, local, time.process_time()
-        self.t_last, self.local_last, self.cpu_last = t, local, time.process_time()
+            self.cpu_last, self.cpu_local_last = self.cpu_first, local
+        elif self.cycles % CPU_EVERY == 0 or self.cycles <= CPU_EVERY:  # every cycle of a short run
+            self.cpu_last, self.cpu_local_last = time.process_time(), local
+        self.t_last, self.local_last = t, local
 
     def hover_error(self, err: float, yaw_err: float, truth_err: float | None = None) -> None:
         self.pos_err.append(err)
@@ -258,6 +268,8 @@ class RunStats:
         """The ``--summary-json`` document."""
         span_l = (self.local_last - self.local_first) if self.local_first is not None else 0.0
         cpu = (self.cpu_last - self.cpu_first) if self.cpu_first is not None and self.cpu_last is not None else 0.0
+        span_cpu = (self.cpu_local_last - self.local_first) if self.cpu_local_last is not None and \
+            self.local_first is not None else 0.0
 
         def mx(v: list[float]) -> float | None:
             return max(v) if v else None
@@ -273,7 +285,7 @@ class RunStats:
             "missed_cycles": self.missed,
             "loop_rate_hz_vehicle": self.loop_rate_vehicle(),
             "loop_rate_hz_wall": (self.cycles - 1) / span_l if span_l > 0 else None,
-            "cpu_share": cpu / span_l if span_l > 0 else None,
+            "cpu_share": cpu / span_cpu if span_cpu > 0 else None,  # up to the last read (cycle)
             "latency_ms_p50": _pct(self.latencies_ms, 50),
             "latency_ms_p90": _pct(self.latencies_ms, 90),
             "latency_ms_p99": _pct(self.latencies_ms, 99),

@@ -31,7 +31,7 @@ def attitude_for_force(force: Sequence[float], yaw: float, max_tilt: float) -> t
     (η*, tilt)
         ZYX Euler angles [rad] and the tilt [rad] actually used (≤ max_tilt).
     """
-    fx, fy, fz = (float(v) for v in force)
+    fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
     up = -fz
     horiz = math.hypot(fx, fy)
     if up <= 1e-6:  # asking for a force that does not point up: stay level rather than flip
@@ -47,7 +47,8 @@ def attitude_for_force(force: Sequence[float], yaw: float, max_tilt: float) -> t
     bz = up
     n = math.sqrt(bx * bx + by * by + bz * bz)
     bx, by, bz = bx / n, by / n, bz / n
-    phi = math.asin(max(-1.0, min(1.0, -by)))
+    sphi = -by if -by < 1.0 else 1.0  # max(−1, min(1, −b_y)), as the builtins compare
+    phi = math.asin(sphi if sphi > -1.0 else -1.0)
     theta = math.atan2(bx, bz)
     return (phi, theta, wrap_angle(yaw)), tilt
 
@@ -167,31 +168,50 @@ class PositionLoop:
 
         ``freeze`` stops the integral per axis (e.g. while the vehicle sits on the ground).
         """
+        # written out per axis in plain floats: the operations, and their order, of the loop over the axes
+        # (min / max as the builtins compare, so every result keeps its bits)
         g = self.gains
-        dt = 0.0 if self._t is None else min(max(t - self._t, 0.0), 0.1)
+        if self._t is None:
+            dt = 0.0
+        else:
+            dt = t - self._t
+            dt = 0.0 if dt < 0.0 else dt
+            dt = 0.1 if dt > 0.1 else dt
         self._t = t
-        acc = [0.0, 0.0, 0.0]
         body_damping = self.ff / self.mass  # k̄_T / m_d [1/s]
+        integral = self.integral
+        amax = g.max_accel
+        acc = [0.0, 0.0, 0.0]
+        kp, kd, ki = g.kp_xy, g.kd_xy, g.ki_xy
         for i in range(3):
             if i == 2:
-                kp, kd, ki = g.kp_z, max(g.kd_z - body_damping, 0.0), g.ki_z
-            else:
-                kp, kd, ki = g.kp_xy, g.kd_xy, g.ki_xy
+                kd_z = g.kd_z - body_damping
+                kp, kd, ki = g.kp_z, 0.0 if kd_z < 0.0 else kd_z, g.ki_z
             e = float(target[i]) - float(position[i])
             de = float(target_velocity[i]) - float(velocity[i])
             if ki > 0.0 and not freeze[i]:
                 lim = g.integral_limit / ki
-                self.integral[i] = min(max(self.integral[i] + e * dt, -lim), lim)
-            a = kp * e + kd * de + ki * self.integral[i]
-            acc[i] = min(max(a, -g.max_accel), g.max_accel)
+                v = integral[i] + e * dt
+                v = -lim if -lim > v else v
+                integral[i] = lim if lim < v else v
+            a = kp * e + kd * de + ki * integral[i]
+            a = -amax if -amax > a else a
+            acc[i] = amax if amax < a else a
         m = self.mass
         force = (m * acc[0], m * acc[1], m * (acc[2] - self.gravity))
         self.last_force = force
         eta, _ = attitude_for_force(force, yaw, g.max_tilt)
-        g1 = _thrust_axis(euler)
-        zr = force[0] * g1[0] + force[1] * g1[1] + force[2] * g1[2]
-        zr += self.ff * (g1[0] * target_velocity[0] + g1[1] * target_velocity[1] + g1[2] * target_velocity[2])
-        return min(max(zr, 0.0), self.max_thrust), eta
+        # G₁ = −R(η) e₃, the third column of rotation_matrix(euler) alone
+        phi, theta, psi = euler
+        sf, cf = math.sin(phi), math.cos(phi)
+        st, ct = math.sin(theta), math.cos(theta)
+        sp, cp = math.sin(psi), math.cos(psi)
+        g0, g1, g2 = -(cf * st * cp + sf * sp), -(cf * st * sp - sf * cp), -(cf * ct)
+        zr = force[0] * g0 + force[1] * g1 + force[2] * g2
+        zr += self.ff * (g0 * target_velocity[0] + g1 * target_velocity[1] + g2 * target_velocity[2])
+        zr = 0.0 if zr < 0.0 else zr
+        mt = self.max_thrust
+        return mt if mt < zr else zr, eta
 
 
 def _ramp(start: Sequence[float], goal: Sequence[float], speed: float, elapsed: float) -> tuple[Vec3, Vec3]:

@@ -222,6 +222,18 @@ def _all_finite(*groups: Iterable[float]) -> bool:
     return all(math.isfinite(float(x)) for g in groups for x in g)
 
 
+def _finite_sample(t: float, a: Sequence[float], b: Sequence[float]) -> bool:
+    """:func:`_all_finite` of a stamp and two 3-vectors in one expression (x − x is 0 for a finite x, NaN for ±inf
+    and NaN): no generator, no calls. Anything else (other lengths, not numbers) goes through :func:`_all_finite`."""
+    try:
+        a0, a1, a2 = a
+        b0, b1, b2 = b
+        return bool(t - t == 0.0 and a0 - a0 == 0.0 and a1 - a1 == 0.0 and a2 - a2 == 0.0 and b0 - b0 == 0.0
+                    and b1 - b1 == 0.0 and b2 - b2 == 0.0)
+    except (TypeError, ValueError):
+        return _all_finite((t,), a, b)
+
+
 @dataclass
 class TelemetryState:
     """Latest samples per source and their staleness on the vehicle clock.
@@ -270,7 +282,7 @@ class TelemetryState:
         """Store an ATTITUDE sample; refuse (False, :attr:`fault` set) if any value is not finite, or if its time
         is more than :data:`REBOOT_JUMP_S` behind the newest one (the autopilot rebooted: its time_boot_ms went
         back; nothing from it is trusted again in this run)."""
-        if not _all_finite((sample.t,), sample.euler, sample.rates):
+        if not _finite_sample(sample.t, sample.euler, sample.rates):
             return self._refuse(f"non-finite ATTITUDE (euler {sample.euler}, rates {sample.rates})")
         last = self.attitude
         if last is not None and sample.t < last.t - REBOOT_JUMP_S:
@@ -285,7 +297,7 @@ class TelemetryState:
 
     def update_position(self, sample: LocalPosition, local_time: float) -> bool:
         """Store a LOCAL_POSITION_NED sample; refuse (False, :attr:`fault` set) if any value is not finite."""
-        if not _all_finite((sample.t,), sample.position, sample.velocity):
+        if not _finite_sample(sample.t, sample.position, sample.velocity):
             return self._refuse(
                 f"non-finite LOCAL_POSITION_NED (position {sample.position}, velocity {sample.velocity})"
             )
@@ -298,7 +310,7 @@ class TelemetryState:
 
     def update_wrench(self, sample: ToolWrench, local_time: float) -> bool:
         """Store a force/torque sensor sample; refuse (False, :attr:`fault` set) if any value is not finite."""
-        if not _all_finite((sample.t,), sample.force, sample.torque):
+        if not _finite_sample(sample.t, sample.force, sample.torque):
             return self._refuse(f"non-finite force/torque sensor reading ({sample.force}, {sample.torque})")
         if self._older(WRENCH, sample.t):
             return True

@@ -81,6 +81,10 @@ MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITIO
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
 
 
+_SET_ATTITUDE_TARGET = mavlink.MAVLink_set_attitude_target_message
+_SET_ACTUATOR_CONTROL_TARGET = mavlink.MAVLink_set_actuator_control_target_message
+
+
 def setpoint_stamp(kind: str, t: float) -> int:
     """The stamp a setpoint answering the sample of vehicle time ``t`` [s] carries: SET_ACTUATOR_CONTROL_TARGET
     time_usec [µs], SET_ATTITUDE_TARGET time_boot_ms [ms] (the sample's own, so a lockstep emulator can match it)."""
@@ -272,37 +276,55 @@ class MavlinkBackend:
                      f"{peer_text(peer)}{rival}: not the bound autopilot ({bind.bound}); counted in the summary")
 
     def _from_vehicle(self, msg: Any, t: str, local: float, link: VehicleLink, sink: SampleSink) -> None:
-        """A message of the bound autopilot: telemetry becomes samples; then the protocol part sees it."""
-        src = (msg.get_srcSystem(), msg.get_srcComponent(), t)
-        if t == "ATTITUDE":
-            arrival = time.perf_counter()
-            sent = self._setpoints
-            sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
-                                      (msg.rollspeed, msg.pitchspeed, msg.yawspeed), src), local, arrival)
-            if self._setpoints == sent and self.cfg.options.lockstep:
-                self._noop(int(msg.time_boot_ms))
-        elif t == "LOCAL_POSITION_NED":
-            sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
-                                           src), local)
-        elif t == "ACTUATOR_OUTPUT_STATUS" and self.motor_model is not None:
-            n = self.motor_model.rotors
-            if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
-                self._motors(msg.time_usec * 1e-6, self.motor_model.wrench(list(msg.actuator[:n])), src)
-        elif t == "SERVO_OUTPUT_RAW" and self.motor_model is not None and not self._px4:
-            pwm = [msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw]
-            self._motors(msg.time_usec * 1e-6, self.motor_model.wrench_from_pwm(pwm), src)
-        elif t == "EXTENDED_SYS_STATE":
-            sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
-        elif t == "ESTIMATOR_STATUS":
-            self.accuracy = {"message": "ESTIMATOR_STATUS", "pos_horiz_accuracy_m": float(msg.pos_horiz_accuracy),
-                             "pos_vert_accuracy_m": float(msg.pos_vert_accuracy), "vel_ratio": float(msg.vel_ratio),
-                             "pos_horiz_ratio": float(msg.pos_horiz_ratio), "pos_vert_ratio": float(msg.pos_vert_ratio)}
-        elif t == "HOME_POSITION":
-            sink.on_home(float(msg.z))
-        elif t == "TIMESYNC":
-            self._on_timesync(msg)
+        """A message of the bound autopilot: telemetry becomes samples (its handler in :data:`_HANDLERS`, found by
+        type name in one dict look-up); then the protocol part sees it."""
+        handler = _HANDLERS.get(t)
+        if handler is not None:
+            handler(self, msg, t, local, sink)
         if link.handle(msg):
             self._settle()
+
+    def _on_attitude_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        arrival = time.perf_counter()
+        sent = self._setpoints
+        sink.on_attitude(Attitude(msg.time_boot_ms * 1e-3, (msg.roll, msg.pitch, msg.yaw),
+                                  (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
+                                  (msg.get_srcSystem(), msg.get_srcComponent(), t)), local, arrival)
+        if self._setpoints == sent and self.cfg.options.lockstep:
+            self._noop(int(msg.time_boot_ms))
+
+    def _on_position_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        sink.on_position(LocalPosition(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
+                                       (msg.get_srcSystem(), msg.get_srcComponent(), t)), local)
+
+    def _on_actuator_output_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        if self.motor_model is None:
+            return
+        n = self.motor_model.rotors
+        if (msg.active & ((1 << n) - 1)) == (1 << n) - 1:
+            self._motors(msg.time_usec * 1e-6, self.motor_model.wrench(list(msg.actuator[:n])),
+                         (msg.get_srcSystem(), msg.get_srcComponent(), t))
+
+    def _on_servo_output_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        if self.motor_model is None or self._px4:
+            return
+        pwm = [msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw]
+        self._motors(msg.time_usec * 1e-6, self.motor_model.wrench_from_pwm(pwm),
+                     (msg.get_srcSystem(), msg.get_srcComponent(), t))
+
+    def _on_extended_sys_state_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        sink.on_landed(msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+
+    def _on_estimator_status_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        self.accuracy = {"message": "ESTIMATOR_STATUS", "pos_horiz_accuracy_m": float(msg.pos_horiz_accuracy),
+                         "pos_vert_accuracy_m": float(msg.pos_vert_accuracy), "vel_ratio": float(msg.vel_ratio),
+                         "pos_horiz_ratio": float(msg.pos_horiz_ratio), "pos_vert_ratio": float(msg.pos_vert_ratio)}
+
+    def _on_home_position_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        sink.on_home(float(msg.z))
+
+    def _on_timesync_msg(self, msg: Any, t: str, local: float, sink: SampleSink) -> None:
+        self._on_timesync(msg)
 
     def _settle(self) -> None:
         """A message woke the supervisor (or a task): hold the link's next messages for two event-loop
@@ -477,17 +499,30 @@ class MavlinkBackend:
             other(sp)
             self._setpoints += 1
             return
-        if sp.kind == "actuator":
-            msg = conn.mav.set_actuator_control_target_encode(
-                setpoint_stamp(sp.kind, sp.t), 0, link.target_system, link.target_component,
-                [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0, 0.0])
-        elif sp.kind == "rates":
-            msg = conn.mav.set_attitude_target_encode(
-                setpoint_stamp(sp.kind, sp.t), link.target_system, link.target_component, ATTITUDE_IGNORE,
-                [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
+        kind = sp.kind
+        # the frame packed once from the fields in wire order (MavlinkCodec.encode_fields); with signing on, the
+        # message object through pymavlink's encode and sign
+        if kind == "rates":
+            stamp = round(sp.t * 1e3) & 0xFFFFFFFF  # setpoint_stamp
+            frame = conn.codec.encode_fields(_SET_ATTITUDE_TARGET, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2], v[3],
+                                             link.target_system, link.target_component, ATTITUDE_IGNORE)
+            if frame is None:
+                msg = conn.mav.set_attitude_target_encode(stamp, link.target_system, link.target_component,
+                                                          ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
+        elif kind == "actuator":
+            stamp = round(sp.t * 1e6)
+            frame = conn.codec.encode_fields(_SET_ACTUATOR_CONTROL_TARGET, stamp, v[0], v[1], v[2], v[3], 0.0, 0.0,
+                                             0.0, 0.0, 0, link.target_system, link.target_component)
+            if frame is None:
+                msg = conn.mav.set_actuator_control_target_encode(stamp, 0, link.target_system, link.target_component,
+                                                                  [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0, 0.0])
         else:
-            raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")
-        link.send(msg)
+            raise VehicleError(f"--backend mavlink cannot send a {kind} setpoint")
+        if frame is None:
+            link.send(msg)
+        else:  # what link.send does with the frame it encodes: to the bound vehicle's peer, then the .tlog
+            conn.send_frame(frame, link.peer)
+            self._frame_sent(frame)
         self._setpoints += 1
 
     def neutralise(self, thrust: float | None) -> None:
@@ -536,3 +571,16 @@ class MavlinkBackend:
             self.tlog.close()
         if self.conn is not None:
             self.conn.close()
+
+
+# The bound autopilot's telemetry that becomes samples, by message type name: MavlinkBackend._from_vehicle
+_HANDLERS: dict[str, Callable[[MavlinkBackend, Any, str, float, SampleSink], None]] = {
+    "ATTITUDE": MavlinkBackend._on_attitude_msg,
+    "LOCAL_POSITION_NED": MavlinkBackend._on_position_msg,
+    "ACTUATOR_OUTPUT_STATUS": MavlinkBackend._on_actuator_output_msg,
+    "SERVO_OUTPUT_RAW": MavlinkBackend._on_servo_output_msg,
+    "EXTENDED_SYS_STATE": MavlinkBackend._on_extended_sys_state_msg,
+    "ESTIMATOR_STATUS": MavlinkBackend._on_estimator_status_msg,
+    "HOME_POSITION": MavlinkBackend._on_home_position_msg,
+    "TIMESYNC": MavlinkBackend._on_timesync_msg,
+}

@@ -7,6 +7,8 @@ import asyncio
 import struct
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavc
 from pymavlink.generator.mavcrc import x25crc
 
@@ -203,3 +205,32 @@ def test_stream_links_decode_everything() -> None:
     rx.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE})
     (m,) = rx.decode(imu, "tcp", datagram=False)  # TCP / serial: pymavlink frames the byte stream
     assert m.get_type() == "HIGHRES_IMU" and not isinstance(m, RawFrame)
+
+
+# ------------------------------------------------------------------ encode_fields: the setpoint's one pack
+@given(values=st.lists(st.floats(width=32, allow_nan=False), min_size=8, max_size=8),
+       stamp=st.integers(0, 2**32 - 1), seq=st.integers(0, 255), zeros=st.integers(0, 8))
+def test_encode_fields_is_the_frame_encode_makes(values, stamp, seq, zeros):
+    """SET_ATTITUDE_TARGET and SET_ACTUATOR_CONTROL_TARGET packed from their fields give pymavlink's frame byte for
+    byte, sequence and statistics included (trailing zero fields trimmed as MAVLink 2 trims them)."""
+    v = [0.0 if i >= 8 - zeros else x for i, x in enumerate(values)]
+    fast, ref = MavlinkCodec(1, 191), MavlinkCodec(1, 191)
+    fast.mav.seq = ref.mav.seq = seq
+    got = fast.encode_fields(mavc.MAVLink_set_attitude_target_message, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2],
+                             v[3], 1, 1, 128)
+    want = ref.encode(ref.mav.set_attitude_target_encode(stamp, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2],
+                                                         v[3]))
+    assert got == want
+    got = fast.encode_fields(mavc.MAVLink_set_actuator_control_target_message, stamp, *v, 0, 0, 0)
+    want = ref.encode(ref.mav.set_actuator_control_target_encode(stamp, 0, 0, 0, v))
+    assert got == want
+    assert (fast.mav.seq, fast.stats.sent, fast.stats.bytes_sent) == (ref.mav.seq, ref.stats.sent, ref.stats.bytes_sent)
+    assert ref.decode(got, ("127.0.0.1", 1))[0].get_type() == "SET_ACTUATOR_CONTROL_TARGET"
+
+
+def test_encode_fields_leaves_a_signed_link_to_pymavlink():
+    codec = MavlinkCodec(1, 191)
+    codec.mav.signing.sign_outgoing = True
+    assert codec.encode_fields(mavc.MAVLink_set_attitude_target_message, 0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.5, 1,
+                               1, 128) is None
+    assert codec.stats.sent == 0

@@ -189,10 +189,11 @@ def _inertia(draw):
 @given(J=_inertia(), dead=st.tuples(*[st.sampled_from([0.0, 0.008, 0.02, 0.033])] * 3),
        ti=st.one_of(st.none(), st.tuples(*[st.floats(0.05, 2.0)] * 3)), limit=st.sampled_from([None, 0.05, 0.3]),
        max_rate=st.sampled_from([(3.8, 3.8, 3.5), (0.4, 0.4, 0.3)]), sensed=st.booleans(),
+       tc=st.sampled_from([(0.03, 0.035, 0.1), (0.045, 0.045, 0.35), (0.05, 0.05, 0.05)]),
        steps=st.lists(st.tuples(_vec, _vec, _vec, st.one_of(st.floats(0.0, 0.012), st.just(0.2))), min_size=1,
                       max_size=25))
-def test_rate_values_keep_the_bits_of_the_vector_form(J, dead, ti, limit, max_rate, sensed, steps):
-    model = RateSetpointModel(J, (0.03, 0.035, 0.1), max_rate)
+def test_rate_values_keep_the_bits_of_the_vector_form(J, dead, ti, limit, max_rate, sensed, tc, steps):
+    model = RateSetpointModel(J, tc, max_rate)
     conv = PiRateSetpoint(model, ti, 0.004, limit, dead)
     ref = _RefPi(model, conv)
     t = 1.0

@@ -10,7 +10,8 @@ import struct
 import numpy as np
 import pytest
 
-from offboard.records.log import CSV_COLUMNS, FLUSH_S, RunStats, StepLog, TlogWriter
+from offboard.records import log
+from offboard.records.log import CPU_EVERY, CSV_COLUMNS, FLUSH_S, RunStats, StepLog, TlogWriter
 
 
 def test_loop_rate_on_the_vehicle_clock():
@@ -23,6 +24,29 @@ def test_loop_rate_on_the_vehicle_clock():
     assert s.loop_rate_vehicle() == pytest.approx(250.0)
     assert s.summary()["loop_rate_hz_vehicle"] == pytest.approx(250.0)
     assert s.summary()["loop_rate_hz_wall"] == pytest.approx(500.0)
+
+
+def test_cpu_share_is_read_every_cpu_every_cycles(monkeypatch):
+    """The CPU-time clock is read at each of the first CPU_EVERY cycles, then every CPU_EVERY: the share is the CPU
+    over the local span up to the last read."""
+    cpu = iter(float(k) * 1e-4 for k in range(10_000))  # each read 0.1 ms later in CPU time
+    reads = []
+
+    def process_time() -> float:
+        reads.append(1)
+        return next(cpu)
+
+    monkeypatch.setattr(log.time, "process_time", process_time)
+    s = RunStats()
+    for k in range(1000):
+        s.cycle(k * 0.004, 10.0 + k * 0.004)
+    assert len(reads) == CPU_EVERY + (1000 - CPU_EVERY) // CPU_EVERY
+    last_read = 1000 // CPU_EVERY * CPU_EVERY  # the cycle count of the last read: cycle index last_read - 1
+    assert s.summary()["cpu_share"] == pytest.approx((len(reads) - 1) * 1e-4 / ((last_read - 1) * 0.004))
+    short = RunStats()
+    for k in range(3):
+        short.cycle(k * 0.004, k * 0.004)
+    assert short.summary()["cpu_share"] is not None
 
 
 def test_app_held_up_counts_and_keeps_the_longest():
