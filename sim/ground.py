@@ -43,19 +43,14 @@ class Ground:
         return (-math.inf, self.height)
 
     def wrench_flat(self, t: float, s: Sequence[float]) -> tuple[Vec3, Vec3]:
-        """:meth:`__call__` on the 13 flat rigid-body states (position, velocity, quaternion, rates)."""
-        if s[2] - self.height <= 0.0:
-            return _ZERO, _ZERO
-        return self(t, (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]), (s[10], s[11], s[12]))
-
-    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
-        pen = position[2] - self.height
+        """The floor's wrench on the 13 flat rigid-body states (position, velocity, quaternion, rates)."""
+        pen = s[2] - self.height
         if pen <= 0.0:
             return _ZERO, _ZERO
-        fz = -(self.stiffness * pen + self.damping * velocity[2])
+        fz = -(self.stiffness * pen + self.damping * s[5])
         if fz > 0.0:
             fz = 0.0  # the floor pushes, never pulls
-        w, x, y, z = quaternion
+        w, x, y, z = s[6], s[7], s[8], s[9]
         # body z axis in world (third column of R): its horizontal part is the tilt; torque levels it
         zx = 2.0 * (x * z + w * y)
         zy = 2.0 * (y * z - w * x)
@@ -63,9 +58,15 @@ class Ground:
         c = self.rot_damping
         # small-angle: roll ≈ −zy, pitch ≈ zx (NED / FRD)
         return (
-            (-self.friction * velocity[0], -self.friction * velocity[1], fz),
-            (k * zy - c * rates[0], -k * zx - c * rates[1], -c * rates[2]),
+            (-self.friction * s[3], -self.friction * s[4], fz),
+            (k * zy - c * s[10], -k * zx - c * s[11], -c * s[12]),
         )
+
+    def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
+        """Floor force [N] world NED at the CoG and levelling torque [N m] body FRD (zeros out of contact)."""
+        if position[2] - self.height <= 0.0:
+            return _ZERO, _ZERO
+        return self.wrench_flat(t, (*position, *velocity, *quaternion, *rates))
 
     def in_contact(self, position: Vec3) -> bool:
         """True while the CoG is at or below the floor (within 1 cm)."""

@@ -263,7 +263,7 @@ def _rk4_held(
     now: Wrench | None,
     free_z: tuple[float, float] | None = None,
 ) -> tuple[float, ...]:
-    """One RK4 step with the inputs held and the derivative written out once in a loop over the 4 stages.
+    """One RK4 step with the inputs held and the derivative written out for each of the 4 stages.
 
     Same equations as :func:`_deriv` (this is the fast path of :meth:`RigidBody.step`). ``flat(t, s13)`` is the
     external wrench on the 13 flat states (``None``: no wrench); ``now`` its value at (t, s) if already known;
@@ -276,65 +276,186 @@ def _rk4_held(
     hh = 0.5 * h
     # The state of the current stage.
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
-    S0 = S1 = S2 = S3 = S4 = S5 = S6 = S7 = S8 = S9 = S10 = S11 = S12 = 0.0
     f0 = f1 = f2 = e0 = e1 = e2 = 0.0
     zlo, zhi = free_z if free_z is not None else (math.inf, -math.inf)  # the empty range: always evaluated
-    # (stage time, RK4 weight, step to the next stage's state; 0 after the last stage)
-    for ts, wgt, a in ((t, 1.0, hh), (t + hh, 2.0, hh), (t + hh, 2.0, h), (t + h, 1.0, 0.0)):
-        if flat is not None:
-            if now is not None:
-                (f0, f1, f2), (e0, e1, e2) = now
-                now = None
-            elif zlo <= pz <= zhi:  # far from every surface of the wrench: exactly zero (a NaN z is evaluated)
-                f0 = f1 = f2 = e0 = e1 = e2 = 0.0
-            else:
-                (f0, f1, f2), (e0, e1, e2) = flat(ts, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
-        b0 = 2.0 * (qx * qz + qw * qy)
-        b1 = 2.0 * (qy * qz - qw * qx)
-        b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        h0 = j00 * wp + j01 * wq + j02 * wr
-        h1 = j10 * wp + j11 * wq + j12 * wr
-        h2 = j20 * wp + j21 * wq + j22 * wr
-        m0 = u0 + e0 - (wq * h2 - wr * h1)
-        m1 = u1 + e1 - (wr * h0 - wp * h2)
-        m2 = u2 + e2 - (wp * h1 - wq * h0)
-        k3 = im * (-rho * b0 - dx * vx + f0)
-        k4 = im * (-rho * b1 - dy * vy + f1)
-        k5 = im * (-rho * b2 - dz * vz + f2) + g
-        k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
-        k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
-        k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
-        k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
-        k10 = i00 * m0 + i01 * m1 + i02 * m2
-        k11 = i10 * m0 + i11 * m1 + i12 * m2
-        k12 = i20 * m0 + i21 * m1 + i22 * m2
-        S0 += wgt * vx
-        S1 += wgt * vy
-        S2 += wgt * vz
-        S3 += wgt * k3
-        S4 += wgt * k4
-        S5 += wgt * k5
-        S6 += wgt * k6
-        S7 += wgt * k7
-        S8 += wgt * k8
-        S9 += wgt * k9
-        S10 += wgt * k10
-        S11 += wgt * k11
-        S12 += wgt * k12
-        if a:
-            px = x0 + a * vx
-            py = x1 + a * vy
-            pz = x2 + a * vz
-            vx = x3 + a * k3
-            vy = x4 + a * k4
-            vz = x5 + a * k5
-            qw = x6 + a * k6
-            qx = x7 + a * k7
-            qy = x8 + a * k8
-            qz = x9 + a * k9
-            wp = x10 + a * k10
-            wq = x11 + a * k11
-            wr = x12 + a * k12
+    th = t + hh  # the stage times t, t + h/2 (twice), t + h
+    t1 = t + h
+    # The four stages written out (the loop over them cost a tenth of the step): each evaluates the wrench at its
+    # state (a z in free_z, far from every surface of the wrench, is given the exact zero without a call; a NaN z is
+    # evaluated), the derivative, adds it with its RK4 weight to S (as S += 1.0 * k, 2.0 * k from 0.0: the same
+    # numbers) and steps to the next stage's state.
+    # stage 1
+    if flat is not None:
+        if now is not None:
+            (f0, f1, f2), (e0, e1, e2) = now
+        elif zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(t, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp + j01 * wq + j02 * wr
+    h1 = j10 * wp + j11 * wq + j12 * wr
+    h2 = j20 * wp + j21 * wq + j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0 + i01 * m1 + i02 * m2
+    k11 = i10 * m0 + i11 * m1 + i12 * m2
+    k12 = i20 * m0 + i21 * m1 + i22 * m2
+    S0 = 0.0 + vx
+    S1 = 0.0 + vy
+    S2 = 0.0 + vz
+    S3 = 0.0 + k3
+    S4 = 0.0 + k4
+    S5 = 0.0 + k5
+    S6 = 0.0 + k6
+    S7 = 0.0 + k7
+    S8 = 0.0 + k8
+    S9 = 0.0 + k9
+    S10 = 0.0 + k10
+    S11 = 0.0 + k11
+    S12 = 0.0 + k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + hh * vx, x1 + hh * vy, x2 + hh * vz, x3 + hh * k3,
+        x4 + hh * k4, x5 + hh * k5, x6 + hh * k6, x7 + hh * k7,
+        x8 + hh * k8, x9 + hh * k9, x10 + hh * k10, x11 + hh * k11,
+        x12 + hh * k12,
+    )
+    # stage 2
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(th, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp + j01 * wq + j02 * wr
+    h1 = j10 * wp + j11 * wq + j12 * wr
+    h2 = j20 * wp + j21 * wq + j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0 + i01 * m1 + i02 * m2
+    k11 = i10 * m0 + i11 * m1 + i12 * m2
+    k12 = i20 * m0 + i21 * m1 + i22 * m2
+    S0 += 2.0 * vx
+    S1 += 2.0 * vy
+    S2 += 2.0 * vz
+    S3 += 2.0 * k3
+    S4 += 2.0 * k4
+    S5 += 2.0 * k5
+    S6 += 2.0 * k6
+    S7 += 2.0 * k7
+    S8 += 2.0 * k8
+    S9 += 2.0 * k9
+    S10 += 2.0 * k10
+    S11 += 2.0 * k11
+    S12 += 2.0 * k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + hh * vx, x1 + hh * vy, x2 + hh * vz, x3 + hh * k3,
+        x4 + hh * k4, x5 + hh * k5, x6 + hh * k6, x7 + hh * k7,
+        x8 + hh * k8, x9 + hh * k9, x10 + hh * k10, x11 + hh * k11,
+        x12 + hh * k12,
+    )
+    # stage 3
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(th, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp + j01 * wq + j02 * wr
+    h1 = j10 * wp + j11 * wq + j12 * wr
+    h2 = j20 * wp + j21 * wq + j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0 + i01 * m1 + i02 * m2
+    k11 = i10 * m0 + i11 * m1 + i12 * m2
+    k12 = i20 * m0 + i21 * m1 + i22 * m2
+    S0 += 2.0 * vx
+    S1 += 2.0 * vy
+    S2 += 2.0 * vz
+    S3 += 2.0 * k3
+    S4 += 2.0 * k4
+    S5 += 2.0 * k5
+    S6 += 2.0 * k6
+    S7 += 2.0 * k7
+    S8 += 2.0 * k8
+    S9 += 2.0 * k9
+    S10 += 2.0 * k10
+    S11 += 2.0 * k11
+    S12 += 2.0 * k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + h * vx, x1 + h * vy, x2 + h * vz, x3 + h * k3,
+        x4 + h * k4, x5 + h * k5, x6 + h * k6, x7 + h * k7,
+        x8 + h * k8, x9 + h * k9, x10 + h * k10, x11 + h * k11,
+        x12 + h * k12,
+    )
+    # stage 4
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(t1, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp + j01 * wq + j02 * wr
+    h1 = j10 * wp + j11 * wq + j12 * wr
+    h2 = j20 * wp + j21 * wq + j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0 + i01 * m1 + i02 * m2
+    k11 = i10 * m0 + i11 * m1 + i12 * m2
+    k12 = i20 * m0 + i21 * m1 + i22 * m2
+    S0 += vx
+    S1 += vy
+    S2 += vz
+    S3 += k3
+    S4 += k4
+    S5 += k5
+    S6 += k6
+    S7 += k7
+    S8 += k8
+    S9 += k9
+    S10 += k10
+    S11 += k11
+    S12 += k12
     h6 = h / 6.0
     qw = x6 + h6 * S6
     qx = x7 + h6 * S7

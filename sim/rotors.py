@@ -156,6 +156,8 @@ class QuadRotors:
         self._wc = tuple(v for (rx, ry, _rz), kq in zip(self._pos, self._kq, strict=True) for v in (ry, rx, kq))
         self._lag_h: object = _UNSET  # the last step dt [s] and its lag factor exp(-dt/tau_m) (None: no lag)
         self._lag_a: float | None = None
+        self._last_in: Sequence[float] | None = None  # the last commands stepped with, and their steady thrusts [N]
+        self._targets = (0.0, 0.0, 0.0, 0.0)
         cmds = (0.0, 0.0, 0.0, 0.0) if commands is None else self._saturate(commands)
         self._commands = cmds
         self._thrusts = tuple(params.max_thrust * params.thrust_fraction(x) for x in cmds)
@@ -215,6 +217,22 @@ class QuadRotors:
         """
         if dt != self._lag_h:  # a new step size (the emulator's is fixed): validated once, its lag factor cached
             self._set_step(dt)
+        last = self._last_in
+        # the commands of the last step again (the autopilot's loops run every n_ctrl steps): a list or tuple equal
+        # by value gives the same steady thrusts
+        if last is not None and type(commands) is type(last) and commands == last:
+            T0, T1, T2, T3 = self._targets
+        else:
+            T0, T1, T2, T3 = self._set_commands(commands)
+        a = self._lag_a
+        if a is None:
+            self._thrusts = (T0, T1, T2, T3)
+            return
+        t0, t1, t2, t3 = self._thrusts
+        self._thrusts = (T0 + (t0 - T0) * a, T1 + (t1 - T1) * a, T2 + (t2 - T2) * a, T3 + (t3 - T3) * a)
+
+    def _set_commands(self, commands: Sequence[float]) -> tuple[float, float, float, float]:
+        """Saturate ``commands`` and keep them, with their steady thrusts [N] (returned), for the next steps."""
         try:
             c0, c1, c2, c3 = commands
             x0, x1, x2, x3 = float(c0), float(c1), float(c2), float(c3)
@@ -237,12 +255,11 @@ class QuadRotors:
         T1 = tmax * (f * x1 * x1 + g * x1)
         T2 = tmax * (f * x2 * x2 + g * x2)
         T3 = tmax * (f * x3 * x3 + g * x3)
-        a = self._lag_a
-        if a is None:
-            self._thrusts = (T0, T1, T2, T3)
-            return
-        t0, t1, t2, t3 = self._thrusts
-        self._thrusts = (T0 + (t0 - T0) * a, T1 + (t1 - T1) * a, T2 + (t2 - T2) * a, T3 + (t3 - T3) * a)
+        # compared with ==, by value (a copy: a caller may change its list in place); NaN never equals, so a
+        # non-finite command is always refused above. -0.0 == 0.0: both give the same thrust.
+        self._last_in = commands if type(commands) is tuple else (list(commands) if type(commands) is list else None)
+        self._targets = (T0, T1, T2, T3)
+        return self._targets
 
     def _set_step(self, dt: float) -> None:
         try:

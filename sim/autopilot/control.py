@@ -114,36 +114,56 @@ class Mixer:
 
     def mix(self, r: float, p: float, y: float, T: float) -> tuple[list[float], list[float]]:
         """Motor commands x_i [0..1] and relative thrusts u_i [0..1] for normalised r, p, y, T (saturated)."""
-        c = self._c
-        rp = [c[i][0] * r + c[i][1] * p for i in range(4)]
-        lo, hi = min(rp), max(rp)
+        (c00, c01, c02, c03), (c10, c11, c12, c13), (c20, c21, c22, c23), (c30, c31, c32, c33) = self._c
+        # the four motors written out: the same arithmetic, comparisons and tie order as min(), max() and the loops
+        rp0, rp1, rp2, rp3 = c00 * r + c01 * p, c10 * r + c11 * p, c20 * r + c21 * p, c30 * r + c31 * p
+        lo = rp0
+        if rp1 < lo:
+            lo = rp1
+        if rp2 < lo:
+            lo = rp2
+        if rp3 < lo:
+            lo = rp3
+        hi = rp0
+        if rp1 > hi:
+            hi = rp1
+        if rp2 > hi:
+            hi = rp2
+        if rp3 > hi:
+            hi = rp3
         span = hi - lo
         if span > 1.0:
             k = 1.0 / span
-            rp = [v * k for v in rp]
+            rp0, rp1, rp2, rp3 = rp0 * k, rp1 * k, rp2 * k, rp3 * k
             lo, hi = lo * k, hi * k
         # collective shift so that roll/pitch fit in [0, 1]
         if -lo > T:
             T = -lo
         elif 1.0 - hi < T:
             T = 1.0 - hi
-        base = [v + c[i][3] * T for i, v in enumerate(rp)]
+        b0, b1, b2, b3 = rp0 + c03 * T, rp1 + c13 * T, rp2 + c23 * T, rp3 + c33 * T
         # yaw gets the largest fraction that keeps every motor in range
         k = 1.0
-        for i in range(4):
-            d = c[i][2] * y
-            if d > 0.0 and base[i] + d > 1.0:
-                k = min(k, (1.0 - base[i]) / d)
-            elif d < 0.0 and base[i] + d < 0.0:
-                k = min(k, -base[i] / d)
+        for base, cy in ((b0, c02), (b1, c12), (b2, c22), (b3, c32)):
+            d = cy * y
+            if d > 0.0 and base + d > 1.0:
+                k = min(k, (1.0 - base) / d)
+            elif d < 0.0 and base + d < 0.0:
+                k = min(k, -base / d)
         k = max(k, 0.0)
-        u = [min(1.0, max(0.0, base[i] + c[i][2] * y * k)) for i in range(4)]
+        u = [_unit(b0 + c02 * y * k), _unit(b1 + c12 * y * k), _unit(b2 + c22 * y * k), _unit(b3 + c32 * y * k)]
         f = self._f
         if f <= 1e-9:
             return u, u
         b = 1.0 - f
         x = [2.0 * v / (b + math.sqrt(b * b + 4.0 * f * v)) if v > 0.0 else 0.0 for v in u]
         return x, u
+
+
+def _unit(v: float) -> float:
+    """``min(1.0, max(0.0, v))``, as those builtins compare (NaN and −0.0 give 0.0)."""
+    v = v if v > 0.0 else 0.0
+    return v if v < 1.0 else 1.0
 
 
 def _rise_time(kp: float, ki: float, J: float, tau_m: float, dt: float, n_ctrl: int, step: float = 0.2) -> float:
@@ -308,18 +328,25 @@ class RateController:
                     x = line.popleft()
                 delayed.append(x)
             sp = (delayed[0], delayed[1], delayed[2])
-        out = []
         h = self.hc
-        for a, s, w in zip(self.axes, sp, rates, strict=True):
-            e = s - w
-            if integrate:
-                a.integ += a.ki * e * h
-                if a.integ > a.limit:
-                    a.integ = a.limit
-                elif a.integ < -a.limit:
-                    a.integ = -a.limit
-            out.append(a.kp * e + a.integ)
-        return (out[0], out[1], out[2])
+        a0, a1, a2 = self.axes
+        s0, s1, s2 = sp
+        w0, w1, w2 = rates
+        e0, e1, e2 = s0 - w0, s1 - w1, s2 - w2
+        if integrate:  # the three axes written out (the same arithmetic as a loop over them)
+            a0.integ = _clamp(a0.integ + a0.ki * e0 * h, a0.limit)
+            a1.integ = _clamp(a1.integ + a1.ki * e1 * h, a1.limit)
+            a2.integ = _clamp(a2.integ + a2.ki * e2 * h, a2.limit)
+        return (a0.kp * e0 + a0.integ, a1.kp * e1 + a1.integ, a2.kp * e2 + a2.integ)
+
+
+def _clamp(x: float, limit: float) -> float:
+    """``x`` limited to [−limit, limit] (an integrator's anti-windup)."""
+    if x > limit:
+        return limit
+    if x < -limit:
+        return -limit
+    return x
 
 
 class AttitudeController:

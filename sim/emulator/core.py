@@ -37,8 +37,9 @@ __all__ = ["LinkSide", "Plant", "Vehicle"]
 class LinkSide(Protocol):
     """What the vehicle asks of a link side at each event (see the module docstring)."""
 
-    def emit_due(self, t: float) -> None:
-        """Send everything due at simulated time ``t`` [s]."""
+    def emit_due(self, t: float) -> float | None:
+        """Send everything due at simulated time ``t`` [s]; returns :meth:`next_due` after it if the side knows it
+        without another look (None: the vehicle asks :meth:`next_due`)."""
 
     def next_due(self) -> float:
         """Simulated time [s] of the side's next emission (``inf``: none)."""
@@ -197,9 +198,18 @@ class Vehicle:
         while q and q[0][0] <= t:
             _, _, fn = heapq.heappop(q)
             fn()
+        nxt = math.inf
         for side in self.sides:
-            side.emit_due(t)
-        self.recompute_next()
+            due = side.emit_due(t)
+            if due is None:
+                due = side.next_due()
+            if due < nxt:
+                nxt = due
+        if q and q[0][0] < nxt:  # what the sides scheduled too (a frame a fault delays)
+            nxt = q[0][0]
+        if self.ap.texts:
+            nxt = t
+        self._next_event = nxt
 
     def recompute_next(self) -> None:
         """Recompute when the next event is due (after a side changed its streams, or the autopilot has text)."""

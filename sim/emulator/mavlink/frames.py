@@ -68,7 +68,7 @@ class _Plan:
         for i, n in self.order:
             v = args[i]
             if n:
-                vals.extend(v[k] for k in range(n))  # exactly n elements, as the generated pack indexes them
+                vals.extend(v[:n])  # its first n elements, as the generated pack indexes them (fewer: struct.error)
             else:
                 vals.append(v)
         return self.pack(*vals)

@@ -8,6 +8,7 @@ It drives the :class:`~sim.emulator.core.Vehicle` as a :class:`~sim.emulator.cor
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Callable
 from typing import Any
@@ -105,9 +106,11 @@ class MavlinkSide:
         self.links.close()
 
     # ------------------------------------------------------------------ the vehicle's link side
-    def emit_due(self, t: float) -> None:
-        """Every stream due at ``t`` [s] on every link, then the autopilot's texts."""
+    def emit_due(self, t: float) -> float:
+        """Every stream due at ``t`` [s] on every link, then the autopilot's texts; returns :meth:`next_due`."""
         telemetry = self.telemetry
+        jitter = telemetry.jitter
+        nxt = math.inf
         for link in self.links.all():
             for name, st in list(link.streams.items()):
                 if st.next_t <= t:
@@ -116,11 +119,14 @@ class MavlinkSide:
                     # ATTITUDE at 1 kHz, 2 ms) goes out at the next step, after this one: messages bunch, as a
                     # real autopilot's queue does, instead of vanishing (29 % were dropped: 708 of 1000 Hz).
                     # Further behind (the stream was just asked for, or simulated time jumped): from now on.
-                    if st.next_t <= t - st.interval - telemetry.jitter:
+                    if st.next_t <= t - st.interval - jitter:
                         st.next_t = t + st.interval
                     telemetry._emit(link, name)
+                if st.next_t < nxt:
+                    nxt = st.next_t
         self.events.poll()
         self.links.drain_texts()
+        return nxt
 
     def next_due(self) -> float:
         nxt = float("inf")
