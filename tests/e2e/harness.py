@@ -28,7 +28,7 @@ import math
 import os
 import socket
 import sys
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -471,17 +471,34 @@ def speed(s: dict[str, float]) -> float:
 
 
 # ------------------------------------------------------------------------------------------------ the app
-async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0) -> tuple[int, dict, str]:
-    """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr)."""
+async def fly_subprocess(argv: Sequence[str], log_dir: Path, timeout: float = 300.0,
+                         stop: Awaitable[Any] | None = None) -> tuple[int, dict, str]:
+    """Run ``offboard fly ARGV`` as its own process (as on a companion computer); (exit code, summary, stderr).
+
+    ``stop``: once it is done (e.g. :meth:`Truth.until_time` past what the test measures) the app gets SIGTERM and
+    leaves as on Ctrl-C (exit 0, "interrupted (SIGTERM)"); a flight that ends first cancels it."""
     summary = log_dir / "summary.json"
     proc = await spawn_module("offboard.cli", ["fly", *lockstep_app_args(argv), "--log-dir", str(log_dir),
                                                "--no-status", "--summary-json", str(summary)], cwd=ROOT)
+
+    async def stopper() -> None:
+        assert stop is not None
+        await stop
+        proc.terminate()
+
+    stopping = asyncio.ensure_future(stopper()) if stop is not None else None
     try:
         _, err = await asyncio.wait_for(proc.communicate(), timeout)
     except TimeoutError:
         proc.kill()
         await proc.wait()
         raise
+    finally:
+        if stopping is not None:
+            if not stopping.done():
+                stopping.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await stopping
     doc = json.loads(summary.read_text()) if summary.exists() else {}
     return int(proc.returncode or 0), doc, err.decode()
 

@@ -72,6 +72,7 @@ _PULSE = tomllib.loads((ROOT / WORLD).read_text())["tool_wrench"][0]
 PULSE_START, PULSE_LENGTH = float(_PULSE["start"]), float(_PULSE["duration"])  # s of simulated time, s
 PULSE_TORQUE = float(_PULSE["torque_body"][0])  # N m about the body x axis (roll)
 WINDOW = (PULSE_START, PULSE_START + 3.0)  # s of simulated time of the peak roll (0.15-0.5 s after the edges)
+STOP_AFTER_WINDOW = 0.05  # s of simulated time the flight goes on past WINDOW before the app is stopped
 SPEEDUP = 2  # the app keeps up on a loaded 2-core machine (at 3 it fell behind there: stale telemetry)
 EMULATOR_TICK = 0.004  # s of wall time between two looks of the emulator at its links (sim/emulator/config.py tick_s)
 AP_PERIOD = 0.002  # s, the emulated autopilot's loop (--rate-loop-hz 500)
@@ -280,13 +281,19 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     async with start_vehicle(*IDEAL, "--truth-rate", "200", *px4,  # paper-like: the ideal world
                               "--vehicle", vehicle, "--world", WORLD, *emulator_args) as emu:
         truth = await Truth.open(emu.truth_url)
+        # Every figure of these tests is taken up to the window's end (the truth's peak, the .tlog's sample
+        # instants, the CSV's edges): the app is stopped there (SIGTERM, as Ctrl-C: exit 0) instead of flying the
+        # task's last 4 s of hold and hover, a quarter of each flight. In lockstep what came before is the same
+        # bit for bit.
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/e2e/worlds/hold_attitude.toml",
              "--arm", "--output", output, "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
              "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}",
-             *(("--zenoh", ep) if output == "torque" else ()), *app_args], d)
+             *(("--zenoh", ep) if output == "torque" else ()), *app_args], d,
+            stop=truth.until_time(WINDOW[1] + STOP_AFTER_WINDOW, timeout=300.0))
         truth.close()
     assert code == 0, summary.get("exit_reason", err[-2000:])
+    assert summary.get("exit_reason") == "interrupted (SIGTERM)", summary.get("exit_reason", err[-2000:])
     step_start = min((t for t, phase in summary.get("phases", []) if phase == "step"), default=math.inf)
     assert step_start < PULSE_START - 1.0, f"the hold began at {step_start} s, too late for the pulse at {PULSE_START}"
     t = np.array([s.t for s in truth.samples])
@@ -295,6 +302,9 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     assert window.sum() > 0.9 * 200 * (WINDOW[1] - WINDOW[0])  # the truth covered the window
     (tlog,) = d.glob("*.tlog")
     (log,) = d.glob("flight-*.csv")
+    with log.open() as f:
+        last = max(float(r["t"]) for r in csv.DictReader(f))
+    assert last >= WINDOW[1], f"the app's loop ended at {last} s, before the window's end {WINDOW[1]} s"
     return float(np.max(np.abs(roll[window]))), tlog, log
 
 
