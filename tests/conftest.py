@@ -44,6 +44,7 @@ def _workers(config: pytest.Config) -> int:
     return int(workerinput["workercount"]) if workerinput else 1
 
 
+@pytest.hookimpl(trylast=True)  # after ``-m`` / ``-k`` deselected: the lanes are those of the tests that run
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
     """The pool's order (:func:`tests.durations.order`); every ``wall_time`` mark says why the test cannot run in
     lockstep (tests/suite.py runs those beside the lockstep pool)."""
