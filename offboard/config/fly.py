@@ -23,7 +23,7 @@ import re
 import sys
 import tomllib
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -153,6 +153,10 @@ class TaskConfig:
     climb_speed, land_speed : float
         Reference speeds [m/s].
     slide : SlideParams
+    slide_torque : SlideParams or None
+        The slide's values on ``--output torque`` and ``--output motors`` (``[slide_torque]``: keys over
+        ``[slide]``), which go straight into PX4's allocator or motors with no rate loop to damp the tip's impact;
+        None: ``slide`` on every path. :func:`build_config` puts it in ``slide`` for those outputs.
     gains : PositionGains
     steps : sequence of (t [s], (Δφ, Δθ, Δψ) [rad])
         Step task: attitude offsets from the hover attitude, at times after the hover point.
@@ -177,6 +181,7 @@ class TaskConfig:
     climb_speed: float = 1.0
     land_speed: float = 0.5
     slide: SlideParams = field(default_factory=SlideParams)
+    slide_torque: SlideParams | None = None
     gains: PositionGains = field(default_factory=PositionGains)
     steps: tuple[tuple[float, Vec3], ...] = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)),
                                              (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
@@ -603,6 +608,8 @@ def build_config(ns: argparse.Namespace) -> FlyConfig:
     options = _options_config(ns)
     _check_observer_flags(ns, options)
     _check_task_output(task, options)
+    if task.slide_torque is not None and options.output in ("torque", "motors"):
+        task = replace(task, slide=task.slide_torque)
     return FlyConfig(str(vehicle_path), airframe, desired, task, link, options, tuple(sources))
 
 
@@ -652,6 +659,9 @@ def _task_config(ns: argparse.Namespace, sources: list[str]) -> TaskConfig:
     _apply_task_flags(ns, ttable)
     for key, toml_key, cls in _TASK_PARTS:
         ttable[key] = _dataclass_from(cls, parts[toml_key], f"{tpath} [{toml_key}]")
+    over = parts.get("slide_torque") or {}
+    if over:  # keys over [slide] on the paths straight into PX4's allocator or motors
+        ttable["slide_torque"] = _dataclass_from(SlideParams, {**parts["slide"], **over}, f"{tpath} [slide_torque]")
     return _dataclass_from(TaskConfig, ttable, f"{tpath} [task]")
 
 
@@ -671,6 +681,7 @@ def _read_task_file(
     sources.append(str(tpath))
     ttable = dict(_table(tdata, "task", tpath))
     parts = {toml_key: dict(_table(tdata, toml_key, tpath)) for _, toml_key, _ in _TASK_PARTS}
+    parts["slide_torque"] = dict(_table(tdata, "slide_torque", tpath))
     if ns.task and ttable.get("kind", ns.task) != ns.task:
         raise ParameterError(f"{tpath} is a {ttable['kind']!r} task but --task {ns.task} was given")
     return ttable, parts

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 from typing import ClassVar
 
 from offboard.physics.params import ParameterError
-from offboard.physics.rotations import Vec3, rotation_matrix
+from offboard.physics.rotations import Vec3, euler_rate_matrix, rotation_matrix
 from offboard.tasks.base import ReachParams, TaskInput, TaskOutput, _Reach
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.position_loop import PositionLoop
@@ -70,6 +70,14 @@ class SlideParams:
     pitch_integral : float
         Gain [1/s] of the integral that shifts η*_θ until the body's pitch matches the speed loop's demand
         (removes the steady tilt the contact torque gives the compliant body).
+    contact_damping : float
+        c [1/s], in [0, 100]: rotational damping injected through the law's port in contact (push, slide, stop),
+        z_τ = −c η̇ on roll and pitch: the desired body's damping there becomes K̄_R + c N, and the port only takes
+        energy out (z_τ · η̇ ≤ 0). The tip's impact and its bounces give the body a rate faster than the wrench
+        reaches the law (sensor period, rotor lag; beyond the rotors' authority at an impact), and the desired
+        body, N ≫ J, keeps that rate for N / K̄_R seconds: 0.13 s at N = I, K̄_R = 8, a 0.1–0.2 rad swing that
+        tilts the push into the speed bound. A rate loop between the law and the rotors damps it on its own
+        (``--output rates``); straight into the allocator nothing does. 0 (the default): none.
     """
 
     ceiling_height: float = 1.5
@@ -92,6 +100,7 @@ class SlideParams:
     speed_filter: float = 0.3
     overrun: float = 0.2
     stop_lead: float = 0.5
+    contact_damping: float = 0.0
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -123,6 +132,7 @@ class SlideParams:
         chk("overrun", 0.01, 10.0)
         chk("stop_lead", 0.0, 5.0)
         chk("pitch_integral", 0.0, 50.0)
+        chk("contact_damping", 0.0, 100.0)
         d = tuple(float(x) for x in self.tool_offset)
         if len(d) != 3 or not all(math.isfinite(x) for x in d):
             raise ParameterError(f"slide task tool_offset must be 3 finite numbers [m], got {self.tool_offset!r}")
@@ -473,7 +483,14 @@ class SlideTask:
         assert self.yaw is not None
         target = (st.x_start + (self.slid if self.phase != "slide" else inp.position[0] - st.x_start),
                   st.y_hold, inp.position[2])
-        return self._out(rho, (phi, theta, self.yaw), target, contact)
+        out = self._out(rho, (phi, theta, self.yaw), target, contact)
+        if p.contact_damping > 0.0 and inp.rates is not None:
+            # z_τ = −c η̇ on roll and pitch (η̇ = T(η) ω): damping through the port, which only takes energy out
+            tm = euler_rate_matrix(inp.euler)
+            w = inp.rates
+            ed = [tm[i][0] * w[0] + tm[i][1] * w[1] + tm[i][2] * w[2] for i in range(2)]
+            out = replace(out, z=(rho, -p.contact_damping * ed[0], -p.contact_damping * ed[1], 0.0))
+        return out
 
     def _abort(self, inp: TaskInput, reason: str) -> TaskOutput:
         """Hold the point at the approach height above the vehicle, done with ``reason``."""

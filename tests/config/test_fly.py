@@ -191,3 +191,20 @@ def test_config_show_prints_the_observer_options(capsys):
     assert (o["observer_bandwidth"], o["observer_bandwidth_torque"], o["observer_calibration"]) == (20.0, 50.0, 2.0)
     assert cli_main(["config", "show", "--wrench", "observer", "--observer-bandwidth", "200"]) == 2
     assert "observer_bandwidth must be in [0.5, 100] rad/s, got 200" in capsys.readouterr().err
+
+
+def test_slide_torque_table_applies_on_the_paths_into_px4s_allocator_only():
+    """config/tasks/slide.toml's [slide_torque]: its keys over [slide] on --output torque and motors, not rates."""
+    rates = cfgmod.build_config(_ns("--task", "slide")).task
+    for out in ("torque", "motors"):
+        direct = cfgmod.build_config(_ns("--task", "slide", "--output", out)).task
+        assert direct.slide.approach_speed == 0.07 and direct.slide.contact_damping == 10.0, out
+        assert direct.slide.push_thrust == rates.slide.push_thrust  # the keys it does not name stay [slide]'s
+    assert rates.slide.approach_speed == 0.15 and rates.slide.contact_damping == 0.0
+
+
+def test_slide_torque_table_with_an_unknown_key_is_refused_naming_it(tmp_path):
+    f = tmp_path / "slide.toml"
+    f.write_text('[task]\nkind = "slide"\n[slide_torque]\napproach_sped = 0.1\n')
+    with pytest.raises(ParameterError, match=r"\[slide_torque\]: unknown key\(s\) approach_sped"):
+        cfgmod.build_config(_ns("--task", "slide", "--task-file", str(f)))
