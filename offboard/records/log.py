@@ -65,15 +65,16 @@ class TlogWriter:
         self._due = local_clock() + FLUSH_S
         self.frames = 0
 
-    def write(self, frame: bytes) -> None:
-        """Record one frame (sent or received)."""
+    def write(self, frame: bytes, local: float | None = None) -> None:
+        """Record one frame (sent or received); ``local``: the local clock [s] read just now by the caller (the time
+        a received message is handled), else read here, for the block write's due time."""
         if self._fh is None or not frame:
             return
         block = self._block
         block.append(_TS.pack(int(self._clock() * 1e6)))
         block.append(frame)
         self.frames += 1
-        if len(block) >= 2 * BLOCK_ITEMS or self._local() >= self._due:
+        if len(block) >= 2 * BLOCK_ITEMS or (self._local() if local is None else local) >= self._due:
             self.flush()
 
     def flush(self) -> None:

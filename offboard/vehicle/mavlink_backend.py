@@ -137,7 +137,7 @@ class MavlinkBackend:
         self._sink = sink
         link = self.cfg.link
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog")
+        self.tlog = TlogWriter(Path(self.cfg.options.log_dir) / f"flight-{stamp}.tlog", local_clock=self._local)
         self.conn = conn = await open_mavlink(link.url, link.sysid, link.compid, self._on_message,
                                               dialect_name=self.dialect_name)
         if link.signing_key:
@@ -250,7 +250,7 @@ class MavlinkBackend:
         if self.tlog is not None:
             buf = msg.get_msgbuf()
             if buf:
-                self.tlog.write(bytes(buf))
+                self.tlog.write(bytes(buf), local)
         link, sink = self.link, self._sink
         if link is None or sink is None:
             return
