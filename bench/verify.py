@@ -35,11 +35,11 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from offboard.cli.verify import _config, _parser  # noqa: E402
+from offboard.cli.verify import _config, _parser, verify_csv  # noqa: E402
 from offboard.verification.analysis import verify  # noqa: E402
 from offboard.verification.fit import ThrustPlant  # noqa: E402
 from offboard.verification.record import load_csv, truth_latency, with_truth  # noqa: E402
-from tests.e2e.harness import Truth, lockstep_app_args, start_vehicle  # noqa: E402
+from tests.e2e.harness import ZENOH_PX4, Truth, lockstep_app_args, start_vehicle, zenoh_endpoint  # noqa: E402
 from tests.prefork import spawn_module  # noqa: E402
 
 KP = "16,16,4"
@@ -52,11 +52,18 @@ def desired(n: float, md: float) -> list[str]:
             "--damping-thrust", f"{2.0 * md}"]
 
 
+ZENOH = "@zenoh"  # in a case's emulator and app args: this flight's own Zenoh endpoint (tests/e2e/harness.py)
+
+
 async def flight(name: str, out: Path, emu_args: list[str], app_args: list[str]) -> dict[str, Any]:
-    """One ``offboard verify`` flight; its report, the truth-implied figures and their containment."""
+    """One ``offboard verify`` flight; its report, the truth-implied figures and their containment. The truth is
+    kept beside the CSV (``truth.npz``: t [s], ZYX Euler [rad], NED velocity [m/s]) for ``--refit``."""
     d = out / name
     d.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
+    ep = zenoh_endpoint()
+    emu_args = [ep if a == ZENOH else a for a in emu_args]
+    app_args = [ep if a == ZENOH else a for a in app_args]
     async with start_vehicle(*emu_args, "--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
         argv = lockstep_app_args(["--connect", emu.api_url, *app_args])
@@ -64,31 +71,66 @@ async def flight(name: str, out: Path, emu_args: list[str], app_args: list[str])
                                                    "--json"], cwd=ROOT)
         stdout, stderr = await proc.communicate()
         truth.close()
-    res: dict[str, Any] = {"name": name, "code": proc.returncode, "wall_s": round(time.time() - t0, 1)}
+    res: dict[str, Any] = {"name": name, "code": proc.returncode, "wall_s": round(time.time() - t0, 1),
+                           "app_args": app_args}
+    csvs = sorted(d.glob("*.csv"))
+    res["csv"] = str(csvs[-1]) if csvs else None
+    if res["csv"] and truth.samples:
+        np.savez_compressed(d / "truth.npz", t=np.array([s.t for s in truth.samples]),
+                            euler=np.array([Truth.euler(s) for s in truth.samples]),
+                            velocity=np.array([s.velocity for s in truth.samples]))
+        res["truth_file"] = str(d / "truth.npz")
     try:
         rep = json.loads(stdout)
     except json.JSONDecodeError:
         res["error"] = stderr.decode()[-1500:]
         return res
+    _results(res, rep)
+    return res
+
+
+def _results(res: dict[str, Any], rep: dict[str, Any]) -> None:
+    """Fill ``res`` from a report and, with a truth file, the truth-implied figures."""
     res["report"] = {q["name"]: {"ratio": q["ratio"], "interval": q["ratio_interval"]} for q in rep["quantities"]}
     res["problems"] = rep["problems"]
+    res["exit"] = rep["exit_code"]
+    res["loop"] = rep.get("loop")
     res["raw"] = rep
-    if rep.get("csv") and truth.samples:
-        ns = _parser().parse_args([a for a in app_args if a != "--lockstep"])
-        cfg = _config(ns)
-        af = cfg.airframe
-        record = load_csv(rep["csv"])
-        t = np.array([s.t for s in truth.samples])
-        eul = np.array([Truth.euler(s) for s in truth.samples])
-        vel = np.array([s.velocity for s in truth.samples])
-        lat = truth_latency(record, t, eul, vel)
-        v = verify(with_truth(record, t, eul, vel, lat), cfg.desired, af.mass,
-                   ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
-        res["truth_latency_s"] = lat
-        res["truth"] = {q.name: q.ratio for q in v.quantities}
-        res["contained"] = {k: bool(r["interval"][0] <= res["truth"][k] <= r["interval"][1])
-                            for k, r in res["report"].items() if k in res["truth"]}
-    return res
+    tf = res.get("truth_file")
+    if not (rep.get("csv") and tf and Path(tf).is_file()):
+        return
+    ns = _parser().parse_args([a for a in res["app_args"] if a != "--lockstep"])
+    cfg = _config(ns)
+    af = cfg.airframe
+    record = load_csv(rep["csv"])
+    tr = np.load(tf)
+    t, eul, vel = tr["t"], tr["euler"], tr["velocity"]
+    lat = truth_latency(record, t, eul, vel)
+    v = verify(with_truth(record, t, eul, vel, lat), cfg.desired, af.mass,
+               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
+    res["truth_latency_s"] = lat
+    res["truth"] = {q.name: q.ratio for q in v.quantities}
+    res["truth_problems"] = v.problems
+    res["contained"] = {k: bool(r["interval"][0] <= res["truth"][k] <= r["interval"][1])
+                        for k, r in res["report"].items() if k in res["truth"]}
+
+
+def refit(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The flights of an earlier run (their CSVs and truth files) fitted again with this code."""
+    out = []
+    for r in results:
+        r = {k: v for k, v in r.items() if k not in ("report", "truth", "contained", "raw")}
+        if not r.get("csv") or not Path(r["csv"]).is_file():
+            out.append(r)
+            continue
+        ns = _parser().parse_args([*[a for a in r["app_args"] if a != "--lockstep"], "--from-csv", r["csv"]])
+        v = verify_csv(r["csv"], _config(ns), ns.tolerance)
+        rep = v.as_dict()
+        rep["csv"] = r["csv"]
+        _results(r, rep)
+        out.append(r)
+        print(json.dumps({k: v for k, v in r.items() if k != "raw"}, default=str), flush=True)
+    return out
 
 
 def misconfigured_vehicle(src: Path, factor: float, dst: Path) -> Path:
@@ -103,7 +145,13 @@ def misconfigured_vehicle(src: Path, factor: float, dst: Path) -> Path:
     return dst
 
 
-def cases(parts: list[str], seeds: int, work: Path, short: bool = False) -> list[tuple[str, list[str], list[str]]]:
+TORQUE_APP = ["--output", "torque", "--zenoh", ZENOH, "--motor-lead", "100"]
+
+
+def cases(parts: list[str], seeds: int, work: Path, short: bool = False, real_windows: tuple[int, int] = (2, 4),
+          ) -> list[tuple[str, list[str], list[str]]]:
+    """(name, emulator args, app args) of every flight of ``parts``; ``real_windows``: (--repeats, --thrust-pairs)
+    of the realistic flights."""
     out: list[tuple[str, list[str], list[str]]] = []
     brief = ["--repeats", "1", "--thrust-pairs", "2"] if short else []
     if "ideal" in parts:
@@ -113,6 +161,10 @@ def cases(parts: list[str], seeds: int, work: Path, short: bool = False) -> list
                 out.append((f"ideal-{rate}-N{n}-m{md}", ["--ideal"], ["--vehicle", IDEAL_VEHICLE, *desired(n, md),
                                                                      *fast]))
         out.append(("ideal-250-N1.0-m1.0-again", ["--ideal"], ["--vehicle", IDEAL_VEHICLE, *desired(1.0, 1.0)]))
+    if "torque" in parts:  # the ideal world's PX4 main over Zenoh: no rate loop between the law and the mixer
+        for n, md in ((0.3, 0.5), (1.0, 1.0), (3.0, 2.0)):
+            out.append((f"ideal-torque-N{n}-m{md}", ["--ideal", *ZENOH_PX4, "--zenoh", ZENOH],
+                        ["--vehicle", IDEAL_VEHICLE, *desired(n, md), *TORQUE_APP]))
     if "misconfig" in parts:
         wrong = misconfigured_vehicle(ROOT / IDEAL_VEHICLE, 1.3, work / "quad_x_ideal_J130.toml")
         act = ["--px4-version", "1.13"]
@@ -122,12 +174,14 @@ def cases(parts: list[str], seeds: int, work: Path, short: bool = False) -> list
                 out.append((f"misconfig-{tag}-{vtag}", emu, ["--vehicle", str(veh), *desired(1.0, 1.0), *out_args,
                                                              *brief]))
     if "realworld" in parts:
+        rw = brief or ["--repeats", str(real_windows[0]), "--thrust-pairs", str(real_windows[1])]
         for tag, emu, app in (("px4-rates", ["--autopilot", "px4"], []),
                               ("px4-actuator", ["--autopilot", "px4", "--px4-version", "1.13"],
                                ["--output", "actuator"]),
+                              ("px4main-torque", [*ZENOH_PX4, "--zenoh", ZENOH], TORQUE_APP),
                               ("ardupilot-rates", ["--autopilot", "ardupilot"], ["--set-guid-options"])):
             for seed in range(1, seeds + 1):
-                out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app, *brief]))
+                out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app, *rw]))
     return out
 
 
@@ -155,8 +209,22 @@ def table(results: list[dict[str, Any]]) -> str:
                 c += f" (truth {r['truth'][n]:.3f}{'' if r['contained'][n] else ' **out**'})"
             cells.append(c)
         inside, total = sum(r.get("contained", {}).values()), len(r.get("contained", {}))
-        lines.append(f"| {r['name']} | {r['code']} | " + " | ".join(cells) + f" | {inside}/{total} |")
+        code = r.get("exit", r.get("code"))
+        lines.append(f"| {r['name']} | {code} | " + " | ".join(cells) + f" | {inside}/{total} |")
     return "\n".join(lines)
+
+
+def coverage(results: list[dict[str, Any]]) -> str:
+    """Per path (the name less its seed): how many intervals contain the truth-implied value, rotation and thrust."""
+    by: dict[str, list[int]] = {}
+    for r in results:
+        path = r["name"].rsplit("-s", 1)[0]
+        c = by.setdefault(path, [0, 0, 0, 0])
+        for k, ok in r.get("contained", {}).items():
+            i = 2 if k.startswith("m_") else 0
+            c[i] += int(ok)
+            c[i + 1] += 1
+    return "\n".join(f"{p}: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}" for p, c in sorted(by.items()))
 
 
 async def main(argv: list[str] | None = None) -> int:
@@ -168,13 +236,24 @@ async def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short", action="store_true", help="misconfig and realworld with --repeats 1 --thrust-pairs 2")
     p.add_argument("--out", default=str(ROOT / "out" / "verify" / "bench.json"))
     p.add_argument("--table", nargs="*", default=None, help="print the markdown table of result files, fly nothing")
+    p.add_argument("--refit", nargs="*", default=None,
+                   help="fit the flights of these result files again with this code (CSVs, truth), fly nothing")
+    p.add_argument("--real-windows", default="2,4", help="--repeats,--thrust-pairs of the realistic flights")
     a = p.parse_args(argv)
     if a.table is not None:
         print(table([r for f in a.table for r in json.loads(Path(f).read_text())]))
         return 0
-    work = Path(tempfile.mkdtemp(prefix="verify-bench-"))
+    if a.refit is not None:
+        results = refit([r for f in a.refit for r in json.loads(Path(f).read_text())])
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(json.dumps(results, indent=1, default=str))
+        print(table(results))
+        print(coverage(results))
+        return 0
+    work = Path(tempfile.mkdtemp(prefix="verify-bench-", dir=ROOT / "out" / "verify"))
     only = [x for x in a.only.split(",") if x] or [""]
-    todo = [c for c in cases(a.parts.split(","), a.seeds, work, a.short) if any(o in c[0] for o in only)]
+    rw = tuple(int(x) for x in a.real_windows.split(","))
+    todo = [c for c in cases(a.parts.split(","), a.seeds, work, a.short, rw) if any(o in c[0] for o in only)]
     sem = asyncio.Semaphore(a.jobs)
     results: list[dict[str, Any]] = []
 
@@ -199,6 +278,7 @@ async def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(sorted(results, key=lambda r: r["name"]), indent=1, default=str))
     print(table(results))
+    print(coverage(results))
     print(f"wrote {out} ({len(results)} flights, work in {work})")
     return 0
 

@@ -6,9 +6,12 @@ in-flight parameter change, a record that stops before the task's end), fits eve
 (:mod:`offboard.verification.fit`) and compares with the desired body:
 N̂ = K_P/â₀, K̂_R = K_P â₁/â₀ per rotational axis (the gauge K̂_P = K_P, see the fit module), m̂_d = k̄_T/â and the
 thrust input's mass 1/b̂ along thrust (the law promises 1/b = m, the vehicle file's mass). Each comes with a 95 %
-interval from the jackknife over its axis's windows; the verdict is 0 when every ratio achieved / desired is
-within the tolerance, 3 when one is not, 2 when the record was refused — also when an interval spans the whole
-tolerance band and beyond (the record cannot decide).
+interval from the jackknife over its axis's windows. The model of every axis is the law's own loop: sampled
+once per cycle and held, acting after the dead time and through the lag that
+:mod:`offboard.verification.timing` measures from the record (reported per axis in :attr:`Verification.loop`,
+beside the continuous fit's figures, which leave that delay in the body). The verdict is 0 when every ratio
+achieved / desired is within the tolerance, 3 when one is not, 2 when the record was refused — also when an
+interval spans the whole tolerance band and beyond (the record cannot decide).
 """
 
 from __future__ import annotations
@@ -33,7 +36,9 @@ from offboard.verification.fit import (
     simulate_rotation,
     simulate_thrust,
 )
+from offboard.verification.loop import LoopTiming
 from offboard.verification.record import AXES, FlightRecord, StepWindow, directions, step_windows
+from offboard.verification.timing import rotation_timing, thrust_timing
 
 __all__ = ["EXIT_FAIL", "EXIT_OK", "EXIT_REFUSED", "Quantity", "Verification", "VerifyRules", "verify"]
 
@@ -138,6 +143,10 @@ class Verification:
     rules : VerifyRules
     gravity : float
         g [m/s²] of the vehicle file (the thrust offset is c − g).
+    loop : dict
+        Per axis fitted: the law's loop as measured (period, dead time, lag, τ [s]; the thrust axis: the held
+        velocity's mean age) and the ratios of the continuous fit, which leaves the loop's delay in the body
+        ("as flown").
     """
 
     exit_code: int
@@ -149,6 +158,7 @@ class Verification:
     curves: dict[str, dict[str, tuple[np.ndarray, ...]]] = field(default_factory=dict)
     rules: VerifyRules = field(default_factory=VerifyRules)
     gravity: float = 9.81
+    loop: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: verdict, quantities, fits, problems."""
@@ -166,9 +176,10 @@ class Verification:
                             EXIT_REFUSED: "refused: the record cannot support a fit"}[self.exit_code],
                 "tolerance": tol, "level": self.rules.level,
                 "quantities": [q.as_dict(tol) for q in self.quantities], "fits": fits,
-                "problems": self.problems, "notes": self.notes,
-                "method": "output error over the step windows (variable projection), delete-one-window jackknife "
-                          "intervals; gauge K_P and k_T as desired (docs/verify.md)"}
+                "problems": self.problems, "notes": self.notes, "loop": self.loop,
+                "method": "output error over the step windows of the law's sampled loop with its measured dead time "
+                          "and lag (variable projection), delete-one-window jackknife intervals; gauge K_P and k_T "
+                          "as desired (docs/verify.md)"}
 
 
 def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold: float, unit: str) -> list[str]:
@@ -225,9 +236,9 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
         return res
     for i, a in enumerate(AXES):
         if wins[a]:
-            _rotation(res, a, i, [w.window for w in wins[a]], desired, rules)
+            _rotation(res, a, i, record, wins[a], desired, rules)
     if wins["thrust"]:
-        _thrust(res, [w.window for w in wins["thrust"]], desired, mass, plant, rules)
+        _thrust(res, record, wins["thrust"], desired, mass, plant, rules)
     tol = rules.tolerance
     for q in res.quantities:  # an interval over the whole tolerance band and beyond: no verdict either way
         lo, hi = q.ratio_interval
@@ -242,17 +253,33 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
     return res
 
 
-def _rotation(res: Verification, axis: str, i: int, ws: list[Window], desired: DesiredPhysics,
-              rules: VerifyRules) -> None:
+def _period(ws: Sequence[Window]) -> float:
+    return float(np.median(np.concatenate([np.diff(w.t) for w in ws])))
+
+
+def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps: list[StepWindow],
+              desired: DesiredPhysics, rules: VerifyRules) -> None:
     n, kp, kr = (float(np.asarray(m)[i, i]) for m in (desired.inertia, desired.stiffness, desired.damping_rot))
     guess = (kp / n, kr / n)
+    ws = [w.window for w in steps]
     try:
-        fit = fit_rotation(ws, guess)
-        se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1)), kp), _rot_q(fit, kp),
-                           rules.level)
+        measured = rotation_timing(record, axis, steps)
+        timing = measured.timing if measured is not None else LoopTiming(_period(ws))
+        fit = fit_rotation(ws, guess, timing=timing)
+        se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1), timing=timing), kp),
+                           _rot_q(fit, kp), rules.level)
+        flown = _rot_q(fit_rotation(ws, guess), kp)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"{axis}: the fit failed ({exc})")
         return
+    res.loop[axis] = {"period_s": timing.period, "dead_time_s": timing.dead_time, "lag_s": timing.lag,
+                      "delay_s": timing.delay, "measured": measured is not None,
+                      "gain": measured.gain if measured is not None else None,
+                      "r_squared": measured.r_squared if measured is not None else None,
+                      "as_flown": {f"N_{axis}": flown[0] / n, f"K_R_{axis}": flown[1] / kr}}
+    if measured is None:
+        res.notes.append(f"{axis}: no rates or torque in the record to measure the loop's dead time and lag: the "
+                         "model is the law sampled and held only")
     est = _rot_q(fit, kp)
     ts = settling_time(fit.a0, fit.a1)
     for w in ws:
@@ -262,7 +289,7 @@ def _rotation(res: Verification, axis: str, i: int, ws: list[Window], desired: D
     res.rotation[axis] = fit
     res.quantities.append(Quantity(f"N_{axis}", "kg m^2", n, est[0], est[0] - hw[0], est[0] + hw[0]))
     res.quantities.append(Quantity(f"K_R_{axis}", "N m s/rad", kr, est[1], est[1] - hw[1], est[1] + hw[1]))
-    want = simulate_rotation(ws, *guess)
+    want = simulate_rotation(ws, *guess, timing=timing)
     res.curves[axis] = {w: (*fit.curves[w], want[w]) for w in fit.windows}
     del se
 
@@ -272,14 +299,17 @@ def _rot_q(fit: AxisFit, kp: float) -> np.ndarray:
     return np.array([kp / fit.a0, kp * fit.a1 / fit.a0])
 
 
-def _thrust(res: Verification, ws: list[Window], desired: DesiredPhysics, mass: float, plant: ThrustPlant,
-            rules: VerifyRules) -> None:
+def _thrust(res: Verification, record: FlightRecord, steps: list[StepWindow], desired: DesiredPhysics,
+            mass: float, plant: ThrustPlant, rules: VerifyRules) -> None:
     kt, md = desired.damping_thrust, desired.mass
     guess = kt / md
+    ws = [w.window for w in steps]
     try:
-        fit = fit_thrust(ws, guess, plant)
-        _, hw = jackknife(ws, lambda sub: _thrust_q(fit_thrust(sub, fit.a, plant), kt), _thrust_q(fit, kt),
-                          rules.level)
+        timing = thrust_timing(record, steps) or LoopTiming(_period(ws))
+        fit = fit_thrust(ws, guess, plant, timing=timing)
+        _, hw = jackknife(ws, lambda sub: _thrust_q(fit_thrust(sub, fit.a, plant, timing=timing), kt),
+                          _thrust_q(fit, kt), rules.level)
+        flown = _thrust_q(fit_thrust(ws, guess, plant), kt)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"thrust: the fit failed ({exc})")
         return
@@ -289,9 +319,11 @@ def _thrust(res: Verification, ws: list[Window], desired: DesiredPhysics, mass: 
                             "did not move the vehicle along thrust as a force would")
         return
     res.thrust = fit
+    res.loop["thrust"] = {"period_s": timing.period, "velocity_age_s": timing.dead_time,
+                          "as_flown": {"m_d": flown[0] / md, "m_thrust": flown[1] / mass}}
     res.quantities.append(Quantity("m_d", "kg", md, est[0], est[0] - hw[0], est[0] + hw[0]))
     res.quantities.append(Quantity("m_thrust", "kg", mass, est[1], est[1] - hw[1], est[1] + hw[1]))
-    want = simulate_thrust(ws, guess, plant)
+    want = simulate_thrust(ws, guess, plant, timing=timing)
     res.curves["thrust"] = {w: (*fit.curves[w], want[w]) for w in fit.windows}
 
 

@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg, optimize, signal, stats
 
+from offboard.verification.loop import LoopTiming, SampledLoop
+
 __all__ = ["AxisFit", "ThrustFit", "Window", "fit_rotation", "fit_thrust", "jackknife", "simulate_rotation",
            "simulate_thrust"]
 
@@ -230,8 +232,11 @@ def _grids(windows: Sequence[Window], dt: float) -> _Grids:
 
 
 def _rot_columns(a0: float, a1: float, grids: _Grids, dt: float, delay: float = 0.0,
-                 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per window: the known part (η* forced response) and the columns [β, η₀, η̇₀] at the record's times."""
+                 timing: LoopTiming | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per window: the known part (η* forced response) and the columns [β, η₀, η̇₀] at the record's times; with
+    ``timing`` those of the law's sampled, delayed loop (:mod:`offboard.verification.loop`)."""
+    if timing is not None:
+        return _rot_columns_sampled(a0, a1, grids, timing)
     sys_ = _rot_system(a0, a1, dt)
     b = np.array([0.0, a0])
     known, cols = [], []
@@ -244,6 +249,26 @@ def _rot_columns(a0: float, a1: float, grids: _Grids, dt: float, delay: float = 
         tm = w.t - delay  # the measurement at t is the body at t − δ
         known.append(np.interp(tm, g, yk))
         cols.append(np.column_stack([np.interp(tm, g, c) for c in (yb, ye, yv)]))
+    return known, cols
+
+
+def _rot_columns_sampled(a0: float, a1: float, grids: _Grids, timing: LoopTiming,
+                         ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """:func:`_rot_columns` of N η̈ = u_k held, u_k = −K̄_R η̇_k − K_P (η_k − η*_k − β) acting after the loop's
+    dead time and lag; each window started from a settled hold (its pending outputs those of its first state)."""
+    loop = SampledLoop(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0]), np.array([a0, a1]), timing)
+    count = max(g.size for _, g, _ in grids)
+    loop.markov(count)
+    known, cols = [], []
+    for w, g, u in grids:
+        k = g.size
+        r = u[:, 0]
+        yk = loop.forced(a0 * r, k) + loop.free(loop.initial(np.zeros(2), a0 * r[0]), k)
+        yb = loop.forced(np.full(k, a0), k) + loop.free(loop.initial(np.zeros(2), a0), k)
+        ye = loop.free(loop.initial(np.array([1.0, 0.0]), 0.0), k)
+        yv = loop.free(loop.initial(np.array([0.0, 1.0]), 0.0), k)
+        known.append(np.interp(w.t, g, yk))
+        cols.append(np.column_stack([np.interp(w.t, g, c) for c in (yb, ye, yv)]))
     return known, cols
 
 
@@ -290,7 +315,8 @@ def _r_squared(ys: Sequence[np.ndarray], res: np.ndarray) -> float:
     return 1.0 - float(np.sum(res * res)) / var if var > 0.0 else math.nan
 
 
-def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: float = 0.0) -> AxisFit:
+def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: float = 0.0,
+                 timing: LoopTiming | None = None) -> AxisFit:
     """Fit (a₀, a₁, β) of one rotational axis over its windows (module docstring).
 
     Parameters
@@ -302,6 +328,10 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
     delay : float
         δ [s], known: the measurement at t is the body at t − δ (0: the record's stamps are the body's). Not
         fitted: over step windows δ trades off against a₀ (a free δ moved N̂ by 20 % on a clean record).
+    timing : LoopTiming or None
+        The law's loop as the record shows it (period, dead time, lag; :func:`offboard.verification.timing.
+        rotation_timing`): the model is then the law's sampled, delayed closed loop, whose (a₀, a₁) are the
+        body's; None: the continuous closed loop (41), whose (a₀, a₁) include the loop's delay.
 
     Raises
     ------
@@ -313,13 +343,13 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
         raise ValueError(f"a rotational fit needs at least 2 step windows, got {len(windows)}")
     if not all(math.isfinite(x) and x > 0.0 for x in guess):
         raise ValueError(f"guess (a0, a1) must be positive, got {guess}")
-    dt = _dt(windows)
+    dt = _dt(windows) if timing is None else timing.period
     ys = [w.y for w in windows]
     grids = _grids(windows, dt)
 
     def resid(p: np.ndarray) -> np.ndarray:
         a0, a1 = np.exp(np.clip(p, -20.0, 20.0))
-        known, cols = _rot_columns(a0, a1, grids, dt, delay)
+        known, cols = _rot_columns(a0, a1, grids, dt, delay, timing)
         return _solve_linear(ys, known, cols, 1)[1]
 
     sol = optimize.least_squares(resid, np.log(np.asarray(guess, dtype=float)), method="lm", xtol=1e-10,
@@ -328,7 +358,7 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
     if np.any(np.abs(sol.x) >= 19.9):
         raise ValueError(f"the search for (a0, a1) ran to a bound ({a0:.3g}, {a1:.3g}): these windows do not "
                          "determine the body")
-    known, cols = _rot_columns(a0, a1, grids, dt, delay)
+    known, cols = _rot_columns(a0, a1, grids, dt, delay, timing)
     theta, res = _solve_linear(ys, known, cols, 1)
     curves = {w.name: (w.t, w.y, kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
@@ -336,12 +366,13 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
     return AxisFit(a0, a1, float(theta[0]), delay, rms, _r_squared(ys, res), tuple(w.name for w in windows), curves)
 
 
-def simulate_rotation(windows: Sequence[Window], a0: float, a1: float, delay: float = 0.0) -> dict[str, np.ndarray]:
-    """Each window's best response of the body (a₀, a₁): its initial state and offset solved by least squares, the
-    rates fixed (the desired body's overlay in the report's plot). Keys: window names; values on the record's
-    times."""
-    dt = _dt(windows)
-    known, cols = _rot_columns(a0, a1, _grids(windows, dt), dt, delay)
+def simulate_rotation(windows: Sequence[Window], a0: float, a1: float, delay: float = 0.0,
+                      timing: LoopTiming | None = None) -> dict[str, np.ndarray]:
+    """Each window's best response of the body (a₀, a₁) (in the loop ``timing``, as :func:`fit_rotation`): its
+    initial state and offset solved by least squares, the rates fixed (the desired body's overlay in the report's
+    plot). Keys: window names; values on the record's times."""
+    dt = _dt(windows) if timing is None else timing.period
+    known, cols = _rot_columns(a0, a1, _grids(windows, dt), dt, delay, timing)
     theta, _ = _solve_linear([w.y for w in windows], known, cols, 1)
     return {w.name: kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j]
             for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
@@ -376,8 +407,12 @@ class ThrustPlant:
 
 
 def _thrust_columns(a: float, grids: _Grids, dt: float, plant: ThrustPlant, z_ref: float, delay: float = 0.0,
-                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per window: the known part (tilt input, steady start) and the columns [b, c, u₀] at the record's times."""
+                    timing: LoopTiming | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per window: the known part (tilt input, steady start) and the columns [b, c, u₀] at the record's times;
+    with ``timing`` the damping −a u is the law's, on the velocity held since its sample (the timing's dead time:
+    the held velocity's mean age), once per cycle."""
+    if timing is not None:
+        return _thrust_columns_sampled(a, grids, plant, z_ref, timing)
     dm, tm, g = plant.drag_per_mass, plant.motor_lag, plant.gravity
     lag = tm > 1e-4
     if lag:
@@ -405,7 +440,42 @@ def _thrust_columns(a: float, grids: _Grids, dt: float, plant: ThrustPlant, z_re
     return known, cols
 
 
-def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, delay: float = 0.0) -> ThrustFit:
+def _thrust_columns_sampled(a: float, grids: _Grids, plant: ThrustPlant, z_ref: float, timing: LoopTiming,
+                            ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    dm, tm, g = plant.drag_per_mass, plant.motor_lag, plant.gravity
+    if tm > 1e-4:
+        A = np.array([[-dm, 1.0], [0.0, -1.0 / tm]])
+        b_f, k_fb = np.array([0.0, 1.0 / tm]), np.array([a, 0.0])
+        b_in = np.array([[0.0, -g], [1.0 / tm, 0.0]])  # columns: z_ρ (and c), tilt
+    else:
+        A = np.array([[-dm]])
+        b_f, k_fb = np.array([1.0]), np.array([a])
+        b_in = np.array([[1.0, -g]])
+    loop = SampledLoop(A, b_f, k_fb, timing, b_in)
+    count = max(gr.size for _, gr, _ in grids)
+    loop.markov(count)
+    col_z, col_tilt = loop.gamma_in[:, 0], loop.gamma_in[:, 1]
+    n = A.shape[0]
+    known, cols = [], []
+    for w, gr, u in grids:
+        k = gr.size
+        zc = u[:, 0] - z_ref
+        tilt = u[:, 1]
+        yk = loop.forced(tilt, k, col_tilt)
+        if n == 2:  # started steady: f₀ = (D/m) u₀ + g cos φ cos θ
+            yk = yk + loop.free(loop.initial(np.array([0.0, g * tilt[0]]), 0.0), k)
+            y0 = loop.free(loop.initial(np.array([1.0, dm]), 0.0), k)
+        else:
+            y0 = loop.free(loop.initial(np.array([1.0]), 0.0), k)
+        ybz = loop.forced(zc, k, col_z)
+        yc = loop.forced(np.ones(k), k, col_z)
+        known.append(np.interp(w.t, gr, yk))
+        cols.append(np.column_stack([np.interp(w.t, gr, c) for c in (ybz, yc, y0)]))
+    return known, cols
+
+
+def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, delay: float = 0.0,
+               timing: LoopTiming | None = None) -> ThrustFit:
     """Fit (a, b, c) of the thrust axis over the z_ρ windows (module docstring).
 
     Parameters
@@ -418,6 +488,9 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
         The vehicle file's drag, rotor lag and gravity.
     delay : float
         δ [s] of the velocity measurement, known (as :func:`fit_rotation`).
+    timing : LoopTiming or None
+        The law's loop along thrust (period; dead time: the held velocity's mean age): the damping is then the
+        law's, sampled; None: continuous.
 
     Raises
     ------
@@ -429,14 +502,14 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
         raise ValueError(f"a thrust fit needs at least 2 z_rho windows, got {len(windows)}")
     if not (math.isfinite(guess) and guess > 0.0):
         raise ValueError(f"guess a must be positive, got {guess}")
-    dt = _dt(windows)
+    dt = _dt(windows) if timing is None else timing.period
     ys = [w.y for w in windows]
     z_ref = float(np.mean(np.concatenate([w.inputs[:, 0] for w in windows])))
     grids = _grids(windows, dt)
 
     def resid(p: np.ndarray) -> np.ndarray:
         a = float(np.exp(np.clip(p[0], -20.0, 20.0)))
-        known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay)
+        known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay, timing)
         return _solve_linear(ys, known, cols, 2)[1]
 
     sol = optimize.least_squares(resid, np.array([math.log(guess)]), method="lm", xtol=1e-10, ftol=1e-12)
@@ -444,7 +517,7 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
     if abs(float(sol.x[0])) >= 19.9:
         raise ValueError(f"the search for k_T/m_d ran to a bound ({a:.3g} 1/s): these z_rho windows do not "
                          "determine it")
-    known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay)
+    known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay, timing)
     theta, res = _solve_linear(ys, known, cols, 2)
     curves = {w.name: (w.t, w.y, kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
@@ -454,11 +527,11 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
 
 
 def simulate_thrust(windows: Sequence[Window], a: float, plant: ThrustPlant, delay: float = 0.0,
-                    ) -> dict[str, np.ndarray]:
+                    timing: LoopTiming | None = None) -> dict[str, np.ndarray]:
     """As :func:`simulate_rotation` for the thrust axis at a fixed ``a`` [1/s] (b, c and u₀ solved)."""
-    dt = _dt(windows)
+    dt = _dt(windows) if timing is None else timing.period
     z_ref = float(np.mean(np.concatenate([w.inputs[:, 0] for w in windows])))
-    known, cols = _thrust_columns(a, _grids(windows, dt), dt, plant, z_ref, delay)
+    known, cols = _thrust_columns(a, _grids(windows, dt), dt, plant, z_ref, delay, timing)
     theta, _ = _solve_linear([w.y for w in windows], known, cols, 2)
     return {w.name: kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j]
             for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}

@@ -24,6 +24,7 @@ __all__ = ["AXES", "FlightRecord", "StepWindow", "directions", "load_csv", "step
 
 AXES = ("roll", "pitch", "yaw")
 _NEEDED = ("t", "phase", "roll", "pitch", "yaw", "vx", "vy", "vz", "att_roll", "att_pitch", "att_yaw", "z_rho")
+_LOOP = ("p", "q", "r", "tau_bar_x", "tau_bar_y", "tau_bar_z")  # the law's input rates and output torque
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,13 @@ class FlightRecord:
         Non-empty where an in-flight PARAM_SET took effect.
     source : str
         Where it came from (file name, or "truth").
+    rates : array (n, 3) or None
+        ω [rad/s] body FRD as the law read it (the CSV's ``p, q, r``); None when the CSV lacks them.
+    torque : array (n, 3) or None
+        τ̄ [N m] body FRD, the law's output (``tau_bar_*``); None when the CSV lacks it.
+    velocity_new : array (n,) of bool or None
+        True where a new velocity sample reached the law (the velocity columns changed): the rows between two
+        are the law acting on a held velocity. Kept by :func:`with_truth` (it is the law's, not the body's).
     """
 
     t: np.ndarray
@@ -59,6 +67,9 @@ class FlightRecord:
     saturated: np.ndarray
     param_set: tuple[str, ...]
     source: str = ""
+    rates: np.ndarray | None = None
+    torque: np.ndarray | None = None
+    velocity_new: np.ndarray | None = None
 
     @property
     def phases(self) -> list[str]:
@@ -88,6 +99,7 @@ def load_csv(path: str | Path) -> FlightRecord:
         raise FileNotFoundError(f"no such CSV: {p}")
     opener = gzip.open if p.suffix == ".gz" else open
     rows: list[list[float]] = []
+    loop: list[list[float]] = []
     phases: list[str] = []
     sat: list[bool] = []
     psets: list[str] = []
@@ -96,11 +108,14 @@ def load_csv(path: str | Path) -> FlightRecord:
         missing = [c for c in _NEEDED if c not in (reader.fieldnames or ())]
         if missing:
             raise ValueError(f"{p}: not a flight CSV of offboard fly (missing columns {', '.join(missing)})")
+        has_loop = all(c in (reader.fieldnames or ()) for c in _LOOP)
         for row in reader:
             vals = [_float(row[c]) for c in _NEEDED if c != "phase"]
             if not all(math.isfinite(v) for v in vals):
                 continue
             rows.append(vals)
+            if has_loop:
+                loop.append([_float(row[c]) for c in _LOOP])
             phases.append(row["phase"] or "")
             sat.append(row.get("saturated", "0") not in ("", "0"))
             psets.append(row.get("param_set", "") or "")
@@ -116,8 +131,14 @@ def load_csv(path: str | Path) -> FlightRecord:
     euler[:, 2] = np.unwrap(euler[:, 2])
     att = a[:, 7:10].copy()
     att[:, 2] = euler[:, 2] + (att[:, 2] - euler[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
-    return FlightRecord(a[:, 0], tuple(phases[i] for i in idx), euler, a[:, 4:7], att, a[:, 10],
-                        np.array([sat[i] for i in idx]), tuple(psets[i] for i in idx), str(p))
+    lp = np.array(loop)[idx] if has_loop else None
+    if lp is not None and not np.all(np.isfinite(lp)):
+        lp = None
+    vel = a[:, 4:7]
+    new = np.concatenate([[True], np.any(np.diff(vel, axis=0) != 0.0, axis=1)])
+    return FlightRecord(a[:, 0], tuple(phases[i] for i in idx), euler, vel, att, a[:, 10],
+                        np.array([sat[i] for i in idx]), tuple(psets[i] for i in idx), str(p),
+                        None if lp is None else lp[:, :3], None if lp is None else lp[:, 3:], new)
 
 
 def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray,
@@ -126,7 +147,8 @@ def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity:
     Euler [rad], NED velocity [m/s]) interpolated at the record's times less ``latency`` (attitude, velocity
     [s]: what a noise-free estimate with the record's own latency would have reported, see
     :func:`truth_latency`); η*, z_ρ and the phases stay the record's (the inputs the law applied). Rows outside
-    the truth's time span are dropped.
+    the truth's time span are dropped. The law's own columns (its rates, torque, which rows had a new velocity)
+    stay the record's: the loop's timing is measured from them.
 
     Raises
     ------
@@ -146,8 +168,12 @@ def with_truth(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity:
     vel = np.column_stack([np.interp(tr - latency[1], t, np.asarray(velocity)[:, i]) for i in range(3)])
     ph = tuple(p for p, k in zip(record.phase, inside, strict=True) if k)
     ps = tuple(p for p, k in zip(record.param_set, inside, strict=True) if k)
+    def cut(x: np.ndarray | None) -> np.ndarray | None:
+        return None if x is None else x[inside]
+
     return replace(record, t=tr, phase=ph, euler=eu, velocity=vel, attitude_sp=record.attitude_sp[inside],
-                   z_rho=record.z_rho[inside], saturated=record.saturated[inside], param_set=ps, source="truth")
+                   z_rho=record.z_rho[inside], saturated=record.saturated[inside], param_set=ps, source="truth",
+                   rates=cut(record.rates), torque=cut(record.torque), velocity_new=cut(record.velocity_new))
 
 
 def truth_latency(record: FlightRecord, t: np.ndarray, euler: np.ndarray, velocity: np.ndarray,
@@ -211,6 +237,8 @@ class StepWindow:
         window keeps small); 0 for a thrust window.
     param_set : bool
         An in-flight parameter change took effect inside the window.
+    rows : (int, int)
+        The record's rows of the window, [start, stop) (start: the row before the step).
     """
 
     window: Window
@@ -219,6 +247,7 @@ class StepWindow:
     saturated: float
     tail_error: float
     param_set: bool
+    rows: tuple[int, int] = (0, 0)
 
 
 def step_windows(record: FlightRecord, axis: str) -> list[StepWindow]:
@@ -256,7 +285,7 @@ def step_windows(record: FlightRecord, axis: str) -> list[StepWindow]:
             tail = t >= t[-1] - 0.5
             err = 0.0 if axis == "thrust" else float(abs(np.mean(y[tail] - inputs[tail, 0])))
             out.append(StepWindow(Window(ph, t.copy(), y.copy(), inputs.copy()), axis, step,
-                                  float(np.mean(record.saturated[i:j])), err, any(record.param_set[i:j])))
+                                  float(np.mean(record.saturated[i:j])), err, any(record.param_set[i:j]), (s, j)))
         i = j
     return out
 

@@ -39,6 +39,16 @@ def table(v: Verification) -> str:
         f = v.thrust
         lines.append(f"  thrust: {len(f.windows)} windows, R^2 {f.r_squared:.4f}, rms {f.rms:.2e} m/s, "
                      f"thrust offset {f.c - v.gravity:+.3f} m/s^2 at the windows' mean z_rho")
+    for a, lp in v.loop.items():
+        flown = ", ".join(f"{k} {r:.3f}" for k, r in lp["as_flown"].items())
+        if a == "thrust":
+            lines.append(f"  loop thrust: period {1e3 * lp['period_s']:.1f} ms, held velocity "
+                         f"{1e3 * lp['velocity_age_s']:.1f} ms old on average; the continuous fit (delay left in "
+                         f"the body): {flown}")
+        else:
+            lines.append(f"  loop {a}: period {1e3 * lp['period_s']:.1f} ms, dead time "
+                         f"{1e3 * lp['dead_time_s']:.1f} ms, lag {1e3 * lp['lag_s']:.1f} ms (delay "
+                         f"{1e3 * lp['delay_s']:.1f} ms); the continuous fit (delay left in the body): {flown}")
     lines.extend(f"  note: {n}" for n in v.notes)
     if v.exit_code != EXIT_REFUSED:
         verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"

@@ -28,9 +28,13 @@ DESIRED = DesiredPhysics(mass=MD, inertia=(N, N, N), stiffness=KP, damping_thrus
 PLANT = ThrustPlant(0.0, 0.0, G)
 
 
-def toy_record(accel_gain: float = 1.0) -> FlightRecord:
-    """Fly VerifyTask(repeats=1, thrust_pairs=2) against the toy vehicle at 250 Hz (8 sub-steps per cycle);
-    ``accel_gain`` scales the rotational acceleration (a vehicle whose torque is that much too strong)."""
+def toy_record(accel_gain: float = 1.0, dead_cycles: int = 0, lag: float = 0.0) -> FlightRecord:
+    """Fly VerifyTask(repeats=1, thrust_pairs=2) against the toy vehicle at 250 Hz (8 sub-steps per cycle) as the
+    app flies a vehicle: the law evaluated once per cycle on the state of that cycle and held until the next;
+    ``accel_gain`` scales the rotational acceleration (a vehicle whose torque is that much too strong). The
+    record has the law's rates and torque (N × the asked acceleration), so the loop's timing is measured. With
+    ``dead_cycles`` the law's rotational output acts that many cycles late, and with ``lag`` [s] through a
+    first-order lag (an actuation path as the rate loop or the rotors make it)."""
     loop = PositionLoop(M, G, M * KT / MD, 20.0, PositionGains())
     task = VerifyTask(HoverTask(loop, 0.0, 2.0, target=(0.0, 0.0, -2.0), yaw=0.0),
                       VerifyParams(repeats=1, thrust_pairs=2))
@@ -38,21 +42,27 @@ def toy_record(accel_gain: float = 1.0) -> FlightRecord:
     h = dt / sub
     eta, deta = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     pos, vel = [0.0, 0.0, -2.0], [0.0, 0.0, 0.0]
-    rows, phases = [], []
+    rows, phases, law_io = [], [], []
+    pending: list[list[float]] = [[0.0, 0.0, 0.0]] * dead_cycles
+    w = [0.0, 0.0, 0.0]
     t = 0.0
     while t < 400.0:
         out = task.update(TaskInput(t, tuple(pos), tuple(vel), tuple(eta), rates=tuple(deta), landed=False))
+        att, zr = out.attitude, out.z[0]
+        acc = [(-KR[i] * deta[i] - KP[i] * (eta[i] - att[i])) / N for i in range(3)]  # the law, on this cycle's state
+        du = (KT * vel[2] + MD / M * (zr - M * G)) / MD  # m_d u' = -k_T u + (m_d/m)(z - m g), u = -vz
         rows.append((t, *eta, *vel, *out.attitude, out.z[0]))
+        law_io.append((*deta, *(N * a for a in acc)))
         phases.append(out.phase)
         if out.done:
             break
-        att, zr = out.attitude, out.z[0]
-        for _ in range(sub):  # semi-implicit Euler, plain floats (fast)
+        pending.append(acc)
+        act = pending.pop(0)
+        for _ in range(sub):  # semi-implicit Euler, plain floats (fast); the law's output held over the cycle
             for i in range(3):
-                deta[i] += accel_gain * (-KR[i] * deta[i] - KP[i] * (eta[i] - att[i])) / N * h
+                w[i] = w[i] + (act[i] - w[i]) * h / lag if lag > 0.0 else act[i]
+                deta[i] += accel_gain * w[i] * h
                 eta[i] += deta[i] * h
-            # thrust along -z (small tilts): m_d u' = -k_T u + (m_d/m)(z - m g), u = -vz; horizontal from the tilt
-            du = (KT * vel[2] + MD / M * (zr - M * G)) / MD
             vel[0] += -G * math.sin(eta[1]) * h
             vel[1] += G * math.sin(eta[0]) * h
             vel[2] -= du * h
@@ -60,8 +70,9 @@ def toy_record(accel_gain: float = 1.0) -> FlightRecord:
                 pos[i] += vel[i] * h
         t += dt
     a = np.array(rows)
+    lp = np.array(law_io)
     return FlightRecord(a[:, 0], tuple(phases), a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10], np.zeros(len(a), bool),
-                        ("",) * len(a), "toy")
+                        ("",) * len(a), "toy", lp[:, :3], lp[:, 3:], np.ones(len(a), bool))
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +100,21 @@ def test_a_30_percent_stronger_torque_shows_as_a_lighter_inertia():
     for a in ("roll", "pitch", "yaw"):
         assert got[f"N_{a}"] == pytest.approx(1 / 1.3, abs=0.01)
         assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01)
+
+
+def test_the_loops_delay_is_measured_and_not_taken_for_the_body():
+    """The law's output acting 2 cycles (8 ms) late through a 15 ms lag: the continuous fit sees a body 2 % lighter
+    in roll; the loop's fit measures the dead time and lag and finds the body within 1 %."""
+    v = verify(toy_record(1.0, 2, 0.015), DESIRED, M, PLANT)
+    got = {q.name: q.ratio for q in v.quantities}
+    for a in ("roll", "pitch", "yaw"):
+        lp = v.loop[a]
+        assert lp["dead_time_s"] == pytest.approx(0.008, abs=0.003), a
+        assert lp["lag_s"] == pytest.approx(0.015, abs=0.005), a
+        assert got[f"N_{a}"] == pytest.approx(1.0, abs=0.01), a
+        assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01), a
+    assert v.loop["roll"]["as_flown"]["N_roll"] < 0.985  # the delay, left in the body, shows as a lighter inertia
+    assert v.exit_code == EXIT_OK
 
 
 def test_a_hover_without_steps_is_refused_naming_what_is_missing(record):
@@ -150,4 +176,6 @@ def _rows(r: FlightRecord, idx: list[int]) -> FlightRecord:
     ix = np.array(idx, dtype=int)
     return replace(r, t=r.t[ix], phase=tuple(r.phase[i] for i in idx), euler=r.euler[ix], velocity=r.velocity[ix],
                    attitude_sp=r.attitude_sp[ix], z_rho=r.z_rho[ix], saturated=r.saturated[ix],
-                   param_set=tuple(r.param_set[i] for i in idx))
+                   param_set=tuple(r.param_set[i] for i in idx), rates=None if r.rates is None else r.rates[ix],
+                   torque=None if r.torque is None else r.torque[ix],
+                   velocity_new=None if r.velocity_new is None else r.velocity_new[ix])

@@ -1,0 +1,202 @@
+"""The law's own closed loop as flown: a feedback sampled every T, held, acting after a dead time and a lag.
+
+The app evaluates the law once per ATTITUDE sample (period T) on the state that sample reports, and its output
+acts on the body from a dead time θ after the sample's stamp, through a first-order lag T_l (the actuation path:
+the rate loop on the rates path, the rotors' lag where no lead undoes it), held until the next cycle's output
+acts. In the record's own time frame (a measurement at t is the body at t − L: every stamp here is the
+measurement's), that is, per cycle k on a uniform grid of period T::
+
+    x' = A x + b_f w(t) + B_in v_k            (the plant, continuous, between grid points)
+    T_l w' = −w + u_{j(t)}                    (the actuation lag; w = u_{j(t)} when T_l = 0)
+    u_k = −K x_k + s_k                        (the law on the sampled state; s_k its known inputs)
+
+where u_j acts from t_j + θ on. :class:`SampledLoop` discretises this exactly (zero-order hold, θ = m T + r
+split into whole periods and a remainder) into an augmented discrete system z_{k+1} = Φ z_k + Γ s_k + Γ_in v_k,
+y_k = η_k, whose responses are computed from its Markov parameters (no Python loop per sample and window).
+
+With θ = T_l = 0 and T → 0 this is the continuous closed loop (41); a delay τ = T/2 + θ + T_l in the loop of
+N η̈ + K̄_R η̇ + K_P e = 0 turns, to first order, a₀ into a₀/(1 − a₁τ) — the shortfall the continuous fit shows
+(docs/verify.md).
+
+Units: seconds, and whatever the states are (rad, rad/s; m/s along thrust).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LoopTiming", "SampledLoop"]
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """The law's loop timing on one axis, as measured from a record.
+
+    Parameters
+    ----------
+    period : float
+        T [s], the cycle's period (the record's median sample interval), > 0.
+    dead_time : float
+        θ [s] from a cycle's stamp to the start of its output's effect, >= 0.
+    lag : float
+        T_l [s], the first-order lag of the actuation path after the dead time, >= 0 (0: none).
+    """
+
+    period: float
+    dead_time: float = 0.0
+    lag: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period) and self.period > 0.0):
+            raise ValueError(f"loop period must be > 0 s, got {self.period!r}")
+        for name in ("dead_time", "lag"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 10.0):
+                raise ValueError(f"loop {name} must be in [0, 10] s, got {v!r}")
+
+    @property
+    def delay(self) -> float:
+        """τ [s] = T/2 + θ + T_l: the loop's equivalent feedback delay (the hold's half period, the dead time and
+        the lag's first moment)."""
+        return 0.5 * self.period + self.dead_time + self.lag
+
+
+def _expm(m: np.ndarray) -> np.ndarray:
+    """e^M of a small matrix (scaling and squaring of an order-14 Taylor series)."""
+    norm = float(np.max(np.sum(np.abs(m), axis=1))) if m.size else 0.0
+    s = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.0 else 0
+    a = m / (2.0 ** s)
+    term = np.eye(m.shape[0])
+    out = term.copy()
+    for k in range(1, 15):
+        term = term @ a / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(e^{A h}, ∫₀^h e^{A s} ds B) of x' = A x + B u over h >= 0."""
+    n, p = a.shape[0], b.shape[1]
+    m = np.zeros((n + p, n + p))
+    m[:n, :n] = a * h
+    m[:n, n:] = b * h
+    e = _expm(m)
+    return e[:n, :n], e[:n, n:]
+
+
+class SampledLoop:
+    """The augmented discrete system of the sampled, delayed closed loop (module docstring).
+
+    Parameters
+    ----------
+    a : array (n, n)
+        The plant's continuous state matrix (without the actuation lag).
+    b_f : array (n,)
+        Where the law's (lagged, delayed) output enters the plant.
+    k : array (n,)
+        The law's state feedback: u_k = −k · x_k + s_k.
+    timing : LoopTiming
+    b_in : array (n, q) or None
+        Continuous inputs entering the plant directly, held on the grid, not delayed.
+
+    The augmented state is (x, w, u_{k−1}, …, u_{k−m−1}) (w only with a lag); :meth:`responses` gives y = x[0]
+    on the grid.
+    """
+
+    def __init__(self, a: np.ndarray, b_f: np.ndarray, k: np.ndarray, timing: LoopTiming,
+                 b_in: np.ndarray | None = None) -> None:
+        a = np.asarray(a, dtype=float)
+        n = a.shape[0]
+        b_f = np.asarray(b_f, dtype=float).reshape(n)
+        k = np.asarray(k, dtype=float).reshape(n)
+        T = timing.period
+        lag = timing.lag > 1e-5
+        # the plant with the lag's state w appended: w' = (−w + u)/T_l, the plant driven by w
+        if lag:
+            ap = np.zeros((n + 1, n + 1))
+            ap[:n, :n] = a
+            ap[:n, n] = b_f
+            ap[n, n] = -1.0 / timing.lag
+            bu = np.zeros((n + 1, 1))
+            bu[n, 0] = 1.0 / timing.lag
+            kp = np.r_[k, 0.0]
+        else:
+            ap, bu, kp = a, b_f.reshape(n, 1), k
+        npl = ap.shape[0]
+        m = math.floor(timing.dead_time / T + 1e-9)
+        r = max(timing.dead_time - m * T, 0.0)  # in [0, T): u_{k−m−1} acts for r, then u_{k−m}
+        ad = _expm(ap * T)
+        e_rest, g_rest = _zoh(ap, bu, T - r)
+        _, g_r = _zoh(ap, bu, r)
+        g1 = (e_rest @ g_r)[:, 0]  # u_{k−m−1} over [t_k, t_k + r), then carried to t_{k+1}
+        g0 = g_rest[:, 0]  # u_{k−m} over [t_k + r, t_{k+1})
+        nz = npl + m + 1
+        phi = np.zeros((nz, nz))
+        gam = np.zeros(nz)
+        phi[:npl, :npl] = ad
+        p = npl  # p + j − 1 holds u_{k−j}, j = 1 … m + 1
+        phi[:npl, p + m] += g1
+        if m >= 1:
+            phi[:npl, p + m - 1] += g0
+        else:  # u_k itself acts within this period
+            phi[:npl, :npl] -= np.outer(g0, kp)
+            gam[:npl] += g0
+        phi[p, :npl] = -kp  # the new u_k
+        gam[p] += 1.0
+        for j in range(1, m + 1):
+            phi[p + j, p + j - 1] = 1.0
+        self.phi, self.gamma = phi, gam
+        self.n_plant, self.n_aug, self.lag, self.pending = n, nz, lag, m + 1
+        self.k = kp
+        if b_in is not None:
+            bi = np.asarray(b_in, dtype=float).reshape(n, -1)
+            bi_p = np.vstack([bi, np.zeros((npl - n, bi.shape[1]))])
+            _, gi = _zoh(ap, bi_p, T)
+            self.gamma_in = np.vstack([gi, np.zeros((nz - npl, bi.shape[1]))])
+        else:
+            self.gamma_in = np.zeros((nz, 0))
+        self._markov: np.ndarray | None = None
+
+    def initial(self, x0: np.ndarray, s0: float) -> np.ndarray:
+        """The augmented state of a loop that has held its plant state ``x0`` (n,) with input ``s0``: every
+        pending output u = −k·x0 + s0, the lag's state w at that output (a window started from a settled hold)."""
+        x0 = np.asarray(x0, dtype=float)
+        u = -float(self.k[: self.n_plant] @ x0) + s0
+        z = np.zeros(self.n_aug)
+        z[: self.n_plant] = x0
+        if self.lag:
+            z[self.n_plant] = u
+        z[self.n_aug - self.pending:] = u
+        return z
+
+    def markov(self, count: int) -> np.ndarray:
+        """C Φ^k for k = 0 … count − 1 (rows), C = e₁ (y = x[0])."""
+        if self._markov is not None and self._markov.shape[0] >= count:
+            return self._markov[:count]
+        out = np.empty((count, self.n_aug))
+        row = np.zeros(self.n_aug)
+        row[0] = 1.0
+        phi = self.phi
+        for i in range(count):
+            out[i] = row
+            row = row @ phi
+        self._markov = out
+        return out
+
+    def free(self, z0: np.ndarray, count: int) -> np.ndarray:
+        """y on ``count`` grid points from the augmented state ``z0`` with no input."""
+        return self.markov(count) @ z0
+
+    def forced(self, s: np.ndarray, count: int, column: np.ndarray | None = None) -> np.ndarray:
+        """y on the grid from a zero state, driven by ``s`` (grid values) through Γ (the law's known input) or
+        through ``column`` (one of Γ_in's columns)."""
+        g = self.gamma if column is None else column
+        h = np.zeros(count)
+        if count > 1:
+            h[1:] = self.markov(count - 1) @ g
+        return np.convolve(s, h)[:count]
