@@ -214,6 +214,7 @@ class MavlinkCodec:
         self._map: dict[int, Any] = self.module.mavlink_map
         self._crc = self.module.x25crc
         self._v2 = float(self.module.WIRE_PROTOCOL_VERSION) == 2.0
+        self._mcrf4xx: Callable[[bytes, int], int] | None = getattr(self.module, "mcrf4xx", None)
 
     def enable_signing(self, key: SigningKey, clock: SigningClock, unsigned_allowed: frozenset[int] = frozenset(),
                        link_id: int = 0) -> SigningVerifier:
@@ -398,16 +399,17 @@ class MavlinkCodec:
         while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims the payload's trailing zeros (not the first)
             plen -= 1
         msg_id = cls.id
-        frame = bytearray(_V2_HEADER.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
-                                          msg_id >> 16))
-        frame += payload[:plen]
-        crc = self._crc(frame[1:])
-        crc.accumulate(_CRC_EXTRA[cls.crc_extra])
-        frame += _CRC.pack(crc.crc)
+        header = _V2_HEADER.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
+                                 msg_id >> 16)
+        body = payload[:plen]
+        covered = header[1:] + body + _CRC_EXTRA[cls.crc_extra]  # the CRC: all but the magic, then the CRC extra
+        mcrf4xx = self._mcrf4xx  # pymavlink's C-speed CRC (fastcrc), as its own x25crc uses when installed
+        crc = mcrf4xx(covered, 0xFFFF) if mcrf4xx is not None else self._crc(covered).crc
+        frame = header + body + _CRC.pack(crc)
         mav.seq = (mav.seq + 1) % 256
         self.stats.sent += 1
         self.stats.bytes_sent += len(frame)
-        return bytes(frame)
+        return frame
 
 
 _V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, length, flags, seq, system, component, id (24 bits)

@@ -221,6 +221,11 @@ def test_encode_fields_is_the_frame_encode_makes(values, stamp, seq, zeros):
     want = ref.encode(ref.mav.set_attitude_target_encode(stamp, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2],
                                                          v[3]))
     assert got == want
+    slow = MavlinkCodec(1, 191)  # pymavlink's x25crc class where fastcrc is not installed
+    slow._mcrf4xx = None
+    slow.mav.seq = seq
+    assert slow.encode_fields(mavc.MAVLink_set_attitude_target_message, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2],
+                              v[3], 1, 1, 128) == want
     got = fast.encode_fields(mavc.MAVLink_set_actuator_control_target_message, stamp, *v, 0, 0, 0)
     want = ref.encode(ref.mav.set_actuator_control_target_encode(stamp, 0, 0, 0, v))
     assert got == want
