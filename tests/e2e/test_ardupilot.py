@@ -61,7 +61,9 @@ async def test_waits_for_ekf_origin_and_armability_of_a_real_boot(tmp_path):
     """--real-boot: position from 18 s, armable from 22 s, mode changes ignored in the first second."""
     async with start_vehicle("--autopilot", "ardupilot", "--real-boot") as emu:
         truth = await Truth.open(emu.truth_url)
-        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "5",
+        # 1 s of hover once there: the subject is the boot's waits and the climb after them (the hover's own bounds
+        # are test_hover_guided_nogps_with_hover_thrust_parameter's, 20 s)
+        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "1",
                        "--set-guid-options"], tmp_path)
         code = await app.run()
         truth.close()

@@ -73,6 +73,9 @@ PULSE_START, PULSE_LENGTH = float(_PULSE["start"]), float(_PULSE["duration"])  #
 PULSE_TORQUE = float(_PULSE["torque_body"][0])  # N m about the body x axis (roll)
 WINDOW = (PULSE_START, PULSE_START + 3.0)  # s of simulated time of the peak roll (0.15-0.5 s after the edges)
 STOP_AFTER_WINDOW = 0.05  # s of simulated time the flight goes on past WINDOW before the app is stopped
+# s of wall time a flight may take before it counts as hung: in lockstep the figures do not depend on it, and a
+# 1 kHz torque-path flight took over 300 s beside four other engineers' runs on the 2-core machine (load 20-29)
+FLIGHT_WALL_TIMEOUT = 900.0
 SPEEDUP = 2  # the app keeps up on a loaded 2-core machine (at 3 it fell behind there: stale telemetry)
 EMULATOR_TICK = 0.004  # s of wall time between two looks of the emulator at its links (sim/emulator/config.py tick_s)
 AP_PERIOD = 0.002  # s, the emulated autopilot's loop (--rate-loop-hz 500)
@@ -289,8 +292,8 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/e2e/worlds/hold_attitude.toml",
              "--arm", "--output", output, "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
              "--stiffness", f"{KP},{KP},{KP_YAW}", "--damping-rot", f"{kr},{kr},{kry}",
-             *(("--zenoh", ep) if output == "torque" else ()), *app_args], d,
-            stop=truth.until_time(WINDOW[1] + STOP_AFTER_WINDOW, timeout=300.0))
+             *(("--zenoh", ep) if output == "torque" else ()), *app_args], d, timeout=FLIGHT_WALL_TIMEOUT,
+            stop=truth.until_time(WINDOW[1] + STOP_AFTER_WINDOW, timeout=FLIGHT_WALL_TIMEOUT))
         truth.close()
     assert code == 0, summary.get("exit_reason", err[-2000:])
     assert summary.get("exit_reason") == "interrupted (SIGTERM)", summary.get("exit_reason", err[-2000:])
