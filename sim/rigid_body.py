@@ -466,6 +466,219 @@ def _rk4_held(
             qw * n, qx * n, qy * n, qz * n, x10 + h6 * S10, x11 + h6 * S11, x12 + h6 * S12)
 
 
+def _rk4_held_diag(
+    c: tuple[float, ...],
+    s: Sequence[float],
+    t: float,
+    h: float,
+    rho: float, u0: float, u1: float, u2: float,
+    flat: Callable[[float, Sequence[float]], Wrench] | None,
+    now: Wrench | None,
+    free_z: tuple[float, float] | None = None,
+) -> tuple[float, ...]:
+    """:func:`_rk4_held` for a diagonal J (and J⁻¹): their zero products left out.
+
+    The final state is the same, bit for bit: a left-out term is a product with +0.0, so the derivative's values
+    differ at most in the sign of an exact zero; every stage sum starts from +0.0 (so it never keeps a −0.0), and
+    the new state is the old one plus h/6 times those sums. (A non-finite rate, where 0 · ∞ would be NaN, makes
+    the state non-finite either way.)
+    """
+    im, g, dx, dy, dz = c[0], c[1], c[2], c[3], c[4]
+    j00, j11, j22, i00, i11, i22 = c[5], c[9], c[13], c[14], c[18], c[22]  # the diagonals of J and J⁻¹
+    (x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12) = s
+    hh = 0.5 * h
+    # The state of the current stage.
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = s
+    f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+    zlo, zhi = free_z if free_z is not None else (math.inf, -math.inf)  # the empty range: always evaluated
+    th = t + hh  # the stage times t, t + h/2 (twice), t + h
+    t1 = t + h
+    # The four stages written out (the loop over them cost a tenth of the step): each evaluates the wrench at its
+    # state (a z in free_z, far from every surface of the wrench, is given the exact zero without a call; a NaN z is
+    # evaluated), the derivative, adds it with its RK4 weight to S (as S += 1.0 * k, 2.0 * k from 0.0: the same
+    # numbers) and steps to the next stage's state.
+    # stage 1
+    if flat is not None:
+        if now is not None:
+            (f0, f1, f2), (e0, e1, e2) = now
+        elif zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(t, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp
+    h1 = j11 * wq
+    h2 = j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0
+    k11 = i11 * m1
+    k12 = i22 * m2
+    S0 = 0.0 + vx
+    S1 = 0.0 + vy
+    S2 = 0.0 + vz
+    S3 = 0.0 + k3
+    S4 = 0.0 + k4
+    S5 = 0.0 + k5
+    S6 = 0.0 + k6
+    S7 = 0.0 + k7
+    S8 = 0.0 + k8
+    S9 = 0.0 + k9
+    S10 = 0.0 + k10
+    S11 = 0.0 + k11
+    S12 = 0.0 + k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + hh * vx, x1 + hh * vy, x2 + hh * vz, x3 + hh * k3,
+        x4 + hh * k4, x5 + hh * k5, x6 + hh * k6, x7 + hh * k7,
+        x8 + hh * k8, x9 + hh * k9, x10 + hh * k10, x11 + hh * k11,
+        x12 + hh * k12,
+    )
+    # stage 2
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(th, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp
+    h1 = j11 * wq
+    h2 = j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0
+    k11 = i11 * m1
+    k12 = i22 * m2
+    S0 += 2.0 * vx
+    S1 += 2.0 * vy
+    S2 += 2.0 * vz
+    S3 += 2.0 * k3
+    S4 += 2.0 * k4
+    S5 += 2.0 * k5
+    S6 += 2.0 * k6
+    S7 += 2.0 * k7
+    S8 += 2.0 * k8
+    S9 += 2.0 * k9
+    S10 += 2.0 * k10
+    S11 += 2.0 * k11
+    S12 += 2.0 * k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + hh * vx, x1 + hh * vy, x2 + hh * vz, x3 + hh * k3,
+        x4 + hh * k4, x5 + hh * k5, x6 + hh * k6, x7 + hh * k7,
+        x8 + hh * k8, x9 + hh * k9, x10 + hh * k10, x11 + hh * k11,
+        x12 + hh * k12,
+    )
+    # stage 3
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(th, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp
+    h1 = j11 * wq
+    h2 = j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0
+    k11 = i11 * m1
+    k12 = i22 * m2
+    S0 += 2.0 * vx
+    S1 += 2.0 * vy
+    S2 += 2.0 * vz
+    S3 += 2.0 * k3
+    S4 += 2.0 * k4
+    S5 += 2.0 * k5
+    S6 += 2.0 * k6
+    S7 += 2.0 * k7
+    S8 += 2.0 * k8
+    S9 += 2.0 * k9
+    S10 += 2.0 * k10
+    S11 += 2.0 * k11
+    S12 += 2.0 * k12
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr = (
+        x0 + h * vx, x1 + h * vy, x2 + h * vz, x3 + h * k3,
+        x4 + h * k4, x5 + h * k5, x6 + h * k6, x7 + h * k7,
+        x8 + h * k8, x9 + h * k9, x10 + h * k10, x11 + h * k11,
+        x12 + h * k12,
+    )
+    # stage 4
+    if flat is not None:
+        if zlo <= pz <= zhi:
+            f0 = f1 = f2 = e0 = e1 = e2 = 0.0
+        else:
+            (f0, f1, f2), (e0, e1, e2) = flat(t1, (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wp, wq, wr))
+    b0 = 2.0 * (qx * qz + qw * qy)
+    b1 = 2.0 * (qy * qz - qw * qx)
+    b2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    h0 = j00 * wp
+    h1 = j11 * wq
+    h2 = j22 * wr
+    m0 = u0 + e0 - (wq * h2 - wr * h1)
+    m1 = u1 + e1 - (wr * h0 - wp * h2)
+    m2 = u2 + e2 - (wp * h1 - wq * h0)
+    k3 = im * (-rho * b0 - dx * vx + f0)
+    k4 = im * (-rho * b1 - dy * vy + f1)
+    k5 = im * (-rho * b2 - dz * vz + f2) + g
+    k6 = -0.5 * (qx * wp + qy * wq + qz * wr)
+    k7 = 0.5 * (qw * wp + qy * wr - qz * wq)
+    k8 = 0.5 * (qw * wq + qz * wp - qx * wr)
+    k9 = 0.5 * (qw * wr + qx * wq - qy * wp)
+    k10 = i00 * m0
+    k11 = i11 * m1
+    k12 = i22 * m2
+    S0 += vx
+    S1 += vy
+    S2 += vz
+    S3 += k3
+    S4 += k4
+    S5 += k5
+    S6 += k6
+    S7 += k7
+    S8 += k8
+    S9 += k9
+    S10 += k10
+    S11 += k11
+    S12 += k12
+    h6 = h / 6.0
+    qw = x6 + h6 * S6
+    qx = x7 + h6 * S7
+    qy = x8 + h6 * S8
+    qz = x9 + h6 * S9
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return (x0 + h6 * S0, x1 + h6 * S1, x2 + h6 * S2, x3 + h6 * S3, x4 + h6 * S4, x5 + h6 * S5,
+            qw * n, qx * n, qy * n, qz * n, x10 + h6 * S10, x11 + h6 * S11, x12 + h6 * S12)
+
+
 def flat_wrench(
     wrench: WrenchFunction | None,
 ) -> tuple[Callable[[float, Sequence[float]], Wrench] | None, tuple[float, float] | None]:
@@ -513,6 +726,9 @@ class RigidBody:
         )
         self.time = float(time)
         self._s: tuple[float, ...] = (state or BodyState()).as_flat()
+        off = (J[0][1], J[0][2], J[1][0], J[1][2], J[2][0], J[2][1], Ji[0][1], Ji[0][2], Ji[1][0], Ji[1][2], Ji[2][0],
+               Ji[2][1])
+        self._rk4 = _rk4_held_diag if all(x == 0.0 for x in off) else _rk4_held  # a diagonal J: its fast path
         # the last wrench stepped with, and its flat-state form and zero range (see flat_wrench), kept across steps
         self._wkey: object = None
         self._wflat: Callable[[float, Sequence[float]], Wrench] | None = None
@@ -570,7 +786,7 @@ class RigidBody:
             self._wkey = wrench
         h = float(dt)
         t = self.time
-        self._commit(_rk4_held(self._c, self._s, t, h, float(thrust), u0, u1, u2, self._wflat, wrench_now,
+        self._commit(self._rk4(self._c, self._s, t, h, float(thrust), u0, u1, u2, self._wflat, wrench_now,
                                self._wfree), t + h)
 
     def step_controlled(
