@@ -167,3 +167,39 @@ def test_quaternion_stays_unit_and_matches_rotation(rates, torque, euler):
     assert abs(math.fsum(x * x for x in q) - 1.0) < 1e-14
     R = np.array(quat_to_rotation(q))
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-13)
+
+
+def _random_states(n: int, seed: int = 7):
+    """States near a floor at z = 0 (above, on and below it), some rates and torques exactly ±0.0."""
+    import random
+
+    rng = random.Random(seed)
+    for _ in range(n):
+        s = [rng.uniform(-1, 1), rng.uniform(-1, 1), rng.choice([rng.uniform(-0.05, 0.05), 0.0, -0.0, -1.0])]
+        s += [rng.gauss(0, 1) for _ in range(3)]
+        q = [rng.gauss(0, 1) for _ in range(4)]
+        nq = math.sqrt(sum(x * x for x in q))
+        s += [x / nq for x in q]
+        s += [rng.choice([rng.gauss(0, 2), 0.0, -0.0]) for _ in range(3)]
+        yield tuple(s), rng.uniform(0.0, 20.0), [rng.choice([rng.gauss(0, 0.3), 0.0, -0.0]) for _ in range(3)]
+
+
+def test_the_diagonal_inertia_path_and_the_floor_skip_give_the_general_steps_bit_for_bit():
+    """A diagonal J steps without its zero products, and stages above the floor skip its call (Ground.free_z): the
+    new state must be that of the general RK4 evaluating the floor at every stage, to the last bit."""
+    from sim.ground import Ground
+    from sim.rigid_body import _rk4_held, _rk4_held_diag, flat_wrench
+
+    ground = Ground()
+    flat, free = flat_wrench(ground)
+    assert free == (-math.inf, 0.0)
+    body = RigidBody(RigidBodyParams(mass=1.2, inertia=(0.025, 0.027, 0.03), drag=(0.5, 0.5, 0.5)))
+    c = body._c
+    assert body._rk4 is _rk4_held_diag
+    assert RigidBody(RigidBodyParams(mass=1.0, inertia=[[0.02, 0.001, 0], [0.001, 0.02, 0], [0, 0, 0.03]]))._rk4 \
+        is _rk4_held
+    for s, rho, (u0, u1, u2) in _random_states(3000):
+        ref = _rk4_held(c, s, 2.0, 1e-3, rho, u0, u1, u2, flat, None)  # the floor called at every stage
+        for fn in (_rk4_held, _rk4_held_diag):
+            got = fn(c, s, 2.0, 1e-3, rho, u0, u1, u2, flat, None, free)
+            assert [x.hex() for x in got] == [x.hex() for x in ref], (fn.__name__, s)

@@ -142,3 +142,17 @@ def test_step_refuses_a_bad_time_step(dt):
     with pytest.raises(ValueError, match="dt"):
         rotors.step(dt, (0.5, 0.5, 0.5, 0.5))
     assert rotors.thrusts == before  # nothing changed
+
+
+def test_commands_changed_in_place_act_at_the_next_step():
+    """The rotors keep the last commands' thrusts while the commands repeat (the autopilot runs every n_ctrl steps),
+    compared by value: a caller's list changed in place after a step is not mistaken for the same commands."""
+    lagged, fresh = QuadRotors.from_airframe(AF), QuadRotors.from_airframe(AF)
+    cmds = [0.2, 0.4, 0.6, 0.8]
+    for k in range(40):
+        if k == 20:
+            cmds[1] = 0.9  # in place
+        lagged.step(0.001, cmds)
+        fresh.step(0.001, tuple(cmds) if k % 2 else list(cmds))  # a new object every step
+        assert lagged.thrusts == fresh.thrusts
+    assert lagged.commands == (0.2, 0.9, 0.6, 0.8)
