@@ -78,6 +78,13 @@ class SlideParams:
         body, N ≫ J, keeps that rate for N / K̄_R seconds: 0.13 s at N = I, K̄_R = 8, a 0.1–0.2 rad swing that
         tilts the push into the speed bound. A rate loop between the law and the rotors damps it on its own
         (``--output rates``); straight into the allocator nothing does. 0 (the default): none.
+    contact_thrust_filter : float
+        τ [s], in [0, 10]: in contact the push gives back the law's thrust-axis damping of the estimate's speed
+        along the thrust, low-passed over τ (z_ρ + k̄_T m / m_d × that speed). The ceiling holds the tip, so the
+        slow part of that speed is the estimate's error (a GPS-aided vertical velocity off by 0.1–0.15 m/s for
+        seconds), and k̄_T = 10 N s/m turned it into ±1.5 N of push: the normal force wandered 0.6–4.1 N, its
+        torque tilting the compliant body into the speed bound, or the contact lost. The impact's fast bounce is
+        still damped. 0 (the default): none.
     """
 
     ceiling_height: float = 1.5
@@ -101,6 +108,7 @@ class SlideParams:
     overrun: float = 0.2
     stop_lead: float = 0.5
     contact_damping: float = 0.0
+    contact_thrust_filter: float = 0.0
 
     def __post_init__(self) -> None:
         def chk(name: str, lo: float, hi: float) -> None:
@@ -133,6 +141,7 @@ class SlideParams:
         chk("stop_lead", 0.0, 5.0)
         chk("pitch_integral", 0.0, 50.0)
         chk("contact_damping", 0.0, 100.0)
+        chk("contact_thrust_filter", 0.0, 10.0)
         d = tuple(float(x) for x in self.tool_offset)
         if len(d) != 3 or not all(math.isfinite(x) for x in d):
             raise ParameterError(f"slide task tool_offset must be 3 finite numbers [m], got {self.tool_offset!r}")
@@ -184,12 +193,15 @@ class _PushState:
         Integral [m] of the x speed error.
     pitch_int : float
         Shift [rad] of η*_θ that removes the steady contact tilt.
+    thrust_speed : float
+        The estimate's speed [m/s] along the thrust, low-passed (``contact_thrust_filter``).
     """
 
     x_start: float = 0.0
     y_hold: float = 0.0
     v_int: float = 0.0
     pitch_int: float = 0.0
+    thrust_speed: float = 0.0
 
 
 class SlideTask:
@@ -458,6 +470,14 @@ class SlideTask:
         st = self._push_state
         m, g = self.loop.mass, self.loop.gravity
         rho = p.push_thrust * m * g
+        if p.contact_thrust_filter > 0.0:
+            # the law damps the speed along the thrust G₁ = −R e₃ by k̄_T; held by the ceiling, its slow part is the
+            # estimate's error: give that part back
+            R = rotation_matrix(inp.euler)
+            v = inp.velocity
+            vg = -(R[0][2] * v[0] + R[1][2] * v[1] + R[2][2] * v[2])
+            st.thrust_speed += (1.0 - math.exp(-dt / p.contact_thrust_filter)) * (vg - st.thrust_speed)
+            rho = min(max(rho + self.loop.ff * st.thrust_speed, 0.5 * m * g), self.loop.max_thrust)
         ev = v_ref - inp.velocity[0]
         if p.speed_integral > 0.0:
             lim = 0.5 * g / p.speed_integral

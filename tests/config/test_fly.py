@@ -199,8 +199,10 @@ def test_slide_torque_table_applies_on_the_paths_into_px4s_allocator_only():
     for out in ("torque", "motors"):
         direct = cfgmod.build_config(_ns("--task", "slide", "--output", out)).task
         assert direct.slide.approach_speed == 0.07 and direct.slide.contact_damping == 10.0, out
+        assert direct.slide.contact_thrust_filter == 0.5, out
         assert direct.slide.push_thrust == rates.slide.push_thrust  # the keys it does not name stay [slide]'s
     assert rates.slide.approach_speed == 0.15 and rates.slide.contact_damping == 0.0
+    assert rates.slide.contact_thrust_filter == 0.0
 
 
 def test_slide_torque_table_with_an_unknown_key_is_refused_naming_it(tmp_path):

@@ -1,5 +1,6 @@
-"""The slide's contact damping (offboard/tasks/slide.py): injected through the law's port, cycle by cycle in the push
-phase (the whole slide against the plant: tests/tasks/test_tasks.py)."""
+"""The slide's contact terms (offboard/tasks/slide.py): the damping injected through the law's port and the thrust
+damping given back on a held tip, cycle by cycle in the push phase (the whole slide against the plant:
+tests/tasks/test_tasks.py)."""
 
 from __future__ import annotations
 
@@ -53,7 +54,25 @@ def test_contact_damping_needs_the_rates():
     assert out.z[1:] == (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("kw", [{"contact_damping": -1.0}, {"contact_damping": 101.0}, {"contact_damping": math.nan}])
-def test_contact_damping_out_of_range_are_refused_naming_them(kw):
+def test_contact_thrust_filter_gives_back_the_damping_of_the_low_passed_speed_along_the_thrust():
+    """Held by the ceiling, an estimate that says 0.12 m/s upwards for seconds is the estimate's error: the push adds
+    back k̄_T m / m_d × that speed low-passed over τ (the law takes it off), and nothing without the filter."""
+    tau, vz = 0.5, -0.12  # NED: upwards
+    plain, held = _pushing(SlideParams()), _pushing(SlideParams(contact_thrust_filter=tau))
+    ff, rho0 = held.loop.ff, SlideParams().push_thrust * 9.81
+    t = 0.0
+    for k in range(1, 751):  # 3 s at 250 Hz
+        t += 0.004
+        a = plain.update(TaskInput(t, (0.0, 0.0, -1.6), (0.0, 0.0, vz), (0.0, 0.0, 0.0), 3.0, False, (0, 0, 0)))
+        b = held.update(TaskInput(t, (0.0, 0.0, -1.6), (0.0, 0.0, vz), (0.0, 0.0, 0.0), 3.0, False, (0, 0, 0)))
+        assert a.z[0] == pytest.approx(rho0)
+        lp = -vz * (1.0 - (math.exp(-0.004 / tau)) ** (k - 1))  # the first cycle has dt = 0
+        assert b.z[0] == pytest.approx(rho0 + ff * lp, rel=1e-9), k
+    assert b.z[0] == pytest.approx(rho0 + ff * 0.12, rel=1e-2)
+
+
+@pytest.mark.parametrize("kw", [{"contact_damping": -1.0}, {"contact_damping": 101.0}, {"contact_damping": math.nan},
+                                {"contact_thrust_filter": -0.1}, {"contact_thrust_filter": 11.0}])
+def test_contact_terms_out_of_range_are_refused_naming_them(kw):
     with pytest.raises(ParameterError, match=next(iter(kw))):
         SlideParams(**kw)
