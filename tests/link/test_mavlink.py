@@ -239,3 +239,54 @@ def test_encode_fields_leaves_a_signed_link_to_pymavlink():
     assert codec.encode_fields(mavc.MAVLink_set_attitude_target_message, 0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.5, 1,
                                1, 128) is None
     assert codec.stats.sent == 0
+
+
+# ------------------------------------------------------------------ the used ids' decode, written for scalar fields
+def _attrs(m) -> dict:
+    d = dict(vars(m))
+    h = d.pop("_header")
+    d["_header"] = vars(h)
+    return d
+
+
+@given(values=st.lists(st.floats(width=32, allow_nan=True), min_size=6, max_size=6), stamp=st.integers(0, 2**32 - 1),
+       zeros=st.integers(0, 7), seq=st.integers(0, 255), sysid=st.integers(1, 255), compid=st.integers(0, 255),
+       mode=st.integers(0, 2**32 - 1))
+def test_used_ids_decode_as_pymavlink_decodes(values, stamp, zeros, seq, sysid, compid, mode):
+    """ATTITUDE, LOCAL_POSITION_NED and HEARTBEAT (fields reordered on the wire) through the codec's own decode of
+    scalar-only messages: the same object as pymavlink's ``decode``, attribute by attribute (NaN payloads aside,
+    compared by their bits), trailing zero bytes trimmed on the wire included."""
+    v = [0.0 if i >= 6 - zeros else x for i, x in enumerate(values)]
+    tx = mavc.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    tx.seq = seq
+    frames = [tx.attitude_encode(stamp, *v).pack(tx),
+              tx.local_position_ned_encode(stamp if zeros < 7 else 0, *v).pack(tx),
+              tx.heartbeat_encode(2, 12, 0 if zeros else 81, mode, 4, 3).pack(tx)]
+    codec = MavlinkCodec(1, 191)
+    codec.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE, mavc.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                                  mavc.MAVLINK_MSG_ID_HEARTBEAT})
+    got = codec.decode(b"".join(bytes(f) for f in frames), ("127.0.0.1", 5), datagram=True)
+    ref = mavc.MAVLink(None)
+    want = [ref.decode(bytearray(f)) for f in frames]
+    assert [m.get_type() for m in got] == ["ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT"]
+    for g, w in zip(got, want, strict=True):
+        a, b = _attrs(g), _attrs(w)
+        assert list(a) == list(b)
+        for k in a:
+            x, y = a[k], b[k]
+            if isinstance(x, float):
+                assert struct.pack("<d", x) == struct.pack("<d", y), k
+            else:
+                assert x == y, k
+        assert g.get_msgbuf() == w.get_msgbuf() and g.get_srcSystem() == sysid and g.get_srcComponent() == compid
+    assert codec.stats.received == 3
+
+
+def test_a_used_id_with_a_bad_crc_is_counted_as_pymavlink_counts_it():
+    tx = mavc.MAVLink(None, srcSystem=1, srcComponent=1)
+    f = bytearray(tx.attitude_encode(5, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(tx))
+    f[-1] ^= 0xFF
+    codec = MavlinkCodec(1, 191)
+    codec.decode_ids = frozenset({mavc.MAVLINK_MSG_ID_ATTITUDE})
+    assert codec.decode(bytes(f), ("127.0.0.1", 5), datagram=True) == []
+    assert (codec.stats.bad_crc, codec.stats.received) == (1, 0)
