@@ -286,8 +286,9 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
         truth = await Truth.open(emu.truth_url)
         # Every figure of these tests is taken up to the window's end (the truth's peak, the .tlog's sample
         # instants, the CSV's edges): the app is stopped there (SIGTERM, as Ctrl-C: exit 0) instead of flying the
-        # task's last 4 s of hold and hover, a quarter of each flight. In lockstep what came before is the same
-        # bit for bit.
+        # task's hover after the hold (hold_attitude.toml holds to 12.05 s, then 3 s of hover), a quarter of each
+        # flight. In lockstep what came before is the same bit for bit; on a loaded machine the signal may land
+        # late, even after the task's own end.
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--vehicle", vehicle, "--task-file", "tests/e2e/worlds/hold_attitude.toml",
              "--arm", "--output", output, "--wrench", "sensor", "--desired-inertia", f"{n},{n},{n}",
@@ -296,7 +297,7 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
             stop=truth.until_time(WINDOW[1] + STOP_AFTER_WINDOW, timeout=FLIGHT_WALL_TIMEOUT))
         truth.close()
     assert code == 0, summary.get("exit_reason", err[-2000:])
-    assert summary.get("exit_reason") == "interrupted (SIGTERM)", summary.get("exit_reason", err[-2000:])
+    assert summary.get("exit_reason") in ("interrupted (SIGTERM)", "task step: complete"), err[-2000:]
     step_start = min((t for t, phase in summary.get("phases", []) if phase == "step"), default=math.inf)
     assert step_start < PULSE_START - 1.0, f"the hold began at {step_start} s, too late for the pulse at {PULSE_START}"
     t = np.array([s.t for s in truth.samples])
