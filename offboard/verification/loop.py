@@ -178,15 +178,18 @@ class SampledLoop:
         """C Φ^k for k = 0 … count − 1 (rows), C = e₁ (y = x[0])."""
         if self._markov is not None and self._markov.shape[0] >= count:
             return self._markov[:count]
-        out = np.empty((count, self.n_aug))
-        row = np.zeros(self.n_aug)
-        row[0] = 1.0
-        phi = self.phi
-        for i in range(count):
-            out[i] = row
-            row = row @ phi
-        self._markov = out
-        return out
+        out = np.empty((max(count, 1), self.n_aug))
+        out[0] = 0.0
+        out[0, 0] = 1.0
+        power = self.phi  # Φ^filled: the rows filled so far, times it, are the next as many (doubling)
+        filled = 1
+        while filled < count:
+            take = min(filled, count - filled)
+            out[filled:filled + take] = out[:take] @ power
+            filled += take
+            power = power @ power
+        self._markov = out[:count]
+        return self._markov
 
     def free(self, z0: np.ndarray, count: int) -> np.ndarray:
         """y on ``count`` grid points from the augmented state ``z0`` with no input."""
