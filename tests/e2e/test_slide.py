@@ -1,4 +1,5 @@
-"""Acceptance: --task slide --wrench sensor against the emulator's ceiling world; without the ceiling it aborts."""
+"""Acceptance: --task slide --wrench sensor against the emulator's ceiling world (rates, and the torque path over
+Zenoh); without the ceiling it aborts."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ import math
 
 import pytest
 
-from offboard.tasks.slide import tip_position
-from tests.e2e.harness import PX4_HOLD, fly_slide
+from offboard.tasks.slide import SlideParams, tip_position
+from tests.e2e.harness import PX4_HOLD, ZENOH_PX4, Truth, fly_slide, fly_subprocess, start_vehicle, zenoh_endpoint
 
 pytestmark = pytest.mark.e2e
 
@@ -72,6 +73,37 @@ async def test_slide_on_the_realistic_world_completes_with_the_pitch_held(tmp_pa
     vmax = max(s.velocity[0] for s in during)
     slid = during[-1].position[0] - during[0].position[0]
     print(f"{autopilot} realistic slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
+          f"length {slid:.3f} m, contact force {min(forces):.2f}..{max(forces):.2f} N")
+    assert max(abs(x) for x in pitch) < 0.15
+    assert min(forces) > 0.3, f"contact lost: min force {min(forces):.2f} N"
+    assert vmax < p.max_slide_speed + 0.1
+    assert 0.6 * p.slide_length <= slid <= 1.5 * p.slide_length
+
+
+async def test_slide_on_the_torque_path_completes_with_the_pitch_held(tmp_path):
+    """Issue 21: the slide straight into PX4's allocator (``--output torque`` over Zenoh, the realistic PX4-like
+    world), with config/tasks/slide.toml's [slide_torque]: the slower approach (the tip's impact) and the contact
+    damping through the law's port. Before them 3 of 5 realistic seeds aborted, the impact pitching the body to
+    -0.15..-0.18 rad and the push past 0.5 m/s (docs/torque-figures.md)."""
+    ep = zenoh_endpoint()
+    async with start_vehicle(*ZENOH_PX4, "--zenoh", ep, "--world", "tests/e2e/worlds/ceiling.toml",
+                             "--truth-rate", "50") as emu:
+        truth = await Truth.open(emu.truth_url)
+        code, summary, err = await fly_subprocess(
+            ["--connect", emu.api_url, "--truth", emu.truth_url, "--arm", "--output", "torque", "--zenoh", ep,
+             "--task", "slide", "--wrench", "sensor", "--desired", "config/desired/slide.toml"], tmp_path)
+        truth.close()
+    assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
+    assert summary["exit_reason"] == "task slide: complete"
+    p = SlideParams()
+    phases = dict((ph, t) for t, ph in reversed(summary["phases"]))
+    contact = [s for s in truth.samples if phases["push"] <= s.t < phases["release"]]
+    during = [s for s in contact if s.t >= phases["slide"]]
+    pitch = [truth.euler(s)[1] for s in contact]
+    forces = [s.contact_force_body[2] for s in during]
+    vmax = max(s.velocity[0] for s in during)
+    slid = during[-1].position[0] - during[0].position[0]
+    print(f"torque-path realistic slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
           f"length {slid:.3f} m, contact force {min(forces):.2f}..{max(forces):.2f} N")
     assert max(abs(x) for x in pitch) < 0.15
     assert min(forces) > 0.3, f"contact lost: min force {min(forces):.2f} N"

@@ -2,8 +2,9 @@
 the router, the emulated PX4's zenoh client connecting to it), MAVLink beside it for modes, arming and telemetry.
 
 Realistic PX4-like world, lockstep: a hover on each path; the η* steps of config/tasks/step.toml for N = 0.3 / 1 /
-3 I with the roll rise within 5 % of the desired-body model (no rate-loop model on this path); a stalled Zenoh flow
-and a vehicle without a Zenoh session.
+3 I with the roll rise within 5 % of the desired-body model started from the state at the step, acting on the
+attitude the law was given (no rate-loop model on this path); a stalled Zenoh flow and a vehicle without a Zenoh
+session.
 """
 
 from __future__ import annotations
@@ -56,13 +57,14 @@ async def test_hover_on_the_torque_and_the_motor_path(tmp_path):
 async def test_steps_follow_the_desired_body_on_the_torque_path(tmp_path, n):
     """Roll rise within 5 % of the desired-body model N η̈ + K̄_R η̇ + K_P (η − η*) = 0, on the truth, with the
     motor-lag lead at 100 rad/s (the rotors' 20 ms lag alone made N = 3 I 4.7 % fast on the ideal world, 1.1 % with
-    it). N = 0.3 and 1 I on the realistic PX4-like world; N = 3 I on the ideal one, as for the rates path
-    (tests/e2e/test_steps.py): its slow attitude meets the step still moving from the GPS-held hover (pre-step
-    roll 0.031 rad in one flight, −15.6 % read off that single step), a figure for offboard verify's fit over many
-    steps, not for one rise time."""
+    it), on the realistic PX4-like world. The step comes once the body rests on the hover attitude
+    (config/tasks/step.toml [step_settle]) and the model is started from the truth's η, η̇ at the step, its
+    potential on the attitude the law was given (tests/e2e/test_steps.py ``_rise_times``): before, the N = 3 I step
+    met the hover's tilt still decaying (pre-step roll 0.018–0.031 rad, −6 … −16 % read against a model from rest),
+    and the estimate's few-mrad attitude error moves the overdamped N = 0.3 I rise on the truth by up to 9 %."""
     args = ["--task", "step", "--desired-inertia", f"{n},{n},{n}", "--stiffness", ",".join(map(str, KP)),
             "--damping-rot", ",".join(map(str, KR)), "--motor-lead", "100"]
-    code, summary, err, truth = await _fly(tmp_path, f"n{n}", "torque", args, ("--ideal",) if n >= 3.0 else ())
+    code, summary, err, truth = await _fly(tmp_path, f"n{n}", "torque", args)
     assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
     (roll, yaw), (roll_m, yaw_m), _ = _rise_times(n, KP, KR, (summary, err), truth)
     print(f"N = {n}: roll rise {roll:.3f} s (model {roll_m:.3f}, {100 * (roll / roll_m - 1):+.1f} %), "
