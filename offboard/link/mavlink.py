@@ -213,9 +213,6 @@ class MavlinkCodec:
         self.decode_ids: frozenset[int] | None = None
         self._map: dict[int, Any] = self.module.mavlink_map
         self._crc = self.module.x25crc
-        self._v2 = float(self.module.WIRE_PROTOCOL_VERSION) == 2.0
-        self._mcrf4xx: Callable[[bytes, int], int] | None = getattr(self.module, "mcrf4xx", None)
-        self._fast: dict[int, _FastSpec | None] = {}  # per used id: its _decode_fast recipe (None: pymavlink's)
 
     def enable_signing(self, key: SigningKey, clock: SigningClock, unsigned_allowed: frozenset[int] = frozenset(),
                        link_id: int = 0) -> SigningVerifier:
@@ -287,50 +284,13 @@ class MavlinkCodec:
             if cls is None:
                 break
             if msgid in wanted:
-                spec = self._fast.get(msgid, _UNSEEN) if flags == 0 and self.signing is None else None
-                if spec is _UNSEEN:
-                    spec = self._fast[msgid] = _fast_spec(self.module, cls)
-                if spec is not None:
-                    self._decode_fast(data[i:end], spec, out)
-                else:
-                    self._decode_frame(data[i:end], peer, out)
+                self._decode_frame(data[i:end], peer, out)
             else:
                 self._skip(data[i:end] if (i or end != n) else bytes(data), msgid, cls, flags, out)
             i = end
         if i < n:
             self._decode(data[i:], peer, True, out)
         return out
-
-    def _decode_fast(self, frame: bytes, spec: _FastSpec, out: list[Any]) -> None:
-        """One whole unsigned frame of a used id whose fields are all scalars (ATTITUDE, LOCAL_POSITION_NED …), no
-        signing on the link: what pymavlink's ``decode`` does for it, written for that case — the CRC with the CRC
-        extra, the payload padded to its size and unpacked by the class's struct, the fields in the class's order,
-        the object's attributes as ``decode`` leaves them (tested equal, attribute by attribute) — without its
-        general branches, a throw-away header or the generated ``__init__``."""
-        cls, names, template, size, extra = spec
-        if type(frame) is not bytes:
-            frame = bytes(frame)
-        mcrf4xx = self._mcrf4xx
-        covered = frame[1:-2] + extra
-        crc = frame[-2] | frame[-1] << 8
-        if crc != (mcrf4xx(covered, 0xFFFF) if mcrf4xx is not None else self._crc(covered).crc):
-            self.stats.bad_crc += 1  # as pymavlink's "invalid MAVLink CRC" is counted (_decode_frame)
-            return
-        body = frame[10:-2]
-        if len(body) < size:
-            body = body + bytes(size - len(body))  # MAVLink 2 trims trailing zeros: pad back to the struct's size
-        values = cls.unpacker.unpack(body[:size])
-        d = template.copy()  # the attributes of cls(...) in their order, then decode's own
-        for name, k in names:
-            d[name] = values[k]
-        msgbuf = bytearray(frame)
-        d["_msgbuf"] = msgbuf
-        d["_payload"] = msgbuf[6:-2]  # as decode slices it
-        d["_crc"] = crc
-        d["_header"] = self.module.MAVLink_header(cls.id, 0, frame[3], frame[1], frame[4], frame[5], frame[6])
-        m = cls.__new__(cls)
-        m.__dict__ = d
-        self._accept(m, out)
 
     def _decode_frame(self, frame: bytes, peer: Peer, out: list[Any]) -> None:
         """One whole frame of a used id, its header read already: pymavlink's ``decode`` (CRC, fields) without
@@ -417,63 +377,6 @@ class MavlinkCodec:
         self.stats.sent += 1
         self.stats.bytes_sent += len(buf)
         return bytes(buf)
-
-
-    def encode_fields(self, cls: Any, *fields: Any) -> bytes | None:
-        """The MAVLink 2 frame of message class ``cls`` (e.g. ``MAVLink_set_attitude_target_message``) whose
-        fields, in wire order, are ``fields`` (the arguments of the class's generated ``pack``): packed once by
-        the class's own struct, the trailing zero bytes of the payload trimmed, our ids, the next sequence and the
-        CRC with the class's CRC extra. Byte for byte the frame :meth:`encode` makes of ``cls(...)`` (tested), at
-        a fraction of the cost: no message object, no header object, one buffer.
-
-        Returns None when the frame must go through :meth:`encode` instead: signing on (the signature and its
-        timestamp are pymavlink's), or a dialect that is not MAVLink 2.
-        """
-        mav = self.mav
-        if mav.signing.sign_outgoing or not self._v2:
-            return None
-        payload = cls.unpacker.pack(*fields)
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims the payload's trailing zeros (not the first)
-            plen -= 1
-        msg_id = cls.id
-        header = _V2_HEADER.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
-                                 msg_id >> 16)
-        body = payload[:plen]
-        covered = header[1:] + body + _CRC_EXTRA[cls.crc_extra]  # the CRC: all but the magic, then the CRC extra
-        mcrf4xx = self._mcrf4xx  # pymavlink's C-speed CRC (fastcrc), as its own x25crc uses when installed
-        crc = mcrf4xx(covered, 0xFFFF) if mcrf4xx is not None else self._crc(covered).crc
-        frame = header + body + _CRC.pack(crc)
-        mav.seq = (mav.seq + 1) % 256
-        self.stats.sent += 1
-        self.stats.bytes_sent += len(frame)
-        return frame
-
-
-# _decode_fast's recipe of one message class: (class, (field name, index in the unpacked tuple) in the class's
-# field order, the attributes of a fresh instance, the payload's struct size, the CRC extra as one byte)
-_FastSpec = tuple[Any, tuple[tuple[str, int], ...], dict[str, Any], int, bytes]
-_UNSEEN: Any = object()
-
-
-def _fast_spec(module: ModuleType, cls: Any) -> _FastSpec | None:
-    """The recipe of ``cls`` for :meth:`MavlinkCodec._decode_fast`, or None when its fields are not all scalar
-    numbers (arrays, strings: pymavlink's ``decode`` reshapes those) or the dialect ignores CRCs."""
-    fmt = cls.unpacker.format
-    if getattr(module, "MAVLINK_IGNORE_CRC", False) or any(n != 1 for n in cls.lengths) or "s" in fmt or "c" in fmt:
-        return None
-    try:
-        template = cls(*([0] * len(cls.fieldnames))).__dict__
-    except Exception:  # a generated class that does not take its fields so: pymavlink's decode
-        return None
-    template["_signed"] = False
-    names = tuple((name, cls.orders[i]) for i, name in enumerate(cls.fieldnames))
-    return cls, names, dict(template), cls.unpacker.size, bytes((cls.crc_extra,))
-
-
-_V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, length, flags, seq, system, component, id (24 bits)
-_CRC = struct.Struct("<H")
-_CRC_EXTRA = tuple(bytes((i,)) for i in range(256))
 
 
 def is_signed(msg: Any) -> bool:

@@ -81,8 +81,6 @@ MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITIO
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
 
 
-_SET_ATTITUDE_TARGET = mavlink.MAVLink_set_attitude_target_message
-_SET_ACTUATOR_CONTROL_TARGET = mavlink.MAVLink_set_actuator_control_target_message
 
 
 def setpoint_stamp(kind: str, t: float) -> int:
@@ -499,30 +497,18 @@ class MavlinkBackend:
             other(sp)
             self._setpoints += 1
             return
-        kind = sp.kind
-        # the frame packed once from the fields in wire order (MavlinkCodec.encode_fields); with signing on, the
-        # message object through pymavlink's encode and sign
-        if kind == "rates":
-            stamp = round(sp.t * 1e3) & 0xFFFFFFFF  # setpoint_stamp
-            frame = conn.codec.encode_fields(_SET_ATTITUDE_TARGET, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2], v[3],
-                                             link.target_system, link.target_component, ATTITUDE_IGNORE)
-            if frame is None:
-                msg = conn.mav.set_attitude_target_encode(stamp, link.target_system, link.target_component,
-                                                          ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
-        elif kind == "actuator":
-            stamp = round(sp.t * 1e6)
-            frame = conn.codec.encode_fields(_SET_ACTUATOR_CONTROL_TARGET, stamp, v[0], v[1], v[2], v[3], 0.0, 0.0,
-                                             0.0, 0.0, 0, link.target_system, link.target_component)
-            if frame is None:
-                msg = conn.mav.set_actuator_control_target_encode(stamp, 0, link.target_system, link.target_component,
-                                                                  [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0, 0.0])
+        # pymavlink's generated encoder and pack (the project's codec rule: no hand-made framing or CRC)
+        if sp.kind == "actuator":
+            msg = conn.mav.set_actuator_control_target_encode(
+                setpoint_stamp(sp.kind, sp.t), 0, link.target_system, link.target_component,
+                [v[0], v[1], v[2], v[3], 0.0, 0.0, 0.0, 0.0])
+        elif sp.kind == "rates":
+            msg = conn.mav.set_attitude_target_encode(
+                setpoint_stamp(sp.kind, sp.t), link.target_system, link.target_component, ATTITUDE_IGNORE,
+                [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2], v[3])
         else:
-            raise VehicleError(f"--backend mavlink cannot send a {kind} setpoint")
-        if frame is None:
-            link.send(msg)
-        else:  # what link.send does with the frame it encodes: to the bound vehicle's peer, then the .tlog
-            conn.send_frame(frame, link.peer)
-            self._frame_sent(frame)
+            raise VehicleError(f"--backend mavlink cannot send a {sp.kind} setpoint")
+        link.send(msg)
         self._setpoints += 1
 
     def neutralise(self, thrust: float | None) -> None:

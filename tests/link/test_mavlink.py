@@ -207,41 +207,7 @@ def test_stream_links_decode_everything() -> None:
     assert m.get_type() == "HIGHRES_IMU" and not isinstance(m, RawFrame)
 
 
-# ------------------------------------------------------------------ encode_fields: the setpoint's one pack
-@given(values=st.lists(st.floats(width=32, allow_nan=False), min_size=8, max_size=8),
-       stamp=st.integers(0, 2**32 - 1), seq=st.integers(0, 255), zeros=st.integers(0, 8))
-def test_encode_fields_is_the_frame_encode_makes(values, stamp, seq, zeros):
-    """SET_ATTITUDE_TARGET and SET_ACTUATOR_CONTROL_TARGET packed from their fields give pymavlink's frame byte for
-    byte, sequence and statistics included (trailing zero fields trimmed as MAVLink 2 trims them)."""
-    v = [0.0 if i >= 8 - zeros else x for i, x in enumerate(values)]
-    fast, ref = MavlinkCodec(1, 191), MavlinkCodec(1, 191)
-    fast.mav.seq = ref.mav.seq = seq
-    got = fast.encode_fields(mavc.MAVLink_set_attitude_target_message, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2],
-                             v[3], 1, 1, 128)
-    want = ref.encode(ref.mav.set_attitude_target_encode(stamp, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], v[0], v[1], v[2],
-                                                         v[3]))
-    assert got == want
-    slow = MavlinkCodec(1, 191)  # pymavlink's x25crc class where fastcrc is not installed
-    slow._mcrf4xx = None
-    slow.mav.seq = seq
-    assert slow.encode_fields(mavc.MAVLink_set_attitude_target_message, stamp, 1.0, 0.0, 0.0, 0.0, v[0], v[1], v[2],
-                              v[3], 1, 1, 128) == want
-    got = fast.encode_fields(mavc.MAVLink_set_actuator_control_target_message, stamp, *v, 0, 0, 0)
-    want = ref.encode(ref.mav.set_actuator_control_target_encode(stamp, 0, 0, 0, v))
-    assert got == want
-    assert (fast.mav.seq, fast.stats.sent, fast.stats.bytes_sent) == (ref.mav.seq, ref.stats.sent, ref.stats.bytes_sent)
-    assert ref.decode(got, ("127.0.0.1", 1))[0].get_type() == "SET_ACTUATOR_CONTROL_TARGET"
-
-
-def test_encode_fields_leaves_a_signed_link_to_pymavlink():
-    codec = MavlinkCodec(1, 191)
-    codec.mav.signing.sign_outgoing = True
-    assert codec.encode_fields(mavc.MAVLink_set_attitude_target_message, 0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.5, 1,
-                               1, 128) is None
-    assert codec.stats.sent == 0
-
-
-# ------------------------------------------------------------------ the used ids' decode, written for scalar fields
+# ------------------------------------------------------------------ the used ids' decode in a datagram
 def _attrs(m) -> dict:
     d = dict(vars(m))
     h = d.pop("_header")
@@ -253,8 +219,8 @@ def _attrs(m) -> dict:
        zeros=st.integers(0, 7), seq=st.integers(0, 255), sysid=st.integers(1, 255), compid=st.integers(0, 255),
        mode=st.integers(0, 2**32 - 1))
 def test_used_ids_decode_as_pymavlink_decodes(values, stamp, zeros, seq, sysid, compid, mode):
-    """ATTITUDE, LOCAL_POSITION_NED and HEARTBEAT (fields reordered on the wire) through the codec's own decode of
-    scalar-only messages: the same object as pymavlink's ``decode``, attribute by attribute (NaN payloads aside,
+    """ATTITUDE, LOCAL_POSITION_NED and HEARTBEAT (fields reordered on the wire) in one datagram through the codec's
+    header read: the same objects as pymavlink's ``decode`` of each frame, attribute by attribute (NaN payloads
     compared by their bits), trailing zero bytes trimmed on the wire included."""
     v = [0.0 if i >= 6 - zeros else x for i, x in enumerate(values)]
     tx = mavc.MAVLink(None, srcSystem=sysid, srcComponent=compid)
