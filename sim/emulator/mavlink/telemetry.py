@@ -24,7 +24,7 @@ from sim.scheduler import Scheduler
 _NAN = float("nan")
 _ZEROS52 = (0.0,) * 52
 _LOCAL_POSITION = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY"})
-# every message Telemetry.contents gives; packed by sim.emulator.mavlink.frames when streamed
+# every message Telemetry.contents gives; built by sim.emulator.mavlink.frames, packed by the codec (pymavlink)
 _FRAMED = frozenset({"HEARTBEAT", "TRUTH", "EMUSTATS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
                      "FT_SENSOR", "HIGHRES_IMU", "ODOMETRY", "GLOBAL_POSITION_INT", "SYS_STATUS",
                      "EXTENDED_SYS_STATE", "SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS", "HOME_POSITION", "TIMESYNC",
@@ -78,7 +78,7 @@ class Telemetry:
     def _emit(self, link: EmuLink, name: str) -> None:
         codec = link.sensor_codec if name == "FT_SENSOR" and link.sensor_codec is not None else \
             link.conn.codec  # type: ignore[union-attr]
-        if name in _FRAMED:  # packed from the field values (sim.emulator.mavlink.frames): the codec's own bytes
+        if name in _FRAMED:  # the message class from its field values (sim.emulator.mavlink.frames), pymavlink packs
             c = self.contents(name)
             if c is None:
                 return
