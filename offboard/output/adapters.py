@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-from offboard.output.actuator import ActuatorMixer
+from offboard.output.actuator import ActuatorMixer, ActuatorSetpoint
 from offboard.output.motor_lead import MotorLagCompensator
 from offboard.output.rates import PiRateSetpoint, TorqueTrim
 from offboard.output.thrust import ThrustModel
@@ -25,7 +25,8 @@ from offboard.physics.idapbc import ControlOutput
 from offboard.physics.rotations import Vec3
 from offboard.tasks.base import TaskOutput
 
-__all__ = ["ActuatorOutput", "IdealOutput", "OutputAdapter", "OutputRefusedError", "RatesOutput", "Setpoint"]
+__all__ = ["ActuatorOutput", "IdealOutput", "OutputAdapter", "OutputRefusedError", "RatesOutput", "Setpoint",
+           "allocate"]
 
 _ZERO: Vec3 = (0.0, 0.0, 0.0)  # the external torque [N m] the law takes without a wrench source
 
@@ -155,6 +156,26 @@ class RatesOutput:
         return None
 
 
+def allocate(mixer: ActuatorMixer, lead: MotorLagCompensator | None, rho: float, torque: Vec3,
+             now: float) -> tuple[ActuatorSetpoint, bool]:
+    """Thrust ``rho`` [N] and body torque ``torque`` [N m, FRD] allocated on the rotors by ``mixer``, through the
+    motor-lag ``lead`` when there is one: the request's own saturation judged first, the lead stepped at ``now``
+    [s], its output allocated, and what the rotors were given committed back to the lead (impulse-conserving).
+
+    Returns
+    -------
+    (ActuatorSetpoint, bool)
+        The allocation, and whether the lead clamped its output this step.
+    """
+    if lead is None:
+        return mixer.normalize(rho, torque), False
+    beyond = mixer.normalize(rho, torque).saturated  # the request itself beyond authority?
+    step = lead.step(now, torque)
+    a = mixer.normalize(rho, step.torque)
+    lead.commit(a.torque, beyond)
+    return a, bool(step.clamped)
+
+
 class ActuatorOutput:
     """``--output actuator``: normalised controls from the vehicle's mixer geometry, with the optional motor-lag
     lead (impulse-conserving; its clamping is counted in :attr:`lead_clamped`).
@@ -181,15 +202,8 @@ class ActuatorOutput:
         sat = rho != u.thrust
         if out.body_rates is not None:
             raise OutputRefusedError(f"task {out.phase} asks for body rates, which --output actuator cannot send")
-        if self.lead is not None:
-            beyond = self.mixer.normalize(rho, u.torque).saturated  # the request itself beyond authority?
-            lead = self.lead.step(now, u.torque)
-            a = self.mixer.normalize(rho, lead.torque)
-            self.lead.commit(a.torque, beyond)
-            if lead.clamped:
-                self.lead_clamped += 1
-        else:
-            a = self.mixer.normalize(rho, u.torque)
+        a, clamped = allocate(self.mixer, self.lead, rho, u.torque, now)
+        self.lead_clamped += clamped
         c = a.controls
         return Setpoint(self.kind, now, (c[0], c[1], c[2], c[3]), sat or a.saturated)
 

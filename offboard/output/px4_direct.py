@@ -19,7 +19,7 @@ every reduction reported as saturation), optionally through the impulse-conservi
 from __future__ import annotations
 
 from offboard.output.actuator import ActuatorMixer, ActuatorSetpoint
-from offboard.output.adapters import OutputRefusedError, Setpoint
+from offboard.output.adapters import OutputRefusedError, Setpoint, allocate
 from offboard.output.motor_lead import MotorLagCompensator
 from offboard.output.px4_allocator import Px4Mix
 from offboard.physics.idapbc import ControlOutput
@@ -56,15 +56,8 @@ class _AllocatedOutput:
         d, g, t = self.damping, self.gain, u.torque
         # what the rotors must give for the body to get τ̄: the body's own damping added back, the measured gain out
         torque = ((t[0] + d[0] * rates[0]) / g[0], (t[1] + d[1] * rates[1]) / g[1], (t[2] + d[2] * rates[2]) / g[2])
-        if self.lead is not None:
-            beyond = self.mixer.normalize(rho, torque).saturated  # the request itself beyond authority?
-            lead = self.lead.step(now, torque)
-            a = self.mixer.normalize(rho, lead.torque)
-            self.lead.commit(a.torque, beyond)
-            if lead.clamped:
-                self.lead_clamped += 1
-        else:
-            a = self.mixer.normalize(rho, torque)
+        a, clamped = allocate(self.mixer, self.lead, rho, torque, now)
+        self.lead_clamped += clamped
         return a, sat or a.saturated
 
     def _fractions(self, a: ActuatorSetpoint) -> tuple[float, ...]:
