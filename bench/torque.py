@@ -189,8 +189,9 @@ def _write(path: Path, rows: list[dict[str, Any]], seeds: list[int], wall: float
     section("step", body)
     sl = [r for r in rows if r["kind"] == "slide"]
     body = ["config/tasks/slide.toml with its [slide_torque] (the values of this path). *max speed*: the x speed the "
-            "task judges (the estimate's, low-passed 0.3 s; bound 0.5 m/s); the truth's largest x speed, its pitch "
-            "and normal force from the push to the release (or the abort).", "",
+            "task judges (the estimate's, low-passed 0.3 s; bound 0.5 m/s); the truth's largest x speed and pitch "
+            "from the push to the release (or the abort), its normal force from 0.2 s after the push (past the "
+            "impact).", "",
             "| seed | exit | slid [m] | max speed [m/s] | truth: max x speed [m/s] | pitch [rad] | normal force [N] |",
             "|---|---|---|---|---|---|---|"]
     for r in sl:
