@@ -21,7 +21,8 @@ SHORT = ("--repeats", "1", "--thrust-pairs", "2")
 
 
 async def test_ideal_flight_verifies_the_desired_body(tmp_path):
-    """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): every ratio within 5 % and the verdict 0;
+    """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): roll, pitch and thrust within 2.5 %, yaw
+    within 10 % (the rate loop), the loop's measured dead time + lag near the rotors' 20 ms, and the verdict 0;
     the fit on the emulator's truth, read with the record's own latency, gives the same figures within 0.01 (the
     ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly."""
     async with start_vehicle(*IDEAL, "--truth-rate", "250") as emu:
@@ -36,8 +37,10 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     ratios = {q["name"]: q["ratio"] for q in report["quantities"]}
     print(ratios)
     assert set(ratios) == {f"{k}_{a}" for k in ("N", "K_R") for a in ("roll", "pitch", "yaw")} | {"m_d", "m_thrust"}
-    for name, r in ratios.items():
-        assert abs(r - 1.0) < 0.05, (name, r)
+    for name, r in ratios.items():  # yaw on the rates path is the autopilot's yaw rate loop (docs/verify.md): 7 %
+        assert abs(r - 1.0) < (0.10 if name.endswith("_yaw") else 0.025), (name, r)
+    assert {a: report["loop"][a]["dead_time_s"] + report["loop"][a]["lag_s"] for a in ("roll", "pitch")} == \
+        pytest.approx({"roll": 0.018, "pitch": 0.018}, abs=0.01)  # the rotors' 20 ms lag inside the rate loop
     for q in report["quantities"]:  # an interval around its estimate
         assert q["interval"][0] <= q["achieved"] <= q["interval"][1]
 
