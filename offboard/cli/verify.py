@@ -38,7 +38,8 @@ Only the ratios are identifiable from free flight: eta* steps fix K_P/N and K_R/
 The report gives N, K_R and m_d in the gauge K_P and k_T as desired (docs/verify.md says why and what a
 mis-scaled plant then looks like), and the z_rho gain's mass 1/b against the vehicle file's m.
 
-Exit codes: 0 every ratio within --tolerance; 3 one is not; 2 the record cannot support a fit (no steps, too
+Exit codes: 0 every ratio within --tolerance, the body fitted in the law's loop and the body as flown (the loop's
+delay left in it) both; 3 one is not (named); 2 the record cannot support a fit (no steps, too
 few, saturation, a flight that did not complete — failsafe, abort, yield —, a window that never settled, each
 named) or a bad configuration; 1 a link error before any record.
 """

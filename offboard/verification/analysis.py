@@ -10,7 +10,8 @@ interval from the jackknife over its axis's windows. The model of every axis is 
 once per cycle and held, acting after the dead time and through the lag that
 :mod:`offboard.verification.timing` measures from the record (reported per axis in :attr:`Verification.loop`,
 beside the continuous fit's figures, which leave that delay in the body). The verdict is 0 when every ratio
-achieved / desired is within the tolerance, 3 when one is not, 2 when the record was refused — also when an
+achieved / desired is within the tolerance — the body fitted in the law's loop and the body as flown (the loop's
+delay left in it) both — 3 when one is not, 2 when the record was refused — also when an
 interval spans the whole tolerance band and beyond (the record cannot decide).
 """
 
@@ -249,7 +250,15 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
     if res.problems:
         res.exit_code = EXIT_REFUSED
         return res
-    res.exit_code = EXIT_OK if all(q.within(tol) for q in res.quantities) else EXIT_FAIL
+    # The body as flown counts too: a law whose body is right (the fit in its loop) behind a loop slow enough to
+    # make the vehicle another body (the continuous fit, the delay left in the body) is not what was asked.
+    flown_out = [(k, r) for lp in res.loop.values() for k, r in lp["as_flown"].items() if not abs(r - 1.0) <= tol]
+    for k, r in flown_out:
+        res.notes.append(f"{k}: as flown (the loop's delay left in the body) {r:.3f} of desired, outside "
+                         f"±{100 * tol:g} %: the law's body is as fitted in its loop, but the loop's delay (rate loop, "
+                         "link, rotors) makes the vehicle behave as this one")
+    within = all(q.within(tol) for q in res.quantities) and not flown_out
+    res.exit_code = EXIT_OK if within else EXIT_FAIL
     return res
 
 

@@ -18,7 +18,7 @@ from offboard.tasks.base import TaskInput
 from offboard.tasks.hover import HoverTask
 from offboard.tasks.position_loop import PositionGains, PositionLoop
 from offboard.tasks.verify import VerifyParams, VerifyTask
-from offboard.verification.analysis import EXIT_FAIL, EXIT_OK, EXIT_REFUSED, verify
+from offboard.verification.analysis import EXIT_FAIL, EXIT_OK, EXIT_REFUSED, VerifyRules, verify
 from offboard.verification.fit import ThrustPlant
 from offboard.verification.record import FlightRecord, load_csv
 
@@ -105,7 +105,9 @@ def test_a_30_percent_stronger_torque_shows_as_a_lighter_inertia():
 def test_the_loops_delay_is_measured_and_not_taken_for_the_body():
     """The law's output acting 2 cycles (8 ms) late through a 15 ms lag: the continuous fit sees a body 2 % lighter
     in roll; the loop's fit measures the dead time and lag and finds the body within 1 %."""
-    v = verify(toy_record(1.0, 2, 0.015), DESIRED, M, PLANT)
+    # 15 %: as flown, yaw's slow body (K_P/N = 4 1/s²) with 23 ms of delay left in it is 10 % light, which the
+    # verdict at the default 10 % counts (test_a_loop_slow_enough_to_make_another_body_fails...)
+    v = verify(toy_record(1.0, 2, 0.015), DESIRED, M, PLANT, VerifyRules(tolerance=0.15))
     got = {q.name: q.ratio for q in v.quantities}
     for a in ("roll", "pitch", "yaw"):
         lp = v.loop[a]
@@ -115,6 +117,17 @@ def test_the_loops_delay_is_measured_and_not_taken_for_the_body():
         assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01), a
     assert v.loop["roll"]["as_flown"]["N_roll"] < 0.985  # the delay, left in the body, shows as a lighter inertia
     assert v.exit_code == EXIT_OK
+
+
+def test_a_loop_slow_enough_to_make_another_body_fails_though_the_laws_body_is_right():
+    """16 ms dead time and a 20 ms lag: the fit in the law's loop finds the desired body on every axis, but as
+    flown yaw (its slow K_P/N = 4 1/s² body) behaves 16 % lighter: the vehicle is not what was asked, exit 3, with
+    the axis and the reason named."""
+    v = verify(toy_record(1.0, 4, 0.02), DESIRED, M, PLANT)
+    assert all(q.ratio == pytest.approx(1.0, abs=0.01) for q in v.quantities)
+    assert v.loop["yaw"]["as_flown"]["N_yaw"] < 0.9
+    assert v.exit_code == EXIT_FAIL
+    assert any(n.startswith("N_yaw: as flown") for n in v.notes), v.notes
 
 
 def test_a_hover_without_steps_is_refused_naming_what_is_missing(record):
