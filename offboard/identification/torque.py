@@ -14,10 +14,10 @@ the gain g_i (delivered per asked), the damping d_i [N m s/rad] and the rotors' 
 ``g_i / J_ii`` is the torque-to-angular-acceleration gain [rad/s² per N m].
 
 The fit is output-error (:func:`fit_torque`): the model is simulated from the recorded a and the measured
-ω × J ω over short windows, each started at the measured rate, and compared with the measured rate — no
-differentiated signal, so the rate's noise does not bias the gains (equation error on ω̇ would need a filter whose
-lag looks like T_m). Cycles whose setpoint was saturated are left out. ``scipy.optimize.least_squares`` over the
-seven parameters; R² per axis on the windows.
+ω × J ω over short windows, each started at the rate that fits it best (in closed form), and compared with the
+measured rate — no differentiated signal, so the rate's noise does not bias the gains (equation error on ω̇ would
+need a filter whose lag looks like T_m). Cycles whose setpoint was saturated are left out.
+``scipy.optimize.least_squares`` over the seven parameters; R² per axis on the windows.
 """
 
 from __future__ import annotations
@@ -157,18 +157,30 @@ def _rotor_torque(t: np.ndarray, asked: np.ndarray, tm: float) -> np.ndarray:
 
 def _simulate(w: np.ndarray, t: np.ndarray, m_mean: np.ndarray, gyro: np.ndarray, jd: np.ndarray,
               g: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """The model's rates over one window, started at the measured ω (the rotors' torque given)."""
+    """The model's rates over one window (the rotors' torque given), started at the rate that fits the window best.
+
+    The model is linear in its starting rate ω₀: ω_k = ω₀ P_k + F_k, P the product of the decays, F the response
+    from rest. So ω₀ is not the measured first sample (one noisy sample would set the whole window: on a real PX4
+    the ATTITUDE rates scatter by 0.01–0.05 rad/s sample to sample) but, per axis, the least-squares ω₀ for the
+    window's measured rates ``w`` — a nuisance parameter eliminated in closed form (variable projection).
+    """
     h = np.diff(t)[:, None]
     n = t.size
-    out = np.empty((n, 3))
-    om = w[0].copy()
-    out[0] = om
+    forced = np.empty((n, 3))
+    free = np.empty((n, 3))
+    om = np.zeros(3)
+    p = np.ones(3)
+    forced[0] = om
+    free[0] = p
     step = h * (g * m_mean[:-1] + gyro[:-1]) / jd
     decay = 1.0 - h * d / jd
     for k in range(n - 1):
         om = om * decay[k] + step[k]
-        out[k + 1] = om
-    return out
+        p = p * decay[k]
+        forced[k + 1] = om
+        free[k + 1] = p
+    w0 = np.sum(free * (w - forced), axis=0) / np.sum(free * free, axis=0)
+    return forced + free * w0
 
 
 def fit_torque(rec: TorqueRecord, inertia: np.ndarray, flown_damping: tuple[float, float, float],

@@ -56,6 +56,15 @@ def test_the_fit_recovers_gain_damping_and_lag_from_noisy_rates():
     assert min(f.r_squared) > 0.9
 
 
+def test_rates_as_noisy_as_a_real_px4s_do_not_move_the_fit():
+    """σ 0.05 rad/s on every rate sample, what the real PX4 SIH's ATTITUDE shows in roll (docs/px4-zenoh.md): each
+    window's start is fitted, not taken from one noisy sample, so gains stay within 3 %, the lag within 10 %
+    (taken from the first sample, a real PX4 flight's fit ran to the lag's 0.5 s bound with gains of 3 to 7)."""
+    f = fit_torque(flown(noise=0.05, seed=2), J, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    assert np.allclose(f.gain, G_TRUE, rtol=0.03)
+    assert f.motor_lag == pytest.approx(TM_TRUE, rel=0.1)
+
+
 def test_what_the_flight_asked_is_taken_with_the_files_damping_and_gain():
     """The same body flown with a file that already compensated half the damping and a gain of 1.1: the torque
     asked of the rotors was (τ̄ + d⁰ω)/g⁰, and the fit still finds the body."""
