@@ -59,11 +59,14 @@ async def test_command_int_do_set_mode(autopilot: str) -> None:
             c.close()
 
 
+@pytest.mark.wall_time("a free-running emulator's stream at --speedup 2: starved of the CPU beside the lockstep pool "
+                       "it falls behind by more than a period and skips messages, which this count would take for "
+                       "the link's loss (18.6 % against the world's 5 % once, at --speedup 5 in the pool)")
 async def test_lossy_link_world_loses_packets_on_the_api_stream() -> None:
     world = config_dir() / "emulator" / "lossy_link.toml"
     c = await Client.open("udpin://127.0.0.1:0", keep=True)
     async with start_emulator("--world", str(world), "--api", f"udpout://127.0.0.1:{c.conn.link.local_port}",
-                              "--gcs", "none", "--rate", "api:ATTITUDE=100", "--speedup", "5", truth=False):
+                              "--gcs", "none", "--rate", "api:ATTITUDE=100", "--speedup", "2", truth=False):
         try:
             await c.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 1000)
             t0 = c.sim_time()
