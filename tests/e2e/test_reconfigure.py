@@ -384,7 +384,8 @@ async def test_mavproxy_reads_and_sets_the_app_parameters(tmp_path):
             await proc.stdin.drain()  # type: ignore[union-attr]
 
         try:
-            await cmd("param fetch")
+            await cmd("set param_ftp 0")  # the app has no MAVLink FTP: the classic parameter protocol
+            await cmd("param fetch")  # to 1:191, the app alone (the autopilot answers its own component)
             await read_until(proc, b"Received 14 parameters", seen)
             while app.phase != "active" or app.last_record is None:  # in flight: woken by each MAVProxy line
                 await read_until(proc, b"", seen)

@@ -34,6 +34,8 @@ class EmuLink:
         self.fault_out: FaultInjector | None = None
         self.fault_in: FaultInjector | None = None
         self.sensor_codec: MavlinkCodec | None = None  # the F/T sensor's own component id
+        self.routes: set[tuple[int, int]] = set()
+        """(system, component) ids heard as senders on this link: ArduPilot's learned routes."""
 
     def set_rate(self, name: str, hz: float, now: float) -> None:
         if hz <= 0.0:

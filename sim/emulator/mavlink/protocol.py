@@ -158,8 +158,10 @@ class Protocol:
                 # the truth as it stands, at once, so a test need not wait for the clock to start
                 self.telemetry.send_truth_now(link)
             return
-        if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (SYSID, COMPID):
             return  # our own frames looped back
+        link.routes.add(src)
         ts = getattr(msg, "target_system", None)
         tc = getattr(msg, "target_component", None)
         if not (ts == SYSID and tc == COMPID):
@@ -169,7 +171,7 @@ class Protocol:
         if ts is not None and ts not in (0, SYSID):
             self.vehicle.counters.other_target += 1
             return
-        if tc is not None and tc not in (0, COMPID) and mtype != "PARAM_REQUEST_LIST":
+        if tc is not None and tc not in (0, COMPID) and not self._unrouted_for_us(link, tc):
             self.vehicle.counters.other_component += 1
             return
         handler = self._HANDLERS.get(mtype)
@@ -178,6 +180,16 @@ class Protocol:
                 self.vehicle.counters.ignored_messages += 1
             return
         handler(self, link, msg, peer)
+
+    def _unrouted_for_us(self, link: EmuLink, component: int) -> bool:
+        """Whether a message for ``component`` of this system is the autopilot's to handle although not addressed
+        to it. PX4's handlers never take one (each checks its own component id or 0: ``mavlink_parameters.cpp``);
+        ArduPilot's router handles locally what it could forward to no link (``MAVLink_routing::check_and_forward``:
+        no learned route to that component), so a request for a companion no one has heard is answered by the
+        autopilot, and one for a companion on another link is that companion's alone."""
+        if self.vehicle.ap.name != "ardupilot":
+            return False
+        return not any((SYSID, component) in other.routes for other in self.links.links if other is not link)
 
     def _forward(self, link: EmuLink, msg: Any) -> None:
         frame = bytes(msg.get_msgbuf())
