@@ -1,8 +1,8 @@
 """Acceptance of ``offboard fly --backend mavsdk`` against the real emulator, through MAVSDK-Python 4.x.
 
 Real time, not lockstep: MAVSDK stamps its setpoints with its own clock and paces its command retransmissions and
-its 20 Hz setpoint resend on the wall clock (docs/lockstep.md), so these runs use a small speedup (2x, as
-tests/sim/test_emulator_mavsdk.py); every figure asserted is on the simulated clock or in
+its 20 Hz setpoint resend on the wall clock (docs/lockstep.md), so these runs are real time (``SPEEDUP``); every
+figure asserted is on the simulated clock or in
 metres (truth link). Hover from the ground within 0.15 m (issue #5), PX4 and ArduPilot; ArduPilot is left through
 BRAKE then LAND by the app's own DO_SET_MODE (never LOITER); a GCS mode change makes it yield; a link cut fails
 safe to Hold; GUID_OPTIONS bit 3 clear is refused before anything is armed.
@@ -37,7 +37,9 @@ pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip insta
 
 pytestmark = [pytest.mark.e2e,
               pytest.mark.wall_time("mavsdk_server resends setpoints at 20 Hz of wall time: no lockstep")]
-SPEEDUP = "2"
+# Real time: a stall of the loaded host costs the flight its own length in vehicle time, not twice it. At 2x, a
+# 275 ms stall of MAVSDK's callback thread in CI left the position 550 ms stale against the app's 500 ms failsafe.
+SPEEDUP = "1"
 LOITER, BRAKE, LAND, GUIDED = (ARDUCOPTER_MODES[m] for m in ("LOITER", "BRAKE", "LAND", "GUIDED"))
 BOUND = 0.15  # m, issue #5 acceptance (the ArduPilot-like estimate of the realistic world)
 BOUNDS = {"px4": 1.5, "ardupilot": BOUND}  # m on the truth: the PX4-like estimate wanders 0.5-1 m (docs/realworld.md)
