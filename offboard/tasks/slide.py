@@ -53,6 +53,8 @@ class SlideParams:
         The stop starts when the slid distance plus ``stop_lead`` [s] × the x speed reaches ``slide_length``, in
         [0, 5]: the time the speed loop takes to stop a body the contact holds (0.5 s, the default, on the ideal
         emulator; about 1 s on a GPS-aided estimate, where the slides ran 0.10–0.20 m past 1 m with 0.5 s).
+        A stop that ends short of ``slide_length`` − ``stop_lead`` × ``slide_speed`` (where a stop begun at the
+        nominal speed starts: a fast run in contact brought it forward) ends the task in an abort, not "complete".
     contact_loss_timeout : float
         Abort when contact is lost for longer than this [s].
     settle_time : float
@@ -415,6 +417,11 @@ class SlideTask:
             return self._abort(inp, f"abort: slid {self.slid:.2f} m, past the slide length {p.slide_length:g} m "
                                f"by more than {p.overrun:g} m")
         if self.phase == "stop" and inp.t - self._t_phase >= 1.5:
+            short = p.slide_length - p.stop_lead * p.slide_speed  # where a stop begun at the nominal speed starts
+            if self.slid < short:  # a fast run in contact brought the stop forward: not a slide of the length asked
+                return self._abort(inp, f"abort: stopped after {self.slid:.2f} m of the slide length "
+                                   f"{p.slide_length:g} m (an x speed up to {self.max_slide_speed_seen:.2f} m/s "
+                                   f"brought the stop forward)")
             self._set("release", inp.t)
             self._anchor = (inp.position[0], self._push_state.y_hold, self.approach_z)
             self.loop.reset()

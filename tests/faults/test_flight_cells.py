@@ -57,7 +57,8 @@ def _within_bounds(cell: Cell, r: FlightResult) -> list[str]:
 def _abort_bounds(r: FlightResult) -> list[str]:
     """Why an aborted slide was not a safe abort (empty: safe): it named the bound and stopped the run-off."""
     f, bad = r.figures, []
-    if not any(w in r.reason for w in ("beyond the bound", "contact lost", "past the slide length")):
+    named = ("beyond the bound", "contact lost", "past the slide length", "brought the stop forward")
+    if not any(w in r.reason for w in named):
         bad.append(f"aborted for an unexpected reason: {r.reason}")
     if not f.get("slide_speed_max_mps", 0.0) <= ABORT_SPEED_MPS:
         bad.append(f"ran off at {f.get('slide_speed_max_mps')} m/s")

@@ -224,6 +224,30 @@ def test_slide_that_does_not_stop_aborts_past_its_overrun():
     assert out.done and "past the slide length 0.3 m by more than 0.05 m" in out.reason
 
 
+@pytest.mark.parametrize(("x_end", "done"), [(0.05, True), (0.21, False)])
+def test_a_stop_brought_forward_by_a_fast_run_ends_short_in_an_abort_not_complete(x_end, done):
+    """0.3 m at 0.3 m/s with a 0.3 s lead: a stop begun at the nominal speed starts at 0.21 m. A run at 1 m/s in
+    contact starts it at 0.02 m; a stop that then ends short of 0.21 m is an abort naming it, one past it a release
+    (seen in a fault cell: a slide of 0.3 m reported complete after 0.02 m)."""
+    p = SlideParams(ceiling_height=1.5, slide_speed=0.3, slide_length=0.3, stop_lead=0.3, max_slide_speed=2.0)
+    task = SlideTask(PositionLoop(AF.mass, AF.gravity, 1.0, 4 * AF.max_thrust), p, home_z=0.0)
+    task.update(TaskInput(t=0.0, position=(0.0, 0.0, -1.2), velocity=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                          contact_force=2.0))
+    task.phase, task._t_phase, task._seen.last = "slide", 0.0, 0.0
+    task._push_state = _PushState(x_start=0.0, y_hold=0.0)
+    task.update(TaskInput(t=0.1, position=(0.02, 0.0, -1.2), velocity=(1.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
+                          contact_force=2.0))
+    assert task.phase == "stop"  # 0.02 + 0.3 s x 1 m/s >= 0.3 m
+    for k in range(1, 17):  # 1.6 s of the stop, in contact, at rest at x_end
+        out = task.update(TaskInput(t=0.1 + 0.1 * k, position=(x_end, 0.0, -1.2), velocity=(0.0, 0.0, 0.0),
+                                    euler=(0.0, 0.0, 0.0), contact_force=2.0))
+    assert out.done == done
+    if done:
+        assert "stopped after 0.05 m of the slide length 0.3 m" in out.reason and task.phase == "hold"
+    else:
+        assert task.phase == "release"
+
+
 @pytest.mark.parametrize(("lead", "x_stop"), [(0.5, 0.85), (1.0, 0.70)])
 def test_slide_stop_starts_stop_lead_times_the_speed_before_the_length(lead, x_stop):
     """At 0.3 m/s the stop starts at slide_length − stop_lead × 0.3 m/s, not later and not earlier."""
