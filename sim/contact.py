@@ -196,6 +196,8 @@ class ToolContact:
         ``p_z(x)`` [m] (world NED) of the world x [m]; e.g. :class:`FlatCeiling` or :class:`RoughCeiling`.
     """
 
+    time_invariant = True  # a fixed ceiling: the wrench depends on the state only (sim.rigid_body.time_invariant)
+
     def __init__(self, params: ContactParams, ceiling: FlatCeiling | RoughCeiling) -> None:
         self.params = params
         self.ceiling = ceiling

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 from offboard.physics.rotations import Quat, Vec3
 
@@ -29,6 +30,7 @@ class Ground:
     friction: float = 8.0
     tilt_stiffness: float = 60.0  # N m/rad: legs ~0.15 m apart on a 3000 N/m floor
     rot_damping: float = 2.0
+    time_invariant: ClassVar[bool] = True  # the wrench depends on the state only (sim.rigid_body.time_invariant)
 
     def __post_init__(self) -> None:
         for k in ("height", "stiffness", "damping", "friction", "tilt_stiffness", "rot_damping"):

@@ -28,6 +28,7 @@ would dominate the cost of a step.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -45,6 +46,7 @@ __all__ = [
     "Wrench",
     "WrenchFunction",
     "flat_wrench",
+    "time_invariant",
 ]
 
 Wrench = tuple[Vec3, Vec3]
@@ -60,6 +62,8 @@ Evaluated at every RK4 stage by :meth:`RigidBody.step_controlled` (continuous co
 ``torque_ext`` are the external wrench at that stage (what a perfect wrench sensor would report)."""
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_PACK5 = struct.Struct("<5d").pack  # a step's inputs (dt, thrust, torque) as bytes: compared bit for bit
+_PACK13 = struct.Struct("<13d").pack  # the 13 flat states as bytes
 
 
 @dataclass(frozen=True)
@@ -679,6 +683,13 @@ def _rk4_held_diag(
             qw * n, qx * n, qy * n, qz * n, x10 + h6 * S10, x11 + h6 * S11, x12 + h6 * S12)
 
 
+def time_invariant(wrench: object) -> bool:
+    """True when ``wrench`` (a wrench callable, or None for no wrench) does not depend on time: None, or a callable
+    whose attribute ``time_invariant`` is true (:class:`sim.ground.Ground`, :class:`sim.contact.ToolContact`, the
+    angular damping and their sums). Anything else (scripted loads, unknown callables) is taken to depend on it."""
+    return wrench is None or getattr(wrench, "time_invariant", False) is True
+
+
 def flat_wrench(
     wrench: WrenchFunction | None,
 ) -> tuple[Callable[[float, Sequence[float]], Wrench] | None, tuple[float, float] | None]:
@@ -733,6 +744,9 @@ class RigidBody:
         self._wkey: object = None
         self._wflat: Callable[[float, Sequence[float]], Wrench] | None = None
         self._wfree: tuple[float, float] | None = None
+        self._wstatic = False  # the wrench does not depend on time (see time_invariant)
+        # At rest: (the state, the packed step inputs) of a step that gave back the state bit for bit (see step)
+        self._rest: tuple[tuple[float, ...], bytes] | None = None
 
     # ------------------------------------------------------------------ state access
     @property
@@ -744,6 +758,7 @@ class RigidBody:
     @state.setter
     def state(self, value: BodyState) -> None:
         self._s = value.as_flat()
+        self._rest = None
 
     @property
     def flat(self) -> tuple[float, ...]:
@@ -783,11 +798,33 @@ class RigidBody:
         u0, u1, u2 = torque_body
         if wrench is not self._wkey:  # the same wrench as the last step (the usual case) is not looked at again
             self._wflat, self._wfree = flat_wrench(wrench)
+            self._wstatic = time_invariant(wrench)
             self._wkey = wrench
+            self._rest = None
         h = float(dt)
         t = self.time
-        self._commit(self._rk4(self._c, self._s, t, h, float(thrust), u0, u1, u2, self._wflat, wrench_now,
-                               self._wfree), t + h)
+        s = self._s
+        rho = float(thrust)
+        if not self._wstatic or wrench_now is not None:
+            self._rest = None
+            self._commit(self._rk4(self._c, s, t, h, rho, u0, u1, u2, self._wflat, wrench_now, self._wfree), t + h)
+            return
+        # A body at rest (disarmed on the floor): the step is a function of the state and these inputs alone (the
+        # wrench does not depend on time), so when the last step gave back its own state bit for bit and the
+        # state and inputs are again those, this step gives it back too: only the clock advances. Compared as
+        # packed doubles (bit for bit: -0.0 is not +0.0; a non-finite input never comes to rest, _commit refuses it).
+        key = _PACK5(h, rho, u0, u1, u2)
+        rest = self._rest
+        if rest is not None and rest[0] is s and rest[1] == key:
+            self.time = t + h
+            return
+        new = self._rk4(self._c, s, t, h, rho, u0, u1, u2, self._wflat, None, self._wfree)
+        self._commit(new, t + h)
+        if new == s and _PACK13(*new) == _PACK13(*s):
+            self._s = s
+            self._rest = (s, key)
+        else:
+            self._rest = None
 
     def step_controlled(
         self,

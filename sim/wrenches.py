@@ -144,6 +144,8 @@ class WrenchSum:
         # such range known; see sim.rigid_body.flat_wrench)
         self.free_z: tuple[float, float] | None = None if any(f is None for f in frees) else (
             max(float(f[0]) for f in frees), min(float(f[1]) for f in frees))  # type: ignore[index]
+        # True when every part's wrench depends on the state only (sim.rigid_body.time_invariant)
+        self.time_invariant = all(getattr(p, "time_invariant", False) is True for p in self.parts)
 
     def __call__(self, t: float, position: Vec3, velocity: Vec3, quaternion: Quat, rates: Vec3) -> tuple[Vec3, Vec3]:
         """Summed (force [N] world NED, torque [N m] body FRD)."""
@@ -181,6 +183,8 @@ class WrenchSum:
 class AngularDamping:
     """The air's damping of the rotation: torque −d ∘ ω [N m] body FRD (the vehicle file's ``[body]
     angular_damping`` d [N m s/rad]; PX4 SIH's SIH_KDW), with the flat-state fast path."""
+
+    time_invariant = True  # the wrench depends on the state only (sim.rigid_body.time_invariant)
 
     def __init__(self, damping: Sequence[float]) -> None:
         self.d = (float(damping[0]), float(damping[1]), float(damping[2]))

@@ -203,3 +203,59 @@ def test_the_diagonal_inertia_path_and_the_floor_skip_give_the_general_steps_bit
         for fn in (_rk4_held, _rk4_held_diag):
             got = fn(c, s, 2.0, 1e-3, rho, u0, u1, u2, flat, None, free)
             assert [x.hex() for x in got] == [x.hex() for x in ref], (fn.__name__, s)
+
+
+def _floor_body() -> tuple[RigidBody, object]:
+    from sim.ground import Ground
+    from sim.wrenches import angular_damping, sum_wrenches
+
+    wrench = sum_wrenches(Ground(), angular_damping((0.025, 0.025, 0.025)))
+    return RigidBody(RigidBodyParams(1.0, (0.025, 0.025, 0.03), drag=(0.5, 0.5, 0.5)),
+                     BodyState(position=(0.0, 0.0, 0.01))), wrench
+
+
+def test_a_body_at_rest_skips_the_steps_that_would_give_its_state_back_bit_for_bit():
+    """Dropped on the floor it comes to rest (a fixed point of the step); from there the step is skipped (the
+    wrench does not depend on time) and every state and clock value is the full RK4's, to the last bit, through
+    the rest, the motors spinning up, a thrust of -0.0 against +0.0 and a state set from outside."""
+    from sim import rigid_body
+
+    body, wrench = _floor_body()
+    ref, _ = _floor_body()
+    calls = []
+    real = body._rk4
+
+    def counting(*a):
+        calls.append(1)
+        return real(*a)
+
+    body._rk4 = counting
+    plan = [(0.0, (0.0, 0.0, 0.0))] * 3000 + [(-0.0, (0.0, -0.0, 0.0))] * 5 + [(0.0, (0.0, 0.0, 0.0))] * 500 \
+        + [(4.0, (0.0, 0.0, 0.0))] * 50 + [(0.0, (0.0, 0.0, 0.0))] * 2000
+    for i, (rho, tau) in enumerate(plan):
+        if i == 5000:  # a state set from outside ends the rest
+            body.state = ref.state = BodyState(position=(0.0, 0.0, 0.002))
+        body.step(1e-3, rho, tau, wrench)
+        ref._rest = None  # the reference never skips
+        ref.step(1e-3, rho, tau, wrench)
+        assert [x.hex() for x in body.flat] == [x.hex() for x in ref.flat], i
+        assert body.time.hex() == ref.time.hex(), i
+    assert rigid_body.time_invariant(wrench) and rigid_body.time_invariant(None)
+    assert 500 < len(calls) < len(plan) // 2, len(calls)  # it came to rest, and skipped most of the steps
+
+
+def test_a_wrench_that_may_depend_on_time_is_never_skipped():
+    """A callable without ``time_invariant`` (a scripted load) is stepped every time, even at a fixed point."""
+    from sim.rigid_body import time_invariant
+    from sim.wrenches import WrenchPulse, sum_wrenches
+
+    body, floor = _floor_body()
+    pulse = WrenchPulse(start=10.0, duration=1.0)
+    wrench = sum_wrenches(floor, pulse)
+    assert not time_invariant(pulse) and not time_invariant(wrench) and not time_invariant(lambda *a: None)
+    calls = []
+    real = body._rk4
+    body._rk4 = lambda *a: (calls.append(1), real(*a))[1]
+    for _ in range(3000):
+        body.step(1e-3, 0.0, (0.0, 0.0, 0.0), wrench)
+    assert len(calls) == 3000
