@@ -113,13 +113,24 @@ def _results(res: dict[str, Any], rep: dict[str, Any]) -> None:
     res["truth_problems"] = v.problems
     res["contained"] = {k: bool(r["interval"][0] <= res["truth"][k] <= r["interval"][1])
                         for k, r in res["report"].items() if k in res["truth"]}
+    # The truth-implied value is a fit too, on the truth, which carries the estimate's error through the law's
+    # loop (the law held the estimate, not the truth, on η*): its own interval beside the report's, and whether
+    # the two agree (|difference| within the root sum of squares of the half-widths).
+    res["truth_interval"] = {q.name: q.ratio_interval for q in v.quantities}
+    res["agree"] = {}
+    for k, r in res["report"].items():
+        if k in res["truth"]:
+            hw_e = 0.5 * (r["interval"][1] - r["interval"][0])
+            lo, hi = res["truth_interval"][k]
+            res["agree"][k] = bool(abs(r["ratio"] - res["truth"][k]) <= float(np.hypot(hw_e, 0.5 * (hi - lo))))
 
 
 def refit(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The flights of an earlier run (their CSVs and truth files) fitted again with this code."""
     out = []
     for r in results:
-        r = {k: v for k, v in r.items() if k not in ("report", "truth", "contained", "raw")}
+        r = {k: v for k, v in r.items() if k not in ("report", "truth", "contained", "raw", "truth_interval",
+                                                     "agree")}
         if not r.get("csv") or not Path(r["csv"]).is_file():
             out.append(r)
             continue
@@ -215,16 +226,21 @@ def table(results: list[dict[str, Any]]) -> str:
 
 
 def coverage(results: list[dict[str, Any]]) -> str:
-    """Per path (the name less its seed): how many intervals contain the truth-implied value, rotation and thrust."""
+    """Per path (the name less its seed): how many intervals contain the truth-implied value, rotation and thrust,
+    and in how many the report and the truth's own fit agree within their intervals."""
     by: dict[str, list[int]] = {}
     for r in results:
         path = r["name"].rsplit("-s", 1)[0]
-        c = by.setdefault(path, [0, 0, 0, 0])
+        c = by.setdefault(path, [0] * 6)
         for k, ok in r.get("contained", {}).items():
             i = 2 if k.startswith("m_") else 0
             c[i] += int(ok)
             c[i + 1] += 1
-    return "\n".join(f"{p}: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}" for p, c in sorted(by.items()))
+            if not k.startswith("m_"):
+                c[4] += int(r.get("agree", {}).get(k, False))
+                c[5] += 1
+    return "\n".join(f"{p}: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}; rotation agreeing with the truth's fit "
+                     f"{c[4]}/{c[5]}" for p, c in sorted(by.items()))
 
 
 async def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,8 @@ in-flight parameter change, a record that stops before the task's end), fits eve
 (:mod:`offboard.verification.fit`) and compares with the desired body:
 N̂ = K_P/â₀, K̂_R = K_P â₁/â₀ per rotational axis (the gauge K̂_P = K_P, see the fit module), m̂_d = k̄_T/â and the
 thrust input's mass 1/b̂ along thrust (the law promises 1/b = m, the vehicle file's mass). Each comes with a 95 %
-interval from the jackknife over its axis's windows. The model of every axis is the law's own loop: sampled
+interval from the jackknife over its axis's windows (two neighbouring windows deleted at a time when there are six
+or more: :func:`offboard.verification.fit.jackknife_block`). The model of every axis is the law's own loop: sampled
 once per cycle and held, acting after the dead time and through the lag that
 :mod:`offboard.verification.timing` measures from the record (reported per axis in :attr:`Verification.loop`,
 beside the continuous fit's figures, which leave that delay in the body). The verdict is 0 when every ratio
@@ -34,6 +35,7 @@ from offboard.verification.fit import (
     fit_rotation,
     fit_thrust,
     jackknife,
+    jackknife_block,
     simulate_rotation,
     simulate_thrust,
 )
@@ -146,8 +148,9 @@ class Verification:
         g [m/s²] of the vehicle file (the thrust offset is c − g).
     loop : dict
         Per axis fitted: the law's loop as measured (period, dead time, lag, τ [s]; the thrust axis: the held
-        velocity's mean age) and the ratios of the continuous fit, which leaves the loop's delay in the body
-        ("as flown").
+        velocity's mean age), the actuation's gain (realised / asked angular acceleration, with the vehicle
+        file's J), the jackknife's block, and the ratios of the continuous fit, which leaves the loop's delay
+        in the body ("as flown").
     """
 
     exit_code: int
@@ -179,8 +182,8 @@ class Verification:
                 "quantities": [q.as_dict(tol) for q in self.quantities], "fits": fits,
                 "problems": self.problems, "notes": self.notes, "loop": self.loop,
                 "method": "output error over the step windows of the law's sampled loop with its measured dead time "
-                          "and lag (variable projection), delete-one-window jackknife intervals; gauge K_P and k_T "
-                          "as desired (docs/verify.md)"}
+                          "and lag (variable projection), jackknife intervals over blocks of neighbouring windows "
+                          "(per axis in loop.*.jackknife_block); gauge K_P and k_T as desired (docs/verify.md)"}
 
 
 def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold: float, unit: str) -> list[str]:
@@ -200,7 +203,7 @@ def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold:
 
 
 def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: ThrustPlant,
-           rules: VerifyRules | None = None) -> Verification:
+           rules: VerifyRules | None = None, inertia: np.ndarray | None = None) -> Verification:
     """Check the record, fit every axis it stepped, and compare with ``desired``.
 
     Parameters
@@ -213,6 +216,10 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
     plant : ThrustPlant
         The vehicle file's drag per mass, rotor lag and gravity.
     rules : VerifyRules or None
+    inertia : array (3, 3) or None
+        J [kg m²] of the vehicle file the law converted its torques with: each axis's loop then also says the
+        actuation's gain, the angular acceleration realised per one asked (ĝ J, from the timing fit; a
+        diagnostic beside the body, not used by the fit or the verdict). None: not said.
     """
     rules = rules or VerifyRules()
     res = Verification(EXIT_REFUSED, rules=rules, gravity=plant.gravity)
@@ -237,7 +244,7 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
         return res
     for i, a in enumerate(AXES):
         if wins[a]:
-            _rotation(res, a, i, record, wins[a], desired, rules)
+            _rotation(res, a, i, record, wins[a], desired, rules, inertia)
     if wins["thrust"]:
         _thrust(res, record, wins["thrust"], desired, mass, plant, rules)
     tol = rules.tolerance
@@ -267,7 +274,7 @@ def _period(ws: Sequence[Window]) -> float:
 
 
 def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps: list[StepWindow],
-              desired: DesiredPhysics, rules: VerifyRules) -> None:
+              desired: DesiredPhysics, rules: VerifyRules, inertia: np.ndarray | None = None) -> None:
     n, kp, kr = (float(np.asarray(m)[i, i]) for m in (desired.inertia, desired.stiffness, desired.damping_rot))
     guess = (kp / n, kr / n)
     ws = [w.window for w in steps]
@@ -275,8 +282,9 @@ def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps:
         measured = rotation_timing(record, axis, steps)
         timing = measured.timing if measured is not None else LoopTiming(_period(ws))
         fit = fit_rotation(ws, guess, timing=timing)
+        block = jackknife_block(len(ws))
         se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1), timing=timing), kp),
-                           _rot_q(fit, kp), rules.level)
+                           _rot_q(fit, kp), rules.level, block)
         flown = _rot_q(fit_rotation(ws, guess), kp)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"{axis}: the fit failed ({exc})")
@@ -285,6 +293,11 @@ def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps:
                       "delay_s": timing.delay, "measured": measured is not None,
                       "gain": measured.gain if measured is not None else None,
                       "r_squared": measured.r_squared if measured is not None else None,
+                      "jackknife_block": block,
+                      # realised / asked angular acceleration: a wrong J on the actuator path, a rate loop that
+                      # does not deliver what T_r promises on the rates path (docs/verify.md)
+                      "actuation_gain": (measured.gain * float(np.asarray(inertia)[i, i])
+                                         if measured is not None and inertia is not None else None),
                       "as_flown": {f"N_{axis}": flown[0] / n, f"K_R_{axis}": flown[1] / kr}}
     if measured is None:
         res.notes.append(f"{axis}: no rates or torque in the record to measure the loop's dead time and lag: the "
@@ -316,8 +329,9 @@ def _thrust(res: Verification, record: FlightRecord, steps: list[StepWindow], de
     try:
         timing = thrust_timing(record, steps) or LoopTiming(_period(ws))
         fit = fit_thrust(ws, guess, plant, timing=timing)
+        block = jackknife_block(len(ws))
         _, hw = jackknife(ws, lambda sub: _thrust_q(fit_thrust(sub, fit.a, plant, timing=timing), kt),
-                          _thrust_q(fit, kt), rules.level)
+                          _thrust_q(fit, kt), rules.level, block)
         flown = _thrust_q(fit_thrust(ws, guess, plant), kt)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         res.problems.append(f"thrust: the fit failed ({exc})")
@@ -328,7 +342,7 @@ def _thrust(res: Verification, record: FlightRecord, steps: list[StepWindow], de
                             "did not move the vehicle along thrust as a force would")
         return
     res.thrust = fit
-    res.loop["thrust"] = {"period_s": timing.period, "velocity_age_s": timing.dead_time,
+    res.loop["thrust"] = {"period_s": timing.period, "velocity_age_s": timing.dead_time, "jackknife_block": block,
                           "as_flown": {"m_d": flown[0] / md, "m_thrust": flown[1] / mass}}
     res.quantities.append(Quantity("m_d", "kg", md, est[0], est[0] - hw[0], est[0] + hw[0]))
     res.quantities.append(Quantity("m_thrust", "kg", mass, est[1], est[1] - hw[1], est[1] + hw[1]))

@@ -29,9 +29,11 @@ so, unlike an equation-error fit on differentiated signals, the estimate is not 
 and offsets enter linearly and are solved by linear least squares inside the nonlinear search over the rates
 (variable projection; scipy.optimize.least_squares over log a₀, log a₁ or log a).
 
-Confidence: a delete-one-window jackknife over the windows of the axis, interval ± t₀.₉₇₅(W−1) · se. The
-windows are the independent replicates; the samples within one are not (the estimate's error is correlated over
-seconds), so an interval from the residuals' Jacobian would be too narrow.
+Confidence: a jackknife over the windows of the axis, deleting two neighbouring windows at a time (a step and
+its return: :func:`jackknife_block`) when there are six or more, interval ± t₀.₉₇₅(g−1) · se over the g blocks.
+The windows are the replicates; the samples within one are not (the estimate's error is correlated over
+seconds), so an interval from the residuals' Jacobian would be too narrow, and a slow error is shared by
+neighbouring windows, so a delete-one-window jackknife is too narrow too (:func:`jackknife`).
 
 Units: angles [rad], rates [rad/s], velocities [m/s], z_ρ [N], times [s], a₀ [1/s²], a₁ [1/s], a [1/s],
 b [1/kg], c [m/s²].
@@ -48,8 +50,8 @@ from scipy import linalg, optimize, signal, stats
 
 from offboard.verification.loop import LoopTiming, SampledLoop
 
-__all__ = ["AxisFit", "ThrustFit", "Window", "fit_rotation", "fit_thrust", "jackknife", "simulate_rotation",
-           "simulate_thrust"]
+__all__ = ["AxisFit", "ThrustFit", "Window", "fit_rotation", "fit_thrust", "jackknife", "jackknife_block",
+           "simulate_rotation", "simulate_thrust"]
 
 MIN_SAMPLES = 10  # per window
 
@@ -539,35 +541,54 @@ def simulate_thrust(windows: Sequence[Window], a: float, plant: ThrustPlant, del
 
 # ---------------------------------------------------------------------------------------------------- confidence
 def jackknife(windows: Sequence[Window], fit: Callable[[Sequence[Window]], np.ndarray],
-              estimate: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
-    """Delete-one-window jackknife of the quantities ``fit`` returns.
+              estimate: np.ndarray, level: float = 0.95, block: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Delete-a-block jackknife of the quantities ``fit`` returns, the blocks ``block`` neighbouring windows.
+
+    The windows are the replicates, but an estimate's slow error (a Gauss–Markov attitude error correlated over
+    seconds, a hover's drift) is shared by neighbouring windows, and a delete-one-window jackknife then
+    underestimates the spread (on synthetic records with a 3 s error: 35 of 40 intervals covered the truth,
+    tests/verification/test_loop.py). Deleting ``block`` neighbours at a time keeps what they share inside
+    one replicate (Künsch's block jackknife); ``block = 1`` is the delete-one jackknife.
 
     Parameters
     ----------
     windows : sequence of Window
-        W >= 3 windows.
+        The windows in time order; at least 3 blocks of them.
     fit : callable
         Windows → array of quantities (the same function that gave ``estimate`` on all of them).
     estimate : array
         The quantities fitted on every window.
     level : float
         Two-sided confidence level.
+    block : int
+        Windows per block, >= 1 (the last block takes what is left).
 
     Returns
     -------
     (se, half_width)
-        Jackknife standard errors and the half-widths t_{(1+level)/2}(W−1) · se.
+        Jackknife standard errors, se² = (g−1)/g Σ (θ̂₍₋ⱼ₎ − θ̄)² over the g blocks, and the half-widths
+        t_{(1+level)/2}(g−1) · se.
 
     Raises
     ------
     ValueError
-        With fewer than 3 windows.
+        With fewer than 3 blocks or a block size < 1.
     """
     w = len(windows)
-    if w < 3:
-        raise ValueError(f"a jackknife needs at least 3 windows, got {w}")
-    reps = np.array([fit([x for j, x in enumerate(windows) if j != i]) for i in range(w)])
+    if not (isinstance(block, int) and block >= 1):
+        raise ValueError(f"a jackknife block must be an integer >= 1 window, got {block!r}")
+    g = math.ceil(w / block)
+    if g < 3:
+        raise ValueError(f"a jackknife needs at least 3 blocks, got {w} windows in blocks of {block}")
+    reps = np.array([fit([x for j, x in enumerate(windows) if j // block != i]) for i in range(g)])
     mean = reps.mean(axis=0)
-    se = np.sqrt((w - 1) / w * np.sum((reps - mean) ** 2, axis=0))
+    se = np.sqrt((g - 1) / g * np.sum((reps - mean) ** 2, axis=0))
     del estimate  # the jackknife's centre is the full fit; its spread is what the interval needs
-    return se, float(stats.t.ppf(0.5 + 0.5 * level, w - 1)) * se
+    return se, float(stats.t.ppf(0.5 + 0.5 * level, g - 1)) * se
+
+
+def jackknife_block(count: int) -> int:
+    """The block the verification's intervals use for ``count`` windows of an axis: two neighbours (a step and
+    its return) when that leaves at least 3 blocks (6 windows or more), else one (the delete-one jackknife: four
+    windows in two blocks would leave one degree of freedom)."""
+    return 2 if count >= 6 else 1
