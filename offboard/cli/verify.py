@@ -158,6 +158,8 @@ def verify_csv(csv_path: str | Path, cfg: Any, tolerance: float = 0.10) -> Any:
     OSError, ValueError
         When the CSV cannot be read or the tolerance is invalid.
     """
+    import numpy as np
+
     from offboard.verification.analysis import VerifyRules, verify
     from offboard.verification.fit import ThrustPlant
     from offboard.verification.record import load_csv
@@ -165,7 +167,7 @@ def verify_csv(csv_path: str | Path, cfg: Any, tolerance: float = 0.10) -> Any:
     af = cfg.airframe
     record = load_csv(csv_path)
     plant = ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity)
-    return verify(record, cfg.desired, af.mass, plant, VerifyRules(tolerance=tolerance))
+    return verify(record, cfg.desired, af.mass, plant, VerifyRules(tolerance=tolerance), np.asarray(af.inertia))
 
 
 def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str, Any] | None) -> int:

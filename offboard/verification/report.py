@@ -46,9 +46,11 @@ def table(v: Verification) -> str:
                          f"{1e3 * lp['velocity_age_s']:.1f} ms old on average; the continuous fit (delay left in "
                          f"the body): {flown}")
         else:
+            g = lp.get("actuation_gain")
+            gain = f", realised/asked acceleration {g:.3f}" if g is not None else ""
             lines.append(f"  loop {a}: period {1e3 * lp['period_s']:.1f} ms, dead time "
                          f"{1e3 * lp['dead_time_s']:.1f} ms, lag {1e3 * lp['lag_s']:.1f} ms (delay "
-                         f"{1e3 * lp['delay_s']:.1f} ms); the continuous fit (delay left in the body): {flown}")
+                         f"{1e3 * lp['delay_s']:.1f} ms){gain}; the continuous fit (delay left in the body): {flown}")
     lines.extend(f"  note: {n}" for n in v.notes)
     if v.exit_code != EXIT_REFUSED:
         verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"
