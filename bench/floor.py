@@ -5,7 +5,9 @@ loopback UDP, with one datagram back: either 20 bytes with nothing computed (``r
 ``recvfrom`` and ``sendto`` alone) or pymavlink's ``parse_buffer`` of the ATTITUDE and its encode of a
 SET_ATTITUDE_TARGET. Printed: the process's CPU time per answered datagram from the first to the last.
 
-Usage: ``python -m bench.floor RATE_HZ SECONDS [raw]``.
+Usage: ``python -m bench.floor RATE_HZ SECONDS [raw]``. In ``make bench`` (bench/run.py calls :func:`main`):
+``app_floor_us_per_cycle_250`` and ``_1000``, the pymavlink floor at each loop rate for :data:`BENCH_SECONDS`,
+printed beside the app's figures (about 12 s in all).
 """
 
 from __future__ import annotations
@@ -15,9 +17,12 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+
+BENCH_SECONDS = 4.0  # each rate's run in make bench
 
 
 def _send(port: int, rate: float, seconds: float) -> None:
@@ -69,21 +74,38 @@ class _Answer(asyncio.DatagramProtocol):
                 self._count()
 
 
-async def _main(rate: float, seconds: float, raw: bool) -> str:
+async def _run(rate: float, seconds: float, raw: bool) -> _Answer:
+    """The answering protocol after ``seconds`` of ATTITUDE at ``rate`` [Hz] from a forked sender."""
     loop = asyncio.get_running_loop()
     tr, p = await loop.create_datagram_endpoint(lambda: _Answer(raw), local_addr=("127.0.0.1", 0))
     pid = os.fork()
     if pid == 0:
         _send(tr.get_extra_info("sockname")[1], rate, seconds)
         os._exit(0)
-    await asyncio.sleep(seconds + 2.0)
+    await asyncio.sleep(seconds + 1.5)
     os.waitpid(pid, 0)
     tr.close()
+    return p
+
+
+def _us_per_cycle(p: _Answer) -> float:
+    """Process CPU [µs] per answered datagram from the first to the last (nan with fewer than 2)."""
+    return 1e6 * (p.cpu[1] - p.cpu[0]) / (p.n - 1) if p.n >= 2 else float("nan")
+
+
+async def _main(rate: float, seconds: float, raw: bool) -> str:
+    p = await _run(rate, seconds, raw)
     if p.n < 2:
         return f"rate {rate:g}: fewer than 2 datagrams answered"
-    return (f"{'raw ' if raw else ''}rate {rate:g} Hz: {p.n} cycles, "
-            f"{1e6 * (p.cpu[1] - p.cpu[0]) / (p.n - 1):.1f} us CPU per cycle, "
+    return (f"{'raw ' if raw else ''}rate {rate:g} Hz: {p.n} cycles, {_us_per_cycle(p):.1f} us CPU per cycle, "
             f"{(p.n - 1) / (p.wall[1] - p.wall[0]):.1f} Hz, load {os.getloadavg()[0]:.1f}")
+
+
+def main(emit: Callable[[str, float, str], None], seconds: float = BENCH_SECONDS) -> None:
+    """``app_floor_us_per_cycle_<rate>`` for 250 Hz and 1 kHz: the process CPU per cycle of an asyncio datagram
+    wake, pymavlink's decode of an ATTITUDE, its encode of a SET_ATTITUDE_TARGET and one ``sendto``."""
+    for rate in (250, 1000):
+        emit(f"app_floor_us_per_cycle_{rate}", _us_per_cycle(asyncio.run(_run(float(rate), seconds, False))), "us")
 
 
 if __name__ == "__main__":

@@ -63,7 +63,8 @@ def main() -> int:
     emit("cpu_cores", os.cpu_count() or 0, "cores")
     bench_controller()
     bench_observer()
-    for extra in ("bench.physics", "bench.sweep", "bench.emulator", "bench.loop"):
+    # bench.floor right after bench.loop: the pure-Python floor beside the app's CPU per cycle (docs/cpu.md)
+    for extra in ("bench.physics", "bench.sweep", "bench.emulator", "bench.loop", "bench.floor"):
         try:
             module = __import__(extra, fromlist=["main"])
         except ModuleNotFoundError as exc:

@@ -93,6 +93,11 @@ class LinkConfig:
         Bit rate [bit/s] of the flight controller's serial port when ``url`` reaches it through a router
         (mavlink-router, MAVProxy) over UDP/TCP: the link budget's capacity (:mod:`offboard.vehicle.link_budget`).
         0: none (a serial URL carries its own baud; UDP/TCP without it are taken to have no limit).
+    stop_unused_streams : bool
+        At the start of a flight, ask the bound autopilot to stop the streams it sends on this link that the flight
+        does not read (SET_MESSAGE_INTERVAL −1; back to the autopilot's defaults, interval 0, as the app closes the
+        link). False on a link that others share through a router (a ROS bridge, a second app): they would lose
+        those streams for the flight. See :meth:`offboard.vehicle.mavlink_backend.MavlinkBackend.stop_unused_streams`.
     """
 
     url: str = "udpin://0.0.0.0:14540"
@@ -106,6 +111,7 @@ class LinkConfig:
     param_writers: tuple[int, ...] = (255,)
     signing_key: str = ""
     serial_baud: int = 0
+    stop_unused_streams: bool = True
 
     def __post_init__(self) -> None:
         try:
@@ -126,6 +132,8 @@ class LinkConfig:
         object.__setattr__(self, "param_writers", tuple(pw))
         if not isinstance(self.signing_key, str):
             raise ParameterError(f"link signing_key must be a file path, got {self.signing_key!r}")
+        if not isinstance(self.stop_unused_streams, bool):
+            raise ParameterError(f"link stop_unused_streams must be true or false, got {self.stop_unused_streams!r}")
         sb = self.serial_baud
         if isinstance(sb, bool) or not isinstance(sb, int) or not 0 <= sb <= 20_000_000:
             raise ParameterError(f"link serial_baud must be the serial port's bit rate, an integer in 0..20000000 "

@@ -594,6 +594,7 @@ class FlightSupervisor:
                 cycle.start_task()
                 self.phase = Phase.ACTIVE
                 self.say(f"flying task {self.cfg.task.kind}")
+                self._stop_unused_streams()
                 if self.zenoh is not None:
                     await self._check_bypassed(self.zenoh)
                 await self._wait_end(None)
@@ -601,6 +602,17 @@ class FlightSupervisor:
             if entered:
                 self._say_exit()
                 await self._leave()
+
+    def _stop_unused_streams(self) -> None:
+        """As the task starts (never in a dry run, which sends nothing): the autopilot's streams on this link that
+        nothing reads are stopped, by a backend that can (the MAVLink one:
+        :meth:`~offboard.vehicle.mavlink_backend.MavlinkBackend.stop_unused_streams`; by then the streaming and
+        arming have heard every default stream many times). The flight's telemetry is then the requested streams
+        and what the receive path reads."""
+        stop = getattr(self.backend, "stop_unused_streams", None)
+        said = stop() if stop is not None else None
+        if said:
+            self.say(said)
 
     async def _wait_end(self, dry_duration: float | None) -> None:
         """Until the task ends, a failsafe, Ctrl-C, a yield, or ``--duration`` after the hover point (vehicle

@@ -32,6 +32,11 @@ from typing import IO, Any
 
 import numpy as np
 
+try:
+    import resource
+except ImportError:  # not on POSIX: no context-switch counts
+    resource = None  # type: ignore[assignment]
+
 from offboard.records.record import CSV_COLUMNS
 
 __all__ = ["CSV_COLUMNS", "RunStats", "StepLog", "TlogWriter", "status_line"]
@@ -42,6 +47,17 @@ BLOCK_ITEMS = 1024  # rows / frames waiting that make a block write sooner
 CPU_EVERY = 64  # RunStats reads the process's CPU time every this many control cycles
 
 # the CSV's columns are the control cycle's record (offboard/records/record.py): one definition
+
+
+def _switches() -> tuple[int, int] | None:
+    """The process's (voluntary, involuntary) context switches so far; None where the OS does not count them.
+
+    A voluntary switch is the process giving up the CPU to wait (the event loop's epoll with nothing to read):
+    each is a sleep, and the wake that ends it, so per control cycle it counts the wakes."""
+    if resource is None:
+        return None
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return int(ru.ru_nvcsw), int(ru.ru_nivcsw)
 
 
 class TlogWriter:
@@ -195,6 +211,9 @@ class RunStats:
     cpu_first: float | None = None
     cpu_last: float | None = None
     cpu_local_last: float | None = None  # local time [s] of the cycle at which cpu_last was read
+    cpu_cycles_last: int = 0  # cycles counted at the read of cpu_last
+    switches_first: tuple[int, int] | None = None  # (voluntary, involuntary) context switches at cpu_first
+    switches_last: tuple[int, int] | None = None  # ... and at cpu_last
     held_up: int = 0
     held_up_max_ms: float = 0.0
     est_pos: list[tuple[float, ...]] = field(default_factory=list)
@@ -223,10 +242,24 @@ class RunStats:
         self.cycles += 1
         if self.t_first is None:
             self.t_first, self.local_first, self.cpu_first = t, local, time.process_time()
-            self.cpu_last, self.cpu_local_last = self.cpu_first, local
+            self.cpu_last, self.cpu_local_last, self.cpu_cycles_last = self.cpu_first, local, 1
+            self.switches_first = self.switches_last = _switches()
         elif self.cycles % CPU_EVERY == 0 or self.cycles <= CPU_EVERY:  # every cycle of a short run
-            self.cpu_last, self.cpu_local_last = time.process_time(), local
+            self.cpu_last, self.cpu_local_last, self.cpu_cycles_last = time.process_time(), local, self.cycles
+            self.switches_last = _switches()
         self.t_last, self.local_last = t, local
+
+    def context_switches(self) -> dict[str, Any] | None:
+        """The process's context switches over the span of ``cpu_share`` (first cycle to the last CPU read):
+        voluntary (each a sleep of the event loop and the wake that ends it), involuntary (preempted), and both per
+        control cycle of that span; None before two reads or where the OS does not count them."""
+        a, b = self.switches_first, self.switches_last
+        n = self.cpu_cycles_last - 1
+        if a is None or b is None or n <= 0:
+            return None
+        vol, inv = b[0] - a[0], b[1] - a[1]
+        return {"voluntary": vol, "involuntary": inv, "voluntary_per_cycle": round(vol / n, 4),
+                "involuntary_per_cycle": round(inv / n, 4)}
 
     def hover_error(self, err: float, yaw_err: float, truth_err: float | None = None) -> None:
         self.pos_err.append(err)
@@ -287,6 +320,7 @@ class RunStats:
             "loop_rate_hz_vehicle": self.loop_rate_vehicle(),
             "loop_rate_hz_wall": (self.cycles - 1) / span_l if span_l > 0 else None,
             "cpu_share": cpu / span_cpu if span_cpu > 0 else None,  # up to the last read (cycle)
+            "context_switches": self.context_switches(),  # over the same span
             "latency_ms_p50": _pct(self.latencies_ms, 50),
             "latency_ms_p90": _pct(self.latencies_ms, 90),
             "latency_ms_p99": _pct(self.latencies_ms, 99),

@@ -11,6 +11,12 @@ SERVO_OUTPUT_RAW, through the vehicle's motor model), EXTENDED_SYS_STATE, HOME_P
 samples for the supervisor (:class:`~offboard.vehicle.backend.SampleSink`). Setpoints: SET_ATTITUDE_TARGET
 type_mask 128 (body rates, thrust) or SET_ACTUATOR_CONTROL_TARGET (normalised controls), stamped with the sample's
 vehicle time.
+
+Streams nothing reads: at the start of a flight (:meth:`MavlinkBackend.stop_unused_streams`) the autopilot is asked
+to stop, on this link only, every message it has been streaming to the app that the flight does not read (PX4's
+"onboard" set: HIGHRES_IMU, ATTITUDE_QUATERNION, ODOMETRY, GLOBAL_POSITION_INT …), and as the link closes to send
+them at its defaults again. Each one not sent is a datagram the app is not woken for, does not decode-peek and does
+not append to the .tlog (docs/cpu.md).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from offboard.telemetry.state import Attitude, LocalPosition, MotorReport, ToolW
 from offboard.telemetry.waits import VehicleWaits
 from offboard.vehicle.backend import Capabilities, SampleSink
 from offboard.vehicle.binding import VehicleBinding, peer_text
+from offboard.vehicle.link_budget import message_name
 from offboard.vehicle.param_server import MAV_SEVERITY_WARNING, ParamServer, param_id_text
 from offboard.vehicle.personality import (
     MAV_PARAM_TYPE_INT32,
@@ -76,9 +83,16 @@ DECODED_IDS = frozenset({
     mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET,
 })
 MOTOR_IDS = frozenset({mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW})
+# Read later from the flight's .tlog: the motor outputs (``offboard plot``'s autopilot panel); never stopped
+RECORDED_IDS = MOTOR_IDS
 
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
+# SET_MESSAGE_INTERVAL's interval [µs] that stops a stream: exactly -1 (ArduPilot reads any other negative value as
+# "as fast as possible"; PX4 stops on any negative one) and the one that restores the autopilot's default rate
+STOP_INTERVAL_US = -1.0
+DEFAULT_INTERVAL_US = 0.0
+STREAM_MIN_FRAMES = 2  # frames of one id heard from the bound autopilot that make it a stream (not a one-off reply)
 
 
 
@@ -129,6 +143,9 @@ class MavlinkBackend:
                                       lk.sensor_component)
         self.param_sets_refused: dict[str, int] = {}
         self.accuracy: dict[str, float] | None = None  # last ESTIMATOR_STATUS (PX4): the estimator's accuracy
+        # frames per message id heard from the bound autopilot until stop_unused_streams (None after it)
+        self._heard_ids: dict[int, int] | None = {}
+        self.streams_stopped: dict[int, str] = {}  # id -> name of the streams stop_unused_streams asked to stop
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -258,6 +275,10 @@ class MavlinkBackend:
             link.peer = bind.bound.peer
             link.target_system, link.target_component = bind.bound.sysid, bind.bound.compid
         if bind.is_vehicle(msg, peer):
+            heard = self._heard_ids
+            if heard is not None:
+                mid = msg.get_msgId()
+                heard[mid] = heard.get(mid, 0) + 1
             if self.on_vehicle_message is not None:
                 self.on_vehicle_message(msg)
             self._from_vehicle(msg, t, local, link, sink)
@@ -454,6 +475,45 @@ class MavlinkBackend:
                 warnings.append(f"warning: the vehicle did not accept message {msg_id} at {hz:g} Hz")
         return warnings
 
+    def stop_unused_streams(self) -> str | None:
+        """Ask the bound autopilot to stop the streams it sends on this link that the flight does not read; the
+        message that says which (None: none stopped).
+
+        A stream is an id heard :data:`STREAM_MIN_FRAMES` times or more from the bound autopilot (its peer, system
+        and component: :class:`~offboard.vehicle.binding.VehicleBinding`) since the link opened, that the receive
+        path does not read (:meth:`decoded_ids`) and that no tool reads from the .tlog later (:data:`RECORDED_IDS`);
+        HEARTBEAT never, and none when ``on_vehicle_message`` reads every message. Each gets one
+        SET_MESSAGE_INTERVAL with interval -1 to the bound autopilot, its answer not awaited: a lost command or a
+        refusal (PX4 refuses HEARTBEAT and ids it has no stream for) leaves that stream coming, skipped undecoded as
+        before, so nothing waits on vehicle time and what the flight does stays a function of what it receives.
+        PX4 and ArduPilot keep a stream's rate per MAVLink instance, so only this link loses them (a router in
+        front of the autopilot shares that instance: ``[link] stop_unused_streams = false``); :meth:`close`
+        restores their defaults (interval 0), and a reboot does too. Called once; ids are not counted after it."""
+        heard, self._heard_ids = self._heard_ids, None
+        link, conn = self.link, self.conn
+        if heard is None or link is None or conn is None or not self.cfg.link.stop_unused_streams:
+            return None
+        read = self.decoded_ids()
+        if read is None:
+            return None
+        keep = read | RECORDED_IDS | {mavlink.MAVLINK_MSG_ID_HEARTBEAT}
+        ids = sorted(mid for mid, n in heard.items() if n >= STREAM_MIN_FRAMES and mid not in keep)
+        for mid in ids:
+            self._set_interval(mid, STOP_INTERVAL_US)
+            self.streams_stopped[mid] = message_name(mid)
+        if not ids:
+            return None
+        return (f"asked the autopilot to stop {len(ids)} streams on this link that the flight does not read: "
+                f"{', '.join(self.streams_stopped[m] for m in ids)} (their defaults back as the link closes)")
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> None:
+        """One SET_MESSAGE_INTERVAL for ``msg_id`` to the bound autopilot, its answer not awaited."""
+        link, conn = self._vlink, self.conn
+        assert conn is not None
+        link.send(conn.mav.command_long_encode(link.target_system, link.target_component,
+                                               mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), interval_us,
+                                               0.0, 0.0, 0.0, 0.0, 0.0))
+
     async def get_param(self, name: str) -> float | None:
         return await self._vlink.get_param(name)
 
@@ -531,6 +591,8 @@ class MavlinkBackend:
         if self.param_sets_refused:
             out["param_sets_refused"] = dict(self.param_sets_refused)
         out["binding"] = self.binding.summary()
+        if self.streams_stopped:
+            out["streams_stopped"] = {name: mid for mid, name in self.streams_stopped.items()}
         sg = self.signing
         if sg is not None:
             out["signing"] = {**vars(sg.stats), "dropped": sg.stats.dropped, "key": sg.key.fingerprint,
@@ -549,6 +611,9 @@ class MavlinkBackend:
         if self._hb_task is not None:
             self._hb_task.cancel()
             self._hb_task = None
+        if self.streams_stopped and self.conn is not None and self.link is not None:
+            for mid in self.streams_stopped:  # the autopilot's own rates again (interval 0: its default)
+                self._set_interval(mid, DEFAULT_INTERVAL_US)
         if self.cfg.options.lockstep and self.conn is not None and self.link is not None:
             link = self.link
             link.send(self.conn.mav.command_long_encode(link.target_system, link.target_component,

@@ -4,8 +4,11 @@ For each rate (250 Hz, 1 kHz) the app flies ``--task hover`` for ``seconds`` of 
 summary gives: achieved rate (vehicle clock), missed cycles (ATTITUDE samples with no setpoint sent before the
 next one), ATTITUDE arrival → setpoint sent latency percentiles, and the app's CPU share (process CPU time /
 wall time) and its process CPU per control cycle (``app_cpu_us_per_cycle_<rate>``, from the first cycle to the
-last, the CSV and the .tlog written as in any flight; docs/cpu.md). Hook it into bench/run.py with a
-``bench/loop.py`` holding ``from tests.e2e.bench_loop import main``.
+last, the CSV and the .tlog written as in any flight; docs/cpu.md), with two counts that do not move with the
+machine's load: the messages the app received per control cycle in the second half of the flight (its .tlog: every
+frame not its own, per ATTITUDE; the emulator sends one message per datagram, as PX4 does, so also the datagrams
+it is woken for) and its voluntary context switches per cycle (each a sleep of its event loop and the wake that
+ends it). Hook it into bench/run.py with a ``bench/loop.py`` holding ``from tests.e2e.bench_loop import main``.
 """
 
 from __future__ import annotations
@@ -35,10 +38,38 @@ async def _one(rate: int, seconds: float) -> dict:
             code, summary, err = await fly_subprocess(
                 ["--connect", emu.api_url, "--task", "hover", "--arm", "--rate", str(rate), "--duration",
                  str(seconds)], Path(d), timeout=seconds + 120.0)
+        tlogs = sorted(Path(d).glob("*.tlog"))
+        if summary and tlogs:
+            summary["messages_per_cycle"] = messages_per_cycle(tlogs[0])
     if not summary:
         raise RuntimeError(f"loop bench at {rate} Hz wrote no summary (exit {code}): {err[-1000:]}")
     summary["exit_code"] = code
     return summary
+
+
+def messages_per_cycle(tlog: Path, app_component: int = 191) -> float | None:
+    """Frames received (every frame in ``tlog`` whose source component is not the app's) per ATTITUDE received, over
+    the second half (in the .tlog's time) of the received frames: the steady flight, after the app's start-up
+    requests and the stop of the streams it does not read. Read with pymavlink's .tlog reader; None when fewer
+    than two ATTITUDEs fall in that half."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="common", robust_parsing=True)
+    stamps: list[tuple[float, bool]] = []
+    while True:
+        m = log.recv_msg()
+        if m is None:
+            break
+        if m.get_type() == "BAD_DATA" or m.get_srcComponent() == app_component:
+            continue
+        stamps.append((float(getattr(m, "_timestamp", 0.0)), m.get_type() == "ATTITUDE"))
+    log.close()
+    if not stamps:
+        return None
+    half = 0.5 * (stamps[0][0] + stamps[-1][0])
+    late = [att for ts, att in stamps if ts >= half]
+    cycles = sum(late)
+    return len(late) / cycles if cycles >= 2 else None
 
 
 async def _lockstep_hover(seconds: float) -> dict:
@@ -75,6 +106,11 @@ def main(emit: Callable[[str, float, str], None], seconds: float = 60.0) -> None
         # 1 when the flight ran its full duration; 0 when a failsafe (e.g. a starved emulator) cut it short
         emit(f"loop_{rate}_completed", 1.0 if s["exit_code"] == 0 else 0.0, "")
         emit(f"loop_{rate}_cycles", s["cycles"], "cycles")
+        # load-free counts beside the CPU figure: what the app is woken for, and how often it sleeps and wakes
+        mpc = s.get("messages_per_cycle")
+        emit(f"loop_{rate}_messages_per_cycle", float("nan") if mpc is None else mpc, "")
+        cs = s.get("context_switches") or {}
+        emit(f"loop_{rate}_wakes_per_cycle", cs.get("voluntary_per_cycle", float("nan")), "")
         if s["exit_code"] != 0:
             print(f"# loop_{rate}: {s.get('exit_reason')}", flush=True)
 

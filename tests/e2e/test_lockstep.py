@@ -23,9 +23,10 @@ from tests.e2e.harness import IDEAL, fly_subprocess, start_vehicle
 pytestmark = pytest.mark.e2e
 WALL_COLUMNS = {"latency_ms"}  # the only CSV columns that read the wall clock
 # summary entries that read the wall clock (or name files): all others must be equal
-WALL_KEYS = {"loop_rate_hz_wall", "cpu_share", "latency_ms_p50", "latency_ms_p90", "latency_ms_p99", "latency_ms_max",
-             "app_held_up", "stopped_sending_wall", "clock_rate", "timesync_rtt_ms", "csv", "tlog",
-             "link", "codec"}  # link/codec: counts of what arrived until the app closed its socket (wall time)
+WALL_KEYS = {"loop_rate_hz_wall", "cpu_share", "context_switches", "latency_ms_p50", "latency_ms_p90",
+             "latency_ms_p99", "latency_ms_max", "app_held_up", "stopped_sending_wall", "clock_rate", "timesync_rtt_ms",
+             "csv", "tlog", "link", "codec"}  # link/codec: counts of what arrived until the app closed its socket
+# (wall time); context_switches: the process's sleeps and preemptions
 
 
 async def _hover(tmp_path: Path, name: str, *world: str) -> tuple[dict, list[dict]]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -117,3 +118,16 @@ def test_the_tlog_is_written_in_blocks_with_each_frame_stamped(tmp_path):
     data = path.read_bytes()
     want = b"".join(struct.pack(">Q", int((1.7e9 + 0.1 * k) * 1e6)) + f for k, f in enumerate(frames))
     assert data == want and tl.frames == 5
+
+
+def test_context_switches_count_the_sleeps_between_the_cpu_reads():
+    """RunStats.context_switches: the process's voluntary switches over the span of cpu_share, per cycle; a cycle
+    that sleeps between two CPU reads counts at least one."""
+    s = RunStats()
+    assert s.context_switches() is None
+    for k in range(5):
+        s.cycle(0.004 * k, 0.004 * k)
+        time.sleep(0.002)  # a wait on epoll, as the event loop's between two cycles
+    cs = s.summary()["context_switches"]
+    assert cs is not None and cs["voluntary"] >= 4 and cs["involuntary"] >= 0
+    assert cs["voluntary_per_cycle"] == pytest.approx(cs["voluntary"] / 4, abs=1e-4)

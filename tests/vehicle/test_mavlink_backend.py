@@ -45,3 +45,75 @@ async def test_frames_not_decoded_reach_the_tlog_and_the_counts(tmp_path):
         backend.close()
     data = backend.tlog.path.read_bytes()
     assert mine in data and theirs in data  # as received, after their 8-byte stamps
+
+
+def _stream(ap: Autopilot, msg: object, n: int = 2) -> None:
+    for _ in range(n):
+        ap.conn.send(msg)
+
+
+def _interval_commands(ap: Autopilot) -> list[tuple[int, int, int, float]]:
+    """(target system, target component, message id, interval [µs]) of each SET_MESSAGE_INTERVAL ``ap`` received."""
+    return [(m.target_system, m.target_component, int(m.param1), m.param2) for m in ap.received
+            if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+
+
+async def test_streams_nothing_reads_are_stopped_on_the_bound_autopilot_and_restored_as_the_link_closes(tmp_path):
+    """Only ids heard at least twice from the bound autopilot that the receive path does not read are stopped
+    (interval exactly -1, its answer not awaited); a rival's streams, a one-off frame, HEARTBEAT and the read ids
+    (ATTITUDE) are not; close() asks for the defaults again (interval 0)."""
+    app, port = await _open_app(tmp_path)
+    backend = app.backend
+    vehicle, rogue = await Autopilot().open(port), await Autopilot(2, 1).open(port)
+    try:
+        connecting = asyncio.ensure_future(backend.connect())
+        vehicle.heartbeat()
+        await connecting
+        vm, rm = vehicle.conn.mav, rogue.conn.mav
+        for _ in range(2):
+            _imu(vehicle)
+            _imu(rogue)
+        _stream(vehicle, vm.attitude_encode(10, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        _stream(vehicle, vm.altitude_encode(5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0), n=1)  # once: not a stream
+        _stream(rogue, rm.altitude_encode(5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
+        vehicle.heartbeat()
+        await _until(lambda: backend.conn.codec.stats.received >= 11)
+        said = backend.stop_unused_streams()
+        assert said is not None and "HIGHRES_IMU" in said and "ALTITUDE" not in said
+        await _until(lambda: _interval_commands(vehicle))
+        assert _interval_commands(vehicle) == [(1, 1, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, -1.0)]
+        assert backend.summary()["streams_stopped"] == {"HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
+        assert backend.stop_unused_streams() is None  # once per flight: nothing counted after it
+        backend.close()
+        await _until(lambda: len(_interval_commands(vehicle)) == 2)
+        assert _interval_commands(vehicle)[1] == (1, 1, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 0.0)
+        assert not _interval_commands(rogue)
+    finally:
+        vehicle.close()
+        rogue.close()
+        backend.close()
+
+
+async def test_a_shared_link_keeps_every_stream(tmp_path):
+    """``[link] stop_unused_streams = false`` (a router's link that others read too): nothing is asked."""
+    link = tmp_path / "link.toml"
+    link.write_text("[link]\nstop_unused_streams = false\n")
+    app, port = await _open_app(tmp_path, "--link", str(link))
+    backend = app.backend
+    vehicle = await Autopilot().open(port)
+    try:
+        connecting = asyncio.ensure_future(backend.connect())
+        vehicle.heartbeat()
+        await connecting
+        for _ in range(2):
+            _imu(vehicle)
+        await _until(lambda: backend.conn.codec.stats.skipped == 2)
+        assert backend.stop_unused_streams() is None
+        backend.close()
+        vehicle.heartbeat()
+        await asyncio.sleep(0.05)
+        assert not _interval_commands(vehicle)
+        assert "streams_stopped" not in backend.summary()
+    finally:
+        vehicle.close()
+        backend.close()
