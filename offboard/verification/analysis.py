@@ -149,7 +149,8 @@ class Verification:
     loop : dict
         Per axis fitted: the law's loop as measured (period, dead time, lag, τ [s]; the thrust axis: the held
         velocity's mean age), the actuation's gain (realised / asked angular acceleration, with the vehicle
-        file's J), the jackknife's block, and the ratios of the continuous fit, which leaves the loop's delay
+        file's J) and N̂/N times it (``law_ratio``: the law's own body, had the path delivered what it asked),
+        the jackknife's block, and the ratios of the continuous fit, which leaves the loop's delay
         in the body ("as flown").
     """
 
@@ -303,6 +304,9 @@ def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps:
         res.notes.append(f"{axis}: no rates or torque in the record to measure the loop's dead time and lag: the "
                          "model is the law sampled and held only")
     est = _rot_q(fit, kp)
+    g = res.loop[axis]["actuation_gain"]
+    # N̂ with the actuation's gain divided out: the law's own body, had the path delivered what it asked
+    res.loop[axis]["law_ratio"] = {f"N_{axis}": est[0] / n * g} if g is not None else None
     ts = settling_time(fit.a0, fit.a1)
     for w in ws:
         if w.t[-1] - w.t[0] < ts:

@@ -47,7 +47,9 @@ def table(v: Verification) -> str:
                          f"the body): {flown}")
         else:
             g = lp.get("actuation_gain")
-            gain = f", realised/asked acceleration {g:.3f}" if g is not None else ""
+            law = lp.get("law_ratio") or {}
+            gain = (f", realised/asked acceleration {g:.3f} (N ratio x it {next(iter(law.values())):.3f})"
+                    if g is not None and law else "")
             lines.append(f"  loop {a}: period {1e3 * lp['period_s']:.1f} ms, dead time "
                          f"{1e3 * lp['dead_time_s']:.1f} ms, lag {1e3 * lp['lag_s']:.1f} ms (delay "
                          f"{1e3 * lp['delay_s']:.1f} ms){gain}; the continuous fit (delay left in the body): {flown}")

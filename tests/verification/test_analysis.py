@@ -21,6 +21,7 @@ from offboard.tasks.verify import VerifyParams, VerifyTask
 from offboard.verification.analysis import EXIT_FAIL, EXIT_OK, EXIT_REFUSED, VerifyRules, verify
 from offboard.verification.fit import ThrustPlant
 from offboard.verification.record import FlightRecord, load_csv
+from offboard.verification.report import table
 
 N, KP, KR = 1.0, (16.0, 16.0, 4.0), (8.0, 8.0, 4.0)
 MD, KT, M, G = 1.0, 2.0, 1.0, 9.81
@@ -94,8 +95,12 @@ def test_the_desired_body_is_found(record):
 def test_a_30_percent_stronger_torque_shows_as_a_lighter_inertia():
     """ω̇ 1.3 × what the law asked (the actuator path with a vehicle file whose J is 30 % too large): N̂ = N/1.3,
     K̂_R = K̄_R (both of the law's gains act through the same too-strong torque), exit 3."""
-    v = verify(toy_record(1.3), DESIRED, M, PLANT)
+    v = verify(toy_record(1.3), DESIRED, M, PLANT, inertia=np.eye(3) * N)
     assert v.exit_code == EXIT_FAIL
+    for a in ("roll", "pitch", "yaw"):  # the timing fit's gain times the law's J: 1.3 × the asked acceleration
+        assert v.loop[a]["actuation_gain"] == pytest.approx(1.3, rel=0.02), a
+        assert v.loop[a]["law_ratio"][f"N_{a}"] == pytest.approx(1.0, abs=0.02), a  # the law's body is right
+    assert "realised/asked acceleration 1.3" in table(v)
     got = {q.name: q.ratio for q in v.quantities}
     for a in ("roll", "pitch", "yaw"):
         assert got[f"N_{a}"] == pytest.approx(1 / 1.3, abs=0.01)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import signal
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
@@ -16,8 +17,10 @@ from offboard.verification.fit import (
     fit_rotation,
     fit_thrust,
     jackknife,
+    jackknife_block,
     simulate_rotation,
 )
+from offboard.verification.loop import LoopTiming, SampledLoop
 
 DT = 0.004  # s, 250 Hz as the app's ATTITUDE
 
@@ -238,3 +241,64 @@ def test_windows_that_determine_nothing_give_a_clear_error_not_a_crash():
         assert "do not determine" in str(exc)
     else:
         assert math.isfinite(f.a) and f.a > 0.0 and math.isfinite(f.b)
+
+
+def gauss_markov_records(count: int, tau: float, rng: np.random.Generator, period: float = 0.02,
+                         sigma: float = 0.003, step: float = 0.12, length: float = 2.8) -> list[list[Window]]:
+    """Records of the delayed, sampled closed loop (N = I, K_P = 16, K̄_R = 8; θ = 6 ms, T_l = 15 ms) whose law
+    acts on an estimate with a Gauss–Markov error (σ [rad], correlation time τ [s]) continuous across the
+    windows (+A, 0, −A, 0) × 2 in time order, and 0.01 rad/s of white rate noise: the body responds to the error
+    through the law, the record holds the estimate (the realistic worlds' error, config/realworld/*.toml)."""
+    timing = LoopTiming(period, 0.006, 0.015)
+    loop = SampledLoop(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0]), np.array([16.0, 8.0]), timing)
+    m = round(length / period)
+    sp = np.array([0.0] * m + [lv for lv in [step, 0.0, -step, 0.0] * 2 for _ in range(m)])
+    a = math.exp(-period / tau)
+    out = []
+    for _ in range(count):
+        drive = sigma * math.sqrt(1.0 - a * a) * rng.standard_normal(sp.size)
+        drive[0] = sigma * rng.standard_normal()
+        e = signal.lfilter([1.0], [1.0, -a], drive)
+        s = 16.0 * (sp - e) - 8.0 * 0.01 * rng.standard_normal(sp.size)  # the law on the estimate
+        y = loop.forced(s, sp.size) + e
+        t = period * np.arange(sp.size)
+        out.append([Window(f"verify_roll_{k + 1}", t[(k + 1) * m - 1:(k + 2) * m], y[(k + 1) * m - 1:(k + 2) * m],
+                           sp[(k + 1) * m - 1:(k + 2) * m].reshape(-1, 1)) for k in range(8)])
+    return out
+
+
+def test_block_jackknife_covers_under_a_slow_correlated_estimate_error():
+    """A 3 mrad estimate error correlated over 3 s (longer than a window: neighbouring windows share it), in the
+    law's loop: the 95 % interval of the jackknife over blocks of two neighbouring windows (4 blocks of the 8)
+    covers the true N in at least 25 of 30 records (a true 95 % gives fewer with probability 0.3 %), and is not
+    vacuous (mean half-width below 25 % of N)."""
+    timing = LoopTiming(0.02, 0.006, 0.015)
+    hits, widths = 0, []
+    for ws in gauss_markov_records(30, 3.0, np.random.default_rng(5)):
+        assert jackknife_block(len(ws)) == 2
+        f = fit_rotation(ws, (16.0, 8.0), timing=timing)
+        _, hw = jackknife(ws, lambda sub, f=f: np.array([16.0 / fit_rotation(sub, (f.a0, f.a1), timing=timing).a0]),
+                          np.array([16.0 / f.a0]), block=2)
+        hits += abs(16.0 / f.a0 - 1.0) <= hw[0]
+        widths.append(hw[0])
+    assert hits >= 25, hits
+    assert np.mean(widths) < 0.25, np.mean(widths)
+
+
+def test_jackknife_blocks_and_their_refusals():
+    """Blocks of two over 8 windows: 4 replicates, t(3); the block is 1 below six windows; fewer than three blocks
+    or a block below one window is a named error, not a crash."""
+    ws = fast_rotation_windows(16.0, 8.0, LEVELS, np.random.default_rng(3), noise=0.003, length=2.0)
+    assert [jackknife_block(n) for n in (4, 5, 6, 8)] == [1, 1, 2, 2]
+    seen = []
+
+    def fit(sub):
+        seen.append(len(sub))
+        return np.array([float(len(sub))])
+
+    se, hw = jackknife(ws, fit, np.array([8.0]), block=2)
+    assert seen == [6, 6, 6, 6] and se[0] == 0.0 and hw[0] == 0.0
+    with pytest.raises(ValueError, match="at least 3 blocks"):
+        jackknife(ws[:4], fit, np.array([4.0]), block=2)
+    with pytest.raises(ValueError, match="block must be an integer >= 1"):
+        jackknife(ws, fit, np.array([4.0]), block=0)
