@@ -805,26 +805,22 @@ class RigidBody:
         t = self.time
         s = self._s
         rho = float(thrust)
-        if not self._wstatic or wrench_now is not None:
-            self._rest = None
-            self._commit(self._rk4(self._c, s, t, h, rho, u0, u1, u2, self._wflat, wrench_now, self._wfree), t + h)
-            return
-        # A body at rest (disarmed on the floor): the step is a function of the state and these inputs alone (the
-        # wrench does not depend on time), so when the last step gave back its own state bit for bit and the
-        # state and inputs are again those, this step gives it back too: only the clock advances. Compared as
-        # packed doubles (bit for bit: -0.0 is not +0.0; a non-finite input never comes to rest, _commit refuses it).
-        key = _PACK5(h, rho, u0, u1, u2)
+        # A body at rest (disarmed on the floor): the step is a function of the state and these inputs alone when the
+        # wrench does not depend on time, so when the last step gave back its own state bit for bit and the state and
+        # inputs are again those, this step gives it back too: only the clock advances. Compared as packed doubles
+        # (bit for bit: -0.0 is not +0.0; a non-finite input never comes to rest, _commit refuses it). In motion
+        # this costs one test and one tuple comparison per step.
         rest = self._rest
-        if rest is not None and rest[0] is s and rest[1] == key:
-            self.time = t + h
-            return
-        new = self._rk4(self._c, s, t, h, rho, u0, u1, u2, self._wflat, None, self._wfree)
-        self._commit(new, t + h)
-        if new == s and _PACK13(*new) == _PACK13(*s):
-            self._s = s
-            self._rest = (s, key)
-        else:
+        if rest is not None:
+            if rest[0] is s and wrench_now is None and rest[1] == _PACK5(h, rho, u0, u1, u2):
+                self.time = t + h
+                return
             self._rest = None
+        new = self._rk4(self._c, s, t, h, rho, u0, u1, u2, self._wflat, wrench_now, self._wfree)
+        self._commit(new, t + h)
+        if new == s and self._wstatic and wrench_now is None and _PACK13(*new) == _PACK13(*s):
+            self._s = s
+            self._rest = (s, _PACK5(h, rho, u0, u1, u2))
 
     def step_controlled(
         self,
