@@ -27,8 +27,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 __all__ = ["LoopTiming", "SampledLoop"]
+
+FFT_FROM = 400  # samples: longer responses are convolved by FFT (equal to the direct sum within 1e-12 of its scale)
 
 
 @dataclass(frozen=True)
@@ -202,4 +205,6 @@ class SampledLoop:
         h = np.zeros(count)
         if count > 1:
             h[1:] = self.markov(count - 1) @ g
+        if count > FFT_FROM:  # a direct convolution costs count² (a 1 kHz window of 2800 samples: 8e6 products)
+            return signal.fftconvolve(np.asarray(s, dtype=float)[:count], h)[:count]
         return np.convolve(s, h)[:count]

@@ -104,21 +104,31 @@ def load_csv(path: str | Path) -> FlightRecord:
     sat: list[bool] = []
     psets: list[str] = []
     with opener(p, "rt", newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        missing = [c for c in _NEEDED if c not in (reader.fieldnames or ())]
+        reader = csv.reader(fh)  # by column index, not a dict of every column per row (0.45 -> 0.3 s a flight)
+        names = next(reader, [])
+        missing = [c for c in _NEEDED if c not in names]
         if missing:
             raise ValueError(f"{p}: not a flight CSV of offboard fly (missing columns {', '.join(missing)})")
-        has_loop = all(c in (reader.fieldnames or ()) for c in _LOOP)
+        has_loop = all(c in names for c in _LOOP)
+        col = {c: i for i, c in enumerate(names)}  # a repeated name: its last column, as a DictReader's
+        need = [col[c] for c in _NEEDED if c != "phase"]
+        loop_cols = [col[c] for c in _LOOP] if has_loop else []
+        i_phase, i_sat, i_pset = col["phase"], col.get("saturated"), col.get("param_set")
+        width = len(names)
         for row in reader:
-            vals = [_float(row[c]) for c in _NEEDED if c != "phase"]
+            if not row:
+                continue  # DictReader skips empty lines too
+            if len(row) < width:  # DictReader's restval: a missing cell reads as None
+                row = row + [None] * (width - len(row))  # type: ignore[list-item]
+            vals = [_float(row[i]) for i in need]
             if not all(math.isfinite(v) for v in vals):
                 continue
             rows.append(vals)
             if has_loop:
-                loop.append([_float(row[c]) for c in _LOOP])
-            phases.append(row["phase"] or "")
-            sat.append(row.get("saturated", "0") not in ("", "0"))
-            psets.append(row.get("param_set", "") or "")
+                loop.append([_float(row[i]) for i in loop_cols])
+            phases.append(row[i_phase] or "")
+            sat.append((row[i_sat] if i_sat is not None else "0") not in ("", "0"))
+            psets.append((row[i_pset] if i_pset is not None else "") or "")
     if not rows:
         raise ValueError(f"{p}: no row with finite t, attitude, velocity, eta* and z_rho")
     a = np.array(rows)

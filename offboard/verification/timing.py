@@ -89,18 +89,39 @@ def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindo
         var += float(np.sum((y - y.mean()) ** 2))
         prep.append((tt, tq[s0:e], g, tw, q, yr))
 
+    held = []  # per window: τ̄ held on the fine grid from each cycle's stamp (θ = 0)
+    for tt, c_rec, g, _, _, _ in prep:
+        held.append(c_rec[np.clip(np.searchsorted(tt, g, side="right") - 1, 0, tt.size - 1)])
+    integrals: dict[float, list[np.ndarray]] = {}
+
+    def integral(lag: float) -> list[np.ndarray]:
+        """Per window ∫ w on the fine grid for θ = 0 (the lag's response to the held τ̄, started steady)."""
+        if lag not in integrals:
+            out = []
+            for c in held:
+                if lag > 1e-5:
+                    a = math.exp(-h / lag)
+                    wv = signal.lfilter([1.0 - a], [1.0, -a], c, zi=[a * c[0]])[0]
+                else:
+                    wv = c
+                out.append(np.concatenate([[0.0], np.cumsum(0.5 * (wv[1:] + wv[:-1]) * h)]))
+            integrals[lag] = out
+        return integrals[lag]
+
     def cost(theta: float, lag: float) -> tuple[float, float, float]:
-        """(residual sum of squares, gain, R²) with each window's ω₀ and β projected out."""
+        """(residual sum of squares, gain, R²) with each window's ω₀ and β projected out.
+
+        θ is a whole number m of fine steps h, and the model is time-invariant: τ̄ held θ later is the held τ̄
+        shifted by m steps (its first value before), so its lagged integral is the θ = 0 one shifted, plus a
+        ramp over the first m steps and a constant (which the projection removes): one lag filter per lag and
+        window, not per (θ, lag)."""
+        m = round(theta / h)
         vv = vy = yy = 0.0
-        for tt, c_rec, g, tw, q, yr in prep:
-            j = np.clip(np.searchsorted(tt, g - theta, side="right") - 1, 0, tt.size - 1)
-            c = c_rec[j]
-            if lag > 1e-5:
-                a = math.exp(-h / lag)
-                wv = signal.lfilter([1.0 - a], [1.0, -a], c, zi=[a * c[0]])[0]
+        for (_, _, g, tw, q, yr), c, V0 in zip(prep, held, integral(lag), strict=True):
+            if m > 0:
+                V = np.concatenate([c[0] * h * np.arange(min(m, V0.size)), c[0] * h * m + V0[:V0.size - m]])
             else:
-                wv = c
-            V = np.concatenate([[0.0], np.cumsum(0.5 * (wv[1:] + wv[:-1]) * h)])
+                V = V0
             vk = np.interp(tw, g, V)
             vk = vk - q @ (q.T @ vk)
             vv += float(vk @ vk)
