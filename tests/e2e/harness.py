@@ -420,6 +420,20 @@ class Truth:
             return
         await self.client.wait(lambda m: _is_truth(m) and m.time_usec * 1e-6 >= t, timeout)
 
+    async def until_after(self, pred: Callable[[dict[str, float]], bool], delay: float,
+                          timeout: float = WALL_TIMEOUT) -> None:
+        """Wait for the next TRUTH sample for which ``pred`` holds, then until ``delay`` [s] of simulated time past it.
+
+        Meant as :func:`fly_subprocess`'s ``stop`` once a test has read all it measures (an event of the flight,
+        e.g. a step's response crossing half its amplitude, plus the rest the figures need). If either wait takes
+        more than ``timeout`` s of wall time this never returns: the flight then flies to its own end, as it did
+        without a stop, and the test reads the same figures."""
+        try:
+            m = await self.client.wait(lambda m: _is_truth(m) and pred(self._as_dict(m)), timeout)
+            await self.until_time(m.time_usec * 1e-6 + delay, timeout)
+        except TimeoutError:
+            await asyncio.get_running_loop().create_future()  # cancelled by fly_subprocess when the flight ends
+
     async def stats(self) -> dict[str, float]:
         """The next EMUSTATS counters, by name."""
         m = await self.client.wait(lambda m: m.get_type() == "DEBUG_FLOAT_ARRAY" and m.array_id == 3)

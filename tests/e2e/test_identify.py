@@ -29,7 +29,13 @@ from offboard.config.airframe import load_airframe
 from offboard.config.paths import config_dir
 from sim.sensors import load_real_world
 from tests.e2e.harness import PX4_HOLD, ROOT, Truth, fly_subprocess, lockstep_app_args, start_vehicle
-from tests.e2e.test_steps import STEPS, measured_rise_time, model_rise_time
+from tests.e2e.test_steps import (
+    FLIGHT_WALL_TIMEOUT,
+    STEPS,
+    measured_rise_time,
+    model_rise_time,
+    stop_after_the_figures,
+)
 from tests.prefork import spawn_module
 
 pytestmark = pytest.mark.e2e
@@ -59,7 +65,8 @@ async def _identify(tmp_path: Path, autopilot: str, *extra: str):
 
 
 async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
-    """The η* step flight of test_e2e_steps (N = n I, K_P = diag(16, 16, 4), K̄_R = 2√K_P) with ``vehicle``."""
+    """The η* step flight of test_e2e_steps (N = n I, K_P = diag(16, 16, 4), K̄_R = 2√K_P) with ``vehicle``, stopped
+    as test_steps stops it once its figures are flown (the rises read here end before that)."""
     kp = (16.0, 16.0, 4.0)
     kr = tuple(2.0 * math.sqrt(k) for k in kp)
     args = ["--task", "step", "--arm", "--output", "rates", "--vehicle", str(vehicle), "--desired-inertia",
@@ -70,7 +77,8 @@ async def _step_flight(tmp_path: Path, autopilot: str, vehicle: Path, n: float):
     d.mkdir()
     async with start_vehicle("--autopilot", autopilot, "--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
-        code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
+        code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d,
+                                                  timeout=FLIGHT_WALL_TIMEOUT, stop=stop_after_the_figures(truth))
         truth.close()
     return n, code, summary, err, truth, kp, kr
 

@@ -71,7 +71,12 @@ WORLD = "tests/e2e/worlds/roll_impulse_tool.toml"
 _PULSE = tomllib.loads((ROOT / WORLD).read_text())["tool_wrench"][0]
 PULSE_START, PULSE_LENGTH = float(_PULSE["start"]), float(_PULSE["duration"])  # s of simulated time, s
 PULSE_TORQUE = float(_PULSE["torque_body"][0])  # N m about the body x axis (roll)
-WINDOW = (PULSE_START, PULSE_START + 3.0)  # s of simulated time of the peak roll (0.15-0.5 s after the edges)
+# s of simulated time of the peak roll: the peaks come 0.15-0.5 s after the pulse's edges (ideal model: 0-0.11 s
+# after its end), so the window ends 1 s after the end edge (it was 2 s: a twelfth of every flight that no figure
+# changed); each flight's peak must come PEAK_BEFORE_END before the window's end (_flight): a window too short
+# fails there instead of reporting its edge as the peak
+WINDOW = (PULSE_START, PULSE_START + PULSE_LENGTH + 1.0)
+PEAK_BEFORE_END = 0.3  # s
 STOP_AFTER_WINDOW = 0.05  # s of simulated time the flight goes on past WINDOW before the app is stopped
 # s of wall time a flight may take before it counts as hung: in lockstep the figures do not depend on it, and a
 # 1 kHz torque-path flight took over 300 s beside four other engineers' runs on the 2-core machine (load 20-29)
@@ -286,7 +291,7 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
         truth = await Truth.open(emu.truth_url)
         # Every figure of these tests is taken up to the window's end (the truth's peak, the .tlog's sample
         # instants, the CSV's edges): the app is stopped there (SIGTERM, as Ctrl-C: exit 0) instead of flying the
-        # task's hover after the hold (hold_attitude.toml holds to 12.05 s, then 3 s of hover), a quarter of each
+        # task's hover after the hold (hold_attitude.toml holds to 11.05 s, then 3 s of hover), a fifth of each
         # flight. In lockstep what came before is the same bit for bit; on a loaded machine the signal may land
         # late, even after the task's own end.
         code, summary, err = await fly_subprocess(
@@ -304,6 +309,10 @@ async def _flight(tmp_path: Path, n: float, vehicle: str = "config/vehicles/quad
     roll = np.array([truth.euler(s)[0] for s in truth.samples])
     window = (t >= WINDOW[0]) & (t <= WINDOW[1])
     assert window.sum() > 0.9 * 200 * (WINDOW[1] - WINDOW[0])  # the truth covered the window
+    t_peak = float(t[window][np.argmax(np.abs(roll[window]))])
+    assert t_peak < WINDOW[1] - PEAK_BEFORE_END, (
+        f"N = {n}: the largest |roll| of the window {WINDOW} s is at {t_peak:.3f} s, at its end: the window is "
+        "too short")
     (tlog,) = d.glob("*.tlog")
     (log,) = d.glob("flight-*.csv")
     with log.open() as f:

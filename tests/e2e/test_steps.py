@@ -125,8 +125,36 @@ def euler_rates(eul: np.ndarray, rates: np.ndarray) -> np.ndarray:
     return np.array([np.array(euler_rate_matrix(e)) @ w for e, w in zip(eul, rates, strict=True)])
 
 
+STEPS = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)), (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
+LAST_READ = 15.0
+"""s after the steps' clock starts: the last instant a figure of the step flights reads (the yaw's settled value
+over 14–15 s, :func:`_rise_times`). The task flies on to 20 s (config/tasks/step.toml ``step_hold``) and back to
+hover, which nothing reads: the flights are stopped at :func:`stop_after_the_figures` (in lockstep what came
+before is the same bit for bit)."""
+STOP_MARGIN = 0.05  # s of simulated time flown past LAST_READ before the app is stopped
+FLIGHT_WALL_TIMEOUT = 300.0  # s of wall time (fly_subprocess's default): no stop if the step takes longer to come
+
+
+def _truth_yaw(d: dict[str, float]) -> float:
+    """ψ [rad] (ZYX) of a TRUTH dict (:meth:`Truth.now`)."""
+    return math.atan2(2 * (d["qw"] * d["qz"] + d["qx"] * d["qy"]), 1 - 2 * (d["qy"] ** 2 + d["qz"] ** 2))
+
+
+def stop_after_the_figures(truth: Truth):
+    """``stop`` of :func:`fly_subprocess` for a flight of config/tasks/step.toml: once the truth's yaw has moved by
+    half the yaw step (``STEPS[2]``, 0.5 rad at 9 s) from where it stood before take-off, plus ``LAST_READ`` − 9 s
+    (+ ``STOP_MARGIN``). The yaw cannot cross that half before its step (the hover holds ψ* within 2°, the roll step
+    is roll only), so the stop comes after ``LAST_READ`` of the steps' clock, whenever that clock started (the body's
+    rest after the hover point: seconds that depend on N). Without the step within the timeout: no stop."""
+    t_yaw, (_, _, d_yaw) = STEPS[2]
+    yaw0 = truth.euler(truth.samples[0])[2]
+    return truth.until_after(lambda d: abs(math.remainder(_truth_yaw(d) - yaw0, 2 * math.pi)) >= 0.5 * abs(d_yaw),
+                             LAST_READ - t_yaw + STOP_MARGIN, timeout=FLIGHT_WALL_TIMEOUT)
+
+
 async def _flight(tmp_path, n, ideal=False):
-    """One flight of config/tasks/step.toml with N = n I, the app in its own process (``ideal``: the clean world)."""
+    """One flight of config/tasks/step.toml with N = n I, the app in its own process (``ideal``: the clean world),
+    stopped once the figures are flown (:func:`stop_after_the_figures`)."""
     kp = (16.0, 16.0, 4.0)
     kr = tuple(2.0 * math.sqrt(k) for k in kp)
     args = ["--task", "step", "--arm", "--output", "rates", *EXTRA, "--desired-inertia", f"{n},{n},{n}",
@@ -136,12 +164,11 @@ async def _flight(tmp_path, n, ideal=False):
         truth = await Truth.open(emu.truth_url)
         d = tmp_path / f"n{n}"
         d.mkdir()
-        code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d)
+        code, summary, err = await fly_subprocess(["--connect", emu.api_url, *args], d,
+                                                  timeout=FLIGHT_WALL_TIMEOUT, stop=stop_after_the_figures(truth))
         truth.close()
     return n, kp, kr, (summary, err), code, truth
 
-
-STEPS = ((1.0, (0.15, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.0)), (9.0, (0.0, 0.0, 0.5)), (15.0, (0.0, 0.0, 0.0)))
 
 
 def estimate_error(summary: dict, t: np.ndarray, eul: np.ndarray) -> np.ndarray:
@@ -176,7 +203,7 @@ def _rise_times(n, kp, kr, app, truth):
     want = (model_rise_time_from(t, eul[:, 0], deta[:, 0], t0 + t_roll, d_roll[0], n, kr[0], kp[0],
                                  target=d_roll[0], offset=e[:, 0]),
             model_rise_time_from(t, yaw, deta[:, 2], t0 + t_yaw, d_yaw[2], n, kr[2], kp[2], offset=e[:, 2]))
-    late = (t > t0 + t_yaw + 5.0) & (t < t0 + 15.0)
+    late = (t > t0 + LAST_READ - 1.0) & (t < t0 + LAST_READ)
     yaw_final_err = abs(np.mean(yaw[late]) - (yaw[t < t0 + t_yaw][-1] + d_yaw[2]))
     return got, want, yaw_final_err
 

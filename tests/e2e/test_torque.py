@@ -10,11 +10,12 @@ session.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Awaitable, Callable
 
 import pytest
 
 from tests.e2e.harness import ZENOH_PX4, Truth, fly_subprocess, start_vehicle, zenoh_endpoint
-from tests.e2e.test_steps import _rise_times
+from tests.e2e.test_steps import FLIGHT_WALL_TIMEOUT, _rise_times, stop_after_the_figures
 
 pytestmark = pytest.mark.e2e
 
@@ -22,16 +23,18 @@ KP = (16.0, 16.0, 4.0)
 KR = (8.0, 8.0, 4.0)  # 2 sqrt(K_P): critical for N = I
 
 
-async def _fly(tmp_path, name: str, output: str, app_args: list[str], emu_args: tuple[str, ...] = ()):
+async def _fly(tmp_path, name: str, output: str, app_args: list[str], emu_args: tuple[str, ...] = (),
+               stop: Callable[[Truth], Awaitable[None]] | None = None):
     """One flight on ``output`` against its own emulated PX4 main with a Zenoh side; (code, summary, stderr,
-    truth)."""
+    truth). ``stop``: of the truth, when the app is to be stopped (:func:`fly_subprocess`)."""
     ep = zenoh_endpoint()
     async with start_vehicle(*ZENOH_PX4, "--zenoh", ep, "--truth-rate", "250", *emu_args) as emu:
         truth = await Truth.open(emu.truth_url)
         d = tmp_path / name
         d.mkdir()
         code, summary, err = await fly_subprocess(
-            ["--connect", emu.api_url, "--arm", "--output", output, "--zenoh", ep, *app_args], d)
+            ["--connect", emu.api_url, "--arm", "--output", output, "--zenoh", ep, *app_args], d,
+            timeout=FLIGHT_WALL_TIMEOUT, stop=None if stop is None else stop(truth))
         truth.close()
     return code, summary, err, truth
 
@@ -61,10 +64,11 @@ async def test_steps_follow_the_desired_body_on_the_torque_path(tmp_path, n):
     (config/tasks/step.toml [step_settle]) and the model is started from the truth's η, η̇ at the step, its
     potential on the attitude the law was given (tests/e2e/test_steps.py ``_rise_times``): before, the N = 3 I step
     met the hover's tilt still decaying (pre-step roll 0.018–0.031 rad, −6 … −16 % read against a model from rest),
-    and the estimate's few-mrad attitude error moves the overdamped N = 0.3 I rise on the truth by up to 9 %."""
+    and the estimate's few-mrad attitude error moves the overdamped N = 0.3 I rise on the truth by up to 9 %.
+    The flight stops once the figures are flown (test_steps ``stop_after_the_figures``)."""
     args = ["--task", "step", "--desired-inertia", f"{n},{n},{n}", "--stiffness", ",".join(map(str, KP)),
             "--damping-rot", ",".join(map(str, KR)), "--motor-lead", "100"]
-    code, summary, err, truth = await _fly(tmp_path, f"n{n}", "torque", args)
+    code, summary, err, truth = await _fly(tmp_path, f"n{n}", "torque", args, stop=stop_after_the_figures)
     assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
     (roll, yaw), (roll_m, yaw_m), _ = _rise_times(n, KP, KR, (summary, err), truth)
     print(f"N = {n}: roll rise {roll:.3f} s (model {roll_m:.3f}, {100 * (roll / roll_m - 1):+.1f} %), "
@@ -95,10 +99,13 @@ async def test_ardupilot_refuses_the_torque_path(tmp_path):
 
 
 async def test_a_stalled_router_link_fails_safe_within_the_staleness_limit(tmp_path):
-    """From 25 s of vehicle time the emulated router stops forwarding to PX4 (the measured DROP trap): PX4's
+    """From 12 s of vehicle time the emulated router stops forwarding to PX4 (the measured DROP trap): PX4's
     outputs still flow, but its echo of the app's torque setpoints stops, and the app fails safe within the limit
-    (0.25 s of vehicle time), before PX4's own COM_OF_LOSS_T (1 s) would act."""
-    stall = 25.0
+    (0.25 s of vehicle time), before PX4's own COM_OF_LOSS_T (1 s) would act.
+
+    The stall comes in the steady hold, 4.75 s after the hover point (7.25 s of vehicle time in this world); at 25 s,
+    as before, the flight hovered 13 s more before it, which nothing here reads."""
+    stall = 12.0
     code, summary, err, truth = await _fly(
         tmp_path, "stall", "torque", ["--task", "hover", "--duration", "60"], ("--fault", f"zenoh:stall={stall}"))
     assert code == 3, f"{summary.get('exit_reason')} {err[-2000:]}"
@@ -106,5 +113,6 @@ async def test_a_stalled_router_link_fails_safe_within_the_staleness_limit(tmp_p
     with open(summary["csv"]) as fh:
         last_t = float(fh.readlines()[-1].split(",", 1)[0])
     assert stall < last_t <= stall + 0.25 + 0.02, last_t  # the last control step: the limit plus a sample or so
-    assert summary["zenoh"]["echoed_setpoints"] > 1000
-    assert truth.samples[-1].custom_mode != truth.samples[len(truth.samples) // 2].custom_mode  # left OFFBOARD
+    assert summary["zenoh"]["echoed_setpoints"] > 1000  # 250 Hz from the take-off at 3 s: 2250 before the stall
+    held = next(s for s in truth.samples if s.t >= stall - 1.0)  # in the hold, before the stall
+    assert truth.samples[-1].custom_mode != held.custom_mode  # left OFFBOARD

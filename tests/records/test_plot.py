@@ -49,6 +49,15 @@ def check_png(path: Path) -> tuple[int, int]:
     return w, h
 
 
+def drawn(csv_path: Path, tlog_path: Path | None = None, title: str | None = None):
+    """The figure :func:`offboard.records.plot.plot_flight` draws for the CSV (and the .tlog given), without writing
+    its PNG: for the tests of panels, titles and lines. Writing the PNG of a 13-panel figure took 1.3–1.8 CPU-s
+    beyond drawing it (0.4 CPU-s; measured at load 8 on the 2-core machine); the tests that check a PNG write
+    theirs (``plot_flight``, ``offboard plot``)."""
+    return plot.build_figure(plot.read_flight_csv(csv_path), None if tlog_path is None else plot.read_tlog(tlog_path),
+                             title)
+
+
 OBS_COLUMNS = CSV_COLUMNS[CSV_COLUMNS.index("obs_fx"):]  # obs_fx … obs_used, ft_fx … ft_tz
 
 
@@ -148,9 +157,10 @@ def test_plot_cli_writes_a_png_beside_a_real_flight(slide_logs, capsys):
 
 
 @pytest.mark.e2e
-def test_real_flight_has_every_panel_and_the_autopilot_record(slide_logs, tmp_path):
-    csv_path, _ = slide_logs
-    png, fig = plot.plot_flight(csv_path, out=tmp_path / "slide.png")
+def test_real_flight_has_every_panel_and_the_autopilot_record(slide_logs):
+    """The panels of the real flight's figure (its PNG: test_plot_cli_writes_a_png_beside_a_real_flight)."""
+    csv_path, tlog_path = slide_logs
+    fig = drawn(csv_path, tlog_path)
     titles = plot.panel_titles(fig)
     assert titles == [
         "timeline: task phases (CSV), autopilot mode and arming (.tlog)",
@@ -167,7 +177,6 @@ def test_real_flight_has_every_panel_and_the_autopilot_record(slide_logs, tmp_pa
         "port energy over the 2 s in contact ending at t",
         "motor outputs reported by the autopilot (SERVO_OUTPUT_RAW)",
     ]
-    check_png(png)
     flight = plot.read_flight_csv(csv_path)
     assert flight.had_contact and {"push", "slide", "release"} <= set(flight.phase)
     tlog = plot.read_tlog(csv_path.with_suffix(".tlog"))
@@ -231,7 +240,7 @@ def test_contact_without_tlog(tmp_path, capsys):
     assert plot.main([str(csv_path), "--out", str(out), "--title", "ceiling push"]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     check_png(out)
-    _, fig = plot.plot_flight(csv_path, out=tmp_path / "again.png", title="ceiling push")
+    fig = drawn(csv_path, title="ceiling push")  # what offboard plot drew (no .tlog beside the CSV)
     assert fig.get_suptitle() == "ceiling push"
     titles = plot.panel_titles(fig)
     assert titles[0] == "timeline: task phases (CSV)"  # no autopilot row without a .tlog
@@ -296,13 +305,13 @@ def test_no_observer_panels_without_the_estimate(tmp_path):
     csv_path = write_csv(tmp_path / "s.csv", np.arange(0.0, 6.0, 0.01), contact_from=3.0)
     flight = plot.read_flight_csv(csv_path)
     assert not flight.has_observer and not flight.has_sensor
-    _, fig = plot.plot_flight(csv_path)
+    fig = drawn(csv_path)
     assert not [s for s in plot.panel_titles(fig) if s.startswith("observer")]
 
 
 def test_no_port_energy_panel_when_no_window_fits_in_contact(tmp_path):
     csv_path = write_csv(tmp_path / "b.csv", np.arange(0.0, 6.0, 0.01), contact_from=4.5)  # 1.5 s of contact
-    _, fig = plot.plot_flight(csv_path)
+    fig = drawn(csv_path)
     titles = plot.panel_titles(fig)
     assert titles[-1] == "contact: τ_e external torque (body FRD)"
     assert "port energy over the 2 s in contact ending at t" not in titles
@@ -310,7 +319,7 @@ def test_no_port_energy_panel_when_no_window_fits_in_contact(tmp_path):
 
 def test_default_title_says_duration_steps_and_contact(tmp_path):
     csv_path = write_csv(tmp_path / "c.csv", np.arange(0.0, 6.0, 0.01), contact_from=3.0)
-    _, fig = plot.plot_flight(csv_path)
+    fig = drawn(csv_path)
     assert fig.get_suptitle() == "c.csv: 6.0 s, 600 control steps, contact 3.0 s"
 
 
