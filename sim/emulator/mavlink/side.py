@@ -83,6 +83,10 @@ class MavlinkSide:
 
     async def _open(self, link: EmuLink) -> None:
         conn = await open_mavlink(link.url, SYSID, COMPID, lambda m, p, lk=link: self._on_message(lk, m, p))
+        # Every known message id decoded, each whole frame of a datagram straight to pymavlink's decode (the codec's
+        # header read, offboard.link.mavlink.MavlinkCodec.decode_ids): the same messages and counts as its
+        # byte-by-byte parser, without it (a lockstep client's setpoint: 15 k parse_char calls in a 20 s hover)
+        conn.codec.decode_ids = frozenset(conn.codec.module.mavlink_map)
         link.conn = conn
         cfg = self.vehicle.cfg
         if link.role in ("api", "gcs"):
