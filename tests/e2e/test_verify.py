@@ -22,7 +22,8 @@ SHORT = ("--repeats", "1", "--thrust-pairs", "2")
 
 async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): roll, pitch and thrust within 2.5 %, yaw
-    within 10 % (the rate loop), the loop's measured dead time + lag near the rotors' 20 ms, and the verdict 0;
+    within 10 % (the rate loop's gain: N̂ × the measured actuation gain within 2.5 %), the loop's measured dead
+    time + lag near the rotors' 20 ms, and the verdict 0;
     the fit on the emulator's truth, read with the record's own latency, gives the same figures within 0.01 (the
     ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly."""
     async with start_vehicle(*IDEAL, "--truth-rate", "250") as emu:
@@ -43,6 +44,9 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
         pytest.approx({"roll": 0.018, "pitch": 0.018}, abs=0.01)  # the rotors' 20 ms lag inside the rate loop
     for q in report["quantities"]:  # an interval around its estimate
         assert q["interval"][0] <= q["achieved"] <= q["interval"][1]
+    # yaw's 7 %: the rate loop realises about 0.93 of the asked acceleration; N-hat times that gain is the law's body
+    assert 0.90 < report["loop"]["yaw"]["actuation_gain"] < 0.97
+    assert report["loop"]["yaw"]["law_ratio"]["N_yaw"] == pytest.approx(1.0, abs=0.025)
 
     # the truth of the emulator, fitted the same way
     from offboard.cli.verify import _config, _parser
