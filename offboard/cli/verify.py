@@ -31,8 +31,10 @@ The first flies the verification task (offboard/tasks/verify.py; the same app an
 z_rho steps (+dz, -dz) along thrust, sized to --max-tilt and the thrust limits. Then it fits, per axis, the
 closed loop the law promises (N eta'' + K_R eta' + K_P (eta - eta*) = 0; along thrust
 m_d u' = -k_T u + (m_d/m)(z_rho - m g cos(phi) cos(theta)) with the vehicle file's drag and rotor lag), by output
-error over the step windows, with 95 % intervals from a jackknife over the windows. The second fits a recorded
-flight; give the desired body and vehicle file it flew with (the same flags).
+error over the step windows, with 95 % intervals from a jackknife over blocks of two neighbouring windows
+(single windows below six), and says per axis the loop's delay and the actuation's gain (realised / asked
+acceleration). The second fits a recorded flight; give the desired body and vehicle file it flew with (the
+same flags).
 
 Only the ratios are identifiable from free flight: eta* steps fix K_P/N and K_R/N, z_rho steps k_T/m_d and 1/m.
 The report gives N, K_R and m_d in the gauge K_P and k_T as desired (docs/verify.md says why and what a
