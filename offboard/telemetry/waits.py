@@ -76,7 +76,8 @@ class VehicleDeadline:
 
     def _update(self) -> float:
         w = self._waits
-        v, now_l = w.now(), w._local()
+        c = w._clock()  # w.now() read in place: this runs for every waiter at every message (VehicleWaits.heard)
+        v, now_l = (c.latest if c is not None else math.nan), w._local()
         if math.isnan(v) or math.isnan(self._v_last):  # no vehicle clock (yet): local time counts
             self._elapsed = now_l - self._l0
         elif v > self._v_last:
