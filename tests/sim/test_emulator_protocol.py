@@ -72,3 +72,54 @@ def test_non_finite_motor_commands_become_zero_thrust_and_are_counted() -> None:
     n = emu.stats()["nonfinite_motor_commands"]
     assert n == round(0.1 * emu.cfg.physics_hz / emu.n_ctrl)
     assert emu.stats_vector()[emu.STATS_ORDER.index("nonfinite_motor_commands")] == n
+
+
+def _api_link():
+    from offboard.link.urls import parse_url
+    from sim.emulator.mavlink.links import EmuLink
+
+    return EmuLink("api", 0, parse_url("udpout://127.0.0.1:14540"))
+
+
+def test_set_message_interval_reads_its_interval_as_px4_does() -> None:
+    """PX4: any negative interval stops the stream, 0 gives its default rate back, HEARTBEAT is refused."""
+    from sim.autopilot.core import Result
+    from tests.sim.inproc import make
+
+    emu = make("px4")
+    link, p = _api_link(), emu.protocol
+    imu = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+    assert p._set_interval(link, imu, 4000.0) == (Result.ACCEPTED, None)
+    assert link.streams["HIGHRES_IMU"].interval == pytest.approx(0.004)
+    assert p._set_interval(link, imu, -1.0)[0] == Result.ACCEPTED and "HIGHRES_IMU" not in link.streams
+    p._set_interval(link, imu, 0.0)
+    assert link.streams["HIGHRES_IMU"].interval == pytest.approx(1.0 / 50.0)  # PX4's "onboard" default, 50 Hz
+    p._set_interval(link, imu, -2.0)
+    assert "HIGHRES_IMU" not in link.streams
+    assert p._set_interval(link, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 500000.0)[0] == Result.FAILED
+
+
+def test_set_message_interval_reads_its_interval_as_ardupilot_does() -> None:
+    """ArduPilot: only -1 stops; another negative value is its fastest rate; 0 is the rate the message's
+    REQUEST_DATA_STREAM group was given on the link (none given: stopped); whole milliseconds, at most 60 s."""
+    from tests.sim.inproc import make
+
+    emu = make("ardupilot")
+    link, p = _api_link(), emu.protocol
+    gpi = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    p._set_interval(link, gpi, 0.0)  # no group rate given: the default is off
+    assert "GLOBAL_POSITION_INT" not in link.streams
+    p._h_request_data_stream(link, mavlink.MAVLink_request_data_stream_message(1, 1, 6, 10, 1), None)
+    assert link.streams["GLOBAL_POSITION_INT"].interval == pytest.approx(0.1)
+    p._set_interval(link, gpi, -1.0)
+    assert "GLOBAL_POSITION_INT" not in link.streams
+    p._set_interval(link, gpi, 0.0)  # back at its group's 10 Hz
+    assert link.streams["GLOBAL_POSITION_INT"].interval == pytest.approx(0.1)
+    p._set_interval(link, gpi, -2.0)  # not a stop: as fast as it goes (once per control loop here)
+    assert link.streams["GLOBAL_POSITION_INT"].interval == pytest.approx(1.0 / emu.max_stream_hz)
+    p._set_interval(link, gpi, 3333.0)  # 3 ms
+    assert link.streams["GLOBAL_POSITION_INT"].interval == pytest.approx(0.003)
+    p._set_interval(link, gpi, 90e6)  # 60 s at most
+    assert link.streams["GLOBAL_POSITION_INT"].interval == pytest.approx(60.0)
+    p._set_interval(link, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0.0)
+    assert link.streams["HEARTBEAT"].interval == pytest.approx(1.0)

@@ -36,6 +36,9 @@ class EmuLink:
         self.sensor_codec: MavlinkCodec | None = None  # the F/T sensor's own component id
         self.routes: set[tuple[int, int]] = set()
         """(system, component) ids heard as senders on this link: ArduPilot's learned routes."""
+        self.group_hz: dict[int, float] = {}
+        """ArduPilot's stream-group rates [Hz] on this link (REQUEST_DATA_STREAM; absent: 0, the group is off): the
+        default rate SET_MESSAGE_INTERVAL's interval 0 restores for a message of that group."""
 
     def set_rate(self, name: str, hz: float, now: float) -> None:
         if hz <= 0.0:

@@ -295,24 +295,54 @@ class Protocol:
         return self.vehicle.cfg.physics_hz / self.vehicle.n_ctrl
 
     def _set_interval(self, link: EmuLink, mid: int, interval_us: float) -> tuple[int, str | None]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL as each autopilot reads its interval [µs] (param 2).
+
+        PX4 (``MavlinkReceiver::set_message_interval``): HEARTBEAT refused; below -1e-5 stops the stream, above
+        1e-5 is that interval; in between (0) is its "default rate", here the personality's default (PX4's own
+        code asks its stream for an unlimited rate there; not modelled, docs/cpu.md). ArduPilot
+        (``GCS_MAVLINK::set_message_interval``, the value read as a whole int32 of µs): exactly -1 stops it, 0 is
+        the default interval (the rate its REQUEST_DATA_STREAM group was given on this link, 0 when it was not:
+        stopped; HEARTBEAT 1 s), any other value below 1000 µs (other negatives included) is 1 ms, above 60 s is
+        60 s, else the whole milliseconds in it. Every rate is capped at once per control loop (and by
+        ``--grant-max``)."""
         name = ID_STREAMS.get(mid)
         odometry_missing = name == "ODOMETRY" and self.vehicle.ap.name != "px4"
         if name is None or odometry_missing or (name == "FT_SENSOR" and link.role != "api"):
             self.vehicle.counters.commands_unsupported += 1
             return Result.UNSUPPORTED, None
+        ardupilot = self.vehicle.ap.name == "ardupilot"
+        if not ardupilot and name == "HEARTBEAT":
+            return Result.FAILED, None
         cap = self.vehicle.cfg.grant_max.get(link.role, {}).get(name)  # --grant-max: a vehicle that caps it
-        if cap == 0.0 and interval_us >= 0:
-            return Result.DENIED, None
-        if interval_us < 0:
-            link.set_rate(name, 0.0, self.vehicle.t)
-        elif interval_us == 0:
-            default = DEFAULT_RATES[(self.vehicle.ap.name, link.role)].get(
-                name, DEFAULT_RATES[("px4", "api")].get(name, 1))
-            link.set_rate(name, default, self.vehicle.t)
+        if ardupilot:
+            us = int(interval_us)  # the autopilot's (int32_t) cast: toward zero
+            if us == -1:
+                hz = 0.0
+            elif us == 0:
+                hz = 1.0 if name == "HEARTBEAT" else self._group_hz(link, name)
+            else:
+                ms = 1 if us < 1000 else (60000 if us > 60_000_000 else us // 1000)
+                hz = 1000.0 / ms
+        elif interval_us < -1e-5:
+            hz = 0.0
+        elif interval_us <= 1e-5:
+            hz = DEFAULT_RATES[("px4", link.role)].get(name, DEFAULT_RATES[("px4", "api")].get(name, 1.0))
         else:
-            link.set_rate(name, min(1e6 / interval_us, self.max_stream_hz, cap if cap is not None else math.inf),
-                          self.vehicle.t)
+            hz = 1e6 / interval_us
+        if cap == 0.0 and hz > 0.0:
+            return Result.DENIED, None
+        if hz > 0.0:
+            hz = min(hz, self.max_stream_hz, cap if cap is not None else math.inf)
+        link.set_rate(name, hz, self.vehicle.t)
         return Result.ACCEPTED, None
+
+    @staticmethod
+    def _group_hz(link: EmuLink, name: str) -> float:
+        """ArduPilot's default rate [Hz] of ``name`` on ``link``: its REQUEST_DATA_STREAM group's (0: none given)."""
+        for group, names in DATA_STREAM_GROUPS.items():
+            if name in names:
+                return link.group_hz.get(group, 0.0)
+        return 0.0
 
     def _request_message(self, link: EmuLink, peer: Peer, mid: int) -> tuple[int, str | None]:
         m = link.conn.mav  # type: ignore[union-attr]
@@ -353,6 +383,8 @@ class Protocol:
         hz = min(float(msg.req_message_rate), self.max_stream_hz) if msg.start_stop else 0.0
         groups = list(DATA_STREAM_GROUPS) if sid == 0 else [sid]
         for g in groups:
+            if g in DATA_STREAM_GROUPS:
+                link.group_hz[g] = hz
             for name in DATA_STREAM_GROUPS.get(g, ()):
                 link.set_rate(name, hz, self.vehicle.t)
         self.vehicle.recompute_next()
