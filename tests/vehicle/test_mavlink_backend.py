@@ -4,11 +4,16 @@ the app reads) still go into the .tlog, byte for byte, and into the binding's pe
 from __future__ import annotations
 
 import asyncio
+from collections import Counter
+from pathlib import Path
 
+import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.mavlink import RawFrame
 from offboard.vehicle.mavlink_backend import DECODED_IDS
+from tests.e2e.harness import app_for, start_vehicle
 from tests.vehicle.test_binding import Autopilot, _open_app, _until
 
 
@@ -117,3 +122,46 @@ async def test_a_shared_link_keeps_every_stream(tmp_path):
     finally:
         vehicle.close()
         backend.close()
+
+
+def _around_stop(path: Path, stop_id: int) -> tuple[Counter[str], Counter[str]]:
+    """The autopilot's (component 1) frames by type before and after the app's SET_MESSAGE_INTERVAL that stops
+    ``stop_id``, read from the flight's .tlog with pymavlink's reader."""
+    log = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
+    before: Counter[str] = Counter()
+    after: Counter[str] = Counter()
+    side = before
+    while True:
+        m = log.recv_msg()
+        if m is None:
+            break
+        kind = m.get_type()
+        if (kind == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and int(m.param1) == stop_id
+                and m.param2 == -1.0):
+            side = after
+        elif m.get_srcComponent() == 1:
+            side[kind] += 1
+    log.close()
+    return before, after
+
+
+@pytest.mark.e2e
+async def test_a_flight_against_the_emulator_stops_the_streams_it_does_not_read(tmp_path):
+    """A lockstep hover against the emulator (PX4's default API streams): the unread ones are stopped as the task
+    starts and stop coming; what the flight reads or the plot reads from the .tlog keeps coming."""
+    async with start_vehicle() as emu:
+        app = app_for(["--connect", emu.api_url, "--task", "hover", "--arm", "--duration", "1"], tmp_path)
+        code = await app.run()
+    assert code == 0, app.stats.exit_reason
+    s = app.stats.summary()
+    stopped = set(s["streams_stopped"])
+    assert {"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ODOMETRY", "GLOBAL_POSITION_INT"} <= stopped
+    kept = {"ATTITUDE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "HOME_POSITION", "HEARTBEAT", "TIMESYNC",
+            "SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS", "ESTIMATOR_STATUS"}
+    assert not stopped & kept
+    assert any("asked the autopilot to stop" in m for m in app.stats.messages)
+    before, after = _around_stop(Path(s["tlog"]), mavlink.MAVLINK_MSG_ID_HIGHRES_IMU)
+    assert before["HIGHRES_IMU"] > 50  # 50 Hz until the task starts
+    for name in stopped:
+        assert after[name] <= 2, (name, after[name])  # at most what the emulator had sent already
+    assert after["ATTITUDE"] > 200 and after["LOCAL_POSITION_NED"] > 20 and after["SERVO_OUTPUT_RAW"] > 3
