@@ -298,8 +298,9 @@ class Protocol:
         """MAV_CMD_SET_MESSAGE_INTERVAL as each autopilot reads its interval [µs] (param 2).
 
         PX4 (``MavlinkReceiver::set_message_interval``): HEARTBEAT refused; below -1e-5 stops the stream, above
-        1e-5 is that interval; in between (0) is its "default rate", here the personality's default (PX4's own
-        code asks its stream for an unlimited rate there; not modelled, docs/cpu.md). ArduPilot
+        1e-5 is that interval; in between (0) is its "default rate", the personality's default (measured on PX4
+        main's SITL: ATTITUDE back at 98 Hz after -1 then 0, docs/autopilot-facts.md; older sources make it an
+        unlimited stream: not modelled). ArduPilot
         (``GCS_MAVLINK::set_message_interval``, the value read as a whole int32 of µs): exactly -1 stops it, 0 is
         the default interval (the rate its REQUEST_DATA_STREAM group was given on this link, 0 when it was not:
         stopped; HEARTBEAT 1 s), any other value below 1000 µs (other negatives included) is 1 ms, above 60 s is
