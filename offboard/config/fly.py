@@ -95,9 +95,9 @@ class LinkConfig:
         0: none (a serial URL carries its own baud; UDP/TCP without it are taken to have no limit).
     stop_unused_streams : bool
         At the start of a flight, ask the bound autopilot to stop the streams it sends on this link that the flight
-        does not read (SET_MESSAGE_INTERVAL −1; back to the autopilot's defaults, interval 0, as the app closes the
-        link). False on a link that others share through a router (a ROS bridge, a second app): they would lose
-        those streams for the flight. See :meth:`offboard.vehicle.mavlink_backend.MavlinkBackend.stop_unused_streams`.
+        does not read (SET_MESSAGE_INTERVAL −1; back at the rates measured before, as the app closes the link).
+        False on a link that others share through a router (a ROS bridge, a second app): they would lose those
+        streams for the flight. See :meth:`offboard.vehicle.mavlink_backend.MavlinkBackend.stop_unused_streams`.
     """
 
     url: str = "udpin://0.0.0.0:14540"

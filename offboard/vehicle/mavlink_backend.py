@@ -15,8 +15,8 @@ vehicle time.
 Streams nothing reads: at the start of a flight (:meth:`MavlinkBackend.stop_unused_streams`) the autopilot is asked
 to stop, on this link only, every message it has been streaming to the app that the flight does not read (PX4's
 "onboard" set: HIGHRES_IMU, ATTITUDE_QUATERNION, ODOMETRY, GLOBAL_POSITION_INT …), and as the link closes to send
-them at its defaults again. Each one not sent is a datagram the app is not woken for, does not decode-peek and does
-not append to the .tlog (docs/cpu.md).
+them again at the rates they had. Each one not sent is a datagram the app does not decode-peek, count and append
+to the .tlog (docs/cpu.md).
 """
 
 from __future__ import annotations
@@ -89,9 +89,10 @@ RECORDED_IDS = MOTOR_IDS
 MAVLINK_CAPABILITIES = Capabilities(name="mavlink", position_name="LOCAL_POSITION_NED", signing=True)
 CONNECT_TIMEOUT_S = 15.0  # local time for the first autopilot heartbeat
 # SET_MESSAGE_INTERVAL's interval [µs] that stops a stream: exactly -1 (ArduPilot reads any other negative value as
-# "as fast as possible"; PX4 stops on any negative one) and the one that restores the autopilot's default rate
+# "as fast as possible"; PX4 stops on any negative one). A stream is given back at the interval measured before the
+# stop, not with 0: PX4 passes 0 ("default rate") on as a negative rate, which its configure_stream makes
+# "unlimited" (every update of the stream's topic), not the rate the stream had.
 STOP_INTERVAL_US = -1.0
-DEFAULT_INTERVAL_US = 0.0
 STREAM_MIN_FRAMES = 2  # frames of one id heard from the bound autopilot that make it a stream (not a one-off reply)
 
 
@@ -143,9 +144,12 @@ class MavlinkBackend:
                                       lk.sensor_component)
         self.param_sets_refused: dict[str, int] = {}
         self.accuracy: dict[str, float] | None = None  # last ESTIMATOR_STATUS (PX4): the estimator's accuracy
-        # frames per message id heard from the bound autopilot until stop_unused_streams (None after it)
-        self._heard_ids: dict[int, int] | None = {}
+        # per message id heard from the bound autopilot until stop_unused_streams (None after it): [frames, vehicle
+        # time of the first, of the last] (vehicle time of the newest stamped message at their arrival)
+        self._heard_ids: dict[int, list[float]] | None = {}
         self.streams_stopped: dict[int, str] = {}  # id -> name of the streams stop_unused_streams asked to stop
+        self._restore_us: dict[int, float] = {}  # id -> interval [µs] measured before the stop, given back at close
+        self._restored = False
 
     # ------------------------------------------------------------------ open / connect
     async def open(self, sink: SampleSink) -> None:
@@ -277,8 +281,7 @@ class MavlinkBackend:
         if bind.is_vehicle(msg, peer):
             heard = self._heard_ids
             if heard is not None:
-                mid = msg.get_msgId()
-                heard[mid] = heard.get(mid, 0) + 1
+                self._count_heard(heard, msg.get_msgId(), link.waits.now())
             if self.on_vehicle_message is not None:
                 self.on_vehicle_message(msg)
             self._from_vehicle(msg, t, local, link, sink)
@@ -475,6 +478,18 @@ class MavlinkBackend:
                 warnings.append(f"warning: the vehicle did not accept message {msg_id} at {hz:g} Hz")
         return warnings
 
+    @staticmethod
+    def _count_heard(heard: dict[int, list[float]], mid: int, t: float) -> None:
+        """One frame of ``mid`` at vehicle time ``t`` [s] (not counted before the vehicle clock exists)."""
+        if t != t:  # nan: no stamped message yet
+            return
+        h = heard.get(mid)
+        if h is None:
+            heard[mid] = [1.0, t, t]
+        else:
+            h[0] += 1.0
+            h[2] = t
+
     def stop_unused_streams(self) -> str | None:
         """Ask the bound autopilot to stop the streams it sends on this link that the flight does not read; the
         message that says which (None: none stopped).
@@ -483,12 +498,14 @@ class MavlinkBackend:
         and component: :class:`~offboard.vehicle.binding.VehicleBinding`) since the link opened, that the receive
         path does not read (:meth:`decoded_ids`) and that no tool reads from the .tlog later (:data:`RECORDED_IDS`);
         HEARTBEAT never, and none when ``on_vehicle_message`` reads every message. Each gets one
-        SET_MESSAGE_INTERVAL with interval -1 to the bound autopilot, its answer not awaited: a lost command or a
+        SET_MESSAGE_INTERVAL with interval -1 to the bound autopilot (:data:`STOP_INTERVAL_US`), its answer not
+        awaited: a lost command or a
         refusal (PX4 refuses HEARTBEAT and ids it has no stream for) leaves that stream coming, skipped undecoded as
         before, so nothing waits on vehicle time and what the flight does stays a function of what it receives.
         PX4 and ArduPilot keep a stream's rate per MAVLink instance, so only this link loses them (a router in
-        front of the autopilot shares that instance: ``[link] stop_unused_streams = false``); :meth:`close`
-        restores their defaults (interval 0), and a reboot does too. Called once; ids are not counted after it."""
+        front of the autopilot shares that instance: ``[link] stop_unused_streams = false``); :meth:`close` asks
+        for each again at the interval measured before the stop (its frames' span of vehicle time over their count
+        less one), and a reboot restores them too. Called once; ids are not counted after it."""
         heard, self._heard_ids = self._heard_ids, None
         link, conn = self.link, self.conn
         if heard is None or link is None or conn is None or not self.cfg.link.stop_unused_streams:
@@ -497,14 +514,18 @@ class MavlinkBackend:
         if read is None:
             return None
         keep = read | RECORDED_IDS | {mavlink.MAVLINK_MSG_ID_HEARTBEAT}
-        ids = sorted(mid for mid, n in heard.items() if n >= STREAM_MIN_FRAMES and mid not in keep)
+        ids = sorted(mid for mid, h in heard.items()
+                     if h[0] >= STREAM_MIN_FRAMES and h[2] > h[1] and mid not in keep)
         for mid in ids:
+            n, first, last = heard[mid]
             self._set_interval(mid, STOP_INTERVAL_US)
             self.streams_stopped[mid] = message_name(mid)
+            self._restore_us[mid] = float(round(1e6 * (last - first) / (n - 1.0)))
         if not ids:
             return None
         return (f"asked the autopilot to stop {len(ids)} streams on this link that the flight does not read: "
-                f"{', '.join(self.streams_stopped[m] for m in ids)} (their defaults back as the link closes)")
+                f"{', '.join(self.streams_stopped[m] for m in ids)} (back at their measured rates as the link "
+                "closes)")
 
     def _set_interval(self, msg_id: int, interval_us: float) -> None:
         """One SET_MESSAGE_INTERVAL for ``msg_id`` to the bound autopilot, its answer not awaited."""
@@ -593,6 +614,8 @@ class MavlinkBackend:
         out["binding"] = self.binding.summary()
         if self.streams_stopped:
             out["streams_stopped"] = {name: mid for mid, name in self.streams_stopped.items()}
+            out["streams_restore_hz"] = {self.streams_stopped[m]: round(1e6 / us, 3)
+                                         for m, us in self._restore_us.items()}
         sg = self.signing
         if sg is not None:
             out["signing"] = {**vars(sg.stats), "dropped": sg.stats.dropped, "key": sg.key.fingerprint,
@@ -611,9 +634,10 @@ class MavlinkBackend:
         if self._hb_task is not None:
             self._hb_task.cancel()
             self._hb_task = None
-        if self.streams_stopped and self.conn is not None and self.link is not None:
-            for mid in self.streams_stopped:  # the autopilot's own rates again (interval 0: its default)
-                self._set_interval(mid, DEFAULT_INTERVAL_US)
+        if self._restore_us and not self._restored and self.conn is not None and self.link is not None:
+            for mid, interval_us in self._restore_us.items():  # the rates the streams had before the stop
+                self._set_interval(mid, interval_us)
+            self._restored = True
         if self.cfg.options.lockstep and self.conn is not None and self.link is not None:
             link = self.link
             link.send(self.conn.mav.command_long_encode(link.target_system, link.target_component,

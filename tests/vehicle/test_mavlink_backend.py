@@ -66,7 +66,8 @@ def _interval_commands(ap: Autopilot) -> list[tuple[int, int, int, float]]:
 async def test_streams_nothing_reads_are_stopped_on_the_bound_autopilot_and_restored_as_the_link_closes(tmp_path):
     """Only ids heard at least twice from the bound autopilot that the receive path does not read are stopped
     (interval exactly -1, its answer not awaited); a rival's streams, a one-off frame, HEARTBEAT and the read ids
-    (ATTITUDE) are not; close() asks for the defaults again (interval 0)."""
+    (ATTITUDE) are not; close() asks for each again at the interval measured on the vehicle clock before the stop
+    (here 20 ms: HIGHRES_IMU after each of three ATTITUDEs 20 ms apart), not at 0 (PX4: unlimited)."""
     app, port = await _open_app(tmp_path)
     backend = app.backend
     vehicle, rogue = await Autopilot().open(port), await Autopilot(2, 1).open(port)
@@ -75,23 +76,28 @@ async def test_streams_nothing_reads_are_stopped_on_the_bound_autopilot_and_rest
         vehicle.heartbeat()
         await connecting
         vm, rm = vehicle.conn.mav, rogue.conn.mav
-        for _ in range(2):
+        for k in range(3):
+            _stream(vehicle, vm.attitude_encode(10 + 20 * k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), n=1)
+            await _until(lambda k=k: backend.conn.codec.stats.received >= 2 + 3 * k)
             _imu(vehicle)
             _imu(rogue)
-        _stream(vehicle, vm.attitude_encode(10, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         _stream(vehicle, vm.altitude_encode(5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0), n=1)  # once: not a stream
         _stream(rogue, rm.altitude_encode(5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0))
         vehicle.heartbeat()
-        await _until(lambda: backend.conn.codec.stats.received >= 11)
+        await _until(lambda: backend.conn.codec.stats.received >= 14)
         said = backend.stop_unused_streams()
         assert said is not None and "HIGHRES_IMU" in said and "ALTITUDE" not in said
         await _until(lambda: _interval_commands(vehicle))
         assert _interval_commands(vehicle) == [(1, 1, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, -1.0)]
-        assert backend.summary()["streams_stopped"] == {"HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
+        summary = backend.summary()
+        assert summary["streams_stopped"] == {"HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
+        assert summary["streams_restore_hz"] == {"HIGHRES_IMU": 50.0}
         assert backend.stop_unused_streams() is None  # once per flight: nothing counted after it
         backend.close()
-        await _until(lambda: len(_interval_commands(vehicle)) == 2)
-        assert _interval_commands(vehicle)[1] == (1, 1, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 0.0)
+        backend.close()  # closing twice restores once
+        await _until(lambda: len(_interval_commands(vehicle)) >= 2)
+        await asyncio.sleep(0.05)
+        assert _interval_commands(vehicle)[1:] == [(1, 1, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 20000.0)]
         assert not _interval_commands(rogue)
     finally:
         vehicle.close()
@@ -159,6 +165,7 @@ async def test_a_flight_against_the_emulator_stops_the_streams_it_does_not_read(
     kept = {"ATTITUDE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "HOME_POSITION", "HEARTBEAT", "TIMESYNC",
             "SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS", "ESTIMATOR_STATUS"}
     assert not stopped & kept
+    assert s["streams_restore_hz"]["HIGHRES_IMU"] == pytest.approx(50.0, rel=0.05)  # its rate before the stop
     assert any("asked the autopilot to stop" in m for m in app.stats.messages)
     before, after = _around_stop(Path(s["tlog"]), mavlink.MAVLINK_MSG_ID_HIGHRES_IMU)
     assert before["HIGHRES_IMU"] > 50  # 50 Hz until the task starts
