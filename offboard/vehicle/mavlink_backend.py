@@ -499,9 +499,9 @@ class MavlinkBackend:
         path does not read (:meth:`decoded_ids`) and that no tool reads from the .tlog later (:data:`RECORDED_IDS`);
         HEARTBEAT never, and none when ``on_vehicle_message`` reads every message. Each gets one
         SET_MESSAGE_INTERVAL with interval -1 to the bound autopilot (:data:`STOP_INTERVAL_US`), its answer not
-        awaited: a lost command or a
-        refusal (PX4 refuses HEARTBEAT and ids it has no stream for) leaves that stream coming, skipped undecoded as
-        before, so nothing waits on vehicle time and what the flight does stays a function of what it receives.
+        awaited: a lost command or a refusal (PX4 refuses HEARTBEAT and ids it has no stream for) leaves that stream
+        coming, skipped undecoded as before, so nothing waits on vehicle time and what the flight does stays a
+        function of what it receives.
         PX4 and ArduPilot keep a stream's rate per MAVLink instance, so only this link loses them (a router in
         front of the autopilot shares that instance: ``[link] stop_unused_streams = false``); :meth:`close` asks
         for each again at the interval measured before the stop (its frames' span of vehicle time over their count
