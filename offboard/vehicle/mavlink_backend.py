@@ -452,7 +452,15 @@ class MavlinkBackend:
             self._ts_sent.append(time.monotonic_ns())
             del self._ts_sent[:-10]
             link.send(conn.mav.timesync_encode(0, self._ts_sent[-1]))
-            await link.sleep(1.0, silence=1.0)  # keeps announcing us at 1 Hz while the vehicle is silent
+            if math.isnan(link.waits.now()):
+                # No vehicle clock yet, so local time counts: end this wait as the clock appears and count the next
+                # on the vehicle clock alone. A wait begun on local time and finished on the vehicle's put the
+                # heartbeat's phase on the wall clock: lockstep flights through an order-kept jittered link (a
+                # fault cell) then differed from run to run, the emulator's TIMESYNC answer drawing its delay
+                # between different ATTITUDEs.
+                await link.wait_for(lambda: not math.isnan(link.waits.now()), 1.0, silence=1.0)
+            else:
+                await link.sleep(1.0, silence=1.0)  # keeps announcing us at 1 Hz while the vehicle is silent
 
     def drain(self) -> int:
         """Read what waits on the link now; -1 while settling (:meth:`_settle`: it is kept, in order, for the
