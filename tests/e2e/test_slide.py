@@ -65,19 +65,7 @@ async def test_slide_on_the_realistic_world_completes_with_the_pitch_held(tmp_pa
     p = app.cfg.task.slide
     assert code == 0, app.stats.exit_reason
     assert app.stats.exit_reason == "task slide: complete"
-    phases = dict((ph, t) for t, ph in reversed(app.stats.extra["phases"]))
-    contact = [s for s in truth.samples if phases["push"] <= s.t < phases["release"]]
-    during = [s for s in contact if s.t >= phases["slide"]]
-    pitch = [truth.euler(s)[1] for s in contact]
-    forces = [s.contact_force_body[2] for s in during]
-    vmax = max(s.velocity[0] for s in during)
-    slid = during[-1].position[0] - during[0].position[0]
-    print(f"{autopilot} realistic slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
-          f"length {slid:.3f} m, contact force {min(forces):.2f}..{max(forces):.2f} N")
-    assert max(abs(x) for x in pitch) < 0.15
-    assert min(forces) > 0.3, f"contact lost: min force {min(forces):.2f} N"
-    assert vmax < p.max_slide_speed + 0.1
-    assert 0.6 * p.slide_length <= slid <= 1.5 * p.slide_length
+    _assert_held_in_contact(f"{autopilot} realistic", app.stats.extra["phases"], truth, p)
 
 
 async def test_slide_on_the_torque_path_completes_with_the_pitch_held(tmp_path):
@@ -95,15 +83,20 @@ async def test_slide_on_the_torque_path_completes_with_the_pitch_held(tmp_path):
         truth.close()
     assert code == 0, f"{summary.get('exit_reason')} {err[-2000:]}"
     assert summary["exit_reason"] == "task slide: complete"
-    p = SlideParams()
-    phases = dict((ph, t) for t, ph in reversed(summary["phases"]))
+    _assert_held_in_contact("torque-path realistic", summary["phases"], truth, SlideParams())
+
+
+def _assert_held_in_contact(label: str, phase_log: list, truth: Truth, p: SlideParams) -> None:
+    """The realistic slide's bounds on the truth, from push to release: pitch within 0.15 rad, contact kept above
+    0.3 N in the slide, the true x speed below the task's bound + 0.1 m/s, the length within 0.6..1.5 x asked."""
+    phases = dict((ph, t) for t, ph in reversed(phase_log))
     contact = [s for s in truth.samples if phases["push"] <= s.t < phases["release"]]
     during = [s for s in contact if s.t >= phases["slide"]]
     pitch = [truth.euler(s)[1] for s in contact]
     forces = [s.contact_force_body[2] for s in during]
     vmax = max(s.velocity[0] for s in during)
     slid = during[-1].position[0] - during[0].position[0]
-    print(f"torque-path realistic slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
+    print(f"{label} slide: pitch {min(pitch):+.3f}..{max(pitch):+.3f} rad, max speed {vmax:.3f} m/s, "
           f"length {slid:.3f} m, contact force {min(forces):.2f}..{max(forces):.2f} N")
     assert max(abs(x) for x in pitch) < 0.15
     assert min(forces) > 0.3, f"contact lost: min force {min(forces):.2f} N"
