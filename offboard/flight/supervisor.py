@@ -609,8 +609,7 @@ class FlightSupervisor:
         :meth:`~offboard.vehicle.mavlink_backend.MavlinkBackend.stop_unused_streams`; by then the streaming and
         arming have heard every default stream many times). The flight's telemetry is then the requested streams
         and what the receive path reads."""
-        stop = getattr(self.backend, "stop_unused_streams", None)
-        said = stop() if stop is not None else None
+        said = self.backend.stop_unused_streams()
         if said:
             self.say(said)
 

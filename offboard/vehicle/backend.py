@@ -187,6 +187,11 @@ class VehicleBackend(Protocol):
         """Resending backends: stop resending (the vehicle was disarmed)."""
         ...
 
+    def stop_unused_streams(self) -> str | None:
+        """As the task starts: ask the autopilot to stop the streams on this link that the flight does not read;
+        what was stopped, said in one line (None: nothing, or a backend whose client owns the streams)."""
+        ...
+
     def drain(self) -> int:
         """Read what waits in the receive buffer now (messages handled); 0 when the backend cannot; negative
         while the backend keeps a backlog for a moment (ask again shortly)."""

@@ -533,6 +533,10 @@ class MavsdkBackend:
             with contextlib.suppress(Exception):
                 await self._call(self._offboard.stop)
 
+    def stop_unused_streams(self) -> str | None:
+        """Nothing: MAVSDK requests and owns the streams of its connection."""
+        return None
+
     # ------------------------------------------------------------------ end
     def summary(self) -> dict[str, Any]:
         return {
