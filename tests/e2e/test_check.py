@@ -25,6 +25,11 @@ from tests.e2e.harness import Truth, app_for, start_emulator, start_vehicle
 pytestmark = pytest.mark.e2e
 
 WINDOW = 2.0  # s of vehicle time
+# The check counts messages per vehicle second, its window's ends read on MAVLink's clock; what is still in flight
+# (a UDP queue, the Zenoh link) at an end moves a count by its lag times the speedup. At --speedup max (30-50x)
+# a loaded machine moved the Zenoh health rate to 198.8 Hz and the measured streams past the 57 600 baud budget's
+# 50 Hz step (--rate 40) in one make test; at 4x the lag counts a tenth as much.
+SPEEDUP = "4"
 SENT_BY_CHECK = {"HEARTBEAT", "TIMESYNC", "COMMAND_LONG", "PARAM_REQUEST_READ"}
 READ_ONLY_COMMANDS = {511, 512}  # SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
 
@@ -40,7 +45,7 @@ def _cfg(url: str, tmp_path, *args: str):
 
 
 async def _check(tmp_path, emu_args=(), app_args=(), truth=False):
-    async with start_emulator("--speedup", "max", *emu_args, truth=truth) as emu:
+    async with start_emulator("--speedup", SPEEDUP, *emu_args, truth=truth) as emu:
         t = await Truth.open(emu.truth_url) if truth else None
         report, extra = await run_check(_cfg(emu.api_url, tmp_path, *app_args), WINDOW)
         if t is not None:
@@ -123,7 +128,7 @@ async def test_a_stream_the_vehicle_does_not_grant_is_not_ready(tmp_path):
 
 async def test_a_link_too_slow_for_the_rate_is_not_ready(tmp_path, capsys):
     link = tmp_path / "router.toml"
-    async with start_emulator("--autopilot", "ardupilot", "--speedup", "max", truth=False) as emu:
+    async with start_emulator("--autopilot", "ardupilot", "--speedup", SPEEDUP, truth=False) as emu:
         link.write_text(f'[link]\nurl = "{emu.api_url}"\nserial_baud = 57600\n')
         code = await asyncio.to_thread(check_cli.main, ["--link", str(link), "--window", str(WINDOW), "--log-dir",
                                                         str(tmp_path), "--json"])
@@ -138,7 +143,7 @@ async def test_the_autopilots_own_streams_count_in_the_budget(tmp_path):
     """PX4 streams its "onboard" set unasked (HIGHRES_IMU, ATTITUDE_QUATERNION, ODOMETRY …): measured, they alone
     fill a 115200-baud wire behind a router."""
     link = tmp_path / "router.toml"
-    async with start_emulator("--speedup", "max", truth=False) as emu:
+    async with start_emulator("--speedup", SPEEDUP, truth=False) as emu:
         link.write_text(f'[link]\nurl = "{emu.api_url}"\nserial_baud = 115200\n')
         report, _ = await run_check(build_config(_ns("--link", str(link), "--log-dir", str(tmp_path))), WINDOW)
     budget = report.line("link budget")
