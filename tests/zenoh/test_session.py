@@ -108,14 +108,18 @@ async def test_px4s_tokens_and_samples_cross_a_real_router_both_ways():
 
         # PX4 leaves: its tokens go, the graph says the session is missing
         graph = Px4ZenohGraph()
-        gone = asyncio.Event()
+        seen, gone = asyncio.Event(), asyncio.Event()
 
-        def on_token(event) -> None:
+        def on_token(event) -> None:  # PX4's node first seen (the watch's history), then gone
             graph.on_event(event)
-            if graph.changes and graph.px4 is None:
+            if graph.px4 is not None:
+                seen.set()
+            elif seen.is_set():
                 gone.set()
 
         router.watch_liveliness(on_token)
+        # the history in before PX4 leaves: an input token heard ahead of the node's once read as "gone"
+        await asyncio.wait_for(seen.wait(), WAIT_S)
         await px4.close()
         await asyncio.wait_for(gone.wait(), WAIT_S)
         assert [m.kind for m in graph.check(INPUTS, OUTPUTS)] == ["session"]
