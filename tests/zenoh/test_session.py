@@ -58,7 +58,18 @@ async def test_px4s_tokens_and_samples_cross_a_real_router_both_ways():
             px4.declare_token(key)
         found = await discover(router, INPUTS, OUTPUTS, timeout_s=WAIT_S, endpoint=endpoint)
         assert found.ok, found.missing
-        assert found.graph.px4 is not None and len(found.graph.px4.publishes) == 24
+        # discover returns once the flight's few are in; the history's tokens cross one by one (a CI run returned
+        # after 22 of PX4's 24 publishers), so a graph of its own waits on the watch for all of them
+        full, all_tokens = Px4ZenohGraph(), asyncio.Event()
+
+        def on_history(event) -> None:
+            full.on_event(event)
+            if full.px4 is not None and len(full.px4.publishes) == 24:
+                all_tokens.set()
+
+        router.watch_liveliness(on_history)
+        await asyncio.wait_for(all_tokens.wait(), WAIT_S)
+        assert full.px4.zid == found.graph.px4.zid
 
         # PX4 -> app: recorded angular-velocity bytes on PX4's key, taken by the app with the output wildcard
         recorded = samples("vehicle_angular_velocity")
