@@ -11,7 +11,9 @@ the offboard app (controller, setpoint conversion). Sections and units::
                   time_constant [s] (first-order motor lag), thrust_model_factor (PX4 THR_MDL_FAC, 0..1)
     [rate_loop]   time_constants_px4 3 [s], time_constants_ardupilot 3 [s] (closed-loop body-rate lag per axis
                   roll, pitch, yaw), dead_times_px4 3 [s], dead_times_ardupilot 3 [s] (optional, default 0: the
-                  dead time in front of that lag, end to end as `offboard identify` measures it; docs/dead-time.md)
+                  dead time in front of that lag, end to end as `offboard identify` measures it; docs/dead-time.md),
+                  gains_px4 3, gains_ardupilot 3 (optional, default 1: the angular acceleration the rate loop realises
+                  per one the rates output asks, per axis, as `offboard verify` measures it; docs/verify.md)
     [controller]  k_d [1/s] (precompensation gain of eq. 8)
     [torque_path] gain 3 (optional, default 1: torque delivered per torque asked on the torque and motor outputs,
                   per axis, as `offboard identify --output torque` measures it)
@@ -92,6 +94,11 @@ class Airframe:
     torque_gain : Vec3
         Torque delivered per torque asked on the torque and motor outputs (roll, pitch, yaw), in [0.2, 5]; they
         ask τ̄ / gain. Measured by ``offboard identify --output torque`` (``[torque_path] gain``).
+    rate_gains_px4, rate_gains_ardupilot : Vec3
+        Angular acceleration realised per angular acceleration asked on the rates output (roll, pitch, yaw), in
+        [0.5, 2] (``[rate_loop] gains_px4`` / ``gains_ardupilot``, default 1): the rate loop's proportional gain
+        against the J/T_r the conversion assumes. The conversion asks the rate error T_r J⁻¹τ̄ / gain. Measured by
+        ``offboard verify`` on the rates path (its ``rate_loop_gains`` line, ``--write-rate-gains``).
     torque_trim_free_flight : float
         The same trim's gain [1/s] in [0, 20] without a wrench source (``--wrench none``: the external torque taken
         as zero, as the law takes it; ``[rate_loop] torque_trim_free_flight``, default 2). Lower than with the
@@ -120,6 +127,8 @@ class Airframe:
     torque_trim_free_flight: float = 2.0
     angular_damping: Vec3 = (0.0, 0.0, 0.0)
     torque_gain: Vec3 = (1.0, 1.0, 1.0)
+    rate_gains_px4: Vec3 = (1.0, 1.0, 1.0)
+    rate_gains_ardupilot: Vec3 = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         # Reuse the controller's validation for m, J, k_d, g.
@@ -176,6 +185,12 @@ class Airframe:
             if not all(0.0 <= x <= 0.5 for x in dt):
                 raise ParameterError(f"rate_loop.{attr[5:]} must be in [0, 0.5] s on every axis, got {dt}")
             object.__setattr__(self, attr, dt)
+        for attr in ("rate_gains_px4", "rate_gains_ardupilot"):
+            rg = as_vector3(f"rate_loop.{attr[5:]}", getattr(self, attr))
+            if not all(0.5 <= g <= 2.0 for g in rg):
+                raise ParameterError(f"rate_loop.{attr[5:]} must be in [0.5, 2] on every axis (angular acceleration "
+                                     f"realised per one asked), got {rg}: measure it again (offboard verify)")
+            object.__setattr__(self, attr, rg)
         for key in ("torque_trim", "torque_trim_free_flight"):
             trim = getattr(self, key)
             if isinstance(trim, bool) or not (isinstance(trim, int | float) and math.isfinite(trim)
@@ -204,6 +219,14 @@ class Airframe:
         """63 % rise times [s] (roll, pitch, yaw) of ``autopilot``'s rate loop: dead time + lag per axis."""
         tc, d = self.rate_time_constants(autopilot), self.rate_dead_times(autopilot)
         return (tc[0] + d[0], tc[1] + d[1], tc[2] + d[2])
+
+    def rate_gains(self, autopilot: str) -> Vec3:
+        """Rate-loop gains (realised / asked angular acceleration; roll, pitch, yaw) for ``autopilot``."""
+        if autopilot == "px4":
+            return self.rate_gains_px4
+        if autopilot == "ardupilot":
+            return self.rate_gains_ardupilot
+        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
 
     def rate_dead_times(self, autopilot: str) -> Vec3:
         """Rate-loop dead times [s] (roll, pitch, yaw) for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
@@ -239,6 +262,8 @@ class Airframe:
                 torque_trim_free_flight=rate.get("torque_trim_free_flight", 2.0),
                 angular_damping=body.get("angular_damping", (0.0, 0.0, 0.0)),
                 torque_gain=data.get("torque_path", {}).get("gain", (1.0, 1.0, 1.0)),
+                rate_gains_px4=rate.get("gains_px4", (1.0, 1.0, 1.0)),
+                rate_gains_ardupilot=rate.get("gains_ardupilot", (1.0, 1.0, 1.0)),
             )
         except KeyError as exc:
             raise ParameterError(f"{source}: missing key {exc.args[0]!r} in the vehicle file") from None

@@ -78,7 +78,8 @@ class CycleAssembly:
         # the integrator's time is k times the loop's 63 % rise time (dead time + lag): with no dead time, k T_r
         rise = af.rate_rise_times(pers.name)
         rate_model = PiRateSetpoint(RateSetpointModel(af.inertia, tr), tuple(k * x for x in rise) if k > 0 else None,
-                                    1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name))
+                                    1.0 / o.rate_hz, o.rate_integral_limit, af.rate_dead_times(pers.name),
+                                    af.rate_gains(pers.name))
         # the steady torque realised is known from the body's balance once the external torque is: measured
         # (--wrench sensor), or zero as the law itself takes it (--wrench none); not from the observer, whose
         # estimate is made from the same balance (docs/dead-time.md, "The steady torque")

@@ -290,20 +290,32 @@ class PiRateSetpoint:
         is then exactly the one without dead time). With D the acceleration is asked from the rate predicted
         one dead time ahead (:class:`DeadTimePredictor`; with the measured external torque when given), and the
         replica integrates that predicted error.
+    gains : 3 floats or None
+        The rate loop's gain g per axis in [0.5, 2]: the angular acceleration it realises per one the model asks
+        (its proportional gain is g J/T_r, not J/T_r), as ``offboard verify`` measures it. The proportional error
+        asked is divided by g (the integrator replica's term is not: it stands for the loop's own state, and its
+        clamp in rad is divided by g, as the loop's clamp in N m is reached at a g-th of the error). None or ones:
+        exactly the conversion without it.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,
                  sample_period: float = 0.0, integral_limit: float | None = None,
-                 dead_times: Sequence[float] | None = None) -> None:
+                 dead_times: Sequence[float] | None = None, gains: Sequence[float] | None = None) -> None:
         self.model = model
+        g = as_vector3("rate-loop gains", gains if gains is not None else (1.0, 1.0, 1.0))
+        if not all(0.5 <= x <= 2.0 for x in g):
+            raise ParameterError(f"rate-loop gains must be in [0.5, 2] per axis (realised / asked acceleration), "
+                                 f"got {g}")
+        self.gains: Vec3 = g
         self.predictor = DeadTimePredictor(dead_times if dead_times is not None else (0.0, 0.0, 0.0),
                                            model.time_constants)
         h = float(sample_period)
         if not (math.isfinite(h) and 0.0 <= h <= 0.1):
             raise ParameterError(f"sample_period must be in [0, 0.1] s, got {sample_period!r}")
         tr = model.time_constants
+        # the hold's factor and the loop's gain in one factor on the asked error (x / 1.0 is x: no gain, same bits)
         self.zoh: Vec3 = tuple(  # type: ignore[assignment]
-            1.0 if h == 0.0 else (h / tr[i]) / (1.0 - math.exp(-h / tr[i])) for i in range(3))
+            (1.0 if h == 0.0 else (h / tr[i]) / (1.0 - math.exp(-h / tr[i]))) / g[i] for i in range(3))
         if integral_times is not None:
             ti = as_vector3("rate-loop integral times T_i", integral_times)
             if min(ti) <= 0.0:
@@ -318,7 +330,8 @@ class PiRateSetpoint:
             lim = float(integral_limit)
             if not (math.isfinite(lim) and lim > 0.0):
                 raise ParameterError(f"rate-loop integral limit must be > 0 [N m], got {integral_limit!r}")
-            self.e_limit = tuple(lim * tr[i] / (J[i][i] * self.inv_ti[i]) for i in range(3))  # type: ignore[assignment]
+            self.e_limit = tuple(lim * tr[i] / (J[i][i] * self.inv_ti[i]) / g[i]  # type: ignore[assignment]
+                                 for i in range(3))
         self.integral = [0.0, 0.0, 0.0]  # E [rad], replica of ∫(ω_sp − ω) dt
         self._t: float | None = None
         self._last_e = (0.0, 0.0, 0.0)

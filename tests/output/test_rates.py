@@ -217,6 +217,41 @@ def test_rate_values_keep_the_bits_of_the_vector_form(J, dead, ti, limit, max_ra
         assert r.saturated == any(req[i] - out[i] != 0.0 for i in range(3))
 
 
+@settings(max_examples=40, deadline=None)
+@given(J=_inertia(), ti=st.one_of(st.none(), st.tuples(*[st.floats(0.05, 2.0)] * 3)),
+       steps=st.lists(st.tuples(_vec, _vec, st.floats(0.0, 0.012)), min_size=1, max_size=15))
+def test_unit_rate_gains_keep_the_bits_of_no_gains(J, ti, steps):
+    model = RateSetpointModel(J, (0.045, 0.05, 0.35))
+    plain = PiRateSetpoint(model, ti, 0.004, 0.3, (0.03, 0.03, 0.05))
+    ones = PiRateSetpoint(model, ti, 0.004, 0.3, (0.03, 0.03, 0.05), (1.0, 1.0, 1.0))
+    t = 1.0
+    for torque, rates, dt in steps:
+        t += dt
+        assert _bits(ones.rate_values(torque, rates, t)) == _bits(plain.rate_values(torque, rates, t))
+
+
+@pytest.mark.parametrize("gain", [0.6, 0.93, 1.4])
+def test_a_rate_loop_of_gain_g_realises_the_asked_acceleration_when_told_g(gain):
+    # the loop: ω̇ = g (ω_sp − ω) / T_r (its proportional gain g J/T_r), no integrator, no hold (h = 0)
+    J, tr = ((0.025, 0.0, 0.0), (0.0, 0.025, 0.0), (0.0, 0.0, 0.03)), (0.045, 0.05, 0.35)
+    torque, rates = (0.01, -0.02, 0.004), (0.0, 0.0, 0.0)
+    asked = [torque[i] / J[i][i] for i in range(3)]  # ω = 0: no gyroscopic term
+    for gains, want in (((1.0, 1.0, 1.0), [gain * a for a in asked]), ((gain,) * 3, asked)):
+        conv = PiRateSetpoint(RateSetpointModel(J, tr, (50.0, 50.0, 50.0)), None, 0.0, None, None, gains)
+        sp = conv.rate_values(torque, rates, 1.0)[:3]
+        realised = [gain * (sp[i] - rates[i]) / tr[i] for i in range(3)]
+        assert realised == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("gains", [(1.0, 0.4, 1.0), (1.0, 1.0, 2.5), (1.0, math.nan, 1.0), (1.0, 1.0)])
+def test_rate_gains_outside_their_range_are_refused(gains):
+    from offboard.physics.params import ParameterError
+
+    with pytest.raises(ParameterError, match="rate-loop gains"):
+        PiRateSetpoint(RateSetpointModel(((0.025, 0, 0), (0, 0.025, 0), (0, 0, 0.03)), (0.05, 0.05, 0.3)), None,
+                       0.004, None, None, gains)
+
+
 @settings(max_examples=60, deadline=None)
 @given(J=_inertia(), dead=st.tuples(*[st.sampled_from([0.0, 0.008, 0.02, 0.033])] * 3),
        steps=st.lists(st.tuples(_vec, _vec, _vec, st.one_of(st.floats(-0.002, 0.012), st.just(0.2)), st.booleans()),
