@@ -34,7 +34,11 @@ m_d u' = -k_T u + (m_d/m)(z_rho - m g cos(phi) cos(theta)) with the vehicle file
 error over the step windows, with 95 % intervals from a jackknife over blocks of two neighbouring windows
 (single windows below six), and says per axis the loop's delay and the actuation's gain (realised / asked
 acceleration). The second fits a recorded flight; give the desired body and vehicle file it flew with (the
-same flags).
+same flags, and --autopilot px4|ardupilot for the rate-loop gains it flew with).
+
+On the rates output the report ends with the rate loop's gains: the angular acceleration the autopilot's rate
+loop realised per one asked, per axis, and the [rate_loop] gains_<autopilot> entry that would ask what the loop
+realises; --write-rate-gains writes it into the vehicle file after a completed flight (docs/verify.md).
 
 Only the ratios are identifiable from free flight: eta* steps fix K_P/N and K_R/N, z_rho steps k_T/m_d and 1/m.
 The report gives N, K_R and m_d in the gauge K_P and k_T as desired (docs/verify.md says why and what a
@@ -65,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--position-hz", dest="position_hz", type=float, default=None,
                    help="LOCAL_POSITION_NED rate to request [Hz] (default 50): the law's velocity is up to one "
                         "period old, which the thrust axis shows as a lighter m_d (docs/verify.md)")
+    v.add_argument("--write-rate-gains", action="store_true",
+                   help="on the rates output, write the measured rate-loop gains into the vehicle file's "
+                        "[rate_loop] gains_<autopilot> after a completed flight (default: only report them)")
     add_config_arguments(p)
     return p
 
@@ -127,6 +134,8 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
     from offboard.cli.fly import fly, make_app
     from offboard.physics.params import ParameterError
 
+    if ns.write_rate_gains and ns.output not in (None, "rates"):
+        p.error(f"--write-rate-gains calibrates the rates output's rate loop; --output {ns.output} has none")
     if ns.connect is None and ns.link is None:
         p.error("give --connect URL (or --link FILE) to fly the verification, or --from-csv FILE to verify a record")
     if ns.task not in (None, "verify"):
@@ -195,6 +204,15 @@ def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str,
                          "stiffness": cfg.desired.stiffness, "damping_thrust": cfg.desired.damping_thrust,
                          "damping_rot": cfg.desired.damping_rot}
     result["vehicle"] = cfg.vehicle_file
+    gains = None
+    if cfg.options.output == "rates" and v.loop:
+        from offboard.verification.calibration import rate_gains
+
+        # the flight's own autopilot; a record's from --autopilot (whose [rate_loop] gains were in effect)
+        autopilot = flight["autopilot"] if flight is not None else cfg.options.autopilot
+        in_effect = cfg.airframe.rate_gains(autopilot) if autopilot in ("px4", "ardupilot") else (1.0, 1.0, 1.0)
+        gains = rate_gains(v.loop, in_effect, autopilot)
+        result["rate_loop_gains"] = gains.as_dict()
     png = None
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -204,15 +222,46 @@ def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str,
     except OSError as exc:
         print(f"offboard verify: cannot write the report into {out_dir}: {exc}", file=sys.stderr)
     result["png"] = str(png) if png else None
+    written = _write_gains(ns, cfg, flight, gains)
+    if written is not None:
+        result["rate_loop_gains"]["written"] = written
     if ns.json:
         print(json.dumps(result, indent=2))
     else:
         print(table(v))
+        if gains is not None:
+            print(gains.line())
         if png:
             print(f"plot: {png}")
     if v.exit_code == EXIT_REFUSED:
         print("offboard verify: " + "; ".join(v.problems), file=sys.stderr)
     return v.exit_code
+
+
+def _write_gains(ns: argparse.Namespace, cfg: Any, flight: dict[str, Any] | None, gains: Any) -> str | None:
+    """``--write-rate-gains``: the vehicle file written (its path), or None (not asked, or refused: said why)."""
+    if not getattr(ns, "write_rate_gains", False):
+        return None
+    from offboard.verification.calibration import write_rate_gains
+
+    why = None
+    if flight is None:
+        why = "--write-rate-gains needs a flight (not --from-csv)"
+    elif not str(flight["exit_reason"]).endswith(": complete"):
+        why = f"the flight did not complete ({flight['exit_reason']})"
+    elif gains is None:
+        why = "no loop was measured on the rates output"
+    if why is None:
+        try:
+            done = write_rate_gains(cfg.vehicle_file, gains)
+        except (OSError, ValueError) as exc:
+            why = str(exc)
+        else:
+            print(f"offboard verify: wrote [rate_loop] {gains.key} = {list(done)} into {cfg.vehicle_file}",
+                  file=sys.stderr)
+            return str(cfg.vehicle_file)
+    print(f"offboard verify: the vehicle file was not changed: {why}", file=sys.stderr)
+    return None
 
 
 if __name__ == "__main__":
