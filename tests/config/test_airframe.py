@@ -29,6 +29,12 @@ def test_shipped_vehicle_file_loads():
     assert af.torque_trim_free_flight == 2.0 and ideal.torque_trim_free_flight == 0.0
     with pytest.raises(ParameterError, match="px4' or 'ardupilot"):
         af.rate_time_constants("inav")
+    # the rate loop's gain as verify measured it on the realistic PX4-like world and on the ideal yaw loop
+    assert af.rate_gains("px4") == (0.936, 0.941, 0.933) and af.rate_gains("ardupilot") == (0.879, 0.876, 0.97)
+    assert ideal.rate_gains("ardupilot") == (1.0, 1.0, 1.0)
+    assert ideal.rate_gains("px4") == (1.0, 1.0, 0.932)
+    with pytest.raises(ParameterError, match="px4' or 'ardupilot"):
+        af.rate_gains("inav")
 
 
 @pytest.mark.parametrize(
@@ -50,6 +56,9 @@ def test_shipped_vehicle_file_loads():
         ("rotors", "thrust_model_factor", 1.5, "[0, 1]"),
         ("rotors", "time_constant", -0.01, "rotors.time_constant"),
         ("rate_loop", "time_constants_px4", [0.075, 0.0, 0.4], "time_constants_px4 must be > 0"),
+        ("rate_loop", "gains_px4", [1.0, 0.4, 1.0], "gains_px4 must be in [0.5, 2]"),
+        ("rate_loop", "gains_ardupilot", [1.0, 1.0, float("nan")], "gains_ardupilot must be finite"),
+        ("rate_loop", "gains_ardupilot", [1.0, 1.0], "gains_ardupilot"),
     ],
 )
 def test_bad_values_refused_with_their_key(section, key, value, needle):

@@ -18,17 +18,19 @@ pytestmark = pytest.mark.e2e
 DESIRED = ("--desired-inertia", "1,1,1", "--stiffness", "16,16,4", "--damping-rot", "8,8,4", "--desired-mass", "1",
            "--damping-thrust", "2")
 SHORT = ("--repeats", "1", "--thrust-pairs", "2")
+TOLERANCE = ("--tolerance", "0.15")  # yaw as flown is 10 % light at N = I (the loop's 24 ms: N − K̄_R τ)
 
 
 async def test_ideal_flight_verifies_the_desired_body(tmp_path):
-    """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): roll, pitch and thrust within 2.5 %, yaw
-    within 10 % (the rate loop's gain: N̂ × the measured actuation gain within 2.5 %), the loop's measured dead
-    time + lag near the rotors' 20 ms, and the verdict 0;
+    """N = I, m_d = 1 kg on the ideal world (rates, 250 Hz, lockstep): every ratio within 2.5 % (yaw with the
+    vehicle file's rate-loop gain, 0.932: the measured actuation gain then about 1), the loop's measured dead time +
+    lag near the rotors' 20 ms, the body as flown in yaw N − K̄_R τ (the loop's delay τ left in it: about 0.90), and
+    the verdict 0 at a 15 % tolerance (as flown counts too); the rate-loop gains to write are the file's;
     the fit on the emulator's truth, read with the record's own latency, gives the same figures within 0.01 (the
     ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly."""
     async with start_vehicle(*IDEAL, "--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
-        argv = lockstep_app_args(["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, *SHORT])
+        argv = lockstep_app_args(["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, *SHORT, *TOLERANCE])
         proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(tmp_path),
                                                    "--no-status", "--json"], cwd=ROOT)
         out, err = await proc.communicate()
@@ -38,19 +40,24 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     ratios = {q["name"]: q["ratio"] for q in report["quantities"]}
     print(ratios)
     assert set(ratios) == {f"{k}_{a}" for k in ("N", "K_R") for a in ("roll", "pitch", "yaw")} | {"m_d", "m_thrust"}
-    for name, r in ratios.items():  # yaw on the rates path is the autopilot's yaw rate loop (docs/verify.md): 7 %
-        assert abs(r - 1.0) < (0.10 if name.endswith("_yaw") else 0.025), (name, r)
+    for name, r in ratios.items():
+        assert abs(r - 1.0) < 0.025, (name, r)
     assert {a: report["loop"][a]["dead_time_s"] + report["loop"][a]["lag_s"] for a in ("roll", "pitch")} == \
         pytest.approx({"roll": 0.018, "pitch": 0.018}, abs=0.01)  # the rotors' 20 ms lag inside the rate loop
     for q in report["quantities"]:  # an interval around its estimate
         assert q["interval"][0] <= q["achieved"] <= q["interval"][1]
-    # yaw's 7 %: the rate loop realises about 0.93 of the asked acceleration; N-hat times that gain is the law's body
-    assert 0.90 < report["loop"]["yaw"]["actuation_gain"] < 0.97
-    assert report["loop"]["yaw"]["law_ratio"]["N_yaw"] == pytest.approx(1.0, abs=0.025)
+    # the yaw rate loop realises 0.932 of J/T_r (quad_x_ideal.toml's gains_px4): asked with it, what is asked
+    yaw = report["loop"]["yaw"]
+    assert 0.97 < yaw["actuation_gain"] < 1.03 and yaw["law_ratio"]["N_yaw"] == pytest.approx(1.0, abs=0.025)
+    gains = report["rate_loop_gains"]
+    assert gains["problem"] is None and gains["key"] == "gains_px4" and gains["in_effect"] == [1.0, 1.0, 0.932]
+    assert gains["calibrated"] == pytest.approx([1.0, 1.0, 0.932], abs=0.03)
+    # as flown, the delay τ of the law's loop is left in the body: N − K̄_R τ at this slow axis (K̄_R/N = 4 1/s)
+    assert yaw["as_flown"]["N_yaw"] == pytest.approx(1.0 - 4.0 * yaw["delay_s"], abs=0.02)
 
     # the truth of the emulator, fitted the same way
     from offboard.cli.verify import _config, _parser
-    from offboard.verification.analysis import verify
+    from offboard.verification.analysis import VerifyRules, verify
     from offboard.verification.fit import ThrustPlant
     from offboard.verification.record import load_csv, truth_latency, with_truth
 
@@ -63,14 +70,15 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     latency = truth_latency(record, t, eul, vel)  # the ideal estimate reports the state 1.5 ms after the truth
     assert 0.0 <= latency[0] < 0.005
     v = verify(with_truth(record, t, eul, vel, latency), cfg.desired, af.mass,
-               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
+               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity), VerifyRules(tolerance=0.15))
     assert v.exit_code == 0, v.problems
     for q in v.quantities:
         assert q.ratio == pytest.approx(ratios[q.name], abs=0.01), q.name
 
     # the same record, verified from its CSV
     again = tmp_path / "again"
-    code = verify_main(["--from-csv", report["csv"], *IDEAL_VEHICLE, *DESIRED, "--json", "--out", str(again)])
+    code = verify_main(["--from-csv", report["csv"], *IDEAL_VEHICLE, *DESIRED, *TOLERANCE, "--json", "--out",
+                        str(again)])
     assert code == 0
     doc = json.loads((again / (report["csv"].rsplit("/", 1)[-1].removesuffix(".csv") + "-verify.json")).read_text())
     assert doc["quantities"] == report["quantities"]

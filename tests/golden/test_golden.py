@@ -62,8 +62,9 @@ def config(header: dict[str, Any], tmp: Path) -> FlyConfig:
 
 RECORDED_RATE_LOOP = {"rate_time_constants_px4": (0.075, 0.075, 0.4),
                       "rate_time_constants_ardupilot": (0.03, 0.03, 0.15),
-                      "rate_dead_times_px4": (0.0, 0.0, 0.0), "rate_dead_times_ardupilot": (0.0, 0.0, 0.0)}
-"""config/vehicles/quad_x.toml's [rate_loop] at the recording commit 2baab24 (lag only, no dead time)."""
+                      "rate_dead_times_px4": (0.0, 0.0, 0.0), "rate_dead_times_ardupilot": (0.0, 0.0, 0.0),
+                      "rate_gains_px4": (1.0, 1.0, 1.0), "rate_gains_ardupilot": (1.0, 1.0, 1.0)}
+"""config/vehicles/quad_x.toml's [rate_loop] at the recording commit 2baab24 (lag only, no dead time, no gains)."""
 
 
 def marks(ev: dict[str, Any]) -> Marks:

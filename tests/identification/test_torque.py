@@ -102,5 +102,5 @@ def test_write_changes_only_the_three_entries(tmp_path):
     assert af.motor_time_constant == pytest.approx(f.motor_lag, rel=1e-3)
     before = [ln for ln in src.read_text().splitlines() if not ln.startswith(("angular_damping", "time_constant ="))]
     after = dst.read_text().splitlines()
-    assert [ln for ln in after if not ln.startswith(("angular_damping", "time_constant =", "gain", "[torque_path]"))
+    assert [ln for ln in after if not ln.startswith(("angular_damping", "time_constant =", "gain =", "[torque_path]"))
             and "written by offboard identify" not in ln and ln] == [ln for ln in before if ln]
