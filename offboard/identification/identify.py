@@ -403,11 +403,11 @@ def _with_rate_loop_entry(text: str, key: str, new_value: str) -> str:
     return with_entry(text, "rate_loop", key, new_value)
 
 
-def with_entry(text: str, table: str, key: str, new_value: str) -> str:
+def with_entry(text: str, table: str, key: str, new_value: str, writer: str = "offboard identify") -> str:
     """``text`` with ``key = new_value`` in its ``[table]`` table.
 
     The one-line entry (a number or a one-line array) is rewritten in place (its trailing comment kept); a missing
-    one is added at the top of the table, or in a new table at the end.
+    one is added at the top of the table, or in a new table at the end, with the comment "written by ``writer``".
     """
     lines = text.splitlines(keepends=True)
     section = None
@@ -425,9 +425,9 @@ def with_entry(text: str, table: str, key: str, new_value: str) -> str:
             lines[i] = f"{m.group(1)}{new_value}{m.group(3)}{end}"
             return "".join(lines)
     if header_at is None:
-        lines.append(f"\n[{table}]\n{key} = {new_value}  # written by offboard identify\n")
+        lines.append(f"\n[{table}]\n{key} = {new_value}  # written by {writer}\n")
     else:
-        lines.insert(header_at + 1, f"{key} = {new_value}  # written by offboard identify\n")
+        lines.insert(header_at + 1, f"{key} = {new_value}  # written by {writer}\n")
     return "".join(lines)
 
 

@@ -139,7 +139,8 @@ def write_rate_gains(path: str | Path, gains: RateGains) -> tuple[float, float, 
     text = p.read_text(encoding="utf-8")
     tomllib.loads(text)  # a file that does not parse is refused before anything is changed
     key = f"gains_{gains.autopilot}"
-    new_text = with_entry(text, "rate_loop", key, "[" + ", ".join(f"{x:.3f}" for x in gains.calibrated) + "]")
+    new_text = with_entry(text, "rate_loop", key, "[" + ", ".join(f"{x:.3f}" for x in gains.calibrated) + "]",
+                          "offboard verify --write-rate-gains")
     _check_vehicle_text(p, new_text, key)
     tmp = p.with_name(p.name + ".tmp")
     tmp.write_text(new_text, encoding="utf-8")

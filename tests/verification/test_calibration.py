@@ -53,6 +53,8 @@ def test_write_changes_only_the_gains_line_and_the_file_stays_a_vehicle_file(tmp
     assert load_airframe(vehicle).rate_gains("px4") == (1.01, 0.99, 0.935)
     # a file without the entry gets it, ArduPilot's beside PX4's
     write_rate_gains(vehicle, rate_gains(_loop(0.88, 0.876, 0.97), (1.0, 1.0, 1.0), "ardupilot"))
+    written = "gains_ardupilot = [0.880, 0.876, 0.970]  # written by offboard verify --write-rate-gains"
+    assert written in vehicle.read_text()
     data = tomllib.loads(vehicle.read_text())["rate_loop"]
     assert data["gains_ardupilot"] == [0.88, 0.876, 0.97] and data["gains_px4"] == [1.01, 0.99, 0.935]
 
