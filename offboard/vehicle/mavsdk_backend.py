@@ -55,7 +55,7 @@ MAVSDK_INSTALL_HINT = "pip install 'idapbc-offboard[mavsdk]'"
 MAVSDK_CAPABILITIES = Capabilities(
     name="mavsdk", position_name="position_velocity_ned", resends_setpoints=True, stamps_position_on_arrival=True,
     own_thread=True, raw_traffic=False, actuator_output=False, wrench_inputs=False, parameter_server=False,
-    signing=False, zenoh_outputs=False, filters_sources=False, tasks=frozenset({"hover", "land", "step"}))
+    signing=False, zenoh_outputs=False, filters_sources=False, tasks=frozenset({"hover", "land", "step", "verify"}))
 MAV_COMP_ID_AUTOPILOT1 = 1
 # custom_mode values MAVSDK's offboard.start() can give on ArduPilot (its FlightMode::Offboard is GUIDED in MAVSDK
 # 4.1); GUIDED_NOGPS accepted too, should a MAVSDK map to it.

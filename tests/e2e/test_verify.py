@@ -94,3 +94,24 @@ def test_a_flight_without_steps_is_refused(capsys):
     captured = capsys.readouterr()
     text = captured.out + captured.err
     assert "no step windows" in text and "verify_<roll|pitch|yaw|thrust>_<k>" in text
+
+
+@pytest.mark.wall_time("mavsdk_server resends setpoints at 20 Hz of wall time: no lockstep")
+async def test_verify_flies_on_the_mavsdk_backend(tmp_path):
+    """``offboard verify --backend mavsdk`` on the ideal PX4 in real time, roll only (4 windows, no thrust pairs):
+    N̂ and K̂_R within 2.5 %, verdict 0, the loop measured on roll; the rate-loop gains not offered (pitch and yaw
+    not flown)."""
+    pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
+    async with start_vehicle(*IDEAL, "--speedup", "1", realtime="MAVSDK's wall-clock resend") as emu:
+        argv = ["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, "--backend", "mavsdk", "--axes", "roll",
+                "--repeats", "1", "--thrust-pairs", "0"]
+        proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(tmp_path),
+                                                   "--no-status", "--json"], cwd=ROOT)
+        out, err = await proc.communicate()
+    assert proc.returncode == 0, err.decode()[-3000:]
+    report = json.loads(out)
+    ratios = {q["name"]: q["ratio"] for q in report["quantities"]}
+    assert set(ratios) == {"N_roll", "K_R_roll"} and report["flight"]["backend"] == "mavsdk"
+    assert all(abs(r - 1.0) < 0.025 for r in ratios.values()), ratios
+    assert report["loop"]["roll"]["measured"] and 0.97 < report["loop"]["roll"]["actuation_gain"] < 1.03
+    assert "not measured on pitch, yaw" in report["rate_loop_gains"]["problem"]

@@ -99,7 +99,7 @@ def test_capabilities_say_how_mavsdk_differs():
     c = MAVSDK_CAPABILITIES
     assert c.name == "mavsdk" and c.resends_setpoints and c.stamps_position_on_arrival and c.own_thread
     assert not (c.raw_traffic or c.actuator_output or c.wrench_inputs or c.parameter_server or c.signing)
-    assert c.tasks == frozenset({"hover", "land", "step"}) and c.position_name == "position_velocity_ned"
+    assert c.tasks == frozenset({"hover", "land", "step", "verify"}) and c.position_name == "position_velocity_ned"
 
 
 def test_a_position_dated_on_arrival_gets_the_arrival_floor():
@@ -110,8 +110,8 @@ def test_a_position_dated_on_arrival_gets_the_arrival_floor():
     assert app.state.limit(ATTITUDE) == 0.05  # 250 Hz: the 50 ms floor
 
 
-def test_hover_land_step_are_served():
-    for task in ("hover", "land", "step"):
+def test_hover_land_step_verify_are_served():
+    for task in ("hover", "land", "step", "verify"):
         cfg = _cfg("--task", task)
         assert refusals(cfg, MavsdkBackend(cfg)) == []
 
