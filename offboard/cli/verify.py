@@ -134,14 +134,15 @@ def _fly(p: argparse.ArgumentParser, ns: argparse.Namespace) -> tuple[Path, dict
     from offboard.cli.fly import fly, make_app
     from offboard.physics.params import ParameterError
 
-    if ns.write_rate_gains and ns.output not in (None, "rates"):
-        p.error(f"--write-rate-gains calibrates the rates output's rate loop; --output {ns.output} has none")
     if ns.connect is None and ns.link is None:
         p.error("give --connect URL (or --link FILE) to fly the verification, or --from-csv FILE to verify a record")
     if ns.task not in (None, "verify"):
         p.error(f"offboard verify flies --task verify, not --task {ns.task}")
     try:
         cfg = _config(ns)
+        if ns.write_rate_gains and cfg.options.output != "rates":
+            raise ParameterError(f"--write-rate-gains calibrates the rates output's rate loop; --output "
+                                 f"{cfg.options.output} has none")
         app = make_app(cfg, out=sys.stderr)
     except ParameterError as exc:
         print(f"offboard verify: invalid configuration, nothing was sent: {exc}", file=sys.stderr)
@@ -204,15 +205,11 @@ def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str,
                          "stiffness": cfg.desired.stiffness, "damping_thrust": cfg.desired.damping_thrust,
                          "damping_rot": cfg.desired.damping_rot}
     result["vehicle"] = cfg.vehicle_file
-    gains = None
-    if cfg.options.output == "rates" and v.loop:
-        from offboard.verification.calibration import rate_gains
-
-        # the flight's own autopilot; a record's from --autopilot (whose [rate_loop] gains were in effect)
-        autopilot = flight["autopilot"] if flight is not None else cfg.options.autopilot
-        in_effect = cfg.airframe.rate_gains(autopilot) if autopilot in ("px4", "ardupilot") else (1.0, 1.0, 1.0)
-        gains = rate_gains(v.loop, in_effect, autopilot)
-        result["rate_loop_gains"] = gains.as_dict()
+    gains, gains_hint = _rate_gains(ns, cfg, flight, v)
+    result["rate_loop_gains"] = gains.as_dict() if gains is not None else None
+    written = _write_gains(ns, cfg, flight, gains)
+    if written is not None:
+        result["rate_loop_gains"]["written"] = written
     png = None
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -222,20 +219,42 @@ def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str,
     except OSError as exc:
         print(f"offboard verify: cannot write the report into {out_dir}: {exc}", file=sys.stderr)
     result["png"] = str(png) if png else None
-    written = _write_gains(ns, cfg, flight, gains)
-    if written is not None:
-        result["rate_loop_gains"]["written"] = written
     if ns.json:
         print(json.dumps(result, indent=2))
     else:
         print(table(v))
         if gains is not None:
             print(gains.line())
+        elif gains_hint:
+            print(gains_hint)
         if png:
             print(f"plot: {png}")
     if v.exit_code == EXIT_REFUSED:
         print("offboard verify: " + "; ".join(v.problems), file=sys.stderr)
     return v.exit_code
+
+
+def _rate_gains(ns: argparse.Namespace, cfg: Any, flight: dict[str, Any] | None, v: Any) -> tuple[Any, str | None]:
+    """The rate loop's gains of a rates-path record (:mod:`offboard.verification.calibration`), or None and why not.
+
+    A flight knows its output and autopilot. A record from its CSV does not (the CSV carries neither): its gains are
+    offered only for an explicit ``--output rates``, against the vehicle file's ``gains_<autopilot>`` of an explicit
+    ``--autopilot`` (taken as the ones it flew with).
+    """
+    from offboard.verification.calibration import rate_gains
+
+    if not v.loop or cfg.options.output != "rates":
+        return None, None
+    if flight is not None:
+        autopilot = flight["autopilot"]
+    elif ns.output != "rates":
+        return None, ("  rate loop gains: not offered (a CSV does not say its output): give --output rates and "
+                      "--autopilot px4|ardupilot for a record flown on the rates output")
+    else:
+        autopilot = cfg.options.autopilot
+    known = autopilot in ("px4", "ardupilot")
+    in_effect = cfg.airframe.rate_gains(autopilot) if known else (1.0, 1.0, 1.0)
+    return rate_gains(v.loop, in_effect, autopilot if known else None), None
 
 
 def _write_gains(ns: argparse.Namespace, cfg: Any, flight: dict[str, Any] | None, gains: Any) -> str | None:

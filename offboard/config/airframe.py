@@ -96,9 +96,10 @@ class Airframe:
         ask τ̄ / gain. Measured by ``offboard identify --output torque`` (``[torque_path] gain``).
     rate_gains_px4, rate_gains_ardupilot : Vec3
         Angular acceleration realised per angular acceleration asked on the rates output (roll, pitch, yaw), in
-        [0.5, 2] (``[rate_loop] gains_px4`` / ``gains_ardupilot``, default 1): the rate loop's proportional gain
-        against the J/T_r the conversion assumes. The conversion asks the rate error T_r J⁻¹τ̄ / gain. Measured by
-        ``offboard verify`` on the rates path (its ``rate_loop_gains`` line, ``--write-rate-gains``).
+        [0.5, 2] (``[rate_loop] gains_px4`` / ``gains_ardupilot``, default 1): an empirical ratio at the body's
+        frequencies, measured against this file's J and time constants (identify them again and the gains are to
+        be measured again). The conversion asks the rate error T_r J⁻¹τ̄ / gain. Measured by ``offboard verify`` on
+        the rates path (its ``rate loop gains`` line, ``--write-rate-gains``).
     torque_trim_free_flight : float
         The same trim's gain [1/s] in [0, 20] without a wrench source (``--wrench none``: the external torque taken
         as zero, as the law takes it; ``[rate_loop] torque_trim_free_flight``, default 2). Lower than with the

@@ -670,7 +670,23 @@ def _write(result: dict[str, Any], fits: dict[str, AxisResult], autopilot: str, 
     result["written"] = {"file": str(vehicle), "key": f"rate_loop.time_constants_{autopilot}", "values": list(vals),
                          "dead_times_key": f"rate_loop.dead_times_{autopilot}",
                          "dead_times": [round(fits[a].fit.delay, 5) if a in fits else None for a in AXES]}
+    _warn_stale_gains(vehicle, autopilot)
     return 0
+
+
+def _warn_stale_gains(vehicle: str | Path, autopilot: str) -> None:
+    """Say so when the file's ``gains_<autopilot>`` (measured against the time constants just replaced) are not 1."""
+    from offboard.config.airframe import load_airframe
+    from offboard.physics.params import ParameterError
+
+    try:
+        gains = load_airframe(vehicle).rate_gains(autopilot)
+    except ParameterError:
+        return
+    if gains != (1.0, 1.0, 1.0):
+        print(f"offboard identify: {vehicle}'s [rate_loop] gains_{autopilot} = {list(gains)} were measured against "
+              "the time constants just replaced: measure them again (offboard verify --write-rate-gains)",
+              file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -291,11 +291,13 @@ class PiRateSetpoint:
         one dead time ahead (:class:`DeadTimePredictor`; with the measured external torque when given), and the
         replica integrates that predicted error.
     gains : 3 floats or None
-        The rate loop's gain g per axis in [0.5, 2]: the angular acceleration it realises per one the model asks
-        (its proportional gain is g J/T_r, not J/T_r), as ``offboard verify`` measures it. The proportional error
-        asked is divided by g (the integrator replica's term is not: it stands for the loop's own state, and its
-        clamp in rad is divided by g, as the loop's clamp in N m is reached at a g-th of the error). None or ones:
-        exactly the conversion without it.
+        The rate loop's gain g per axis in [0.5, 2]: the angular acceleration it realises per one the model asks, as
+        ``offboard verify`` measures it at the body's own frequencies — an empirical ratio, not a model: the
+        setpoint-to-rate lag T_r (and the dead time) stay as identified, in the predictor and the hold factor. The
+        proportional error asked is divided by g, as for a loop whose proportional gain is g J/T_r (the
+        integrator replica's term is not: it stands for the loop's own state; its clamp in rad is divided by g, as
+        such a loop's clamp in N m is reached at a g-th of the error). None or ones: exactly the conversion
+        without it.
     """
 
     def __init__(self, model: RateSetpointModel, integral_times: Sequence[float] | None = None,

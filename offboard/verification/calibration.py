@@ -59,7 +59,7 @@ class RateGains:
     @property
     def key(self) -> str:
         """The vehicle file's entry (``gains_px4``; ``gains_<autopilot>`` when the autopilot is not known)."""
-        return f"gains_{self.autopilot or '<autopilot>'}"
+        return f"gains_{self.autopilot if self.autopilot in ('px4', 'ardupilot') else '<autopilot>'}"
 
     def line(self) -> str:
         """The report's line: the entry to set and why, or why not."""
@@ -89,7 +89,8 @@ def rate_gains(loop: dict[str, dict[str, Any]], in_effect: Sequence[float],
     in_effect : 3 floats
         The gains of the vehicle file the flight used (``Airframe.rate_gains(autopilot)``; ones when unknown).
     autopilot : str, optional
-        The flight's autopilot (``"px4"`` / ``"ardupilot"``).
+        The flight's autopilot (``"px4"`` / ``"ardupilot"``); otherwise the gains have a problem (which file entry
+        they belong to, and which gains were in effect, are not known).
     """
     g = tuple(float(x) for x in in_effect)
     if len(g) != 3:
@@ -110,6 +111,9 @@ def rate_gains(loop: dict[str, dict[str, Any]], in_effect: Sequence[float],
     elif not all(GAIN_RANGE[0] <= x <= GAIN_RANGE[1] for x in cal):
         problem = (f"the gains {list(cal)} fall outside [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}]: the vehicle file's "
                    "J or rate loop (time_constants) is far off; identify it first (offboard identify)")
+    elif autopilot not in ("px4", "ardupilot"):
+        problem = ("the record's autopilot is not known: give --autopilot px4|ardupilot, whose [rate_loop] gains "
+                   "the record flew with")
     return RateGains(tuple(measured), g, cal, autopilot, problem)  # type: ignore[arg-type]
 
 

@@ -83,6 +83,12 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     doc = json.loads((again / (report["csv"].rsplit("/", 1)[-1].removesuffix(".csv") + "-verify.json")).read_text())
     assert doc["quantities"] == report["quantities"]
     assert math.isfinite(doc["fits"]["thrust"]["a_per_s"])
+    assert doc["rate_loop_gains"] is None  # a CSV does not say its output: no gains without --output rates
+    code = verify_main(["--from-csv", report["csv"], *IDEAL_VEHICLE, *DESIRED, *TOLERANCE, "--output", "rates",
+                        "--autopilot", "px4", "--json", "--out", str(again)])
+    assert code == 0
+    doc = json.loads((again / (report["csv"].rsplit("/", 1)[-1].removesuffix(".csv") + "-verify.json")).read_text())
+    assert doc["rate_loop_gains"] == report["rate_loop_gains"]  # the same gains, the same file entry
 
 
 def test_a_flight_without_steps_is_refused(capsys):

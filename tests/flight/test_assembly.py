@@ -10,7 +10,7 @@ import pytest
 from offboard.config.fly import add_config_arguments, build_config
 from offboard.flight.assembly import CycleAssembly
 from offboard.output.adapters import RatesOutput
-from offboard.vehicle.personality import PX4
+from offboard.vehicle.personality import ARDUPILOT, PX4
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -46,3 +46,15 @@ def test_the_trim_follows_the_wrench_source(argv, gain, free):
 ])
 def test_no_trim(argv):
     assert _output(*argv).trim is None
+
+
+@pytest.mark.parametrize(("vehicle", "pers", "gains"), [
+    ("config/vehicles/quad_x_ideal.toml", PX4, (1.0, 1.0, 0.932)),  # the ideal yaw loop's, as verify measured it
+    ("config/vehicles/quad_x.toml", PX4, (0.936, 0.941, 0.933)),
+    ("config/vehicles/quad_x.toml", ARDUPILOT, (0.879, 0.876, 0.97)),
+])
+def test_the_conversion_asks_with_the_vehicle_files_rate_loop_gains_of_the_autopilot(vehicle, pers, gains):
+    p = argparse.ArgumentParser()
+    add_config_arguments(p)
+    out = CycleAssembly(build_config(p.parse_args(["--output", "rates", "--vehicle", vehicle]))).output(pers)
+    assert isinstance(out, RatesOutput) and out.rate_model.gains == gains

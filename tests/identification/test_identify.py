@@ -88,7 +88,10 @@ def test_identify_from_a_tlog_and_write_the_vehicle_file(tmp_path, capsys):
     for axis, (tau, delay) in TRUE.items():
         got = doc["rate_loop"][axis]["rise_time_63_s"]
         assert got == pytest.approx(tau + delay, rel=0.05), axis
+    capsys.readouterr()
     assert cli(["identify", "--from-tlog", str(tlog), "--vehicle", str(vehicle), "--write"]) == 0
+    # quad_x.toml's PX4 rate-loop gains were measured against the time constants just replaced: said
+    assert "gains_px4 = [0.936, 0.941, 0.933] were measured against the time constants" in capsys.readouterr().err
     from offboard.config.airframe import load_airframe
 
     af = load_airframe(vehicle)

@@ -243,6 +243,29 @@ def test_a_rate_loop_of_gain_g_realises_the_asked_acceleration_when_told_g(gain)
         assert realised == pytest.approx(want, rel=1e-12)
 
 
+@pytest.mark.parametrize("g", [0.8, 1.25])
+def test_rate_gains_divide_the_hold_factor_and_the_clamp_not_the_integrator_term(g):
+    # the factors against their formulas, written out here (not the converter's own constants)
+    J, tr, ti, h, lim = ((0.025, 0.0, 0.0), (0.0, 0.025, 0.0), (0.0, 0.0, 0.03)), (0.045, 0.05, 0.35), \
+        (0.45, 0.5, 3.5), 0.004, 0.3
+    model = RateSetpointModel(J, tr, (50.0, 50.0, 50.0))
+    conv = PiRateSetpoint(model, ti, h, lim, None, (g, g, g))
+    for i in range(3):
+        hold = (h / tr[i]) / (1.0 - math.exp(-h / tr[i]))
+        assert conv.zoh[i] == pytest.approx(hold / g, rel=1e-15)
+        assert conv.e_limit[i] == pytest.approx(lim * tr[i] * ti[i] / J[i][i] / g, rel=1e-15)
+    # at rest the asked error is the hold's T_r J⁻¹τ̄ divided by g; the replica's E/T_i is subtracted unscaled
+    torque = (0.004, -0.002, 0.003)
+    sp = conv.rate_values(torque, (0.0, 0.0, 0.0), 1.0)[:3]
+    for i in range(3):
+        assert sp[i] == pytest.approx(conv.zoh[i] * tr[i] * torque[i] / J[i][i], rel=1e-12)
+    conv.integral = [0.01, -0.02, 0.03]  # E [rad], as after some flight; the next cycle at the same instant adds none
+    conv._last_e = (0.0, 0.0, 0.0)
+    sp2 = conv.rate_values(torque, (0.0, 0.0, 0.0), 1.0)[:3]
+    for i in range(3):
+        assert sp2[i] == pytest.approx(sp[i] - conv.integral[i] / ti[i], rel=1e-12)
+
+
 @pytest.mark.parametrize("gains", [(1.0, 0.4, 1.0), (1.0, 1.0, 2.5), (1.0, math.nan, 1.0), (1.0, 1.0)])
 def test_rate_gains_outside_their_range_are_refused(gains):
     from offboard.physics.params import ParameterError

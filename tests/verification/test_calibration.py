@@ -37,6 +37,9 @@ def test_an_axis_not_measured_or_a_gain_out_of_range_is_not_calibrated():
     assert "not calibrated" in g.line() and g.key == "gains_<autopilot>"
     far = rate_gains(_loop(0.3, 1.0, 1.0), (1.0, 1.0, 1.0), "ardupilot")
     assert far.problem is not None and "outside [0.5, 2]" in far.problem
+    for unknown in (None, "auto"):  # a record verified from its CSV without --autopilot
+        g = rate_gains(_loop(0.9, 0.9, 0.9), (1.0, 1.0, 1.0), unknown)
+        assert g.key == "gains_<autopilot>" and "autopilot is not known" in g.problem and "--autopilot" in g.line()
     with pytest.raises(ValueError, match="3 gains"):
         rate_gains(_loop(1.0, 1.0, 1.0), (1.0, 1.0))
 
