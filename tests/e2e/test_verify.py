@@ -106,11 +106,13 @@ def test_a_flight_without_steps_is_refused(capsys):
 async def test_verify_flies_on_the_mavsdk_backend(tmp_path):
     """``offboard verify --backend mavsdk`` on the ideal PX4 in real time, roll only (4 windows, no thrust pairs):
     N̂ and K̂_R within 2.5 %, verdict 0, the loop measured on roll; the rate-loop gains not offered (pitch and yaw
-    not flown)."""
+    not flown). MAVSDK drops telemetry while its callback thread is stalled, and a loaded CI machine stalled it past
+    the 50 ms ATTITUDE limit in one make test: the link's silence is allowed 0.25 s here (the staleness failsafe
+    itself is tests/e2e/test_mavsdk.py's subject)."""
     pytest.importorskip("mavsdk", reason="MAVSDK-Python 4.x not installed (pip install '.[mavsdk]')")
     async with start_vehicle(*IDEAL, "--speedup", "1", realtime="MAVSDK's wall-clock resend") as emu:
         argv = ["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, "--backend", "mavsdk", "--axes", "roll",
-                "--repeats", "1", "--thrust-pairs", "0"]
+                "--repeats", "1", "--thrust-pairs", "0", "--link-silence", "0.25"]
         proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(tmp_path),
                                                    "--no-status", "--json"], cwd=ROOT)
         out, err = await proc.communicate()
