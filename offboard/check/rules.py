@@ -29,6 +29,7 @@ __all__ = [
     "loss_line",
     "param_lines",
     "rate_lines",
+    "rate_loop_gains_line",
     "rate_loop_line",
     "spread_line",
 ]
@@ -376,3 +377,19 @@ def rate_loop_line(vehicle_file: str, autopilot: str) -> CheckLine:
     return CheckLine("rate-loop figures", WARN, f"[rate_loop] {key} not marked as identified for {autopilot} (the "
                      "desired inertia is realised only with the autopilot's real rate loop)", fix, data)
 
+
+
+def rate_loop_gains_line(airframe: Any, vehicle_file: str, autopilot: str) -> CheckLine:
+    """Whether the vehicle file carries ``autopilot``'s rate-loop gains (``[rate_loop] gains_<autopilot>``, the
+    angular acceleration the rate loop realises per one the rates output asks, as ``offboard verify`` measures it):
+    all 1 (or absent) asks through J/T_r alone, and the body comes out heavier by the loop's own fraction."""
+    key = f"gains_{autopilot}"
+    gains = airframe.rate_gains(autopilot)
+    data = {"file": vehicle_file, "key": f"rate_loop.{key}", "gains": list(gains)}
+    if gains == (1.0, 1.0, 1.0):
+        return CheckLine("rate-loop gains", WARN, f"[rate_loop] {key} not measured (1, 1, 1: the rate loop taken to "
+                         "realise the asked angular acceleration; the real PX4 SIH realised 0.80 in roll and pitch, "
+                         "the body 23-26 % heavy)",
+                         f"offboard verify --connect URL --arm --vehicle {vehicle_file} --write-rate-gains", data)
+    return CheckLine("rate-loop gains", OK, f"[rate_loop] {key} = {list(gains)} (offboard verify's; measured with "
+                     "one desired body: verify again for another)", "", data)

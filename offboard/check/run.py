@@ -26,6 +26,7 @@ from offboard.check.rules import (
     loss_line,
     param_lines,
     rate_lines,
+    rate_loop_gains_line,
     rate_loop_line,
     spread_line,
 )
@@ -164,6 +165,8 @@ def _judge(cfg: FlyConfig, be: MavlinkBackend, probe: Probe, rates: StreamRates,
         report.add(torque_path_line(cfg.vehicle_file))
     else:
         report.add(rate_loop_line(cfg.vehicle_file, pers.name))
+        if cfg.options.output == "rates":  # the actuator output has no rate loop between the law and the mixer
+            report.add(rate_loop_gains_line(cfg.airframe, cfg.vehicle_file, pers.name))
 
 
 def _unmeasured_budget(cfg: FlyConfig) -> CheckLine:

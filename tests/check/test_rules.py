@@ -15,6 +15,7 @@ from offboard.check.rules import (
     latency_line,
     loss_line,
     param_lines,
+    rate_loop_gains_line,
     rate_loop_line,
     spread_line,
 )
@@ -143,3 +144,15 @@ def test_rate_loop_figures_marked_by_offboard_identify(tmp_path):
     assert line.verdict == "ok", line.render()
     assert rate_loop_line(str(vehicle), "px4").verdict == "warn"  # identified for ArduPilot only
     assert rate_loop_line(str(Path(tmp_path / "missing.toml")), "px4").verdict == "warn"
+
+
+def test_rate_loop_gains_measured_or_said_to_be_measured():
+    from offboard.config.airframe import load_airframe
+
+    shipped = config_dir() / "vehicles" / "quad_x.toml"
+    af = load_airframe(shipped)
+    line = rate_loop_gains_line(af, str(shipped), "px4")
+    assert line.verdict == "ok" and "[0.936, 0.941, 0.933]" in line.text
+    ideal = config_dir() / "vehicles" / "quad_x_ideal.toml"
+    line = rate_loop_gains_line(load_airframe(ideal), str(ideal), "ardupilot")  # none measured for ArduPilot
+    assert line.verdict == "warn" and "--write-rate-gains" in line.fix and line.data["gains"] == [1.0, 1.0, 1.0]

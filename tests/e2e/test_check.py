@@ -78,6 +78,7 @@ async def test_px4_defaults_are_ready_and_nothing_is_commanded(tmp_path):
         assert v[name] == "ok", report.line(name).render()
     assert v["param COM_RC_IN_MODE"] == "warn"  # the emulator has no RC: nobody can take over with sticks
     assert v["rate-loop figures"] == "warn"  # config/vehicles/quad_x.toml is not marked as identified
+    assert v["rate-loop gains"] == "ok"  # its gains_px4, measured by offboard verify on this world
     att = report.line("rate ATTITUDE").data
     assert att["requested_hz"] == 250.0 and att["achieved_hz"] == pytest.approx(250.0, rel=0.02)
     assert report.line("link loss").data["lost"] == 0
@@ -197,7 +198,7 @@ async def test_torque_output_is_checked_over_zenoh_and_a_missing_session_is_name
     assert report.ready, report.render()
     assert lines["PX4 allocator"].verdict == "ok" and lines["zenoh"].verdict == "ok"
     assert lines["zenoh"].data["health_hz"] > 200.0
-    assert "torque-path figures" in lines and "rate-loop figures" not in lines
+    assert "torque-path figures" in lines and "rate-loop figures" not in lines and "rate-loop gains" not in lines
     assert extra["zenoh"]["setpoints"] == 0  # nothing commanded
     report, _, _ = await _check(tmp_path / "none", ZENOH_PX4, ("--output", "torque", "--zenoh", zenoh_endpoint(),
                                                              "--zenoh-timeout", "2"))
