@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -27,10 +28,14 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     lag near the rotors' 20 ms, the body as flown in yaw N − K̄_R τ (the loop's delay τ left in it: about 0.90), and
     the verdict 0 at a 15 % tolerance (as flown counts too); the rate-loop gains to write are the file's;
     the fit on the emulator's truth, read with the record's own latency, gives the same figures within 0.01 (the
-    ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly."""
+    ideal estimate is the truth, late); ``--from-csv`` on the flight's CSV repeats the report exactly. The flight
+    flies a copy of the vehicle file with ``--write-rate-gains``: only its gains line changes, to what was offered."""
+    vehicle = tmp_path / "vehicle.toml"
+    shutil.copy(ROOT / IDEAL_VEHICLE[1], vehicle)
     async with start_vehicle(*IDEAL, "--truth-rate", "250") as emu:
         truth = await Truth.open(emu.truth_url)
-        argv = lockstep_app_args(["--connect", emu.api_url, *IDEAL_VEHICLE, *DESIRED, *SHORT, *TOLERANCE])
+        argv = lockstep_app_args(["--connect", emu.api_url, "--vehicle", str(vehicle), *DESIRED, *SHORT, *TOLERANCE,
+                                  "--write-rate-gains"])
         proc = await spawn_module("offboard.cli", ["verify", *argv, "--arm", "--log-dir", str(tmp_path),
                                                    "--no-status", "--json"], cwd=ROOT)
         out, err = await proc.communicate()
@@ -52,6 +57,10 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
     gains = report["rate_loop_gains"]
     assert gains["problem"] is None and gains["key"] == "gains_px4" and gains["in_effect"] == [1.0, 1.0, 0.932]
     assert gains["calibrated"] == pytest.approx([1.0, 1.0, 0.932], abs=0.03)
+    assert gains["written"] == str(vehicle)  # the copy, its one line rewritten in place
+    before, after = (ROOT / IDEAL_VEHICLE[1]).read_text().splitlines(), vehicle.read_text().splitlines()
+    changed = [b for a, b in zip(before, after, strict=True) if a != b]
+    assert changed == ["gains_px4 = [" + ", ".join(f"{x:.3f}" for x in gains["calibrated"]) + "]"]
     # as flown, the delay τ of the law's loop is left in the body: N − K̄_R τ at this slow axis (K̄_R/N = 4 1/s)
     assert yaw["as_flown"]["N_yaw"] == pytest.approx(1.0 - 4.0 * yaw["delay_s"], abs=0.02)
 
@@ -88,7 +97,8 @@ async def test_ideal_flight_verifies_the_desired_body(tmp_path):
                         "--autopilot", "px4", "--json", "--out", str(again)])
     assert code == 0
     doc = json.loads((again / (report["csv"].rsplit("/", 1)[-1].removesuffix(".csv") + "-verify.json")).read_text())
-    assert doc["rate_loop_gains"] == report["rate_loop_gains"]  # the same gains, the same file entry
+    flown = {k: v for k, v in report["rate_loop_gains"].items() if k != "written"}
+    assert doc["rate_loop_gains"] == flown  # the same gains, the same file entry (nothing written from a CSV)
 
 
 def test_a_flight_without_steps_is_refused(capsys):
