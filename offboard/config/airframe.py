@@ -208,13 +208,15 @@ class Airframe:
         """The controller's model of this vehicle (m, J, k_d, g)."""
         return VehicleParams(self.mass, self.inertia, self.k_d, self.gravity)
 
+    def _rate_loop(self, entry: str, autopilot: str) -> Vec3:
+        """``rate_<entry>_<autopilot>`` for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
+        if autopilot not in ("px4", "ardupilot"):
+            raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        return getattr(self, f"rate_{entry}_{autopilot}")
+
     def rate_time_constants(self, autopilot: str) -> Vec3:
         """Rate-loop time constants [s] for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
-        if autopilot == "px4":
-            return self.rate_time_constants_px4
-        if autopilot == "ardupilot":
-            return self.rate_time_constants_ardupilot
-        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        return self._rate_loop("time_constants", autopilot)
 
     def rate_rise_times(self, autopilot: str) -> Vec3:
         """63 % rise times [s] (roll, pitch, yaw) of ``autopilot``'s rate loop: dead time + lag per axis."""
@@ -223,19 +225,11 @@ class Airframe:
 
     def rate_gains(self, autopilot: str) -> Vec3:
         """Rate-loop gains (realised / asked angular acceleration; roll, pitch, yaw) for ``autopilot``."""
-        if autopilot == "px4":
-            return self.rate_gains_px4
-        if autopilot == "ardupilot":
-            return self.rate_gains_ardupilot
-        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        return self._rate_loop("gains", autopilot)
 
     def rate_dead_times(self, autopilot: str) -> Vec3:
         """Rate-loop dead times [s] (roll, pitch, yaw) for ``autopilot`` = ``"px4"`` or ``"ardupilot"``."""
-        if autopilot == "px4":
-            return self.rate_dead_times_px4
-        if autopilot == "ardupilot":
-            return self.rate_dead_times_ardupilot
-        raise ParameterError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        return self._rate_loop("dead_times", autopilot)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Airframe:
