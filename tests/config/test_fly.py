@@ -101,6 +101,9 @@ def test_config_show_prints_effective_toml_that_reads_back(capsys, tmp_path):
     doc = tomllib.loads(capsys.readouterr().out)
     assert doc["desired"]["inertia"] == [3.0, 3.0, 3.0]
     assert doc["task"]["kind"] == "hover" and doc["options"]["output"] == "rates"
+    # the vehicle file's rate loop as the conversion uses it: lag, dead time and gain per autopilot
+    assert doc["vehicle"]["rate_dead_times_px4"] == [0.03, 0.03, 0.05]
+    assert doc["vehicle"]["rate_gains_ardupilot"] == [0.879, 0.876, 0.97]
     # the printed [desired] table is a valid desired-physics file
     f = tmp_path / "d.toml"
     f.write_text("[desired]\n" + "\n".join(f"{k} = {v!r}" for k, v in doc["desired"].items()))
