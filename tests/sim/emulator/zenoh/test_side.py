@@ -186,8 +186,10 @@ async def _stats_until(truth: Truth, before: dict[str, float]) -> dict[str, floa
     return st
 
 
+# the emulator's default lockstep timeout (1 s of wall time): at 0.2 s one fresh-clone make test on a loaded machine
+# timed out one wait whose answer came late (a timeout is a stall of the host, not of the link this test stalls)
 @pytest.mark.parametrize("zenoh_vehicle", [("angular_velocity", "--fault", "zenoh:stall=2", "--lockstep-timeout",
-                                             "0.2", "--speedup", "2")], indirect=True)
+                                             "1.0", "--speedup", "2")], indirect=True)
 async def test_a_stalled_router_link_loses_offboard_and_the_outputs_go_on(zenoh_vehicle) -> None:
     router, ans, truth, api = zenoh_vehicle
     await _fly_to_offboard(router, ans, api)
