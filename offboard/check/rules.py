@@ -378,7 +378,6 @@ def rate_loop_line(vehicle_file: str, autopilot: str) -> CheckLine:
                      "desired inertia is realised only with the autopilot's real rate loop)", fix, data)
 
 
-
 def rate_loop_gains_line(airframe: Any, vehicle_file: str, autopilot: str) -> CheckLine:
     """Whether the vehicle file carries ``autopilot``'s rate-loop gains (``[rate_loop] gains_<autopilot>``, the
     angular acceleration the rate loop realises per one the rates output asks, as ``offboard verify`` measures it):

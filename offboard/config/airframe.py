@@ -32,6 +32,11 @@ import numpy as np
 from offboard.physics.params import ParameterError, VehicleParams, as_matrix3, as_vector3
 from offboard.physics.rotations import Mat3, Vec3
 
+RATE_GAIN_RANGE = (0.5, 2.0)
+"""The rate loop's gain g (realised / asked angular acceleration) accepted per axis: by the vehicle file
+(``[rate_loop] gains_<autopilot>``), :class:`offboard.output.rates.PiRateSetpoint` and ``offboard verify
+--write-rate-gains``."""
+
 __all__ = ["Airframe", "load_airframe"]
 
 
@@ -188,9 +193,11 @@ class Airframe:
             object.__setattr__(self, attr, dt)
         for attr in ("rate_gains_px4", "rate_gains_ardupilot"):
             rg = as_vector3(f"rate_loop.{attr[5:]}", getattr(self, attr))
-            if not all(0.5 <= g <= 2.0 for g in rg):
-                raise ParameterError(f"rate_loop.{attr[5:]} must be in [0.5, 2] on every axis (angular acceleration "
-                                     f"realised per one asked), got {rg}: measure it again (offboard verify)")
+            lo, hi = RATE_GAIN_RANGE
+            if not all(lo <= g <= hi for g in rg):
+                raise ParameterError(f"rate_loop.{attr[5:]} must be in [{lo:g}, {hi:g}] on every axis (angular "
+                                     f"acceleration realised per one asked), got {rg}: measure it again (offboard "
+                                     "verify)")
             object.__setattr__(self, attr, rg)
         for key in ("torque_trim", "torque_trim_free_flight"):
             trim = getattr(self, key)

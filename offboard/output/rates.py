@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from offboard.config.airframe import RATE_GAIN_RANGE
 from offboard.output.thrust import SetpointError, _finite
 from offboard.physics.params import DesiredPhysics, ParameterError, as_matrix3, as_vector3
 from offboard.physics.rotations import Mat3, Vec3
@@ -305,9 +306,10 @@ class PiRateSetpoint:
                  dead_times: Sequence[float] | None = None, gains: Sequence[float] | None = None) -> None:
         self.model = model
         g = as_vector3("rate-loop gains", gains if gains is not None else (1.0, 1.0, 1.0))
-        if not all(0.5 <= x <= 2.0 for x in g):
-            raise ParameterError(f"rate-loop gains must be in [0.5, 2] per axis (realised / asked acceleration), "
-                                 f"got {g}")
+        lo, hi = RATE_GAIN_RANGE
+        if not all(lo <= x <= hi for x in g):
+            raise ParameterError(f"rate-loop gains must be in [{lo:g}, {hi:g}] per axis (realised / asked "
+                                 f"acceleration), got {g}")
         self.gains: Vec3 = g
         self.predictor = DeadTimePredictor(dead_times if dead_times is not None else (0.0, 0.0, 0.0),
                                            model.time_constants)

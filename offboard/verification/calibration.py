@@ -25,11 +25,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from offboard.config.airframe import RATE_GAIN_RANGE as GAIN_RANGE
+
 __all__ = ["RateGains", "rate_gains", "write_rate_gains"]
 
 AXES = ("roll", "pitch", "yaw")
-GAIN_RANGE = (0.5, 2.0)
-"""The range the vehicle file accepts (offboard.config.airframe.Airframe.rate_gains_px4)."""
 
 
 @dataclass(frozen=True)
