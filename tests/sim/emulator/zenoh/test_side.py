@@ -125,9 +125,12 @@ async def test_tokens_rates_lift_roll_and_offboard_loss(zenoh_vehicle) -> None:
     await router.until(lambda: ans.t() >= t0 + 1.0)
     s = await truth.wait(lambda s: s["t"] >= t0 + 1.0)
     assert s["custom_mode"] == OFFBOARD and s["z"] < z0 - 0.5  # lifted (NED: up is -z)
-    # vehicle_angular_velocity every 4 ms of vehicle time (250 Hz), in lockstep every one answered
+    # vehicle_angular_velocity every 4 ms of vehicle time (250 Hz), in lockstep every one answered; counted over the
+    # climb's second (how much of the boot the router saw before its subscription matched depends on the load: 285
+    # samples in all in one make test, against more than 400 on a quiet machine)
     d = [b - a for a, b in zip(ans.stamps, ans.stamps[1:], strict=False)]
-    assert len(d) > 300 and set(d) == {4000}, [(ans.stamps[i], d[i - 2:i + 3]) for i in range(len(d)) if d[i] != 4000]
+    assert set(d) == {4000}, [(ans.stamps[i], d[i - 2:i + 3]) for i in range(len(d)) if d[i] != 4000]
+    assert sum(1 for x in ans.stamps if x >= t0 * 1e6) > 240
     odo = router.samples["vehicle_odometry"]
     assert odo[-1].values["pose_frame"] == 1 and odo[-1].size == 140
     span = (odo[-1].values["timestamp"] - odo[0].values["timestamp"]) * 1e-6
