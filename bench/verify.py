@@ -12,6 +12,12 @@ Parts (``--parts``, default all):
   rates), seeds 1–5, N = I, m_d = 1 kg: each report's ratios and intervals, and the fit of the emulator's truth
   read with the record's own latency (record.truth_latency) — "the value the truth implies" — and whether each
   interval contains it.
+* ``twin`` (with ``realworld``): beside every realistic flight its *exact-estimate twin* — the same world, seed and
+  flight with the estimate's random error switched off (the personality's realistic-world file with ``wander``,
+  ``fix_noise``, ``attitude_noise`` and ``rate_noise`` zeroed; latency, fusion lag, telemetry jitter and the rate
+  loop kept). The twin's report is the body the vehicle becomes when nothing random is in the estimate: a reference
+  for the noisy flight's interval that is not itself a noisy fit (the truth's fit carries the estimate's error
+  through the law's loop, docs/verify.md). ``twin_contained``: whether each interval contains the twin's ratio.
 
 Each flight is ``offboard verify --json`` as a user runs it, its own emulator (``python -m sim``, lockstep,
 ``--truth-rate 250``); ``--jobs`` flights at once. Prints one JSON line per flight and a summary, writes every
@@ -158,11 +164,30 @@ def misconfigured_vehicle(src: Path, factor: float, dst: Path) -> Path:
 
 TORQUE_APP = ["--output", "torque", "--zenoh", ZENOH, "--motor-lead", "100"]
 
+RANDOM_ESTIMATE_ERROR = ("wander", "fix_noise", "attitude_noise", "rate_noise")
+"""The [estimate] keys of a realistic-world file that are random draws (zeroed in the twin's file)."""
+
+
+def exact_estimate_world(autopilot: str, dst: Path) -> Path:
+    """The realistic world of ``autopilot`` (config/realworld/<autopilot>.toml) with the estimate's random error
+    zeroed (:data:`RANDOM_ESTIMATE_ERROR`), written to ``dst``; every deterministic delay and the rate loop kept."""
+    import tomli_w
+
+    data = tomllib.loads((ROOT / "config" / "realworld" / f"{autopilot}.toml").read_text())
+    est = data["estimate"]
+    for k in RANDOM_ESTIMATE_ERROR:
+        if k in est:
+            est[k] = [0.0] * len(est[k]) if isinstance(est[k], list) else 0.0
+    data["name"] = f"{data.get('name', autopilot)}-exact-estimate"
+    dst.write_text(tomli_w.dumps(data))
+    return dst
+
 
 def cases(parts: list[str], seeds: int, work: Path, short: bool = False, real_windows: tuple[int, int] = (2, 4),
           ) -> list[tuple[str, list[str], list[str]]]:
     """(name, emulator args, app args) of every flight of ``parts``; ``real_windows``: (--repeats, --thrust-pairs)
-    of the realistic flights."""
+    of the realistic flights; with ``twin`` in ``parts`` each realistic flight's exact-estimate twin
+    (``twin-…``) too."""
     out: list[tuple[str, list[str], list[str]]] = []
     brief = ["--repeats", "1", "--thrust-pairs", "2"] if short else []
     if "ideal" in parts:
@@ -191,8 +216,13 @@ def cases(parts: list[str], seeds: int, work: Path, short: bool = False, real_wi
                                ["--output", "actuator"]),
                               ("px4main-torque", [*ZENOH_PX4, "--zenoh", ZENOH], TORQUE_APP),
                               ("ardupilot-rates", ["--autopilot", "ardupilot"], ["--set-guid-options"])):
+            autopilot = "ardupilot" if "ardupilot" in emu else "px4"
+            exact = ["--real-world", str(exact_estimate_world(autopilot, work / f"{autopilot}-exact-estimate.toml"))]
             for seed in range(1, seeds + 1):
                 out.append((f"real-{tag}-s{seed}", [*emu, "--seed", str(seed)], [*desired(1.0, 1.0), *app, *rw]))
+                if "twin" in parts:
+                    out.append((f"twin-{tag}-s{seed}", [*emu, *exact, "--seed", str(seed)],
+                                [*desired(1.0, 1.0), *app, *rw]))
     return out
 
 
@@ -225,13 +255,32 @@ def table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def with_twins(results: list[dict[str, Any]]) -> None:
+    """Give every realistic flight whose twin flew ``twin`` (the twin's ratios) and ``twin_contained`` (whether each
+    of its intervals contains the twin's ratio)."""
+    by = {r["name"]: r for r in results}
+    for r in results:
+        tw = by.get("twin-" + r["name"][len("real-"):]) if r["name"].startswith("real-") else None
+        if not (tw and tw.get("report") and r.get("report")):
+            continue
+        r["twin"] = {k: q["ratio"] for k, q in tw["report"].items()}
+        r["twin_contained"] = {k: bool(q["interval"][0] <= r["twin"][k] <= q["interval"][1])
+                               for k, q in r["report"].items() if k in r["twin"]}
+
+
 def coverage(results: list[dict[str, Any]]) -> str:
     """Per path (the name less its seed): how many intervals contain the truth-implied value, rotation and thrust,
     and in how many the report and the truth's own fit agree within their intervals."""
     by: dict[str, list[int]] = {}
+    twin: dict[str, list[int]] = {}
     for r in results:
         path = r["name"].rsplit("-s", 1)[0]
         c = by.setdefault(path, [0] * 6)
+        for k, ok in r.get("twin_contained", {}).items():
+            ct = twin.setdefault(path, [0] * 4)
+            i = 2 if k.startswith("m_") else 0
+            ct[i] += int(ok)
+            ct[i + 1] += 1
         for k, ok in r.get("contained", {}).items():
             i = 2 if k.startswith("m_") else 0
             c[i] += int(ok)
@@ -239,8 +288,11 @@ def coverage(results: list[dict[str, Any]]) -> str:
             if not k.startswith("m_"):
                 c[4] += int(r.get("agree", {}).get(k, False))
                 c[5] += 1
-    return "\n".join(f"{p}: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}; rotation agreeing with the truth's fit "
-                     f"{c[4]}/{c[5]}" for p, c in sorted(by.items()))
+    lines = [f"{p}: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}; rotation agreeing with the truth's fit "
+             f"{c[4]}/{c[5]}" for p, c in sorted(by.items())]
+    lines += [f"{p}: containing the exact-estimate twin's ratio: rotation {c[0]}/{c[1]}, thrust {c[2]}/{c[3]}"
+              for p, c in sorted(twin.items())]
+    return "\n".join(lines)
 
 
 async def main(argv: list[str] | None = None) -> int:
@@ -261,6 +313,7 @@ async def main(argv: list[str] | None = None) -> int:
         return 0
     if a.refit is not None:
         results = refit([r for f in a.refit for r in json.loads(Path(f).read_text())])
+        with_twins(results)
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         Path(a.out).write_text(json.dumps(results, indent=1, default=str))
         print(table(results))
@@ -290,6 +343,7 @@ async def main(argv: list[str] | None = None) -> int:
         q1 = by["ideal-250-N1.0-m1.0"].get("raw", {}).get("quantities")
         q2 = by["ideal-250-N1.0-m1.0-again"].get("raw", {}).get("quantities")
         print(f"ideal N = I twice: reports {'identical' if q1 == q2 and q1 is not None else 'DIFFERENT'}")
+    with_twins(results)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(sorted(results, key=lambda r: r["name"]), indent=1, default=str))
