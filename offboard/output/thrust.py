@@ -111,7 +111,7 @@ class ThrustModel:
     def fraction_to_command(self, fraction: float) -> float:
         """Invert ``F(x) = f x² + (1 − f) x`` on [0, 1] (fraction already in [0, 1])."""
         f = self.factor
-        if f < 1e-9 or fraction <= 0.0:
+        if f <= 0.0 or fraction <= 0.0:
             return max(fraction, 0.0)
         b = 1.0 - f
         # x = (−b + sqrt(b² + 4 f F)) / (2 f), written to avoid cancellation for small f.
