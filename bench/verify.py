@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from offboard.cli.verify import _config, _parser, verify_csv  # noqa: E402
+from offboard.flight.assembly import motor_lead_params  # noqa: E402
 from offboard.verification.analysis import verify  # noqa: E402
 from offboard.verification.fit import ThrustPlant  # noqa: E402
 from offboard.verification.record import load_csv, truth_latency, with_truth  # noqa: E402
@@ -113,7 +114,7 @@ def _results(res: dict[str, Any], rep: dict[str, Any]) -> None:
     t, eul, vel = tr["t"], tr["euler"], tr["velocity"]
     lat = truth_latency(record, t, eul, vel)
     v = verify(with_truth(record, t, eul, vel, lat), cfg.desired, af.mass,
-               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity))
+               ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity), lead=motor_lead_params(cfg))
     res["truth_latency_s"] = lat
     res["truth"] = {q.name: q.ratio for q in v.quantities}
     res["truth_problems"] = v.problems

@@ -172,6 +172,7 @@ def verify_csv(csv_path: str | Path, cfg: Any, tolerance: float = 0.10) -> Any:
     """
     import numpy as np
 
+    from offboard.flight.assembly import motor_lead_params
     from offboard.verification.analysis import VerifyRules, verify
     from offboard.verification.fit import ThrustPlant
     from offboard.verification.record import load_csv
@@ -179,7 +180,8 @@ def verify_csv(csv_path: str | Path, cfg: Any, tolerance: float = 0.10) -> Any:
     af = cfg.airframe
     record = load_csv(csv_path)
     plant = ThrustPlant(af.drag[2] / af.mass, af.motor_time_constant, af.gravity)
-    return verify(record, cfg.desired, af.mass, plant, VerifyRules(tolerance=tolerance), np.asarray(af.inertia))
+    return verify(record, cfg.desired, af.mass, plant, VerifyRules(tolerance=tolerance), np.asarray(af.inertia),
+                  motor_lead_params(cfg))
 
 
 def _verify_and_report(ns: argparse.Namespace, csv_path: Path, flight: dict[str, Any] | None) -> int:

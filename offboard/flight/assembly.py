@@ -25,6 +25,15 @@ from offboard.vehicle.personality import Personality
 __all__ = ["CycleAssembly"]
 
 
+
+def motor_lead_params(cfg: FlyConfig) -> MotorLeadParams | None:
+    """The flight's motor lead (``--motor-lead`` on an output through the vehicle's mixer: actuator, torque,
+    motors) with the vehicle file's rotor lag T_m; None when it has none (the rates output never has one)."""
+    o = cfg.options
+    if o.output not in ("actuator", *ZENOH_OUTPUTS) or o.motor_lead is None:
+        return None
+    return MotorLeadParams(cfg.airframe.motor_time_constant, o.motor_lead)
+
 class CycleAssembly:
     """The parts of a flight's control cycle (see the module docstring).
 
@@ -45,8 +54,7 @@ class CycleAssembly:
         self.budget = check_link_budget(cfg, o.autopilot if o.autopilot != "auto" else None)
         self.mixer = ActuatorMixer(af) if o.output in ("actuator", *ZENOH_OUTPUTS) else None
         self.px4_mix: Px4Mix | None = None  # --output torque|motors: PX4's allocator, once its CA_ROTOR* are read
-        self.lead = (MotorLeadParams(af.motor_time_constant, o.motor_lead)
-                     if self.mixer is not None and o.motor_lead is not None else None)
+        self.lead = motor_lead_params(cfg)
         kf = o.observer_bandwidth
         self.observer = (ObserverParams(kf, o.observer_bandwidth_torque or kf, drag=af.drag)
                          if o.wrench == "observer" else None)

@@ -83,6 +83,12 @@ class MotorLeadParams:
                 f"motor lead bandwidth {self.bandwidth} rad/s is slower than the motors (T_m = {self.time_constant}"
                 f" s): it must be at least 1 / (2 T_m) = {0.5 / self.time_constant:.1f} rad/s, or set T_m = 0")
 
+    def gains(self, h: float) -> tuple[float, float]:
+        """(g, k) of the lead for a loop period ``h`` [s] (0: the first step): g = 2 ω T_m − 1 (at least 0) and
+        k = ω² T_m [1/s] with ω = ω_c, reduced to 0.3 / h when the loop is slower (module docstring)."""
+        wc = self.bandwidth if h == 0.0 else min(self.bandwidth, _MAX_OMEGA_H / h)
+        return max(0.0, 2.0 * wc * self.time_constant - 1.0), wc * wc * self.time_constant
+
 
 @dataclass(frozen=True)
 class LeadOutput:
@@ -171,9 +177,7 @@ class MotorLagCompensator:
                 self._m[i] = c + (m0 - c) * a
         self._t = t
         self._u = u
-        wc = p.bandwidth if h == 0.0 else min(p.bandwidth, _MAX_OMEGA_H / h)
-        g = max(0.0, 2.0 * wc * p.time_constant - 1.0)
-        k = wc * wc * p.time_constant
+        g, k = p.gains(h)
         out = tuple(u[i] + g * (u[i] - self._m[i]) + k * self._d[i] for i in range(3))
         self._committed = False
         return LeadOutput((out[0], out[1], out[2]), self.deficit, clamped)

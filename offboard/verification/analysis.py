@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.output.motor_lead import MotorLeadParams
 from offboard.physics.params import DesiredPhysics
 from offboard.tasks.verify import settling_time
 from offboard.verification.fit import (
@@ -204,7 +205,8 @@ def _check(name: str, wins: Sequence[StepWindow], rules: VerifyRules, threshold:
 
 
 def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: ThrustPlant,
-           rules: VerifyRules | None = None, inertia: np.ndarray | None = None) -> Verification:
+           rules: VerifyRules | None = None, inertia: np.ndarray | None = None,
+           lead: MotorLeadParams | None = None) -> Verification:
     """Check the record, fit every axis it stepped, and compare with ``desired``.
 
     Parameters
@@ -221,6 +223,9 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
         J [kg m²] of the vehicle file the law converted its torques with: each axis's loop then also says the
         actuation's gain, the angular acceleration realised per one asked (ĝ J, from the timing fit; a
         diagnostic beside the body, not used by the fit or the verdict). None: not said.
+    lead : MotorLeadParams or None
+        The flight's motor lead (``--motor-lead``) and the vehicle file's rotor lag: a known block of each
+        rotational axis's loop (:mod:`offboard.verification.loop`). None: the flight had none.
     """
     rules = rules or VerifyRules()
     res = Verification(EXIT_REFUSED, rules=rules, gravity=plant.gravity)
@@ -245,7 +250,7 @@ def verify(record: FlightRecord, desired: DesiredPhysics, mass: float, plant: Th
         return res
     for i, a in enumerate(AXES):
         if wins[a]:
-            _rotation(res, a, i, record, wins[a], desired, rules, inertia)
+            _rotation(res, a, i, record, wins[a], desired, rules, inertia, lead)
     if wins["thrust"]:
         _thrust(res, record, wins["thrust"], desired, mass, plant, rules)
     tol = rules.tolerance
@@ -275,13 +280,14 @@ def _period(ws: Sequence[Window]) -> float:
 
 
 def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps: list[StepWindow],
-              desired: DesiredPhysics, rules: VerifyRules, inertia: np.ndarray | None = None) -> None:
+              desired: DesiredPhysics, rules: VerifyRules, inertia: np.ndarray | None = None,
+              lead: MotorLeadParams | None = None) -> None:
     n, kp, kr = (float(np.asarray(m)[i, i]) for m in (desired.inertia, desired.stiffness, desired.damping_rot))
     guess = (kp / n, kr / n)
     ws = [w.window for w in steps]
     try:
-        measured = rotation_timing(record, axis, steps)
-        timing = measured.timing if measured is not None else LoopTiming(_period(ws))
+        measured = rotation_timing(record, axis, steps, lead)
+        timing = measured.timing if measured is not None else LoopTiming(_period(ws), lead=lead)
         fit = fit_rotation(ws, guess, timing=timing)
         block = jackknife_block(len(ws))
         se, hw = jackknife(ws, lambda sub: _rot_q(fit_rotation(sub, (fit.a0, fit.a1), timing=timing), kp),
@@ -292,6 +298,10 @@ def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps:
         return
     res.loop[axis] = {"period_s": timing.period, "dead_time_s": timing.dead_time, "lag_s": timing.lag,
                       "delay_s": timing.delay, "measured": measured is not None,
+                      # the motor lead and the rotors' lag, a known block of the loop (None: no lead)
+                      "lead": ({"time_constant_s": timing.lead.time_constant,
+                                "bandwidth_rad_s": min(timing.lead.bandwidth, 0.3 / timing.period)}
+                               if timing.lead is not None else None),
                       "gain": measured.gain if measured is not None else None,
                       "r_squared": measured.r_squared if measured is not None else None,
                       "jackknife_block": block,

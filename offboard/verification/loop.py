@@ -14,6 +14,21 @@ where u_j acts from t_j + θ on. :class:`SampledLoop` discretises this exactly (
 split into whole periods and a remainder) into an augmented discrete system z_{k+1} = Φ z_k + Γ s_k + Γ_in v_k,
 y_k = η_k, whose responses are computed from its Markov parameters (no Python loop per sample and window).
 
+With the motor lead on (``--motor-lead``: the actuator, torque and motors outputs; :class:`LoopTiming`'s
+``lead``), the held value is not u_k but the lead's output c_k (:mod:`offboard.output.motor_lead`, the app's own
+per-cycle arithmetic: a replica m of the rotors' lag and the undelivered impulse D), and the rotors' own
+first-order lag T_m (the vehicle file's) comes before the fitted dead time and lag::
+
+    m_k = c_{k−1} + (m_{k−1} − c_{k−1}) a,   a = e^{−T/T_m}
+    D_k = D_{k−1} + (u_{k−1} − c_{k−1}) T − (m_{k−1} − c_{k−1}) T_m (1 − a)
+    c_k = (1 + g) u_k − g m_k + k_D D_k      (g, k_D: MotorLeadParams.gains(T))
+    T_m v' = −v + c_{j(t)}                    (the rotors; w, or the plant, driven by v)
+
+Without it the lead-compensated rotors (a response with no mean delay that overshoots, not a dead time and a
+lag) are read as about 1 ms of extra delay, which moves N̂ of a light, stiff body by 1–2 % per ms
+(docs/verify.md). Its clamps (the deficit bound, saturation) are not modelled: a window that saturates is
+refused as such.
+
 With θ = T_l = 0 and T → 0 this is the continuous closed loop (41); a delay τ = T/2 + θ + T_l in the loop of
 N η̈ + K̄_R η̇ + K_P e = 0 turns, to first order, a₀ into a₀/(1 − a₁τ) — the shortfall the continuous fit shows
 (docs/verify.md).
@@ -28,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
+
+from offboard.output.motor_lead import MotorLeadParams
 
 __all__ = ["LoopTiming", "SampledLoop"]
 
@@ -46,11 +63,15 @@ class LoopTiming:
         θ [s] from a cycle's stamp to the start of its output's effect, >= 0.
     lag : float
         T_l [s], the first-order lag of the actuation path after the dead time, >= 0 (0: none).
+    lead : MotorLeadParams or None
+        The app's motor lead and the rotors' lag T_m it compensates, when the flight had one (``--motor-lead``):
+        a known block of the actuation path ahead of θ and T_l (module docstring); None: none (or T_m = 0).
     """
 
     period: float
     dead_time: float = 0.0
     lag: float = 0.0
+    lead: MotorLeadParams | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0.0):
@@ -59,6 +80,8 @@ class LoopTiming:
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 10.0):
                 raise ValueError(f"loop {name} must be in [0, 10] s, got {v!r}")
+        if self.lead is not None and self.lead.time_constant == 0.0:
+            object.__setattr__(self, "lead", None)  # T_m = 0: the lead is a pass-through
 
     @property
     def delay(self) -> float:
@@ -107,8 +130,8 @@ class SampledLoop:
     b_in : array (n, q) or None
         Continuous inputs entering the plant directly, held on the grid, not delayed.
 
-    The augmented state is (x, w, u_{k−1}, …, u_{k−m−1}) (w only with a lag); :meth:`responses` gives y = x[0]
-    on the grid.
+    The augmented state is (x, w, v, u_{k−1}, …, u_{k−m−1}, m, D, u) (w only with a lag; v, the held c in place
+    of u, and the lead's m, D and last u only with a lead); :meth:`responses` gives y = x[0] on the grid.
     """
 
     def __init__(self, a: np.ndarray, b_f: np.ndarray, k: np.ndarray, timing: LoopTiming,
@@ -119,6 +142,7 @@ class SampledLoop:
         k = np.asarray(k, dtype=float).reshape(n)
         T = timing.period
         lag = timing.lag > 1e-5
+        lead = timing.lead
         # the plant with the lag's state w appended: w' = (−w + u)/T_l, the plant driven by w
         if lag:
             ap = np.zeros((n + 1, n + 1))
@@ -130,6 +154,16 @@ class SampledLoop:
             kp = np.r_[k, 0.0]
         else:
             ap, bu, kp = a, b_f.reshape(n, 1), k
+        if lead is not None:  # the rotors' state v ahead of it: v' = (−v + c)/T_m, what bu drove now driven by v
+            q = ap.shape[0]
+            tm = lead.time_constant
+            ap2 = np.zeros((q + 1, q + 1))
+            ap2[:q, :q] = ap
+            ap2[:q, q] = bu[:, 0]
+            ap2[q, q] = -1.0 / tm
+            bu = np.zeros((q + 1, 1))
+            bu[q, 0] = 1.0 / tm
+            ap, kp = ap2, np.r_[kp, 0.0]
         npl = ap.shape[0]
         m = math.floor(timing.dead_time / T + 1e-9)
         r = max(timing.dead_time - m * T, 0.0)  # in [0, T): u_{k−m−1} acts for r, then u_{k−m}
@@ -138,23 +172,43 @@ class SampledLoop:
         _, g_r = _zoh(ap, bu, r)
         g1 = (e_rest @ g_r)[:, 0]  # u_{k−m−1} over [t_k, t_k + r), then carried to t_{k+1}
         g0 = g_rest[:, 0]  # u_{k−m} over [t_k + r, t_{k+1})
-        nz = npl + m + 1
+        nz = npl + m + 1 + (3 if lead is not None else 0)
         phi = np.zeros((nz, nz))
         gam = np.zeros(nz)
         phi[:npl, :npl] = ad
-        p = npl  # p + j − 1 holds u_{k−j}, j = 1 … m + 1
+        p = npl  # p + j − 1 holds u_{k−j} (c_{k−j} with the lead), j = 1 … m + 1
         phi[:npl, p + m] += g1
+        # the value held from this cycle on, as a row over z_k and a coefficient of s_k: u_k, or the lead's c_k
+        row = np.zeros(nz)
+        row[:npl] = -kp
+        coef = 1.0
+        if lead is not None:
+            im, i_d, iu = nz - 3, nz - 2, nz - 1  # m_{k−1}, D_{k−1}, u_{k−1}
+            tm = lead.time_constant
+            ga, kd = lead.gains(T)
+            al = math.exp(-T / tm)
+            r_m = np.zeros(nz)  # m_k = a m_{k−1} + (1 − a) c_{k−1}
+            r_m[im], r_m[p] = al, 1.0 - al
+            r_d = np.zeros(nz)  # D_k = D_{k−1} + (u_{k−1} − c_{k−1}) T − (m_{k−1} − c_{k−1}) T_m (1 − a)
+            r_d[i_d], r_d[iu] = 1.0, T
+            r_d[p] -= T - tm * (1.0 - al)
+            r_d[im] -= tm * (1.0 - al)
+            r_u = row.copy()
+            phi[im], phi[i_d], phi[iu], gam[iu] = r_m, r_d, r_u, 1.0
+            row = (1.0 + ga) * r_u - ga * r_m + kd * r_d
+            coef = 1.0 + ga
         if m >= 1:
             phi[:npl, p + m - 1] += g0
-        else:  # u_k itself acts within this period
-            phi[:npl, :npl] -= np.outer(g0, kp)
-            gam[:npl] += g0
-        phi[p, :npl] = -kp  # the new u_k
-        gam[p] += 1.0
+        else:  # the value of this cycle itself acts within this period
+            phi[:npl] += np.outer(g0, row)
+            gam[:npl] += g0 * coef
+        phi[p] += row  # the new u_k (c_k)
+        gam[p] += coef
         for j in range(1, m + 1):
             phi[p + j, p + j - 1] = 1.0
         self.phi, self.gamma = phi, gam
         self.n_plant, self.n_aug, self.lag, self.pending = n, nz, lag, m + 1
+        self.n_cont, self.lead = npl, lead is not None
         self.k = kp
         if b_in is not None:
             bi = np.asarray(b_in, dtype=float).reshape(n, -1)
@@ -172,9 +226,11 @@ class SampledLoop:
         u = -float(self.k[: self.n_plant] @ x0) + s0
         z = np.zeros(self.n_aug)
         z[: self.n_plant] = x0
-        if self.lag:
-            z[self.n_plant] = u
-        z[self.n_aug - self.pending:] = u
+        z[self.n_plant:self.n_cont] = u  # the lag's state w and the rotors' v, settled
+        held = self.n_cont
+        z[held:held + self.pending] = u
+        if self.lead:  # the replica settled at u, nothing owed, the last request u
+            z[self.n_aug - 3], z[self.n_aug - 2], z[self.n_aug - 1] = u, 0.0, u
         return z
 
     def markov(self, count: int) -> np.ndarray:

@@ -6,8 +6,12 @@ a gain, a dead time θ and a first-order lag T_l, by output error on ω over the
 
     ω(t) = ω₀ + g ∫ w dt + β (t − t₀),      T_l w' = −w + τ̄_{j(t − θ)}      (τ̄ held from each cycle's stamp)
 
-per window ω₀ and β (a steady torque error) free, g shared. The gain is not used — a mis-scaled actuation
-(a wrong inertia in the vehicle file) stays in the body the verification reports —, only the shape (θ, T_l):
+per window ω₀ and β (a steady torque error) free, g shared. With the motor lead on (``lead``), τ̄ first goes
+through what is known of the path: the app's own lead (:class:`~offboard.output.motor_lead.MotorLagCompensator`,
+re-run on the recorded τ̄) and the rotors' lag T_m; θ and T_l are then what is left (docs/verify.md).
+
+The gain is not used — a mis-scaled actuation (a wrong inertia in the vehicle file) stays in the body the
+verification reports —, only the shape (θ, T_l):
 that is the loop's delay, known once measured, not a property of the body. The measured ω at a cycle enters
 its own torque, so the noise on ω_k would bias a model that let τ̄_k act on ω_k; here τ̄_j acts only from
 t_j + θ, θ >= 0, and ω_k is compared with the response to the τ̄_j before it (white rate noise: no bias).
@@ -27,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
 from offboard.verification.loop import LoopTiming
 from offboard.verification.record import AXES, FlightRecord, StepWindow
 
@@ -61,9 +66,13 @@ def _period(record: FlightRecord, windows: Sequence[StepWindow]) -> float:
     return float(np.median(d)) if d.size else math.nan
 
 
-def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindow]) -> TimingFit | None:
+def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindow],
+                    lead: MotorLeadParams | None = None) -> TimingFit | None:
     """θ and T_l of one rotational axis from its step windows (module docstring); None when the record has no
-    rates or torque columns, or the fit finds no positive gain (then the loop is taken as sampled only)."""
+    rates or torque columns, or the fit finds no positive gain (then the loop is taken as sampled only).
+    ``lead``: the flight's motor lead and the rotors' lag (None: none); the timing returned carries it."""
+    if lead is not None and lead.time_constant == 0.0:
+        lead = None
     if record.rates is None or record.torque is None or not windows:
         return None
     k = AXES.index(axis)
@@ -89,9 +98,15 @@ def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindo
         var += float(np.sum((y - y.mean()) ** 2))
         prep.append((tt, tq[s0:e], g, tw, q, yr))
 
-    held = []  # per window: τ̄ held on the fine grid from each cycle's stamp (θ = 0)
-    for tt, c_rec, g, _, _, _ in prep:
-        held.append(c_rec[np.clip(np.searchsorted(tt, g, side="right") - 1, 0, tt.size - 1)])
+    held = []  # per window: τ̄ held on the fine grid from each cycle's stamp (θ = 0); with the lead, its output
+    for tt, c_rec, g, _, _, _ in prep:  # through the rotors' lag
+        if lead is not None:
+            c_rec = _through_lead(lead, tt, c_rec)
+        c = c_rec[np.clip(np.searchsorted(tt, g, side="right") - 1, 0, tt.size - 1)]
+        if lead is not None:
+            a = math.exp(-h / lead.time_constant)
+            c = signal.lfilter([1.0 - a], [1.0, -a], c, zi=[a * c[0]])[0]
+        held.append(c)
     integrals: dict[float, list[np.ndarray]] = {}
 
     def integral(lag: float) -> list[np.ndarray]:
@@ -150,7 +165,19 @@ def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindo
     _, gain, r2 = cost(th, lag)
     if not (gain > 0.0 and math.isfinite(gain)):
         return None
-    return TimingFit(LoopTiming(T, th, lag), gain, r2)
+    return TimingFit(LoopTiming(T, th, lag, lead), gain, r2)
+
+
+def _through_lead(lead: MotorLeadParams, t: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    """The app's lead output [N m] for the recorded torques ``torque`` at the stamps ``t`` (one axis; a fresh
+    compensator, committed its own output: no saturation)."""
+    comp = MotorLagCompensator(lead)
+    out = np.empty(torque.size)
+    for i, (ti, u) in enumerate(zip(t, torque, strict=True)):
+        c = comp.step(float(ti), (float(u), 0.0, 0.0)).torque
+        comp.commit(c)
+        out[i] = c[0]
+    return out
 
 
 def thrust_timing(record: FlightRecord, windows: Sequence[StepWindow]) -> LoopTiming | None:

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
 from offboard.physics.params import DesiredPhysics
 from offboard.records.record import CSV_COLUMNS
 from offboard.tasks.base import TaskInput
@@ -29,13 +30,16 @@ DESIRED = DesiredPhysics(mass=MD, inertia=(N, N, N), stiffness=KP, damping_thrus
 PLANT = ThrustPlant(0.0, 0.0, G)
 
 
-def toy_record(accel_gain: float = 1.0, dead_cycles: int = 0, lag: float = 0.0) -> FlightRecord:
+def toy_record(accel_gain: float = 1.0, dead_cycles: int = 0, lag: float = 0.0, n: float = N,
+               lead: MotorLeadParams | None = None) -> FlightRecord:
     """Fly VerifyTask(repeats=1, thrust_pairs=2) against the toy vehicle at 250 Hz (8 sub-steps per cycle) as the
     app flies a vehicle: the law evaluated once per cycle on the state of that cycle and held until the next;
     ``accel_gain`` scales the rotational acceleration (a vehicle whose torque is that much too strong). The
     record has the law's rates and torque (N × the asked acceleration), so the loop's timing is measured. With
     ``dead_cycles`` the law's rotational output acts that many cycles late, and with ``lag`` [s] through a
-    first-order lag (an actuation path as the rate loop or the rotors make it)."""
+    first-order lag (an actuation path as the rate loop or the rotors make it). ``n``: the desired inertia (and the
+    toy's J, so the torque is n × the acceleration). With ``lead`` the torque goes through the app's own motor
+    lead (MotorLagCompensator) and then the rotors' lag T_m before it acts."""
     loop = PositionLoop(M, G, M * KT / MD, 20.0, PositionGains())
     task = VerifyTask(HoverTask(loop, 0.0, 2.0, target=(0.0, 0.0, -2.0), yaw=0.0),
                       VerifyParams(repeats=1, thrust_pairs=2))
@@ -46,22 +50,30 @@ def toy_record(accel_gain: float = 1.0, dead_cycles: int = 0, lag: float = 0.0) 
     rows, phases, law_io = [], [], []
     pending: list[list[float]] = [[0.0, 0.0, 0.0]] * dead_cycles
     w = [0.0, 0.0, 0.0]
+    rotor = [0.0, 0.0, 0.0]  # the rotors' torque / J, through T_m
+    comp = MotorLagCompensator(lead) if lead is not None else None
     t = 0.0
     while t < 400.0:
         out = task.update(TaskInput(t, tuple(pos), tuple(vel), tuple(eta), rates=tuple(deta), landed=False))
         att, zr = out.attitude, out.z[0]
-        acc = [(-KR[i] * deta[i] - KP[i] * (eta[i] - att[i])) / N for i in range(3)]  # the law, on this cycle's state
+        acc = [(-KR[i] * deta[i] - KP[i] * (eta[i] - att[i])) / n for i in range(3)]  # the law, on this cycle's state
         du = (KT * vel[2] + MD / M * (zr - M * G)) / MD  # m_d u' = -k_T u + (m_d/m)(z - m g), u = -vz
         rows.append((t, *eta, *vel, *out.attitude, out.z[0]))
-        law_io.append((*deta, *(N * a for a in acc)))
+        law_io.append((*deta, *(n * a for a in acc)))
         phases.append(out.phase)
         if out.done:
             break
+        if comp is not None:  # the lead on the torque n × acc, committed as given (no saturation in the toy)
+            c = comp.step(t, tuple(n * a for a in acc)).torque
+            comp.commit(c)
+            acc = [c[i] / n for i in range(3)]
         pending.append(acc)
         act = pending.pop(0)
+        tm = lead.time_constant if lead is not None else 0.0
         for _ in range(sub):  # semi-implicit Euler, plain floats (fast); the law's output held over the cycle
             for i in range(3):
-                w[i] = w[i] + (act[i] - w[i]) * h / lag if lag > 0.0 else act[i]
+                rotor[i] = rotor[i] + (act[i] - rotor[i]) * (1.0 - math.exp(-h / tm)) if tm > 0.0 else act[i]
+                w[i] = w[i] + (rotor[i] - w[i]) * h / lag if lag > 0.0 else rotor[i]
                 deta[i] += accel_gain * w[i] * h
                 eta[i] += deta[i] * h
             vel[0] += -G * math.sin(eta[1]) * h
@@ -122,6 +134,24 @@ def test_the_loops_delay_is_measured_and_not_taken_for_the_body():
         assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01), a
     assert v.loop["roll"]["as_flown"]["N_roll"] < 0.985  # the delay, left in the body, shows as a lighter inertia
     assert v.exit_code == EXIT_OK
+
+
+def test_the_motor_lead_is_a_known_block_of_the_loop():
+    """A light body (N = 0.3) on lead-compensated 20 ms rotors (the torque path's, ``--motor-lead 100``): with the
+    lead in the loop's model the timing fit finds no dead time or lag beyond it and every N̂ and K̂_R is within
+    1 %; the same record with the lead left out is read as extra delay, yaw's N̂ more than 1.5 % heavy."""
+    lead = MotorLeadParams(0.02, 100.0, max_deficit=1e3)
+    rec = toy_record(n=0.3, lead=lead)
+    light = replace(DESIRED, inertia=(0.3, 0.3, 0.3))
+    v = verify(rec, light, M, PLANT, lead=lead)
+    got = {q.name: q.ratio for q in v.quantities}
+    for a in ("roll", "pitch", "yaw"):
+        assert v.loop[a]["lead"] == {"time_constant_s": 0.02, "bandwidth_rad_s": pytest.approx(75.0)}, a
+        assert v.loop[a]["dead_time_s"] + v.loop[a]["lag_s"] <= 0.002, a
+        assert got[f"N_{a}"] == pytest.approx(1.0, abs=0.01), a
+        assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01), a
+    without = {q.name: q.ratio for q in verify(rec, light, M, PLANT).quantities}
+    assert without["N_yaw"] > 1.015, without
 
 
 def test_a_loop_slow_enough_to_make_another_body_fails_though_the_laws_body_is_right():

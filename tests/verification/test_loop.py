@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from offboard.output.motor_lead import MotorLagCompensator, MotorLeadParams
 from offboard.verification.fit import Window, fit_rotation, jackknife
 from offboard.verification.loop import LoopTiming, SampledLoop
 
@@ -116,6 +117,78 @@ def test_rotation_in_the_loop_unbiased_and_its_interval_covers():
     mean, sem = np.mean(est), np.std(est, ddof=1) / math.sqrt(len(est))
     assert abs(mean - 1.0) < 3.0 * sem + 0.005, (mean, sem)
     assert hits >= 8, hits
+
+
+LEAD = MotorLeadParams(0.02, 100.0, max_deficit=1e3)  # the rotors' 20 ms, the lead as flown; no clamp reached
+
+
+def lead_windows(a0: float, a1: float, timing: LoopTiming, levels: list[float], length: float = 2.0) -> list[Window]:
+    """η windows of the law u_k = −a₁ η̇_k − a₀ (η_k − η*_k) put through the app's own MotorLagCompensator (c_k,
+    held), then θ, the rotors' lag T_m and the lag T_l, on the plant η̈: simulated exactly on sub-steps."""
+    assert timing.lead is not None
+    h = T / SUB
+    tm, lag = timing.lead.time_constant, timing.lag
+    a = np.zeros((5, 5))  # (η, η̇, w, v, c): v' = (c − v)/T_m, w' = (v − w)/T_l, η̈ = w (v without a lag)
+    a[0, 1] = 1.0
+    a[3, 3], a[3, 4] = -1.0 / tm, 1.0 / tm
+    if lag > 0.0:
+        a[1, 2] = 1.0
+        a[2, 2], a[2, 3] = -1.0 / lag, 1.0 / lag
+    else:
+        a[1, 3] = 1.0
+    step = expm(a * h)
+    d = round(timing.dead_time / h)
+    lead = MotorLagCompensator(timing.lead)
+    x = np.zeros(4)
+    queue = [0.0] * d
+    n = round(length / T)
+    eta_sp = [0.0] * n + [lv for lv in levels for _ in range(n)]
+    rows = []
+    for i, level in enumerate(eta_sp):
+        rows.append((i * T, x[0], level))
+        u = -a1 * x[1] - a0 * (x[0] - level)
+        c = lead.step(i * T, (u, 0.0, 0.0)).torque[0]
+        lead.commit((c, 0.0, 0.0))
+        queue.extend([c] * SUB)
+        for _ in range(SUB):
+            x = (step @ np.r_[x, queue.pop(0)])[:4]
+    arr = np.array(rows)
+    out = []
+    for k in range(len(levels)):
+        sl = slice((k + 1) * n - 1, (k + 2) * n)
+        out.append(Window(f"verify_yaw_{k + 1}", arr[sl, 0], arr[sl, 1], arr[sl, 2].reshape(-1, 1)))
+    return out
+
+
+@pytest.mark.parametrize(("theta", "lag"), [(0.0, 0.0), (0.006, 0.0029), (0.001, 0.0)])
+def test_the_loop_with_the_motor_lead_equals_the_app_lead_sub_stepped(theta, lag):
+    """With ``lead`` the held value is the app's MotorLagCompensator output and the rotors' lag comes first:
+    SampledLoop's step response equals the sub-stepped simulation through the app's own lead to 1e-9 rad."""
+    timing = LoopTiming(T, theta, lag, LEAD)
+    a0, a1 = 4.0 / 0.3, 4.0 / 0.3
+    (w,) = lead_windows(a0, a1, timing, [0.1], length=1.0)
+    loop = SampledLoop(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0]), np.array([a0, a1]), timing)
+    k = w.t.size
+    y = loop.forced(a0 * w.inputs[:, 0], k) + loop.free(loop.initial(np.zeros(2), a0 * w.inputs[0, 0]), k)
+    assert np.max(np.abs(y - w.y)) < 1e-9
+
+
+def test_the_lead_in_the_model_recovers_the_body_that_a_dead_time_and_lag_misread():
+    """N = 0.3 I, K_P = K̄_R = 4 (the torque path's yaw): the loop with the lead recovers a₀, a₁ to 1e-4; the same
+    record fitted as if the actuation were the lead's no-mean-delay response read as 1 ms of dead time and 2.9 ms
+    of lag (what the timing fit read in flight) is biased by more than 1 %."""
+    timing = LoopTiming(T, 0.0, 0.0, LEAD)
+    a0, a1 = 4.0 / 0.3, 4.0 / 0.3
+    ws = lead_windows(a0, a1, timing, LEVELS)
+    f = fit_rotation(ws, (4.0, 4.0), timing=timing)
+    assert f.a0 == pytest.approx(a0, rel=1e-4)
+    assert f.a1 == pytest.approx(a1, rel=1e-4)
+    misread = fit_rotation(ws, (4.0, 4.0), timing=LoopTiming(T, 0.001, 0.0029))
+    assert abs(a0 / misread.a0 - 1.0) > 0.01
+
+
+def test_a_lead_on_instant_rotors_is_no_lead():
+    assert LoopTiming(T, 0.0, 0.0, MotorLeadParams(0.0, 100.0)).lead is None
 
 
 def test_bad_timing_is_refused():
