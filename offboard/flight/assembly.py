@@ -26,6 +26,39 @@ __all__ = ["CycleAssembly"]
 
 
 
+YAW_STEP_AUTHORITY = 0.8
+"""Fraction of the rotors' yaw torque at hover a verify yaw step's onset may ask for (:func:`yaw_step_limit`)."""
+
+
+def yaw_step_limit(cfg: FlyConfig) -> float | None:
+    """The largest verify yaw step [rad] whose onset torque stays within :data:`YAW_STEP_AUTHORITY` of the rotors'
+    yaw torque at hover, on an output through the vehicle's mixer (None on the rates output: the autopilot's rate
+    loop, not the app, allocates there).
+
+    At a step A the law asks τ = J_zz K_P,zz A / N_zz (its precompensation J N⁻¹ on the stiffness), and the motor
+    lead, when on, multiplies a step by 1 + g (:meth:`MotorLeadParams.gains` at the loop's period). The yaw
+    authority is the largest yaw torque [N m] the vehicle file's mixer gives unreduced at the hover thrust m g.
+    """
+    o, af, d = cfg.options, cfg.airframe, cfg.desired
+    if o.output not in ("actuator", *ZENOH_OUTPUTS):
+        return None
+    mixer = ActuatorMixer(af)
+    rho = af.mass * af.gravity
+    lo, hi = 0.0, 10.0  # N m: bisection on "yaw not reduced"
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if mixer.normalize(rho, (0.0, 0.0, mid)).saturated:
+            hi = mid
+        else:
+            lo = mid
+    lead = motor_lead_params(cfg)
+    kick = 1.0 + lead.gains(1.0 / o.rate_hz)[0] if lead is not None else 1.0
+    per_rad = float(af.inertia[2][2]) * float(d.stiffness[2][2]) / float(d.inertia[2][2])  # N m per rad of step
+    if not (per_rad > 0.0 and lo > 0.0):
+        return None
+    return YAW_STEP_AUTHORITY * lo / (kick * per_rad)
+
+
 def motor_lead_params(cfg: FlyConfig) -> MotorLeadParams | None:
     """The flight's motor lead (``--motor-lead`` on an output through the vehicle's mixer: actuator, torque,
     motors) with the vehicle file's rotor lag T_m; None when it has none (the rates output never has one)."""

@@ -33,6 +33,7 @@ from typing import IO, Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.config.fly import FlyConfig
+from offboard.flight.assembly import yaw_step_limit
 from offboard.flight.supervisor import FlightSupervisor, Phase
 from offboard.output.adapters import Setpoint
 from offboard.physics.rotations import Vec3
@@ -265,7 +266,8 @@ class Replay:
         if sup.personality is None:
             raise ReplayError("the task is made before the autopilot is known")
         sup.cycle = sup.make_cycle(sup.personality)
-        sup.cycle.task = make_task(self.cfg.task, self.cfg.airframe, sup.new_position_loop(), sup.home_z)
+        sup.cycle.task = make_task(self.cfg.task, self.cfg.airframe, sup.new_position_loop(), sup.home_z,
+                                   yaw_step_limit(self.cfg))
 
     def create_pre_task(self, p0: Vec3, yaw: float | None) -> None:
         """In the air at the start: hold ``p0`` [m] NED at ``yaw`` [rad] until the task starts (``_engage_and_fly``)."""

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from offboard.config.fly import ZENOH_OUTPUTS, FlyConfig
-from offboard.flight.assembly import CycleAssembly
+from offboard.flight.assembly import CycleAssembly, yaw_step_limit
 from offboard.flight.cycle import ControlCycle, Failsafe
 from offboard.flight.inflight import InFlightParams
 from offboard.flight.outcome import EXIT_CODES, RunEnd
@@ -538,7 +538,8 @@ class FlightSupervisor:
         if why is not None:
             raise VehicleError(why)
         self.cycle = self.make_cycle(pers)
-        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z)
+        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z,
+                                    yaw_step_limit(self.cfg))
 
     @property
     def on_ground(self) -> bool:

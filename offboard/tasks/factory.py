@@ -70,9 +70,10 @@ def ground_refusal(kind: str, on_ground: bool) -> str | None:
     return None
 
 
-def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
-              home_z: float) -> HoverTask | SlideTask | LandTask | StepTask | IdentifyTask | VerifyTask:
-    """The task ``task.kind`` around ``loop``; ``home_z`` [m] is home's NED z (the ground the task knows)."""
+def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop, home_z: float, yaw_limit: float | None = None,
+              ) -> HoverTask | SlideTask | LandTask | StepTask | IdentifyTask | VerifyTask:
+    """The task ``task.kind`` around ``loop``; ``home_z`` [m] is home's NED z (the ground the task knows);
+    ``yaw_limit`` [rad]: the largest yaw step the verify task may fly (None: its configured amplitude)."""
 
     def hover() -> HoverTask:
         return HoverTask(loop, home_z, task.altitude, task.target, task.yaw, None, task.climb_speed,
@@ -87,7 +88,7 @@ def make_task(task: TaskConfig, airframe: Airframe, loop: PositionLoop,
     if task.kind == "verify":  # η* and z_ρ steps in a hover (offboard verify)
         from offboard.tasks.verify import VerifyTask
 
-        return VerifyTask(hover(), task.verify)
+        return VerifyTask(hover(), task.verify, yaw_limit)
     if task.kind == "identify":  # rate steps in a hover (offboard identify)
         from offboard.tasks.identify import IdentifyTask
 

@@ -23,7 +23,11 @@ seconds a slow desired body needs to settle (N = 3 I: about 3 s) would drift the
 step is the offset's jump, and the loop keeps the vehicle near its hover point.
 
 Sizing: the roll/pitch amplitude is ``tilt_fraction`` of the flight's tilt limit (the loop's ``max_tilt``, i.e.
-``--max-tilt`` when lower), at most ``amplitude``; yaw's is ``amplitude[2]``. Δz is the smallest of
+``--max-tilt`` when lower), at most ``amplitude``; yaw's is ``amplitude[2]``, at most ``yaw_limit`` when the
+flight gives one (the outputs through the vehicle's mixer: the step whose onset torque, with the motor lead's
+kick, is 0.8 of the rotors' yaw authority at hover; :func:`offboard.flight.assembly.yaw_step_limit`), so that the
+rotors' drag torque does not clip the step's onset, which the fit's linear loop would read as another body.
+Δz is the smallest of
 ``thrust_fraction`` · m g, half the thrust margin above and below the hover thrust, and the Δz whose steady climb
 rate Δz · τ_T / m covers ``max_travel`` over one window (τ_T = m_d / k̄_T, read from the loop's feed-forward
 m k̄_T / m_d).
@@ -240,14 +244,15 @@ class VerifyTask:
     name = "verify"
     hover_figures = False
 
-    def __init__(self, hover: HoverTask, params: VerifyParams | None = None) -> None:
+    def __init__(self, hover: HoverTask, params: VerifyParams | None = None, yaw_limit: float | None = None) -> None:
         self.hover = hover
         self.loop = hover.loop
         self.p = params or VerifyParams()
         lp = self.loop
         tilt = lp.gains.max_tilt
         a = self.p.amplitude
-        self.amplitudes: Vec3 = (min(a[0], self.p.tilt_fraction * tilt), min(a[1], self.p.tilt_fraction * tilt), a[2])
+        yaw = a[2] if yaw_limit is None or not yaw_limit > 0.0 else min(a[2], yaw_limit)
+        self.amplitudes: Vec3 = (min(a[0], self.p.tilt_fraction * tilt), min(a[1], self.p.tilt_fraction * tilt), yaw)
         self.tau_t = lp.mass / lp.ff if lp.ff > 0.0 else math.inf  # m_d / k̄_T [s]
         self.thrust_len = min(max(self.p.thrust_window * self.tau_t, 0.5), 6.0) if math.isfinite(self.tau_t) else 6.0
         self.dz = thrust_step(lp.mass, lp.gravity, lp.max_thrust, self.tau_t, self.thrust_len, self.p)

@@ -79,7 +79,9 @@ def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindo
     T = _period(record, windows)
     if not (math.isfinite(T) and T > 0.0):
         return None
-    h = T / 4.0  # the fine grid: θ resolved to a quarter period
+    # the fine grid: θ resolved to a sixteenth of a period, the held torque's lag integrated on it (a quarter
+    # period read the lead-compensated rotors' yaw 0.5-1 ms late: N̂ of a light yaw body 1-2 % heavy)
+    h = T / 16.0
     pieces = []
     for w in windows:
         s, e = w.rows
@@ -156,8 +158,8 @@ def rotation_timing(record: FlightRecord, axis: str, windows: Sequence[StepWindo
     _, th0, lag0 = best
     lags = sorted({lag0, *(x for x in np.geomspace(max(lag0, 0.002) / 1.6, max(lag0, 0.002) * 1.6, 7)
                            if lag0 > 0.0), *([0.0, 0.0015] if lag0 == 0.0 else [])})
-    for lag in lags:  # fine: θ every quarter period around the coarse best
-        for th in np.arange(max(th0 - 8 * h, 0.0), th0 + 8.5 * h, h):
+    for lag in lags:  # fine: θ every sixteenth of a period around the coarse best (± 2 periods)
+        for th in np.arange(max(th0 - 32 * h, 0.0), th0 + 32.5 * h, h):
             c = cost(float(th), float(lag))[0]
             if c < best[0]:
                 best = (c, float(th), float(lag))
