@@ -50,9 +50,13 @@ def table(v: Verification) -> str:
             law = lp.get("law_ratio") or {}
             gain = (f", realised/asked acceleration {g:.3f} (N ratio x it {next(iter(law.values())):.3f})"
                     if g is not None and law else "")
+            ld = lp.get("lead")
+            lead = (f" after the motor lead ({ld['bandwidth_rad_s']:.0f} rad/s on rotors of "
+                    f"{1e3 * ld['time_constant_s']:.0f} ms, modelled)" if ld else "")
             lines.append(f"  loop {a}: period {1e3 * lp['period_s']:.1f} ms, dead time "
                          f"{1e3 * lp['dead_time_s']:.1f} ms, lag {1e3 * lp['lag_s']:.1f} ms (delay "
-                         f"{1e3 * lp['delay_s']:.1f} ms){gain}; the continuous fit (delay left in the body): {flown}")
+                         f"{1e3 * lp['delay_s']:.1f} ms){lead}{gain}; the continuous fit (delay left in the body): "
+                         f"{flown}")
     lines.extend(f"  note: {n}" for n in v.notes)
     if v.exit_code != EXIT_REFUSED:
         verdict = "every ratio within" if v.exit_code == 0 else "a ratio outside"

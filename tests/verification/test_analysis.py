@@ -150,6 +150,7 @@ def test_the_motor_lead_is_a_known_block_of_the_loop():
         assert v.loop[a]["dead_time_s"] + v.loop[a]["lag_s"] <= 0.002, a
         assert got[f"N_{a}"] == pytest.approx(1.0, abs=0.01), a
         assert got[f"K_R_{a}"] == pytest.approx(1.0, abs=0.01), a
+    assert "after the motor lead (75 rad/s on rotors of 20 ms, modelled)" in table(v)
     without = {q.name: q.ratio for q in verify(rec, light, M, PLANT).quantities}
     assert without["N_yaw"] > 1.015, without
 
