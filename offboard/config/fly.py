@@ -265,9 +265,10 @@ class FlyOptions:
         ``--output actuator|torque|motors``: bandwidth [rad/s] of the impulse-conserving motor-lag lead
         (offboard/motor_lead.py) between the law and the mixer; None: off. At least 1 / (2 T_m).
     link_silence : float
-        Least local time [s] without ATTITUDE that counts as a lost link, in [0, 2]; 0 (default): the staleness
-        limit, max(50 ms, 3 loop periods). Raise it only against an emulator in lockstep on a shared machine,
-        whose telemetry pauses whenever its process is descheduled.
+        Least local time [s] without ATTITUDE (and on the Zenoh outputs without PX4's ``vehicle_angular_velocity``)
+        that counts as a lost link, in [0, 2]; 0 (default): the staleness limit, max(50 ms, 3 loop periods). Raise
+        it only against an emulator in lockstep on a shared machine, whose telemetry pauses whenever its process is
+        descheduled.
     lockstep : bool
         Answer every ATTITUDE from the first: where no setpoint goes out (before streaming, after a failsafe,
         while leaving) a no-op SET_ATTITUDE_TARGET (every field ignored) stamped with it, so that a lockstep
@@ -560,7 +561,8 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
                    help="--output actuator|torque|motors: impulse-conserving motor-lag lead of this bandwidth "
                         "[rad/s] (default off)")
     f.add_argument("--link-silence", type=float, default=None, metavar="S",
-                   help="least local time [s] without ATTITUDE that is a lost link (default: the staleness limit; "
+                   help="least local time [s] without ATTITUDE (and, on --output torque|motors, without PX4's "
+                        "vehicle_angular_velocity over Zenoh) that is a lost link (default: the staleness limit; "
                         "raise it only for an emulator in lockstep on a shared machine)")
     f.add_argument("--lockstep", action="store_true", default=None,
                    help="answer every ATTITUDE (a no-op setpoint where none goes out), for python -m sim "

@@ -406,7 +406,8 @@ class FlightSupervisor:
         suffix = "" if self.backend.capabilities.name == "mavlink" else f"-{self.backend.capabilities.name}"
         try:
             if o.output in ZENOH_OUTPUTS:  # the router first: a PX4 retrying every 5 s finds it as early as it can
-                self.zenoh = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, max(ZENOH_STALE_S, self.state.limit(ATTITUDE)))
+                self.zenoh = Px4Zenoh(o.output, o.zenoh, o.zenoh_mode, max(ZENOH_STALE_S, self.state.limit(ATTITUDE)),
+                                      o.link_silence)
                 await self.zenoh.start()
             await self.backend.open(RateTap(self, self.stream_rates, lambda: self.backend.waits.now()))
             if o.truth:

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import collections
 import os
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -108,14 +109,21 @@ class Px4Zenoh:
         ``"router"`` or ``"client"``.
     stale_after : float
         Staleness limit [s of vehicle time] of PX4's ``vehicle_angular_velocity``.
+    silence_floor : float
+        Least local time [s] without a ``vehicle_angular_velocity`` sample that may count as stale too (the app's
+        ``--link-silence``; 0: none, the default). Against an emulator in lockstep on a shared machine the vehicle
+        clock runs several times faster than local time while Zenoh's delivery threads may be descheduled: 0.25 s
+        of vehicle time is then about 40 ms of local time (one such stall failed a healthy lockstep flight).
     """
 
-    def __init__(self, kind: str, endpoint: str, mode: str, stale_after: float) -> None:
+    def __init__(self, kind: str, endpoint: str, mode: str, stale_after: float, silence_floor: float = 0.0) -> None:
         if kind not in INPUTS:
             raise ValueError(f"unknown Zenoh output {kind!r}")
         self.kind = kind
         self.config = ZenohSessionConfig(mode, endpoint)  # type: ignore[arg-type]
         self.stale_after = float(stale_after)
+        self.silence_floor = float(silence_floor)
+        self._rate_local: float | None = None  # local monotonic time [s] of the newest vehicle_angular_velocity
         self.graph = Px4ZenohGraph()
         self.session: ZenohSession | None = None
         self._pubs: dict[str, tuple[ZenohPublisher, cdr.Layout]] = {}
@@ -231,6 +239,7 @@ class Px4Zenoh:
         t = sample.values["timestamp_sample"] * 1e-6
         if self.last_rate_t is None or t > self.last_rate_t:
             self.last_rate_t = t
+            self._rate_local = time.monotonic()
         self.rate_samples += 1
 
     def _on_echo(self, sample: Px4Sample) -> None:
@@ -262,8 +271,9 @@ class Px4Zenoh:
         px4 = self.graph.px4
         if self._node is not None and (px4 is None or px4.node is None or px4.node.name != self._node):
             return "PX4's Zenoh session is gone (its liveliness token was withdrawn): no setpoint reaches it"
-        last = self.last_rate_t
-        if last is not None and t - last > self.stale_after:
+        last, local = self.last_rate_t, self._rate_local
+        silent = self.silence_floor <= 0.0 or local is None or time.monotonic() - local >= self.silence_floor
+        if last is not None and t - last > self.stale_after and silent:
             return (f"no {HEALTH_TOPIC} from PX4 over Zenoh for {t - last:.3f} s (limit {self.stale_after:.3f} s): "
                     "the router stopped forwarding, or PX4's session is gone")
         echo, sent = self.last_echo_t, self._last_sent_t

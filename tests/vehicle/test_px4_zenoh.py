@@ -49,6 +49,22 @@ def test_the_recorded_px4_is_complete_for_both_outputs_and_its_gid_is_its_node_n
     assert s.attachment is not None and s.attachment.gid == z._px4_gid
 
 
+def test_a_local_silence_floor_keeps_a_delivery_stall_of_a_fast_clock_from_being_a_fault(monkeypatch):
+    """With ``silence_floor`` (``--link-silence``, an emulator in lockstep), the vehicle clock running ahead of
+    Zenoh's delivery is not a fault until the flow has also been silent that long in local time."""
+    z = bound()
+    z.silence_floor = 0.5
+    now = [100.0]
+    monkeypatch.setattr("offboard.vehicle.px4_zenoh.time.monotonic", lambda: now[0])
+    z._on_rates(sample("vehicle_angular_velocity", 0))
+    t = z.last_rate_t
+    assert t is not None
+    now[0] += 0.05  # 0.3 s of vehicle time in 50 ms of local time (a clock 6x faster than real time)
+    assert z.fault(t + 0.3, True) is None
+    now[0] += 0.45  # silent 0.5 s of local time too
+    assert "no vehicle_angular_velocity from PX4 over Zenoh for 2.000 s" in z.fault(t + 2.0, True)
+
+
 def test_a_stale_flow_and_a_withdrawn_node_token_are_faults():
     z = bound()
     s = sample("vehicle_angular_velocity", 0)
