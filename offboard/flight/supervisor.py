@@ -539,8 +539,11 @@ class FlightSupervisor:
         if why is not None:
             raise VehicleError(why)
         self.cycle = self.make_cycle(pers)
-        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z,
-                                    yaw_step_limit(self.cfg))
+        yaw_limit = yaw_step_limit(self.cfg)
+        self.cycle.task = make_task(self.cfg.task, self.cfg.airframe, self.new_position_loop(), self.home_z, yaw_limit)
+        if self.cfg.task.kind == "verify" and yaw_limit is not None and yaw_limit < self.cfg.task.verify.amplitude[2]:
+            self.say(f"verify: yaw steps of {yaw_limit:.3f} rad, not {self.cfg.task.verify.amplitude[2]:g}: the "
+                     "rotors' yaw authority at hover (a clipped step onset would read as another body)")
 
     @property
     def on_ground(self) -> bool:
