@@ -22,19 +22,26 @@ def law_windows(a0: float, a1: float, timing: LoopTiming, levels: list[float], r
                 noise: float = 0.0, bias: float = 0.0, length: float = 3.0) -> list[Window]:
     """η windows of the law u_k = −a₁ η̇_k − a₀ (η_k − η*_k − β), evaluated once per cycle on the state then,
     held, acting on η̈ from θ after the cycle through the lag T_l: simulated exactly on sub-steps (expm of the
-    plant with the lag, the input constant on each), sampled at the cycles, white noise added."""
+    plant with the lag, the input constant on each), sampled at the cycles, white noise added. With
+    ``timing.lead`` the law's output goes through the app's own MotorLagCompensator (c_k, held) and then the
+    rotors' lag T_m, ahead of θ and T_l."""
     h = T / SUB
     lag = timing.lag
-    a = np.zeros((4, 4))  # (η, η̇, w, u) with u constant over a sub-step
+    tm = timing.lead.time_constant if timing.lead is not None else 0.0
+    a = np.zeros((5, 5))  # (η, η̇, w, v, u), u constant over a sub-step: v the rotors' lag, w the lag T_l
     a[0, 1] = 1.0
+    src = 4  # the stage the next one is driven by: the held input, then v, then w
+    if tm > 0.0:
+        a[3, 3], a[3, src] = -1.0 / tm, 1.0 / tm
+        src = 3
     if lag > 0.0:
-        a[1, 2] = 1.0
-        a[2, 2], a[2, 3] = -1.0 / lag, 1.0 / lag
-    else:
-        a[1, 3] = 1.0
+        a[2, 2], a[2, src] = -1.0 / lag, 1.0 / lag
+        src = 2
+    a[1, src] = 1.0
     step = expm(a * h)
     d = round(timing.dead_time / h)
-    x = np.zeros(3)
+    lead = MotorLagCompensator(timing.lead) if timing.lead is not None else None
+    x = np.zeros(4)
     queue = [0.0] * d  # the input of each sub-step to come, d sub-steps late
     n = round(length / T)
     eta_sp = [0.0] * n + [lv for lv in levels for _ in range(n)]  # a settled hold, then the windows
@@ -42,9 +49,12 @@ def law_windows(a0: float, a1: float, timing: LoopTiming, levels: list[float], r
     for i, level in enumerate(eta_sp):
         rows.append((i * T, x[0], level))  # the cycle's state and the η* the law applies to it
         u = -a1 * x[1] - a0 * (x[0] - level - bias)
+        if lead is not None:  # committed as given: no saturation here
+            u = lead.step(i * T, (u, 0.0, 0.0)).torque[0]
+            lead.commit((u, 0.0, 0.0))
         queue.extend([u] * SUB)
         for _ in range(SUB):
-            x = (step @ np.r_[x, queue.pop(0)])[:3]
+            x = (step @ np.r_[x, queue.pop(0)])[:4]
     arr = np.array(rows)
     out = []
     for k in range(len(levels)):
@@ -122,51 +132,13 @@ def test_rotation_in_the_loop_unbiased_and_its_interval_covers():
 LEAD = MotorLeadParams(0.02, 100.0, max_deficit=1e3)  # the rotors' 20 ms, the lead as flown; no clamp reached
 
 
-def lead_windows(a0: float, a1: float, timing: LoopTiming, levels: list[float], length: float = 2.0) -> list[Window]:
-    """η windows of the law u_k = −a₁ η̇_k − a₀ (η_k − η*_k) put through the app's own MotorLagCompensator (c_k,
-    held), then θ, the rotors' lag T_m and the lag T_l, on the plant η̈: simulated exactly on sub-steps."""
-    assert timing.lead is not None
-    h = T / SUB
-    tm, lag = timing.lead.time_constant, timing.lag
-    a = np.zeros((5, 5))  # (η, η̇, w, v, c): v' = (c − v)/T_m, w' = (v − w)/T_l, η̈ = w (v without a lag)
-    a[0, 1] = 1.0
-    a[3, 3], a[3, 4] = -1.0 / tm, 1.0 / tm
-    if lag > 0.0:
-        a[1, 2] = 1.0
-        a[2, 2], a[2, 3] = -1.0 / lag, 1.0 / lag
-    else:
-        a[1, 3] = 1.0
-    step = expm(a * h)
-    d = round(timing.dead_time / h)
-    lead = MotorLagCompensator(timing.lead)
-    x = np.zeros(4)
-    queue = [0.0] * d
-    n = round(length / T)
-    eta_sp = [0.0] * n + [lv for lv in levels for _ in range(n)]
-    rows = []
-    for i, level in enumerate(eta_sp):
-        rows.append((i * T, x[0], level))
-        u = -a1 * x[1] - a0 * (x[0] - level)
-        c = lead.step(i * T, (u, 0.0, 0.0)).torque[0]
-        lead.commit((c, 0.0, 0.0))
-        queue.extend([c] * SUB)
-        for _ in range(SUB):
-            x = (step @ np.r_[x, queue.pop(0)])[:4]
-    arr = np.array(rows)
-    out = []
-    for k in range(len(levels)):
-        sl = slice((k + 1) * n - 1, (k + 2) * n)
-        out.append(Window(f"verify_yaw_{k + 1}", arr[sl, 0], arr[sl, 1], arr[sl, 2].reshape(-1, 1)))
-    return out
-
-
 @pytest.mark.parametrize(("theta", "lag"), [(0.0, 0.0), (0.006, 0.0029), (0.001, 0.0)])
 def test_the_loop_with_the_motor_lead_equals_the_app_lead_sub_stepped(theta, lag):
     """With ``lead`` the held value is the app's MotorLagCompensator output and the rotors' lag comes first:
     SampledLoop's step response equals the sub-stepped simulation through the app's own lead to 1e-9 rad."""
     timing = LoopTiming(T, theta, lag, LEAD)
     a0, a1 = 4.0 / 0.3, 4.0 / 0.3
-    (w,) = lead_windows(a0, a1, timing, [0.1], length=1.0)
+    (w,) = law_windows(a0, a1, timing, [0.1], np.random.default_rng(0), length=1.0)
     loop = SampledLoop(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0]), np.array([a0, a1]), timing)
     k = w.t.size
     y = loop.forced(a0 * w.inputs[:, 0], k) + loop.free(loop.initial(np.zeros(2), a0 * w.inputs[0, 0]), k)
@@ -179,7 +151,7 @@ def test_the_lead_in_the_model_recovers_the_body_that_a_dead_time_and_lag_misrea
     of lag (what the timing fit read in flight) is biased by more than 1 %."""
     timing = LoopTiming(T, 0.0, 0.0, LEAD)
     a0, a1 = 4.0 / 0.3, 4.0 / 0.3
-    ws = lead_windows(a0, a1, timing, LEVELS)
+    ws = law_windows(a0, a1, timing, LEVELS, np.random.default_rng(0), length=2.0)
     f = fit_rotation(ws, (4.0, 4.0), timing=timing)
     assert f.a0 == pytest.approx(a0, rel=1e-4)
     assert f.a1 == pytest.approx(a1, rel=1e-4)
