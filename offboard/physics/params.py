@@ -40,8 +40,25 @@ def _positive(name: str, value: float, unit: str) -> float:
     return v
 
 
+def _only_numbers(name: str, value: object, what: str) -> None:
+    """Refuse booleans and strings anywhere in ``value`` (numpy would read ``true`` as 1.0 and ``"2"`` as 2.0): a
+    TOML ``drag = [0.5, true, 0.5]`` or ``["0.5", ...]`` is a mistake to name, not a number to use."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, np.ndarray):
+            if v.dtype.kind not in "iuf":
+                raise ParameterError(f"{name} must be {what}, got {value!r}")
+        elif isinstance(v, bool | np.bool_ | str | bytes):
+            raise ParameterError(f"{name} must be {what}, got {value!r}")
+        elif isinstance(v, list | tuple):
+            stack.extend(v)
+
+
 def as_vector3(name: str, value: Sequence[float] | float) -> Vec3:
-    """Three finite floats from a sequence of 3 numbers; raises :class:`ParameterError` otherwise."""
+    """Three finite floats from a sequence of 3 numbers; raises :class:`ParameterError` otherwise (booleans and
+    strings included)."""
+    _only_numbers(name, value, "3 numbers")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -54,7 +71,9 @@ def as_vector3(name: str, value: Sequence[float] | float) -> Vec3:
 
 
 def as_matrix3(name: str, value: Sequence[float] | Sequence[Sequence[float]] | float) -> Mat3:
-    """A 3×3 matrix from a scalar (times identity), 3 numbers (diagonal), 9 numbers or a 3×3 sequence."""
+    """A 3×3 matrix from a scalar (times identity), 3 numbers (diagonal), 9 numbers or a 3×3 sequence (of numbers:
+    booleans and strings are refused)."""
+    _only_numbers(name, value, "a number, 3 numbers, 9 numbers or a 3x3 matrix")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

@@ -130,6 +130,7 @@ def write_rate_gains(path: str | Path, gains: RateGains) -> tuple[float, float, 
     OSError, tomllib.TOMLDecodeError
         When the file cannot be read, parsed or written.
     """
+    import contextlib
     import os
 
     from offboard.identification.identify import _check_vehicle_text, with_entry
@@ -147,6 +148,11 @@ def write_rate_gains(path: str | Path, gains: RateGains) -> tuple[float, float, 
                           "offboard verify --write-rate-gains")
     _check_vehicle_text(p, new_text, key)
     tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(new_text, encoding="utf-8")
-    os.replace(tmp, p)
+    try:
+        tmp.write_text(new_text, encoding="utf-8")
+        os.replace(tmp, p)
+    except OSError:
+        with contextlib.suppress(OSError):  # a full disk or a read-only folder: no half-written file left beside it
+            tmp.unlink(missing_ok=True)
+        raise
     return gains.calibrated

@@ -6,7 +6,14 @@ import math
 
 import pytest
 
-from offboard.physics.params import DesiredPhysics, ParameterError, VehicleParams, as_matrix3, check_compatible
+from offboard.physics.params import (
+    DesiredPhysics,
+    ParameterError,
+    VehicleParams,
+    as_matrix3,
+    as_vector3,
+    check_compatible,
+)
 
 GOOD = {"mass": 0.5, "inertia": (1, 1, 1), "stiffness": (5.5, 5.5, 5.5), "damping_thrust": 10.0,
         "damping_rot": (50, 50, 50), "attitude": (0.0, -0.15, 0.0)}
@@ -68,3 +75,14 @@ def test_matrix_forms():
     assert as_matrix3("x", list(range(9)))[1] == (3.0, 4.0, 5.0)
     with pytest.raises(ParameterError, match="3x3"):
         as_matrix3("x", [[1, 2], [3, 4]])
+
+
+@pytest.mark.parametrize("value", [(0.5, True, 0.5), ["0.5", "0.5", "0.5"], (1.0, (2.0, False), 3.0)])
+def test_booleans_and_strings_are_not_numbers(value):
+    """numpy reads True as 1.0 and "0.5" as 0.5: a vector or matrix with either is refused, naming the field."""
+    with pytest.raises(ParameterError, match=r"body\.drag must be 3 numbers"):
+        as_vector3("body.drag", value)
+    with pytest.raises(ParameterError, match=r"body\.inertia must be a number"):
+        as_matrix3("body.inertia", value)
+    with pytest.raises(ParameterError, match="x must be a number"):
+        as_matrix3("x", True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import tomllib
 from pathlib import Path
@@ -73,3 +74,18 @@ def test_gains_that_cannot_be_written_are_refused_and_the_file_is_untouched(tmp_
     with pytest.raises(ValueError, match=needle):
         write_rate_gains(vehicle, gains)
     assert vehicle.read_text() == text
+
+
+def test_a_write_that_fails_leaves_the_file_as_it_was_and_no_temporary_beside_it(tmp_path, monkeypatch):
+    vehicle = tmp_path / "v.toml"
+    shutil.copy(ROOT / "config/vehicles/quad_x_ideal.toml", vehicle)
+    text = vehicle.read_text()
+
+    def full_disk(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        write_rate_gains(vehicle, rate_gains(_loop(1.01, 0.99, 1.003), (1.0, 1.0, 0.932), "px4"))
+    assert vehicle.read_text() == text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.toml"]
