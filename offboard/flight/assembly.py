@@ -25,7 +25,6 @@ from offboard.vehicle.personality import Personality
 __all__ = ["CycleAssembly"]
 
 
-
 YAW_STEP_AUTHORITY = 0.8
 """Fraction of the rotors' yaw torque at hover a verify yaw step's onset may ask for (:func:`yaw_step_limit`)."""
 
@@ -66,6 +65,7 @@ def motor_lead_params(cfg: FlyConfig) -> MotorLeadParams | None:
     if o.output not in ("actuator", *ZENOH_OUTPUTS) or o.motor_lead is None:
         return None
     return MotorLeadParams(cfg.airframe.motor_time_constant, o.motor_lead)
+
 
 class CycleAssembly:
     """The parts of a flight's control cycle (see the module docstring).

@@ -83,10 +83,15 @@ class MotorLeadParams:
                 f"motor lead bandwidth {self.bandwidth} rad/s is slower than the motors (T_m = {self.time_constant}"
                 f" s): it must be at least 1 / (2 T_m) = {0.5 / self.time_constant:.1f} rad/s, or set T_m = 0")
 
+    def bandwidth_at(self, h: float) -> float:
+        """The bandwidth [rad/s] in effect at a loop period ``h`` [s] (0: the first step): ω_c, reduced to 0.3 / h
+        when the loop is slower (module docstring)."""
+        return self.bandwidth if h == 0.0 else min(self.bandwidth, _MAX_OMEGA_H / h)
+
     def gains(self, h: float) -> tuple[float, float]:
         """(g, k) of the lead for a loop period ``h`` [s] (0: the first step): g = 2 ω T_m − 1 (at least 0) and
-        k = ω² T_m [1/s] with ω = ω_c, reduced to 0.3 / h when the loop is slower (module docstring)."""
-        wc = self.bandwidth if h == 0.0 else min(self.bandwidth, _MAX_OMEGA_H / h)
+        k = ω² T_m [1/s] with ω = :meth:`bandwidth_at` h."""
+        wc = self.bandwidth_at(h)
         return max(0.0, 2.0 * wc * self.time_constant - 1.0), wc * wc * self.time_constant
 
 

@@ -300,7 +300,7 @@ def _rotation(res: Verification, axis: str, i: int, record: FlightRecord, steps:
                       "delay_s": timing.delay, "measured": measured is not None,
                       # the motor lead and the rotors' lag, a known block of the loop (None: no lead)
                       "lead": ({"time_constant_s": timing.lead.time_constant,
-                                "bandwidth_rad_s": min(timing.lead.bandwidth, 0.3 / timing.period)}
+                                "bandwidth_rad_s": timing.lead.bandwidth_at(timing.period)}
                                if timing.lead is not None else None),
                       "gain": measured.gain if measured is not None else None,
                       "r_squared": measured.r_squared if measured is not None else None,
