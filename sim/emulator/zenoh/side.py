@@ -303,8 +303,16 @@ class ZenohSide:
 
     # ------------------------------------------------------------------ inputs
     def _received(self, name: str, sample: Any) -> None:
-        """On a Zenoh thread: queue the sample for the loop."""
+        """On a Zenoh thread: queue the sample for the loop, and wake the loop for it.
+
+        In lockstep only an answer (:data:`_ANSWERS`) wakes the loop: simulated time is stopped until one comes,
+        so what arrives before it (the cycle's thrust, its offboard_control_mode) is handled in the same drain, in
+        arrival order and at the same simulated time as if each had woken the loop itself; and what comes after
+        an answer is held to the next wait anyway. Each wake of a sleeping loop costs about 100 µs of CPU here
+        (docs/cpu.md), three a control cycle before this. Outside lockstep every sample wakes the loop."""
         self._inbox.append((name, sample.payload.to_bytes()))
+        if self.lockstep and name not in _ANSWERS:
+            return  # handled before the next step (Runner drains every side) or with the answer that follows
         loop = self._loop
         if loop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):  # the loop closed meanwhile (shutting down)
