@@ -279,7 +279,12 @@ class Px4Zenoh:
         echo, sent = self.last_echo_t, self._last_sent_t
         if in_offboard and echo is not None and sent is not None:
             self.echo_age_max = max(self.echo_age_max, sent - echo)
-        if in_offboard and echo is not None and sent is not None and sent - echo > self.stale_after:
+        # The echo is judged missing only while PX4's rates, over the same session, arrive stamped more than the
+        # limit past it: PX4 was heard publishing all along, so the app's own receive path is not what stopped (a
+        # Zenoh delivery thread descheduled for 40 ms holds back both flows alike; in lockstep that is 0.25 s of a
+        # clock running 6x). A stall of both flows is the rates' rule above.
+        heard_past = last is not None and echo is not None and last - echo > self.stale_after
+        if in_offboard and echo is not None and sent is not None and sent - echo > self.stale_after and heard_past:
             heard = self._echo_heard
             if heard is not None and t - heard < ECHO_STILL_HEARD_S:
                 # echoes still arrive, of old setpoints: the link to PX4 queues (BLOCK congestion control backs up

@@ -104,6 +104,23 @@ def test_the_echo_of_the_apps_setpoints_is_the_round_trip_only_in_offboard():
     assert z.fault(t0 + 0.3, False) is None  # outside OFFBOARD PX4 runs its own torque setpoint
 
 
+def test_a_missing_echo_is_a_fault_only_while_px4s_rates_arrive_past_it():
+    """Echoes missing while the rates are nearly as late (the app's Zenoh delivery held back, both flows alike) is
+    not the router dropping the app's setpoints; once rates stamped more than the limit past the last echo have
+    arrived, it is."""
+    z = bound()
+    t0, now = 100.0, 100.3
+    z._sent_stamps.append(round(t0 * 1e6))
+    z._on_echo(sample("vehicle_torque_setpoint", 0, px4_time=t0 + 0.003, timestamp_sample=round(t0 * 1e6)))
+    z._last_sent_t = now  # sent since, none echoed
+    z._on_rates(sample("vehicle_angular_velocity", 0, timestamp_sample=round((t0 + 0.1) * 1e6)))
+    assert z.fault(now, True) is None  # the rates 0.2 s old (within the limit), the last 0.1 s past the echo
+    z._on_rates(sample("vehicle_angular_velocity", 0, timestamp_sample=round((t0 + LIMIT - 0.01) * 1e6)))
+    assert z.fault(now, True) is None  # rates past the echo, but not by the limit yet
+    z._on_rates(sample("vehicle_angular_velocity", 0, timestamp_sample=round((t0 + LIMIT + 0.004) * 1e6)))
+    assert "PX4 has taken none of the app's torque setpoints for 0.300 s" in z.fault(now, True)
+
+
 def test_the_echo_gap_says_whether_px4_echoes_every_setpoint():
     z = bound()
     for k in range(3):
