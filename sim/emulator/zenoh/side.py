@@ -309,7 +309,8 @@ class ZenohSide:
         so what arrives before it (the cycle's thrust, its offboard_control_mode) is handled in the same drain, in
         arrival order and at the same simulated time as if each had woken the loop itself; and what comes after
         an answer is held to the next wait anyway. Each wake of a sleeping loop costs about 100 µs of CPU here
-        (docs/cpu.md), three a control cycle before this. Outside lockstep every sample wakes the loop."""
+        (docs/cpu.md): two a control cycle before this (thrust, torque), and the offboard_control_mode's.
+        Outside lockstep every sample wakes the loop."""
         self._inbox.append((name, sample.payload.to_bytes()))
         if self.lockstep and name not in _ANSWERS:
             return  # handled before the next step (Runner drains every side) or with the answer that follows
