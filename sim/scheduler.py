@@ -23,7 +23,7 @@ Only the pacing and the lockstep timeout read the wall clock; nothing here draws
 from __future__ import annotations
 
 import math
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from dataclasses import dataclass
 
 __all__ = ["DEFAULT_CLIENT_DELAY", "LockstepStats", "Scheduler"]
@@ -82,7 +82,9 @@ class Scheduler:
         # ATTITUDE stamp [ms] -> (simulated delivery time [s], held: simulated time waits for its answer)
         self._sent: OrderedDict[int, tuple[float, bool]] = OrderedDict()
         self._held = 0  # entries of _sent with held = True
-        self._answered: deque[int] = deque(maxlen=_RECENT)  # stamps answered (a client answers a stamp once)
+        # the last _RECENT stamps answered (a client answers a stamp once), oldest first: an ordered set, so the
+        # look-up for every ATTITUDE sent is O(1) (a deque's was a scan of 1024 stamps: 13 µs each, measured)
+        self._answered: OrderedDict[int, None] = OrderedDict()
         self._wait_start: float | None = None  # wall time [s] the current wait began
 
     # ------------------------------------------------------------------ pacing
@@ -159,7 +161,9 @@ class Scheduler:
         while self._sent:  # this one and every older one are answered (or skipped by the client)
             k, (_, held) = self._sent.popitem(last=False)
             self._held -= held
-            self._answered.append(k)
+            self._answered[k] = None
+            if len(self._answered) > _RECENT:
+                self._answered.popitem(last=False)
             if k == tb:
                 break
         if not self.engaged:

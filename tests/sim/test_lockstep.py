@@ -22,7 +22,7 @@ from offboard.link.mavlink import MavlinkConnection, open_mavlink
 from sim.emulator.bench import ROOT
 from sim.emulator.cli import config_from_args
 from sim.emulator.mavlink.protocol import setpoint_stamp
-from sim.scheduler import DEFAULT_CLIENT_DELAY, Scheduler
+from sim.scheduler import _RECENT, DEFAULT_CLIENT_DELAY, Scheduler
 
 WALL = 60.0  # s, generous bound on every wait of the test (a loaded 2-core machine)
 ATT_HZ = 250.0  # ATTITUDE rate on the API link, as the app asks
@@ -279,6 +279,24 @@ def test_scheduler_release_disengages_at_once_and_a_stamped_setpoint_reengages()
     s.attitude_delivered(204, 0.204)
     assert not s.blocked  # free-running
     assert s.answer(204, 0.21, 10.1) is not None and s.engaged  # a client that answers again engages it again
+
+
+def test_an_answered_stamp_sent_again_is_not_waited_for_until_it_is_forgotten():
+    # A client that drops a sample sends the stamp of the last one again: never answered, so never held. The
+    # scheduler remembers the last _RECENT answered stamps (an ordered set), the oldest forgotten first.
+    s = Scheduler(math.inf, 0.004, lockstep=True, engaged=True)
+    s.attitude_delivered(100, 0.1)
+    assert s.answer(100, 0.1, 0.0) is not None and not s.blocked
+    s.attitude_delivered(100, 0.104)  # the answered stamp again: not held
+    assert not s.blocked
+    for tb in range(1000, 1000 + _RECENT):  # _RECENT stamps answered after it: 100 is the oldest, forgotten
+        s.attitude_delivered(tb, tb * 1e-3)
+        assert s.blocked
+        assert s.answer(tb, tb * 1e-3, 0.0) is not None and not s.blocked
+    s.attitude_delivered(1000 + _RECENT - 1, 9.0)  # the newest answered stamp again: still remembered
+    assert not s.blocked
+    s.attitude_delivered(100, 9.0)  # forgotten: a new stamp, held again
+    assert s.blocked
 
 
 def test_the_apps_release_command_is_the_emulators():
