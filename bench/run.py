@@ -74,7 +74,11 @@ def main() -> int:
         module.main(emit)
     wall = ROOT / "out" / "make_test_wall_s"  # written by `make test` (Makefile)
     if wall.exists():
-        emit("make_test_wall_s", float(wall.read_text().split()[0]), "s")
+        text = wall.read_text().splitlines()
+        emit("make_test_wall_s", float(text[0].split()[0]), "s")
+        # which tree that was (tests/suite.py writes it): an in-tree run, a fresh clone, another commit than HEAD
+        print(f"# make_test_wall_s: pytest's wall time of the last make test in {ROOT}, "
+              f"{text[1] if len(text) > 1 else 'commit not recorded'}", flush=True)
     else:
         print("# make_test_wall_s: run `make test` first (it writes out/make_test_wall_s)", flush=True)
     return 0

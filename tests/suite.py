@@ -43,6 +43,20 @@ def _real_time_first() -> None:  # in the wall-time run's child, before it runs 
         os.nice(WALL_TIME_NICE)
 
 
+def _provenance() -> str:
+    """``commit <short hash> [with changes] at <UTC time>``: which tree the suite's wall time is of (make bench
+    says it beside the figure); ``commit unknown`` outside a git checkout."""
+    when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
+                              timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return f"commit unknown at {when}"
+    return f"commit {head}{' with changes' if dirty else ''} at {when}"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tests.suite", description=__doc__.splitlines()[0])
     p.add_argument("--workers", type=int, default=2, help="pytest-xdist workers of the lockstep pool (default 2)")
@@ -69,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - t0
     print(f"\n---- the {MARKER} tests, run beside the pool ({log_path}) ----")
     print(log_path.read_text(), end="")
-    (args.out / "make_test_wall_s").write_text(f"{wall:.0f} s of pytest in the last make test\n")
+    (args.out / "make_test_wall_s").write_text(f"{wall:.0f} s of pytest in the last make test\n{_provenance()}\n")
     print(f"{wall:.1f} s of pytest in all (pool exit {pool}, {MARKER} run exit {side_rc})")
     return pool if pool != 0 else side_rc
 
