@@ -40,6 +40,8 @@ KP = (16.0, 16.0, 4.0)
 KR = tuple(2.0 * math.sqrt(k) for k in KP)
 INERTIAS = (0.3, 1.0, 3.0)
 VEHICLE = "config/vehicles/px4_sih_quad.toml"
+# the emulator's side of the comparison: the same airframe in the world of PX4 main's SIH (its own yaw rate loop)
+EMULATOR_WORLD = ("--real-world", "config/realworld/px4_sih.toml")
 RATIO_BOUND = 0.05  # the torque path's acceptance: N̂ roll and pitch within 5 % of the desired N
 HOVER_BOUND_M = 1.0  # largest distance from the hold point of a GPS-aided SITL hover (as the rates path)
 
@@ -76,7 +78,7 @@ async def fly_real(px4: RealPx4, output: str, extra: list[str], d: Path) -> dict
 async def fly_emulated(output: str, extra: list[str], d: Path, seed: int) -> dict[str, Any]:
     ep = zenoh_endpoint()
     zen = ["--zenoh", ep] if output in ("torque", "motors") else []
-    async with start_vehicle(*ZENOH_PX4, "--vehicle", VEHICLE, "--seed", str(seed), *zen) as emu:
+    async with start_vehicle(*ZENOH_PX4, "--vehicle", VEHICLE, *EMULATOR_WORLD, "--seed", str(seed), *zen) as emu:
         code, summary, err = await fly_subprocess(
             ["--connect", emu.api_url, "--arm", "--output", output, "--vehicle", VEHICLE, *zen, *extra], d,
             timeout=240.0)
@@ -166,7 +168,7 @@ async def _verify(px4: RealPx4 | None, where: str, output: str, n: float, d: Pat
             px4.stop()
     ep = zenoh_endpoint()
     zen = ["--zenoh", ep] if output in ("torque", "motors") else []
-    async with start_vehicle(*ZENOH_PX4, "--vehicle", VEHICLE, "--seed", str(seed), *zen) as emu:
+    async with start_vehicle(*ZENOH_PX4, "--vehicle", VEHICLE, *EMULATOR_WORLD, "--seed", str(seed), *zen) as emu:
         return await verify_flight([emu.api_url, *zen], output, n, d)
 
 

@@ -182,7 +182,12 @@ class RealWorld:
     line on the rate setpoint of ``dead_time − pipeline``: ``pipeline`` [s] is the dead time the least-squares
     fit reads end to end with no delay line at all (the loop's shape: motor lag, PID, sampling; the report
     latency; the client's compute time), measured by ``make realworld`` — so no delay is counted twice
-    (docs/realworld.md).
+    (docs/realworld.md). ``px4_yaw_rate`` (PX4 only; default none): the yaw axis as PX4 main's own rate
+    controller instead, MC_YAWRATE_P, MC_YAWRATE_I, MC_YAWRATE_K, MC_YR_INT_LIM and MC_YAW_TQ_CUTOFF [Hz]
+    (:class:`sim.autopilot.control.PX4YawRate`; ``config/realworld/px4_sih.toml``).
+
+    A file may start from another: ``base = "px4.toml"`` (relative to the file) takes every key of that file,
+    and this file's keys replace them one by one.
     """
 
     name: str = "ideal"
@@ -204,8 +209,20 @@ class RealWorld:
     dead_time: tuple[float, float, float] = (0.0, 0.0, 0.0)
     loop_lag: tuple[float, float, float] | None = None
     pipeline: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    px4_yaw_rate: tuple[float, float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.px4_yaw_rate is not None:
+            v = self.px4_yaw_rate
+            ok = isinstance(v, list | tuple) and len(v) == 5 and all(
+                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+            if not ok or not (0.0 <= v[0] <= 10.0 and 0.0 <= v[1] <= 10.0 and 0.0 < v[2] <= 10.0
+                              and 0.0 <= v[3] <= 10.0 and 0.0 <= v[4] <= 1000.0):
+                raise ValueError("real world px4_yaw_rate must be [MC_YAWRATE_P, MC_YAWRATE_I, MC_YAWRATE_K, "
+                                 "MC_YR_INT_LIM, MC_YAW_TQ_CUTOFF Hz] with P, I, INT_LIM in [0, 10], K in (0, 10] "
+                                 f"and the cutoff in [0, 1000] (0: no filter), e.g. [0.2, 0.1, 1.0, 0.3, 2.0]; "
+                                 f"got {v!r}")
+            object.__setattr__(self, "px4_yaw_rate", tuple(float(x) for x in v))
         for name in ("wander", "fix_noise", "rate_noise", "dead_time", "pipeline"):
             object.__setattr__(self, name, _vec(name, getattr(self, name), 0.0, 10.0))
         object.__setattr__(self, "bandwidth", _vec("bandwidth", self.bandwidth, 0.01, 100.0))
@@ -235,7 +252,7 @@ class RealWorld:
 
 _SECTIONS = {"estimate": ("fix_rate", "wander", "wander_tau", "fix_noise", "fix_tau", "bandwidth", "damping",
                           "attitude_noise", "attitude_tau", "rate_noise", "latency", "accuracy_h", "accuracy_v"),
-             "telemetry": ("jitter",), "rate_loop": ("lag", "dead_time", "loop_lag", "pipeline")}
+             "telemetry": ("jitter",), "rate_loop": ("lag", "dead_time", "loop_lag", "pipeline", "px4_yaw_rate")}
 
 
 def load_real_world(path: str | Path) -> RealWorld:
@@ -247,13 +264,32 @@ def load_real_world(path: str | Path) -> RealWorld:
         Missing file, bad TOML, an unknown section or key, or a value out of range (the message names it).
     """
     p = Path(path)
+    kw = _real_world_keys(p, ())
+    assert {f.name for f in fields(RealWorld)} >= set(kw)
+    try:
+        return RealWorld(**kw)
+    except ValueError as exc:
+        raise ValueError(f"real world file {p}: {exc}") from None
+
+
+def _real_world_keys(p: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
+    """The RealWorld keywords of file ``p``: its ``base`` file's (recursively), replaced key by key by its own."""
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"real world file {p} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"real world file {p} is not valid TOML: {exc}") from None
-    kw: dict[str, Any] = {"name": str(data.pop("name", p.stem))}
+    base = data.pop("base", None)
+    kw: dict[str, Any] = {}
+    if base is not None:
+        if not isinstance(base, str):
+            raise ValueError(f"real world file {p}: base must be a file name (e.g. \"px4.toml\"), got {base!r}")
+        bp = (p.parent / base).resolve()
+        if bp in seen or bp == p.resolve():
+            raise ValueError(f"real world file {p}: base {base!r} starts a cycle of files")
+        kw = _real_world_keys(bp, (*seen, p.resolve()))
+    kw["name"] = str(data.pop("name", p.stem))
     data.pop("description", None)
     for sec, table in data.items():
         if sec not in _SECTIONS or not isinstance(table, dict):
@@ -262,11 +298,7 @@ def load_real_world(path: str | Path) -> RealWorld:
             if k not in _SECTIONS[sec]:
                 raise ValueError(f"real world file {p} [{sec}]: unknown key {k!r}; known: {_SECTIONS[sec]}")
             kw[k] = v
-    assert {f.name for f in fields(RealWorld)} >= set(kw)
-    try:
-        return RealWorld(**kw)
-    except ValueError as exc:
-        raise ValueError(f"real world file {p}: {exc}") from None
+    return kw
 
 
 class _GaussMarkov:

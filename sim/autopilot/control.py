@@ -53,7 +53,7 @@ import numpy as np
 from offboard.config.airframe import Airframe
 from offboard.physics.rotations import Quat, Vec3, quat_from_euler
 
-__all__ = ["AttitudeController", "Mixer", "PositionController", "RateController", "calibrate_fopdt",
+__all__ = ["AttitudeController", "Mixer", "PX4YawRate", "PositionController", "RateController", "calibrate_fopdt",
            "calibrate_rate_gain"]
 
 
@@ -338,6 +338,70 @@ class RateController:
             a1.integ = _clamp(a1.integ + a1.ki * e1 * h, a1.limit)
             a2.integ = _clamp(a2.integ + a2.ki * e2 * h, a2.limit)
         return (a0.kp * e0 + a0.integ, a1.kp * e1 + a1.integ, a2.kp * e2 + a2.integ)
+
+
+class PX4YawRate:
+    """A rate loop whose yaw axis is PX4 main's own mc_rate_control, the other two axes those of ``base``.
+
+    Yaw is PX4's ``RateControl::update`` in the allocator's normalised units: u = K (P e + ∫ K I e dt) with
+    e = ψ̇* − ψ̇ [rad/s], the integrator updated after the output with PX4's factor 1 − (e / 400°/s)² and clamped
+    to ±MC_YR_INT_LIM; then ``MulticopterRateControl``'s yaw-torque low-pass (an AlphaFilter at
+    MC_YAW_TQ_CUTOFF); returned in N m through the mixer's torque per normalised yaw unit (the allocator's scale,
+    ``Mixer.unit_yaw``). A loop calibrated to a yaw *lag* (:class:`RateController`) buys the filter's delay with
+    less gain: on PX4's SIH quad it realised 0.79 of the yaw acceleration the app asked, where the real PX4
+    realised 0.99 (docs/verify.md). Roll and pitch stay ``base``'s: calibrated, they already match the real
+    PX4's there (0.78–0.85 against 0.80).
+
+    Parameters
+    ----------
+    base : RateController
+        The loop of roll and pitch (its yaw axis is not used).
+    unit_yaw : float
+        Body yaw torque [N m] of one normalised yaw unit.
+    h : float
+        Loop period [s].
+    gains : 5 floats
+        MC_YAWRATE_P, MC_YAWRATE_I, MC_YAWRATE_K, MC_YR_INT_LIM (normalised), MC_YAW_TQ_CUTOFF [Hz] (0: no
+        filter). PX4 main's defaults, as read from the SITL: (0.2, 0.1, 1.0, 0.3, 2.0); D and FF are 0 there.
+    """
+
+    def __init__(self, base: RateController, unit_yaw: float, h: float,
+                 gains: tuple[float, float, float, float, float]) -> None:
+        p, i, k, int_lim, cutoff = gains
+        if not (math.isfinite(unit_yaw) and unit_yaw > 0.0 and math.isfinite(h) and h > 0.0):
+            raise ValueError(f"PX4YawRate needs unit_yaw > 0 N m and h > 0 s, got {unit_yaw!r}, {h!r}")
+        self.base = base
+        self.unit_yaw = unit_yaw
+        self.h = h
+        self.kp = k * p
+        self.ki = k * i
+        self.int_lim = int_lim
+        self.alpha = h / (1.0 / (2.0 * math.pi * cutoff) + h) if cutoff > 0.0 else 1.0  # PX4's AlphaFilter
+        self.time_constants = base.time_constants
+        self.shape_dead_times = base.shape_dead_times
+        self.integ = 0.0  # normalised
+        self.out = 0.0  # the filtered yaw torque, normalised
+
+    def reset(self) -> None:
+        """Zero the integrators and the yaw filter (on the ground, at arming)."""
+        self.base.reset()
+        self.integ = 0.0
+        self.out = 0.0
+
+    def update(self, sp: Vec3, rates: Vec3, integrate: bool = True) -> Vec3:
+        """Body torque [N m] (FRD) for rate setpoint ``sp`` and measured ``rates`` [rad/s]."""
+        tx, ty, _ = self.base.update(sp, rates, integrate)
+        e = sp[2] - rates[2]
+        u = self.kp * e + self.integ
+        if integrate:
+            f = e / _PX4_I_FACTOR_RATE
+            f = max(0.0, 1.0 - f * f)
+            self.integ = _clamp(self.integ + f * self.ki * e * self.h, self.int_lim)
+        self.out += self.alpha * (u - self.out)
+        return (tx, ty, self.out * self.unit_yaw)
+
+
+_PX4_I_FACTOR_RATE = math.radians(400.0)  # rad/s: PX4's integrator factor falls to 0 at this rate error
 
 
 def _clamp(x: float, limit: float) -> float:

@@ -29,7 +29,7 @@ import math
 from offboard.link.mavlink import PX4_MODES
 from offboard.physics.rotations import Quat, Vec3
 from sim.autopilot.allocation import px4_mixer, rotor_params
-from sim.autopilot.control import Mixer
+from sim.autopilot.control import Mixer, PX4YawRate
 from sim.autopilot.core import Autopilot, Estimate, Result, Setpoint, Severity
 from sim.autopilot.params import INT32, REAL32, ParamSpec
 
@@ -56,11 +56,17 @@ class PX4(Autopilot):
     rate_gains_att = (6.5, 6.5, 2.8)
     rate_limits = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 
-    def __init__(self, *args, version: str = "1.15", **kwargs) -> None:
+    def __init__(self, *args, version: str = "1.15",
+                 yaw_rate: tuple[float, float, float, float, float] | None = None, **kwargs) -> None:
+        """``yaw_rate``: the yaw axis as PX4's own rate controller with these MC_YAWRATE_P, _I, _K, MC_YR_INT_LIM
+        and MC_YAW_TQ_CUTOFF [Hz] (:class:`~sim.autopilot.control.PX4YawRate`); None: the loop of ``rate_loop``
+        on every axis."""
         if version not in ("1.13", "1.15", "main"):
             raise ValueError(f"PX4 version must be '1.13', '1.15' or 'main', got {version!r}")
         self.version = version
         super().__init__(*args, **kwargs)
+        if yaw_rate is not None:
+            self.rate_ctrl = PX4YawRate(self.rate_ctrl, self.mixer.unit_yaw, self.h, yaw_rate)
         self.offboard_flags: frozenset[str] = frozenset()  # what the last offboard_control_mode set (uORB inputs)
         self._torque_thrust: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # normalised r, p, y, T
         self._motors: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)

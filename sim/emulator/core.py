@@ -106,9 +106,13 @@ class Vehicle:
         rw_file = None if cfg.ideal else load_real_world(
             cfg.real_world or config_dir() / "realworld" / f"{cfg.autopilot}.toml")
         rate_loop = rw_file.rate_loop() if rw_file is not None else None
+        yaw_rate = rw_file.px4_yaw_rate if rw_file is not None else None
         if cfg.autopilot == "px4":
             self.ap: Autopilot = PX4(self.airframe, boot, self.dt, self.n_ctrl, version=cfg.px4_version,
-                                     rate_loop=rate_loop)
+                                     rate_loop=rate_loop, yaw_rate=yaw_rate)
+        elif yaw_rate is not None:
+            raise ValueError(f"the realistic world {rw_file.name!r} sets [rate_loop] px4_yaw_rate, PX4's rate "
+                             "controller: give it to the PX4 personality, not ArduPilot")
         else:
             self.ap = ArduCopter(self.airframe, boot, self.dt, self.n_ctrl, rate_loop=rate_loop)
         for name, value in cfg.params.items():

@@ -118,3 +118,81 @@ def test_the_realistic_loop_rises_after_its_dead_time_and_lag(autopilot: str, ax
     expected = line[axis] + shape + loop_lag[axis]  # the plant's 63 % rise: delay line + the loop's dead time + lag
     print(f"{autopilot} axis {'rpy'[axis]}: realistic 63 % rise {tr:.4f} s (expected {expected:.4f} s)")
     assert tr == pytest.approx(expected, rel=0.12)
+
+
+# ---------------------------------------------------- PX4's own yaw rate loop (config/realworld/px4_sih.toml)
+SIH = "config/vehicles/px4_sih_quad.toml"
+PX4_YAW = (0.2, 0.1, 1.0, 0.3, 2.0)  # MC_YAWRATE_P, _I, _K, MC_YR_INT_LIM, MC_YAW_TQ_CUTOFF [Hz]
+
+
+def _px4_yaw(gains=PX4_YAW, h: float = 0.002):
+    from sim.autopilot.control import PX4YawRate, RateController
+
+    base = RateController(AF, (0.05, 0.05, 0.4), 0.001, 2, dead_times=(0.0, 0.0, 0.0))
+    return PX4YawRate(base, 0.4, h, gains), base
+
+
+def test_px4_yaw_rate_is_px4s_rate_control_then_its_yaw_torque_filter() -> None:
+    # PX4 main: torque = K (P e + ∫), the integral updated after the output; then the yaw AlphaFilter at 2 Hz
+    loop, base = _px4_yaw()
+    twin, _ = _px4_yaw()
+    h, e = 0.002, 0.5
+    alpha = h / (1.0 / (2.0 * math.pi * 2.0) + h)
+    f = 1.0 - (e / math.radians(400.0)) ** 2
+    out = integ = 0.0
+    for _ in range(50):
+        tx, ty, tz = loop.update((0.1, -0.2, e), (0.0, 0.0, 0.0))
+        out += alpha * (0.2 * e + integ - out)  # the output uses the integral of before this step
+        integ = min(integ + f * 0.1 * e * h, 0.3)
+        assert tz == pytest.approx(out * 0.4, rel=1e-12)
+        assert (tx, ty) == twin.base.update((0.1, -0.2, e), (0.0, 0.0, 0.0))[:2]  # roll, pitch: the base loop's
+    assert loop.integ == pytest.approx(integ, rel=1e-12)
+    loop.reset()
+    assert loop.integ == loop.out == 0.0 and all(a.integ == 0.0 for a in base.axes)
+
+
+def test_px4_yaw_rate_integrator_clamps_fades_with_the_error_and_waits_on_the_ground() -> None:
+    loop, _ = _px4_yaw((0.2, 10.0, 1.0, 0.3, 0.0))  # no filter: the output is K (P e + ∫) at once
+    for _ in range(2000):
+        loop.update((0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+    assert loop.integ == pytest.approx(0.3)  # MC_YR_INT_LIM
+    assert loop.update((0.0, 0.0, 1.0), (0.0, 0.0, 0.0))[2] == pytest.approx((0.2 + 0.3) * 0.4)
+    loop.reset()
+    loop.update((0.0, 0.0, math.radians(450.0)), (0.0, 0.0, 0.0))  # past 400°/s PX4's integrator factor is 0
+    assert loop.integ == 0.0
+    loop.update((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), integrate=False)  # landed: no integration
+    assert loop.integ == 0.0
+
+
+def _sih_hovering(world: str) -> Emulator:
+    emu = Emulator(EmulatorConfig(autopilot="px4", px4_version="main", gcs=None, vehicle=SIH,
+                                  real_world=f"config/realworld/{world}.toml"),
+                   world=World(start_position=(0.0, 0.0, -5.0)))
+    emu.ap.boot = type(emu.ap.boot)(0.0, 0.0, 0.0)
+    assert emu.ap.arm(True, True, 0.0)[0] == 0
+    return emu
+
+
+def test_on_the_sih_quad_px4s_own_yaw_loop_rises_as_the_sitl_measured(monkeypatch) -> None:
+    """PX4 main's SIH quad (config/vehicles/px4_sih_quad.toml: 50 ms rotors): with px4_sih.toml's yaw, PX4's own
+    P + I behind its 2 Hz yaw-torque filter, the plant's yaw rate rises to 63 % within 15 % of the 0.4 s the
+    SITL showed (config/realworld/px4.toml; end to end, so a little more than the plant's own). px4.toml's
+    loop, a PI calibrated to the lag, is a third slower there and starts four times faster in its first 50 ms
+    (no filter: the gain it lacks is what left the real PX4's 0.99 of the asked yaw acceleration at 0.79).
+    Roll is the same loop in both."""
+    import tests.sim.test_autopilot_rate_loop as me
+
+    got = {}
+    for world in ("px4", "px4_sih"):
+        monkeypatch.setattr(me, "_hovering", lambda autopilot, ideal=True, w=world: _sih_hovering(w))
+        emu = _sih_hovering(world)
+        _drive(emu, (0.0, 0.0, 0.0), 1.0)
+        t0 = emu.t
+        trace = _drive(emu, (0.0, 0.0, 0.2), t0 + 0.05, record=2)
+        got[world] = (rise_time("px4", 2, ideal=False), rise_time("px4", 0, ideal=False), trace[-1][1])
+        print(f"{world}: yaw 63 % rise {got[world][0]:.4f} s, roll {got[world][1]:.4f} s, yaw rate after 50 ms "
+              f"{got[world][2]:.4f} rad/s ({type(emu.ap.rate_ctrl).__name__})")
+    assert got["px4_sih"][0] == pytest.approx(0.4, rel=0.15)
+    assert got["px4"][0] > 1.2 * got["px4_sih"][0]
+    assert got["px4"][2] > 3.0 * got["px4_sih"][2] > 0.0
+    assert got["px4"][1] == pytest.approx(got["px4_sih"][1], rel=1e-4)  # roll: the same loop (yaw couples in 1e-8)

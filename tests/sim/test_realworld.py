@@ -93,3 +93,42 @@ def test_the_emulator_reports_its_accuracy_and_jitters_its_streams(ap):
     assert min(gaps) >= 0.004 - jitter - 1e-12 and max(gaps) <= 0.004 + jitter + 1e-12
     assert math.fsum(gaps) == pytest.approx(2000 * 0.004, abs=jitter)  # offsets from the slots: no drift
     assert make(ap).telemetry.interval("ATTITUDE", 0.004) == 0.004  # the ideal world: none
+
+
+def test_a_world_file_starts_from_its_base_and_replaces_it_key_by_key(tmp_path):
+    px4 = load_real_world(config_dir() / "realworld" / "px4.toml")
+    sih = load_real_world(config_dir() / "realworld" / "px4_sih.toml")
+    assert sih.name == "px4_sih" and px4.px4_yaw_rate is None
+    assert sih.px4_yaw_rate == (0.2, 0.1, 1.0, 0.3, 2.0)
+    # every other key is px4.toml's
+    assert {k: v for k, v in sih.__dict__.items() if k not in ("name", "px4_yaw_rate")} == \
+        {k: v for k, v in px4.__dict__.items() if k not in ("name", "px4_yaw_rate")}
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text('base = "b.toml"\n[estimate]\nlatency = 0.01\n')
+    b.write_text('base = "a.toml"\n')
+    with pytest.raises(ValueError, match="starts a cycle"):
+        load_real_world(a)
+    b.write_text("[estimate]\nlatency = 0.05\nfix_rate = 2.0\n")
+    w = load_real_world(a)
+    assert (w.name, w.latency, w.fix_rate) == ("a", 0.01, 2.0)
+    a.write_text('base = "none.toml"\n')
+    with pytest.raises(ValueError, match=r"none\.toml does not exist"):
+        load_real_world(a)
+
+
+@pytest.mark.parametrize("bad", ["[0.2, 0.1, 1.0, 0.3]", "[0.2, 0.1, 0.0, 0.3, 2.0]", "[0.2, -0.1, 1.0, 0.3, 2.0]",
+                                 "[0.2, 0.1, 1.0, 0.3, 2000.0]", "[0.2, 0.1, 1.0, 0.3, nan]", '"px4"'])
+def test_a_bad_px4_yaw_rate_is_refused_saying_what_it_must_be(tmp_path, bad):
+    f = tmp_path / "w.toml"
+    f.write_text(f"[rate_loop]\nlag = [0.05, 0.05, 0.3]\npx4_yaw_rate = {bad}\n")
+    with pytest.raises(ValueError, match=r"px4_yaw_rate must be \[MC_YAWRATE_P"):
+        load_real_world(f)
+
+
+def test_px4s_yaw_rate_loop_is_refused_for_the_ardupilot_personality():
+    from sim.emulator.config import EmulatorConfig
+    from sim.emulator.emulator import Emulator
+
+    with pytest.raises(ValueError, match="px4_yaw_rate, PX4's rate controller: give it to the PX4 personality"):
+        Emulator(EmulatorConfig(autopilot="ardupilot", gcs=None,
+                                real_world=str(config_dir() / "realworld" / "px4_sih.toml")))
