@@ -11,10 +11,9 @@ Flights, each from a fresh PX4 boot (PX4's zenoh client never reconnects to a ne
 K̄_R = 2√K_P and N = 0.3 / 1 / 3 I: the achieved N̂ and K̂_R per axis with their 95 % intervals, fitted over many
 η* steps (one step's rise time on a GPS-aided estimate is too noisy a measure: the same flight gave −22 % and +3 %
 in two runs here). The same flights then run against the emulator's PX4 (``--px4-version main``, its realistic
-world, lockstep, its Zenoh side for the torque path), so that the two stand side by side. Writes
-``docs/sitl-figures.md`` (``--out``) and prints each line. Exit 1 when a real-PX4 torque flight misses its bound
-(hover within 1 m of the hold point; N̂ roll and pitch within 5 % of N).
-"""
+world of this airframe, config/realworld/px4_sih.toml, lockstep, its Zenoh side for the torque path), so that the
+two stand side by side. Writes ``docs/sitl-figures.md`` (``--out``) and prints each line. Exit 1 when a real-PX4
+torque flight misses its bound (hover within 1 m of the hold point; N̂ roll and pitch within 5 % of N)."""
 
 from __future__ import annotations
 
@@ -182,7 +181,8 @@ def _write(path: Path, rows: list[dict[str, Any]], wall: float) -> None:
              f"Written by `make sitl` (bench/sitl.py) on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
              f"{wall / 60:.1f} min of wall time. Vehicle file {VEHICLE}. Real PX4: main 02e73e3b SITL, SIH quad X, "
              "zenoh module, restarted for each flight, real time. Emulator: `--autopilot px4 --px4-version main`, "
-             "its realistic world, lockstep, with its Zenoh side for the torque path.", "",
+             f"its realistic world for this airframe (`{EMULATOR_WORLD[1]}`), lockstep, with its Zenoh side for the "
+             "torque path.", "",
              "## Hover 8 s", "", "| output | vehicle | exit | position max / rms [m] (estimate) | loop [Hz] | "
              "latency p50 [ms] |", "|---|---|---|---|---|---|"]
     for r in rows:
