@@ -274,19 +274,38 @@ def _rot_columns_sampled(a0: float, a1: float, grids: _Grids, timing: LoopTiming
     return known, cols
 
 
+UNSTABLE_RESIDUAL = 1e6
+"""Residual, in units of the data's largest value, of a model that does not stay finite (:func:`_solve_linear`)."""
+
+
+def _unstable(theta: np.ndarray, what: str) -> None:
+    """ValueError when the fitted model's θ is not finite: the search's end is a model that does not stay finite."""
+    if not bool(np.all(np.isfinite(theta))):
+        raise ValueError(f"the fitted {what} does not stay finite over the windows (an unstable sampled loop): "
+                         "these windows do not determine it")
+
+
 def _solve_linear(ys: Sequence[np.ndarray], known: Sequence[np.ndarray], cols: Sequence[np.ndarray],
                   shared: int) -> tuple[np.ndarray, np.ndarray]:
     """Least squares of the stacked windows: ``shared`` leading columns common to every window, the others per
     window. Returns (θ, residuals).
 
     The normal equations are assembled window by window (einsum: no BLAS threads for these thin matrices) and
-    solved on scaled columns; an ill-conditioned system falls back to lstsq of the stacked columns."""
+    solved on scaled columns; an ill-conditioned system falls back to lstsq of the stacked columns.
+
+    A model that does not stay finite (a candidate of the search far out, whose sampled loop is unstable: the
+    thrust search reached k_T/m_d = 4.9e8 1/s on a real PX4's motors flight) is never handed to LAPACK, whose
+    error handler prints to stdout, the stream of ``--json``: θ is NaN and every residual
+    :data:`UNSTABLE_RESIDUAL` times the data's largest value, which the search turns back from."""
     n_w = len(ys)
     per = cols[0].shape[1] - shared
     p = shared + per * n_w
+    rs = [y - kn for y, kn in zip(ys, known, strict=True)]
+    if not (all(bool(np.all(np.isfinite(c))) for c in cols) and all(bool(np.all(np.isfinite(r))) for r in rs)):
+        scale = 1.0 + max(float(np.max(np.abs(y))) if y.size else 0.0 for y in ys)
+        return np.full(p, math.nan), np.full(sum(y.size for y in ys), UNSTABLE_RESIDUAL * scale)
     G = np.zeros((p, p))
     h = np.zeros(p)
-    rs = [y - kn for y, kn in zip(ys, known, strict=True)]
     for j, (c, r) in enumerate(zip(cols, rs, strict=True)):
         idx = np.r_[0:shared, shared + per * j: shared + per * (j + 1)]
         G[np.ix_(idx, idx)] += np.einsum("ni,nj->ij", c, c)
@@ -362,6 +381,7 @@ def fit_rotation(windows: Sequence[Window], guess: tuple[float, float], delay: f
                          "determine the body")
     known, cols = _rot_columns(a0, a1, grids, dt, delay, timing)
     theta, res = _solve_linear(ys, known, cols, 1)
+    _unstable(theta, f"body ({a0:.3g}, {a1:.3g})")
     curves = {w.name: (w.t, w.y, kn + c[:, 0] * theta[0] + c[:, 1:] @ theta[1 + 2 * j: 3 + 2 * j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
     rms = float(np.sqrt(np.mean(res * res)))
@@ -521,6 +541,7 @@ def fit_thrust(windows: Sequence[Window], guess: float, plant: ThrustPlant, dela
                          "determine it")
     known, cols = _thrust_columns(a, grids, dt, plant, z_ref, delay, timing)
     theta, res = _solve_linear(ys, known, cols, 2)
+    _unstable(theta, f"thrust axis (k_T/m_d = {a:.3g} 1/s)")
     curves = {w.name: (w.t, w.y, kn + c[:, :2] @ theta[:2] + c[:, 2] * theta[2 + j])
               for j, (w, kn, c) in enumerate(zip(windows, known, cols, strict=True))}
     rms = float(np.sqrt(np.mean(res * res)))

@@ -234,7 +234,10 @@ class SampledLoop:
         return z
 
     def markov(self, count: int) -> np.ndarray:
-        """C Φ^k for k = 0 … count − 1 (rows), C = e₁ (y = x[0])."""
+        """C Φ^k for k = 0 … count − 1 (rows), C = e₁ (y = x[0]).
+
+        An unstable Φ (a far candidate of a fit's search) overflows to inf and NaN, silently: the fit refuses
+        such a model (:func:`offboard.verification.fit._solve_linear`)."""
         if self._markov is not None and self._markov.shape[0] >= count:
             return self._markov[:count]
         out = np.empty((max(count, 1), self.n_aug))
@@ -242,17 +245,19 @@ class SampledLoop:
         out[0, 0] = 1.0
         power = self.phi  # Φ^filled: the rows filled so far, times it, are the next as many (doubling)
         filled = 1
-        while filled < count:
-            take = min(filled, count - filled)
-            out[filled:filled + take] = out[:take] @ power
-            filled += take
-            power = power @ power
+        with np.errstate(over="ignore", invalid="ignore"):
+            while filled < count:
+                take = min(filled, count - filled)
+                out[filled:filled + take] = out[:take] @ power
+                filled += take
+                power = power @ power
         self._markov = out[:count]
         return self._markov
 
     def free(self, z0: np.ndarray, count: int) -> np.ndarray:
         """y on ``count`` grid points from the augmented state ``z0`` with no input."""
-        return self.markov(count) @ z0
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self.markov(count) @ z0
 
     def forced(self, s: np.ndarray, count: int, column: np.ndarray | None = None) -> np.ndarray:
         """y on the grid from a zero state, driven by ``s`` (grid values) through Γ (the law's known input) or
@@ -260,7 +265,8 @@ class SampledLoop:
         g = self.gamma if column is None else column
         h = np.zeros(count)
         if count > 1:
-            h[1:] = self.markov(count - 1) @ g
+            with np.errstate(over="ignore", invalid="ignore"):  # an unstable Φ: see markov
+                h[1:] = self.markov(count - 1) @ g
         if count > FFT_FROM:  # a direct convolution costs count² (a 1 kHz window of 2800 samples: 8e6 products)
             return signal.fftconvolve(np.asarray(s, dtype=float)[:count], h)[:count]
         return np.convolve(s, h)[:count]

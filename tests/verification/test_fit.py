@@ -4,6 +4,7 @@ jackknife intervals that cover the true value about as often as they claim."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from offboard.verification.fit import (
 from offboard.verification.loop import LoopTiming, SampledLoop
 
 DT = 0.004  # s, 250 Hz as the app's ATTITUDE
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def rotation_windows(a0: float, a1: float, levels: list[float], rng: np.random.Generator, noise: float = 0.0,
@@ -302,3 +304,45 @@ def test_jackknife_blocks_and_their_refusals():
         jackknife(ws[:4], fit, np.array([4.0]), block=2)
     with pytest.raises(ValueError, match="block must be an integer >= 1"):
         jackknife(ws, fit, np.array([4.0]), block=0)
+
+
+# ------------------------------------------------------------------ a model that does not stay finite
+REAL_THRUST = ROOT / "tests/data/sitl/px4-sih-motors-thrust-windows.npz"
+
+
+def _real_thrust_windows():
+    """The six z_ρ windows, plant and loop timing verify fitted on the real PX4 main SIH, ``--output motors`` without
+    a lead, N = I, 25 Dec 2026 13:11 UTC (the flight's CSV is 10 MB; the windows as verify cut them, saved)."""
+    d = np.load(REAL_THRUST)
+    ws = [Window(str(n), d[f"t{i}"], d[f"y{i}"], d[f"u{i}"]) for i, n in enumerate(d["names"])]
+    return ws, ThrustPlant(*(float(x) for x in d["plant"])), LoopTiming(*(float(x) for x in d["timing"]))
+
+
+def test_a_search_through_unstable_models_never_hands_lapack_a_nan(capfd):
+    # verify's jackknife refits each subset from the full fit's k_T/m_d (1.03e-8 1/s on this record); from there
+    # the search's first steps reach 4.9e8 1/s, where the law's sampled loop is unstable and the model overflows.
+    # That model went to LAPACK as NaN: its error handler printed "On entry to DLASCL parameter number 4 had an
+    # illegal value" to stdout (the stream of --json) and the fit failed (LinAlgError). Now the search turns back.
+    import warnings
+
+    ws, plant, timing = _real_thrust_windows()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning either: the overflow is expected and handled
+        f = fit_thrust(ws[1:], 1.028e-08, plant, timing=timing)
+    assert math.isfinite(f.a) and f.a > 0.0 and math.isfinite(f.rms)
+    out, _ = capfd.readouterr()
+    assert out == ""
+
+
+def test_an_overflowing_model_gets_large_finite_residuals_and_no_solution():
+    from offboard.verification.fit import UNSTABLE_RESIDUAL, _solve_linear
+
+    ys = [np.array([0.5, -2.0, 1.0]), np.array([0.0, 1.0])]
+    known = [np.zeros(3), np.array([0.0, math.inf])]
+    cols = [np.ones((3, 2)), np.ones((2, 2))]
+    theta, res = _solve_linear(ys, known, cols, 1)
+    assert theta.shape == (3,) and np.all(np.isnan(theta))
+    assert res.shape == (5,) and np.all(res == UNSTABLE_RESIDUAL * 3.0)  # × (1 + the data's largest |y|)
+    cols[1][0, 0] = math.nan
+    known[1][1] = 0.0
+    assert np.all(np.isnan(_solve_linear(ys, known, cols, 1)[0]))
