@@ -70,9 +70,10 @@ def _drive(emu: Emulator, rates: tuple[float, float, float], until: float, recor
     return out
 
 
-def rise_time(autopilot: str, axis: int, step: float = 0.2, ideal: bool = True) -> float:
-    """63 % rise time [s] of body rate ``axis`` for a ``step`` [rad/s] from hover (the emulator's ground truth)."""
-    emu = _hovering(autopilot, ideal)
+def rise_time(autopilot: str, axis: int, step: float = 0.2, ideal: bool = True, emu: Emulator | None = None) -> float:
+    """63 % rise time [s] of body rate ``axis`` for a ``step`` [rad/s] from hover (the emulator's ground truth);
+    ``emu``: an armed emulator to step instead of :func:`_hovering`'s."""
+    emu = emu if emu is not None else _hovering(autopilot, ideal)
     _drive(emu, (0.0, 0.0, 0.0), 1.0)
     w0 = emu.body.flat[10 + axis]
     t0 = emu.t
@@ -173,23 +174,21 @@ def _sih_hovering(world: str) -> Emulator:
     return emu
 
 
-def test_on_the_sih_quad_px4s_own_yaw_loop_rises_as_the_sitl_measured(monkeypatch) -> None:
+def test_on_the_sih_quad_px4s_own_yaw_loop_rises_as_the_sitl_measured() -> None:
     """PX4 main's SIH quad (config/vehicles/px4_sih_quad.toml: 50 ms rotors): with px4_sih.toml's yaw, PX4's own
     P + I behind its 2 Hz yaw-torque filter, the plant's yaw rate rises to 63 % within 15 % of the 0.4 s the
     SITL showed (config/realworld/px4.toml; end to end, so a little more than the plant's own). px4.toml's
     loop, a PI calibrated to the lag, is a third slower there and starts four times faster in its first 50 ms
     (no filter: the gain it lacks is what left the real PX4's 0.99 of the asked yaw acceleration at 0.79).
     Roll is the same loop in both."""
-    import tests.sim.test_autopilot_rate_loop as me
-
     got = {}
     for world in ("px4", "px4_sih"):
-        monkeypatch.setattr(me, "_hovering", lambda autopilot, ideal=True, w=world: _sih_hovering(w))
         emu = _sih_hovering(world)
         _drive(emu, (0.0, 0.0, 0.0), 1.0)
         t0 = emu.t
         trace = _drive(emu, (0.0, 0.0, 0.2), t0 + 0.05, record=2)
-        got[world] = (rise_time("px4", 2, ideal=False), rise_time("px4", 0, ideal=False), trace[-1][1])
+        got[world] = (rise_time("px4", 2, emu=_sih_hovering(world)), rise_time("px4", 0, emu=_sih_hovering(world)),
+                      trace[-1][1])
         print(f"{world}: yaw 63 % rise {got[world][0]:.4f} s, roll {got[world][1]:.4f} s, yaw rate after 50 ms "
               f"{got[world][2]:.4f} rad/s ({type(emu.ap.rate_ctrl).__name__})")
     assert got["px4_sih"][0] == pytest.approx(0.4, rel=0.15)
